@@ -1,0 +1,16 @@
+//! pdnsm: bond-based peridynamics (PD) coupled with the numerical substructure method (NSM).
+//!
+//! A coarse linear-elastic Q4 *master* model ([`fe`]) carries the whole structure; cracking regions
+//! are replaced by PD *substructures* ([`pd`]) joined to the master through embedded PD nodes in
+//! auxiliary elements ([`coupling`]). Equations follow `PHYSICS.md` and Sun, Li, Gu & Ou (CMES).
+#![warn(missing_docs)]
+
+pub mod coupling;
+pub mod error;
+pub mod fe;
+pub mod pd;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::{Error, Result};
