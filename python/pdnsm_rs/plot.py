@@ -1,0 +1,290 @@
+"""The two figures of a results directory (DESIGN.md §4.3), redrawn from its files alone.
+
+- ``load_displacement.png``: applied load (kN) against the mean displacement of the loaded nodes
+  along the load direction (mm), with the paper's "ultimate elastic load" (``elastic_limit_load``),
+  "ultimate plastic load" (``ultimate_load``) and, if any, the ``collapse_load`` of ``summary.json``
+  marked.
+- ``damage.png``: a grid of PD damage snapshots like the paper's Figs. 7-14 (PHYSICS.md §8.4 lists the
+  paper's loads), one panel per chosen load, particles drawn as squares of the particle spacing
+  coloured by damage (PHYSICS.md §1.5, 0..1, one shared colour bar), the FE master mesh drawn lightly.
+
+Inputs: ``history.csv`` (required), ``summary.json`` and ``snapshots.npz`` (optional: an interrupted
+run may have neither). Without any PD particle (method ``fe``, or no snapshots) ``damage.png`` is
+skipped, not drawn empty. Uses the Agg backend: no display needed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
+from matplotlib.colors import Normalize  # noqa: E402
+
+from pdnsm_rs.output import read_history, read_snapshots, read_summary  # noqa: E402
+
+__all__ = ["choose_snapshots", "plot_damage", "plot_load_displacement", "plot_results"]
+
+_DPI = 150
+_CMAP = "jet"  # the paper's damage figures use a rainbow map; 0 = blue (intact), 1 = red
+
+
+def _finite(v: Any) -> float | None:
+    """A summary value as a finite float, or ``None`` (missing, null, NaN)."""
+    if v is None:
+        return None
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+def _displacement_at(load: np.ndarray, disp: np.ndarray, target: float) -> float | None:
+    """Displacement of the first record whose load reaches ``target`` (the marker on the curve)."""
+    ok = np.isfinite(load) & np.isfinite(disp)
+    idx = np.nonzero(ok & (load >= target * (1 - 1e-12)))[0]
+    if idx.size:
+        return float(disp[idx[0]])
+    return float(disp[ok][-1]) if ok.any() else None
+
+
+# --------------------------------------------------------------------------------------------------
+# load-displacement curve
+# --------------------------------------------------------------------------------------------------
+
+
+def plot_load_displacement(
+    history: dict[str, np.ndarray], summary: dict[str, Any] | None, path: str | os.PathLike[str], title: str = ""
+) -> Path:
+    """Draw load (kN) vs loaded-node displacement (mm) with the summary's characteristic loads."""
+    summary = summary or {}
+    load = np.asarray(history.get("load", np.zeros(0)), dtype=np.float64)
+    disp = np.asarray(history.get("displacement", np.zeros(0)), dtype=np.float64)
+    fig, ax = plt.subplots(figsize=(7.0, 5.0), dpi=_DPI)
+    if load.size:
+        ax.plot(
+            disp * 1e3,
+            load / 1e3,
+            "-",
+            color="k",
+            lw=1.5,
+            marker="o" if load.size <= 30 else None,
+            ms=3,
+            label=str(summary.get("method") or "response"),
+        )
+    else:
+        ax.text(0.5, 0.5, "no records", transform=ax.transAxes, ha="center", va="center")
+    marks = [
+        ("elastic_limit_load", "elastic limit", "tab:blue", "o"),
+        ("ultimate_load", "ultimate (through crack)", "tab:red", "s"),
+        ("collapse_load", "collapse", "tab:purple", "^"),
+    ]
+    for key, label, color, marker in marks:
+        value = _finite(summary.get(key))
+        if value is None:
+            continue
+        ax.axhline(value / 1e3, color=color, ls="--", lw=1.0, label=f"{label}: {value / 1e3:.4g} kN")
+        d = _displacement_at(load, disp, value)
+        if d is not None:
+            ax.plot([d * 1e3], [value / 1e3], marker=marker, color=color, ms=8, mfc="none", mew=1.8)
+    ax.set_xlabel("displacement of the loaded node along the load (mm)")
+    ax.set_ylabel("load (kN)")
+    ax.set_title(title or str(summary.get("title") or "load-displacement"))
+    ax.grid(True, alpha=0.3)
+    ax.set_xlim(left=min(0.0, ax.get_xlim()[0]))
+    ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+# --------------------------------------------------------------------------------------------------
+# damage snapshots
+# --------------------------------------------------------------------------------------------------
+
+
+def choose_snapshots(
+    loads: np.ndarray,
+    has_particles: np.ndarray,
+    summary: dict[str, Any] | None,
+    snapshot_loads: Sequence[float] | None = None,
+) -> list[int]:
+    """Record indices to draw: the records nearest to the target loads (N), duplicates dropped, in
+    order of load. Default targets (the paper's Figs. 7-14): the elastic limit, two loads evenly
+    between, and the ultimate load (or the last record's load when there is none). Only records that
+    have PD particles are candidates."""
+    loads = np.asarray(loads, dtype=np.float64)
+    cand = np.nonzero(np.asarray(has_particles, dtype=bool) & np.isfinite(loads))[0]
+    if cand.size == 0:
+        return []
+    if snapshot_loads is not None:
+        targets = [float(t) for t in snapshot_loads if math.isfinite(float(t))]
+    else:
+        summary = summary or {}
+        last = float(loads[cand[-1]])
+        lo = _finite(summary.get("elastic_limit_load"))
+        hi = _finite(summary.get("ultimate_load"))
+        if hi is None:
+            hi = last
+        if lo is None:
+            lo = float(loads[cand[0]])
+        lo, hi = min(lo, hi), max(lo, hi)
+        targets = list(np.linspace(lo, hi, 4))
+    picks: list[int] = []
+    for t in targets:
+        k = int(cand[np.argmin(np.abs(loads[cand] - t))])
+        if k not in picks:
+            picks.append(k)
+    return sorted(picks, key=lambda k: (loads[k], k))
+
+
+def _spacing(x: np.ndarray) -> float:
+    """Particle spacing dx: the median nearest distance along each axis of the grid (the particles
+    of a substructure sit on a regular grid, PHYSICS.md §8.1)."""
+    best = math.inf
+    for c in range(2):
+        u = np.unique(np.round(x[:, c].astype(np.float64), 12))
+        du = np.diff(u)
+        du = du[du > 0]
+        if du.size:
+            best = min(best, float(np.median(du)))
+    if not math.isfinite(best):
+        return 1e-3
+    return best
+
+
+def _squares(x: np.ndarray, h: float) -> np.ndarray:
+    """(N,4,2) vertices of the squares of side ``h`` centred on the particles."""
+    off = 0.5 * h * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
+    return x[:, None, :].astype(np.float64) + off[None, :, :]
+
+
+def _grid_shape(n: int, aspect: float) -> tuple[int, int]:
+    """(rows, cols) for ``n`` panels of width/height ``aspect``: tall panels side by side, wide ones
+    stacked, so the figure stays roughly 4:3."""
+    best = (1, n)
+    best_cost = math.inf
+    for cols in range(1, n + 1):
+        rows = math.ceil(n / cols)
+        fig_aspect = cols * aspect / rows
+        cost = abs(math.log(fig_aspect / 1.5)) + 0.1 * (rows * cols - n)
+        if cost < best_cost:
+            best, best_cost = (rows, cols), cost
+    return best
+
+
+def plot_damage(
+    snapshots: dict[str, Any],
+    picks: Sequence[int],
+    path: str | os.PathLike[str],
+    title: str = "",
+) -> Path:
+    """Draw the damage grid of the records ``picks`` (indices into ``snapshots``)."""
+    xs = [np.asarray(snapshots["x"][k], dtype=np.float64) for k in picks]
+    ds = [np.asarray(snapshots["damage"][k], dtype=np.float64) for k in picks]
+    loads = [float(snapshots["load"][k]) for k in picks]
+    steps = [int(snapshots["step"][k]) if np.isfinite(snapshots["step"][k]) else k for k in picks]
+    nodes = np.asarray(snapshots["fe_nodes"], dtype=np.float64).reshape(-1, 2)
+    elems = np.asarray(snapshots["fe_elements"]).reshape(-1, 4).astype(np.int64)
+
+    # One view for every panel: the particles' extent plus a margin of master mesh around them.
+    allx = np.concatenate([x for x in xs if x.size] or [np.zeros((1, 2))])
+    allx = allx[np.all(np.isfinite(allx), axis=1)]
+    if allx.size == 0:
+        allx = np.zeros((1, 2))
+    h = _spacing(allx)
+    lo, hi = allx.min(axis=0) - h, allx.max(axis=0) + h
+    size = hi - lo
+    margin = 0.15 * float(size.max())
+    lo, hi = lo - margin, hi + margin
+    if nodes.size:
+        lo = np.maximum(lo, nodes.min(axis=0) - margin * 0.2)
+        hi = np.minimum(hi, nodes.max(axis=0) + margin * 0.2)
+    aspect = float((hi[0] - lo[0]) / max(hi[1] - lo[1], 1e-300))
+    rows, cols = _grid_shape(len(picks), aspect)
+    panel_h = 3.6 if aspect < 1.5 else 2.6
+    panel_w = min(max(panel_h * aspect, 2.0), 9.0)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(cols * panel_w + 1.2, rows * panel_h + 0.8), dpi=_DPI, squeeze=False
+    )
+    cmap = matplotlib.colormaps[_CMAP].with_extremes(bad="lightgray")
+    norm = Normalize(vmin=0.0, vmax=1.0)
+    mesh_lines = None
+    if nodes.size and elems.size:
+        quads = nodes[elems]  # (E,4,2)
+        mesh_lines = np.concatenate([quads, quads[:, :1]], axis=1)
+    mappable = None
+    for i, ax in enumerate(axes.flat):
+        if i >= len(picks):
+            ax.set_visible(False)
+            continue
+        x, d = xs[i], ds[i]
+        if mesh_lines is not None:
+            ax.add_collection(LineCollection(list(mesh_lines), colors="0.6", linewidths=0.6, zorder=1))
+        pc = PolyCollection(list(_squares(x, h)) if x.size else [], cmap=cmap, norm=norm, edgecolors="none", zorder=2)
+        pc.set_array(d if d.size == x.shape[0] else np.full(x.shape[0], np.nan))
+        ax.add_collection(pc)
+        if mesh_lines is not None:  # element edges over the particles too, faintly, like the paper
+            ax.add_collection(LineCollection(list(mesh_lines), colors="k", linewidths=0.4, alpha=0.25, zorder=3))
+        mappable = pc
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.set_title(f"P = {loads[i] / 1e3:.4g} kN (step {steps[i]})", fontsize=9)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("x (m)", fontsize=8)
+        if i % cols == 0:
+            ax.set_ylabel("y (m)", fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    if mappable is not None:
+        cb = fig.colorbar(mappable, ax=list(axes.flat), shrink=0.85, pad=0.02)
+        cb.set_label("damage")
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+# --------------------------------------------------------------------------------------------------
+# entry point
+# --------------------------------------------------------------------------------------------------
+
+
+def plot_results(out_dir: str | os.PathLike[str], snapshot_loads: Sequence[float] | None = None) -> list[Path]:
+    """(Re)draw ``load_displacement.png`` and ``damage.png`` in ``out_dir`` from its files; return
+    the paths written.
+
+    ``snapshot_loads`` (N, like ``summary.json``) overrides the default damage panels (elastic limit,
+    two intermediate loads, ultimate or last load); each maps to the nearest record. ``damage.png`` is
+    skipped when no record has PD particles (method ``fe``) or ``snapshots.npz`` is missing. Raises
+    ``FileNotFoundError`` if ``out_dir`` has no ``history.csv``.
+    """
+    out = Path(out_dir)
+    hist_path = out / "history.csv"
+    if not hist_path.exists():
+        raise FileNotFoundError(f"{out}: not a results directory (no history.csv)")
+    history = read_history(hist_path)
+    summary = read_summary(out)
+    snaps = read_snapshots(out)
+    title = str((summary or {}).get("title") or (snaps or {}).get("title") or out.name)
+    written = [plot_load_displacement(history, summary, out / "load_displacement.png", title)]
+    if snaps is not None:
+        has = np.array([x.shape[0] > 0 for x in snaps["x"]], dtype=bool)
+        picks = choose_snapshots(snaps["load"], has, summary, snapshot_loads)
+        if picks:
+            written.append(plot_damage(snaps, picks, out / "damage.png", title))
+    return written
