@@ -528,182 +528,227 @@ def _segment_hits_elements(
     return bool(np.any(inside))
 
 
-def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
-    errors: list[tuple[str, str]] = []
-    sec: dict[str, Any] = {}
+def _partial(model: type[BaseModel], data: Any, failed: set[str]) -> Optional[BaseModel]:
+    """The fields of ``data`` that validated, unvalidated otherwise (for cross-checks only)."""
+    if not isinstance(data, dict):
+        return None
+    kw = {}
+    for name, f in model.model_fields.items():
+        key = f.alias or name
+        if key in data and key not in failed:
+            kw[name] = data[key]
+    return model.model_construct(**kw)
 
+
+def _views(raw: dict, errors: list[tuple[str, str]]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Validate section by section: (validated sections, best-effort views for cross-checks)."""
+    sec: dict[str, Any] = {}
+    view: dict[str, Any] = {}
     for key in raw:
         if key not in _SECTIONS:
             errors.append((key, f"unknown key (allowed top-level keys: {', '.join(_SECTIONS)})"))
     for name, (_, required) in _SECTIONS.items():
         if name not in raw:
             if required:
-                what = "section" if name != "title" else "key"
-                errors.append((name, f"required {what} is missing"))
+                errors.append((name, f"required {'section' if name != 'title' else 'key'} is missing"))
+            else:
+                field = Deck.model_fields[name]
+                view[name] = field.get_default(call_default_factory=True)
             continue
         try:
-            sec[name] = _ADAPTERS[name].validate_python(raw[name])
+            sec[name] = view[name] = _ADAPTERS[name].validate_python(raw[name])
+            continue
         except ValidationError as exc:
+            errs = exc.errors(include_url=False)
             errors.extend(_pydantic_messages((name,), exc))
+        model = _ITEM_MODELS.get(name)
+        data = raw[name]
+        if model is None:
+            continue
+        if any(len(e["loc"]) == 0 for e in errs):
+            continue  # the section as a whole is of the wrong kind
+        if isinstance(data, list):
+            items = []
+            for i, item in enumerate(data):
+                failed = {str(e["loc"][1]) for e in errs if len(e["loc"]) > 1 and e["loc"][0] == i}
+                bad = any(e["loc"] == (i,) for e in errs)
+                items.append(None if bad else _partial(model, item, failed))
+            view[name] = items
+        else:
+            view[name] = _partial(model, data, {str(e["loc"][0]) for e in errs})
+    return sec, view
 
-    def get(name: str) -> Any:
-        """The validated section, its default when left out, None when it failed to validate."""
-        if name in sec:
-            return sec[name]
-        if name in raw:
+
+class _Checks:
+    """Collects cross-checks; a check that trips over a field that failed validation is skipped."""
+
+    def __init__(self, errors: list[tuple[str, str]]) -> None:
+        self.errors = errors
+
+    def add(self, path: str, msg: str) -> None:
+        self.errors.append((path, msg))
+
+    def run(self, fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except (AttributeError, TypeError, IndexError, KeyError, ValueError):
             return None
-        field = Deck.model_fields[name]
-        return None if field.is_required() else field.get_default(call_default_factory=True)
 
-    analysis: Optional[Analysis] = get("analysis")
-    method = analysis.method if analysis is not None else None
+
+def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
+    errors: list[tuple[str, str]] = []
+    sec, view = _views(raw, errors)
+    chk = _Checks(errors)
+
+    analysis = view.get("analysis")
+    method = getattr(analysis, "method", None) if analysis is not None else None
+    if "method" in _failed_keys(raw, "analysis"):
+        method = None  # unknown: no method-specific checks
     is_pd = method in PD_METHODS
 
-    # ---- material: nu = 1/3 for the PD methods (PHYSICS.md §1.2)
-    mat: Optional[Material] = sec.get("material")
-    if mat is not None and is_pd and abs(mat.poissons_ratio - 1.0 / 3.0) > 1e-6 / 3.0:
-        errors.append(
-            (
+    def check_material(mat: Material) -> None:
+        # nu = 1/3 for the PD methods (PHYSICS.md §1.2)
+        if is_pd and abs(mat.poissons_ratio - 1.0 / 3.0) > 1e-6 / 3.0:
+            chk.add(
                 "material.poissons_ratio",
                 f"{mat.poissons_ratio} is refused for method {method}: 2-D plane-stress bond-based "
                 "PD implies nu = 1/3 (PHYSICS.md §1.2); use 0.3333333333, or method fe",
             )
-        )
 
-    # ---- mesh
-    nodes = elements = None
-    mesh: Optional[Mesh] = sec.get("mesh")
-    if mesh is not None:
-        has_grid = mesh.x is not None or mesh.y is not None
-        if mesh.file is not None and has_grid:
-            errors.append(("mesh.file", "give either file or grid lines x and y, not both"))
-        elif mesh.file is not None:
-            path = Path(mesh.file)
+    def build_mesh(mesh: Mesh) -> Optional[tuple[np.ndarray, np.ndarray]]:
+        x, y = mesh.__dict__.get("x"), mesh.__dict__.get("y")
+        has_grid = x is not None or y is not None
+        file = mesh.__dict__.get("file")
+        if file is not None and has_grid:
+            chk.add("mesh.file", "give either file or grid lines x and y, not both")
+        elif file is not None:
+            path = Path(file)
             if not path.is_absolute():
                 path = (base_dir or Path.cwd()) / path
             try:
-                nodes, elements = read_mesh_file(path)
+                return read_mesh_file(path)
             except DeckError as exc:
-                errors.append(("mesh.file", str(exc)))
-        elif mesh.x is None or mesh.y is None:
-            missing = "y" if mesh.x is not None else ("x" if mesh.y is not None else "x")
-            errors.append((f"mesh.{missing}", "required: grid lines x and y, or file"))
+                chk.add("mesh.file", str(exc))
+        elif x is None or y is None:
+            if not ({"x", "y"} & set(_failed_keys(raw, "mesh"))):
+                chk.add(f"mesh.{'y' if x is not None else 'x'}", "required: grid lines x and y, or file")
         else:
-            nodes, elements = grid_mesh(mesh.x, mesh.y)
+            return grid_mesh(x, y)
+        return None
 
+    chk.run(check_material, view.get("material"))
+    m = chk.run(build_mesh, view.get("mesh")) if view.get("mesh") is not None else None
+    nodes, elements = m if m is not None else (None, None)
     tol = box_tolerance(nodes) if nodes is not None else 0.0
 
     # ---- supports and loads select at least one master node
+    def check_boxed(name: str, i: int, item: Any) -> None:
+        if nodes is not None and nodes_in_box(nodes, item.box, tol).size == 0:
+            chk.add(f"{name}[{i}].box", f"{item.box} selects no master node (tolerance {tol:.3g} m)")
+
+    def check_load_value(i: int, item: Load) -> None:
+        has_inc = item.__dict__.get("increment") is not None or "increment" in _failed_item_keys(
+            raw, "load", i
+        )
+        has_val = item.__dict__.get("value") is not None or "value" in _failed_item_keys(raw, "load", i)
+        if has_inc and has_val:
+            chk.add(f"load[{i}].value", "give exactly one of increment or value, not both")
+        elif not has_inc and not has_val:
+            chk.add(f"load[{i}].increment", "required: increment (N/step) or value (N)")
+
     for name in ("support", "load"):
-        for i, item in enumerate(sec.get(name, [])):
-            if nodes is not None and nodes_in_box(nodes, item.box, tol).size == 0:
-                errors.append(
-                    (f"{name}[{i}].box", f"{item.box} selects no master node (tolerance {tol:.3g} m)")
-                )
+        for i, item in enumerate(view.get(name) or []):
+            if item is None:
+                continue
+            chk.run(check_boxed, name, i, item)
             if name == "load":
-                if item.increment is not None and item.value is not None:
-                    errors.append(
-                        (f"load[{i}].value", "give exactly one of increment or value, not both")
-                    )
-                elif item.increment is None and item.value is None:
-                    errors.append((f"load[{i}].increment", "required: increment (N/step) or value (N)"))
+                chk.run(check_load_value, i, item)
 
     # ---- peridynamics
-    pd: Optional[Peridynamics] = sec.get("peridynamics")
     if is_pd and "peridynamics" not in raw:
-        errors.append(("peridynamics", f"required section for method {method}"))
-    if pd is not None:
-        if pd.horizon is not None and pd.horizon < pd.spacing:
-            errors.append(
-                (
-                    "peridynamics.horizon",
-                    f"{pd.horizon} m is smaller than the spacing {pd.spacing} m "
-                    "(a particle would have no neighbours; the paper uses 3 x spacing)",
-                )
+        chk.add("peridynamics", f"required section for method {method}")
+
+    def check_pd(pd: Peridynamics) -> None:
+        d = pd.__dict__
+        if d.get("horizon") is not None and "spacing" in d and d["horizon"] < d["spacing"]:
+            chk.add(
+                "peridynamics.horizon",
+                f"{d['horizon']} m is smaller than the spacing {d['spacing']} m "
+                "(a particle would have no neighbours; the paper uses 3 x spacing)",
             )
-        if pd.critical_stretch is not None and pd.fracture_energy is not None:
-            errors.append(
-                (
-                    "peridynamics.fracture_energy",
-                    "give exactly one of critical_stretch or fracture_energy, not both",
-                )
+        failed = set(_failed_keys(raw, "peridynamics"))
+        has_s0 = d.get("critical_stretch") is not None or "critical_stretch" in failed
+        has_g0 = d.get("fracture_energy") is not None or "fracture_energy" in failed
+        if has_s0 and has_g0:
+            chk.add(
+                "peridynamics.fracture_energy",
+                "give exactly one of critical_stretch or fracture_energy, not both",
             )
-        elif is_pd and pd.critical_stretch is None and pd.fracture_energy is None:
-            errors.append(
-                (
-                    "peridynamics.critical_stretch",
-                    f"required for method {method}: critical_stretch or fracture_energy",
-                )
+        elif is_pd and not has_s0 and not has_g0:
+            chk.add(
+                "peridynamics.critical_stretch",
+                f"required for method {method}: critical_stretch or fracture_energy",
             )
-        if pd.adr_tolerance is not None and pd.adr_max_iterations < pd.adr_iterations:
-            errors.append(
-                (
-                    "peridynamics.adr_max_iterations",
-                    f"{pd.adr_max_iterations} is below adr_iterations = {pd.adr_iterations}",
-                )
+        if d.get("adr_tolerance") is not None and pd.adr_max_iterations < pd.adr_iterations:
+            chk.add(
+                "peridynamics.adr_max_iterations",
+                f"{pd.adr_max_iterations} is below adr_iterations = {pd.adr_iterations}",
             )
-        if nodes is not None:
+        if nodes is not None and "spacing" in d:
             xmin, ymin, xmax, ymax = bounding_box(nodes)
             if pd.spacing > max(xmax - xmin, ymax - ymin):
-                errors.append(
-                    ("peridynamics.spacing", f"{pd.spacing} m is larger than the whole domain")
-                )
+                chk.add("peridynamics.spacing", f"{pd.spacing} m is larger than the whole domain")
+
+    if view.get("peridynamics") is not None:
+        chk.run(check_pd, view["peridynamics"])
 
     # ---- substructures
-    subs = sec.get("substructure", [])
     selected: set[int] = set()
-    for i, s in enumerate(subs):
-        if elements is not None:
-            ids = elements_in_box(nodes, elements, s.box, tol)
-            if ids.size == 0:
-                errors.append(
-                    (f"substructure[{i}].box", f"{s.box} selects no element (by centroid)")
-                )
-            selected.update(ids.tolist())
-    cd: Optional[CrackDetection] = get("crack_detection")
-    detect = cd is not None and cd.enabled
-    if method == "pdfem" and "substructure" in sec and not subs:
-        errors.append(("substructure", "method pdfem needs at least one [[substructure]]"))
-    elif method == "pdfem" and "substructure" not in raw:
-        errors.append(("substructure", "method pdfem needs at least one [[substructure]]"))
-    if method == "nsm" and "substructure" not in raw and cd is not None and not detect:
-        errors.append(
-            (
+
+    def check_sub(i: int, s: Substructure) -> None:
+        ids = elements_in_box(nodes, elements, s.box, tol)
+        if ids.size == 0:
+            chk.add(f"substructure[{i}].box", f"{s.box} selects no element (by centroid)")
+        selected.update(ids.tolist())
+
+    subs = view.get("substructure") or []
+    if elements is not None:
+        for i, s in enumerate(subs):
+            if s is not None:
+                chk.run(check_sub, i, s)
+    cd = view.get("crack_detection")
+    detect = bool(getattr(cd, "enabled", False)) if cd is not None else False
+    if method in ("nsm", "pdfem") and "substructure" not in raw:
+        if method == "pdfem":
+            chk.add("substructure", "method pdfem needs at least one [[substructure]] (its PD region)")
+        elif cd is not None and "enabled" not in _failed_keys(raw, "crack_detection") and not detect:
+            chk.add(
                 "substructure",
                 "method nsm needs [[substructure]] boxes or crack_detection.enabled = true "
-                "(otherwise it is the fe method)",
+                "(without either it is the fe method)",
             )
-        )
     if detect and method in ("pdfem", "fullpd"):
-        errors.append(
-            (
-                "crack_detection.enabled",
-                f"adaptive crack detection is an nsm feature; method {method} has a fixed PD region",
-            )
+        chk.add(
+            "crack_detection.enabled",
+            f"adaptive crack detection is an nsm feature; method {method} has a fixed PD region",
         )
-    if elements is not None and selected and len(selected) == len(elements) and method == "nsm":
-        errors.append(
-            ("substructure", "the substructures cover every element; use method fullpd instead")
-        )
+    if elements is not None and method == "nsm" and len(selected) == len(elements):
+        chk.add("substructure", "the substructures cover every element; use method fullpd instead")
 
     # ---- pre-cracks: inside the domain, non-zero length, through a PD region
-    for i, c in enumerate(sec.get("precrack", [])):
-        a, b = np.asarray(c.from_), np.asarray(c.to)
+    def check_crack(i: int, c: Precrack) -> None:
+        a, b = np.asarray(c.from_, dtype=float), np.asarray(c.to, dtype=float)
         if nodes is not None:
             xmin, ymin, xmax, ymax = bounding_box(nodes)
             for key, p in (("from", a), ("to", b)):
                 if not (xmin - tol <= p[0] <= xmax + tol and ymin - tol <= p[1] <= ymax + tol):
-                    errors.append(
-                        (
-                            f"precrack[{i}].{key}",
-                            f"{p.tolist()} is outside the domain [{xmin:g}, {ymin:g}, {xmax:g}, "
-                            f"{ymax:g}]",
-                        )
+                    chk.add(
+                        f"precrack[{i}].{key}",
+                        f"{p.tolist()} is outside the domain [{xmin:g}, {ymin:g}, {xmax:g}, {ymax:g}]",
                     )
-        length = float(np.hypot(*(b - a)))
-        scale = max(tol * 1e9, 1.0) if nodes is not None else 1.0
-        if length <= 1e-12 * scale:
-            errors.append((f"precrack[{i}].to", "zero length: from and to are the same point"))
+        scale = tol * 1e9 if nodes is not None else 1.0
+        if float(np.hypot(*(b - a))) <= 1e-12 * max(scale, 1e-300):
+            chk.add(f"precrack[{i}].to", "zero length: from and to are the same point")
         elif (
             method in ("nsm", "pdfem")
             and not detect
@@ -711,23 +756,44 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
             and selected
             and not _segment_hits_elements(a, b, nodes, elements[sorted(selected)], tol)
         ):
-            errors.append(
-                (
-                    f"precrack[{i}]",
-                    "does not cross any substructure element: it would have no effect",
-                )
-            )
+            chk.add(f"precrack[{i}]", "does not cross any substructure element: it would have no effect")
+
+    for i, c in enumerate(view.get("precrack") or []):
+        if c is not None:
+            chk.run(check_crack, i, c)
 
     if errors:
         raise DeckError("\n".join(f"{source}: {path}: {msg}" for path, msg in errors))
 
-    deck = Deck.model_construct(**sec)
-    # model_construct does not fill defaults for sections left out of the deck
-    for name, field in Deck.model_fields.items():
-        if name not in sec:
-            object.__setattr__(deck, name, field.get_default(call_default_factory=True))
+    deck = Deck.model_construct(**sec)  # every section validated; defaults filled for the rest
     deck._source = source
     deck._base_dir = base_dir
     deck._raw = _deepcopy(raw)
     deck._mesh_cache = (nodes, elements)
     return deck
+
+
+def _failed_keys(raw: dict, name: str) -> list[str]:
+    """Keys of section ``name`` present in the deck but invalid (they count as given)."""
+    data = raw.get(name)
+    model = _ITEM_MODELS.get(name)
+    if not isinstance(data, dict) or model is None:
+        return []
+    try:
+        model.model_validate(data)
+    except ValidationError as exc:
+        return [str(e["loc"][0]) for e in exc.errors(include_url=False) if e["loc"]]
+    return []
+
+
+def _failed_item_keys(raw: dict, name: str, i: int) -> list[str]:
+    """As :func:`_failed_keys` for item ``i`` of an array of tables."""
+    data = raw.get(name)
+    model = _ITEM_MODELS.get(name)
+    if not isinstance(data, list) or i >= len(data) or not isinstance(data[i], dict) or model is None:
+        return []
+    try:
+        model.model_validate(data[i])
+    except ValidationError as exc:
+        return [str(e["loc"][0]) for e in exc.errors(include_url=False) if e["loc"]]
+    return []

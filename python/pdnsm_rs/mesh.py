@@ -16,6 +16,8 @@ This module is pure numpy (+ meshio for files); it never imports the Rust core.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -94,13 +96,17 @@ def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     name = str(path)
     if not path.is_file():
         raise MeshError(f"{name}: mesh file not found")
+    buf = io.StringIO()
     try:
         import meshio
 
-        m = meshio.read(path)
-    except Exception as exc:  # meshio raises many types (ReadError, ValueError, KeyError, ...)
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise MeshError(f"{name}: cannot read mesh file ({msg})") from None
+        # meshio prints warnings, and on some unreadable files prints an error and calls sys.exit
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+            m = meshio.read(path)
+    except (Exception, SystemExit) as exc:  # ReadError, ValueError, KeyError, ..., SystemExit
+        text = " ".join((str(exc) if not isinstance(exc, SystemExit) else buf.getvalue()).split())
+        text = text.removeprefix("Error: ") or type(exc).__name__
+        raise MeshError(f"{name}: cannot read the mesh file ({text[:200]})") from None
     points = np.asarray(m.points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] < 2 or points.shape[0] == 0:
         raise MeshError(f"{name}: the mesh has no 2-D points")

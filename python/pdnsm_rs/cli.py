@@ -1,0 +1,251 @@
+"""The ``pdnsm`` command (also ``python -m pdnsm_rs``), DESIGN.md §4.1.
+
+Exit codes: 0 success; 2 bad input (deck, mesh, time step: a DeckError, message on stderr, no
+traceback); 1 failed run (instability, any other error); 130 interrupted (Ctrl-C). Set the environment
+variable PDNSM_DEBUG=1 to get full tracebacks of unexpected errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import traceback
+from pathlib import Path
+from typing import Optional, Sequence
+
+__all__ = ["main", "entry", "build_parser"]
+
+_DESCRIPTION = """\
+pdnsm-rs: cracking in structures with bond-based peridynamics (PD) coupled to the numerical
+substructure method (NSM), after Sun, Li, Gu & Ou. A run reads a TOML deck (reference: docs/deck.md;
+examples: examples/case1.toml ...) and writes a results directory (summary.json, history.csv,
+final_state.npz, fields.pvd, load_displacement.png, damage.png).
+"""
+
+_EPILOG = """\
+examples:
+  pdnsm validate examples/case1.toml          check a deck, print what it describes
+  pdnsm run examples/case1.toml               run it into results/case1/
+  pdnsm run examples/case1.toml --method fe   the linear-elastic master alone (a quick reference)
+  pdnsm plot results/case1                    redraw the figures of a results directory
+  pdnsm bench --grid 200x200 --steps 50 --json
+
+exit codes: 0 ok, 2 bad deck, 1 failed run, 130 interrupted. PDNSM_DEBUG=1 shows tracebacks.
+"""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _grid(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
+        raise argparse.ArgumentTypeError(f"expected NXxNY such as 200x200, got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of ``pdnsm`` (exposed for documentation and tests)."""
+    p = argparse.ArgumentParser(
+        prog="pdnsm",
+        description=_DESCRIPTION,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    try:
+        from pdnsm_rs import __version__
+
+        p.add_argument("--version", action="version", version=f"pdnsm-rs {__version__}")
+    except Exception:  # pragma: no cover - the core is missing: --version is not essential
+        pass
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    r = sub.add_parser(
+        "run",
+        help="run a deck and write its results directory",
+        description="Validate DECK, build the model, run it and write the results directory "
+        "(summary.json, history.csv, final_state.npz, fields.pvd + fields/*.vtu if output.vtk, "
+        "figures if output.plots). Ctrl-C stops cleanly: what was recorded is written, exit 130.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    r.add_argument("deck", metavar="DECK", help="the TOML deck (see docs/deck.md)")
+    r.add_argument(
+        "--out",
+        metavar="DIR",
+        help="results directory (default: output.directory of the deck, else results/<deck stem>)",
+    )
+    r.add_argument(
+        "--method",
+        choices=("nsm", "pdfem", "fullpd", "fe"),
+        help="override analysis.method (nsm: PD-NSM; pdfem: PD-FE coupling; fullpd: all PD; "
+        "fe: linear-elastic master only)",
+    )
+    r.add_argument(
+        "--threads",
+        type=_positive_int,
+        metavar="N",
+        help="worker threads (default: analysis.threads of the deck, else all cores)",
+    )
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    v = sub.add_parser(
+        "validate",
+        help="check a deck without running it",
+        description="Parse and check DECK; print a one-paragraph summary of the model (exit 0) or "
+        "every problem found, one per line naming the file and the key (exit 2).",
+    )
+    v.add_argument("deck", metavar="DECK", help="the TOML deck")
+    v.add_argument("--method", choices=("nsm", "pdfem", "fullpd", "fe"), help="check as this method")
+
+    pl = sub.add_parser(
+        "plot",
+        help="(re)draw the figures of a results directory",
+        description="Draw load_displacement.png and damage.png from the files of a results "
+        "directory written by 'pdnsm run'.",
+    )
+    pl.add_argument("dir", metavar="DIR", help="a results directory")
+
+    b = sub.add_parser(
+        "bench",
+        help="measure the PD bond-force throughput",
+        description="PD bond-force throughput on a square particle grid (horizon 3 dx, constant "
+        "kernel, all bonds intact). Reports particles, bonds (unique pairs), seconds_per_step, "
+        "bond_updates_per_second = bonds x steps / seconds, threads.",
+    )
+    b.add_argument("--grid", type=_grid, default=(200, 200), metavar="NXxNY", help="default 200x200")
+    b.add_argument("--steps", type=_positive_int, default=50, metavar="N", help="default 50")
+    b.add_argument(
+        "--threads", type=_positive_int, metavar="N", help="worker threads (default: all cores)"
+    )
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    return p
+
+
+def _err(msg: str) -> None:
+    print(msg, file=sys.stderr)
+
+
+def _load(path: str, method: Optional[str]):
+    from pdnsm_rs.deck import load_deck
+
+    deck = load_deck(path)
+    if method is not None and method != deck.analysis.method:
+        deck = deck.with_method(method)
+    return deck
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    deck = _load(args.deck, args.method)
+    print(f"{args.deck}: OK")
+    print(deck.summary())
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    deck = _load(args.deck, args.method)
+    out = Path(args.out) if args.out else deck.output_dir()
+    threads = args.threads if args.threads is not None else deck.analysis.threads
+    import importlib
+
+    # the module, not the pdnsm_rs.run function that __init__ may export under the same name
+    run_mod = importlib.import_module("pdnsm_rs.run")
+
+    result = run_mod.run(deck, out=out, progress=not args.quiet, threads=threads)
+    if not args.quiet:
+        s = getattr(result, "summary", None) or {}
+        where = getattr(result, "out", out)
+        keys = ("steps", "final_load", "elastic_limit_load", "ultimate_load", "failure_mode")
+        brief = ", ".join(f"{k} = {s[k]}" for k in keys if k in s)
+        print(f"results in {where}" + (f" ({brief})" if brief else ""))
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    d = Path(args.dir)
+    if not d.is_dir():
+        from pdnsm_rs.errors import DeckError
+
+        raise DeckError(f"{d}: not a results directory")
+    import importlib
+
+    plot = importlib.import_module("pdnsm_rs.plot")
+    written = plot.plot_results(d)
+    for f in written or []:
+        print(f)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import importlib
+
+    bench = importlib.import_module("pdnsm_rs.bench")
+    nx, ny = args.grid
+    res = bench.bench(nx, ny, args.steps, args.threads)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(
+            f"{res.get('particles')} particles, {res.get('bonds')} bonds, "
+            f"{res.get('seconds_per_step', float('nan')):.4g} s/step, "
+            f"{res.get('bond_updates_per_second', float('nan')):.4g} bond updates/s, "
+            f"{res.get('threads')} thread(s)"
+        )
+    return 0
+
+
+_COMMANDS = {"run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "bench": _cmd_bench}
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the CLI with ``argv`` (default sys.argv[1:]); returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except SystemExit as exc:  # --help (0) or a usage error (argparse's 2)
+        return int(exc.code) if isinstance(exc.code, int) else 2
+    debug = os.environ.get("PDNSM_DEBUG", "") not in ("", "0")
+    try:
+        from pdnsm_rs.errors import DeckError, InterruptedError, PdnsmError
+    except Exception as exc:  # pragma: no cover - broken install
+        _err(f"pdnsm: cannot import the pdnsm_rs core: {exc}")
+        return 1
+    try:
+        return _COMMANDS[args.command](args)
+    except DeckError as exc:
+        _err(str(exc))
+        return 2
+    except InterruptedError as exc:
+        _err(f"pdnsm: interrupted{': ' + str(exc) if str(exc) else ''}")
+        return 130
+    except KeyboardInterrupt:
+        _err("pdnsm: interrupted")
+        return 130
+    except PdnsmError as exc:
+        if debug:
+            traceback.print_exc()
+        _err(f"pdnsm: {type(exc).__name__}: {exc}")
+        return 1
+    except Exception as exc:
+        if debug:
+            traceback.print_exc()
+        msg = str(exc).splitlines()[0] if str(exc) else ""
+        _err(
+            f"pdnsm: unexpected error: {type(exc).__name__}: {msg} (PDNSM_DEBUG=1 for a traceback)"
+        )
+        return 1
+
+
+def entry() -> None:
+    """Console-script entry point: ``sys.exit(main())``."""
+    sys.exit(main())

@@ -1,0 +1,115 @@
+"""Crack-detection policies for the adaptive NSM ([P] Step 4; PHYSICS.md §5.4 step 5).
+
+Between chunks of master steps the run loop hands a :class:`MasterState` to the policy, which returns
+the master elements to isolate into new PD substructures (or to absorb into existing ones when their
+crack approaches the substructure's FE boundary). Any object with a matching ``select`` method is a
+policy (:class:`CrackPolicy` is a structural protocol). Pure numpy: no Rust core here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Optional, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from pdnsm_rs.deck import Deck
+
+__all__ = ["MasterState", "CrackPolicy", "MaxPrincipalStrain", "policy_from_deck"]
+
+
+@dataclass
+class MasterState:
+    """What a policy sees of the master model after a chunk of steps.
+
+    - ``step``: the master step just completed; ``load``: the applied load (N) at that step.
+    - ``element_strain``: (E,) max principal strain per element, the max over its 4 Gauss points
+      (PHYSICS.md §4.2).
+    - ``replaced``: (E,) bool, True for elements already inside a PD substructure.
+    - ``growth_candidates``: element ids the core proposes because damage reached a substructure's
+      collar (growth, DESIGN.md §2).
+    - ``critical_stretch``: s0 of the PD material.
+    """
+
+    step: int
+    load: float
+    element_strain: np.ndarray
+    replaced: np.ndarray
+    growth_candidates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    critical_stretch: float = 0.0
+
+
+@runtime_checkable
+class CrackPolicy(Protocol):
+    """A crack-detection policy: the elements to isolate or grow into (ascending, never replaced)."""
+
+    def select(self, state: MasterState) -> list[int]:
+        """Return the element ids to turn into PD now (empty list: nothing to do)."""
+        ...
+
+
+class MaxPrincipalStrain:
+    """Isolate unreplaced elements with max principal strain >= ``threshold`` x s0.
+
+    PHYSICS.md §5.4 step 5: on the paper's coarse mesh the FE strain at the root reaches s0 only at
+    3.13 kN, far above the PD elastic limit (1.545 kN), so ``threshold`` must be well below 1 (< 0.49;
+    default 0.4). The strain check runs when at least ``every`` steps have passed since the last one
+    (the run loop calls the policy between chunks, which need not be multiples of ``every``). With
+    ``growth`` on, the core's growth candidates are returned at every call, checked or not, because a
+    crack that reaches a collar must not wait.
+    """
+
+    def __init__(self, threshold: float = 0.4, every: int = 100, growth: bool = True) -> None:
+        if not (isinstance(threshold, (int, float)) and np.isfinite(threshold) and threshold > 0):
+            raise ValueError(f"threshold must be a positive number, got {threshold!r}")
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        self.threshold = float(threshold)
+        self.every = int(every)
+        self.growth = bool(growth)
+        self._last_check: Optional[int] = None
+
+    def __repr__(self) -> str:
+        return (
+            f"MaxPrincipalStrain(threshold={self.threshold}, every={self.every}, "
+            f"growth={self.growth})"
+        )
+
+    def due(self, step: int) -> bool:
+        """True if the strain criterion is to be checked at ``step``."""
+        if self._last_check is None:
+            return step >= self.every
+        return step - self._last_check >= self.every
+
+    def select(self, state: MasterState) -> list[int]:
+        """Elements not yet replaced whose strain trips the criterion, plus growth candidates."""
+        strain = np.asarray(state.element_strain, dtype=np.float64).reshape(-1)
+        replaced = np.asarray(state.replaced, dtype=bool).reshape(-1)
+        if strain.shape != replaced.shape:
+            raise ValueError(
+                f"element_strain has {strain.size} entries but replaced has {replaced.size}"
+            )
+        chosen: set[int] = set()
+        if self.due(state.step):
+            self._last_check = int(state.step)
+            s0 = float(state.critical_stretch)
+            if not (np.isfinite(s0) and s0 > 0):
+                raise ValueError(f"critical_stretch must be positive, got {s0!r}")
+            with np.errstate(invalid="ignore"):
+                hit = (strain >= self.threshold * s0) & ~replaced  # NaN never trips
+            chosen.update(np.flatnonzero(hit).tolist())
+        if self.growth:
+            cand = np.asarray(state.growth_candidates, dtype=np.int64).reshape(-1)
+            if cand.size and (cand.min() < 0 or cand.max() >= replaced.size):
+                raise ValueError("growth candidate out of range of the element ids")
+            chosen.update(int(e) for e in cand if not replaced[e])
+        return sorted(chosen)
+
+
+def policy_from_deck(deck: "Deck") -> Optional[CrackPolicy]:
+    """The deck's policy ([crack_detection]); None when detection is off or the method is not nsm."""
+    cd = deck.crack_detection
+    if not cd.enabled or deck.analysis.method != "nsm":
+        return None
+    return MaxPrincipalStrain(threshold=cd.threshold, every=cd.every, growth=cd.growth)
