@@ -1,0 +1,773 @@
+//! The linear-elastic master model and its explicit integrator (PHYSICS.md §4.3–4.5, §5.2).
+//!
+//! Topology (mesh, K_e per element, active-element mask), parameters (material, density) and state
+//! (D^n, Ḋ^{n−1/2}, step) live in one struct; the hot paths ([`Master::internal_force`],
+//! [`Master::step`]) are element-by-element, serial (deterministic) and allocation-free.
+
+use super::mesh::Mesh;
+use super::q4::{self, PlaneStress};
+use crate::{Error, Result};
+
+/// How a load's total magnitude depends on the master step n.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LoadKind {
+    /// A constant total force (N).
+    Constant(f64),
+    /// A linear ramp: total = increment · n (N); the paper's 0.03 N per step (PHYSICS.md §5.2).
+    Ramp {
+        /// Force added per master step (N).
+        increment: f64,
+    },
+}
+
+/// A total force along a direction, split equally over a set of nodes (deck `[[load]]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodalLoad {
+    /// Loaded node ids (at least one).
+    pub nodes: Vec<usize>,
+    /// Direction; normalised to unit length by [`Master::add_load`].
+    pub direction: [f64; 2],
+    /// Magnitude law.
+    pub kind: LoadKind,
+}
+
+impl NodalLoad {
+    /// Total magnitude (N) at step n.
+    pub fn magnitude(&self, step: u64) -> f64 {
+        match self.kind {
+            LoadKind::Constant(v) => v,
+            LoadKind::Ramp { increment } => increment * step as f64,
+        }
+    }
+}
+
+/// The master Q4 model: lumped mass, element-by-element stiffness, central-difference state.
+#[derive(Debug, Clone)]
+pub struct Master {
+    mesh: Mesh,
+    material: PlaneStress,
+    density: f64,
+    ke: Vec<[[f64; 8]; 8]>,
+    dofs: Vec<[usize; 8]>,
+    elem_mass: Vec<[f64; 4]>,
+    active: Vec<bool>,
+    /// Lumped mass per DOF over active elements.
+    mass: Vec<f64>,
+    /// 1/m on free DOFs, 0 on fixed or massless ones.
+    inv_mass: Vec<f64>,
+    user_fixed: Vec<bool>,
+    /// user_fixed ∪ massless DOFs.
+    fixed: Vec<bool>,
+    loads: Vec<NodalLoad>,
+    d: Vec<f64>,
+    v: Vec<f64>,
+    step: u64,
+    /// K·D^n buffer of [`Master::step`].
+    scratch: Vec<f64>,
+}
+
+impl Master {
+    /// Builds K_e (§4.2) and the lumped mass (§4.3) of every element; D = Ḋ = 0, step 0.
+    ///
+    /// Nodes used by no element have zero mass and are treated as fixed.
+    pub fn new(mesh: Mesh, material: PlaneStress, density: f64) -> Result<Master> {
+        material.validate()?;
+        if !(density.is_finite() && density > 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "material.density must be finite and > 0, got {density}"
+            )));
+        }
+        let ne = mesh.n_elements();
+        let mut ke = Vec::with_capacity(ne);
+        let mut elem_mass = Vec::with_capacity(ne);
+        let mut dofs = Vec::with_capacity(ne);
+        for e in 0..ne {
+            let q = mesh.quad(e);
+            ke.push(
+                q4::stiffness(&q, &material)
+                    .map_err(|err| Error::Mesh(format!("element {e}: {err}")))?,
+            );
+            elem_mass.push(q4::lumped_mass(&q, density, material.thickness)?);
+            let el = mesh.elements()[e];
+            let mut de = [0usize; 8];
+            for a in 0..4 {
+                de[2 * a] = 2 * el[a];
+                de[2 * a + 1] = 2 * el[a] + 1;
+            }
+            dofs.push(de);
+        }
+        let n = 2 * mesh.n_nodes();
+        let mut m = Master {
+            mesh,
+            material,
+            density,
+            ke,
+            dofs,
+            elem_mass,
+            active: vec![true; ne],
+            mass: vec![0.0; n],
+            inv_mass: vec![0.0; n],
+            user_fixed: vec![false; n],
+            fixed: vec![false; n],
+            loads: Vec::new(),
+            d: vec![0.0; n],
+            v: vec![0.0; n],
+            step: 0,
+            scratch: vec![0.0; n],
+        };
+        m.update_mass();
+        Ok(m)
+    }
+
+    /// Re-lumps the mass over active elements; massless DOFs become fixed.
+    fn update_mass(&mut self) {
+        self.mass.iter_mut().for_each(|m| *m = 0.0);
+        for e in 0..self.ke.len() {
+            if !self.active[e] {
+                continue;
+            }
+            let el = self.mesh.elements()[e];
+            for a in 0..4 {
+                self.mass[2 * el[a]] += self.elem_mass[e][a];
+                self.mass[2 * el[a] + 1] += self.elem_mass[e][a];
+            }
+        }
+        for i in 0..self.mass.len() {
+            self.fixed[i] = self.user_fixed[i] || !(self.mass[i] > 0.0);
+            if self.fixed[i] {
+                self.inv_mass[i] = 0.0;
+                self.d[i] = 0.0;
+                self.v[i] = 0.0;
+            } else {
+                self.inv_mass[i] = 1.0 / self.mass[i];
+            }
+        }
+    }
+
+    /// The mesh.
+    pub fn mesh(&self) -> &Mesh {
+        &self.mesh
+    }
+
+    /// The material.
+    pub fn material(&self) -> &PlaneStress {
+        &self.material
+    }
+
+    /// Mass density ρ (kg/m³).
+    pub fn density(&self) -> f64 {
+        self.density
+    }
+
+    /// Number of DOFs, 2 per node (u, v), DOF of node n in direction k = 2n + k.
+    pub fn n_dofs(&self) -> usize {
+        2 * self.mesh.n_nodes()
+    }
+
+    /// Fixes node `node` in direction `dir` (0 = x, 1 = y): D = Ḋ = 0 there from now on.
+    /// Out-of-range arguments are ignored; use [`Master::try_fix`] to get an error instead.
+    pub fn fix(&mut self, node: usize, dir: usize) {
+        let _ = self.try_fix(node, dir);
+    }
+
+    /// As [`Master::fix`], but refuses an unknown node or direction.
+    pub fn try_fix(&mut self, node: usize, dir: usize) -> Result<()> {
+        if node >= self.mesh.n_nodes() || dir > 1 {
+            return Err(Error::InvalidInput(format!(
+                "cannot fix node {node} direction {dir}: the mesh has {} nodes, directions are 0 (x) and 1 (y)",
+                self.mesh.n_nodes()
+            )));
+        }
+        let i = 2 * node + dir;
+        self.user_fixed[i] = true;
+        self.fixed[i] = true;
+        self.inv_mass[i] = 0.0;
+        self.d[i] = 0.0;
+        self.v[i] = 0.0;
+        Ok(())
+    }
+
+    /// Whether DOF `dof` is fixed (by a support or because it has no mass); false if out of range.
+    pub fn is_fixed(&self, dof: usize) -> bool {
+        self.fixed.get(dof).copied().unwrap_or(false)
+    }
+
+    /// Fixed-DOF mask (supports and massless DOFs).
+    pub fn fixed(&self) -> &[bool] {
+        &self.fixed
+    }
+
+    /// Adds a load. Refuses an empty or out-of-range node list, a zero or non-finite direction and
+    /// a non-finite magnitude; normalises the direction.
+    pub fn add_load(&mut self, mut load: NodalLoad) -> Result<()> {
+        if load.nodes.is_empty() {
+            return Err(Error::InvalidInput("load has no nodes".into()));
+        }
+        if let Some(&n) = load.nodes.iter().find(|&&n| n >= self.mesh.n_nodes()) {
+            return Err(Error::InvalidInput(format!(
+                "load node {n} out of range (the mesh has {} nodes)",
+                self.mesh.n_nodes()
+            )));
+        }
+        let [dx, dy] = load.direction;
+        let len = dx.hypot(dy);
+        if !(len.is_finite() && len > 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "load direction must be finite and non-zero, got {:?}",
+                load.direction
+            )));
+        }
+        load.direction = [dx / len, dy / len];
+        let value = match load.kind {
+            LoadKind::Constant(v) => v,
+            LoadKind::Ramp { increment } => increment,
+        };
+        if !value.is_finite() {
+            return Err(Error::InvalidInput(format!(
+                "load magnitude must be finite, got {value}"
+            )));
+        }
+        self.loads.push(load);
+        Ok(())
+    }
+
+    /// The loads, in the order added.
+    pub fn loads(&self) -> &[NodalLoad] {
+        &self.loads
+    }
+
+    /// Writes F^n of all loads at step n into `out` (length n_dofs; overwrites).
+    pub fn external_force(&self, step: u64, out: &mut [f64]) {
+        assert_eq!(
+            out.len(),
+            self.n_dofs(),
+            "external_force: out has wrong length"
+        );
+        out.iter_mut().for_each(|f| *f = 0.0);
+        for load in &self.loads {
+            let per_node = load.magnitude(step) / load.nodes.len() as f64;
+            for &n in &load.nodes {
+                out[2 * n] += per_node * load.direction[0];
+                out[2 * n + 1] += per_node * load.direction[1];
+            }
+        }
+    }
+
+    /// Total magnitude (N) of the first load at step n; 0 if there is none.
+    pub fn load_magnitude(&self, step: u64) -> f64 {
+        self.loads.first().map_or(0.0, |l| l.magnitude(step))
+    }
+
+    /// Mean displacement of the first load's nodes along its direction (m); 0 if there is none.
+    pub fn loaded_displacement(&self) -> f64 {
+        let Some(l) = self.loads.first() else {
+            return 0.0;
+        };
+        let s: f64 = l
+            .nodes
+            .iter()
+            .map(|&n| self.d[2 * n] * l.direction[0] + self.d[2 * n + 1] * l.direction[1])
+            .sum();
+        s / l.nodes.len() as f64
+    }
+
+    /// Removes elements from K and from the lumped mass (PD–FEM, DESIGN.md §2). DOFs left without
+    /// mass become fixed (inactive) with D = Ḋ = 0. Unknown element ids are ignored.
+    pub fn remove_elements(&mut self, elems: &[usize]) {
+        for &e in elems {
+            if let Some(a) = self.active.get_mut(e) {
+                *a = false;
+            }
+        }
+        self.update_mass();
+    }
+
+    /// Whether element e still belongs to K and M (false if out of range).
+    pub fn is_active(&self, e: usize) -> bool {
+        self.active.get(e).copied().unwrap_or(false)
+    }
+
+    /// K_e of element e in DOF order (u1, v1, …, u4, v4).
+    pub fn element_stiffness(&self, e: usize) -> &[[f64; 8]; 8] {
+        &self.ke[e]
+    }
+
+    /// Lumped mass per node of element e (before any removal).
+    pub fn element_mass(&self, e: usize) -> &[f64; 4] {
+        &self.elem_mass[e]
+    }
+
+    /// Global DOFs of element e: (2n1, 2n1+1, …, 2n4, 2n4+1).
+    pub fn dofs_of(&self, e: usize) -> [usize; 8] {
+        self.dofs[e]
+    }
+
+    /// out += K_e d_e for one element (the inner kernel of the element loops).
+    #[inline(always)]
+    fn add_ke_de(ke: &[[f64; 8]; 8], dofs: &[usize; 8], d: &[f64], out: &mut [f64]) {
+        let mut de = [0.0; 8];
+        for k in 0..8 {
+            de[k] = d[dofs[k]];
+        }
+        for r in 0..8 {
+            let row = &ke[r];
+            let mut s = 0.0;
+            for c in 0..8 {
+                s += row[c] * de[c];
+            }
+            out[dofs[r]] += s;
+        }
+    }
+
+    /// out = K·d over the active elements, element by element (no global matrix; overwrites).
+    pub fn internal_force(&self, d: &[f64], out: &mut [f64]) {
+        let n = self.n_dofs();
+        assert!(
+            d.len() == n && out.len() == n,
+            "internal_force: wrong vector length"
+        );
+        out.iter_mut().for_each(|f| *f = 0.0);
+        for ((ke, dofs), &act) in self.ke.iter().zip(&self.dofs).zip(&self.active) {
+            if act {
+                Self::add_ke_de(ke, dofs, d, out);
+            }
+        }
+    }
+
+    /// out += Σ_{e ∈ elems} K_e d_e, whether active or not (the K_s D_s term of the force
+    /// corrector, PHYSICS.md §5.1). Unknown element ids are skipped.
+    pub fn add_element_forces(&self, elems: &[usize], d: &[f64], out: &mut [f64]) {
+        let n = self.n_dofs();
+        assert!(
+            d.len() == n && out.len() == n,
+            "add_element_forces: wrong vector length"
+        );
+        for &e in elems {
+            if let (Some(ke), Some(dofs)) = (self.ke.get(e), self.dofs.get(e)) {
+                Self::add_ke_de(ke, dofs, d, out);
+            }
+        }
+    }
+
+    /// Lumped mass per DOF (0 on massless DOFs).
+    pub fn mass(&self) -> &[f64] {
+        &self.mass
+    }
+
+    /// Displacements D^n.
+    pub fn d(&self) -> &[f64] {
+        &self.d
+    }
+
+    /// Half-step velocities Ḋ^{n−1/2}.
+    pub fn v(&self) -> &[f64] {
+        &self.v
+    }
+
+    /// Replaces the state (D^n, Ḋ^{n−1/2}, n). Fixed DOFs are set to zero.
+    pub fn set_state(&mut self, d: &[f64], v: &[f64], step: u64) -> Result<()> {
+        let n = self.n_dofs();
+        if d.len() != n || v.len() != n {
+            return Err(Error::InvalidInput(format!(
+                "state vectors must have {n} entries (got d: {}, v: {})",
+                d.len(),
+                v.len()
+            )));
+        }
+        if let Some(i) = d.iter().chain(v).position(|x| !x.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "state entry {} of {} is not finite",
+                i % n,
+                if i < n { "d" } else { "v" }
+            )));
+        }
+        for i in 0..n {
+            let free = !self.fixed[i];
+            self.d[i] = if free { d[i] } else { 0.0 };
+            self.v[i] = if free { v[i] } else { 0.0 };
+        }
+        self.step = step;
+        Ok(())
+    }
+
+    /// Number of steps taken (n of D^n).
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    /// One central-difference step with mass-proportional damping C = αM (paper Eqs. 25–26):
+    /// Ḋ^{n+1/2} = [(2 − αΔt) Ḋ^{n−1/2} + 2Δt M⁻¹(rhs − K D^n)] / (2 + αΔt),
+    /// D^{n+1} = D^n + Δt Ḋ^{n+1/2}, with rhs = F^n + F̃^n. Fixed DOFs stay at 0; n += 1.
+    pub fn step(&mut self, dt: f64, alpha: f64, rhs: &[f64]) {
+        let n = self.n_dofs();
+        assert_eq!(rhs.len(), n, "step: rhs has wrong length");
+        let mut kd = std::mem::take(&mut self.scratch);
+        self.internal_force(&self.d, &mut kd);
+        let den = 2.0 + alpha * dt;
+        let c1 = (2.0 - alpha * dt) / den;
+        let c2 = 2.0 * dt / den;
+        for i in 0..n {
+            if self.fixed[i] {
+                continue;
+            }
+            let vi = c1 * self.v[i] + c2 * self.inv_mass[i] * (rhs[i] - kd[i]);
+            self.v[i] = vi;
+            self.d[i] += dt * vi;
+        }
+        self.scratch = kd;
+        self.step += 1;
+    }
+
+    /// Free DOFs (not fixed, positive mass), increasing.
+    pub fn free_dofs(&self) -> Vec<usize> {
+        (0..self.n_dofs()).filter(|&i| !self.fixed[i]).collect()
+    }
+
+    /// Largest eigenvalue λ_max of M⁻¹(K + X) on the free DOFs (ω_max², PHYSICS.md §4.5, §5.6).
+    ///
+    /// `extra(x, y)` must ADD X·x into y for a symmetric X (the coupling passes −K_s + K_add).
+    /// Lanczos on the symmetric form M^{−1/2}(K + X)M^{−1/2} from a fixed pseudo-random start (the
+    /// same Krylov space as power iteration, far faster for clustered top eigenvalues), stopped when
+    /// the top Ritz value changes by < 1e-12 relative over two checks. Fixed and massless DOFs are
+    /// excluded, so zero masses give no NaN. Returns 0 when there is no free DOF.
+    pub fn max_eigenvalue(&self, extra: Option<&dyn Fn(&[f64], &mut [f64])>) -> f64 {
+        let n = self.n_dofs();
+        let nfree = self.fixed.iter().filter(|f| !**f).count();
+        if nfree == 0 {
+            return 0.0;
+        }
+        let sq: Vec<f64> = self.inv_mass.iter().map(|m| m.sqrt()).collect();
+        let mut z = vec![0.0; n];
+        let apply = |x: &[f64], z: &mut [f64], y: &mut [f64]| {
+            for i in 0..n {
+                z[i] = x[i] * sq[i];
+            }
+            self.internal_force(z, y);
+            if let Some(f) = extra {
+                f(z, y);
+            }
+            for i in 0..n {
+                y[i] = if self.fixed[i] { 0.0 } else { y[i] * sq[i] };
+            }
+        };
+        let mut q = start_vector(&self.fixed);
+        let mut q_prev = vec![0.0; n];
+        let mut w = vec![0.0; n];
+        let (mut alphas, mut betas) = (Vec::new(), Vec::new());
+        let mut beta_prev = 0.0;
+        let (mut theta, mut stable) = (f64::NAN, 0);
+        let max_it = (nfree + 10).min(3000);
+        for k in 0..max_it {
+            apply(&q, &mut z, &mut w);
+            let a = dot(&q, &w);
+            for i in 0..n {
+                w[i] -= a * q[i] + beta_prev * q_prev[i];
+            }
+            // one local re-orthogonalisation against q keeps the recurrence clean
+            let c = dot(&q, &w);
+            for i in 0..n {
+                w[i] -= c * q[i];
+            }
+            alphas.push(a + c);
+            let b = dot(&w, &w).sqrt();
+            let done = k + 1 == max_it || !(b > 1e-13 * a.abs().max(f64::MIN_POSITIVE));
+            if (k + 1) % 5 == 0 || done {
+                let t = tridiagonal_max_eigenvalue(&alphas, &betas);
+                if (t - theta).abs() <= 1e-12 * t.abs() {
+                    stable += 1;
+                } else {
+                    stable = 0;
+                }
+                theta = t;
+                if stable >= 2 || done {
+                    break;
+                }
+            }
+            betas.push(b);
+            for i in 0..n {
+                q_prev[i] = q[i];
+                q[i] = w[i] / b;
+            }
+            beta_prev = b;
+        }
+        if theta.is_finite() {
+            theta
+        } else {
+            0.0
+        }
+    }
+
+    /// Critical step 2/√λ_max of the master alone (PHYSICS.md §4.5); +∞ if λ_max ≤ 0.
+    pub fn critical_time_step(&self) -> f64 {
+        let l = self.max_eigenvalue(None);
+        if l > 0.0 {
+            2.0 / l.sqrt()
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// First natural frequency ω1 (rad/s) on the free DOFs (PHYSICS.md §4.5, §5.2).
+    ///
+    /// Inverse iteration K y = M x with Jacobi-preconditioned CG using the element-by-element K,
+    /// Rayleigh quotient to 1e-12 relative. Returns 0 for an unsupported (singular) model or when
+    /// there is no free DOF.
+    pub fn first_frequency(&self) -> f64 {
+        let n = self.n_dofs();
+        if self.fixed.iter().all(|f| *f) {
+            return 0.0;
+        }
+        let mut diag = vec![0.0; n];
+        for e in 0..self.ke.len() {
+            if self.active[e] {
+                for k in 0..8 {
+                    diag[self.dofs[e][k]] += self.ke[e][k][k];
+                }
+            }
+        }
+        let mut x = start_vector(&self.fixed);
+        let mut b = vec![0.0; n];
+        let mut y = vec![0.0; n];
+        let mut cg = Cg::new(n);
+        let mut lambda = f64::NAN;
+        for _ in 0..200 {
+            for i in 0..n {
+                b[i] = self.mass[i] * x[i];
+            }
+            if !cg.solve(self, &diag, &b, &mut y) {
+                return 0.0;
+            }
+            // Rayleigh quotient: yᵀKy / yᵀMy = yᵀMx / yᵀMy (K y = M x)
+            let ymx = dot(&y, &b);
+            let ymy: f64 = (0..n).map(|i| self.mass[i] * y[i] * y[i]).sum();
+            if !(ymy > 0.0) {
+                return 0.0;
+            }
+            let l = ymx / ymy;
+            let s = 1.0 / ymy.sqrt();
+            for i in 0..n {
+                x[i] = y[i] * s;
+            }
+            let converged = (l - lambda).abs() <= 1e-12 * l.abs();
+            lambda = l;
+            if converged {
+                break;
+            }
+        }
+        if lambda > 0.0 {
+            lambda.sqrt()
+        } else {
+            0.0
+        }
+    }
+
+    /// Default mass-proportional damping α = 2ω1 (critical damping of mode 1, PHYSICS.md §5.2).
+    pub fn default_damping(&self) -> f64 {
+        2.0 * self.first_frequency()
+    }
+
+    /// Element displacement vector d_e of element e from vector d.
+    fn gather(&self, e: usize, d: &[f64]) -> [f64; 8] {
+        self.dofs[e].map(|i| d[i])
+    }
+
+    /// Strains (εxx, εyy, γxy) at the 4 Gauss points of element e from the current D (§4.2).
+    pub fn gauss_strains(&self, e: usize) -> [[f64; 3]; 4] {
+        // The mesh is validated strictly convex, so det J > 0 and this cannot fail.
+        q4::gauss_strains(&self.mesh.quad(e), &self.gather(e, &self.d))
+            .unwrap_or([[f64::NAN; 3]; 4])
+    }
+
+    /// Max principal strain over the Gauss points, per element (crack detection, §5.4).
+    pub fn element_max_principal_strain(&self) -> Vec<f64> {
+        (0..self.mesh.n_elements())
+            .map(|e| {
+                self.gauss_strains(e)
+                    .into_iter()
+                    .map(q4::max_principal_strain)
+                    .fold(f64::NEG_INFINITY, f64::max)
+            })
+            .collect()
+    }
+
+    /// ½ Σ m v² with the stored half-step velocities Ḋ^{n−1/2} (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        0.5 * self
+            .mass
+            .iter()
+            .zip(&self.v)
+            .zip(&self.fixed)
+            .filter(|(_, f)| !**f)
+            .map(|((m, v), _)| m * v * v)
+            .sum::<f64>()
+    }
+
+    /// ½ Dᵀ K D over the active elements (J).
+    pub fn strain_energy(&self) -> f64 {
+        let mut w = 0.0;
+        for e in 0..self.ke.len() {
+            if !self.active[e] {
+                continue;
+            }
+            let de = self.gather(e, &self.d);
+            for r in 0..8 {
+                let s: f64 = (0..8).map(|c| self.ke[e][r][c] * de[c]).sum();
+                w += 0.5 * de[r] * s;
+            }
+        }
+        w
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Deterministic pseudo-random unit vector (splitmix64), zero on fixed DOFs: has a component
+/// along every mode, unlike a constant vector on a symmetric mesh.
+fn start_vector(fixed: &[bool]) -> Vec<f64> {
+    let mut s: u64 = 0x2545_F491_4F6C_DD1D;
+    let mut x: Vec<f64> = fixed
+        .iter()
+        .map(|&f| {
+            s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = s;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            let r = (z >> 11) as f64 / (1u64 << 53) as f64;
+            if f {
+                0.0
+            } else {
+                0.5 + r
+            }
+        })
+        .collect();
+    let nrm = dot(&x, &x).sqrt();
+    if nrm > 0.0 {
+        x.iter_mut().for_each(|v| *v /= nrm);
+    }
+    x
+}
+
+/// Largest eigenvalue of the symmetric tridiagonal matrix (diag a, off-diag b) by Sturm bisection.
+fn tridiagonal_max_eigenvalue(a: &[f64], b: &[f64]) -> f64 {
+    let k = a.len();
+    let (mut lo, mut hi) = (f64::INFINITY, -f64::INFINITY);
+    for i in 0..k {
+        let r = if i > 0 { b[i - 1].abs() } else { 0.0 } + if i < k - 1 { b[i].abs() } else { 0.0 };
+        lo = lo.min(a[i] - r);
+        hi = hi.max(a[i] + r);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return f64::NAN;
+    }
+    // count of eigenvalues < x (Sturm sequence via LDLᵀ pivots)
+    let count_below = |x: f64| -> usize {
+        let mut c = 0;
+        let mut p = 1.0;
+        for i in 0..k {
+            let b2 = if i > 0 { b[i - 1] * b[i - 1] } else { 0.0 };
+            let mut dd = a[i] - x - if i > 0 { b2 / p } else { 0.0 };
+            if dd == 0.0 {
+                dd = -f64::EPSILON * (x.abs() + 1e-300);
+            }
+            if dd < 0.0 {
+                c += 1;
+            }
+            p = dd;
+        }
+        c
+    };
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if count_below(mid) == k {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Jacobi-preconditioned conjugate gradients on the free DOFs with the element-by-element K.
+struct Cg {
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    kp: Vec<f64>,
+}
+
+impl Cg {
+    fn new(n: usize) -> Cg {
+        Cg {
+            r: vec![0.0; n],
+            z: vec![0.0; n],
+            p: vec![0.0; n],
+            kp: vec![0.0; n],
+        }
+    }
+
+    /// Solves K y = b on the free DOFs (y = 0 on fixed ones) to ‖r‖ ≤ 1e-13 ‖b‖; false if CG
+    /// fails (singular K) within 20·n iterations.
+    fn solve(&mut self, m: &Master, diag: &[f64], b: &[f64], y: &mut [f64]) -> bool {
+        let n = b.len();
+        let fixed = &m.fixed;
+        y.iter_mut().for_each(|v| *v = 0.0);
+        let mut bn = 0.0;
+        for i in 0..n {
+            self.r[i] = if fixed[i] { 0.0 } else { b[i] };
+            bn += self.r[i] * self.r[i];
+            self.z[i] = if fixed[i] || !(diag[i] > 0.0) {
+                0.0
+            } else {
+                self.r[i] / diag[i]
+            };
+            self.p[i] = self.z[i];
+        }
+        let bn = bn.sqrt();
+        if bn == 0.0 {
+            return true;
+        }
+        let mut rz = dot(&self.r, &self.z);
+        for _ in 0..(20 * n + 100) {
+            m.internal_force(&self.p, &mut self.kp);
+            for i in 0..n {
+                if fixed[i] {
+                    self.kp[i] = 0.0;
+                }
+            }
+            let pkp = dot(&self.p, &self.kp);
+            if !(pkp > 0.0) {
+                return false;
+            }
+            let a = rz / pkp;
+            let mut rn = 0.0;
+            for i in 0..n {
+                y[i] += a * self.p[i];
+                self.r[i] -= a * self.kp[i];
+                rn += self.r[i] * self.r[i];
+            }
+            if rn.sqrt() <= 1e-13 * bn {
+                return true;
+            }
+            for i in 0..n {
+                self.z[i] = if fixed[i] || !(diag[i] > 0.0) {
+                    0.0
+                } else {
+                    self.r[i] / diag[i]
+                };
+            }
+            let rz_new = dot(&self.r, &self.z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            for i in 0..n {
+                self.p[i] = self.z[i] + beta * self.p[i];
+            }
+        }
+        false
+    }
+}
