@@ -50,12 +50,20 @@ def _finite(v: Any) -> float | None:
 
 
 def _displacement_at(load: np.ndarray, disp: np.ndarray, target: float) -> float | None:
-    """Displacement of the first record whose load reaches ``target`` (the marker on the curve)."""
+    """Where the curve first reaches ``target`` (linear between records), for the marker; the last
+    point if it never does, ``None`` without finite points."""
     ok = np.isfinite(load) & np.isfinite(disp)
-    idx = np.nonzero(ok & (load >= target * (1 - 1e-12)))[0]
-    if idx.size:
-        return float(disp[idx[0]])
-    return float(disp[ok][-1]) if ok.any() else None
+    p, d = load[ok], disp[ok]
+    if p.size == 0:
+        return None
+    idx = np.nonzero(p >= target)[0]
+    if idx.size == 0:
+        return float(d[-1])
+    i = int(idx[0])
+    if i == 0 or p[i] == p[i - 1]:
+        return float(d[i])
+    t = (target - p[i - 1]) / (p[i] - p[i - 1])
+    return float(d[i - 1] + t * (d[i] - d[i - 1]))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -174,13 +182,13 @@ def _squares(x: np.ndarray, h: float) -> np.ndarray:
 
 def _grid_shape(n: int, aspect: float) -> tuple[int, int]:
     """(rows, cols) for ``n`` panels of width/height ``aspect``: tall panels side by side, wide ones
-    stacked, so the figure stays roughly 4:3."""
+    stacked, so the figure stays roughly 2:1 with few empty slots."""
     best = (1, n)
     best_cost = math.inf
     for cols in range(1, n + 1):
         rows = math.ceil(n / cols)
         fig_aspect = cols * aspect / rows
-        cost = abs(math.log(fig_aspect / 1.5)) + 0.1 * (rows * cols - n)
+        cost = abs(math.log(fig_aspect / 2.0)) + 0.6 * (rows * cols - n)
         if cost < best_cost:
             best, best_cost = (rows, cols), cost
     return best
@@ -208,17 +216,24 @@ def plot_damage(
     h = _spacing(allx)
     lo, hi = allx.min(axis=0) - h, allx.max(axis=0) + h
     size = hi - lo
+    # Show some master mesh around the particles, but never beyond the body (+2 %).
     margin = 0.15 * float(size.max())
-    lo, hi = lo - margin, hi + margin
-    if nodes.size:
-        lo = np.maximum(lo, nodes.min(axis=0) - margin * 0.2)
-        hi = np.minimum(hi, nodes.max(axis=0) + margin * 0.2)
+    body = np.vstack([allx, nodes]) if nodes.size else allx
+    lo = np.maximum(lo - margin, body.min(axis=0) - 0.02 * float(size.max()))
+    hi = np.minimum(hi + margin, body.max(axis=0) + 0.02 * float(size.max()))
     aspect = float((hi[0] - lo[0]) / max(hi[1] - lo[1], 1e-300))
     rows, cols = _grid_shape(len(picks), aspect)
-    panel_h = 3.6 if aspect < 1.5 else 2.6
-    panel_w = min(max(panel_h * aspect, 2.0), 9.0)
+    panel_w = min(max(3.6 * aspect, 2.0), 9.0)
+    panel_h = panel_w / aspect + 0.4  # + the panel title
     fig, axes = plt.subplots(
-        rows, cols, figsize=(cols * panel_w + 1.2, rows * panel_h + 0.8), dpi=_DPI, squeeze=False
+        rows,
+        cols,
+        figsize=(cols * panel_w + 1.2, rows * panel_h + 0.8),
+        dpi=_DPI,
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+        layout="constrained",
     )
     cmap = matplotlib.colormaps[_CMAP].with_extremes(bad="lightgray")
     norm = Normalize(vmin=0.0, vmax=1.0)
@@ -242,16 +257,18 @@ def plot_damage(
         mappable = pc
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal")
+        ax.set_aspect("equal", adjustable="box")
         ax.set_title(f"P = {loads[i] / 1e3:.4g} kN (step {steps[i]})", fontsize=9)
         ax.tick_params(labelsize=7)
-        ax.set_xlabel("x (m)", fontsize=8)
+        if i // cols == rows - 1 or i + cols >= len(picks):
+            ax.set_xlabel("x (m)", fontsize=8)
+            ax.tick_params(labelbottom=True)
         if i % cols == 0:
             ax.set_ylabel("y (m)", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=11)
     if mappable is not None:
-        cb = fig.colorbar(mappable, ax=list(axes.flat), shrink=0.85, pad=0.02)
+        cb = fig.colorbar(mappable, ax=axes, shrink=0.9)
         cb.set_label("damage")
     path = Path(path)
     fig.savefig(path)

@@ -1,0 +1,178 @@
+"""Figures of a results directory (DESIGN.md §4.3): drawn from the files alone, non-trivial, robust.
+
+The run is synthetic (no Rust core): the paper's 76-element mesh (PHYSICS.md §8.1), a PD region that
+appears after the first record and grows, a crack that runs down from the top, and the paper's case I
+loads (PHYSICS.md §8.4: elastic limit 1.545 kN, ultimate 1.995 kN).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+from pdnsm_rs import plot
+from pdnsm_rs.output import ResultWriter
+
+ELASTIC, ULTIMATE = 1545.0, 1995.0  # N, PHYSICS.md §8.4 case I
+
+
+def paper_mesh() -> tuple[np.ndarray, np.ndarray]:
+    xs = np.concatenate([[0.0], np.round(np.arange(0.1, 1.0001, 0.05), 10)])
+    ys = np.linspace(0.0, 0.2, 5)
+    nodes = np.array([[x, y] for y in ys for x in xs])
+    nx = xs.size
+    elems = np.array(
+        [[j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i] for j in range(4) for i in range(nx - 1)],
+        dtype=np.int64,
+    )
+    return nodes, elems
+
+
+def grid(x0: float, x1: float, dx: float = 0.004) -> np.ndarray:
+    gx, gy = np.meshgrid(np.arange(x0 + dx / 2, x1, dx), np.arange(dx / 2, 0.2, dx))
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def write_run(out: Path, loads: list[float], *, with_pd: bool = True, summary: dict | None = None,
+              finish: bool = True, nan_damage: bool = False) -> ResultWriter:
+    nodes, elems = paper_mesh()
+    w = ResultWriter(out, vtk=False, fe_nodes=nodes, fe_elements=elems, title="Case I: synthetic")
+    for k, p in enumerate(loads):
+        x = np.zeros((0, 2))
+        if with_pd and (k > 0 or len(loads) == 1):
+            x = grid(0.0, 0.1) if k < len(loads) - 1 else np.vstack([grid(0.0, 0.1), grid(0.1, 0.15)])
+        depth = 0.2 * np.clip((p - ELASTIC) / (ULTIMATE - ELASTIC), 0.0, 1.0)
+        d = np.where((np.abs(x[:, 0] - 0.006) < 0.004) & (x[:, 1] > 0.2 - depth), 1.0, 0.05 * p / ULTIMATE)
+        if nan_damage and len(d):
+            d[::7] = np.nan
+        w.record(step=500 * (k + 1), time=4e-3 * (k + 1), load=p, displacement=p * 1e-7 * (1 + max(0, p - ELASTIC) / 300),
+                 broken_bonds=10 * k, max_damage=float(d.max()) if len(d) else 0.0, substructures=int(len(x) > 0),
+                 pd_x=x, pd_u=np.zeros_like(x) if len(x) else None, pd_damage=d if len(x) else None,
+                 fe_u=np.zeros((len(nodes), 2)))
+    if finish:
+        s = {"title": "Case I: synthetic", "method": "nsm", "elastic_limit_load": ELASTIC, "ultimate_load": ULTIMATE}
+        if summary is not None:
+            s = summary
+        w.finish(s, {})
+    else:
+        w.checkpoint()
+        w.close()
+    return w
+
+
+def assert_nontrivial_png(path: Path) -> None:
+    assert path.is_file()
+    assert path.stat().st_size > 10_000, path.stat().st_size
+    img = mpimg.imread(path)
+    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
+    assert float(img[..., :3].var()) > 1e-3  # not a single colour
+
+
+LOADS = [300.0 * k for k in range(1, 8)]  # 0.3 .. 2.1 kN
+
+
+def test_plot_results_writes_both_figures(tmp_path: Path) -> None:
+    write_run(tmp_path, LOADS)
+    paths = plot.plot_results(tmp_path)
+    assert paths == [tmp_path / "load_displacement.png", tmp_path / "damage.png"]
+    for p in paths:
+        assert_nontrivial_png(p)
+
+
+def test_default_snapshots_are_nearest_to_paper_loads() -> None:
+    loads = np.array(LOADS)
+    has = np.array([False] + [True] * 6)
+    summary = {"elastic_limit_load": ELASTIC, "ultimate_load": ULTIMATE}
+    picks = plot.choose_snapshots(loads, has, summary)
+    # targets 1545, 1695, 1845, 1995 N -> nearest records 1500, 1800, 1800 (dropped), 2100
+    assert [loads[k] for k in picks] == [1500.0, 1800.0, 2100.0]
+    # no summary: from the first record with particles (600 N) to the last: targets 600, 1100,
+    # 1600, 2100 N -> records 600, 1200, 1500, 2100
+    picks = plot.choose_snapshots(loads, has, {})
+    assert [loads[k] for k in picks] == [600.0, 1200.0, 1500.0, 2100.0]
+    # explicit loads override; records without particles are never picked
+    picks = plot.choose_snapshots(loads, has, summary, snapshot_loads=[0.0, 1200.0])
+    assert [loads[k] for k in picks] == [600.0, 1200.0]
+    assert plot.choose_snapshots(loads, np.zeros(7, bool), summary) == []
+
+
+def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list:
+    figs: list = []
+    real_close = plt.close
+
+    def close(fig=None):  # keep the figure for inspection, then close it for real
+        figs.append(fig)
+
+    monkeypatch.setattr(plot.plt, "close", close)
+    figs.append(real_close)
+    return figs
+
+
+def test_characteristic_loads_marked_and_panels_titled(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    write_run(tmp_path, LOADS, summary={"title": "T", "elastic_limit_load": ELASTIC,
+                                        "ultimate_load": ULTIMATE, "collapse_load": 2050.0})
+    captured = _capture_figures(monkeypatch)
+    plot.plot_results(tmp_path)
+    real_close, curve, damage = captured
+    ax = curve.axes[0]
+    hlines = sorted(
+        line.get_ydata()[0] for line in ax.get_lines() if len(set(np.asarray(line.get_ydata(), float))) == 1
+        and line.get_linestyle() == "--"
+    )
+    assert hlines == pytest.approx([1.545, 1.995, 2.05])  # kN
+    labels = ax.get_legend_handles_labels()[1]
+    assert any("elastic limit" in s and "1.545" in s for s in labels)
+    assert any("ultimate" in s and "1.995" in s for s in labels)
+    assert any("collapse" in s for s in labels)
+    assert ax.get_title() == "T"
+    # the curve itself: kN against mm
+    main = ax.get_lines()[0]
+    np.testing.assert_allclose(main.get_ydata(), np.array(LOADS) / 1e3)
+    panels = [a for a in damage.axes if a.get_visible() and a.get_title()]
+    assert [a.get_title().split(" kN")[0] for a in panels] == ["P = 1.5", "P = 1.8", "P = 2.1"]
+    assert len(damage.axes) - len([a for a in damage.axes if a.get_title()]) == 1  # one shared colour bar
+    for f in (curve, damage):
+        real_close(f)
+
+
+def test_single_record(tmp_path: Path) -> None:
+    write_run(tmp_path, [1000.0])
+    paths = plot.plot_results(tmp_path)
+    assert len(paths) == 2
+    for p in paths:
+        assert_nontrivial_png(p)
+
+
+def test_fe_method_draws_only_the_curve(tmp_path: Path) -> None:
+    write_run(tmp_path, LOADS, with_pd=False, summary={"title": "fe", "method": "fe", "elastic_limit_load": None})
+    paths = plot.plot_results(tmp_path)
+    assert paths == [tmp_path / "load_displacement.png"]
+    assert not (tmp_path / "damage.png").exists()
+    assert_nontrivial_png(paths[0])
+
+
+def test_nan_values_do_not_break_plots(tmp_path: Path) -> None:
+    write_run(tmp_path, LOADS[:3] + [float("nan")] + LOADS[4:], nan_damage=True,
+              summary={"title": "nan", "elastic_limit_load": float("nan"), "ultimate_load": None})
+    paths = plot.plot_results(tmp_path)
+    assert len(paths) == 2
+    for p in paths:
+        assert_nontrivial_png(p)
+
+
+def test_interrupted_run_without_summary(tmp_path: Path) -> None:
+    write_run(tmp_path, LOADS[:4], finish=False)  # only history.csv + checkpointed snapshots.npz
+    assert not (tmp_path / "summary.json").exists()
+    paths = plot.plot_results(tmp_path, snapshot_loads=[900.0])
+    assert len(paths) == 2
+    assert_nontrivial_png(paths[0])
+    assert_nontrivial_png(paths[1])
+
+
+def test_not_a_results_directory(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        plot.plot_results(tmp_path)
