@@ -33,7 +33,11 @@ def paper_mesh() -> tuple[np.ndarray, np.ndarray]:
     nodes = np.array([[x, y] for y in ys for x in xs])
     nx = xs.size
     elems = np.array(
-        [[j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i] for j in range(4) for i in range(nx - 1)],
+        [
+            [j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i]
+            for j in range(4)
+            for i in range(nx - 1)
+        ],
         dtype=np.int64,
     )
     return nodes, elems
@@ -228,20 +232,40 @@ def test_final_state_empty_arrays_keep_their_rank(tmp_path: Path, method: str) -
     nodes, elems = paper_mesh()
     if method == "fe":  # master only: no PD particles
         w = ResultWriter(tmp_path, vtk=True, fe_nodes=nodes, fe_elements=elems)
-        w.record(step=1, time=1e-6, load=0.03, displacement=1e-9, broken_bonds=0, max_damage=0.0,
-                 substructures=0, fe_u=np.zeros((100, 2)))
+        w.record(
+            step=1,
+            time=1e-6,
+            load=0.03,
+            displacement=1e-9,
+            broken_bonds=0,
+            max_damage=0.0,
+            substructures=0,
+            fe_u=np.zeros((100, 2)),
+        )
         w.finish({"method": "fe"}, {"fe_nodes": nodes, "fe_u": np.zeros((100, 2)), "fe_elements": elems})
     else:  # whole body PD: no master mesh
         x = particle_grid(0.0, 0.1)
         w = ResultWriter(tmp_path, vtk=True)
-        w.record(step=1, time=1e-6, load=0.03, displacement=1e-9, broken_bonds=0, max_damage=0.0,
-                 substructures=1, pd_x=x, pd_u=np.zeros_like(x), pd_damage=np.zeros(len(x)))
+        w.record(
+            step=1,
+            time=1e-6,
+            load=0.03,
+            displacement=1e-9,
+            broken_bonds=0,
+            max_damage=0.0,
+            substructures=1,
+            pd_x=x,
+            pd_u=np.zeros_like(x),
+            pd_damage=np.zeros(len(x)),
+        )
         w.finish({"method": "fullpd"}, {})  # falls back to the last record
     with np.load(tmp_path / "final_state.npz") as z:
         n = 0 if method == "fe" else len(particle_grid(0.0, 0.1))
         m, e = (100, 76) if method == "fe" else (0, 0)
         assert z["pd_x"].shape == (n, 2) and z["pd_u"].shape == (n, 2) and z["pd_damage"].shape == (n,)
-        assert z["fe_nodes"].shape == (m, 2) and z["fe_u"].shape == (m, 2) and z["fe_elements"].shape == (e, 4)
+        assert (
+            z["fe_nodes"].shape == (m, 2) and z["fe_u"].shape == (m, 2) and z["fe_elements"].shape == (e, 4)
+        )
     entries = parse_pvd(tmp_path / "fields.pvd")
     assert [e["part"] for e in entries] == (["1"] if method == "fe" else ["0"])
 
@@ -345,8 +369,7 @@ def test_sigkilled_run_stays_readable(tmp_path: Path) -> None:
     """A writer killed with SIGKILL between records leaves history.csv, fields.pvd and the .vtu
     files it lists valid."""
     out = tmp_path / "killed"
-    script = textwrap.dedent(
-        f"""
+    script = textwrap.dedent(f"""
         import os, signal, sys
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from test_output import paper_mesh, synthetic_records
@@ -357,8 +380,7 @@ def test_sigkilled_run_stays_readable(tmp_path: Path) -> None:
             w.record(**r)
         w.checkpoint()
         os.kill(os.getpid(), signal.SIGKILL)
-        """
-    )
+        """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     if os.name == "posix":
         assert proc.returncode == -signal.SIGKILL, proc.stderr

@@ -26,7 +26,11 @@ def paper_mesh() -> tuple[np.ndarray, np.ndarray]:
     nodes = np.array([[x, y] for y in ys for x in xs])
     nx = xs.size
     elems = np.array(
-        [[j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i] for j in range(4) for i in range(nx - 1)],
+        [
+            [j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i]
+            for j in range(4)
+            for i in range(nx - 1)
+        ],
         dtype=np.int64,
     )
     return nodes, elems
@@ -37,8 +41,15 @@ def grid(x0: float, x1: float, dx: float = 0.004) -> np.ndarray:
     return np.column_stack([gx.ravel(), gy.ravel()])
 
 
-def write_run(out: Path, loads: list[float], *, with_pd: bool = True, summary: dict | None = None,
-              finish: bool = True, nan_damage: bool = False) -> ResultWriter:
+def write_run(
+    out: Path,
+    loads: list[float],
+    *,
+    with_pd: bool = True,
+    summary: dict | None = None,
+    finish: bool = True,
+    nan_damage: bool = False,
+) -> ResultWriter:
     nodes, elems = paper_mesh()
     w = ResultWriter(out, vtk=False, fe_nodes=nodes, fe_elements=elems, title="Case I: synthetic")
     for k, p in enumerate(loads):
@@ -49,12 +60,26 @@ def write_run(out: Path, loads: list[float], *, with_pd: bool = True, summary: d
         d = np.where((np.abs(x[:, 0] - 0.006) < 0.004) & (x[:, 1] > 0.2 - depth), 1.0, 0.05 * p / ULTIMATE)
         if nan_damage and len(d):
             d[::7] = np.nan
-        w.record(step=500 * (k + 1), time=4e-3 * (k + 1), load=p, displacement=p * 1e-7 * (1 + max(0, p - ELASTIC) / 300),
-                 broken_bonds=10 * k, max_damage=float(d.max()) if len(d) else 0.0, substructures=int(len(x) > 0),
-                 pd_x=x, pd_u=np.zeros_like(x) if len(x) else None, pd_damage=d if len(x) else None,
-                 fe_u=np.zeros((len(nodes), 2)))
+        w.record(
+            step=500 * (k + 1),
+            time=4e-3 * (k + 1),
+            load=p,
+            displacement=p * 1e-7 * (1 + max(0, p - ELASTIC) / 300),
+            broken_bonds=10 * k,
+            max_damage=float(d.max()) if len(d) else 0.0,
+            substructures=int(len(x) > 0),
+            pd_x=x,
+            pd_u=np.zeros_like(x) if len(x) else None,
+            pd_damage=d if len(x) else None,
+            fe_u=np.zeros((len(nodes), 2)),
+        )
     if finish:
-        s = {"title": "Case I: synthetic", "method": "nsm", "elastic_limit_load": ELASTIC, "ultimate_load": ULTIMATE}
+        s = {
+            "title": "Case I: synthetic",
+            "method": "nsm",
+            "elastic_limit_load": ELASTIC,
+            "ultimate_load": ULTIMATE,
+        }
         if summary is not None:
             s = summary
         w.finish(s, {})
@@ -101,27 +126,33 @@ def test_default_snapshots_are_nearest_to_paper_loads() -> None:
 
 
 def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list:
+    """Make plot.py's ``plt.close`` keep its figures (in the returned list) for inspection."""
     figs: list = []
-    real_close = plt.close
-
-    def close(fig=None):  # keep the figure for inspection, then close it for real
-        figs.append(fig)
-
-    monkeypatch.setattr(plot.plt, "close", close)
-    figs.append(real_close)
+    monkeypatch.setattr(plot.plt, "close", figs.append)
     return figs
 
 
-def test_characteristic_loads_marked_and_panels_titled(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    write_run(tmp_path, LOADS, summary={"title": "T", "elastic_limit_load": ELASTIC,
-                                        "ultimate_load": ULTIMATE, "collapse_load": 2050.0})
+def test_characteristic_loads_marked_and_panels_titled(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    write_run(
+        tmp_path,
+        LOADS,
+        summary={
+            "title": "T",
+            "elastic_limit_load": ELASTIC,
+            "ultimate_load": ULTIMATE,
+            "collapse_load": 2050.0,
+        },
+    )
     captured = _capture_figures(monkeypatch)
     plot.plot_results(tmp_path)
-    real_close, curve, damage = captured
+    curve, damage = captured
     ax = curve.axes[0]
     hlines = sorted(
-        line.get_ydata()[0] for line in ax.get_lines() if len(set(np.asarray(line.get_ydata(), float))) == 1
-        and line.get_linestyle() == "--"
+        line.get_ydata()[0]
+        for line in ax.get_lines()
+        if len(set(np.asarray(line.get_ydata(), float))) == 1 and line.get_linestyle() == "--"
     )
     assert hlines == pytest.approx([1.545, 1.995, 2.05])  # kN
     labels = ax.get_legend_handles_labels()[1]
@@ -135,8 +166,9 @@ def test_characteristic_loads_marked_and_panels_titled(tmp_path: Path, monkeypat
     panels = [a for a in damage.axes if a.get_visible() and a.get_title()]
     assert [a.get_title().split(" kN")[0] for a in panels] == ["P = 1.5", "P = 1.8", "P = 2.1"]
     assert len(damage.axes) - len([a for a in damage.axes if a.get_title()]) == 1  # one shared colour bar
+    monkeypatch.undo()
     for f in (curve, damage):
-        real_close(f)
+        plt.close(f)
 
 
 def test_single_record(tmp_path: Path) -> None:
@@ -148,7 +180,9 @@ def test_single_record(tmp_path: Path) -> None:
 
 
 def test_fe_method_draws_only_the_curve(tmp_path: Path) -> None:
-    write_run(tmp_path, LOADS, with_pd=False, summary={"title": "fe", "method": "fe", "elastic_limit_load": None})
+    write_run(
+        tmp_path, LOADS, with_pd=False, summary={"title": "fe", "method": "fe", "elastic_limit_load": None}
+    )
     paths = plot.plot_results(tmp_path)
     assert paths == [tmp_path / "load_displacement.png"]
     assert not (tmp_path / "damage.png").exists()
@@ -156,8 +190,12 @@ def test_fe_method_draws_only_the_curve(tmp_path: Path) -> None:
 
 
 def test_nan_values_do_not_break_plots(tmp_path: Path) -> None:
-    write_run(tmp_path, LOADS[:3] + [float("nan")] + LOADS[4:], nan_damage=True,
-              summary={"title": "nan", "elastic_limit_load": float("nan"), "ultimate_load": None})
+    write_run(
+        tmp_path,
+        LOADS[:3] + [float("nan")] + LOADS[4:],
+        nan_damage=True,
+        summary={"title": "nan", "elastic_limit_load": float("nan"), "ultimate_load": None},
+    )
     paths = plot.plot_results(tmp_path)
     assert len(paths) == 2
     for p in paths:

@@ -80,7 +80,9 @@ os.umask(_UMASK)
 # --------------------------------------------------------------------------------------------------
 
 
-def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[bytes]], None], *, fsync: bool = False) -> Path:
+def atomic_write(
+    path: str | os.PathLike[str], write: Callable[[IO[bytes]], None], *, fsync: bool = False
+) -> Path:
     """Write ``path`` atomically: ``write(f)`` fills a temporary file in the same directory, which then
     replaces ``path`` with :func:`os.replace`, so readers see either the old or the new file, never a
     partial one (also after SIGKILL)."""
@@ -406,7 +408,9 @@ class ResultWriter:
         arrays = self._snapshot_arrays()
         return atomic_write(self.out_dir / "snapshots.npz", lambda f: np.savez(f, **arrays))
 
-    def finish(self, summary: Mapping[str, Any], final_state: Mapping[str, Any] | None = None) -> dict[str, Path]:
+    def finish(
+        self, summary: Mapping[str, Any], final_state: Mapping[str, Any] | None = None
+    ) -> dict[str, Path]:
         """Write ``summary.json``, ``final_state.npz`` and ``snapshots.npz`` (all atomic), close
         ``history.csv`` and return the paths written.
 
@@ -441,7 +445,9 @@ class ResultWriter:
 
         text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
         paths = {
-            "summary": atomic_write(self.out_dir / "summary.json", lambda f: f.write(text.encode()), fsync=True),
+            "summary": atomic_write(
+                self.out_dir / "summary.json", lambda f: f.write(text.encode()), fsync=True
+            ),
             "final_state": atomic_write(self.out_dir / "final_state.npz", lambda f: np.savez(f, **arrays)),
             "snapshots": self.checkpoint(),
             "history": self.out_dir / "history.csv",

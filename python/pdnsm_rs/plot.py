@@ -72,7 +72,10 @@ def _displacement_at(load: np.ndarray, disp: np.ndarray, target: float) -> float
 
 
 def plot_load_displacement(
-    history: dict[str, np.ndarray], summary: dict[str, Any] | None, path: str | os.PathLike[str], title: str = ""
+    history: dict[str, np.ndarray],
+    summary: dict[str, Any] | None,
+    path: str | os.PathLike[str],
+    title: str = "",
 ) -> Path:
     """Draw load (kN) vs loaded-node displacement (mm) with the summary's characteristic loads."""
     summary = summary or {}
@@ -249,11 +252,15 @@ def plot_damage(
         x, d = xs[i], ds[i]
         if mesh_lines is not None:
             ax.add_collection(LineCollection(list(mesh_lines), colors="0.6", linewidths=0.6, zorder=1))
-        pc = PolyCollection(list(_squares(x, h)) if x.size else [], cmap=cmap, norm=norm, edgecolors="none", zorder=2)
+        pc = PolyCollection(
+            list(_squares(x, h)) if x.size else [], cmap=cmap, norm=norm, edgecolors="none", zorder=2
+        )
         pc.set_array(d if d.size == x.shape[0] else np.full(x.shape[0], np.nan))
         ax.add_collection(pc)
         if mesh_lines is not None:  # element edges over the particles too, faintly, like the paper
-            ax.add_collection(LineCollection(list(mesh_lines), colors="k", linewidths=0.4, alpha=0.25, zorder=3))
+            ax.add_collection(
+                LineCollection(list(mesh_lines), colors="k", linewidths=0.4, alpha=0.25, zorder=3)
+            )
         mappable = pc
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
@@ -281,7 +288,9 @@ def plot_damage(
 # --------------------------------------------------------------------------------------------------
 
 
-def plot_results(out_dir: str | os.PathLike[str], snapshot_loads: Sequence[float] | None = None) -> list[Path]:
+def plot_results(
+    out_dir: str | os.PathLike[str], snapshot_loads: Sequence[float] | None = None
+) -> list[Path]:
     """(Re)draw ``load_displacement.png`` and ``damage.png`` in ``out_dir`` from its files; return
     the paths written.
 
