@@ -4,9 +4,16 @@
 //! (D^n, Ḋ^{n−1/2}, step) live in one struct; the hot paths ([`Master::internal_force`],
 //! [`Master::step`]) are element-by-element, serial (deterministic) and allocation-free.
 
+// Small dense element math reads best with explicit indices; `!(x > 0.0)` is used on purpose
+// so that NaN fails the check.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 use super::mesh::Mesh;
 use super::q4::{self, PlaneStress};
 use crate::{Error, Result};
+
+/// A linear operator `f(x, y)` that ADDS X·x into y (used by [`Master::max_eigenvalue`]).
+pub type Operator<'a> = &'a dyn Fn(&[f64], &mut [f64]);
 
 /// How a load's total magnitude depends on the master step n.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -430,7 +437,7 @@ impl Master {
     /// same Krylov space as power iteration, far faster for clustered top eigenvalues), stopped when
     /// the top Ritz value changes by < 1e-12 relative over two checks. Fixed and massless DOFs are
     /// excluded, so zero masses give no NaN. Returns 0 when there is no free DOF.
-    pub fn max_eigenvalue(&self, extra: Option<&dyn Fn(&[f64], &mut [f64])>) -> f64 {
+    pub fn max_eigenvalue(&self, extra: Option<Operator<'_>>) -> f64 {
         let n = self.n_dofs();
         let nfree = self.fixed.iter().filter(|f| !**f).count();
         if nfree == 0 {

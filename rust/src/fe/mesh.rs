@@ -1,6 +1,10 @@
 //! Master Q4 mesh: node coordinates, counter-clockwise connectivity, and the geometric queries the
 //! coupling needs (boxes, point location, neighbours, boundary edges). DESIGN.md §4.2.
 
+// Small dense element math reads best with explicit indices; `!(x > 0.0)` is used on purpose
+// so that NaN fails the check.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 use std::collections::HashMap;
 
 use super::q4::{self, Quad};

@@ -3,6 +3,10 @@
 //! Node order is counter-clockwise with natural coordinates (−1,−1), (1,−1), (1,1), (−1,1) (§4.1).
 //! Element vectors use the DOF order (u1, v1, u2, v2, u3, v3, u4, v4).
 
+// Small dense element math reads best with explicit indices; `!(x > 0.0)` is used on purpose
+// so that NaN fails the check.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 use crate::{Error, Result};
 
 /// Node coordinates of one element, counter-clockwise.
