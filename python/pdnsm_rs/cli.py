@@ -125,9 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--grid", type=_grid, default=(200, 200), metavar="NXxNY", help="default 200x200")
     b.add_argument("--steps", type=_positive_int, default=50, metavar="N", help="default 50")
-    b.add_argument(
-        "--threads", type=_positive_int, metavar="N", help="worker threads (default: all cores)"
-    )
+    b.add_argument("--threads", type=_positive_int, metavar="N", help="worker threads (default: all cores)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
@@ -139,10 +137,7 @@ def _err(msg: str) -> None:
 def _load(path: str, method: Optional[str]):
     from pdnsm_rs.deck import load_deck
 
-    deck = load_deck(path)
-    if method is not None and method != deck.analysis.method:
-        deck = deck.with_method(method)
-    return deck
+    return load_deck(path, method=method)
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -240,9 +235,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if debug:
             traceback.print_exc()
         msg = str(exc).splitlines()[0] if str(exc) else ""
-        _err(
-            f"pdnsm: unexpected error: {type(exc).__name__}: {msg} (PDNSM_DEBUG=1 for a traceback)"
-        )
+        _err(f"pdnsm: unexpected error: {type(exc).__name__}: {msg} (PDNSM_DEBUG=1 for a traceback)")
         return 1
 
 

@@ -320,13 +320,7 @@ class Deck(BaseModel):
 
     def with_method(self, method: str) -> "Deck":
         """A re-validated copy with ``analysis.method`` replaced (the CLI's ``--method``)."""
-        raw = _deepcopy(self._raw)
-        ana = raw.get("analysis")
-        if not isinstance(ana, dict):
-            ana = {}
-            raw["analysis"] = ana
-        ana["method"] = method
-        return _build(raw, self._source, self._base_dir)
+        return _build(_with_method(self._raw, method), self._source, self._base_dir)
 
     def summary(self) -> str:
         """A one-paragraph description of the model (what ``pdnsm validate`` prints)."""
@@ -379,18 +373,29 @@ class Deck(BaseModel):
 # Reading and validation
 
 
-def load_deck(path: str | Path) -> Deck:
-    """Read and validate a deck file; relative mesh paths are resolved against its folder."""
+def load_deck(path: str | Path, method: Optional[str] = None) -> Deck:
+    """Read and validate a deck file; relative mesh paths are resolved against its folder.
+
+    ``method`` replaces ``analysis.method`` before validation (the CLI's ``--method``).
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise DeckError(f"{p}: cannot read the deck ({exc.__class__.__name__}: {exc})") from None
-    return parse_deck(text, source=str(p), base_dir=p.parent)
+    return parse_deck(text, source=str(p), base_dir=p.parent, method=method)
 
 
-def parse_deck(text: str, source: str = "<string>", base_dir: str | Path | None = None) -> Deck:
-    """Validate deck text; ``source`` names it in messages, ``base_dir`` anchors relative paths."""
+def parse_deck(
+    text: str,
+    source: str = "<string>",
+    base_dir: str | Path | None = None,
+    method: Optional[str] = None,
+) -> Deck:
+    """Validate deck text; ``source`` names it in messages, ``base_dir`` anchors relative paths.
+
+    ``method`` replaces ``analysis.method`` before validation (the CLI's ``--method``).
+    """
     if not isinstance(text, str):
         raise DeckError(f"{source}: the deck must be text, got {type(text).__name__}")
     try:
@@ -398,7 +403,18 @@ def parse_deck(text: str, source: str = "<string>", base_dir: str | Path | None 
     except tomllib.TOMLDecodeError as exc:
         raise DeckError(f"{source}: TOML syntax error: {exc}") from None
     base = Path(base_dir) if base_dir is not None else None
+    if method is not None:
+        return _build(_with_method(raw, method), source, base)
     return _build(raw, source, base)
+
+
+def _with_method(raw: dict, method: str) -> dict:
+    raw = _deepcopy(raw)
+    if not isinstance(raw.get("analysis"), dict):
+        raw["analysis"] = {} if "analysis" not in raw else raw["analysis"]
+    if isinstance(raw["analysis"], dict):
+        raw["analysis"]["method"] = method
+    return raw
 
 
 def _deepcopy(v: Any) -> Any:

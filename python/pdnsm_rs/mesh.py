@@ -118,9 +118,7 @@ def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         elif block.type not in _IGNORED_CELLS:
             others.add(block.type)
     if others:
-        raise MeshError(
-            f"{name}: only 4-node quad cells are supported, the file also has {sorted(others)}"
-        )
+        raise MeshError(f"{name}: only 4-node quad cells are supported, the file also has {sorted(others)}")
     if not quads:
         raise MeshError(f"{name}: the file has no 4-node quad cells")
     elements = np.concatenate(quads, axis=0)

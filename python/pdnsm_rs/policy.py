@@ -71,10 +71,7 @@ class MaxPrincipalStrain:
         self._last_check: Optional[int] = None
 
     def __repr__(self) -> str:
-        return (
-            f"MaxPrincipalStrain(threshold={self.threshold}, every={self.every}, "
-            f"growth={self.growth})"
-        )
+        return f"MaxPrincipalStrain(threshold={self.threshold}, every={self.every}, growth={self.growth})"
 
     def due(self, step: int) -> bool:
         """True if the strain criterion is to be checked at ``step``."""
@@ -87,9 +84,7 @@ class MaxPrincipalStrain:
         strain = np.asarray(state.element_strain, dtype=np.float64).reshape(-1)
         replaced = np.asarray(state.replaced, dtype=bool).reshape(-1)
         if strain.shape != replaced.shape:
-            raise ValueError(
-                f"element_strain has {strain.size} entries but replaced has {replaced.size}"
-            )
+            raise ValueError(f"element_strain has {strain.size} entries but replaced has {replaced.size}")
         chosen: set[int] = set()
         if self.due(state.step):
             self._last_check = int(state.step)

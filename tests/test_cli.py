@@ -1,0 +1,164 @@
+"""The CLI (cli.py, DESIGN.md §4.1): exit codes, messages, no tracebacks, argument plumbing."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from pdnsm_rs import cli
+from pdnsm_rs.errors import DeckError, InstabilityError, InterruptedError
+
+DECKS = Path(__file__).resolve().parent / "decks"
+BAD = sorted((DECKS / "bad").glob("*.toml"))
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def pdnsm(*args: str, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+
+
+def expected_key(path: Path) -> str:
+    return re.search(r"^# expect: (.+)$", path.read_text(), re.M).group(1).strip()
+
+
+@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+def test_validate_bad_deck_subprocess(path: Path):
+    r = pdnsm("validate", str(path))
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert expected_key(path) in r.stderr
+    assert str(path) in r.stderr
+    assert "Traceback" not in r.stderr + r.stdout
+
+
+@pytest.mark.parametrize("name", ["case1", "case2", "case3"])
+def test_validate_examples_subprocess(name: str):
+    r = pdnsm("validate", str(EXAMPLES / f"{name}.toml"))
+    assert r.returncode == 0, r.stderr
+    assert "OK" in r.stdout and "76 Q4 elements" in r.stdout and "method nsm" in r.stdout
+
+
+def test_help_texts():
+    r = pdnsm("--help")
+    assert r.returncode == 0
+    for cmd in ("run", "validate", "plot", "bench"):
+        assert cmd in r.stdout
+    r = pdnsm("run", "--help")
+    assert r.returncode == 0 and "--method" in r.stdout and "--threads" in r.stdout
+
+
+def test_usage_error_exit_2(capsys):
+    assert cli.main(["frobnicate"]) == 2
+    assert cli.main([]) == 2
+    assert cli.main(["bench", "--grid", "10by10"]) == 2
+    assert cli.main(["run", str(EXAMPLES / "case1.toml"), "--threads", "0"]) == 2
+
+
+def test_validate_with_method(capsys):
+    assert cli.main(["validate", str(DECKS / "bad" / "refuse_poisson.toml")]) == 2
+    assert cli.main(["validate", str(DECKS / "bad" / "refuse_poisson.toml"), "--method", "fe"]) == 0
+    assert "method fe" in capsys.readouterr().out
+
+
+class FakeRun(types.ModuleType):
+    """Stands in for pdnsm_rs.run (written by the run engineer)."""
+
+    def __init__(self, raise_=None):
+        super().__init__("pdnsm_rs.run")
+        self.calls = []
+        self.raise_ = raise_
+
+    def run(self, deck, out=None, progress=True, threads=None):
+        self.calls.append({"deck": deck, "out": out, "progress": progress, "threads": threads})
+        if self.raise_ is not None:
+            raise self.raise_
+        return types.SimpleNamespace(summary={"steps": 10, "final_load": 0.3}, out=out, history={})
+
+
+def test_run_plumbing(monkeypatch, tmp_path, capsys):
+    fake = FakeRun()
+    monkeypatch.setitem(sys.modules, "pdnsm_rs.run", fake)
+    deck = str(EXAMPLES / "case2.toml")
+    assert cli.main(["run", deck, "--out", str(tmp_path / "o"), "--method", "fe", "--threads", "2"]) == 0
+    c = fake.calls[-1]
+    assert c["out"] == tmp_path / "o" and c["threads"] == 2 and c["progress"] is True
+    assert c["deck"].method == "fe"
+    assert cli.main(["run", deck, "--quiet"]) == 0
+    c = fake.calls[-1]
+    assert c["out"] == Path("results/case2") and c["progress"] is False and c["threads"] is None
+    assert c["deck"].method == "nsm"
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "d.toml").write_text((DECKS / "good" / "small.toml").read_text())
+    assert cli.main(["run", "d.toml", "--quiet"]) == 0
+    assert fake.calls[-1]["out"] == Path("results/d")  # no output.directory: results/<stem>
+
+
+@pytest.mark.parametrize(
+    "exc,code",
+    [
+        (DeckError("d.toml: analysis.time_step: 1e-5 s is above the critical 8.7e-6 s"), 2),
+        (InstabilityError("step 64: NaN"), 1),
+        (InterruptedError("stopped"), 130),
+        (KeyboardInterrupt(), 130),
+        (RuntimeError("boom"), 1),
+    ],
+)
+def test_run_exit_codes(monkeypatch, capsys, exc, code):
+    monkeypatch.setitem(sys.modules, "pdnsm_rs.run", FakeRun(raise_=exc))
+    monkeypatch.delenv("PDNSM_DEBUG", raising=False)
+    assert cli.main(["run", str(EXAMPLES / "case1.toml"), "--quiet"]) == code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    if code == 2:
+        assert "analysis.time_step" in err
+
+
+def test_debug_traceback(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "pdnsm_rs.run", FakeRun(raise_=RuntimeError("boom")))
+    monkeypatch.setenv("PDNSM_DEBUG", "1")
+    assert cli.main(["run", str(EXAMPLES / "case1.toml"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "boom" in err
+
+
+def test_plot_and_bench(monkeypatch, tmp_path, capsys):
+    plot = types.ModuleType("pdnsm_rs.plot")
+    plot.plot_results = lambda d: [Path(d) / "load_displacement.png"]
+    monkeypatch.setitem(sys.modules, "pdnsm_rs.plot", plot)
+    assert cli.main(["plot", str(tmp_path)]) == 0
+    assert "load_displacement.png" in capsys.readouterr().out
+    assert cli.main(["plot", str(tmp_path / "nope")]) == 2
+
+    calls = []
+
+    def bench(nx, ny, steps, threads):
+        calls.append((nx, ny, steps, threads))
+        b = nx * ny * 14
+        return {
+            "particles": nx * ny,
+            "bonds": b,
+            "seconds_per_step": 0.5,
+            "bond_updates_per_second": b * steps / (0.5 * steps),
+            "threads": threads or 2,
+        }
+
+    mod = types.ModuleType("pdnsm_rs.bench")
+    mod.bench = bench
+    monkeypatch.setitem(sys.modules, "pdnsm_rs.bench", mod)
+    assert cli.main(["bench", "--grid", "30x20", "--steps", "5", "--threads", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert calls[-1] == (30, 20, 5, 1) and data["particles"] == 600
+    assert set(data) >= {"particles", "bonds", "seconds_per_step", "bond_updates_per_second", "threads"}
+    assert cli.main(["bench"]) == 0
+    assert "bond updates/s" in capsys.readouterr().out

@@ -1,0 +1,385 @@
+"""Decks (DESIGN.md §4.2, docs/deck.md): the malformed corpus, the refusals, defaults, fuzzing."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from pdnsm_rs.deck import Deck, load_deck, parse_deck
+from pdnsm_rs.errors import DeckError
+
+DECKS = Path(__file__).resolve().parent / "decks"
+BAD = sorted((DECKS / "bad").glob("*.toml"))
+GOOD_TEXT = (DECKS / "good" / "small.toml").read_text()
+
+
+def expected_key(path: Path) -> str:
+    m = re.search(r"^# expect: (.+)$", path.read_text(), re.M)
+    assert m, f"{path.name} has no '# expect:' line"
+    return m.group(1).strip()
+
+
+def errors_of(text: str, source: str = "t.toml", base_dir=None) -> str:
+    with pytest.raises(DeckError) as info:
+        parse_deck(text, source=source, base_dir=base_dir)
+    return str(info.value)
+
+
+def test_corpus_is_large_enough():
+    assert len(BAD) >= 30
+
+
+@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+def test_bad_deck_names_key_and_file(path: Path):
+    with pytest.raises(DeckError) as info:
+        load_deck(path)
+    msg = str(info.value)
+    key = expected_key(path)
+    assert key in msg, msg
+    # every line names the file first
+    for line in msg.splitlines():
+        assert line.startswith(str(path) + ": "), line
+
+
+@pytest.mark.parametrize("name", ["case1", "case2", "case3"])
+def test_examples_validate(examples_dir: Path, name: str):
+    deck = load_deck(examples_dir / f"{name}.toml")
+    assert deck.method == "nsm"
+    assert deck.source.endswith(f"{name}.toml")
+    assert deck.base_dir == examples_dir
+    assert deck.analysis.record_every == 500
+    assert deck.analysis.stop_at == "through_crack"
+    assert deck.load[0].increment == 0.03
+    assert deck.critical_stretch() == 8e-5
+    assert deck.output.vtk and deck.output.plots
+
+
+def test_good_decks_validate(decks_dir: Path):
+    for p in sorted((decks_dir / "good").glob("*.toml")):
+        assert isinstance(load_deck(p), Deck)
+
+
+def test_all_errors_reported_at_once():
+    text = (
+        GOOD_TEXT.replace("poissons_ratio = 0.3333333333", "poissons_ratio = 0.25")
+        .replace("horizon = 0.006", "horizon = 0.001")
+        .replace("thickness = 0.2", "thickness = -1.0")
+        .replace("max_steps = 1000", "max_steps = 1000\nbogus = 3")
+        .replace("box = [0.3, 0.1, 0.3, 0.1]", "box = [0.7, 0.1, 0.7, 0.1]")
+    )
+    msg = errors_of(text)
+    lines = msg.splitlines()
+    for key in (
+        "material.poissons_ratio",
+        "peridynamics.horizon",
+        "material.thickness",
+        "analysis.bogus",
+        "load[0].box",
+    ):
+        assert sum(key in line for line in lines) == 1, (key, msg)
+    assert len(lines) == 5
+
+
+def test_cross_checks_survive_type_errors_elsewhere():
+    # a type error in [analysis] must not hide the horizon refusal in [peridynamics]
+    text = GOOD_TEXT.replace("max_steps = 1000", 'max_steps = "many"').replace(
+        "horizon = 0.006", "horizon = 0.001"
+    )
+    msg = errors_of(text)
+    assert "analysis.max_steps" in msg and "peridynamics.horizon" in msg
+
+
+def test_syntax_error_has_line_and_column():
+    msg = errors_of('title = "x"\n[material\n', source="s.toml")
+    assert msg.startswith("s.toml: ") and "line 2" in msg and "column" in msg
+
+
+def test_poissons_ratio_tolerance_and_fe():
+    ok = GOOD_TEXT.replace("poissons_ratio = 0.3333333333", "poissons_ratio = 0.33333334")
+    parse_deck(ok)  # |nu - 1/3| = 7e-9 relative: accepted
+    bad = GOOD_TEXT.replace("poissons_ratio = 0.3333333333", "poissons_ratio = 0.3334")
+    assert "material.poissons_ratio" in errors_of(bad)
+    fe = bad.replace('method = "nsm"', 'method = "fe"')
+    assert parse_deck(fe).material.poissons_ratio == 0.3334
+
+
+def test_method_override_before_validation(decks_dir: Path):
+    bad = decks_dir / "bad" / "refuse_poisson.toml"
+    assert load_deck(bad, method="fe").method == "fe"  # nu = 0.3 is fine for the FE reference
+    with pytest.raises(DeckError, match="material.poissons_ratio"):
+        load_deck(bad, method="pdfem")
+
+
+def test_fe_needs_no_peridynamics():
+    text = re.sub(r"\[peridynamics\]\n(.*\n){6}", "", GOOD_TEXT).replace('"nsm"', '"fe"')
+    deck = parse_deck(text)
+    assert deck.peridynamics is None and deck.critical_stretch() is None
+
+
+def test_defaults_match_design():
+    minimal = """
+[material]
+youngs_modulus = 22e9
+thickness = 0.2
+[mesh]
+x = [0.0, 1.0]
+y = [0.0, 0.2]
+[[support]]
+box = [0.0, 0.0, 0.0, 0.2]
+fix = ["x", "y"]
+[[load]]
+box = [1.0, 0.2, 1.0, 0.2]
+direction = [0.0, -2.0]
+value = 1000.0
+[peridynamics]
+spacing = 0.002
+critical_stretch = 8e-5
+[crack_detection]
+enabled = true
+"""
+    d = parse_deck(minimal, source="/some/where/mini.toml")
+    assert d.material.poissons_ratio == pytest.approx(1 / 3) and d.material.density == 2400.0
+    pd = d.peridynamics
+    assert pd.delta == pytest.approx(0.006) and pd.kernel == "huang"
+    assert (pd.surface_correction, pd.volume_correction, pd.surface_reference) == (
+        "energy",
+        "mo14",
+        "bulk",
+    )
+    assert (pd.bond_factor, pd.notch, pd.boundary_bonds_breakable) == ("mo14", "cut", True)
+    assert (pd.adr_iterations, pd.adr_tolerance, pd.adr_max_iterations, pd.adr_mass_factor) == (
+        1,
+        None,
+        1000,
+        5.0,
+    )
+    cd = d.crack_detection
+    assert (cd.criterion, cd.threshold, cd.every, cd.growth) == ("max_principal_strain", 0.4, 100, True)
+    a = d.analysis
+    assert (a.method, a.time_step, a.damping, a.delay, a.threads) == ("nsm", None, None, 0, None)
+    assert (a.record_every, a.collapse_factor, a.crack_damage, a.stop_at) == (500, 10.0, 0.35, "collapse")
+    o = d.output
+    assert (o.directory, o.vtk, o.plots, o.checkpoint_every, o.snapshot_loads) == (None, True, True, 0, [])
+    assert d.output_dir() == Path("results/mini")
+    assert d.load[0].unit_direction == (0.0, -1.0)
+    assert d.title == "" and d.substructure == [] and d.precrack == []
+
+
+@pytest.mark.parametrize(
+    "kernel,s0",
+    [("huang", 1.20e-3), ("constant", 1.03e-3), ("conical", 1.15e-3)],  # PHYSICS.md §1.4, G = 100 N/m
+)
+def test_critical_stretch_from_fracture_energy(kernel: str, s0: float):
+    text = GOOD_TEXT.replace("critical_stretch = 8e-5", "fracture_energy = 100.0").replace(
+        'kernel = "huang"', f'kernel = "{kernel}"'
+    )
+    assert parse_deck(text).critical_stretch() == pytest.approx(s0, rel=5e-3)
+
+
+def test_paper_s0_implies_paper_fracture_energy():
+    # PHYSICS.md §1.4: s0 = 8e-5 with the Huang kernel implies G0 = 0.441 N/m
+    text = GOOD_TEXT.replace("critical_stretch = 8e-5", "fracture_energy = 0.441")
+    assert parse_deck(text).critical_stretch() == pytest.approx(8e-5, rel=2e-3)
+
+
+def test_box_tolerance_is_relative_to_domain():
+    # domain size 0.3 m -> tolerance 3e-10 m
+    near = GOOD_TEXT.replace("box = [0.3, 0.1, 0.3, 0.1]", "box = [0.3000000002, 0.1, 0.31, 0.1]")
+    parse_deck(near)
+    far = GOOD_TEXT.replace("box = [0.3, 0.1, 0.3, 0.1]", "box = [0.300000001, 0.1, 0.31, 0.1]")
+    assert "load[0].box" in errors_of(far)
+
+
+def test_with_method_revalidates(examples_dir: Path):
+    deck = load_deck(examples_dir / "case2.toml")
+    fe = deck.with_method("fe")
+    assert fe.method == "fe" and deck.method == "nsm"
+    assert fe.source == deck.source
+    assert deck.with_method("pdfem").method == "pdfem"
+    with pytest.raises(DeckError, match="analysis.method"):
+        deck.with_method("xfem")
+    adaptive = parse_deck(GOOD_TEXT.replace("enabled = false", "enabled = true"), source="a.toml")
+    with pytest.raises(DeckError, match="crack_detection.enabled"):
+        adaptive.with_method("pdfem")
+
+
+def test_mesh_file_relative_to_deck(decks_dir: Path, tmp_path: Path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the deck's folder, not the current directory, anchors the path
+    deck = load_deck(decks_dir / "good" / "mesh_file.toml")
+    assert deck.mesh.file == "../meshes/beam_quads.inp"
+    text = (decks_dir / "good" / "mesh_file.toml").read_text()
+    assert "mesh.file" in errors_of(text)  # base_dir None -> current directory: not found
+    parse_deck(text, base_dir=decks_dir / "good")
+
+
+def test_unreadable_deck_file(tmp_path: Path):
+    with pytest.raises(DeckError, match="cannot read"):
+        load_deck(tmp_path / "nope.toml")
+
+
+def test_deck_is_plain_data():
+    d = parse_deck(GOOD_TEXT)
+    dumped = d.model_dump(by_alias=True)
+    assert dumped["precrack"][0]["from"] == [0.011, 0.2]
+    assert "source" not in dumped
+
+
+# --------------------------------------------------------------------------------------------------
+# Fuzzing: whatever the input, only DeckError comes out.
+
+
+def toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(v)
+
+
+def to_toml(d: dict) -> str:
+    lines = []
+    for k, v in d.items():
+        lines.append(f"{json.dumps(k)} = {toml_value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+KEYS = sorted(
+    {
+        "title",
+        "material",
+        "mesh",
+        "support",
+        "load",
+        "peridynamics",
+        "substructure",
+        "precrack",
+        "crack_detection",
+        "analysis",
+        "output",
+        "youngs_modulus",
+        "poissons_ratio",
+        "thickness",
+        "x",
+        "y",
+        "file",
+        "box",
+        "fix",
+        "direction",
+        "increment",
+        "value",
+        "spacing",
+        "horizon",
+        "kernel",
+        "critical_stretch",
+        "fracture_energy",
+        "method",
+        "delay",
+        "max_steps",
+        "from",
+        "to",
+        "width",
+        "enabled",
+        "threshold",
+        "every",
+        "directory",
+        "zzz",
+    }
+)
+scalars = st.one_of(
+    st.booleans(),
+    st.integers(-(2**63), 2**63 - 1),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.sampled_from(["x", "y", "huang", "nsm", "fe", "pdfem", "fullpd", "cut", "energy"]),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=5), st.dictionaries(st.sampled_from(KEYS), inner, max_size=5)
+    ),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(st.sampled_from(KEYS), values, max_size=8))
+def test_random_decks_only_raise_deck_error(d):
+    try:
+        parse_deck(to_toml(d))
+    except DeckError:
+        pass
+
+
+GOOD = tomllib.loads(GOOD_TEXT)
+
+
+def paths(d, prefix=()):
+    for k, v in d.items():
+        yield prefix + (k,)
+        if isinstance(v, dict):
+            yield from paths(v, prefix + (k,))
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for i, item in enumerate(v):
+                yield from paths(item, prefix + (k, i))
+
+
+PATHS = list(paths(GOOD))
+
+
+def mutate(d, path, value, delete):
+    import copy
+
+    d = copy.deepcopy(d)
+    cur = d
+    for p in path[:-1]:
+        cur = cur[p]
+    if delete:
+        del cur[path[-1]]
+    else:
+        cur[path[-1]] = value
+    return d
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(PATHS), values, st.booleans()), min_size=1, max_size=4))
+def test_mutated_good_deck_only_raises_deck_error(mutations):
+    d = GOOD
+    for path, value, delete in mutations:
+        try:
+            d = mutate(d, path, value, delete)
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        deck = parse_deck(to_toml(d))  # tables as inline tables
+    except DeckError as exc:
+        assert str(exc).strip()
+    else:
+        deck.summary()  # a deck that validates can be described
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(max_size=200))
+def test_random_text_only_raises_deck_error(text):
+    try:
+        parse_deck(GOOD_TEXT[: len(GOOD_TEXT) // 2] + text)
+    except DeckError:
+        pass

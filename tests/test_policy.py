@@ -1,0 +1,88 @@
+"""Crack-detection policy (policy.py, PHYSICS.md §5.4 step 5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pdnsm_rs.deck import load_deck, parse_deck
+from pdnsm_rs.policy import CrackPolicy, MasterState, MaxPrincipalStrain, policy_from_deck
+
+S0 = 8e-5
+
+
+def state(step, strain, replaced=None, growth=(), s0=S0):
+    strain = np.asarray(strain, float)
+    rep = np.zeros(strain.size, bool) if replaced is None else np.asarray(replaced, bool)
+    return MasterState(
+        step=step,
+        load=0.03 * step,
+        element_strain=strain,
+        replaced=rep,
+        growth_candidates=np.asarray(growth, np.int64),
+        critical_stretch=s0,
+    )
+
+
+def test_threshold_times_s0():
+    p = MaxPrincipalStrain(threshold=0.4, every=1)
+    strain = [0.39 * S0, 0.4 * S0, 0.41 * S0, 2 * S0, -5 * S0, np.nan]
+    assert p.select(state(1, strain)) == [1, 2, 3]
+
+
+def test_replaced_elements_are_never_returned():
+    p = MaxPrincipalStrain(threshold=0.5, every=1)
+    assert p.select(state(1, [S0, S0, S0], replaced=[True, False, True])) == [1]
+
+
+def test_checked_only_every_n_steps():
+    p = MaxPrincipalStrain(threshold=0.4, every=100)
+    hot = [S0, 0.0]
+    assert p.select(state(50, hot)) == []  # before the first 100 steps
+    assert p.select(state(120, hot)) == [0]  # chunks need not end on multiples of every
+    assert p.select(state(150, hot)) == []  # only 30 steps since the last check
+    assert p.select(state(220, hot)) == [0]
+
+
+def test_growth_candidates():
+    p = MaxPrincipalStrain(threshold=0.4, every=1000)
+    s = state(10, [0.0, 0.0, 0.0, 0.0], replaced=[True, False, False, False], growth=[3, 0, 1, 3])
+    assert p.select(s) == [1, 3]  # not due for strain, growth acted on; replaced 0 dropped
+    off = MaxPrincipalStrain(threshold=0.4, every=1000, growth=False)
+    assert off.select(s) == []
+
+
+def test_protocol_and_bad_arguments():
+    assert isinstance(MaxPrincipalStrain(), CrackPolicy)
+    for kw in ({"threshold": 0.0}, {"threshold": float("nan")}, {"every": 0}, {"every": 1.5}):
+        with pytest.raises(ValueError):
+            MaxPrincipalStrain(**kw)
+    p = MaxPrincipalStrain(every=1)
+    with pytest.raises(ValueError):
+        p.select(state(1, [0.0, 0.0], replaced=[False]))
+    with pytest.raises(ValueError):
+        p.select(state(1, [0.0], growth=[5]))
+
+
+def test_calibration_note_of_physics():
+    # PHYSICS.md §5.4: the root Gauss point of the 76-element mesh sees 2.552e-5 per kN. At the paper's
+    # elastic limit (1.545 kN) threshold 0.4 trips, threshold 1 does not.
+    strain = [2.552e-5 * 1.545]
+    assert MaxPrincipalStrain(0.4, 1).select(state(1, strain)) == [0]
+    assert MaxPrincipalStrain(1.0, 1).select(state(1, strain)) == []
+
+
+def test_policy_from_deck(examples_dir: Path):
+    deck = load_deck(examples_dir / "case1.toml")
+    assert policy_from_deck(deck) is None  # detection off in the examples
+    text = (
+        (examples_dir / "case1.toml")
+        .read_text()
+        .replace("enabled = false", "enabled = true\nthreshold = 0.3\nevery = 7\ngrowth = false")
+    )
+    p = policy_from_deck(parse_deck(text))
+    assert isinstance(p, MaxPrincipalStrain)
+    assert (p.threshold, p.every, p.growth) == (0.3, 7, False)
+    assert policy_from_deck(parse_deck(text).with_method("fe")) is None
