@@ -324,6 +324,10 @@ class Deck(BaseModel):
 
     def summary(self) -> str:
         """A one-paragraph description of the model (what ``pdnsm validate`` prints)."""
+        if self._mesh_cache is None:
+            from pdnsm_rs.mesh import master_mesh
+
+            self._mesh_cache = master_mesh(self)
         nodes, elements = self._mesh_cache
         xmin, ymin, xmax, ymax = bounding_box(nodes)
         parts = [
