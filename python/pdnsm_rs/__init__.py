@@ -1,9 +1,11 @@
 """pdnsm-rs: cracking in structures with peridynamics coupled to the numerical substructure method.
 
-Public API: :func:`load_deck`, :func:`run`, the exception types, and the core classes for scripting.
+Public API (DESIGN.md §4.4): :func:`load_deck`, :func:`run` (-> :class:`Result` with ``.summary``,
+``.history``, ``.out``), the exception types, and the core classes for scripting
+(:class:`Model`, :func:`build_model`).
 """
 
-from pdnsm_rs._core import __version__
+from pdnsm_rs._core import Model, __version__
 from pdnsm_rs.errors import (
     DeckError,
     InstabilityError,
@@ -14,8 +16,36 @@ from pdnsm_rs.errors import (
     UnsupportedError,
 )
 
+
+def load_deck(path):
+    """Read and validate a TOML deck (see ``docs/deck.md``); raises DeckError naming every bad key."""
+    from pdnsm_rs.deck import load_deck as _load
+
+    return _load(path)
+
+
+def run(deck, out=None, progress=True, threads=None, max_steps=None):
+    """Run a deck (a :class:`pdnsm_rs.deck.Deck` or a path) and write its results directory."""
+    from pdnsm_rs.run import run as _run
+
+    if not hasattr(deck, "analysis"):
+        deck = load_deck(deck)
+    return _run(deck, out=out, progress=progress, threads=threads, max_steps=max_steps)
+
+
+def build_model(deck, threads=None):
+    """The core :class:`Model` of a deck, for scripting."""
+    from pdnsm_rs.build import build_model as _build
+
+    return _build(deck, threads)
+
+
 __all__ = [
     "__version__",
+    "load_deck",
+    "run",
+    "build_model",
+    "Model",
     "PdnsmError",
     "DeckError",
     "MeshError",

@@ -1,1 +1,12 @@
-//! placeholder
+//! The coupling of the master and the PD substructures: embedded-node weights (Eqs. 11–13),
+//! the force corrector (Eq. 15), and the coupled model for the methods `nsm`, `pdfem`, `fullpd`
+//! and `fe` (PHYSICS.md §5–6).
+
+pub mod crack;
+pub mod embedding;
+pub mod model;
+pub mod substructure;
+
+pub use embedding::Embedding;
+pub use model::{Event, Events, Method, Model, ModelOptions, StopAt};
+pub use substructure::{AdrMode, PdLayout, Substructure};

@@ -6,13 +6,43 @@ use pyo3::prelude::*;
 
 use crate::Error;
 
-create_exception!(_core, PdnsmError, PyException, "Base class of every pdnsm-rs error.");
-create_exception!(_core, DeckError, PdnsmError, "Invalid input: a deck key, a mesh, a parameter.");
+create_exception!(
+    _core,
+    PdnsmError,
+    PyException,
+    "Base class of every pdnsm-rs error."
+);
+create_exception!(
+    _core,
+    DeckError,
+    PdnsmError,
+    "Invalid input: a deck key, a mesh, a parameter."
+);
 create_exception!(_core, MeshError, DeckError, "A bad master mesh.");
-create_exception!(_core, TimeStepError, DeckError, "A time step above the critical one.");
-create_exception!(_core, UnsupportedError, DeckError, "An unsupported combination of options.");
-create_exception!(_core, InstabilityError, PdnsmError, "The run became unstable.");
-create_exception!(_core, InterruptedError, PdnsmError, "Interrupted by a signal.");
+create_exception!(
+    _core,
+    TimeStepError,
+    DeckError,
+    "A time step above the critical one."
+);
+create_exception!(
+    _core,
+    UnsupportedError,
+    DeckError,
+    "An unsupported combination of options."
+);
+create_exception!(
+    _core,
+    InstabilityError,
+    PdnsmError,
+    "The run became unstable."
+);
+create_exception!(
+    _core,
+    InterruptedError,
+    PdnsmError,
+    "Interrupted by a signal."
+);
 
 /// Convert a core error into its Python exception.
 pub fn to_pyerr(e: Error) -> PyErr {

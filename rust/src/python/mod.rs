@@ -5,13 +5,14 @@
 use pyo3::prelude::*;
 
 mod errors;
-
-pub use errors::to_pyerr;
+mod model;
 
 /// The extension module `pdnsm_rs._core`.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
+    m.add_class::<model::PyModel>()?;
+    m.add_function(wrap_pyfunction!(model::bond_throughput, m)?)?;
     Ok(())
 }

@@ -1,0 +1,105 @@
+"""Deck -> core model: turns a validated :class:`~pdnsm_rs.deck.Deck` into ``_core.Model``.
+
+Boxes are resolved to node and element ids here (inclusive, with the deck tolerance of
+``mesh.box_tolerance``); everything else is passed through unchanged. Errors raised by the core
+while building (a time step above the critical one, a bad mesh) are re-raised as
+:class:`DeckError` naming the deck file and the key.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+
+from pdnsm_rs import _core
+from pdnsm_rs.errors import DeckError, MeshError, TimeStepError, UnsupportedError
+from pdnsm_rs.mesh import box_tolerance, elements_in_box, master_mesh, nodes_in_box
+
+
+def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """(nodes, elements, config) for ``_core.Model`` from a deck."""
+    nodes, elements = master_mesh(deck)
+    tol = box_tolerance(nodes)
+    m = deck.material
+    supports: list[tuple[int, int]] = []
+    for s in deck.support:
+        for n in nodes_in_box(nodes, s.box, tol).tolist():
+            for d in s.fix:
+                supports.append((int(n), 0 if d == "x" else 1))
+    loads = []
+    for ld in deck.load:
+        loads.append(
+            {
+                "nodes": [int(n) for n in nodes_in_box(nodes, ld.box, tol)],
+                "direction": tuple(float(c) for c in ld.unit_direction),
+                "increment": ld.increment,
+                "value": ld.value,
+            }
+        )
+    a = deck.analysis
+    cfg: dict[str, Any] = {
+        "material": {
+            "youngs_modulus": m.youngs_modulus,
+            "poissons_ratio": m.poissons_ratio,
+            "thickness": m.thickness,
+            "density": m.density,
+        },
+        "method": a.method,
+        "supports": supports,
+        "loads": loads,
+        "time_step": a.time_step,
+        "damping": a.damping,
+        "crack_damage": a.crack_damage,
+        "collapse_factor": a.collapse_factor,
+        "threads": int(threads if threads is not None else (a.threads or 0)),
+        "substructures": [],
+        "precracks": [],
+    }
+    pd = deck.peridynamics
+    if pd is not None and a.method != "fe":
+        cfg["pd"] = {
+            "spacing": pd.spacing,
+            "horizon": pd.delta,
+            "kernel": pd.kernel,
+            "micromodulus": pd.micromodulus,
+            "critical_stretch": pd.critical_stretch,
+            "fracture_energy": pd.fracture_energy,
+            "surface_correction": pd.surface_correction,
+            "volume_correction": pd.volume_correction,
+            "surface_reference": pd.surface_reference,
+            "bond_factor": pd.bond_factor,
+            "notch": pd.notch,
+            "boundary_bonds_breakable": pd.boundary_bonds_breakable,
+            "adr_mass_factor": pd.adr_mass_factor,
+        }
+        cfg["adr_iterations"] = pd.adr_iterations
+        cfg["adr_tolerance"] = pd.adr_tolerance
+        cfg["adr_max_iterations"] = pd.adr_max_iterations
+        cfg["substructures"] = [
+            [int(e) for e in elements_in_box(nodes, elements, s.box, tol)] for s in deck.substructure
+        ]
+        cfg["precracks"] = [
+            (float(c.from_[0]), float(c.from_[1]), float(c.to[0]), float(c.to[1]), float(c.width))
+            for c in deck.precrack
+        ]
+    return nodes, elements, cfg
+
+
+def build_model(deck, threads: Optional[int] = None) -> "_core.Model":
+    """Build the core model of a deck; core input errors become DeckErrors naming the key."""
+    nodes, elements, cfg = model_config(deck, threads)
+    try:
+        return _core.Model(
+            np.ascontiguousarray(nodes, dtype=np.float64),
+            np.ascontiguousarray(elements, dtype=np.int64),
+            cfg,
+        )
+    except TimeStepError as e:
+        raise TimeStepError(f"{deck.source}: analysis.time_step: {e}") from None
+    except MeshError as e:
+        raise MeshError(f"{deck.source}: mesh: {e}") from None
+    except UnsupportedError as e:
+        raise UnsupportedError(f"{deck.source}: {e}") from None
+    except DeckError as e:
+        raise DeckError(f"{deck.source}: {e}") from None

@@ -1,0 +1,348 @@
+//! One PD substructure of the coupled model (PHYSICS.md §5.3–5.4, DESIGN.md §2).
+//!
+//! It owns its replaced master elements, its PD body (free, embedded and fixed particles, bonds,
+//! ADR state) and the CSR embedding of its embedded particles into the auxiliary elements. Its
+//! one operation is [`Substructure::exchange`]: master displacements in, force-corrector
+//! contribution out.
+
+use std::collections::{BTreeSet, HashMap};
+
+use crate::coupling::crack::{through_crack, BoundarySides, SurfaceLabels};
+use crate::coupling::embedding::Embedding;
+use crate::fe::master::Master;
+use crate::fe::q4::Quad;
+use crate::pd::{Host, ParticleSet, PdBody, PdParams, Precrack, Role};
+use crate::{Error, Result};
+
+/// How many ADR iterations a substructure does per master step (PHYSICS.md §5.4–5.5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AdrMode {
+    /// A fixed number of iterations per step (the paper: 1).
+    Fixed(usize),
+    /// The "iterative NSM": iterate until the free residual is below `tol` (relative), at most
+    /// `max_iterations`.
+    Tolerance {
+        /// Relative residual tolerance.
+        tol: f64,
+        /// Iteration cap per step.
+        max_iterations: usize,
+    },
+}
+
+/// Geometry shared by every substructure of a model: grid anchor and pre-cracks.
+#[derive(Debug, Clone)]
+pub struct PdLayout {
+    /// PD parameters.
+    pub params: PdParams,
+    /// Global grid anchor: particle (i, j) sits at origin + (i + ½, j + ½)·dx.
+    pub origin: [f64; 2],
+    /// Pre-cracks of the structure.
+    pub precracks: Vec<Precrack>,
+}
+
+/// A PD substructure replacing a set of master elements.
+pub struct Substructure {
+    /// Replaced master elements (sorted).
+    pub(crate) elements: Vec<usize>,
+    /// The PD body.
+    pub(crate) body: PdBody,
+    /// Embedded particles -> master nodes (Eq. 11 / Eq. 13).
+    pub(crate) embedding: Embedding,
+    /// Host element of each embedded row.
+    pub(crate) row_element: Vec<usize>,
+    /// Master nodes this substructure exchanges forces with (sorted).
+    pub(crate) nodes: Vec<usize>,
+    /// Corrector contribution on `nodes` (2 per node) from the last exchange.
+    pub(crate) force: Vec<f64>,
+    /// Local slots of the 4 nodes of each replaced element (for K_s D_s).
+    elem_slots: Vec<[usize; 4]>,
+    /// Damage at creation (pre-cuts only): damage beyond it is "run damage".
+    pub(crate) initial_damage: Vec<f64>,
+    /// Free-surface labels for the through-crack test.
+    labels: SurfaceLabels,
+    /// Bonds broken in the last exchange.
+    pub(crate) newly_broken: usize,
+    /// Indices of the free particles.
+    pub(crate) free: Vec<usize>,
+    /// PD horizon (m).
+    horizon: f64,
+}
+
+/// Fictitious clamp quad beyond a fully fixed boundary edge a→b (ccw in its element): the fixed
+/// PD layer of PHYSICS.md §5.3 / §8.1 ("300 fixed PD nodes").
+fn clamp_quad(a: [f64; 2], b: [f64; 2], width: f64) -> Quad {
+    let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+    let l = (ex * ex + ey * ey).sqrt();
+    let n = [ey / l * width, -ex / l * width];
+    [b, a, [a[0] + n[0], a[1] + n[1]], [b[0] + n[0], b[1] + n[1]]]
+}
+
+impl Substructure {
+    /// Build the substructure replacing `elements` of `master`.
+    ///
+    /// Auxiliary elements are the non-replaced elements sharing a node with the region; where a
+    /// region edge lies on a fully clamped boundary a fictitious clamp quad holds fixed particles.
+    pub fn build(
+        master: &Master,
+        elements: &[usize],
+        layout: &PdLayout,
+        clamped_node: &[bool],
+        sides: &BoundarySides,
+    ) -> Result<Substructure> {
+        let mesh = master.mesh();
+        let set: BTreeSet<usize> = elements.iter().copied().collect();
+        if set.is_empty() {
+            return Err(Error::InvalidInput(
+                "a substructure needs at least one element".into(),
+            ));
+        }
+        if let Some(&e) = set.iter().find(|&&e| e >= mesh.n_elements()) {
+            return Err(Error::InvalidInput(format!(
+                "substructure element {e} does not exist (the mesh has {} elements)",
+                mesh.n_elements()
+            )));
+        }
+        let elements: Vec<usize> = set.iter().copied().collect();
+        let region: Vec<Quad> = elements.iter().map(|&e| mesh.quad(e)).collect();
+        let mut host_elems = BTreeSet::new();
+        for &e in &elements {
+            for n in mesh.node_neighbours(e) {
+                if !set.contains(&n) {
+                    host_elems.insert(n);
+                }
+            }
+        }
+        let mut hosts: Vec<Host> = host_elems
+            .iter()
+            .map(|&e| Host {
+                quad: mesh.quad(e),
+                role: Role::Embedded,
+                id: e,
+            })
+            .collect();
+        let p = &layout.params;
+        let width = p.horizon * (1.0 + 1e-6) + p.spacing;
+        let nodes_xy = mesh.nodes();
+        for (e, [a, b]) in mesh.boundary_edges() {
+            if set.contains(&e) && clamped_node[a] && clamped_node[b] {
+                hosts.push(Host {
+                    quad: clamp_quad(nodes_xy[a], nodes_xy[b], width),
+                    role: Role::Fixed,
+                    id: usize::MAX,
+                });
+            }
+        }
+        let particles = ParticleSet::build(
+            p.spacing,
+            p.horizon,
+            layout.origin,
+            &region,
+            &hosts,
+            &layout.precracks,
+        )?;
+        let body = PdBody::new(particles, p, &layout.precracks)?;
+
+        let mut embedding = Embedding::new();
+        let mut row_element = Vec::new();
+        let roles = body.roles();
+        for i in 0..body.n_particles() {
+            if roles[i] == Role::Embedded {
+                let h = body.hosts()[i] as usize;
+                let e = hosts[h].id;
+                embedding.push(i, mesh.elements()[e], body.natural_coords()[i]);
+                row_element.push(e);
+            }
+        }
+        let mut nodes: Vec<usize> = embedding.node.clone();
+        for &e in &elements {
+            nodes.extend_from_slice(&mesh.elements()[e]);
+        }
+        nodes.sort_unstable();
+        nodes.dedup();
+        let slot_of: HashMap<usize, usize> =
+            nodes.iter().enumerate().map(|(s, &n)| (n, s)).collect();
+        embedding.slot = embedding.node.iter().map(|n| slot_of[n]).collect();
+        let elem_slots = elements
+            .iter()
+            .map(|&e| {
+                let en = mesh.elements()[e];
+                [
+                    slot_of[&en[0]],
+                    slot_of[&en[1]],
+                    slot_of[&en[2]],
+                    slot_of[&en[3]],
+                ]
+            })
+            .collect();
+        let initial_damage = body.damage();
+        let free_mask: Vec<bool> = roles.iter().map(|r| *r == Role::Free).collect();
+        let free = (0..body.n_particles()).filter(|&i| free_mask[i]).collect();
+        let (o, dx) = (layout.origin, p.spacing);
+        let centre = |k: [i64; 2]| {
+            [
+                o[0] + (k[0] as f64 + 0.5) * dx,
+                o[1] + (k[1] as f64 + 0.5) * dx,
+            ]
+        };
+        let notches: Vec<([f64; 2], [f64; 2])> =
+            layout.precracks.iter().map(|c| (c.from, c.to)).collect();
+        let labels = SurfaceLabels::build(body.keys(), &free_mask, &centre, mesh, sides, &notches);
+        let n_nodes = nodes.len();
+        Ok(Substructure {
+            elements,
+            body,
+            embedding,
+            row_element,
+            nodes,
+            force: vec![0.0; 2 * n_nodes],
+            elem_slots,
+            initial_damage,
+            labels,
+            newly_broken: 0,
+            free,
+            horizon: p.horizon,
+        })
+    }
+
+    /// Replaced master elements.
+    pub fn elements(&self) -> &[usize] {
+        &self.elements
+    }
+
+    /// The PD body.
+    pub fn body(&self) -> &PdBody {
+        &self.body
+    }
+
+    /// Mutable PD body (state transfer, initialisation).
+    pub fn body_mut(&mut self) -> &mut PdBody {
+        &mut self.body
+    }
+
+    /// Embedding of the embedded particles.
+    pub fn embedding(&self) -> &Embedding {
+        &self.embedding
+    }
+
+    /// Master nodes this substructure exchanges forces with, and the last contribution on them.
+    pub fn contribution(&self) -> (&[usize], &[f64]) {
+        (&self.nodes, &self.force)
+    }
+
+    /// PHYSICS.md §5.4 step 2: prescribe the embedded particles from the master displacements
+    /// `d` (Eq. 11), advance the ADR, and form this substructure's corrector contribution
+    /// Σ Nᵀ f_i (Eq. 13) plus K_s D_s when `with_ks` (NSM; not in PD-FEM), Eq. 15.
+    pub fn exchange(&mut self, d: &[f64], master: &Master, with_ks: bool, adr: AdrMode) {
+        let emb = &self.embedding;
+        for r in 0..emb.rows() {
+            let u = emb.interpolate(r, d);
+            self.body.set_prescribed(emb.particle[r], u);
+        }
+        let stats = match adr {
+            AdrMode::Fixed(k) => self.body.iterate(k),
+            AdrMode::Tolerance {
+                tol,
+                max_iterations,
+            } => self.body.iterate_to_tolerance(tol, max_iterations),
+        };
+        self.newly_broken = stats.newly_broken;
+        self.force.fill(0.0);
+        let bf = self.body.boundary_forces();
+        for r in 0..emb.rows() {
+            let f = bf[emb.particle[r]];
+            for k in emb.offsets[r]..emb.offsets[r + 1] {
+                let (s, w) = (emb.slot[k], emb.weight[k]);
+                self.force[2 * s] += w * f[0];
+                self.force[2 * s + 1] += w * f[1];
+            }
+        }
+        if with_ks {
+            self.add_linear_response(d, master);
+        }
+    }
+
+    /// Verification exchange (PHYSICS.md §5.1): R_s is the replaced elements' own linear
+    /// response, computed by the master's element routine, so F~ = K_s D_s − R_s must vanish.
+    pub fn exchange_linear(&mut self, d: &[f64], master: &Master) {
+        self.newly_broken = 0;
+        self.force.fill(0.0);
+        self.add_linear_response(d, master);
+        let mut r = vec![0.0; d.len()];
+        master.add_element_forces(&self.elements, d, &mut r);
+        for (s, &n) in self.nodes.iter().enumerate() {
+            self.force[2 * s] -= r[2 * n];
+            self.force[2 * s + 1] -= r[2 * n + 1];
+        }
+    }
+
+    /// force += K_s D_s over the replaced elements.
+    pub(crate) fn add_linear_response(&mut self, d: &[f64], master: &Master) {
+        for (k, &e) in self.elements.iter().enumerate() {
+            let ke = master.element_stiffness(e);
+            let dofs = master.dofs_of(e);
+            let mut de = [0.0; 8];
+            for (a, &g) in dofs.iter().enumerate() {
+                de[a] = d[g];
+            }
+            for a in 0..4 {
+                let s = self.elem_slots[k][a];
+                for c in 0..2 {
+                    let row = &ke[2 * a + c];
+                    let mut f = 0.0;
+                    for b in 0..8 {
+                        f += row[b] * de[b];
+                    }
+                    self.force[2 * s + c] += f;
+                }
+            }
+        }
+    }
+
+    /// Damage beyond the pre-cuts, per particle (0 for all at creation).
+    pub fn run_damage(&self) -> Vec<f64> {
+        let d = self.body.damage();
+        d.iter()
+            .zip(&self.initial_damage)
+            .map(|(a, b)| (a - b).max(0.0))
+            .collect()
+    }
+
+    /// Largest run damage over the free particles.
+    pub fn max_run_damage(&self) -> f64 {
+        let d = self.run_damage();
+        self.free.iter().map(|&i| d[i]).fold(0.0, f64::max)
+    }
+
+    /// Whether a zone of particles with run damage ≥ `crack_damage` joins two free surfaces.
+    pub fn has_through_crack(&self, crack_damage: f64) -> bool {
+        let d = self.run_damage();
+        let cracked: Vec<bool> = (0..d.len())
+            .map(|i| self.body.roles()[i] == Role::Free && d[i] >= crack_damage)
+            .collect();
+        let sep = 2.0 * self.body_horizon();
+        through_crack(
+            self.body.keys(),
+            self.body.positions(),
+            &cracked,
+            &self.labels,
+            sep,
+        )
+    }
+
+    fn body_horizon(&self) -> f64 {
+        self.horizon
+    }
+
+    /// Auxiliary elements whose embedded particles have lost bonds: the crack has reached the
+    /// collar, so the substructure should grow into them (adaptive NSM).
+    pub fn growth_candidates(&self) -> Vec<usize> {
+        let d = self.run_damage();
+        let mut out: Vec<usize> = (0..self.embedding.rows())
+            .filter(|&r| d[self.embedding.particle[r]] > 0.0)
+            .map(|r| self.row_element[r])
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}

@@ -1,0 +1,201 @@
+//! The coupled model in the elastic range, on the paper's 76-element cantilever (PHYSICS.md §8.1):
+//! corrector cancellation, elastic transparency of NSM and PD-FEM against the master alone, and
+//! the coupled critical time step (PHYSICS.md §5.6).
+
+use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions};
+use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
+use pdnsm::fe::mesh::Mesh;
+use pdnsm::fe::q4::PlaneStress;
+use pdnsm::pd::{Failure, PdParams};
+use pdnsm::Error;
+
+fn case1_master(load: LoadKind) -> Master {
+    let mut x = vec![0.0, 0.1];
+    for k in 3..=20 {
+        x.push(0.05 * k as f64);
+    }
+    let y = [0.0, 0.05, 0.1, 0.15, 0.2];
+    let mesh = Mesh::grid(&x, &y).unwrap();
+    let mat = PlaneStress {
+        youngs_modulus: 22e9,
+        poissons_ratio: 1.0 / 3.0,
+        thickness: 0.2,
+    };
+    let mut m = Master::new(mesh, mat, 2400.0).unwrap();
+    let nx = x.len();
+    for j in 0..y.len() {
+        m.fix(j * nx, 0);
+        m.fix(j * nx, 1);
+    }
+    let tip = 2 * nx + nx - 1; // (1.0, 0.1)
+    assert!((m.mesh().nodes()[tip][0] - 1.0).abs() < 1e-12);
+    assert!((m.mesh().nodes()[tip][1] - 0.1).abs() < 1e-12);
+    m.add_load(NodalLoad {
+        nodes: vec![tip],
+        direction: [0.0, -1.0],
+        kind: load,
+    })
+    .unwrap();
+    m
+}
+
+fn in_box(b: [f64; 4]) -> Vec<usize> {
+    case1_master(LoadKind::Constant(0.0))
+        .mesh()
+        .elements_in_box(b, 1e-9)
+}
+
+/// The first column, x in [0, 0.1] (the paper's case I substructure).
+fn column1() -> Vec<usize> {
+    let e = in_box([0.0, 0.0, 0.1, 0.2]);
+    assert_eq!(e.len(), 4);
+    e
+}
+
+/// A 2 x 2 block around mid-span, away from column 1.
+fn middle_block() -> Vec<usize> {
+    let e = in_box([0.5, 0.05, 0.6, 0.15]);
+    assert_eq!(e.len(), 4);
+    e
+}
+
+fn options(method: Method, elastic: bool) -> ModelOptions {
+    let mut pd = PdParams::paper();
+    if elastic {
+        pd.failure = Failure::CriticalStretch(1.0);
+    }
+    ModelOptions {
+        method,
+        pd: Some(pd),
+        adr: AdrMode::Fixed(1),
+        ..ModelOptions::default()
+    }
+}
+
+#[test]
+fn corrector_cancels_exactly_with_linear_substructures() {
+    let steps = 2000;
+    let mut fe = Model::new(
+        case1_master(LoadKind::Constant(1000.0)),
+        options(Method::Fe, true),
+        vec![],
+    )
+    .unwrap();
+    let mut opt = options(Method::Nsm, true);
+    opt.linear_substructures = true;
+    // Two separate substructures: column 1 and a block in the middle.
+    let mid = middle_block();
+    let mut nsm = Model::new(
+        case1_master(LoadKind::Constant(1000.0)),
+        opt,
+        vec![column1(), mid],
+    )
+    .unwrap();
+    assert_eq!(nsm.substructures().len(), 2);
+    // Same step for both so that the comparison is of the corrector only.
+    let dt = fe.time_step().min(nsm.time_step());
+    let mut fe_opt = options(Method::Fe, true);
+    fe_opt.time_step = Some(dt);
+    fe = Model::new(case1_master(LoadKind::Constant(1000.0)), fe_opt, vec![]).unwrap();
+    let mut nsm_opt = options(Method::Nsm, true);
+    nsm_opt.linear_substructures = true;
+    nsm_opt.time_step = Some(dt);
+    nsm = Model::new(
+        case1_master(LoadKind::Constant(1000.0)),
+        nsm_opt,
+        vec![column1(), middle_block()],
+    )
+    .unwrap();
+    fe.advance(steps, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    nsm.advance(steps, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    let a = fe.master().d();
+    let b = nsm.master().d();
+    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(scale > 1e-6);
+    let diff = a
+        .iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    assert!(
+        diff <= 1e-12 * scale,
+        "max difference {diff:e} vs scale {scale:e}"
+    );
+}
+
+#[test]
+fn coupled_critical_step_is_the_collar_limited_one_and_a_larger_step_is_refused() {
+    let nsm = Model::new(
+        case1_master(LoadKind::Ramp { increment: 0.03 }),
+        options(Method::Nsm, false),
+        vec![column1()],
+    )
+    .unwrap();
+    let fe_crit = nsm.critical_time_step_fe();
+    let crit = nsm.critical_time_step();
+    // PHYSICS.md §4.5 / §5.6: 1.549e-5 s for the master alone, 8.73e-6 s with case I's collar.
+    assert!(
+        (fe_crit / 1.549e-5 - 1.0).abs() < 0.01,
+        "fe critical {fe_crit:e}"
+    );
+    assert!(
+        (crit / 8.73e-6 - 1.0).abs() < 0.05,
+        "coupled critical {crit:e}"
+    );
+    assert!((nsm.time_step() / (0.9 * crit) - 1.0).abs() < 1e-12);
+    let mut opt = options(Method::Nsm, false);
+    opt.time_step = Some(1.1 * crit);
+    match Model::new(
+        case1_master(LoadKind::Ramp { increment: 0.03 }),
+        opt,
+        vec![column1()],
+    ) {
+        Err(Error::TimeStep {
+            given, critical, ..
+        }) => {
+            assert!((given / (1.1 * crit) - 1.0).abs() < 1e-12);
+            assert!((critical / crit - 1.0).abs() < 1e-9);
+        }
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("a step 10% above the coupled critical one was accepted"),
+    }
+}
+
+fn settled_tip(method: Method, steps: u64) -> f64 {
+    let subs = if method == Method::Fe {
+        vec![]
+    } else {
+        vec![column1()]
+    };
+    let mut m = Model::new(
+        case1_master(LoadKind::Constant(1000.0)),
+        options(method, true),
+        subs,
+    )
+    .unwrap();
+    m.advance(steps, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let u1 = m.loaded_displacement();
+    m.advance(2000, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let u2 = m.loaded_displacement();
+    assert!(
+        (u1 - u2).abs() < 2e-3 * u2.abs(),
+        "{method:?} not settled: {u1:e} -> {u2:e}"
+    );
+    assert_eq!(m.broken_bonds(), 0);
+    u2
+}
+
+#[test]
+fn nsm_and_pdfem_are_elastically_transparent() {
+    let fe = settled_tip(Method::Fe, 20000);
+    // PHYSICS.md §7: Q4 76-element mesh, load at mid-height node: 0.1107 mm per kN.
+    assert!((fe / 1.107e-4 - 1.0).abs() < 0.01, "fe tip {fe:e}");
+    let nsm = settled_tip(Method::Nsm, 30000);
+    let pdfem = settled_tip(Method::PdFem, 30000);
+    assert!((nsm / fe - 1.0).abs() < 0.04, "nsm {nsm:e} vs fe {fe:e}");
+    assert!(
+        (pdfem / nsm - 1.0).abs() < 0.01,
+        "pdfem {pdfem:e} vs nsm {nsm:e}"
+    );
+}

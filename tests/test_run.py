@@ -1,0 +1,200 @@
+"""The run loop and the coupled methods through the public API and the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import pdnsm_rs
+from pdnsm_rs.deck import parse_deck
+
+MESH_X = "[0.0, 0.1, " + ", ".join(f"{0.05 * k:.2f}" for k in range(3, 21)) + "]"
+
+BASE = """
+title = "{title}"
+[material]
+youngs_modulus = 22e9
+poissons_ratio = 0.3333333333333333
+density = 2400.0
+thickness = 0.2
+[mesh]
+x = {mesh_x}
+y = [0.0, 0.05, 0.1, 0.15, 0.2]
+[[support]]
+box = [0.0, 0.0, 0.0, 0.2]
+fix = ["x", "y"]
+[[load]]
+box = [1.0, 0.1, 1.0, 0.1]
+direction = [0.0, -1.0]
+{load}
+[peridynamics]
+spacing = 0.002
+horizon = 0.006
+kernel = "huang"
+critical_stretch = {s0}
+{extra_pd}
+[analysis]
+method = "{method}"
+max_steps = {steps}
+record_every = {record}
+stop_at = "max_steps"
+{extra_analysis}
+[output]
+vtk = {vtk}
+plots = false
+"""
+
+
+def deck_text(
+    *,
+    title="test",
+    load="increment = 0.03",
+    s0="8e-5",
+    method="nsm",
+    steps=200,
+    record=100,
+    vtk="false",
+    extra_pd="",
+    extra_analysis="",
+    tail="",
+):
+    return (
+        BASE.format(
+            title=title,
+            mesh_x=MESH_X,
+            load=load,
+            s0=s0,
+            method=method,
+            steps=steps,
+            record=record,
+            vtk=vtk,
+            extra_pd=extra_pd,
+            extra_analysis=extra_analysis,
+        )
+        + tail
+    )
+
+
+COLUMN1 = "\n[[substructure]]\nbox = [0.0, 0.0, 0.1, 0.2]\n"
+MIDDLE = "\n[[substructure]]\nbox = [0.5, 0.05, 0.6, 0.15]\n"
+
+
+def cli(*args, timeout=900):
+    return subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_threads_give_bitwise_identical_results(tmp_path: Path):
+    """Two substructures advanced in parallel: 1 and 2 threads agree bit for bit, with bonds breaking."""
+    text = deck_text(load="increment = 6.0", steps=400, record=200, tail=COLUMN1 + MIDDLE)
+    deck = tmp_path / "two.toml"
+    deck.write_text(text)
+    outs = []
+    for threads in (1, 2):
+        out = tmp_path / f"t{threads}"
+        p = cli("run", deck, "--out", out, "--threads", threads, "--quiet")
+        assert p.returncode == 0, p.stderr
+        outs.append(out)
+    s = [json.loads((o / "summary.json").read_text()) for o in outs]
+    assert s[0]["substructures"] == 2
+    assert s[0]["broken_bonds"] > 0, "the comparison must cover bond breakage"
+    assert s[0]["broken_bonds"] == s[1]["broken_bonds"]
+    a, b = (np.load(o / "final_state.npz") for o in outs)
+    for key in ("pd_x", "pd_u", "pd_damage", "fe_u"):
+        assert a[key].shape == b[key].shape
+        assert np.array_equal(a[key], b[key]), key
+    assert (outs[0] / "history.csv").read_bytes().split(b"\n")[1:] == (outs[1] / "history.csv").read_bytes().split(
+        b"\n"
+    )[1:]
+
+
+def test_time_step_above_the_coupled_critical_one_is_refused(tmp_path: Path):
+    model = pdnsm_rs.build_model(parse_deck(deck_text(tail=COLUMN1)))
+    crit = model.critical_time_step
+    assert crit < 0.7 * model.critical_time_step_fe  # the collar stiffens the master (PHYSICS §5.6)
+    deck = tmp_path / "dt.toml"
+    deck.write_text(deck_text(extra_analysis=f"time_step = {1.1 * crit!r}", tail=COLUMN1))
+    p = cli("validate", deck)
+    p = cli("run", deck, "--out", tmp_path / "o", "--quiet")
+    assert p.returncode == 2, p.stderr
+    assert "analysis.time_step" in p.stderr and "Traceback" not in p.stderr
+    assert f"{crit:.4e}" in p.stderr and f"{1.1 * crit:.4e}" in p.stderr
+
+
+def test_fe_method_ignores_pd_and_nsm_reports_pd_counts():
+    fe = pdnsm_rs.build_model(parse_deck(deck_text(method="fe", tail=COLUMN1)))
+    assert fe.n_substructures == 0 and fe.pd_nodes == 0
+    nsm = pdnsm_rs.build_model(parse_deck(deck_text(tail=COLUMN1)))
+    # PHYSICS.md §8.1: 5000 free + 300 embedded + 300 fixed particles.
+    assert nsm.n_substructures == 1
+    assert nsm.pd_nodes == 5600
+    x, u, d = nsm.pd_fields()
+    assert x.shape == (5000, 2) and u.shape == (5000, 2) and d.shape == (5000,)
+
+
+def test_pdfem_and_fullpd_build_the_reference_models():
+    pdfem = pdnsm_rs.build_model(parse_deck(deck_text(method="pdfem", tail=COLUMN1)))
+    assert pdfem.pd_nodes == 5600
+    full = pdnsm_rs.build_model(parse_deck(deck_text(method="fullpd")))
+    # The whole beam: 500 x 100 free particles plus the 3 x 100 clamp layer.
+    assert full.pd_nodes == 50000 + 300
+    full.advance(5)
+    assert full.step == 5 and full.loaded_displacement > 0
+
+
+def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path):
+    text = deck_text(
+        load="increment = 3.0",
+        steps=1200,
+        record=100,
+        tail="\n[crack_detection]\nenabled = true\nthreshold = 0.4\nevery = 20\n",
+    )
+    res = pdnsm_rs.run(parse_deck(text), out=tmp_path / "ad", progress=False)
+    s = res.summary
+    assert s["substructures"] >= 1
+    h = res.history
+    first_sub = h["load"][np.argmax(h["substructures"] > 0)]
+    assert s["first_failure_load"] is None or s["first_failure_load"] > first_sub
+
+
+def test_interrupt_writes_valid_results(tmp_path: Path):
+    """SIGINT during `pdnsm run`: exit 130, a summary marked interrupted, a valid history."""
+    import signal
+    import time
+
+    deck = tmp_path / "long.toml"
+    deck.write_text(deck_text(steps=2_000_000, record=500, vtk="true", tail=COLUMN1))
+    out = tmp_path / "int"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    t0 = time.time()
+    while not (out / "history.csv").exists() or len((out / "history.csv").read_text().splitlines()) < 3:
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.time() - t0 < 300
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True
+    hist = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
+    assert hist.size >= 2
+    import meshio  # noqa: F401  (the .pvd lists readable files)
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(out / "fields.pvd").getroot()
+    files = [d.get("file") for d in root.iter("DataSet")]
+    assert files and all((out / f).exists() for f in files)
