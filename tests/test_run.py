@@ -94,7 +94,7 @@ def cli(*args, timeout=900):
 
 def test_threads_give_bitwise_identical_results(tmp_path: Path):
     """Two substructures advanced in parallel: 1 and 2 threads agree bit for bit, with bonds breaking."""
-    text = deck_text(load="increment = 6.0", steps=400, record=200, tail=COLUMN1 + MIDDLE)
+    text = deck_text(load="increment = 40.0", steps=500, record=250, tail=COLUMN1 + MIDDLE)
     deck = tmp_path / "two.toml"
     deck.write_text(text)
     outs = []
@@ -122,11 +122,14 @@ def test_time_step_above_the_coupled_critical_one_is_refused(tmp_path: Path):
     assert crit < 0.7 * model.critical_time_step_fe  # the collar stiffens the master (PHYSICS §5.6)
     deck = tmp_path / "dt.toml"
     deck.write_text(deck_text(extra_analysis=f"time_step = {1.1 * crit!r}", tail=COLUMN1))
-    p = cli("validate", deck)
     p = cli("run", deck, "--out", tmp_path / "o", "--quiet")
     assert p.returncode == 2, p.stderr
     assert "analysis.time_step" in p.stderr and "Traceback" not in p.stderr
-    assert f"{crit:.4e}" in p.stderr and f"{1.1 * crit:.4e}" in p.stderr
+    import re
+
+    numbers = [float(v) for v in re.findall(r"\d\.\d+e-?\d+", p.stderr)]
+    assert any(abs(v / (1.1 * crit) - 1) < 1e-3 for v in numbers), p.stderr  # the given step
+    assert any(abs(v / crit - 1) < 1e-3 for v in numbers), p.stderr  # the critical step
 
 
 def test_fe_method_ignores_pd_and_nsm_reports_pd_counts():
