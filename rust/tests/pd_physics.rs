@@ -2,8 +2,8 @@
 //! closed forms, or a brute-force count).
 
 use pdnsm::pd::{
-    BondFactor, Failure, Host, Kernel, NotchMode, ParticleSet, PdBody, PdParams, Precrack, Role, SurfaceCorrection,
-    SurfaceReference,
+    BondFactor, Failure, Host, Kernel, NotchMode, ParticleSet, PdBody, PdParams, Precrack, Role,
+    SurfaceCorrection, SurfaceReference,
 };
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -11,27 +11,50 @@ fn rel(a: f64, b: f64) -> f64 {
 }
 
 fn no_surface() -> PdParams {
-    PdParams { surface_correction: SurfaceCorrection::None, ..PdParams::paper() }
+    PdParams {
+        surface_correction: SurfaceCorrection::None,
+        ..PdParams::paper()
+    }
 }
 
 /// Index of the particle with key (i, j).
 fn at(body: &PdBody, i: i64, j: i64) -> usize {
-    body.keys().iter().position(|k| *k == [i, j]).expect("particle")
+    body.keys()
+        .iter()
+        .position(|k| *k == [i, j])
+        .expect("particle")
 }
 
 #[test]
 fn micromodulus_matches_paper_and_table() {
     // PHYSICS.md §1.3: 1.27656e18 N/m^5 (Huang, areal); constant 2.91784e17; conical 1.16714e18.
     let p = PdParams::paper();
-    assert!(rel(p.micromodulus_areal(), 1.27656e18) < 1e-5, "{}", p.micromodulus_areal());
-    let c = PdParams { kernel: Kernel::Constant, ..PdParams::paper() };
+    assert!(
+        rel(p.micromodulus_areal(), 1.27656e18) < 1e-5,
+        "{}",
+        p.micromodulus_areal()
+    );
+    let c = PdParams {
+        kernel: Kernel::Constant,
+        ..PdParams::paper()
+    };
     assert!(rel(c.micromodulus_areal(), 2.91784e17) < 1e-5);
-    let k = PdParams { kernel: Kernel::Conical, ..PdParams::paper() };
+    let k = PdParams {
+        kernel: Kernel::Conical,
+        ..PdParams::paper()
+    };
     assert!(rel(k.micromodulus_areal(), 1.16714e18) < 1e-5);
     // §3 item 1: λ = 9.0234e16 with Δt = 1.
-    assert!(rel(p.adr_density(), 9.0234e16) < 1e-4, "{}", p.adr_density());
+    assert!(
+        rel(p.adr_density(), 9.0234e16) < 1e-4,
+        "{}",
+        p.adr_density()
+    );
     // Given micromodulus wins.
-    let g = PdParams { micromodulus: Some(1.277e18), ..PdParams::paper() };
+    let g = PdParams {
+        micromodulus: Some(1.277e18),
+        ..PdParams::paper()
+    };
     assert_eq!(g.micromodulus_areal(), 1.277e18);
 }
 
@@ -43,28 +66,70 @@ fn critical_stretch_from_fracture_energy() {
     let d = 0.006;
     let pi = std::f64::consts::PI;
     for (kernel, closed, rounded) in [
-        (Kernel::Huang, (64.0 * pi * 100.0 / (105.0 * e * d)).sqrt(), 1.20e-3),
-        (Kernel::Constant, (4.0 * pi * 100.0 / (9.0 * e * d)).sqrt(), 1.03e-3),
-        (Kernel::Conical, (5.0 * pi * 100.0 / (9.0 * e * d)).sqrt(), 1.15e-3),
+        (
+            Kernel::Huang,
+            (64.0 * pi * 100.0 / (105.0 * e * d)).sqrt(),
+            1.20e-3,
+        ),
+        (
+            Kernel::Constant,
+            (4.0 * pi * 100.0 / (9.0 * e * d)).sqrt(),
+            1.03e-3,
+        ),
+        (
+            Kernel::Conical,
+            (5.0 * pi * 100.0 / (9.0 * e * d)).sqrt(),
+            1.15e-3,
+        ),
     ] {
-        let p = PdParams { kernel, failure: Failure::FractureEnergy(100.0), ..PdParams::paper() };
+        let p = PdParams {
+            kernel,
+            failure: Failure::FractureEnergy(100.0),
+            ..PdParams::paper()
+        };
         let s0 = p.critical_stretch();
         assert!(rel(s0, closed) < 1e-12, "{kernel:?}: {s0} vs {closed}");
         assert!(rel(s0, rounded) < 5e-3, "{kernel:?}: {s0} vs {rounded}");
     }
     // The paper's s0 = 8e-5 implies G0 = 0.441 N/m with the Huang kernel.
-    let p = PdParams { failure: Failure::FractureEnergy(0.441), ..PdParams::paper() };
+    let p = PdParams {
+        failure: Failure::FractureEnergy(0.441),
+        ..PdParams::paper()
+    };
     assert!(rel(p.critical_stretch(), 8e-5) < 2e-3);
 }
 
 #[test]
 fn validate_refuses_bad_parameters() {
     assert!(PdParams::paper().validate().is_ok());
-    assert!(PdParams { poissons_ratio: 0.25, ..PdParams::paper() }.validate().is_err());
-    assert!(PdParams { spacing: -1.0, ..PdParams::paper() }.validate().is_err());
-    assert!(PdParams { horizon: 0.001, ..PdParams::paper() }.validate().is_err());
-    assert!(PdParams { failure: Failure::CriticalStretch(f64::NAN), ..PdParams::paper() }.validate().is_err());
-    let bad = PdParams { micromodulus: Some(0.0), ..PdParams::paper() };
+    assert!(PdParams {
+        poissons_ratio: 0.25,
+        ..PdParams::paper()
+    }
+    .validate()
+    .is_err());
+    assert!(PdParams {
+        spacing: -1.0,
+        ..PdParams::paper()
+    }
+    .validate()
+    .is_err());
+    assert!(PdParams {
+        horizon: 0.001,
+        ..PdParams::paper()
+    }
+    .validate()
+    .is_err());
+    assert!(PdParams {
+        failure: Failure::CriticalStretch(f64::NAN),
+        ..PdParams::paper()
+    }
+    .validate()
+    .is_err());
+    let bad = PdParams {
+        micromodulus: Some(0.0),
+        ..PdParams::paper()
+    };
     assert!(PdBody::new(ParticleSet::grid_block(3, 3, 0.002, [0.0; 2]), &bad, &[]).is_err());
 }
 
@@ -73,19 +138,29 @@ fn stencil_has_14_unique_bonds_per_bulk_particle() {
     // §1.3: 28 neighbours within 3dx, 4 at exactly δ have g = 0 with Huang (24 carry force);
     // constant kernel keeps all 28 (DESIGN §4.1: 14 unique pairs per bulk particle).
     let n = 40;
-    let c = PdParams { kernel: Kernel::Constant, surface_correction: SurfaceCorrection::None, ..PdParams::paper() };
+    let c = PdParams {
+        kernel: Kernel::Constant,
+        surface_correction: SurfaceCorrection::None,
+        ..PdParams::paper()
+    };
     let body = PdBody::new(ParticleSet::grid_block(n, n, 0.002, [0.0; 2]), &c, &[]).unwrap();
     // Brute force: pairs within 3dx on an n×n grid.
     let mut count = 0usize;
     for a in -3i64..=3 {
         for b in -3i64..=3 {
             if (a, b) > (0, 0) && a * a + b * b <= 9 {
-                count += (n as i64 - a.abs()).max(0) as usize * (n as i64 - b.abs()).max(0) as usize;
+                count +=
+                    (n as i64 - a.abs()).max(0) as usize * (n as i64 - b.abs()).max(0) as usize;
             }
         }
     }
     assert_eq!(body.n_bonds(), count);
-    let h = PdBody::new(ParticleSet::grid_block(n, n, 0.002, [0.0; 2]), &no_surface(), &[]).unwrap();
+    let h = PdBody::new(
+        ParticleSet::grid_block(n, n, 0.002, [0.0; 2]),
+        &no_surface(),
+        &[],
+    )
+    .unwrap();
     let exact_delta = 2 * (n - 3) * n; // offsets (3,0) and (0,3)
     assert_eq!(h.n_bonds(), count - exact_delta);
 }
@@ -93,7 +168,12 @@ fn stencil_has_14_unique_bonds_per_bulk_particle() {
 #[test]
 fn bulk_energy_density_under_uniaxial_strain() {
     // PHYSICS.md §1.3/§2.2: W_PD ≈ 12,500 J/m³ at u = (1e-3 x, 0) (classical 12,375, ratio 1.0101).
-    let mut body = PdBody::new(ParticleSet::grid_block(21, 21, 0.002, [0.0; 2]), &PdParams::paper(), &[]).unwrap();
+    let mut body = PdBody::new(
+        ParticleSet::grid_block(21, 21, 0.002, [0.0; 2]),
+        &PdParams::paper(),
+        &[],
+    )
+    .unwrap();
     body.initialize_free(&|x| [1e-3 * x[0], 0.0]);
     let w = body.strain_energy_density()[at(&body, 10, 10)];
     assert!(rel(w, 12_500.0) < 0.01, "W = {w}");
@@ -108,7 +188,10 @@ fn bulk_energy_density_under_uniaxial_strain() {
     };
     let mut body = PdBody::new(ParticleSet::grid_block(21, 21, 0.002, [0.0; 2]), &cl, &[]).unwrap();
     let h = body.surface_factors()[at(&body, 10, 10)];
-    assert!(rel(h[0], 0.9900) < 1e-3 && rel(h[1], 0.9900) < 1e-3, "{h:?}");
+    assert!(
+        rel(h[0], 0.9900) < 1e-3 && rel(h[1], 0.9900) < 1e-3,
+        "{h:?}"
+    );
     body.initialize_free(&|x| [1e-3 * x[0], 0.0]);
     let w = body.strain_energy_density()[at(&body, 10, 10)];
     assert!(rel(w, 12_375.0) < 1e-3, "W = {w}");
@@ -118,40 +201,66 @@ fn bulk_energy_density_under_uniaxial_strain() {
 fn surface_correction_factors_match_table() {
     // PHYSICS.md §2.2 table (Huang, free surface parallel to x, w∞ = bulk PD).
     let (nx, ny) = (31, 20);
-    let body = PdBody::new(ParticleSet::grid_block(nx, ny, 0.002, [0.0; 2]), &PdParams::paper(), &[]).unwrap();
+    let body = PdBody::new(
+        ParticleSet::grid_block(nx, ny, 0.002, [0.0; 2]),
+        &PdParams::paper(),
+        &[],
+    )
+    .unwrap();
     let h = body.surface_factors();
     let expect = [(1.2699, 2.0000), (1.0097, 1.3227), (1.0, 1.0), (1.0, 1.0)];
     for (row, (hx, hy)) in expect.iter().enumerate() {
         // top surface (j = ny-1-row) and bottom surface (j = row), mid column
         for j in [ny as i64 - 1 - row as i64, row as i64] {
             let v = h[at(&body, 15, j)];
-            assert!((v[0] - hx).abs() < 1e-3 && (v[1] - hy).abs() < 1e-3, "row {row}: {v:?}");
+            assert!(
+                (v[0] - hx).abs() < 1e-3 && (v[1] - hy).abs() < 1e-3,
+                "row {row}: {v:?}"
+            );
         }
     }
     // By symmetry, a surface parallel to y swaps the two factors.
     let v = h[at(&body, 0, 10)];
-    assert!((v[0] - 2.0).abs() < 1e-3 && (v[1] - 1.2699).abs() < 1e-3, "{v:?}");
+    assert!(
+        (v[0] - 2.0).abs() < 1e-3 && (v[1] - 1.2699).abs() < 1e-3,
+        "{v:?}"
+    );
 }
 
 /// Deterministic pseudo-random numbers in [-1, 1).
 fn lcg(seed: &mut u64) -> f64 {
-    *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    *seed = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
 }
 
 #[test]
 fn rigid_motions_give_no_force_and_newton_third_law_holds() {
     let params = PdParams::paper();
-    let mut body = PdBody::new(ParticleSet::grid_block(25, 18, 0.002, [0.1, -0.3]), &params, &[]).unwrap();
+    let mut body = PdBody::new(
+        ParticleSet::grid_block(25, 18, 0.002, [0.1, -0.3]),
+        &params,
+        &[],
+    )
+    .unwrap();
     // Reference force scale: a uniform strain 1e-5.
     body.initialize_free(&|x| [1e-5 * x[0], 0.0]);
     body.compute_forces();
-    let scale = body.force_densities().iter().map(|b| b[0].hypot(b[1])).fold(0.0, f64::max);
+    let scale = body
+        .force_densities()
+        .iter()
+        .map(|b| b[0].hypot(b[1]))
+        .fold(0.0, f64::max);
     assert!(scale > 0.0);
     // Translation.
     body.initialize_free(&|_| [3e-4, -1e-4]);
     body.compute_forces();
-    let m = body.force_densities().iter().map(|b| b[0].hypot(b[1])).fold(0.0, f64::max);
+    let m = body
+        .force_densities()
+        .iter()
+        .map(|b| b[0].hypot(b[1]))
+        .fold(0.0, f64::max);
     assert!(m < 1e-9 * scale, "translation: {m} vs {scale}");
     // Small rotation θ = 1e-5 about (0.13, -0.28): the exact rotation keeps every bond length.
     let th: f64 = 1e-5;
@@ -161,7 +270,11 @@ fn rigid_motions_give_no_force_and_newton_third_law_holds() {
         [c * r[0] - s * r[1] - r[0], s * r[0] + c * r[1] - r[1]]
     });
     body.compute_forces();
-    let m = body.force_densities().iter().map(|b| b[0].hypot(b[1])).fold(0.0, f64::max);
+    let m = body
+        .force_densities()
+        .iter()
+        .map(|b| b[0].hypot(b[1]))
+        .fold(0.0, f64::max);
     assert!(m < 1e-6 * scale, "rotation: {m} vs {scale}");
     // Newton's third law for a random field.
     let mut seed = 7u64;
@@ -180,13 +293,20 @@ fn rigid_motions_give_no_force_and_newton_third_law_holds() {
     let sum = body.internal_force_sum();
     let abs = body.internal_force_abs_sum();
     assert!(abs > 0.0);
-    assert!(sum[0].abs() / abs < 1e-12 && sum[1].abs() / abs < 1e-12, "{sum:?} vs {abs}");
+    assert!(
+        sum[0].abs() / abs < 1e-12 && sum[1].abs() / abs < 1e-12,
+        "{sum:?} vs {abs}"
+    );
 }
 
 #[test]
 fn broken_bond_never_carries_force_again() {
     // Two particles, one bond along x (|ξ| = dx). Constant kernel so the bond carries force.
-    let p = PdParams { kernel: Kernel::Constant, surface_correction: SurfaceCorrection::None, ..PdParams::paper() };
+    let p = PdParams {
+        kernel: Kernel::Constant,
+        surface_correction: SurfaceCorrection::None,
+        ..PdParams::paper()
+    };
     let mut body = PdBody::new(ParticleSet::grid_block(2, 1, 0.002, [0.0; 2]), &p, &[]).unwrap();
     assert_eq!(body.n_bonds(), 1);
     let dx = 0.002;
@@ -196,7 +316,10 @@ fn broken_bond_never_carries_force_again() {
     assert_eq!(body.compute_forces(), 0);
     let b = body.force_densities();
     let expect = p.micromodulus_areal() * dx * dx * s; // c0 β A s, β = 1, e = (1, 0)
-    assert!(rel(b[0][0], expect) < 1e-9 && rel(-b[1][0], b[0][0]) < 1e-15, "{b:?} {expect}");
+    assert!(
+        rel(b[0][0], expect) < 1e-9 && rel(-b[1][0], b[0][0]) < 1e-15,
+        "{b:?} {expect}"
+    );
     // Beyond s0: breaks in this pass, carries no force already.
     let s = 1.01 * p.critical_stretch();
     body.initialize_free(&|x| if x[0] > dx { [s * dx, 0.0] } else { [0.0, 0.0] });
@@ -205,7 +328,13 @@ fn broken_bond_never_carries_force_again() {
     assert_eq!(body.broken_bonds(), 1);
     // Back to a small stretch, and compression: still no force, still broken.
     for s in [0.1 * p.critical_stretch(), -1e-3, 0.0] {
-        body.initialize_free(&|x| if x[0] > dx { [s * dx, 1e-7] } else { [0.0, 0.0] });
+        body.initialize_free(&|x| {
+            if x[0] > dx {
+                [s * dx, 1e-7]
+            } else {
+                [0.0, 0.0]
+            }
+        });
         assert_eq!(body.compute_forces(), 0);
         assert_eq!(body.force_densities(), vec![[0.0; 2]; 2]);
         assert!(!body.bond_alive(0, 1));
@@ -250,12 +379,27 @@ fn case2(notch: NotchMode) -> (ParticleSet, PdBody) {
     let mut hosts = Vec::new();
     for k in 0..4 {
         let (y0, y1) = (0.05 * k as f64, 0.05 * (k + 1) as f64);
-        hosts.push(Host { quad: [[0.1, y0], [0.15, y0], [0.15, y1], [0.1, y1]], role: Role::Embedded, id: k });
-        hosts.push(Host { quad: [[-0.05, y0], [0.0, y0], [0.0, y1], [-0.05, y1]], role: Role::Fixed, id: 100 + k });
+        hosts.push(Host {
+            quad: [[0.1, y0], [0.15, y0], [0.15, y1], [0.1, y1]],
+            role: Role::Embedded,
+            id: k,
+        });
+        hosts.push(Host {
+            quad: [[-0.05, y0], [0.0, y0], [0.0, y1], [-0.05, y1]],
+            role: Role::Fixed,
+            id: 100 + k,
+        });
     }
-    let crack = [Precrack { from: [0.011, 0.2], to: [0.011, 0.15], width: 0.002 }];
+    let crack = [Precrack {
+        from: [0.011, 0.2],
+        to: [0.011, 0.15],
+        width: 0.002,
+    }];
     let set = ParticleSet::build(0.002, 0.006, [0.0, 0.0], &region, &hosts, &crack).unwrap();
-    let p = PdParams { notch, ..PdParams::paper() };
+    let p = PdParams {
+        notch,
+        ..PdParams::paper()
+    };
     let body = PdBody::new(set.clone(), &p, &crack).unwrap();
     (set, body)
 }
@@ -269,7 +413,9 @@ fn case2_particles_and_precrack_cut_match_brute_force() {
     assert_eq!(count(Role::Fixed), 300);
     assert_eq!(count(Role::Embedded), 300);
     // Embedded hosts and natural coordinates: x = 0.101 is ξ = (2·0.101 − 0.25)/0.05 = −0.96.
-    let e = (0..set.x.len()).find(|&p| set.role[p] == Role::Embedded && (set.x[p][0] - 0.101).abs() < 1e-9).unwrap();
+    let e = (0..set.x.len())
+        .find(|&p| set.role[p] == Role::Embedded && (set.x[p][0] - 0.101).abs() < 1e-9)
+        .unwrap();
     assert!((set.natural[e][0] + 0.96).abs() < 1e-9);
     // Brute force O(N²): pairs with |ξ| < δ (Huang: |ξ| = δ carries nothing), not both non-free,
     // and the §8.2 rule: the segment crosses x = 0.010 or x = 0.012 at y > 0.15.
@@ -279,7 +425,8 @@ fn case2_particles_and_precrack_cut_match_brute_force() {
         for j in i + 1..n {
             let (a, b) = (set.x[i], set.x[j]);
             let d = (b[0] - a[0]).hypot(b[1] - a[1]);
-            if d >= 0.006 * (1.0 - 1e-9) || (set.role[i] != Role::Free && set.role[j] != Role::Free) {
+            if d >= 0.006 * (1.0 - 1e-9) || (set.role[i] != Role::Free && set.role[j] != Role::Free)
+            {
                 continue;
             }
             bonds += 1;
@@ -303,14 +450,19 @@ fn case2_particles_and_precrack_cut_match_brute_force() {
     for [i, j] in body.precut_pairs() {
         let (a, b) = (set.x[i], set.x[j]);
         let hit = |xc: f64| {
-            (a[0] - xc) * (b[0] - xc) < 0.0 && a[1] + (xc - a[0]) / (b[0] - a[0]) * (b[1] - a[1]) > 0.15
+            (a[0] - xc) * (b[0] - xc) < 0.0
+                && a[1] + (xc - a[0]) / (b[0] - a[0]) * (b[1] - a[1]) > 0.15
         };
         assert!(hit(0.010) || hit(0.012), "{a:?} {b:?}");
     }
     // Damage at the notch tip is > 0 at t = 0 (§1.5), zero far away.
     let d = body.damage();
-    let tip = (0..n).find(|&p| (set.x[p][0] - 0.009).abs() < 1e-9 && (set.x[p][1] - 0.175).abs() < 1e-9).unwrap();
-    let far = (0..n).find(|&p| (set.x[p][0] - 0.061).abs() < 1e-9 && (set.x[p][1] - 0.101).abs() < 1e-9).unwrap();
+    let tip = (0..n)
+        .find(|&p| (set.x[p][0] - 0.009).abs() < 1e-9 && (set.x[p][1] - 0.175).abs() < 1e-9)
+        .unwrap();
+    let far = (0..n)
+        .find(|&p| (set.x[p][0] - 0.061).abs() < 1e-9 && (set.x[p][1] - 0.101).abs() < 1e-9)
+        .unwrap();
     assert!(d[tip] > 0.2, "{}", d[tip]);
     assert_eq!(d[far], 0.0);
     // Removal-only keeps all bonds.
@@ -323,7 +475,9 @@ fn case2_particles_and_precrack_cut_match_brute_force() {
 fn boundary_stiffness_matches_finite_difference() {
     // k_i of §5.6 is the linearisation of the boundary force: F(u + h) − F(u) ≈ −k h.
     let (_, mut body) = case2(NotchMode::Cut);
-    let e = (0..body.n_particles()).find(|&p| body.roles()[p] == Role::Embedded).unwrap();
+    let e = (0..body.n_particles())
+        .find(|&p| body.roles()[p] == Role::Embedded)
+        .unwrap();
     let k = body.boundary_stiffness()[e];
     assert!(k[0] > 0.0 && k[2] > 0.0);
     let h = 1e-9;
@@ -338,10 +492,16 @@ fn boundary_stiffness_matches_finite_difference() {
         let vol = 0.002 * 0.002 * 0.2;
         for c in 0..2 {
             let fd = -f[c] * vol / h;
-            assert!((fd - kk[c]).abs() <= 1e-5 * k[0], "dir {dir} comp {c}: {fd} vs {}", kk[c]);
+            assert!(
+                (fd - kk[c]).abs() <= 1e-5 * k[0],
+                "dir {dir} comp {c}: {fd} vs {}",
+                kk[c]
+            );
         }
     }
-    let free = (0..body.n_particles()).find(|&p| body.roles()[p] == Role::Free).unwrap();
+    let free = (0..body.n_particles())
+        .find(|&p| body.roles()[p] == Role::Free)
+        .unwrap();
     assert_eq!(body.boundary_stiffness()[free], [0.0; 3]);
 }
 
@@ -360,14 +520,21 @@ fn adr_converges_to_uniform_strain_on_50x100_block() {
                 continue;
             }
             let (x0, x1, y0, y1) = (xs[a], xs[a + 1], ys[b], ys[b + 1]);
-            hosts.push(Host { quad: [[x0, y0], [x1, y0], [x1, y1], [x0, y1]], role: Role::Embedded, id: hosts.len() });
+            hosts.push(Host {
+                quad: [[x0, y0], [x1, y0], [x1, y1], [x0, y1]],
+                role: Role::Embedded,
+                id: hosts.len(),
+            });
         }
     }
     let set = ParticleSet::build(0.002, 0.006, [0.0, 0.0], &region, &hosts, &[]).unwrap();
     assert_eq!(set.role.iter().filter(|&&r| r == Role::Free).count(), 5000);
     // The collars start displaced against a body at rest: the first stretches exceed s0 = 8e-5,
     // so this convergence test uses unbreakable bonds.
-    let params = PdParams { failure: Failure::CriticalStretch(1.0), ..PdParams::paper() };
+    let params = PdParams {
+        failure: Failure::CriticalStretch(1.0),
+        ..PdParams::paper()
+    };
     let mut body = PdBody::new(set, &params, &[]).unwrap();
     let (exx, eyy, gxy) = (2e-5, -1e-5, 8e-6);
     let exact = |x: [f64; 2]| [exx * x[0] + 0.5 * gxy * x[1], 0.5 * gxy * x[0] + eyy * x[1]];
@@ -389,19 +556,32 @@ fn adr_converges_to_uniform_strain_on_50x100_block() {
             let e_xx = (u[b][0] - u[a][0]) / h;
             let e_yy = (u[d][1] - u[c][1]) / h;
             let g_xy = (u[d][0] - u[c][0]) / h + (u[b][1] - u[a][1]) / h;
-            worst = worst.max(rel(e_xx, exx)).max(rel(e_yy, eyy)).max(rel(g_xy, gxy));
+            worst = worst
+                .max(rel(e_xx, exx))
+                .max(rel(e_yy, eyy))
+                .max(rel(g_xy, gxy));
         }
     }
-    eprintln!("ADR: {} iterations, residual {:.3e}, worst strain error {worst:.2e}", stats.iterations, stats.residual);
+    eprintln!(
+        "ADR: {} iterations, residual {:.3e}, worst strain error {worst:.2e}",
+        stats.iterations, stats.residual
+    );
     assert!(stats.iterations < 60_000, "did not converge");
-    assert!(worst < 0.01, "strain off by {worst} after {} iterations", stats.iterations);
+    assert!(
+        worst < 0.01,
+        "strain off by {worst} after {} iterations",
+        stats.iterations
+    );
 }
 
 #[test]
 fn results_do_not_depend_on_thread_count() {
     // Large enough for the parallel path; with breakage and ADR damping.
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let mut set = ParticleSet::grid_block(140, 130, 0.002, [0.0; 2]);
             for p in 0..set.x.len() {
@@ -414,7 +594,17 @@ fn results_do_not_depend_on_thread_count() {
                 if body.roles()[p] != Role::Free {
                     let x = body.positions()[p];
                     let y2 = (x[1] - 0.13) * (x[1] - 0.13);
-                    body.set_prescribed(p, [if x[0] > 0.1 { 2e-4 * (1.0 + 100.0 * y2) } else { 0.0 }, 1e-6]);
+                    body.set_prescribed(
+                        p,
+                        [
+                            if x[0] > 0.1 {
+                                2e-4 * (1.0 + 100.0 * y2)
+                            } else {
+                                0.0
+                            },
+                            1e-6,
+                        ],
+                    );
                 }
             }
             let mut st = body.iterate(40);
@@ -462,4 +652,58 @@ fn checkpoint_and_transfer_state() {
     bad.velocities.pop();
     assert!(body.restore_state(&bad).is_err());
     assert!(body.set_external_forces(&[[0.0; 2]; 3]).is_err());
+}
+
+#[test]
+fn bond_force_matches_direct_formula_over_stretch_range() {
+    // f = c s e with s = (l − L)/L and e = d/l evaluated directly (sqrt) for a diagonal bond
+    // (offset (2, 1)), across the series range and beyond it (exact fallback), tension and compression.
+    let p = PdParams {
+        kernel: Kernel::Constant,
+        surface_correction: SurfaceCorrection::None,
+        failure: Failure::CriticalStretch(10.0),
+        ..PdParams::paper()
+    };
+    let mut set = ParticleSet::grid_block(3, 2, 0.002, [0.0; 2]);
+    // keep particles (0,0) and (2,1) only
+    let keep: Vec<usize> = (0..set.x.len())
+        .filter(|&k| set.key[k] == [0, 0] || set.key[k] == [2, 1])
+        .collect();
+    set = ParticleSet {
+        x: keep.iter().map(|&k| set.x[k]).collect(),
+        key: keep.iter().map(|&k| set.key[k]).collect(),
+        role: keep.iter().map(|&k| set.role[k]).collect(),
+        host: keep.iter().map(|&k| set.host[k]).collect(),
+        natural: keep.iter().map(|&k| set.natural[k]).collect(),
+    };
+    let mut body = PdBody::new(set, &p, &[]).unwrap();
+    assert_eq!(body.n_bonds(), 1);
+    let xi: [f64; 2] = [0.004, 0.002];
+    let len = (xi[0] * xi[0] + xi[1] * xi[1]).sqrt();
+    for (s, rot) in [
+        (1e-7, 0.0),
+        (3e-5, 1e-4),
+        (-2e-4, -3e-4),
+        (9e-4, 0.0),
+        (3e-3, 2e-3),
+        (-5e-3, 0.0),
+    ] {
+        let eta = [xi[0] * s - xi[1] * rot, xi[1] * s + xi[0] * rot];
+        body.initialize_free(&|x| if x[0] > 0.003 { eta } else { [0.0, 0.0] });
+        body.compute_forces();
+        let d = [xi[0] + eta[0], xi[1] + eta[1]];
+        let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        // s = (l − L)/L, written as (l² − L²)/(L (l + L)) to avoid cancellation at tiny stretch.
+        let st = (2.0 * (xi[0] * eta[0] + xi[1] * eta[1]) + eta[0] * eta[0] + eta[1] * eta[1])
+            / (len * (l + len));
+        let c = p.micromodulus_areal() * p.beta(len) * 0.002 * 0.002;
+        let expect = [c * st * d[0] / l, c * st * d[1] / l];
+        let b = body.force_densities()[0];
+        for k in 0..2 {
+            assert!(
+                (b[k] - expect[k]).abs() <= 1e-13 * expect[k].abs(),
+                "s {s}: {b:?} vs {expect:?}"
+            );
+        }
+    }
 }

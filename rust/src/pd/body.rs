@@ -62,7 +62,6 @@ struct Stencil {
     xi: Vec<[f64; 2]>,
     len: Vec<f64>,
     inv_len: Vec<f64>,
-    lcrit: Vec<f64>,
     /// c0 g β A per offset (N/m³ per unit stretch, before the surface factor).
     cba: Vec<f64>,
     /// β A per offset (damage weights).
@@ -600,6 +599,7 @@ impl PdBody {
 
     /// One bond pass: stretches, irreversible breakage at s ≥ s0, force densities b_i of all
     /// particles (PHYSICS.md §1.1). Returns the number of bonds broken. Does not move particles.
+    #[allow(clippy::type_complexity)]
     pub fn compute_forces(&mut self) -> usize {
         let w = self.w;
         let ctx = Ctx {
@@ -614,7 +614,7 @@ impl PdBody {
             b: &self.st.b,
             xi: &self.st.xi,
             inv_len: &self.st.inv_len,
-            lcrit: &self.st.lcrit,
+            qcrit: self.s0 * (2.0 + self.s0),
             breakable_all: self.params.boundary_bonds_breakable,
         };
         let (fl, bl, sl) = (
@@ -713,6 +713,7 @@ impl PdBody {
     }
 
     /// Damping reduction (§3 item 2) over fixed chunks; returns (c, max|b_free|, max|b_all|).
+    #[allow(clippy::type_complexity)]
     fn adr_damping(&mut self) -> (f64, f64, f64) {
         let w = self.w;
         let rl = self.cr * 2 * w;
@@ -776,6 +777,7 @@ impl PdBody {
     }
 
     /// ADR update of the free DOFs with damping c (§3 item 3).
+    #[allow(clippy::type_complexity)]
     fn adr_step(&mut self, c: f64) {
         let w = self.w;
         let rl = self.cr * 2 * w;
@@ -1186,14 +1188,12 @@ impl PdBody {
 /// Half stencil with per-offset constants (§1.3 discretisation: offsets with c(|ξ|) = 0 are left out).
 fn build_stencil(p: &PdParams, pad: usize) -> Stencil {
     let dx = p.spacing;
-    let s0 = p.critical_stretch();
     let mut st = Stencil {
         a: vec![],
         b: vec![],
         xi: vec![],
         len: vec![],
         inv_len: vec![],
-        lcrit: vec![],
         cba: vec![],
         ba: vec![],
     };
@@ -1215,7 +1215,6 @@ fn build_stencil(p: &PdParams, pad: usize) -> Stencil {
             st.xi.push(xi);
             st.len.push(len);
             st.inv_len.push(1.0 / len);
-            st.lcrit.push(len * (1.0 + s0));
             st.cba.push(c * beta * dx * dx);
             st.ba.push(beta * dx * dx);
         }

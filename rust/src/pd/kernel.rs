@@ -38,8 +38,8 @@ pub(crate) struct Ctx<'a> {
     pub xi: &'a [[f64; 2]],
     /// Per offset: 1/|ξ|.
     pub inv_len: &'a [f64],
-    /// Per offset: break length |ξ|(1 + s0): s ≥ s0 ⟺ l ≥ this.
-    pub lcrit: &'a [f64],
+    /// Break threshold on q = (l² − L²)/L²: s ≥ s0 ⟺ q ≥ s0 (2 + s0).
+    pub qcrit: f64,
     /// Whether bonds with a non-free end may break.
     pub breakable_all: bool,
 }
@@ -53,45 +53,87 @@ pub(crate) const PRECUT: u8 = 2;
 /// Broken during the run.
 pub(crate) const BROKEN: u8 = 3;
 
-/// Stretch and force of one row segment for one offset, into (tx, ty); returns whether some live
-/// bond reached the critical stretch. f = c·s·e with s = (l − L)/L, e = d/l, i.e. c(1/L − 1/l)·d.
+/// Largest |q| (q = (l² − L²)/L², i.e. stretch up to ~1e-3) evaluated by the series below.
+pub(crate) const Q_SERIES_MAX: f64 = 2e-3;
+
+/// φ(q) = 1 − (1 + q)^(−1/2) by its Taylor series to q⁶; the first omitted term,
+/// 429/2048 q⁷, is < 3e-20 for |q| ≤ 2e-3, i.e. below the last bit of φ (≥ 1e-3·|q|/2).
+/// With it the bond force f = c (1/L − 1/l) d = (c/L) φ(q) d needs no sqrt or division, and it
+/// avoids the cancellation of 1/L − 1/l (PHYSICS.md §1.1: s = (l − L)/L, e = d/l).
+#[inline(always)]
+fn phi_series(q: f64) -> f64 {
+    const C1: f64 = 0.5;
+    const C2: f64 = -3.0 / 8.0;
+    const C3: f64 = 5.0 / 16.0;
+    const C4: f64 = -35.0 / 128.0;
+    const C5: f64 = 63.0 / 256.0;
+    const C6: f64 = -231.0 / 1024.0;
+    q * (C1 + q * (C2 + q * (C3 + q * (C4 + q * (C5 + q * C6)))))
+}
+
+/// Exact force factor t with f = t·d for a bond of reference length L (1/L = `inv_len`) and
+/// current squared-length ratio q: t = c (1/L − 1/l) = c q L / (l (l + L)), cancellation-free.
+#[inline(always)]
+pub(crate) fn exact_factor(c: f64, q: f64, inv_len: f64) -> f64 {
+    let len = 1.0 / inv_len;
+    let l = len * (1.0 + q).sqrt();
+    c * q * len / (l * (l + len))
+}
+
+/// Bond geometry of one row segment for one offset: relative displacement η = u_j − u_i.
+struct Seg<'a> {
+    uix: &'a [f64],
+    uiy: &'a [f64],
+    ujx: &'a [f64],
+    ujy: &'a [f64],
+}
+
+/// Stretch/force of one row segment for one offset, accumulated into (ox, oy) with + and into
+/// (px, py) with − (Newton's third law), or into (tx, ty) only when `P` is false. Bonds that
+/// reach q ≥ q_crit (s ≥ s0) or leave the series range get zero force here and a flag; the cold
+/// path decides (break, or add the exact force). Returns whether any live bond was flagged.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row_forces(
-    uix: &[f64],
-    uiy: &[f64],
-    ujx: &[f64],
-    ujy: &[f64],
+fn row_forces<const P: bool>(
+    g: &Seg,
     bc: &[f64],
-    tx: &mut [f64],
-    ty: &mut [f64],
+    ox: &mut [f64],
+    oy: &mut [f64],
+    px: &mut [f64],
+    py: &mut [f64],
     xi: [f64; 2],
     inv_len: f64,
-    lcrit: f64,
+    qcrit: f64,
 ) -> bool {
     let n = bc.len();
-    let (uix, uiy, ujx, ujy, tx, ty) = (
-        &uix[..n],
-        &uiy[..n],
-        &ujx[..n],
-        &ujy[..n],
-        &mut tx[..n],
-        &mut ty[..n],
-    );
+    let (uix, uiy, ujx, ujy) = (&g.uix[..n], &g.uiy[..n], &g.ujx[..n], &g.ujy[..n]);
+    let (ox, oy) = (&mut ox[..n], &mut oy[..n]);
+    let (px, py) = if P {
+        (&mut px[..n], &mut py[..n])
+    } else {
+        (&mut px[..0], &mut py[..0])
+    };
+    let inv_len2 = inv_len * inv_len;
     let mut flag = 0u8;
     for i in 0..n {
-        let dx = xi[0] + (ujx[i] - uix[i]);
-        let dy = xi[1] + (ujy[i] - uiy[i]);
-        let l = (dx * dx + dy * dy).sqrt();
+        let ex = ujx[i] - uix[i];
+        let ey = ujy[i] - uiy[i];
+        let q = (2.0 * (xi[0] * ex + xi[1] * ey) + (ex * ex + ey * ey)) * inv_len2;
         let c = bc[i];
-        let t = if c != 0.0 {
-            c * (inv_len - 1.0 / l)
+        let ok = q < qcrit && q.abs() <= Q_SERIES_MAX;
+        let t = if ok { c * inv_len * phi_series(q) } else { 0.0 };
+        let fx = t * (xi[0] + ex);
+        let fy = t * (xi[1] + ey);
+        flag |= ((!ok) as u8) & ((c != 0.0) as u8);
+        if P {
+            ox[i] += fx;
+            oy[i] += fy;
+            px[i] -= fx;
+            py[i] -= fy;
         } else {
-            0.0
-        };
-        tx[i] = t * dx;
-        ty[i] = t * dy;
-        flag |= ((l >= lcrit) as u8) & ((c != 0.0) as u8);
+            ox[i] = fx;
+            oy[i] = fy;
+        }
     }
     flag != 0
 }
@@ -118,6 +160,7 @@ fn chunk_impl(
     spill.fill(0.0);
     let (tx, ty) = tmp.split_at_mut(w);
     let mut broken = 0usize;
+    let literal = bcy.is_some();
     for lr in 0..nrows {
         let r = chunk * ctx.cr + lr;
         let [c0, c1] = ctx.extent[r];
@@ -133,25 +176,99 @@ fn chunk_impl(
             let bj = 2 * (r + b) * w;
             let cj = (c0 as isize + a) as usize;
             let bo = (lr * nk + k) * w + c0;
-            let flag = {
-                let uix = &ctx.u[bx + c0..bx + c1];
-                let uiy = &ctx.u[bx + w + c0..bx + w + c1];
-                let ujx = &ctx.u[bj + cj..bj + cj + n];
-                let ujy = &ctx.u[bj + w + cj..bj + w + cj + n];
-                let bck = &bc[bo..bo + n];
-                row_forces(
-                    uix,
-                    uiy,
-                    ujx,
-                    ujy,
-                    bck,
-                    tx,
-                    ty,
+            let seg = Seg {
+                uix: &ctx.u[bx + c0..bx + c1],
+                uiy: &ctx.u[bx + w + c0..bx + w + c1],
+                ujx: &ctx.u[bj + cj..bj + cj + n],
+                ujy: &ctx.u[bj + w + cj..bj + w + cj + n],
+            };
+            let lt = lr + b;
+            let ox = 2 * lr * w;
+            // Fused path: the other end lies in another row (b > 0), central forces.
+            let fused = b > 0 && !literal;
+            let flag = if fused {
+                let (head, tail) = f.split_at_mut(2 * (lr + 1) * w);
+                let (own_x, own_y) = head[ox..].split_at_mut(w);
+                let (dst, base) = if lt < nrows {
+                    (tail, 2 * (lt - lr - 1) * w)
+                } else {
+                    (&mut *spill, 2 * (lt - nrows) * w)
+                };
+                let (oth_x, oth_y) = dst[base..base + 2 * w].split_at_mut(w);
+                row_forces::<true>(
+                    &seg,
+                    &bc[bo..bo + n],
+                    &mut own_x[c0..c1],
+                    &mut own_y[c0..c1],
+                    &mut oth_x[cj..cj + n],
+                    &mut oth_y[cj..cj + n],
                     ctx.xi[k],
                     ctx.inv_len[k],
-                    ctx.lcrit[k],
+                    ctx.qcrit,
+                )
+            } else {
+                let (e0, e1) = (&mut [][..], &mut [][..]);
+                row_forces::<false>(
+                    &seg,
+                    &bc[bo..bo + n],
+                    tx,
+                    ty,
+                    e0,
+                    e1,
+                    ctx.xi[k],
+                    ctx.inv_len[k],
+                    ctx.qcrit,
                 )
             };
+            // Flagged bonds (rare): break them (irreversible, PHYSICS.md §1.1), or give them the
+            // exact force (outside the series range, or unbreakable). Zero force was used so far.
+            if flag {
+                for i in 0..n {
+                    let c = bc[bo + i];
+                    if c == 0.0 {
+                        continue;
+                    }
+                    let ex = seg.ujx[i] - seg.uix[i];
+                    let ey = seg.ujy[i] - seg.uiy[i];
+                    let (xk, il) = (ctx.xi[k], ctx.inv_len[k]);
+                    let q = (2.0 * (xk[0] * ex + xk[1] * ey) + (ex * ex + ey * ey)) * (il * il);
+                    if q < ctx.qcrit && q.abs() <= Q_SERIES_MAX {
+                        continue;
+                    }
+                    let si = r * w + c0 + i;
+                    let sj = (r + b) * w + cj + i;
+                    if q >= ctx.qcrit
+                        && (ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0))
+                    {
+                        bc[bo + i] = 0.0;
+                        if let Some(bcy) = bcy.as_deref_mut() {
+                            bcy[bo + i] = 0.0;
+                        }
+                        status[bo + i] = BROKEN;
+                        broken += 1;
+                        continue;
+                    }
+                    let t = exact_factor(c, q, il);
+                    let (fx, fy) = (t * (xk[0] + ex), t * (xk[1] + ey));
+                    if fused {
+                        f[ox + c0 + i] += fx;
+                        f[ox + w + c0 + i] += fy;
+                        let (dst, base) = if lt < nrows {
+                            (&mut *f, 2 * lt * w)
+                        } else {
+                            (&mut *spill, 2 * (lt - nrows) * w)
+                        };
+                        dst[base + cj + i] -= fx;
+                        dst[base + w + cj + i] -= fy;
+                    } else {
+                        tx[i] = fx;
+                        ty[i] = fy;
+                    }
+                }
+            }
+            if fused {
+                continue;
+            }
             if let Some(bcy) = bcy.as_deref_mut() {
                 // Paper-literal factor: the y component carries k_y instead of k_x (§2.3).
                 for i in 0..n {
@@ -161,34 +278,7 @@ fn chunk_impl(
                     }
                 }
             }
-            if flag {
-                // Cold path: break bonds (irreversible, PHYSICS.md §1.1), recomputing the same l.
-                for i in 0..n {
-                    let c = bc[bo + i];
-                    if c == 0.0 {
-                        continue;
-                    }
-                    let dx = ctx.xi[k][0] + (ctx.u[bj + cj + i] - ctx.u[bx + c0 + i]);
-                    let dy = ctx.xi[k][1] + (ctx.u[bj + w + cj + i] - ctx.u[bx + w + c0 + i]);
-                    let l = (dx * dx + dy * dy).sqrt();
-                    if l >= ctx.lcrit[k] {
-                        let si = r * w + c0 + i;
-                        let sj = (r + b) * w + cj + i;
-                        if ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0) {
-                            bc[bo + i] = 0.0;
-                            if let Some(bcy) = bcy.as_deref_mut() {
-                                bcy[bo + i] = 0.0;
-                            }
-                            status[bo + i] = BROKEN;
-                            tx[i] = 0.0;
-                            ty[i] = 0.0;
-                            broken += 1;
-                        }
-                    }
-                }
-            }
             // Own end: + f.
-            let ox = 2 * lr * w;
             for (d, s) in f[ox + c0..ox + c1].iter_mut().zip(&tx[..n]) {
                 *d += *s;
             }
@@ -196,7 +286,6 @@ fn chunk_impl(
                 *d += *s;
             }
             // Other end: − f (Newton's third law), into this chunk or its spill rows.
-            let lt = lr + b;
             let (dst, base) = if lt < nrows {
                 (&mut *f, 2 * lt * w)
             } else {
@@ -216,22 +305,61 @@ fn chunk_impl(
     broken
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-fn chunk_avx2(
-    ctx: &Ctx,
-    chunk: usize,
-    f: &mut [f64],
-    bc: &mut [f64],
-    bcy: Option<&mut [f64]>,
-    status: &mut [u8],
-    scratch: &mut [f64],
-) -> usize {
-    chunk_impl(ctx, chunk, f, bc, bcy, status, scratch)
+/// Instantiates `chunk_impl` for one set of target features (no FMA: same bits as baseline).
+macro_rules! chunk_variant {
+    ($name:ident, $feat:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feat)]
+        #[allow(clippy::too_many_arguments)]
+        fn $name(
+            ctx: &Ctx,
+            chunk: usize,
+            f: &mut [f64],
+            bc: &mut [f64],
+            bcy: Option<&mut [f64]>,
+            status: &mut [u8],
+            scratch: &mut [f64],
+        ) -> usize {
+            chunk_impl(ctx, chunk, f, bc, bcy, status, scratch)
+        }
+    };
+}
+chunk_variant!(chunk_avx2, "avx2");
+chunk_variant!(chunk_avx512, "avx512f,avx512vl,avx512dq,avx2");
+
+/// Vector level used by the bond pass: 2 = AVX-512, 1 = AVX2, 0 = baseline. Detected once;
+/// `PDNSM_SIMD=avx2|baseline` caps it (results are the same bits at every level).
+pub(crate) fn simd_level() -> u8 {
+    static LEVEL: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let cap = match std::env::var("PDNSM_SIMD").as_deref() {
+                Ok("baseline") => 0,
+                Ok("avx2") => 1,
+                _ => 2,
+            };
+            let avx512 = std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("avx512dq");
+            let level = if avx512 {
+                2
+            } else if std::arch::is_x86_feature_detected!("avx2") {
+                1
+            } else {
+                0
+            };
+            level.min(cap)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            0
+        }
+    })
 }
 
-/// One chunk of the bond pass, with the widest vector unit available (same bits either way).
+/// One chunk of the bond pass, with the widest vector unit available (same bits either way:
+/// only IEEE add/mul/div/sqrt are used and Rust never contracts them into FMA).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn force_chunk(
     ctx: &Ctx,
@@ -244,9 +372,12 @@ pub(crate) fn force_chunk(
 ) -> usize {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { chunk_avx2(ctx, chunk, f, bc, bcy, status, scratch) };
+        match simd_level() {
+            // SAFETY: simd_level() checked that the CPU supports these features.
+            2 => return unsafe { chunk_avx512(ctx, chunk, f, bc, bcy, status, scratch) },
+            // SAFETY: as above, AVX2.
+            1 => return unsafe { chunk_avx2(ctx, chunk, f, bc, bcy, status, scratch) },
+            _ => {}
         }
     }
     chunk_impl(ctx, chunk, f, bc, bcy, status, scratch)

@@ -193,7 +193,8 @@ impl PdParams {
         pos(self.spacing, "spacing")?;
         pos(self.horizon, "horizon")?;
         pos(self.adr_mass_factor, "adr_mass_factor")?;
-        if !((self.poissons_ratio - 1.0 / 3.0).abs() <= 1e-6) {
+        let dnu = (self.poissons_ratio - 1.0 / 3.0).abs();
+        if dnu.is_nan() || dnu > 1e-6 {
             return Err(Error::InvalidInput(format!(
                 "peridynamics: bond-based plane-stress PD implies poissons_ratio = 1/3, got {}",
                 self.poissons_ratio
