@@ -16,7 +16,7 @@ pub const MAX_LATTICE_SLOTS: usize = 64_000_000;
 /// Largest number of bond slots (lattice slots × half-stencil offsets) a body accepts (~4 GB).
 pub const MAX_BOND_SLOTS: usize = 512_000_000;
 /// Below this many lattice slots a pass runs on the calling thread (rayon overhead dominates).
-pub const PARALLEL_MIN_SLOTS: usize = 16_384;
+pub const PARALLEL_MIN_SLOTS: usize = 4_096;
 /// Minimum rows per chunk of the bond pass (the chunking is fixed: results do not depend on threads).
 const CHUNK_ROWS: usize = 16;
 /// Strain ε̄ of the energy-method loadings (PHYSICS.md §2.2).
@@ -98,6 +98,8 @@ pub struct PdBody {
     free_mask: Vec<f64>,
     st: Stencil,
     nk: usize,
+    /// Per offset: coefficient shared by the bulk bonds (uniform runs, see `kernel::pack_run`).
+    cuni: Vec<f64>,
     // bonds, [(r·nk + k)·w + col]
     bc: Vec<f64>,
     bcy: Option<Vec<f64>>,
@@ -284,6 +286,7 @@ impl PdBody {
             extent,
             pslot,
             free_mask,
+            cuni: Vec::new(),
             st,
             nk,
             bc,
@@ -305,7 +308,9 @@ impl PdBody {
             n_broken: 0,
         };
         body.non_free = (0..np).filter(|&p| body.role[p] != Role::Free).collect();
+        body.cuni = body.st.cba.clone();
         body.apply_surface_correction();
+        body.refresh_uniform_runs();
         Ok(body)
     }
 
@@ -352,13 +357,31 @@ impl PdBody {
                 (wc, wc)
             }
         };
+        // W of a particle with a complete family, summed per offset; particles within round-off
+        // of it get exactly the bulk factor, so that all bulk bonds share one coefficient.
+        let (mut wbx, mut wby) = (0.0, 0.0);
+        for k in 0..self.nk {
+            wbx += 2.0 * bond_w(k, 0, &self.st);
+            wby += 2.0 * bond_w(k, 1, &self.st);
+        }
+        let factor = |w: f64, wb: f64, winf: f64| {
+            if (w - wb).abs() <= 1e-12 * wb {
+                winf / wb
+            } else if w > 0.0 {
+                winf / w
+            } else {
+                1.0
+            }
+        };
         for p in 0..self.x.len() {
             let s = self.slot[p];
             if self.role[p] == Role::Free {
-                let hx = if wx[s] > 0.0 { winf_x / wx[s] } else { 1.0 };
-                let hy = if wy[s] > 0.0 { winf_y / wy[s] } else { 1.0 };
-                self.h[p] = [hx, hy];
+                self.h[p] = [factor(wx[s], wbx, winf_x), factor(wy[s], wby, winf_y)];
             }
+        }
+        let hb = [factor(wbx, wbx, winf_x), factor(wby, wby, winf_y)];
+        for k in 0..self.nk {
+            self.cuni[k] = self.coefficient_for(k, hb, hb).0;
         }
         if combination == BondFactor::PaperLiteral {
             self.bcy = Some(vec![0.0; self.bc.len()]);
@@ -377,6 +400,37 @@ impl PdBody {
         }
     }
 
+    /// For every (row, offset), store the longest run of intact bonds whose coefficient equals
+    /// the bulk one, so the bond pass can skip reading their coefficients (paper-literal: none).
+    fn refresh_uniform_runs(&mut self) {
+        let w = self.w;
+        for r in 0..self.ny {
+            let [c0, c1] = self.extent[r];
+            for k in 0..self.nk {
+                let row = (r * self.nk + k) * w;
+                let (mut best, mut start) = ((0usize, 0usize), None);
+                if self.bcy.is_none() {
+                    for col in c0 as usize..=c1 as usize {
+                        let ok = col < c1 as usize
+                            && self.status[row + col] == ALIVE
+                            && self.bc[row + col] == self.cuni[k];
+                        match (ok, start) {
+                            (true, None) => start = Some(col),
+                            (false, Some(s0)) => {
+                                if col - s0 > best.1 - best.0 {
+                                    best = (s0, col);
+                                }
+                                start = None;
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+                self.bc[row] = kernel::pack_run(best.0, best.1);
+            }
+        }
+    }
+
     /// Surface factors of the particle at slot s (1 for absent or non-free).
     fn h_slot(&self, s: usize) -> [f64; 2] {
         let p = self.pslot[s];
@@ -389,11 +443,15 @@ impl PdBody {
 
     /// (x, y) coefficients c0 g β A · factor of bond k from slot si to sj (§2.3).
     fn bond_coefficients(&self, k: usize, si: usize, sj: usize) -> (f64, f64) {
+        self.coefficient_for(k, self.h_slot(si), self.h_slot(sj))
+    }
+
+    /// (x, y) coefficients of offset k between particles with factors hi and hj (§2.3).
+    fn coefficient_for(&self, k: usize, hi: [f64; 2], hj: [f64; 2]) -> (f64, f64) {
         let base = self.st.cba[k];
         let SurfaceCorrection::Energy { combination, .. } = self.params.surface_correction else {
             return (base, base);
         };
-        let (hi, hj) = (self.h_slot(si), self.h_slot(sj));
         let g = [0.5 * (hi[0] + hj[0]), 0.5 * (hi[1] + hj[1])];
         match combination {
             BondFactor::Mo14 => {
@@ -615,6 +673,7 @@ impl PdBody {
             xi: &self.st.xi,
             inv_len: &self.st.inv_len,
             qcrit: self.s0 * (2.0 + self.s0),
+            cuni: &self.cuni,
             breakable_all: self.params.boundary_bonds_breakable,
         };
         let (fl, bl, sl) = (
@@ -1072,6 +1131,8 @@ impl PdBody {
         }
         self.status[bi] = code;
         self.bc[bi] = 0.0;
+        let row_start = bi - bi % self.w;
+        self.bc[row_start] = kernel::pack_run(0, 0);
         if let Some(v) = self.bcy.as_mut() {
             v[bi] = 0.0;
         }
@@ -1118,6 +1179,7 @@ impl PdBody {
         for p in 0..self.x.len() {
             self.u_view[p] = self.get(&self.u, self.slot[p]);
         }
+        self.refresh_uniform_runs();
     }
 
     /// Full state for checkpoints.
@@ -1180,6 +1242,7 @@ impl PdBody {
         }
         self.started = s.started;
         self.damping = s.damping;
+        self.refresh_uniform_runs();
         self.refresh_views();
         Ok(())
     }

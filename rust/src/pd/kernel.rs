@@ -40,6 +40,8 @@ pub(crate) struct Ctx<'a> {
     pub inv_len: &'a [f64],
     /// Break threshold on q = (l² − L²)/L²: s ≥ s0 ⟺ q ≥ s0 (2 + s0).
     pub qcrit: f64,
+    /// Per offset: the coefficient of the uniform runs.
+    pub cuni: &'a [f64],
     /// Whether bonds with a non-free end may break.
     pub breakable_all: bool,
 }
@@ -80,6 +82,53 @@ pub(crate) fn exact_factor(c: f64, q: f64, inv_len: f64) -> f64 {
     c * q * len / (l * (l + len))
 }
 
+/// Bond coefficients of a row segment: a slice, or one constant for a uniform run.
+trait Coef: Copy {
+    /// Restrict to n entries (lets the compiler drop bounds checks).
+    fn take(self, n: usize) -> Self;
+    /// Coefficient of entry i.
+    fn at(self, i: usize) -> f64;
+}
+
+impl Coef for &[f64] {
+    #[inline(always)]
+    fn take(self, n: usize) -> Self {
+        &self[..n]
+    }
+    #[inline(always)]
+    fn at(self, i: usize) -> f64 {
+        self[i]
+    }
+}
+
+/// All bonds of the run are intact with the same coefficient (the bulk: no stream to read).
+#[derive(Clone, Copy)]
+struct Uniform(f64);
+
+impl Coef for Uniform {
+    #[inline(always)]
+    fn take(self, _: usize) -> Self {
+        self
+    }
+    #[inline(always)]
+    fn at(self, _: usize) -> f64 {
+        self.0
+    }
+}
+
+/// Packs the uniform column run [u0, u1) of a (row, offset) into the unused padding column 0 of
+/// its coefficient row (column 0 never holds a bond: present columns start at `pad` ≥ 1).
+#[inline(always)]
+pub(crate) fn pack_run(u0: usize, u1: usize) -> f64 {
+    f64::from_bits((u0 as u64) | ((u1 as u64) << 32))
+}
+
+#[inline(always)]
+fn unpack_run(v: f64) -> (usize, usize) {
+    let b = v.to_bits();
+    ((b & 0xffff_ffff) as usize, (b >> 32) as usize)
+}
+
 /// Bond geometry of one row segment for one offset: relative displacement η = u_j − u_i.
 struct Seg<'a> {
     uix: &'a [f64],
@@ -94,9 +143,10 @@ struct Seg<'a> {
 /// path decides (break, or add the exact force). Returns whether any live bond was flagged.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row_forces<const P: bool>(
+fn row_forces<const P: bool, C: Coef>(
     g: &Seg,
-    bc: &[f64],
+    bc: C,
+    n: usize,
     ox: &mut [f64],
     oy: &mut [f64],
     px: &mut [f64],
@@ -105,7 +155,7 @@ fn row_forces<const P: bool>(
     inv_len: f64,
     qcrit: f64,
 ) -> bool {
-    let n = bc.len();
+    let bc = bc.take(n);
     let (uix, uiy, ujx, ujy) = (&g.uix[..n], &g.uiy[..n], &g.ujx[..n], &g.ujy[..n]);
     let (ox, oy) = (&mut ox[..n], &mut oy[..n]);
     let (px, py) = if P {
@@ -119,7 +169,7 @@ fn row_forces<const P: bool>(
         let ex = ujx[i] - uix[i];
         let ey = ujy[i] - uiy[i];
         let q = (2.0 * (xi[0] * ex + xi[1] * ey) + (ex * ex + ey * ey)) * inv_len2;
-        let c = bc[i];
+        let c = bc.at(i);
         let ok = q < qcrit && q.abs() <= Q_SERIES_MAX;
         let t = if ok { c * inv_len * phi_series(q) } else { 0.0 };
         let fx = t * (xi[0] + ex);
@@ -163,14 +213,34 @@ fn chunk_impl(
     let literal = bcy.is_some();
     for lr in 0..nrows {
         let r = chunk * ctx.cr + lr;
-        let [c0, c1] = ctx.extent[r];
-        let (c0, c1) = (c0 as usize, c1 as usize);
-        if c0 >= c1 {
+        let [e0, e1] = ctx.extent[r];
+        let (e0, e1) = (e0 as usize, e1 as usize);
+        if e0 >= e1 {
             continue;
         }
-        let n = c1 - c0;
         let bx = 2 * r * w;
-        for k in 0..nk {
+        let mut run = (e1, e1);
+        for piece in 0..3 * nk {
+            let k = piece / 3;
+            if piece % 3 == 0 {
+                // Read once per offset: a break below invalidates the stored run, not this one.
+                let (u0, u1) = unpack_run(bc[(lr * nk + k) * w]);
+                run = if u0 < u1 {
+                    (u0.max(e0), u1.min(e1).max(u0.max(e0)))
+                } else {
+                    (e1, e1)
+                };
+            }
+            let (u0, u1) = run;
+            let (c0, c1, uniform) = match piece % 3 {
+                0 => (e0, u0.max(e0), false),
+                1 => (u0, u1, true),
+                _ => (u1.max(e0), e1, false),
+            };
+            if c0 >= c1 {
+                continue;
+            }
+            let n = c1 - c0;
             let a = ctx.a[k];
             let b = ctx.b[k];
             let bj = 2 * (r + b) * w;
@@ -195,26 +265,46 @@ fn chunk_impl(
                     (&mut *spill, 2 * (lt - nrows) * w)
                 };
                 let (oth_x, oth_y) = dst[base..base + 2 * w].split_at_mut(w);
-                row_forces::<true>(
-                    &seg,
-                    &bc[bo..bo + n],
-                    &mut own_x[c0..c1],
-                    &mut own_y[c0..c1],
-                    &mut oth_x[cj..cj + n],
-                    &mut oth_y[cj..cj + n],
-                    ctx.xi[k],
-                    ctx.inv_len[k],
-                    ctx.qcrit,
-                )
+                let (ox_, oy_) = (&mut own_x[c0..c1], &mut own_y[c0..c1]);
+                let (px_, py_) = (&mut oth_x[cj..cj + n], &mut oth_y[cj..cj + n]);
+                let (xk, il) = (ctx.xi[k], ctx.inv_len[k]);
+                if uniform {
+                    row_forces::<true, _>(
+                        &seg,
+                        Uniform(ctx.cuni[k]),
+                        n,
+                        ox_,
+                        oy_,
+                        px_,
+                        py_,
+                        xk,
+                        il,
+                        ctx.qcrit,
+                    )
+                } else {
+                    row_forces::<true, _>(
+                        &seg,
+                        &bc[bo..bo + n],
+                        n,
+                        ox_,
+                        oy_,
+                        px_,
+                        py_,
+                        xk,
+                        il,
+                        ctx.qcrit,
+                    )
+                }
             } else {
-                let (e0, e1) = (&mut [][..], &mut [][..]);
-                row_forces::<false>(
+                let (z0, z1) = (&mut [][..], &mut [][..]);
+                row_forces::<false, _>(
                     &seg,
                     &bc[bo..bo + n],
+                    n,
                     tx,
                     ty,
-                    e0,
-                    e1,
+                    z0,
+                    z1,
                     ctx.xi[k],
                     ctx.inv_len[k],
                     ctx.qcrit,
@@ -246,6 +336,8 @@ fn chunk_impl(
                         }
                         status[bo + i] = BROKEN;
                         broken += 1;
+                        // The run is no longer uniform: later passes read the coefficients.
+                        bc[(lr * nk + k) * w] = pack_run(0, 0);
                         continue;
                     }
                     let t = exact_factor(c, q, il);
