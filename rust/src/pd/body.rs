@@ -86,6 +86,8 @@ pub struct PdBody {
     u_view: Vec<[f64; 2]>,
     fb_view: Vec<[f64; 2]>,
     slot: Vec<usize>,
+    /// Per particle: index of its x component in the vector fields (y is + w).
+    fidx: Vec<usize>,
     non_free: Vec<usize>,
     // lattice
     w: usize,
@@ -276,6 +278,7 @@ impl PdBody {
             h: vec![[1.0, 1.0]; np],
             u_view: vec![[0.0; 2]; np],
             fb_view: vec![[0.0; 2]; np],
+            fidx: slot.iter().map(|&s| 2 * (s / w) * w + s % w).collect(),
             slot,
             non_free: Vec::new(),
             w,
@@ -556,7 +559,10 @@ impl PdBody {
     }
 
     fn gather(&self, field: &[f64]) -> Vec<[f64; 2]> {
-        self.slot.iter().map(|&s| self.get(field, s)).collect()
+        self.fidx
+            .iter()
+            .map(|&i| [field[i], field[i + self.w]])
+            .collect()
     }
 
     #[inline]
@@ -564,6 +570,11 @@ impl PdBody {
         let (r, col) = (s / self.w, s % self.w);
         let i = 2 * r * self.w + col;
         (i, i + self.w)
+    }
+
+    #[inline]
+    fn pidx(&self, p: usize) -> (usize, usize) {
+        (self.fidx[p], self.fidx[p] + self.w)
     }
 
     #[inline]
@@ -601,7 +612,7 @@ impl PdBody {
                 "PdBody: non-finite displacement for particle {i}"
             )));
         }
-        let ij = self.idx(self.slot[i]);
+        let ij = self.pidx(i);
         Self::put(&mut self.u, ij, u);
         self.u_view[i] = u;
         Ok(())
@@ -610,7 +621,7 @@ impl PdBody {
     /// Adaptive NSM start: u = f(x) on free particles, at rest, ADR history reset (PHYSICS.md §5.4 step 5).
     pub fn initialize_free(&mut self, f: &dyn Fn([f64; 2]) -> [f64; 2]) {
         for p in 0..self.x.len() {
-            let ij = self.idx(self.slot[p]);
+            let ij = self.pidx(p);
             if self.role[p] == Role::Free {
                 let u = f(self.x[p]);
                 Self::put(&mut self.u, ij, u);
@@ -644,7 +655,7 @@ impl PdBody {
         }
         let mut ext = self.ext.take().unwrap_or_else(|| vec![0.0; self.u.len()]);
         for p in 0..self.x.len() {
-            let ij = self.idx(self.slot[p]);
+            let ij = self.pidx(p);
             Self::put(&mut ext, ij, [f[p][0] / self.vol, f[p][1] / self.vol]);
         }
         self.ext = Some(ext);
@@ -880,14 +891,13 @@ impl PdBody {
     }
 
     fn refresh_views(&mut self) {
-        for p in 0..self.x.len() {
-            let s = self.slot[p];
-            self.u_view[p] = self.get(&self.u, s);
+        let w = self.w;
+        for (uv, &i) in self.u_view.iter_mut().zip(&self.fidx) {
+            *uv = [self.u[i], self.u[i + w]];
         }
-        for k in 0..self.non_free.len() {
-            let p = self.non_free[k];
-            let b = self.get(&self.f, self.slot[p]);
-            self.fb_view[p] = [b[0] * self.vol, b[1] * self.vol];
+        for &p in &self.non_free {
+            let i = self.fidx[p];
+            self.fb_view[p] = [self.f[i] * self.vol, self.f[i + w] * self.vol];
         }
     }
 
@@ -1234,7 +1244,7 @@ impl PdBody {
             self.set_bond_status(a, b, BROKEN);
         }
         for p in 0..np {
-            let ij = self.idx(self.slot[p]);
+            let ij = self.pidx(p);
             Self::put(&mut self.u, ij, s.displacements[p]);
             Self::put(&mut self.v, ij, s.velocities[p]);
             Self::put(&mut self.fo, ij, s.previous_forces[p]);
