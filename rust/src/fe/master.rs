@@ -8,6 +8,8 @@
 // so that NaN fails the check.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+use std::collections::HashMap;
+
 use super::mesh::Mesh;
 use super::q4::{self, PlaneStress};
 use crate::{Error, Result};
@@ -54,7 +56,11 @@ pub struct Master {
     mesh: Mesh,
     material: PlaneStress,
     density: f64,
-    ke: Vec<[[f64; 8]; 8]>,
+    /// Distinct element stiffness matrices: elements of identical shape (up to translation, to
+    /// ~1e-12 of their size) share one, so a regular mesh's K fits in cache.
+    ke_unique: Vec<[[f64; 8]; 8]>,
+    /// Index into `ke_unique` per element.
+    ke_of: Vec<u32>,
     dofs: Vec<[usize; 8]>,
     elem_mass: Vec<[f64; 4]>,
     active: Vec<bool>,
@@ -85,15 +91,28 @@ impl Master {
             )));
         }
         let ne = mesh.n_elements();
-        let mut ke = Vec::with_capacity(ne);
+        let mut ke_unique: Vec<[[f64; 8]; 8]> = Vec::new();
+        let mut ke_of = Vec::with_capacity(ne);
+        let mut shapes: HashMap<[i64; 7], u32> = HashMap::new();
         let mut elem_mass = Vec::with_capacity(ne);
         let mut dofs = Vec::with_capacity(ne);
         for e in 0..ne {
             let q = mesh.quad(e);
-            ke.push(
-                q4::stiffness(&q, &material)
-                    .map_err(|err| Error::Mesh(format!("element {e}: {err}")))?,
-            );
+            let key = shape_key(&q);
+            let idx = match shapes.get(&key) {
+                Some(&i) => i,
+                None => {
+                    let k = q4::stiffness(&q, &material)
+                        .map_err(|err| Error::Mesh(format!("element {e}: {err}")))?;
+                    let i = u32::try_from(ke_unique.len()).map_err(|_| {
+                        Error::Unsupported("more than 2^32 distinct element shapes".into())
+                    })?;
+                    ke_unique.push(k);
+                    shapes.insert(key, i);
+                    i
+                }
+            };
+            ke_of.push(idx);
             elem_mass.push(q4::lumped_mass(&q, density, material.thickness)?);
             let el = mesh.elements()[e];
             let mut de = [0usize; 8];
@@ -108,7 +127,8 @@ impl Master {
             mesh,
             material,
             density,
-            ke,
+            ke_unique,
+            ke_of,
             dofs,
             elem_mass,
             active: vec![true; ne],
@@ -129,7 +149,7 @@ impl Master {
     /// Re-lumps the mass over active elements; massless DOFs become fixed.
     fn update_mass(&mut self) {
         self.mass.iter_mut().for_each(|m| *m = 0.0);
-        for e in 0..self.ke.len() {
+        for e in 0..self.ke_of.len() {
             if !self.active[e] {
                 continue;
             }
@@ -296,7 +316,7 @@ impl Master {
 
     /// K_e of element e in DOF order (u1, v1, …, u4, v4).
     pub fn element_stiffness(&self, e: usize) -> &[[f64; 8]; 8] {
-        &self.ke[e]
+        &self.ke_unique[self.ke_of[e] as usize]
     }
 
     /// Lumped mass per node of element e (before any removal).
@@ -309,20 +329,19 @@ impl Master {
         self.dofs[e]
     }
 
-    /// out += K_e d_e for one element (the inner kernel of the element loops).
+    /// out += K_e d_e for one element (the inner kernel of the element loops). K_e is symmetric,
+    /// so it is applied as Σ_c (row c)·d_c: contiguous rows into an 8-wide accumulator (SIMD).
     #[inline(always)]
     fn add_ke_de(ke: &[[f64; 8]; 8], dofs: &[usize; 8], d: &[f64], out: &mut [f64]) {
-        let mut de = [0.0; 8];
-        for k in 0..8 {
-            de[k] = d[dofs[k]];
-        }
-        for r in 0..8 {
-            let row = &ke[r];
-            let mut s = 0.0;
-            for c in 0..8 {
-                s += row[c] * de[c];
+        let mut acc = [0.0; 8];
+        for (row, &dof) in ke.iter().zip(dofs) {
+            let dc = d[dof];
+            for r in 0..8 {
+                acc[r] += row[r] * dc;
             }
-            out[dofs[r]] += s;
+        }
+        for (a, &dof) in acc.iter().zip(dofs) {
+            out[dof] += a;
         }
     }
 
@@ -334,9 +353,9 @@ impl Master {
             "internal_force: wrong vector length"
         );
         out.iter_mut().for_each(|f| *f = 0.0);
-        for ((ke, dofs), &act) in self.ke.iter().zip(&self.dofs).zip(&self.active) {
+        for ((&k, dofs), &act) in self.ke_of.iter().zip(&self.dofs).zip(&self.active) {
             if act {
-                Self::add_ke_de(ke, dofs, d, out);
+                Self::add_ke_de(&self.ke_unique[k as usize], dofs, d, out);
             }
         }
     }
@@ -350,8 +369,8 @@ impl Master {
             "add_element_forces: wrong vector length"
         );
         for &e in elems {
-            if let (Some(ke), Some(dofs)) = (self.ke.get(e), self.dofs.get(e)) {
-                Self::add_ke_de(ke, dofs, d, out);
+            if let (Some(&k), Some(dofs)) = (self.ke_of.get(e), self.dofs.get(e)) {
+                Self::add_ke_de(&self.ke_unique[k as usize], dofs, d, out);
             }
         }
     }
@@ -516,46 +535,62 @@ impl Master {
 
     /// First natural frequency ω1 (rad/s) on the free DOFs (PHYSICS.md §4.5, §5.2).
     ///
-    /// Inverse iteration K y = M x with Jacobi-preconditioned CG using the element-by-element K,
-    /// Rayleigh quotient to 1e-12 relative. Returns 0 for an unsupported (singular) model or when
-    /// there is no free DOF.
+    /// Inverse iteration K y = M x with Jacobi-preconditioned CG (element-by-element K, ‖r‖ ≤
+    /// 1e-8 ‖b‖, warm started from x/λ) and the exact Rayleigh quotient yᵀKy / yᵀMy (an upper
+    /// bound, quadratic in the vector's error), stopped at 1e-9 relative change: ω1 agrees with a
+    /// dense eigen-solve to ~1e-10. Returns 0 for an unsupported (singular) model or when there is
+    /// no free DOF. Cost ~5 solves of O(√cond K) CG iterations: 1 ms for the paper's 76 elements,
+    /// ~1 s for 8,000, many minutes for 1e5 (pass the damping explicitly on such meshes).
     pub fn first_frequency(&self) -> f64 {
         let n = self.n_dofs();
         if self.fixed.iter().all(|f| *f) {
             return 0.0;
         }
         let mut diag = vec![0.0; n];
-        for e in 0..self.ke.len() {
+        for e in 0..self.ke_of.len() {
             if self.active[e] {
                 for k in 0..8 {
-                    diag[self.dofs[e][k]] += self.ke[e][k][k];
+                    diag[self.dofs[e][k]] += self.element_stiffness(e)[k][k];
                 }
             }
         }
         let mut x = start_vector(&self.fixed);
         let mut b = vec![0.0; n];
         let mut y = vec![0.0; n];
+        let mut ky = vec![0.0; n];
         let mut cg = Cg::new(n);
         let mut lambda = f64::NAN;
-        for _ in 0..200 {
+        for _ in 0..100 {
             for i in 0..n {
                 b[i] = self.mass[i] * x[i];
             }
-            if !cg.solve(self, &diag, &b, &mut y) {
+            // warm start: K y = M x with x ≈ φ1 gives y ≈ x/λ1
+            if lambda > 0.0 {
+                for i in 0..n {
+                    y[i] = x[i] / lambda;
+                }
+            } else {
+                y.iter_mut().for_each(|v| *v = 0.0);
+            }
+            if !cg.solve(self, &diag, &b, &mut y, 1e-8) {
                 return 0.0;
             }
-            // Rayleigh quotient: yᵀKy / yᵀMy = yᵀMx / yᵀMy (K y = M x)
-            let ymx = dot(&y, &b);
+            // exact Rayleigh quotient (an upper bound of λ1, quadratic in the vector's error)
+            self.internal_force(&y, &mut ky);
+            let yky: f64 = (0..n)
+                .filter(|&i| !self.fixed[i])
+                .map(|i| y[i] * ky[i])
+                .sum();
             let ymy: f64 = (0..n).map(|i| self.mass[i] * y[i] * y[i]).sum();
             if !(ymy > 0.0) {
                 return 0.0;
             }
-            let l = ymx / ymy;
+            let l = yky / ymy;
             let s = 1.0 / ymy.sqrt();
             for i in 0..n {
                 x[i] = y[i] * s;
             }
-            let converged = (l - lambda).abs() <= 1e-12 * l.abs();
+            let converged = (l - lambda).abs() <= 1e-9 * l.abs();
             lambda = l;
             if converged {
                 break;
@@ -612,18 +647,35 @@ impl Master {
     /// ½ Dᵀ K D over the active elements (J).
     pub fn strain_energy(&self) -> f64 {
         let mut w = 0.0;
-        for e in 0..self.ke.len() {
+        for e in 0..self.ke_of.len() {
             if !self.active[e] {
                 continue;
             }
             let de = self.gather(e, &self.d);
+            let ke = self.element_stiffness(e);
             for r in 0..8 {
-                let s: f64 = (0..8).map(|c| self.ke[e][r][c] * de[c]).sum();
+                let s: f64 = (0..8).map(|c| ke[r][c] * de[c]).sum();
                 w += 0.5 * de[r] * s;
             }
         }
         w
     }
+}
+
+/// Translation-invariant shape key of a quad: the binary exponent of its size and the node offsets
+/// from node 1 rounded to 2^-40 of that size (K_e depends only on these; sharing K_e between
+/// shapes equal to ~1e-12 changes nothing measurable).
+fn shape_key(q: &q4::Quad) -> [i64; 7] {
+    let b = q4::bbox(q);
+    let size = (b[2] - b[0]).max(b[3] - b[1]);
+    let exp = size.log2().floor();
+    let quantum = (exp - 40.0).exp2();
+    let mut key = [exp as i64, 0, 0, 0, 0, 0, 0];
+    for a in 1..4 {
+        key[2 * a - 1] = ((q[a][0] - q[0][0]) / quantum).round() as i64;
+        key[2 * a] = ((q[a][1] - q[0][1]) / quantum).round() as i64;
+    }
+    key
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -718,16 +770,21 @@ impl Cg {
         }
     }
 
-    /// Solves K y = b on the free DOFs (y = 0 on fixed ones) to ‖r‖ ≤ 1e-13 ‖b‖; false if CG
-    /// fails (singular K) within 20·n iterations.
-    fn solve(&mut self, m: &Master, diag: &[f64], b: &[f64], y: &mut [f64]) -> bool {
+    /// Solves K y = b on the free DOFs (y = 0 on fixed ones) from the initial guess in y, to
+    /// ‖r‖ ≤ tol ‖b‖; false if CG fails (singular K) within 20·n iterations.
+    fn solve(&mut self, m: &Master, diag: &[f64], b: &[f64], y: &mut [f64], tol: f64) -> bool {
         let n = b.len();
         let fixed = &m.fixed;
-        y.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..n {
+            if fixed[i] || !y[i].is_finite() {
+                y[i] = 0.0;
+            }
+        }
+        m.internal_force(y, &mut self.kp);
         let mut bn = 0.0;
         for i in 0..n {
-            self.r[i] = if fixed[i] { 0.0 } else { b[i] };
-            bn += self.r[i] * self.r[i];
+            self.r[i] = if fixed[i] { 0.0 } else { b[i] - self.kp[i] };
+            bn += if fixed[i] { 0.0 } else { b[i] * b[i] };
             self.z[i] = if fixed[i] || !(diag[i] > 0.0) {
                 0.0
             } else {
@@ -737,6 +794,10 @@ impl Cg {
         }
         let bn = bn.sqrt();
         if bn == 0.0 {
+            y.iter_mut().for_each(|v| *v = 0.0);
+            return true;
+        }
+        if dot(&self.r, &self.r).sqrt() <= tol * bn {
             return true;
         }
         let mut rz = dot(&self.r, &self.z);
@@ -758,7 +819,7 @@ impl Cg {
                 self.r[i] -= a * self.kp[i];
                 rn += self.r[i] * self.r[i];
             }
-            if rn.sqrt() <= 1e-13 * bn {
+            if rn.sqrt() <= tol * bn {
                 return true;
             }
             for i in 0..n {
@@ -776,5 +837,73 @@ impl Cg {
             }
         }
         false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mat() -> PlaneStress {
+        PlaneStress {
+            youngs_modulus: 22e9,
+            poissons_ratio: 1.0 / 3.0,
+            thickness: 0.2,
+        }
+    }
+
+    #[test]
+    fn identical_shapes_share_one_stiffness() {
+        let mut x = vec![0.0];
+        x.extend((0..=18).map(|k| 0.1 + 0.05 * k as f64));
+        let y: Vec<f64> = (0..=4).map(|j| 0.05 * j as f64).collect();
+        let m = Master::new(Mesh::grid(&x, &y).unwrap(), mat(), 2400.0).unwrap();
+        assert_eq!(m.ke_unique.len(), 2);
+        // the shared matrix equals the element's own to round-off
+        for e in 0..m.mesh().n_elements() {
+            let own = q4::stiffness(&m.mesh().quad(e), &mat()).unwrap();
+            let shared = m.element_stiffness(e);
+            for r in 0..8 {
+                for c in 0..8 {
+                    assert!((own[r][c] - shared[r][c]).abs() <= 1e-9 * own[0][0].abs());
+                }
+            }
+        }
+        // a distorted element gets its own
+        let nodes = vec![
+            [0.0, 0.0],
+            [1.0, 0.0],
+            [2.0, 0.0],
+            [0.0, 1.0],
+            [1.1, 1.0],
+            [2.0, 1.0],
+        ];
+        let m = Master::new(
+            Mesh::new(nodes, vec![[0, 1, 4, 3], [1, 2, 5, 4]]).unwrap(),
+            mat(),
+            1.0,
+        )
+        .unwrap();
+        assert_eq!(m.ke_unique.len(), 2);
+    }
+
+    #[test]
+    fn tridiagonal_bisection_matches_dense() {
+        let a = [2.0, -1.0, 3.5, 0.25, 1.0];
+        let b = [0.5, 1.5, -0.75, 2.0];
+        let t = nalgebra::DMatrix::from_fn(5, 5, |r, c| {
+            if r == c {
+                a[r]
+            } else if r + 1 == c {
+                b[r]
+            } else if c + 1 == r {
+                b[c]
+            } else {
+                0.0
+            }
+        });
+        let ev = nalgebra::SymmetricEigen::new(t).eigenvalues;
+        let top = ev.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert!((tridiagonal_max_eigenvalue(&a, &b) - top).abs() < 1e-13 * top.abs());
     }
 }
