@@ -131,6 +131,9 @@ pub struct Events {
     pub collapse: Option<Event>,
 }
 
+/// Steps between through-crack searches while bonds keep breaking.
+const THROUGH_CRACK_EVERY: u64 = 8;
+
 /// Full-PD loading: each loaded master node's force spread over nearby free particles.
 struct FullPdLoads {
     /// (master node, particles within a horizon of it).
@@ -156,7 +159,9 @@ pub struct Model {
     dt_critical_fe: f64,
     alpha: f64,
     compliance: f64,
-    pool: rayon::ThreadPool,
+    pool: std::sync::Arc<rayon::ThreadPool>,
+    /// Bonds broke since the last through-crack check.
+    crack_check_pending: bool,
     fext: Vec<f64>,
     rhs: Vec<f64>,
     events: Events,
@@ -233,10 +238,12 @@ impl Model {
         options: ModelOptions,
         substructures: Vec<Vec<usize>>,
     ) -> Result<Model> {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(options.threads)
-            .build()
-            .map_err(|e| Error::InvalidInput(format!("thread pool: {e}")))?;
+        let pool = std::sync::Arc::new(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(options.threads)
+                .build()
+                .map_err(|e| Error::InvalidInput(format!("thread pool: {e}")))?,
+        );
         if !(options.crack_damage > 0.0 && options.crack_damage <= 1.0) {
             return Err(Error::InvalidInput(format!(
                 "crack_damage must be in (0, 1], got {}",
@@ -335,6 +342,7 @@ impl Model {
             alpha,
             compliance,
             pool,
+            crack_check_pending: false,
             fext: vec![0.0; n_dofs],
             rhs: vec![0.0; n_dofs],
             events: Events::default(),
@@ -716,15 +724,24 @@ impl Model {
                 self.events.first_failure = Some(ev);
             }
             let cd = self.options.crack_damage;
+            // The elastic limit is detected at the step (damage only grows when bonds break).
             if self.events.elastic_limit.is_none()
                 && self.subs.iter().any(|s| s.max_run_damage() >= cd)
             {
                 self.events.elastic_limit = Some(ev);
             }
-            if self.events.elastic_limit.is_some()
-                && self.events.through_crack.is_none()
-                && self.subs.iter().any(|s| s.has_through_crack(cd))
-            {
+            self.crack_check_pending = true;
+        }
+        // The through-crack search (a flood fill) runs at most every THROUGH_CRACK_EVERY steps
+        // while bonds break: a load resolution of a few increments, far below a record's.
+        if self.crack_check_pending
+            && self.events.elastic_limit.is_some()
+            && self.events.through_crack.is_none()
+            && (n % THROUGH_CRACK_EVERY == 0 || newly == 0)
+        {
+            self.crack_check_pending = false;
+            let cd = self.options.crack_damage;
+            if self.subs.iter().any(|s| s.has_through_crack(cd)) {
                 self.events.through_crack = Some(ev);
             }
         }
@@ -737,7 +754,15 @@ impl Model {
     }
 
     /// Advance up to `n` steps; stop early at the event named by `stop`. Returns the steps done.
+    ///
+    /// The whole chunk runs inside the model's thread pool, so that the per-step parallel phase
+    /// does not pay a cross-thread hand-off.
     pub fn advance(&mut self, n: u64, stop: StopAt) -> Result<u64> {
+        let pool = std::sync::Arc::clone(&self.pool);
+        pool.install(|| self.advance_in_pool(n, stop))
+    }
+
+    fn advance_in_pool(&mut self, n: u64, stop: StopAt) -> Result<u64> {
         for k in 0..n {
             self.step()?;
             let done = match stop {
