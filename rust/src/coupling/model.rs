@@ -13,7 +13,7 @@ use crate::coupling::crack::BoundarySides;
 use crate::coupling::substructure::{AdrMode, PdLayout, Substructure};
 use crate::fe::master::Master;
 use crate::fe::q4;
-use crate::pd::{PdParams, Precrack, Role};
+use crate::pd::{PdParams, PdState, Precrack, Role};
 use crate::{Error, Result};
 
 /// The analysis method (deck `analysis.method`, DESIGN.md §2).
@@ -119,7 +119,7 @@ pub struct Event {
 }
 
 /// The run's events (DESIGN.md §4.3).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Events {
     /// First bond failure beyond the pre-cracks.
     pub first_failure: Option<Event>,
@@ -166,6 +166,12 @@ pub struct Model {
     rhs: Vec<f64>,
     events: Events,
     broken_total: usize,
+    /// Work of the external loads on the master so far, Σ Δt F^n·Ḋ^{n+1/2} (J): the energy guard.
+    external_work: f64,
+    /// Test-only escape hatch: a time step imposed without the stability check.
+    forced_dt: Option<f64>,
+    /// Refuse PD bodies whose memory estimate exceeds this (bytes).
+    memory_limit: u64,
 }
 
 /// Solve K d = f on the free DOFs by Jacobi-preconditioned CG with the element-by-element K.
@@ -347,6 +353,9 @@ impl Model {
             rhs: vec![0.0; n_dofs],
             events: Events::default(),
             broken_total: 0,
+            external_work: 0.0,
+            forced_dt: None,
+            memory_limit: memory_limit_from_env()?,
         };
         match model.options.method {
             Method::Fe => {
@@ -414,6 +423,7 @@ impl Model {
     }
 
     fn add_substructure(&mut self, elements: Vec<usize>) -> Result<usize> {
+        self.check_pd_memory(&elements, &[])?;
         let layout = self.layout.as_ref().expect("PD layout");
         let sub = Substructure::build(&self.master, &elements, layout, &self.clamped, &self.sides)?;
         for &e in sub.elements() {
@@ -565,6 +575,10 @@ impl Model {
                 }
             }
         };
+        if let Some(dt) = self.forced_dt {
+            self.dt = dt;
+            return Ok(());
+        }
         match self.options.time_step {
             Some(dt) if !(dt > 0.0 && dt.is_finite()) => Err(Error::InvalidInput(format!(
                 "time_step must be a positive number, got {dt}"
@@ -634,11 +648,15 @@ impl Model {
                 }
             }
             self.master.step(self.dt, self.alpha, &self.rhs);
+            self.accumulate_external_work();
         }
         self.broken_total += newly;
         self.detect_events(n, newly);
         if n % 64 == 0 {
             self.check_finite(n)?;
+        }
+        if n % ENERGY_CHECK_EVERY == 0 {
+            self.check_energy(n)?;
         }
         Ok(())
     }
@@ -823,6 +841,12 @@ impl Model {
             }
         }
         let elements: Vec<usize> = set.into_iter().collect();
+        if let Err(e) = self.check_pd_memory(&elements, &[]) {
+            // put the merged substructures back: the model stays as it was
+            self.subs.extend(olds);
+            self.subs.sort_by_key(|s| s.elements()[0]);
+            return Err(e);
+        }
         let layout = self.layout.as_ref().expect("PD layout");
         let mut sub =
             Substructure::build(&self.master, &elements, layout, &self.clamped, &self.sides)?;
@@ -969,5 +993,444 @@ impl Model {
     /// Max principal strain per master element (crack detection, PHYSICS.md §5.4 step 5).
     pub fn element_strain(&self) -> Vec<f64> {
         self.master.element_max_principal_strain()
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reliability: checkpoint state, instability guards, memory estimate (issue 7)
+// ---------------------------------------------------------------------------------------------
+
+/// Steps between energy-guard checks (each is O(master DOFs)).
+pub const ENERGY_CHECK_EVERY: u64 = 16;
+
+/// The energy guard trips when the master's kinetic energy exceeds this multiple of the work
+/// done by the external loads so far. Energy balance of a passive, damped system
+/// (PHYSICS.md §5.2, Eqs. 25–26): T + U + dissipated = W_ext, so T ≤ W_ext whatever the
+/// cracking; a stable run stays below 1. An integration above the critical step creates energy
+/// and grows geometrically (|λ| ≈ 7 per step at 1.5 × Δt_cr), so the factor only sets how many
+/// steps of growth are allowed, not whether it is caught.
+pub const ENERGY_GUARD_FACTOR: f64 = 10.0;
+
+/// Default cap on the estimated memory of the PD bodies of one model (bytes, 4 GiB); override
+/// with the environment variable `PDNSM_MEMORY_LIMIT` (bytes, e.g. `16e9`).
+pub const DEFAULT_MEMORY_LIMIT: u64 = 4 << 30;
+
+/// Estimated bytes per lattice slot of a PD body, besides its bonds: positions, keys, views,
+/// the four state vector fields (u, v, F, F_prev: 2 × 8 B each), masks and indices.
+const BYTES_PER_SLOT: u64 = 200;
+/// Estimated bytes per bond slot: coefficient (8 B), status (1 B), y-coefficient (8 B).
+const BYTES_PER_BOND_SLOT: u64 = 17;
+
+fn memory_limit_from_env() -> Result<u64> {
+    match std::env::var("PDNSM_MEMORY_LIMIT") {
+        Err(_) => Ok(DEFAULT_MEMORY_LIMIT),
+        Ok(s) => match s.trim().parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 1.0 => Ok(v.min(u64::MAX as f64) as u64),
+            _ => Err(Error::InvalidInput(format!(
+                "PDNSM_MEMORY_LIMIT must be a number of bytes >= 1 (e.g. 16e9), got {s:?}"
+            ))),
+        },
+    }
+}
+
+/// Memory estimate of one PD body over a set of master quads (bytes), before anything is
+/// allocated: the body's lattice is the bounding box of the region grown by a horizon plus a
+/// spacing (collar and clamp layers, PHYSICS.md §5.3), padded by a horizon, in slots of
+/// `spacing`; each slot costs [`BYTES_PER_SLOT`] plus one bond slot per half-stencil offset
+/// (≈ π (δ/Δx)² / 2 of them) at [`BYTES_PER_BOND_SLOT`]. Saturates instead of overflowing.
+pub fn pd_memory_estimate(quads: &[[[f64; 2]; 4]], spacing: f64, horizon: f64) -> u64 {
+    if quads.is_empty() || !(spacing > 0.0 && horizon > 0.0) {
+        return 0;
+    }
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for q in quads {
+        for p in q {
+            x0 = x0.min(p[0]);
+            y0 = y0.min(p[1]);
+            x1 = x1.max(p[0]);
+            y1 = y1.max(p[1]);
+        }
+    }
+    let grow = horizon + spacing;
+    let r = (horizon / spacing).ceil();
+    let w = ((x1 - x0 + 2.0 * grow) / spacing).ceil() + 2.0 * r;
+    let h = ((y1 - y0 + 2.0 * grow) / spacing).ceil() + r;
+    let slots = w * h;
+    let offsets = (std::f64::consts::PI * r * r / 2.0).ceil() + r;
+    let bytes = slots * (BYTES_PER_SLOT as f64 + offsets * BYTES_PER_BOND_SLOT as f64);
+    if bytes.is_finite() && bytes < u64::MAX as f64 {
+        bytes as u64
+    } else {
+        u64::MAX
+    }
+}
+
+fn fmt_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1e9 {
+        format!("{:.1} GB", b / 1e9)
+    } else {
+        format!("{:.1} MB", b / 1e6)
+    }
+}
+
+/// State of one substructure in a [`ModelState`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubstructureState {
+    /// Replaced master elements (sorted): the substructure is rebuilt from them.
+    pub elements: Vec<usize>,
+    /// The PD body's mutable state (displacements, ADR velocities and forces, broken bonds).
+    pub body: PdState,
+    /// Pre-cut bond pairs (a consistency check: a rebuilt body must have the same ones).
+    pub precut: Vec<[usize; 2]>,
+}
+
+/// The complete mutable state of a coupled model: with the deck that built the model, enough to
+/// continue a run bit for bit (checkpoint/restart, issue 7).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelState {
+    /// Master step n of D^n.
+    pub step: u64,
+    /// Master displacements D^n (2 per node).
+    pub displacements: Vec<f64>,
+    /// Master velocities Ḋ^{n−1/2}.
+    pub velocities: Vec<f64>,
+    /// Time step in use (s).
+    pub time_step: f64,
+    /// Critical step of the coupled model at the last change of the substructures (s).
+    pub critical_time_step: f64,
+    /// Work of the external loads so far (J).
+    pub external_work: f64,
+    /// Events so far.
+    pub events: Events,
+    /// Bonds broken so far (sum of per-step counts).
+    pub broken_total: usize,
+    /// A through-crack search is pending.
+    pub crack_check_pending: bool,
+    /// The substructures, in model order.
+    pub substructures: Vec<SubstructureState>,
+}
+
+impl Model {
+    /// The complete mutable state, for a checkpoint (see [`ModelState`]).
+    pub fn state(&self) -> ModelState {
+        ModelState {
+            step: self.master.step_count(),
+            displacements: self.master.d().to_vec(),
+            velocities: self.master.v().to_vec(),
+            time_step: self.dt,
+            critical_time_step: self.dt_critical,
+            external_work: self.external_work,
+            events: self.events.clone(),
+            broken_total: self.broken_total,
+            crack_check_pending: self.crack_check_pending,
+            substructures: self
+                .subs
+                .iter()
+                .map(|s| SubstructureState {
+                    elements: s.elements().to_vec(),
+                    body: s.body().state_vectors(),
+                    precut: s.body().precut_pairs(),
+                })
+                .collect(),
+        }
+    }
+
+    /// Restore a state taken by [`Model::state`] from a model built from the same input: the
+    /// substructures are rebuilt from their element lists (in the same order) and their PD
+    /// states restored; the time step in use is the checkpoint's (not recomputed, since the
+    /// coupled critical step depends on the bonds alive when it was computed). Errors found
+    /// before any substructure is touched (sizes, non-finite values, element ids) leave the
+    /// model unchanged; a later one (a mismatching rebuilt body) may leave it half-restored:
+    /// rebuild the model then.
+    pub fn restore(&mut self, s: &ModelState) -> Result<()> {
+        let n_dofs = self.master.n_dofs();
+        let n_el = self.master.mesh().n_elements();
+        if s.displacements.len() != n_dofs || s.velocities.len() != n_dofs {
+            return Err(Error::InvalidInput(format!(
+                "checkpoint: the master has {n_dofs} DOFs, the state has {} displacements and {} velocities",
+                s.displacements.len(),
+                s.velocities.len()
+            )));
+        }
+        if let Some(i) = s
+            .displacements
+            .iter()
+            .chain(&s.velocities)
+            .position(|v| !v.is_finite())
+        {
+            return Err(Error::InvalidInput(format!(
+                "checkpoint: master state entry {i} is not finite"
+            )));
+        }
+        for (what, v) in [
+            ("time_step", s.time_step),
+            ("critical_time_step", s.critical_time_step),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(Error::InvalidInput(format!(
+                    "checkpoint: {what} must be a positive number, got {v}"
+                )));
+            }
+        }
+        if !(s.external_work.is_finite()) {
+            return Err(Error::InvalidInput(
+                "checkpoint: external_work is not finite".into(),
+            ));
+        }
+        // Rebuild (or reuse) the substructures.
+        let mut subs: Vec<Substructure> = Vec::with_capacity(s.substructures.len());
+        let mut replaced = vec![false; n_el];
+        let current: Vec<Vec<usize>> = self.subs.iter().map(|x| x.elements().to_vec()).collect();
+        match self.options.method {
+            Method::Fe if !s.substructures.is_empty() => {
+                return Err(Error::InvalidInput(
+                    "checkpoint: the state has PD substructures but the method is fe".into(),
+                ))
+            }
+            Method::PdFem | Method::FullPd => {
+                let given: Vec<&Vec<usize>> = s.substructures.iter().map(|x| &x.elements).collect();
+                if given.len() != current.len() || given.iter().zip(&current).any(|(a, b)| *a != b)
+                {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: method {} has fixed PD regions, and the state's differ",
+                        self.options.method.name()
+                    )));
+                }
+            }
+            _ => {}
+        }
+        let mut seen = vec![false; n_el];
+        for (k, st) in s.substructures.iter().enumerate() {
+            if st.elements.is_empty() {
+                return Err(Error::InvalidInput(format!(
+                    "checkpoint: substructure {k} has no elements"
+                )));
+            }
+            for &e in &st.elements {
+                if e >= n_el {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: substructure {k} names element {e} (the mesh has {n_el})"
+                    )));
+                }
+                if seen[e] {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: element {e} is in two substructures"
+                    )));
+                }
+                seen[e] = true;
+            }
+        }
+        let mut reuse: Vec<Option<Substructure>> = std::mem::take(&mut self.subs)
+            .into_iter()
+            .map(Some)
+            .collect();
+        let result = (|| -> Result<()> {
+            for (k, st) in s.substructures.iter().enumerate() {
+                let mut sub = match current.iter().position(|c| *c == st.elements) {
+                    Some(i) if reuse[i].is_some() => reuse[i].take().expect("checked"),
+                    _ => {
+                        if self.options.method != Method::Nsm {
+                            return Err(Error::InvalidInput(format!(
+                                "checkpoint: substructure {k} does not match the model"
+                            )));
+                        }
+                        self.check_pd_memory(&st.elements, &[])?;
+                        let layout = self.layout.as_ref().ok_or_else(|| {
+                            Error::InvalidInput("checkpoint: the model has no PD layout".into())
+                        })?;
+                        Substructure::build(
+                            &self.master,
+                            &st.elements,
+                            layout,
+                            &self.clamped,
+                            &self.sides,
+                        )?
+                    }
+                };
+                if sub.elements() != st.elements.as_slice() {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: substructure {k}'s elements are not sorted and unique"
+                    )));
+                }
+                let mut precut = sub.body().precut_pairs();
+                let mut want = st.precut.clone();
+                precut.sort_unstable();
+                want.sort_unstable();
+                if precut != want {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: substructure {k} has {} pre-cut bonds, the state {}: the pre-cracks changed",
+                        precut.len(),
+                        want.len()
+                    )));
+                }
+                sub.body_mut().restore_state(&st.body)?;
+                for &e in sub.elements() {
+                    replaced[e] = true;
+                }
+                subs.push(sub);
+            }
+            Ok(())
+        })();
+        if let Err(e) = result {
+            // Keep every substructure we still have (the model stays usable but may mix old
+            // and restored states): the caller should rebuild it from the deck.
+            self.subs = subs;
+            self.subs.extend(reuse.into_iter().flatten());
+            self.subs.sort_by_key(|s| s.elements()[0]);
+            return Err(e);
+        }
+        self.subs = subs;
+        if self.options.method == Method::Nsm {
+            self.replaced = replaced;
+        }
+        self.master
+            .set_state(&s.displacements, &s.velocities, s.step)?;
+        self.dt = s.time_step;
+        self.dt_critical = s.critical_time_step;
+        self.external_work = s.external_work;
+        self.events = s.events.clone();
+        self.broken_total = s.broken_total;
+        self.crack_check_pending = s.crack_check_pending;
+        Ok(())
+    }
+
+    /// TEST-ONLY escape hatch: impose the time step `dt` without the stability check of
+    /// PHYSICS.md §5.6 (so that the instability guards can be tested). Never use it for results.
+    pub fn force_time_step(&mut self, dt: f64) -> Result<()> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "time_step must be a positive number, got {dt}"
+            )));
+        }
+        self.forced_dt = Some(dt);
+        self.dt = dt;
+        Ok(())
+    }
+
+    /// Work of the external loads on the master so far (J).
+    pub fn external_work(&self) -> f64 {
+        self.external_work
+    }
+
+    /// Kinetic energy of the master (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        self.master.kinetic_energy()
+    }
+
+    /// Memory cap of the PD bodies (bytes): [`DEFAULT_MEMORY_LIMIT`] or `PDNSM_MEMORY_LIMIT`.
+    pub fn memory_limit(&self) -> u64 {
+        self.memory_limit
+    }
+
+    /// Change the memory cap of the PD bodies (bytes, ≥ 1).
+    pub fn set_memory_limit(&mut self, bytes: u64) {
+        self.memory_limit = bytes.max(1);
+    }
+
+    /// [`pd_memory_estimate`] of a PD body over `elements` of the master (bytes).
+    pub fn pd_memory_estimate(&self, elements: &[usize]) -> u64 {
+        let Some(layout) = self.layout.as_ref() else {
+            return 0;
+        };
+        let mesh = self.master.mesh();
+        let quads: Vec<[[f64; 2]; 4]> = elements
+            .iter()
+            .filter(|&&e| e < mesh.n_elements())
+            .map(|&e| mesh.quad(e))
+            .collect();
+        pd_memory_estimate(&quads, layout.params.spacing, layout.params.horizon)
+    }
+
+    /// Refuse a new PD body over `elements` whose estimate, with the other substructures
+    /// (all but those listed in `replacing`), exceeds the memory cap: before allocating.
+    fn check_pd_memory(&self, elements: &[usize], replacing: &[usize]) -> Result<()> {
+        let new = self.pd_memory_estimate(elements);
+        let others: u64 = self
+            .subs
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| !replacing.contains(k))
+            .map(|(_, s)| self.pd_memory_estimate(s.elements()))
+            .fold(0u64, |a, b| a.saturating_add(b));
+        let total = new.saturating_add(others);
+        if total > self.memory_limit {
+            let p = &self.layout.as_ref().expect("estimate > 0 needs a layout").params;
+            return Err(Error::InvalidInput(format!(
+                "the PD region of {} element(s) needs about {} (memory estimate: lattice slots of the region's bounding box plus a collar, spacing {} m, horizon {} m, ~{} B/slot + {} B per bond slot; other substructures {}), above the limit of {}: use a coarser spacing, a smaller region, or raise PDNSM_MEMORY_LIMIT (bytes)",
+                elements.len(),
+                fmt_bytes(new),
+                p.spacing,
+                p.horizon,
+                BYTES_PER_SLOT,
+                BYTES_PER_BOND_SLOT,
+                fmt_bytes(others),
+                fmt_bytes(self.memory_limit)
+            )));
+        }
+        Ok(())
+    }
+
+    /// Σ Δt F^n·Ḋ^{n+1/2} over the loaded DOFs, after a master step.
+    fn accumulate_external_work(&mut self) {
+        let v = self.master.v();
+        let mut w = 0.0;
+        for (f, vi) in self.fext.iter().zip(v) {
+            if *f != 0.0 {
+                w += f * vi;
+            }
+        }
+        self.external_work += self.dt * w;
+    }
+
+    /// Energy guard: kinetic energy above [`ENERGY_GUARD_FACTOR`] × the external work means the
+    /// integration creates energy (time step, ADR mass, loads); also catches non-finite values.
+    fn check_energy(&self, n: u64) -> Result<()> {
+        if self.options.method == Method::FullPd {
+            return Ok(());
+        }
+        let t = self.master.kinetic_energy();
+        let w = self.external_work.max(0.0);
+        if t.is_finite() && t <= ENERGY_GUARD_FACTOR * w || t == 0.0 {
+            return Ok(());
+        }
+        // The worst node: largest speed.
+        let v = self.master.v();
+        let mut worst = (0usize, 0.0f64);
+        for a in 0..v.len() / 2 {
+            let s = v[2 * a].hypot(v[2 * a + 1]);
+            if !s.is_finite() || s > worst.1 {
+                worst = (a, s);
+                if !s.is_finite() {
+                    break;
+                }
+            }
+        }
+        let x = self.master.mesh().nodes()[worst.0];
+        let cause = if self.dt > self.dt_critical {
+            format!(
+                "the time step {:.4e} s is {:.2} x the critical step {:.4e} s (PHYSICS.md §5.6)",
+                self.dt,
+                self.dt / self.dt_critical,
+                self.dt_critical
+            )
+        } else if self.subs.is_empty() {
+            format!(
+                "the loads or the damping (time step {:.4e} s, critical {:.4e} s)",
+                self.dt, self.dt_critical
+            )
+        } else {
+            format!(
+                "the PD substructure (ADR mass factor too small, or loads too large) or the time step {:.4e} s against the critical {:.4e} s",
+                self.dt, self.dt_critical
+            )
+        };
+        Err(Error::Instability {
+            step: n,
+            message: format!(
+                "kinetic energy {t:.4e} J exceeds {ENERGY_GUARD_FACTOR} x the external work {w:.4e} J (energy is being created); worst master node {} at ({:.4}, {:.4}) m, speed {:.4e} m/s; likely cause: {cause}",
+                worst.0, x[0], x[1], worst.1
+            ),
+        })
     }
 }
