@@ -1,0 +1,424 @@
+"""Case I end to end (issue 6, Performance 2): `pdnsm run examples/case1.toml` to its stop.
+
+Runs the CLI as a child process, ``--repeats`` times for each thread count, interleaved so that
+machine noise hits every configuration alike; reports the median wall time (and min/max), the
+loop time the run itself records (summary.json ``wall_time_s``), CPU times and peak RSS of each
+child (``os.wait4``). Then profiles one run twice over:
+
+* ``python``: the run in a child under cProfile: imports, deck, model build, Rust stepping
+  (``Model.advance``), records (``pd_fields`` + history/VTK writing), finish (npz, summary) and
+  plots;
+* ``perf``: ``perf record`` of the CLI, its samples grouped into bond loop, ADR, other PD,
+  coupling, master, thread pool, Python and libraries, kernel.
+
+Prints one JSON object. ``--smoke`` runs a 600-step version (tests/test_benchmarks.py).
+
+    .venv/bin/python benchmarks/case1_timing.py [--repeats 3] [--threads 1,2] [--smoke]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+ROOT = Path(__file__).resolve().parent.parent
+PYTHON = sys.executable
+CLI = [PYTHON, "-m", "pdnsm_rs"]
+
+# --------------------------------------------------------------------------------------------
+# helpers shared by the other benchmark scripts (memory.py, fullpd_vs_nsm.py import them)
+
+
+def machine() -> dict[str, Any]:
+    """Which machine, which code: CPU model and count, load average, git commit, core library."""
+    model = platform.processor() or "?"
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
+        m = re.search(r"^Model name:\s*(.+)$", out, re.M)
+        if m:
+            model = m.group(1).strip()
+    except OSError:
+        pass
+    commit = None
+    dirty = None
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        st = subprocess.run(
+            ["git", "-C", str(ROOT), "status", "--porcelain", "--", "rust"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        dirty = bool(st.strip())
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    core = None
+    try:
+        import pdnsm_rs._core as c
+
+        p = Path(c.__file__)
+        core = {
+            "file": p.name,
+            "sha256_12": hashlib.sha256(p.read_bytes()).hexdigest()[:12],
+            "mtime": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(p.stat().st_mtime)),
+            "version": getattr(c, "__version__", None),
+        }
+    except Exception as e:  # pragma: no cover - reported, not fatal
+        core = {"error": str(e)}
+    return {
+        "cpu_model": model,
+        "cpus": os.cpu_count(),
+        "loadavg": list(os.getloadavg()),
+        "git_commit": commit,
+        "rust_tree_dirty": dirty,
+        "core": core,
+        "python": platform.python_version(),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+
+
+def deck_text(deck: Path, max_steps: Optional[int] = None, method: Optional[str] = None) -> str:
+    """The deck's text, optionally with ``analysis.max_steps`` / ``analysis.method`` replaced."""
+    text = deck.read_text(encoding="utf-8")
+    if max_steps is not None:
+        text, n = re.subn(r"(?m)^max_steps\s*=.*$", f"max_steps = {int(max_steps)}", text)
+        if n != 1:
+            raise SystemExit(f"{deck}: cannot find one 'max_steps =' line to replace")
+    if method is not None:
+        text, n = re.subn(r'(?m)^method\s*=\s*"[a-z]+"', f'method = "{method}"', text)
+        if n != 1:
+            raise SystemExit(f"{deck}: cannot find one 'method =' line to replace")
+    return text
+
+
+def write_deck(
+    deck: Path, where: Path, max_steps: Optional[int] = None, method: Optional[str] = None
+) -> Path:
+    """A copy of ``deck`` (edited as :func:`deck_text`) in ``where``; returns its path."""
+    if max_steps is None and method is None:
+        return deck
+    where.mkdir(parents=True, exist_ok=True)
+    p = where / f"{deck.stem}_{method or 'deck'}_{max_steps or 'full'}.toml"
+    p.write_text(deck_text(deck, max_steps, method), encoding="utf-8")
+    return p
+
+
+def run_child(cmd: list[str], cwd: Path = ROOT) -> dict[str, Any]:
+    """Run ``cmd``; wall time, exit code, user/system CPU and peak RSS of that child (os.wait4)."""
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, cwd=str(cwd), stdout=out, stderr=err)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        stdout = out.read().decode(errors="replace")
+        stderr = err.read().decode(errors="replace")
+    if p.returncode != 0:
+        raise SystemExit(f"command failed ({p.returncode}): {' '.join(cmd)}\n{stderr[-2000:]}")
+    return {
+        "wall_s": wall,
+        "user_s": ru.ru_utime,
+        "sys_s": ru.ru_stime,
+        "max_rss_mb": ru.ru_maxrss / 1024.0,  # Linux: kilobytes
+        "stdout": stdout,
+    }
+
+
+def run_cli(deck: Path, out: Path, threads: Optional[int], method: Optional[str] = None) -> dict[str, Any]:
+    """``pdnsm run DECK --out OUT --quiet [--threads N] [--method M]`` as a child, with its summary."""
+    cmd = CLI + ["run", str(deck), "--out", str(out), "--quiet"]
+    if threads is not None:
+        cmd += ["--threads", str(threads)]
+    if method is not None:
+        cmd += ["--method", method]
+    r = run_child(cmd)
+    r.pop("stdout")
+    s = json.loads((out / "summary.json").read_text())
+    keep = (
+        "method",
+        "steps",
+        "wall_time_s",
+        "threads",
+        "pd_nodes",
+        "bonds",
+        "broken_bonds",
+        "first_failure_load",
+        "elastic_limit_load",
+        "ultimate_load",
+        "final_load",
+        "failure_mode",
+        "time_step",
+    )
+    r["summary"] = {k: s.get(k) for k in keep}
+    return r
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    """Median, min, max and relative spread ((max - min) / median) of a list of timings."""
+    med = statistics.median(values)
+    return {
+        "median": med,
+        "min": min(values),
+        "max": max(values),
+        "spread": (max(values) - min(values)) / med if med else 0.0,
+        "n": len(values),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# profiles
+
+
+def _pyprofile_child(deck: Path, out: Path, threads: int, result: Path) -> None:
+    """(in a child) Time the imports, then run the deck under cProfile; write the breakdown."""
+    t0 = time.perf_counter()
+    import pdnsm_rs  # noqa: F401
+    import pdnsm_rs.run as run_mod
+    from pdnsm_rs.deck import load_deck
+
+    t_import = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    deck_obj = load_deck(deck)
+    t_deck = time.perf_counter() - t1
+
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    t2 = time.perf_counter()
+    prof.enable()
+    res = run_mod.run(deck_obj, out=out, progress=False, threads=threads)
+    prof.disable()
+    t_run = time.perf_counter() - t2
+    st = pstats.Stats(prof)
+    cum: dict[str, float] = {}
+    for (file, _line, name), (_cc, _nc, _tt, ct, _callers) in st.stats.items():  # type: ignore[attr-defined]
+        key = None
+        if "advance" in name and "Model" in name:
+            key = "rust_advance"
+        elif file.endswith("pdnsm_rs/run.py") and name == "_record":
+            key = "records"
+        elif "pd_fields" in name:
+            key = "records_pd_fields"
+        elif file.endswith("pdnsm_rs/output.py") and name == "_write_vtk":
+            key = "records_vtk"
+        elif file.endswith("pdnsm_rs/output.py") and name == "finish":
+            key = "finish"
+        elif name == "plot_results":
+            key = "plots"
+        elif file.endswith("pdnsm_rs/plot.py") and name == "<module>":
+            key = "plots_import"
+        elif file.endswith("pdnsm_rs/build.py") and name == "build_model":
+            key = "build_model"
+        elif file.endswith("pdnsm_rs/output.py") and name == "__init__":
+            key = "writer_init"
+        if key is not None:
+            cum[key] = cum.get(key, 0.0) + ct
+    parts = {
+        "imports_s": t_import,
+        "load_deck_s": t_deck,
+        "build_model_s": cum.get("build_model", 0.0),
+        "rust_advance_s": cum.get("rust_advance", 0.0),
+        "records_s": cum.get("records", 0.0),
+        "records_pd_fields_s": cum.get("records_pd_fields", 0.0),
+        "records_vtk_s": cum.get("records_vtk", 0.0),
+        "finish_s": cum.get("finish", 0.0),
+        "plots_s": cum.get("plots", 0.0),
+        "plots_import_s": cum.get("plots_import", 0.0),
+        "run_total_s": t_run,
+    }
+    accounted = sum(
+        parts[k]
+        for k in ("build_model_s", "rust_advance_s", "records_s", "finish_s", "plots_s", "plots_import_s")
+    )
+    parts["run_other_s"] = t_run - accounted
+    parts["steps"] = res.summary["steps"]
+    parts["threads"] = threads
+    items = [
+        kv
+        for kv in st.stats.items()  # type: ignore[attr-defined]
+        if "importlib" not in kv[0][0] and "<built-in" not in kv[0][2]
+    ]
+    top = sorted(items, key=lambda kv: -kv[1][3])[:15]
+    parts["top_cumulative"] = [
+        {"function": f"{Path(f).name}:{ln}:{n}", "cumulative_s": round(v[3], 4), "calls": v[1]}
+        for (f, ln, n), v in top
+    ]
+    result.write_text(json.dumps(parts))
+
+
+def python_profile(deck: Path, out: Path, threads: int) -> dict[str, Any]:
+    """cProfile breakdown of one run, in a child process (fresh imports)."""
+    res = out.parent / (out.name + "_pyprofile.json")
+    cmd = [PYTHON, str(Path(__file__).resolve()), "--_pyprofile", str(deck), str(out), str(threads), str(res)]
+    r = run_child(cmd)
+    d = json.loads(res.read_text())
+    d["process_wall_s"] = r["wall_s"]
+    d["interpreter_start_s"] = r["wall_s"] - d["run_total_s"] - d["imports_s"] - d["load_deck_s"]
+    return d
+
+
+# perf symbol -> category (first match wins); shared objects outside _core go by name
+_CORE_RULES = [
+    ("bond_loop", ("pd::kernel::",)),
+    ("adr", ("PdBody::adr", "PdBody::iterate")),
+    ("pd_other", ("pdnsm::pd::",)),
+    ("coupling", ("pdnsm::coupling::",)),
+    ("master", ("pdnsm::fe::",)),
+    ("thread_pool", ("rayon", "crossbeam", "Mutex", "futex", "Condvar", "std::thread")),
+]
+
+
+def _category(dso: str, sym: str) -> str:
+    if dso.startswith("_core."):
+        for cat, keys in _CORE_RULES:
+            if any(k in sym for k in keys):
+                return cat
+        return "core_other"
+    if dso.startswith("[kernel"):
+        return "kernel"
+    if dso.startswith(("libc.", "libm.", "ld-linux", "libgcc")):
+        return "libc"
+    return "python_and_libraries"  # libpython, numpy, matplotlib, PIL, zlib, pydantic, ...
+
+
+def perf_profile(deck: Path, out: Path, threads: int, freq: int = 499) -> dict[str, Any]:
+    """``perf record`` of one CLI run; samples by category, the top symbols, and CPU seconds."""
+    perf = shutil.which("perf")
+    if perf is None:
+        return {"available": False, "reason": "perf not found"}
+    data = out.parent / (out.name + ".perf.data")
+    cmd = [perf, "record", "-F", str(freq), "-q", "-o", str(data), "--"] + CLI
+    cmd += ["run", str(deck), "--out", str(out), "--quiet", "--threads", str(threads)]
+    try:
+        r = run_child(cmd)
+    except SystemExit as e:
+        return {"available": False, "reason": str(e)[:500]}
+    rep = subprocess.run(
+        [perf, "report", "-i", str(data), "--stdio", "--no-children"]
+        + ["--sort", "dso,sym", "-g", "none", "-n"],
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stdout
+    line = re.compile(r"^\s*([\d.]+)%\s+(\d+)\s+(\S+)\s+\[(.)\]\s+(.*?)\s*$")
+    cats: dict[str, int] = {}
+    top = []
+    total = 0
+    for ln in rep.splitlines():
+        m = line.match(ln)
+        if not m:
+            continue
+        n, dso, sym = int(m.group(2)), m.group(3), m.group(5)
+        total += n
+        c = _category(dso, sym)
+        cats[c] = cats.get(c, 0) + n
+        if len(top) < 15:
+            top.append({"dso": dso, "symbol": sym[:90], "samples": n, "category": c})
+    if total == 0:
+        return {"available": False, "reason": "no samples parsed", "report_head": rep[:500]}
+    data.unlink(missing_ok=True)
+    return {
+        "available": True,
+        "frequency_hz": freq,
+        "threads": threads,
+        "wall_s": r["wall_s"],
+        "samples": total,
+        "cpu_s_sampled": total / freq,
+        "categories": {
+            k: {"samples": v, "share": v / total, "cpu_s": v / freq}
+            for k, v in sorted(cats.items(), key=lambda kv: -kv[1])
+        },
+        "top_symbols": top,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--deck", type=Path, default=ROOT / "examples" / "case1.toml")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", default="1,2", help="comma-separated thread counts (default 1,2)")
+    ap.add_argument("--profile-threads", type=int, default=None, help="threads of the profiled runs")
+    ap.add_argument("--no-profile", action="store_true")
+    ap.add_argument("--max-steps", type=int, default=None, help="cap analysis.max_steps (a shorter run)")
+    ap.add_argument("--smoke", action="store_true", help="600 steps, one repeat, one thread")
+    ap.add_argument("--_pyprofile", nargs=4, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a._pyprofile:
+        d, o, t, r = a._pyprofile
+        _pyprofile_child(Path(d), Path(o), int(t), Path(r))
+        return 0
+    threads = [int(t) for t in a.threads.split(",") if t.strip()]
+    if any(t < 1 for t in threads) or a.repeats < 1:
+        raise SystemExit("--threads and --repeats must be positive")
+    max_steps = a.max_steps
+    if a.smoke:
+        max_steps, a.repeats, threads = 600, 1, [1]
+    env = machine()
+    with tempfile.TemporaryDirectory(prefix="pdnsm_case1_") as tmp:
+        tmpd = Path(tmp)
+        deck = write_deck(a.deck.resolve(), tmpd, max_steps=max_steps)
+        runs: dict[int, list[dict[str, Any]]] = {t: [] for t in threads}
+        for rep in range(a.repeats):  # interleaved
+            for t in threads:
+                runs[t].append(run_cli(deck, tmpd / f"run_t{t}_r{rep}", t))
+        result: dict[str, Any] = {
+            "benchmark": "case1_timing",
+            "deck": str(a.deck),
+            "max_steps_override": max_steps,
+            "smoke": a.smoke,
+            "repeats": a.repeats,
+            "machine": env,
+            "command": "pdnsm run DECK --out TMP --quiet --threads N",
+            "by_threads": {},
+        }
+        for t in threads:
+            rs = runs[t]
+            s0 = rs[0]["summary"]
+            result["by_threads"][str(t)] = {
+                "wall_s": stats([r["wall_s"] for r in rs]),
+                "loop_s": stats([r["summary"]["wall_time_s"] for r in rs]),
+                "user_s": stats([r["user_s"] for r in rs]),
+                "sys_s": stats([r["sys_s"] for r in rs]),
+                "max_rss_mb": stats([r["max_rss_mb"] for r in rs]),
+                "seconds_per_step_loop": statistics.median(
+                    r["summary"]["wall_time_s"] / max(1, r["summary"]["steps"]) for r in rs
+                ),
+                "summary": s0,
+                "all_wall_s": [r["wall_s"] for r in rs],
+            }
+        best = min(threads, key=lambda t: result["by_threads"][str(t)]["wall_s"]["median"])
+        result["best_threads"] = best
+        result["best_wall_s"] = result["by_threads"][str(best)]["wall_s"]["median"]
+        result["target_s"] = 10.0
+        result["target_met"] = result["best_wall_s"] <= 10.0
+        if not a.no_profile:
+            pt = a.profile_threads or best
+            result["profile_python"] = python_profile(deck, tmpd / "prof_py", pt)
+            result["profile_perf"] = perf_profile(deck, tmpd / "prof_perf", pt)
+        result["machine"]["loadavg_end"] = list(os.getloadavg())
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

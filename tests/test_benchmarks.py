@@ -1,0 +1,104 @@
+"""Smoke runs of the benchmark scripts (benchmarks/*.py --smoke), so that none of them rots.
+
+Each script runs in a child process with tiny sizes and must print one JSON object whose numbers
+are consistent with independent counts (bond pairs counted by brute force, the load ramp of the
+deck, particle counts of the two methods). No timing is asserted: speed belongs to the reports.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks"
+
+
+def run_script(name: str, *args: str) -> dict:
+    p = subprocess.run(
+        [sys.executable, str(BENCH / name), *args],
+        cwd=str(ROOT),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout)
+
+
+def pairs_within(n: int, radius: float) -> int:
+    """Unique particle pairs of an n x n unit grid closer than ``radius`` (brute force)."""
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    x = np.stack([i.ravel(), j.ravel()], axis=1).astype(float)
+    d = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
+    return int((np.triu(d <= radius * (1 + 1e-12), k=1)).sum())
+
+
+def test_throughput_smoke(tmp_path: Path) -> None:
+    fig = tmp_path / "perf_throughput.png"
+    d = run_script("throughput.py", "--smoke", "--figure", str(fig))
+    assert d["benchmark"] == "throughput"
+    assert set(d["by_threads"]) == {"1", "2"}
+    for rows in d["by_threads"].values():
+        assert [r["particles"] for r in rows] == [400, 1600]
+        for r in rows:
+            n = int(r["grid"].split("x")[0])
+            assert r["bonds"] == pairs_within(n, 3.0)  # horizon 3 dx, |xi| <= delta (DESIGN.md §4.1)
+            s = r["seconds_per_step"]
+            assert 0 < s["min"] <= s["median"] <= s["max"]
+            rate = r["bond_updates_per_second"]["median"]
+            assert rate == pytest.approx(r["bonds"] / s["median"], rel=0.5)
+    assert fig.stat().st_size > 1000
+    assert d["machine"]["cpus"] >= 1
+
+
+def test_case1_timing_smoke() -> None:
+    d = run_script("case1_timing.py", "--smoke")
+    r = d["by_threads"]["1"]
+    s = r["summary"]
+    assert s["steps"] == 600 and s["method"] == "nsm"
+    assert s["final_load"] == pytest.approx(0.03 * s["steps"], abs=0.031)  # 0.03 N per step
+    assert s["pd_nodes"] == 5600  # 50 x 100 free particles + the 3-layer collar (PHYSICS.md §5.3)
+    assert r["wall_s"]["median"] >= r["loop_s"]["median"] > 0
+    assert r["max_rss_mb"]["median"] > 10
+    py = d["profile_python"]
+    assert py["steps"] == 600
+    parts = sum(
+        py[k]
+        for k in ("build_model_s", "rust_advance_s", "records_s", "finish_s", "plots_s", "plots_import_s")
+    )
+    assert parts <= py["run_total_s"] * 1.05
+    perf = d["profile_perf"]
+    if perf["available"]:
+        shares = sum(c["share"] for c in perf["categories"].values())
+        assert shares == pytest.approx(1.0, abs=1e-9)
+        assert "bond_loop" in perf["categories"]
+
+
+def test_fullpd_vs_nsm_smoke() -> None:
+    d = run_script("fullpd_vs_nsm.py", "--smoke", "--full")
+    ps = d["per_step"]
+    assert ps["nsm"]["1"]["pd_nodes"] == 5600
+    assert ps["fullpd"]["1"]["pd_nodes"] == 50300  # 500 x 100 free + 3 x 100 clamp layer
+    assert ps["fullpd"]["1"]["bonds"] > 9 * ps["nsm"]["1"]["bonds"]
+    e = d["end_to_end"]
+    assert e["same_final_load"]
+    assert e["runs"]["nsm"]["summary"]["steps"] == e["runs"]["fullpd"]["summary"]["steps"] == 20
+    c = e["crack"]
+    assert c["matched_particles"] == c["nsm_particles"] == 5000
+    assert c["fullpd_particles"] == 50000
+    assert c["by_threshold"]["0.35"]["in_one_not_other"] == 0  # no bond breaks in 20 steps
+
+
+def test_memory_smoke() -> None:
+    d = run_script("memory.py", "--smoke")
+    p = d["peak_rss_mb"]
+    assert p["model_fullpd"] > p["model_nsm"] > p["interpreter_core"] > 0
+    assert p["run_fullpd"] > p["run_nsm"]
+    assert d["details"]["run_nsm"]["steps"] == 200
+    assert d["details"]["model_fullpd"]["bonds"] > 9 * d["details"]["model_nsm"]["bonds"]
