@@ -349,6 +349,55 @@ def perf_profile(deck: Path, out: Path, threads: int, freq: int = 499) -> dict[s
     }
 
 
+_RUST = ("bond_loop", "adr", "pd_other", "coupling", "master", "thread_pool", "core_other")
+
+
+def wall_breakdown(py: dict[str, Any], perf: dict[str, Any]) -> dict[str, float]:
+    """Wall seconds of one run by part: the Python phases from cProfile, and the Rust stepping
+    (``Model.advance``) split by the perf CPU-sample shares of the core's categories."""
+    out = {
+        "python start + imports": py["interpreter_start_s"] + py["imports_s"] + py["load_deck_s"],
+        "build model": py["build_model_s"],
+    }
+    adv = py["rust_advance_s"]
+    cats = perf.get("categories", {}) if perf.get("available") else {}
+    rust = {k: cats[k]["samples"] for k in _RUST if k in cats}
+    tot = sum(rust.values())
+    if tot:
+        for k, v in rust.items():
+            out[f"rust: {k.replace('_', ' ')}"] = adv * v / tot
+    else:
+        out["rust: stepping"] = adv
+    out["records (VTK, history)"] = py["records_s"]
+    out["finish (npz, summary)"] = py["finish_s"]
+    out["plots (incl. matplotlib import)"] = py["plots_s"] + py["plots_import_s"]
+    out["other python"] = max(0.0, py["run_other_s"])
+    return out
+
+
+def figure(breakdown: dict[str, float], title: str, path: Path) -> None:
+    """Horizontal bars of :func:`wall_breakdown`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(breakdown)[::-1]
+    vals = [breakdown[n] for n in names]
+    fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=120)
+    colors = ["tab:orange" if n.startswith("rust") else "tab:blue" for n in names]
+    ax.barh(names, vals, color=colors)
+    for y, v in enumerate(vals):
+        ax.text(v, y, f" {v:.2f} s", va="center", fontsize=8)
+    ax.set_xlabel("wall time [s]")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlim(0, max(vals) * 1.25 if vals else 1)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
 # --------------------------------------------------------------------------------------------
 
 
@@ -359,6 +408,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", default="1,2", help="comma-separated thread counts (default 1,2)")
     ap.add_argument("--profile-threads", type=int, default=None, help="threads of the profiled runs")
     ap.add_argument("--no-profile", action="store_true")
+    ap.add_argument("--figure", type=Path, default=None, help="draw the profile's wall breakdown (PNG)")
     ap.add_argument("--max-steps", type=int, default=None, help="cap analysis.max_steps (a shorter run)")
     ap.add_argument("--smoke", action="store_true", help="600 steps, one repeat, one thread")
     ap.add_argument("--_pyprofile", nargs=4, help=argparse.SUPPRESS)
@@ -415,6 +465,14 @@ def main(argv=None) -> int:
             pt = a.profile_threads or best
             result["profile_python"] = python_profile(deck, tmpd / "prof_py", pt)
             result["profile_perf"] = perf_profile(deck, tmpd / "prof_perf", pt)
+            bd = wall_breakdown(result["profile_python"], result["profile_perf"])
+            result["wall_breakdown_s"] = bd
+            if a.figure is not None:
+                commit = (env.get("git_commit") or "?")[:8]
+                steps = result["profile_python"]["steps"]
+                title = f"Case I end to end, {steps} steps, {pt} thread(s), commit {commit}"
+                figure(bd, title, a.figure)
+                result["figure"] = str(a.figure)
         result["machine"]["loadavg_end"] = list(os.getloadavg())
     print(json.dumps(result, indent=2))
     return 0

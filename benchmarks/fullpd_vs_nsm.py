@@ -112,6 +112,45 @@ def crack_comparison(nsm_dir: Path, full_dir: Path, thresholds=(0.2, 0.35, 0.5))
     return out
 
 
+def figure(result: dict[str, Any], path: Path) -> None:
+    """Left: milliseconds per step by method and threads; right: end-to-end wall (measured or
+    extrapolated)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(8.0, 3.6), dpi=120)
+    ps = result["per_step"]
+    threads = list(ps["nsm"])
+    w = 0.38
+    for k, m in enumerate(("nsm", "fullpd")):
+        med = [ps[m][t]["seconds_per_step"]["median"] * 1e3 for t in threads]
+        xs = [i + (k - 0.5) * w for i in range(len(threads))]
+        ax1.bar(xs, med, w, label="PD-NSM" if m == "nsm" else "full PD")
+        for x, v in zip(xs, med):
+            ax1.text(x, v, f"{v:.2f}", ha="center", va="bottom", fontsize=8)
+    ax1.set_xticks(range(len(threads)), [f"{t} thread{'s' if t != '1' else ''}" for t in threads])
+    ax1.set_ylabel("ms per step")
+    ax1.set_title(f"per step (ratio {result['per_step_ratio_best']:.1f}x)", fontsize=9)
+    ax1.legend(fontsize=8)
+    if "end_to_end" in result:
+        e = result["end_to_end"]["runs"]
+        vals, lab = [e["nsm"]["wall_s"], e["fullpd"]["wall_s"]], "measured, pdnsm run"
+    else:
+        x = result["extrapolated_to_deck_steps"]
+        vals, lab = [x["nsm_s"], x["fullpd_s"]], "extrapolated"
+    ax2.bar(["PD-NSM", "full PD"], vals, color=["tab:blue", "tab:orange"])
+    for i, v in enumerate(vals):
+        ax2.text(i, v, f"{v:.1f} s", ha="center", va="bottom", fontsize=8)
+    ax2.set_ylabel("wall time [s]")
+    ax2.set_title(f"case I end to end ({lab}): {vals[1] / vals[0]:.1f}x", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--deck", type=Path, default=ROOT / "examples" / "case1.toml")
@@ -123,6 +162,7 @@ def main(argv=None) -> int:
     ap.add_argument("--full-threads", type=int, default=None, help="threads of the end-to-end runs")
     ap.add_argument("--max-steps", type=int, default=None, help="cap analysis.max_steps of the full runs")
     ap.add_argument("--keep", type=Path, default=None, help="keep the end-to-end results here")
+    ap.add_argument("--figure", type=Path, default=None, help="write the comparison figure (PNG)")
     ap.add_argument("--smoke", action="store_true")
     a = ap.parse_args(argv)
     threads = [int(t) for t in a.threads.split(",") if t.strip()]
@@ -220,6 +260,9 @@ def main(argv=None) -> int:
                 "crack": crack_comparison(base / "out_nsm", base / "out_fullpd"),
             }
     result["target_ratio"] = 8.0
+    if a.figure is not None:
+        figure(result, a.figure)
+        result["figure"] = str(a.figure)
     result["machine"]["loadavg_end"] = list(os.getloadavg())
     print(json.dumps(result, indent=2))
     return 0

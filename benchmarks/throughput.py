@@ -27,7 +27,7 @@ from case1_timing import machine, stats  # noqa: E402
 import pdnsm_rs.bench as pbench  # noqa: E402
 
 
-def steps_for(nx: int, ny: int, target_s: float, rate_guess: float = 3e8) -> int:
+def steps_for(nx: int, ny: int, target_s: float, rate_guess: float = 6e8) -> int:
     """Steps for about ``target_s`` seconds at ``rate_guess`` bond updates/s (14 bonds/particle)."""
     bonds = 14.0 * nx * ny
     return max(3, min(2000, int(target_s * rate_guess / bonds)))
@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     ap.add_argument("--grids", default="100,200,300,500,700,1000", help="square grid sizes n (n x n)")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--target-s", type=float, default=0.6, help="seconds per measurement (about)")
+    ap.add_argument("--target-s", type=float, default=1.0, help="seconds per measurement (about)")
     ap.add_argument("--figure", type=Path, default=None, help="write the figure here (PNG)")
     ap.add_argument("--smoke", action="store_true", help="grids 20, 40; tiny step counts")
     a = ap.parse_args(argv)

@@ -57,8 +57,8 @@ def test_throughput_smoke(tmp_path: Path) -> None:
     assert d["machine"]["cpus"] >= 1
 
 
-def test_case1_timing_smoke() -> None:
-    d = run_script("case1_timing.py", "--smoke")
+def test_case1_timing_smoke(tmp_path: Path) -> None:
+    d = run_script("case1_timing.py", "--smoke", "--figure", str(tmp_path / "p.png"))
     r = d["by_threads"]["1"]
     s = r["summary"]
     assert s["steps"] == 600 and s["method"] == "nsm"
@@ -78,10 +78,14 @@ def test_case1_timing_smoke() -> None:
         shares = sum(c["share"] for c in perf["categories"].values())
         assert shares == pytest.approx(1.0, abs=1e-9)
         assert "bond_loop" in perf["categories"]
+    bd = d["wall_breakdown_s"]
+    rust = sum(v for k, v in bd.items() if k.startswith("rust"))
+    assert rust == pytest.approx(py["rust_advance_s"], rel=1e-9)
+    assert (tmp_path / "p.png").stat().st_size > 1000
 
 
-def test_fullpd_vs_nsm_smoke() -> None:
-    d = run_script("fullpd_vs_nsm.py", "--smoke", "--full")
+def test_fullpd_vs_nsm_smoke(tmp_path: Path) -> None:
+    d = run_script("fullpd_vs_nsm.py", "--smoke", "--full", "--figure", str(tmp_path / "f.png"))
     ps = d["per_step"]
     assert ps["nsm"]["1"]["pd_nodes"] == 5600
     assert ps["fullpd"]["1"]["pd_nodes"] == 50300  # 500 x 100 free + 3 x 100 clamp layer
@@ -93,6 +97,7 @@ def test_fullpd_vs_nsm_smoke() -> None:
     assert c["matched_particles"] == c["nsm_particles"] == 5000
     assert c["fullpd_particles"] == 50000
     assert c["by_threshold"]["0.35"]["in_one_not_other"] == 0  # no bond breaks in 20 steps
+    assert (tmp_path / "f.png").stat().st_size > 1000
 
 
 def test_memory_smoke() -> None:
