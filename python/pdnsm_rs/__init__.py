@@ -24,13 +24,16 @@ def load_deck(path):
     return _load(path)
 
 
-def run(deck, out=None, progress=True, threads=None, max_steps=None):
-    """Run a deck (a :class:`pdnsm_rs.deck.Deck` or a path) and write its results directory."""
-    from pdnsm_rs.run import run as _run
+# The run-loop module is imported here, once, so that the name ``pdnsm_rs.run`` stays the function
+# below (a first ``import pdnsm_rs.run`` elsewhere would otherwise rebind it to the module).
+from pdnsm_rs import run as _run_module  # noqa: E402
 
+
+def run(deck, out=None, progress=True, threads=None, max_steps=None, **kwargs):
+    """Run a deck (a :class:`pdnsm_rs.deck.Deck` or a path) and write its results directory."""
     if not hasattr(deck, "analysis"):
         deck = load_deck(deck)
-    return _run(deck, out=out, progress=progress, threads=threads, max_steps=max_steps)
+    return _run_module.run(deck, out=out, progress=progress, threads=threads, max_steps=max_steps, **kwargs)
 
 
 def build_model(deck, threads=None):
