@@ -1,8 +1,10 @@
 """The ``pdnsm`` command (also ``python -m pdnsm_rs``), DESIGN.md §4.1.
 
-Exit codes: 0 success; 2 bad input (deck, mesh, time step: a DeckError, message on stderr, no
-traceback); 1 failed run (instability, any other error); 130 interrupted (Ctrl-C). Set the environment
-variable PDNSM_DEBUG=1 to get full tracebacks of unexpected errors.
+Exit codes: 0 success; 2 bad input (deck, mesh, time step, a checkpoint that does not fit the
+deck: a DeckError, message on stderr, no traceback); 1 failed run (instability, any other error);
+130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM (128 + the signal number; results and a
+checkpoint are written, ``pdnsm run DECK --resume DIR`` continues). Set the environment variable
+PDNSM_DEBUG=1 to get full tracebacks of unexpected errors.
 """
 
 from __future__ import annotations
@@ -30,10 +32,12 @@ examples:
   pdnsm validate examples/case1.toml          check a deck, print what it describes
   pdnsm run examples/case1.toml               run it into results/case1/
   pdnsm run examples/case1.toml --method fe   the linear-elastic master alone (a quick reference)
+  pdnsm run examples/case1.toml --resume results/case1   continue from its checkpoint.npz
   pdnsm plot results/case1                    redraw the figures of a results directory
   pdnsm bench --grid 200x200 --steps 50 --json
 
-exit codes: 0 ok, 2 bad deck, 1 failed run, 130 interrupted. PDNSM_DEBUG=1 shows tracebacks.
+exit codes: 0 ok, 2 bad deck, 1 failed run, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
+PDNSM_DEBUG=1 shows tracebacks.
 """
 
 
@@ -76,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="run a deck and write its results directory",
         description="Validate DECK, build the model, run it and write the results directory "
         "(summary.json, history.csv, final_state.npz, fields.pvd + fields/*.vtu if output.vtk, "
-        "figures if output.plots). Ctrl-C stops cleanly: what was recorded is written, exit 130.",
+        "figures if output.plots). Ctrl-C (SIGINT) or SIGTERM stops cleanly: what was recorded is "
+        "written with a checkpoint.npz, exit 130 / 143; --resume continues from it.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     r.add_argument("deck", metavar="DECK", help="the TOML deck (see docs/deck.md)")
@@ -98,6 +103,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="worker threads (default: analysis.threads of the deck, else all cores)",
     )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue the run whose results directory DIR holds a checkpoint.npz (written every "
+        "output.checkpoint_every records and on interrupt); the deck must be unchanged "
+        "(only output.directory and analysis.threads may differ); DIR stays the results directory "
+        "unless --out is given",
+    )
+    r.add_argument(
+        "--max-steps",
+        type=_positive_int,
+        metavar="N",
+        help="override analysis.max_steps (e.g. to extend a finished run with --resume)",
+    )
 
     v = sub.add_parser(
         "validate",
@@ -149,14 +168,34 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     deck = _load(args.deck, args.method)
-    out = Path(args.out) if args.out else deck.output_dir()
+    resume = getattr(args, "resume", None)
+    if args.out:
+        out = Path(args.out)
+    elif resume:
+        out = None  # the resumed directory
+    else:
+        out = deck.output_dir()
     threads = args.threads if args.threads is not None else deck.analysis.threads
     import importlib
 
     # the module, not the pdnsm_rs.run function that __init__ may export under the same name
     run_mod = importlib.import_module("pdnsm_rs.run")
 
-    result = run_mod.run(deck, out=out, progress=not args.quiet, threads=threads)
+    try:
+        result = run_mod.run(
+            deck,
+            out=out,
+            progress=not args.quiet,
+            threads=threads,
+            max_steps=getattr(args, "max_steps", None),
+            resume=resume,
+        )
+    except KeyboardInterrupt as exc:
+        where = Path(resume) if (resume and out is None) else out
+        ck = Path(where) / "checkpoint.npz" if where is not None else None
+        if ck is not None and ck.exists():
+            _err(f"pdnsm: checkpoint written to {ck}; continue with: pdnsm run {args.deck} --resume {where}")
+        raise exc
     if not args.quiet:
         s = getattr(result, "summary", None) or {}
         where = getattr(result, "out", out)
@@ -223,9 +262,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except InterruptedError as exc:
         _err(f"pdnsm: interrupted{': ' + str(exc) if str(exc) else ''}")
         return 130
-    except KeyboardInterrupt:
-        _err("pdnsm: interrupted")
-        return 130
+    except KeyboardInterrupt as exc:
+        code = getattr(exc, "exit_code", 130)
+        name = getattr(exc, "signame", "SIGINT")
+        _err(f"pdnsm: interrupted by {name}")
+        return int(code)
     except PdnsmError as exc:
         if debug:
             traceback.print_exc()

@@ -1,16 +1,17 @@
 //! `pdnsm_rs._core.Model`: the coupled model (thin wrapper over [`crate::coupling::Model`]).
 
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use super::errors::{to_pyerr, DeckError};
-use crate::coupling::{AdrMode, Method, Model, ModelOptions, StopAt};
+use crate::coupling::model::{ModelState, SubstructureState};
+use crate::coupling::{AdrMode, Event, Events, Method, Model, ModelOptions, StopAt};
 use crate::fe::master::{LoadKind, Master, NodalLoad};
 use crate::fe::mesh::Mesh;
 use crate::fe::q4::PlaneStress;
 use crate::pd::{
-    BondFactor, Failure, Kernel, NotchMode, PdParams, Precrack, SurfaceCorrection,
+    BondFactor, Failure, Kernel, NotchMode, PdParams, PdState, Precrack, SurfaceCorrection,
     SurfaceReference, VolumeCorrection,
 };
 
@@ -160,6 +161,117 @@ fn vec2_array<'py>(py: Python<'py>, v: &[[f64; 2]]) -> PyResult<Bound<'py, PyAny
         .into_any())
 }
 
+/// Whether the event named by `stop` has happened (the same test as the core's advance loop).
+fn stop_reached(e: &Events, stop: StopAt) -> bool {
+    match stop {
+        StopAt::ThroughCrack => e.through_crack.is_some() || e.collapse.is_some(),
+        StopAt::Collapse => e.collapse.is_some(),
+        StopAt::MaxSteps => false,
+    }
+}
+
+fn state_err(key: &str, e: impl std::fmt::Display) -> PyErr {
+    DeckError::new_err(format!("checkpoint state: key {key:?}: {e}"))
+}
+
+fn get<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+    match d.get_item(key)? {
+        Some(v) => Ok(v),
+        None => Err(state_err(key, "missing")),
+    }
+}
+
+fn get_f64(d: &Bound<'_, PyDict>, key: &str) -> PyResult<f64> {
+    get(d, key)?
+        .extract::<f64>()
+        .map_err(|e| state_err(key, PyErr::from(e)))
+}
+
+fn get_u64(d: &Bound<'_, PyDict>, key: &str) -> PyResult<u64> {
+    get(d, key)?
+        .extract::<u64>()
+        .map_err(|e| state_err(key, PyErr::from(e)))
+}
+
+fn get_bool(d: &Bound<'_, PyDict>, key: &str) -> PyResult<bool> {
+    get(d, key)?
+        .extract::<bool>()
+        .map_err(|e| state_err(key, PyErr::from(e)))
+}
+
+fn get_vec1(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<f64>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray1<'_, f64>>()
+        .map_err(|e| state_err(key, PyErr::from(e)))?;
+    Ok(a.as_array().iter().copied().collect())
+}
+
+fn get_vec2(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<[f64; 2]>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray2<'_, f64>>()
+        .map_err(|e| state_err(key, PyErr::from(e)))?;
+    let v = a.as_array();
+    if v.ncols() != 2 {
+        return Err(state_err(
+            key,
+            format!("expected shape (N, 2), got {:?}", v.shape()),
+        ));
+    }
+    Ok(v.rows().into_iter().map(|r| [r[0], r[1]]).collect())
+}
+
+fn get_pairs(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<[usize; 2]>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray2<'_, i64>>()
+        .map_err(|e| state_err(key, PyErr::from(e)))?;
+    let v = a.as_array();
+    if v.ncols() != 2 {
+        return Err(state_err(
+            key,
+            format!("expected shape (K, 2), got {:?}", v.shape()),
+        ));
+    }
+    let mut out = Vec::with_capacity(v.nrows());
+    for r in v.rows() {
+        if r[0] < 0 || r[1] < 0 {
+            return Err(state_err(key, "negative particle index"));
+        }
+        out.push([r[0] as usize, r[1] as usize]);
+    }
+    Ok(out)
+}
+
+fn get_indices(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<usize>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray1<'_, i64>>()
+        .map_err(|e| state_err(key, PyErr::from(e)))?;
+    a.as_array()
+        .iter()
+        .map(|&e| usize::try_from(e).map_err(|_| state_err(key, format!("negative index {e}"))))
+        .collect()
+}
+
+fn pairs_array<'py>(py: Python<'py>, v: &[[usize; 2]]) -> PyResult<Bound<'py, PyAny>> {
+    let flat: Vec<i64> = v.iter().flat_map(|p| [p[0] as i64, p[1] as i64]).collect();
+    Ok(PyArray1::from_vec(py, flat)
+        .reshape([v.len(), 2])?
+        .into_any())
+}
+
+fn event_from(v: &Bound<'_, PyAny>, name: &str) -> PyResult<Option<Event>> {
+    if v.is_none() {
+        return Ok(None);
+    }
+    let (step, load): (u64, f64) = v
+        .extract()
+        .map_err(|e| state_err(&format!("events.{name}"), PyErr::from(e)))?;
+    Ok(Some(Event { step, load }))
+}
+
 /// The coupled model (`nsm`, `pdfem`, `fullpd`, `fe`), built from arrays and a configuration
 /// dict (see `pdnsm_rs.build`).
 #[pyclass(name = "Model", module = "pdnsm_rs._core")]
@@ -202,6 +314,15 @@ impl PyModel {
             },
             None => AdrMode::Fixed(opt(config, "adr_iterations")?.unwrap_or(1)),
         };
+        // TEST-ONLY escape hatch (issue 7): `unsafe_time_step = True` imposes `time_step` without
+        // the stability check, so that the instability guards can be exercised.
+        let unsafe_dt: bool = opt(config, "unsafe_time_step")?.unwrap_or(false);
+        let time_step: Option<f64> = opt(config, "time_step")?;
+        if unsafe_dt && time_step.is_none() {
+            return Err(DeckError::new_err(
+                "model configuration: unsafe_time_step needs a time_step",
+            ));
+        }
         let options = ModelOptions {
             method,
             pd,
@@ -214,7 +335,7 @@ impl PyModel {
                     width: w,
                 })
                 .collect(),
-            time_step: opt(config, "time_step")?,
+            time_step: if unsafe_dt { None } else { time_step },
             damping: opt(config, "damping")?,
             crack_damage: opt(config, "crack_damage")?.unwrap_or(0.35),
             collapse_factor: opt(config, "collapse_factor")?.unwrap_or(10.0),
@@ -250,7 +371,11 @@ impl PyModel {
                 for l in load_list {
                     master.add_load(l)?;
                 }
-                Model::new(master, options, substructures)
+                let mut model = Model::new(master, options, substructures)?;
+                if let (true, Some(dt)) = (unsafe_dt, time_step) {
+                    model.force_time_step(dt)?;
+                }
+                Ok(model)
             })
             .map_err(to_pyerr)?;
         Ok(PyModel { inner })
@@ -280,7 +405,7 @@ impl PyModel {
             let model = &mut self.inner;
             let did = py.detach(|| model.advance(k, stop)).map_err(to_pyerr)?;
             done += did;
-            if did < k {
+            if did < k || stop_reached(self.inner.events(), stop) {
                 break;
             }
             py.check_signals()?;
@@ -372,6 +497,121 @@ impl PyModel {
                 .iter()
                 .map(|s| s.elements().to_vec()),
         )
+    }
+
+    /// The complete mutable state (checkpoint/restart): a dict of numbers and numpy arrays,
+    /// `substructures` a list of dicts (see `pdnsm_rs.checkpoint`).
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.state();
+        let d = PyDict::new(py);
+        d.set_item("step", s.step)?;
+        d.set_item("displacements", PyArray1::from_vec(py, s.displacements))?;
+        d.set_item("velocities", PyArray1::from_vec(py, s.velocities))?;
+        d.set_item("time_step", s.time_step)?;
+        d.set_item("critical_time_step", s.critical_time_step)?;
+        d.set_item("external_work", s.external_work)?;
+        d.set_item("broken_total", s.broken_total)?;
+        d.set_item("crack_check_pending", s.crack_check_pending)?;
+        let ev = PyDict::new(py);
+        for (k, v) in [
+            ("first_failure", s.events.first_failure),
+            ("elastic_limit", s.events.elastic_limit),
+            ("through_crack", s.events.through_crack),
+            ("collapse", s.events.collapse),
+        ] {
+            match v {
+                Some(e) => ev.set_item(k, (e.step, e.load))?,
+                None => ev.set_item(k, py.None())?,
+            }
+        }
+        d.set_item("events", ev)?;
+        let subs = PyList::empty(py);
+        for sub in &s.substructures {
+            let sd = PyDict::new(py);
+            let els: Vec<i64> = sub.elements.iter().map(|&e| e as i64).collect();
+            sd.set_item("elements", PyArray1::from_vec(py, els))?;
+            sd.set_item("u", vec2_array(py, &sub.body.displacements)?)?;
+            sd.set_item("v", vec2_array(py, &sub.body.velocities)?)?;
+            sd.set_item("f_prev", vec2_array(py, &sub.body.previous_forces)?)?;
+            sd.set_item("f", vec2_array(py, &sub.body.forces)?)?;
+            sd.set_item("started", sub.body.started)?;
+            sd.set_item("damping", sub.body.damping)?;
+            sd.set_item("broken", pairs_array(py, &sub.body.broken)?)?;
+            sd.set_item("precut", pairs_array(py, &sub.precut)?)?;
+            subs.append(sd)?;
+        }
+        d.set_item("substructures", subs)?;
+        Ok(d)
+    }
+
+    /// Restore a state from `state()` into a model built from the same deck (DeckError if it
+    /// does not fit: wrong sizes, changed mesh or pre-cracks, non-finite values).
+    fn restore(&mut self, py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<()> {
+        let evd: Bound<'_, PyDict> = get(state, "events")?
+            .cast_into::<PyDict>()
+            .map_err(|_| state_err("events", "expected a dict"))?;
+        let mut events = Events::default();
+        for (name, slot) in [
+            ("first_failure", &mut events.first_failure),
+            ("elastic_limit", &mut events.elastic_limit),
+            ("through_crack", &mut events.through_crack),
+            ("collapse", &mut events.collapse),
+        ] {
+            *slot = event_from(&get(&evd, name)?, name)?;
+        }
+        let list = get(state, "substructures")?;
+        let list = list
+            .cast_into::<PyList>()
+            .map_err(|_| state_err("substructures", "expected a list"))?;
+        let mut subs = Vec::with_capacity(list.len());
+        for item in list.iter() {
+            let sd = item
+                .cast_into::<PyDict>()
+                .map_err(|_| state_err("substructures", "expected a list of dicts"))?;
+            subs.push(SubstructureState {
+                elements: get_indices(&sd, "elements")?,
+                body: PdState {
+                    displacements: get_vec2(&sd, "u")?,
+                    velocities: get_vec2(&sd, "v")?,
+                    previous_forces: get_vec2(&sd, "f_prev")?,
+                    forces: get_vec2(&sd, "f")?,
+                    started: get_bool(&sd, "started")?,
+                    damping: get_f64(&sd, "damping")?,
+                    broken: get_pairs(&sd, "broken")?,
+                },
+                precut: get_pairs(&sd, "precut")?,
+            });
+        }
+        let s = ModelState {
+            step: get_u64(state, "step")?,
+            displacements: get_vec1(state, "displacements")?,
+            velocities: get_vec1(state, "velocities")?,
+            time_step: get_f64(state, "time_step")?,
+            critical_time_step: get_f64(state, "critical_time_step")?,
+            external_work: get_f64(state, "external_work")?,
+            events,
+            broken_total: get_u64(state, "broken_total")? as usize,
+            crack_check_pending: get_bool(state, "crack_check_pending")?,
+            substructures: subs,
+        };
+        let model = &mut self.inner;
+        py.detach(|| model.restore(&s)).map_err(to_pyerr)
+    }
+
+    /// Kinetic energy of the master (J).
+    #[getter]
+    fn kinetic_energy(&self) -> f64 {
+        self.inner.kinetic_energy()
+    }
+    /// Work of the external loads so far (J); the energy guard compares the kinetic energy with it.
+    #[getter]
+    fn external_work(&self) -> f64 {
+        self.inner.external_work()
+    }
+    /// Memory cap of the PD bodies (bytes; PDNSM_MEMORY_LIMIT).
+    #[getter]
+    fn memory_limit(&self) -> u64 {
+        self.inner.memory_limit()
     }
 
     #[getter]

@@ -1,0 +1,232 @@
+"""Checkpoint/restart (issue 7): a run in two parts equals a run in one go, bit for bit.
+
+The reference is the same deck run without a break: the comparison covers bond breakage (the
+reduced case I at 3 N/step breaks its first bonds at step ~1200 and cracks through at ~1470) and,
+in the adaptive test, substructures created and merged at run time.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pdnsm_rs.checkpoint import CHECKPOINT_NAME, deck_hash, load_checkpoint
+from pdnsm_rs.deck import parse_deck
+from pdnsm_rs.errors import DeckError
+from pdnsm_rs.output import read_history
+
+run_mod = importlib.import_module("pdnsm_rs.run")
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE1 = (ROOT / "examples" / "case1.toml").read_text()
+
+
+def case1_text(
+    *,
+    increment: float = 3.0,
+    max_steps: int = 1600,
+    record: int = 100,
+    checkpoint_every: int = 1,
+    stop_at: str = "through_crack",
+    vtk: bool = True,
+    adaptive: bool = False,
+) -> str:
+    """Case I reduced: load increment 3 N/step (bonds break within ~1,200 steps)."""
+    t = CASE1.replace("increment = 0.03", f"increment = {increment!r}")
+    t = t.replace("max_steps = 80000", f"max_steps = {max_steps}")
+    t = t.replace("record_every = 500", f"record_every = {record}")
+    t = t.replace('stop_at = "through_crack"', f'stop_at = "{stop_at}"')
+    t = t.replace("vtk = true", f"vtk = {'true' if vtk else 'false'}")
+    t = t.replace("plots = true", f"plots = false\ncheckpoint_every = {checkpoint_every}")
+    t = t.replace('directory = "results/case1"\n', "")
+    if adaptive:
+        t = t.replace("[[substructure]]", "# no substructure up front").replace(
+            "box = [0.0, 0.0, 0.1, 0.2]\n\n[crack_detection]", "\n[crack_detection]"
+        )
+        t = t.replace(
+            "enabled = false                 # the PD region is given up front",
+            "enabled = true\nthreshold = 0.4\nevery = 50 #",
+        )
+    return t
+
+
+def same_results(a: Path, b: Path) -> None:
+    """final_state.npz, history.csv, snapshots.npz, fields.pvd and every .vtu bitwise; summary.json
+    equal but for the timing keys."""
+    assert (a / "history.csv").read_bytes() == (b / "history.csv").read_bytes()
+    with np.load(a / "final_state.npz") as za, np.load(b / "final_state.npz") as zb:
+        assert sorted(za.files) == sorted(zb.files)
+        for k in za.files:
+            assert za[k].dtype == zb[k].dtype and za[k].shape == zb[k].shape, k
+            assert za[k].tobytes() == zb[k].tobytes(), k
+    with np.load(a / "snapshots.npz") as za, np.load(b / "snapshots.npz") as zb:
+        assert sorted(za.files) == sorted(zb.files)
+        for k in za.files:
+            assert za[k].tobytes() == zb[k].tobytes(), k
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for key in run_mod.EXECUTION_KEYS:
+        sa.pop(key, None)
+        sb.pop(key, None)
+    assert sa == sb
+    if (a / "fields.pvd").exists():
+        assert (a / "fields.pvd").read_bytes() == (b / "fields.pvd").read_bytes()
+        fa = sorted(p.name for p in (a / "fields").iterdir())
+        fb = sorted(p.name for p in (b / "fields").iterdir())
+        assert fa == fb
+        for name in fa:
+            assert (a / "fields" / name).read_bytes() == (b / "fields" / name).read_bytes(), name
+
+
+def test_case1_restart_is_bitwise_identical(tmp_path: Path):
+    """Issue 7's acceptance test: case I to the through-crack in one go, and to step 800 + restart."""
+    deck = parse_deck(case1_text())
+    one = tmp_path / "one"
+    res = run_mod.run(deck, out=one, progress=False, threads=1)
+    s = res.summary
+    assert s["broken_bonds"] > 100, "the comparison must cover bond breakage"
+    assert s["failure_mode"] == "through_crack" and s["steps"] > 1200
+
+    two = tmp_path / "two"
+    part1 = run_mod.run(deck, out=two, progress=False, threads=2, max_steps=800)
+    assert part1.summary["steps"] == 800 and part1.summary["broken_bonds"] == 0
+    ck = load_checkpoint(two)
+    assert ck.step == 800 and ck.run["post_done"] is False  # taken before step 800's record
+    res2 = run_mod.run(deck, progress=False, threads=2, resume=two)
+    assert res2.summary["resumed_from"] == 800
+    same_results(one, two)
+    assert res2.summary["broken_bonds"] == s["broken_bonds"]
+
+
+def test_adaptive_restart_rebuilds_runtime_substructures(tmp_path: Path):
+    """Substructures created by crack detection (and grown) are rebuilt from the checkpoint."""
+    text = case1_text(adaptive=True, max_steps=1450, stop_at="max_steps", vtk=False, record=100, checkpoint_every=2)
+    deck = parse_deck(text)
+    one = tmp_path / "one"
+    res = run_mod.run(deck, out=one, progress=False, threads=1)
+    h = res.history
+    assert h["substructures"][0] == 0 and 0 < h["substructures"][10]  # created before step 1000
+    two = tmp_path / "two"
+    run_mod.run(deck, out=two, progress=False, max_steps=1000)
+    ck = load_checkpoint(two)
+    assert ck.step == 1000 and len(ck.model["substructures"]) >= 1
+    run_mod.run(deck, progress=False, resume=two)
+    same_results(one, two)
+
+
+def test_resume_after_a_simulated_kill_truncates_the_history(tmp_path: Path):
+    """A run 'killed' after its checkpoint (files of later records left behind) resumes cleanly."""
+    deck = parse_deck(case1_text(max_steps=1400, stop_at="max_steps", checkpoint_every=3))
+    one = tmp_path / "one"
+    run_mod.run(deck, out=one, progress=False)
+    two = tmp_path / "two"
+    run_mod.run(deck, out=two, progress=False, max_steps=1100)
+    # what a SIGKILL at step ~1250 would leave: the checkpoint of record 9 (step 900), the rows and
+    # the .vtu files of the records after it, no summary
+    ck = load_checkpoint(two)
+    assert ck.step == 1100 or ck.step == 900
+    hist = read_history(two)
+    assert hist["step"][-1] == 1100
+    (two / "summary.json").unlink()
+    with open(two / "history.csv", "a") as f:
+        f.write("1200,0.1,3600.0,0.1,0,0.0,1\n1300,0.1")  # a later row and a torn one
+    run_mod.run(deck, progress=False, resume=two)
+    same_results(one, two)
+
+
+def test_changed_deck_is_refused(tmp_path: Path):
+    deck_path = tmp_path / "case1.toml"
+    deck_path.write_text(case1_text(max_steps=300, vtk=False))
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "pdnsm_rs", "run", str(deck_path), "--out", str(out), "--quiet"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert (out / CHECKPOINT_NAME).exists()
+    # an unchanged deck extends the run (exit 0) ...
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck_path), "--resume", str(out), "--max-steps", "400", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    assert json.loads((out / "summary.json").read_text())["steps"] == 400
+    # ... a changed one is refused: exit 2, a clear message, no traceback, results untouched
+    before = (out / "history.csv").read_bytes()
+    deck_path.write_text(case1_text(max_steps=300, vtk=False).replace("critical_stretch = 8e-5", "critical_stretch = 9e-5"))
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck_path), "--resume", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 2, p.stderr
+    assert "deck differs" in p.stderr and "Traceback" not in p.stderr
+    assert (out / "history.csv").read_bytes() == before
+
+
+def test_deck_hash_ignores_only_where_and_how_many_threads():
+    base = parse_deck(case1_text())
+    assert deck_hash(base) == deck_hash(parse_deck(case1_text() + '\n[output.x]\n'.replace("[output.x]\n", "")))
+    moved = parse_deck(case1_text().replace("[output]", '[output]\ndirectory = "elsewhere"'))
+    assert deck_hash(moved) == deck_hash(base)
+    other = parse_deck(case1_text(increment=3.5))
+    assert deck_hash(other) != deck_hash(base)
+
+
+@pytest.mark.parametrize(
+    "damage",
+    ["missing", "garbage", "truncated", "foreign-npz", "wrong-version"],
+)
+def test_bad_checkpoints_are_refused_with_a_message(tmp_path: Path, damage: str):
+    deck = parse_deck(case1_text(max_steps=200, vtk=False))
+    out = tmp_path / "o"
+    run_mod.run(deck, out=out, progress=False)
+    ck = out / CHECKPOINT_NAME
+    data = ck.read_bytes()
+    if damage == "missing":
+        ck.unlink()
+    elif damage == "garbage":
+        ck.write_bytes(b"\x00not a zip file" * 10)
+    elif damage == "truncated":
+        ck.write_bytes(data[: len(data) // 2])
+    elif damage == "foreign-npz":
+        np.savez(ck, meta=np.array("{}"), x=np.zeros(3))
+    else:
+        z = dict(np.load(ck))
+        meta = json.loads(str(z["meta"]))
+        meta["version"] = 999
+        z["meta"] = np.array(json.dumps(meta))
+        with open(ck, "wb") as f:
+            np.savez(f, **z)
+    with pytest.raises(DeckError) as e:
+        run_mod.run(deck, progress=False, resume=out)
+    assert str(out) in str(e.value) or "checkpoint" in str(e.value)
+
+
+def test_tampered_state_is_refused_not_a_panic(tmp_path: Path):
+    """A checkpoint whose arrays do not fit the model: DeckError from the core, never a panic."""
+    deck = parse_deck(case1_text(max_steps=200, vtk=False))
+    out = tmp_path / "o"
+    run_mod.run(deck, out=out, progress=False)
+    ck = out / CHECKPOINT_NAME
+    z = dict(np.load(ck))
+    variants = {
+        "short_u": lambda z: z.__setitem__("sub.0.u", z["sub.0.u"][:-1]),
+        "nan_d": lambda z: z["model.displacements"].__setitem__(3, np.nan),
+        "bad_bond": lambda z: z.__setitem__("sub.0.broken", np.array([[0, 10**6]], dtype=np.int64)),
+        "bad_element": lambda z: z.__setitem__("sub.0.elements", np.array([0, 10**6], dtype=np.int64)),
+        "float_elements": lambda z: z.__setitem__("sub.0.elements", np.array([0.5])),
+    }
+    for name, spoil in variants.items():
+        zz = {k: np.array(v, copy=True) for k, v in z.items()}
+        spoil(zz)
+        with open(ck, "wb") as f:
+            np.savez(f, **zz)
+        with pytest.raises(DeckError):
+            run_mod.run(deck, progress=False, resume=out)
