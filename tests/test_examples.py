@@ -1,0 +1,80 @@
+"""Every example deck runs through `pdnsm run` with a reduced number of steps (issue 5), and writes the
+full results directory of DESIGN.md §4.3."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def reduced(deck: Path, tmp: Path, steps: int = 1000, record: int = 250) -> Path:
+    text = deck.read_text()
+    text = re.sub(r"(?m)^max_steps\s*=.*$", f"max_steps = {steps}", text)
+    text = re.sub(r"(?m)^record_every\s*=.*$", f"record_every = {record}", text)
+    out = tmp / deck.name
+    out.write_text(text)
+    return out
+
+
+@pytest.mark.parametrize("case", ["case1", "case2", "case3"])
+def test_example_runs_and_writes_every_result(tmp_path: Path, case: str):
+    deck = reduced(EXAMPLES / f"{case}.toml", tmp_path)
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for key in (
+        "title", "method", "steps", "time_step", "wall_time_s", "threads", "version", "first_failure_load",
+        "elastic_limit_load", "ultimate_load", "collapse_load", "collapsed", "failure_mode", "final_load",
+        "final_displacement", "substructures", "pd_nodes", "bonds", "broken_bonds",
+    ):
+        assert key in s, key
+    assert s["method"] == "nsm" and s["steps"] == 1000 and s["substructures"] == 1
+    # Load ramp of 0.03 N per step: the last applied load is 0.03 x 999 N.
+    assert abs(s["final_load"] - 0.03 * 999) < 1e-9
+    # 5000 free particles (4975 with a notch) + 300 embedded + 300 fixed (case III: 600 embedded).
+    assert s["pd_nodes"] == (5600 if case == "case1" else 5575)
+    hist = (out / "history.csv").read_text().splitlines()
+    assert hist[0] == "step,time,load,displacement,broken_bonds,max_damage,substructures"
+    assert len(hist) == 1 + 5  # steps 0, 250, 500, 750, 1000
+    z = np.load(out / "final_state.npz")
+    n = z["pd_x"].shape[0]
+    assert z["pd_x"].shape == (n, 2) and z["pd_u"].shape == (n, 2) and z["pd_damage"].shape == (n,)
+    assert z["fe_nodes"].shape == (100, 2) and z["fe_u"].shape == (100, 2) and z["fe_elements"].shape == (76, 4)
+    files = [d.get("file") for d in ET.parse(out / "fields.pvd").getroot().iter("DataSet")]
+    assert len(files) == 2 * 5
+    for f in files:
+        meshio.read(out / f)
+    for png in ("load_displacement.png", "damage.png"):
+        assert (out / png).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("method", ["pdfem", "fullpd", "fe"])
+def test_case1_with_other_methods(tmp_path: Path, method: str):
+    deck = reduced(EXAMPLES / "case1.toml", tmp_path, steps=200, record=100)
+    out = tmp_path / method
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--method", method, "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["method"] == method and s["steps"] == 200
+    assert s["final_displacement"] > 0
