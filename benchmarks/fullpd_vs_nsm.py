@@ -71,6 +71,21 @@ def per_step(text: str, source: str, threads: int, steps: int, warm: int) -> dic
     }
 
 
+def converged_per_step(text: str, source: str, tol: float, steps: int, threads: int) -> dict[str, Any]:
+    """Seconds per load step when every step's ADR runs to ``tol`` (PHYSICS.md §5.5): the cost of
+    a converged (quasi-static) answer. The first step (from rest) is excluded."""
+    t = text.replace(
+        "adr_iterations = 1",
+        f"adr_iterations = 1\nadr_tolerance = {tol!r}\nadr_max_iterations = 1000000",
+        1,
+    )
+    model = pdnsm_rs.build_model(parse_deck(t, source=source, base_dir=ROOT / "examples"), threads=threads)
+    model.advance(2)
+    t0 = time.perf_counter()
+    model.advance(steps)
+    return {"tolerance": tol, "steps": steps, "seconds_per_load_step": (time.perf_counter() - t0) / steps}
+
+
 def crack_comparison(nsm_dir: Path, full_dir: Path, thresholds=(0.2, 0.35, 0.5)) -> dict[str, Any]:
     """Final damage of the NSM substructure vs the full-PD particles at the same positions."""
     a = np.load(nsm_dir / "final_state.npz")
@@ -162,6 +177,9 @@ def main(argv=None) -> int:
     ap.add_argument("--full-threads", type=int, default=None, help="threads of the end-to-end runs")
     ap.add_argument("--max-steps", type=int, default=None, help="cap analysis.max_steps of the full runs")
     ap.add_argument("--keep", type=Path, default=None, help="keep the end-to-end results here")
+    ap.add_argument("--converged", type=float, default=None, metavar="TOL",
+                    help="also time load steps with ADR to this tolerance (both methods)")
+    ap.add_argument("--converged-steps", type=int, default=3)
     ap.add_argument("--figure", type=Path, default=None, help="write the comparison figure (PNG)")
     ap.add_argument("--smoke", action="store_true")
     a = ap.parse_args(argv)
@@ -228,6 +246,16 @@ def main(argv=None) -> int:
         "nsm_s": best["nsm"] * steps_total,
         "fullpd_s": best["fullpd"] * steps_total,
     }
+    if a.converged is not None:
+        ct = min(threads, key=lambda t: result["per_step"]["fullpd"][str(t)]["seconds_per_step"]["median"])
+        conv = {m: converged_per_step(texts[m], str(deck), a.converged, a.converged_steps, ct) for m in texts}
+        for m in conv:
+            one = result["per_step"][m][str(ct)]["seconds_per_step"]["median"]
+            conv[m]["adr_iterations_per_load_step_approx"] = conv[m]["seconds_per_load_step"] / one
+        conv["ratio"] = conv["fullpd"]["seconds_per_load_step"] / conv["nsm"]["seconds_per_load_step"]
+        conv["threads"] = ct
+        conv["label"] = "measured: ADR to tolerance every load step, elastic range, first step excluded"
+        result["converged"] = conv
     if a.full:
         fp = result["per_step"]["fullpd"]
         ft = a.full_threads or min(threads, key=lambda t: fp[str(t)]["seconds_per_step"]["median"])
