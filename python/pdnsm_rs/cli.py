@@ -181,15 +181,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # the module, not the pdnsm_rs.run function that __init__ may export under the same name
     run_mod = importlib.import_module("pdnsm_rs.run")
 
+    extra = {}  # only when given: keeps run() callers with the DESIGN.md §4.4 signature working
+    if getattr(args, "max_steps", None) is not None:
+        extra["max_steps"] = args.max_steps
+    if resume:
+        extra["resume"] = resume
     try:
-        result = run_mod.run(
-            deck,
-            out=out,
-            progress=not args.quiet,
-            threads=threads,
-            max_steps=getattr(args, "max_steps", None),
-            resume=resume,
-        )
+        result = run_mod.run(deck, out=out, progress=not args.quiet, threads=threads, **extra)
     except KeyboardInterrupt as exc:
         where = Path(resume) if (resume and out is None) else out
         ck = Path(where) / "checkpoint.npz" if where is not None else None

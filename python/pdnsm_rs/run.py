@@ -15,8 +15,8 @@ Reliability (issue 7):
   continues from it; the results equal those of a run in one go, bit for bit.
 - **Signals**: SIGINT and SIGTERM stop the run cleanly: during a chunk of steps the core checks
   for them every ``chunk`` steps (sized to ~0.5 s), otherwise at the end of the post-chunk work.
-  What was recorded is written, valid, with ``"interrupted": true`` and ``"signal"`` in
-  summary.json, a checkpoint is written, and :class:`RunInterrupted` (a KeyboardInterrupt) is
+  What was recorded is written, valid, plus a last record of the interrupted step, with
+  ``"interrupted": true`` and ``"signal"`` in summary.json, a checkpoint is written, and :class:`RunInterrupted` (a KeyboardInterrupt) is
   raised; the CLI exits 128 + signal number (130 SIGINT, 143 SIGTERM). A SIGKILL leaves the files
   of the last record (every one is atomic) and the last checkpoint.
 - **Instability** (:class:`InstabilityError`, exit 1): the results up to the last good record are
@@ -431,6 +431,10 @@ def _finish(
         snap = snapshot(post_done, "interrupt")
         snap["run"]["signal"] = interrupted.signame
         checkpoint_path = save(snap)
+        # a last record of the state at the interruption (a restart drops it: it is not in the
+        # checkpoint, and the run in one go has no record at this step)
+        if writer.records == 0 or int(writer.history["step"][-1]) != model.step:
+            _record(writer, model)
     elif error is None and ck_every > 0:
         snap = final_snap if final_snap is not None else snapshot(post_done, "end")
         snap["run"]["stopped"] = bool(stopped)
