@@ -193,6 +193,14 @@ fn nsm_and_pdfem_are_elastically_transparent() {
     assert!((fe / 1.107e-4 - 1.0).abs() < 0.01, "fe tip {fe:e}");
     let nsm = settled_tip(Method::Nsm, 30000);
     let pdfem = settled_tip(Method::PdFem, 30000);
+    eprintln!(
+        "elastic tip deflection per kN: fe {:.5} mm, nsm {:.5} mm ({:+.2}%), pdfem {:.5} mm ({:+.2}% vs nsm)",
+        fe * 1e3,
+        nsm * 1e3,
+        100.0 * (nsm / fe - 1.0),
+        pdfem * 1e3,
+        100.0 * (pdfem / nsm - 1.0)
+    );
     assert!((nsm / fe - 1.0).abs() < 0.04, "nsm {nsm:e} vs fe {fe:e}");
     assert!(
         (pdfem / nsm - 1.0).abs() < 0.01,
