@@ -188,9 +188,12 @@ def stats(values: list[float]) -> dict[str, float]:
 def _pyprofile_child(deck: Path, out: Path, threads: int, result: Path) -> None:
     """(in a child) Time the imports, then run the deck under cProfile; write the breakdown."""
     t0 = time.perf_counter()
+    import importlib
+
     import pdnsm_rs  # noqa: F401
-    import pdnsm_rs.run as run_mod
     from pdnsm_rs.deck import load_deck
+
+    run_mod = importlib.import_module("pdnsm_rs.run")  # the module, not the function pdnsm_rs.run
 
     t_import = time.perf_counter() - t0
     t1 = time.perf_counter()
@@ -463,8 +466,13 @@ def main(argv=None) -> int:
         result["target_met"] = result["best_wall_s"] <= 10.0
         if not a.no_profile:
             pt = a.profile_threads or best
-            result["profile_python"] = python_profile(deck, tmpd / "prof_py", pt)
             result["profile_perf"] = perf_profile(deck, tmpd / "prof_perf", pt)
+            try:
+                result["profile_python"] = python_profile(deck, tmpd / "prof_py", pt)
+            except SystemExit as e:  # keep the timings measured so far
+                result["profile_python"] = {"error": str(e)[-1500:]}
+                print(json.dumps(result, indent=2))
+                return 1
             bd = wall_breakdown(result["profile_python"], result["profile_perf"])
             result["wall_breakdown_s"] = bd
             if a.figure is not None:
