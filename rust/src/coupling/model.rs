@@ -1355,7 +1355,11 @@ impl Model {
             .fold(0u64, |a, b| a.saturating_add(b));
         let total = new.saturating_add(others);
         if total > self.memory_limit {
-            let p = &self.layout.as_ref().expect("estimate > 0 needs a layout").params;
+            let p = &self
+                .layout
+                .as_ref()
+                .expect("estimate > 0 needs a layout")
+                .params;
             return Err(Error::InvalidInput(format!(
                 "the PD region of {} element(s) needs about {} (memory estimate: lattice slots of the region's bounding box plus a collar, spacing {} m, horizon {} m, ~{} B/slot + {} B per bond slot; other substructures {}), above the limit of {}: use a coarser spacing, a smaller region, or raise PDNSM_MEMORY_LIMIT (bytes)",
                 elements.len(),

@@ -15,6 +15,11 @@ use crate::pd::{
     SurfaceReference, VolumeCorrection,
 };
 
+/// Largest worker-thread count accepted (a thread pool of millions would exhaust the machine).
+pub const MAX_THREADS: usize = 1024;
+/// Largest ADR iteration count per master step accepted (`adr_iterations`, `adr_max_iterations`).
+pub const MAX_ADR_ITERATIONS: usize = 1_000_000;
+
 fn missing(key: &str) -> PyErr {
     DeckError::new_err(format!("model configuration: missing key {key:?}"))
 }
@@ -182,28 +187,24 @@ fn get<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Bound<'py, PyAny>> {
 }
 
 fn get_f64(d: &Bound<'_, PyDict>, key: &str) -> PyResult<f64> {
-    get(d, key)?
-        .extract::<f64>()
-        .map_err(|e| state_err(key, PyErr::from(e)))
+    get(d, key)?.extract::<f64>().map_err(|e| state_err(key, e))
 }
 
 fn get_u64(d: &Bound<'_, PyDict>, key: &str) -> PyResult<u64> {
-    get(d, key)?
-        .extract::<u64>()
-        .map_err(|e| state_err(key, PyErr::from(e)))
+    get(d, key)?.extract::<u64>().map_err(|e| state_err(key, e))
 }
 
 fn get_bool(d: &Bound<'_, PyDict>, key: &str) -> PyResult<bool> {
     get(d, key)?
         .extract::<bool>()
-        .map_err(|e| state_err(key, PyErr::from(e)))
+        .map_err(|e| state_err(key, e))
 }
 
 fn get_vec1(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<f64>> {
     let a = get(d, key)?;
     let a = a
         .extract::<PyReadonlyArray1<'_, f64>>()
-        .map_err(|e| state_err(key, PyErr::from(e)))?;
+        .map_err(|e| state_err(key, e))?;
     Ok(a.as_array().iter().copied().collect())
 }
 
@@ -211,7 +212,7 @@ fn get_vec2(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<[f64; 2]>> {
     let a = get(d, key)?;
     let a = a
         .extract::<PyReadonlyArray2<'_, f64>>()
-        .map_err(|e| state_err(key, PyErr::from(e)))?;
+        .map_err(|e| state_err(key, e))?;
     let v = a.as_array();
     if v.ncols() != 2 {
         return Err(state_err(
@@ -226,7 +227,7 @@ fn get_pairs(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<[usize; 2]>> {
     let a = get(d, key)?;
     let a = a
         .extract::<PyReadonlyArray2<'_, i64>>()
-        .map_err(|e| state_err(key, PyErr::from(e)))?;
+        .map_err(|e| state_err(key, e))?;
     let v = a.as_array();
     if v.ncols() != 2 {
         return Err(state_err(
@@ -248,7 +249,7 @@ fn get_indices(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<usize>> {
     let a = get(d, key)?;
     let a = a
         .extract::<PyReadonlyArray1<'_, i64>>()
-        .map_err(|e| state_err(key, PyErr::from(e)))?;
+        .map_err(|e| state_err(key, e))?;
     a.as_array()
         .iter()
         .map(|&e| usize::try_from(e).map_err(|_| state_err(key, format!("negative index {e}"))))
@@ -268,7 +269,7 @@ fn event_from(v: &Bound<'_, PyAny>, name: &str) -> PyResult<Option<Event>> {
     }
     let (step, load): (u64, f64) = v
         .extract()
-        .map_err(|e| state_err(&format!("events.{name}"), PyErr::from(e)))?;
+        .map_err(|e| state_err(&format!("events.{name}"), e))?;
     Ok(Some(Event { step, load }))
 }
 
@@ -284,10 +285,20 @@ impl PyModel {
     #[new]
     fn new(
         py: Python<'_>,
-        nodes: PyReadonlyArray2<'_, f64>,
-        elements: PyReadonlyArray2<'_, i64>,
-        config: &Bound<'_, PyDict>,
+        nodes: &Bound<'_, PyAny>,
+        elements: &Bound<'_, PyAny>,
+        config: &Bound<'_, PyAny>,
     ) -> PyResult<Self> {
+        // Arguments of the wrong kind are input errors too (DeckError, not TypeError).
+        let nodes: PyReadonlyArray2<'_, f64> = nodes.extract().map_err(|_| {
+            DeckError::new_err("nodes must be a float64 numpy array of shape (M, 2)")
+        })?;
+        let elements: PyReadonlyArray2<'_, i64> = elements.extract().map_err(|_| {
+            DeckError::new_err("elements must be an int64 numpy array of shape (E, 4)")
+        })?;
+        let config = config
+            .cast::<PyDict>()
+            .map_err(|_| DeckError::new_err("config must be a dict"))?;
         let nodes = rows2(&nodes)?;
         let elements = rows4(&elements)?;
         let mat_d: Bound<'_, PyDict> = req(config, "material")?;
@@ -323,6 +334,21 @@ impl PyModel {
                 "model configuration: unsafe_time_step needs a time_step",
             ));
         }
+        let threads: usize = opt(config, "threads")?.unwrap_or(0);
+        if threads > MAX_THREADS {
+            return Err(DeckError::new_err(format!(
+                "analysis.threads = {threads}: at most {MAX_THREADS} worker threads"
+            )));
+        }
+        let adr_n = match adr {
+            AdrMode::Fixed(k) => k,
+            AdrMode::Tolerance { max_iterations, .. } => max_iterations,
+        };
+        if adr_n > MAX_ADR_ITERATIONS {
+            return Err(DeckError::new_err(format!(
+                "peridynamics: {adr_n} ADR iterations per step is above the limit of {MAX_ADR_ITERATIONS}"
+            )));
+        }
         let options = ModelOptions {
             method,
             pd,
@@ -339,7 +365,7 @@ impl PyModel {
             damping: opt(config, "damping")?,
             crack_damage: opt(config, "crack_damage")?.unwrap_or(0.35),
             collapse_factor: opt(config, "collapse_factor")?.unwrap_or(10.0),
-            threads: opt(config, "threads")?.unwrap_or(0),
+            threads,
             linear_substructures: false,
         };
         let mut load_list = Vec::new();
