@@ -50,6 +50,15 @@ SENSITIVITY = [
 ]
 
 
+# Case II variants: the notch model moves the elastic limit most (PHYSICS.md §6, §8.2).
+SENSITIVITY_CASE2 = [
+    ("baseline", {}),
+    ("notch=removal_only", {"peridynamics": {"notch": "removal_only"}}),
+    ("surface_correction=none", {"peridynamics": {"surface_correction": "none"}}),
+    ("adr_iterations=4", {"peridynamics": {"adr_iterations": 4}}),
+]
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -147,6 +156,26 @@ def path_disagreement(a: Path, b: Path, load: float, crack_damage: float = 0.35)
     }
 
 
+def crack_reaches_boundary(out: Path, crack_damage: float = 0.35) -> float | None:
+    """Load of the first record at which a cracked particle lies within 1.5 dx of the PD region's
+    left or right edge (the collar, or the clamp layer: where a fixed region stops the crack), not
+    counting the clamp side of case I/II (x < 2.5 mm), whose corner fails first."""
+    snap = read_snapshots(out)
+    if snap is None:
+        return None
+    for k, load in enumerate(snap["load"]):
+        x = np.asarray(snap["x"][k], dtype=np.float64)
+        if not len(x):
+            continue
+        c = np.asarray(snap["damage"][k]) >= crack_damage
+        hi = x[:, 0].max() - 0.0025
+        lo = x[:, 0].min() + 0.0025
+        near = (x[:, 0] >= hi) | ((x[:, 0] <= lo) & (x[:, 0].min() > 0.01))
+        if (c & near).any():
+            return float(load)
+    return None
+
+
 def figure(case: str, runs: dict[str, Path], frames: list[float], path: Path) -> None:
     import matplotlib
 
@@ -165,7 +194,7 @@ def figure(case: str, runs: dict[str, Path], frames: list[float], path: Path) ->
                 have = [k for k in range(len(loads)) if len(snap["x"][k])]
                 k = min(have, key=lambda q: abs(loads[q] - L))
                 x = np.asarray(snap["x"][k])
-                sc = ax.scatter(x[:, 0], x[:, 1], c=np.asarray(snap["damage"][k]), s=2, marker="s", cmap="jet", vmin=0, vmax=1)
+                sc = ax.scatter(x[:, 0], x[:, 1], c=np.asarray(snap["damage"][k]), s=5, marker="s", linewidths=0, cmap="jet", vmin=0, vmax=1)
                 ax.set_title(f"{m}: {loads[k] / 1e3:.3f} kN\n(paper frame {L / 1e3:.3f} kN)", fontsize=8)
             ax.set_aspect("equal")
             ax.tick_params(labelsize=6)
@@ -180,10 +209,39 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="case1,case2,case3")
     ap.add_argument("--methods", default="nsm,pdfem")
     ap.add_argument("--sensitivity", action="store_true", help="also run the case I variants")
+    ap.add_argument("--sensitivity2", action="store_true", help="also run the case II variants")
     ap.add_argument("--figures", type=Path, default=None, help="write crack-path figures into this folder")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "validation")
+    ap.add_argument("--postprocess", nargs="+", type=Path, default=None,
+                    help="merge earlier JSON reports and recompute the diagnostics from their result folders")
     a = ap.parse_args(argv)
-    cases = a.cases.split(",")
+    if a.postprocess:
+        merged: dict[str, Any] = {}
+        for f in a.postprocess:
+            for k, v in json.loads(f.read_text()).items():
+                if isinstance(v, list):
+                    merged.setdefault(k, []).extend(v)
+                else:
+                    merged.setdefault(k, v)
+        for group in ("table", "sensitivity", "sensitivity_case2"):
+            for r in merged.get(group, []):
+                r["crack_at_region_boundary_load"] = crack_reaches_boundary(Path(r["out"]))
+        merged["paths"] = []
+        runs = {(r["case"], r["method"]): Path(r["out"]) for r in merged.get("table", [])}
+        for case in PAPER:
+            if (case, "nsm") in runs and (case, "pdfem") in runs:
+                for L in PAPER[case]["frames"]:
+                    d = path_disagreement(runs[(case, "nsm")], runs[(case, "pdfem")], L)
+                    if d is not None:
+                        d["case"] = case
+                        merged["paths"].append(d)
+                if a.figures is not None:
+                    a.figures.mkdir(parents=True, exist_ok=True)
+                    figure(case, {"nsm": runs[(case, "nsm")], "pdfem": runs[(case, "pdfem")]},
+                           PAPER[case]["frames"], a.figures / f"paths_{case}.png")
+        print(json.dumps(merged, indent=2))
+        return 0
+    cases = [c for c in a.cases.split(",") if c]
     methods = a.methods.split(",")
     report: dict[str, Any] = {"benchmark": "validate_paper", "version": pdnsm_rs.__version__, "table": [], "paths": [], "sensitivity": []}
     for case in cases:
@@ -215,6 +273,16 @@ def main(argv=None) -> int:
             r["variant"] = name
             report["sensitivity"].append(r)
             print(json.dumps(r), file=sys.stderr)
+    if a.sensitivity2:
+        for name, ch in SENSITIVITY_CASE2:
+            out = a.out / f"sens2_{len(report.setdefault('sensitivity_case2', [])):02d}"
+            r = run_one(apply(deck_dict("case2"), ch), out, method="nsm", smoke=a.smoke)
+            r["variant"] = name
+            report["sensitivity_case2"].append(r)
+            print(json.dumps(r), file=sys.stderr)
+    for group in ("table", "sensitivity", "sensitivity_case2"):
+        for r in report.get(group, []):
+            r["crack_at_region_boundary_load"] = crack_reaches_boundary(Path(r["out"]))
     print(json.dumps(report, indent=2))
     return 0
 

@@ -1,0 +1,46 @@
+"""Smoke runs of the validation scripts (issue 6), so that they do not rot."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_validate_paper_smoke_and_tables(tmp_path: Path):
+    script = ROOT / "benchmarks" / "validate_paper.py"
+    p = subprocess.run(
+        [sys.executable, str(script), "--smoke", "--cases", "case1", "--methods", "nsm,pdfem", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    report = json.loads(p.stdout)
+    assert [r["method"] for r in report["table"]] == ["nsm", "pdfem"]
+    for r in report["table"]:
+        assert r["steps"] == 300 and r["case"] == "case1"
+        assert r["paper_elastic_limit"] == 1545.0
+    rep = tmp_path / "report.json"
+    rep.write_text(p.stdout)
+    q = subprocess.run(
+        [sys.executable, str(script), "--postprocess", str(rep), "--figures", str(tmp_path / "fig")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert q.returncode == 0, q.stderr
+    merged = json.loads(q.stdout)
+    assert len(merged["paths"]) == 4  # the four paper frames of case I
+    assert (tmp_path / "fig" / "paths_case1.png").stat().st_size > 10_000
+    t = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "validation_tables.py"), str(rep)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert t.returncode == 0, t.stderr
+    assert "| case1 | nsm |" in t.stdout and "| case1 | pdfem |" in t.stdout
