@@ -84,7 +84,19 @@ def base() -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
 
 
 def attempt(nodes: Any, elements: Any, cfg: Any, steps: int = 3) -> str:
-    """Build (and advance) a model: 'accepted' or 'refused'; anything else fails the test."""
+    """Build (and advance) a model: 'accepted' or 'refused'; anything else fails the test (a
+    PanicException, a BaseException, becomes an AssertionError so that hypothesis shrinks it)."""
+    try:
+        return _attempt(nodes, elements, cfg, steps)
+    except (PdnsmError, AssertionError):
+        raise
+    except BaseException as e:  # noqa: BLE001 - PanicException derives from BaseException
+        if isinstance(e, (KeyboardInterrupt, SystemExit)):
+            raise
+        raise AssertionError(f"{type(e).__name__}: {e} on config {cfg!r}") from None
+
+
+def _attempt(nodes: Any, elements: Any, cfg: Any, steps: int) -> str:
     STATS["inputs"] += 1
     t0 = time.perf_counter()
     try:

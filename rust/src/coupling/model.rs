@@ -426,6 +426,7 @@ impl Model {
         self.check_pd_memory(&elements, &[])?;
         let layout = self.layout.as_ref().expect("PD layout");
         let sub = Substructure::build(&self.master, &elements, layout, &self.clamped, &self.sides)?;
+        check_has_bonds(&sub, &layout.params)?;
         for &e in sub.elements() {
             self.replaced[e] = true;
         }
@@ -848,8 +849,18 @@ impl Model {
             return Err(e);
         }
         let layout = self.layout.as_ref().expect("PD layout");
-        let mut sub =
-            Substructure::build(&self.master, &elements, layout, &self.clamped, &self.sides)?;
+        let built =
+            Substructure::build(&self.master, &elements, layout, &self.clamped, &self.sides)
+                .and_then(|s| check_has_bonds(&s, &layout.params).map(|_| s));
+        let mut sub = match built {
+            Ok(s) => s,
+            Err(e) => {
+                // the merged substructures go back: the model stays as it was
+                self.subs.extend(olds);
+                self.subs.sort_by_key(|s| s.elements()[0]);
+                return Err(e);
+            }
+        };
         {
             let mesh = self.master.mesh();
             let d = self.master.d();
@@ -1065,6 +1076,21 @@ pub fn pd_memory_estimate(quads: &[[[f64; 2]; 4]], spacing: f64, horizon: f64) -
     }
 }
 
+/// A PD body without bonds (e.g. horizon = spacing with a kernel that vanishes at |ξ| = δ) has
+/// nothing to integrate and cannot be advanced: refuse it with the reason.
+fn check_has_bonds(sub: &Substructure, p: &PdParams) -> Result<()> {
+    if sub.body().n_bonds() == 0 {
+        return Err(Error::InvalidInput(format!(
+            "peridynamics: the PD region of elements {:?} has no bonds (spacing {} m, horizon {} m, kernel {:?}: no neighbour within the horizon has a nonzero micromodulus); use a horizon of at least 2 x the spacing",
+            sub.elements(),
+            p.spacing,
+            p.horizon,
+            p.kernel
+        )));
+    }
+    Ok(())
+}
+
 fn fmt_bytes(b: u64) -> String {
     let b = b as f64;
     if b >= 1e9 {
@@ -1239,13 +1265,17 @@ impl Model {
                         let layout = self.layout.as_ref().ok_or_else(|| {
                             Error::InvalidInput("checkpoint: the model has no PD layout".into())
                         })?;
-                        Substructure::build(
-                            &self.master,
-                            &st.elements,
-                            layout,
-                            &self.clamped,
-                            &self.sides,
-                        )?
+                        {
+                            let sub = Substructure::build(
+                                &self.master,
+                                &st.elements,
+                                layout,
+                                &self.clamped,
+                                &self.sides,
+                            )?;
+                            check_has_bonds(&sub, &layout.params)?;
+                            sub
+                        }
                     }
                 };
                 if sub.elements() != st.elements.as_slice() {
