@@ -86,3 +86,25 @@ def test_policy_from_deck(examples_dir: Path):
     assert isinstance(p, MaxPrincipalStrain)
     assert (p.threshold, p.every, p.growth) == (0.3, 7, False)
     assert policy_from_deck(parse_deck(text).with_method("fe")) is None
+
+
+def test_buffer_rings_add_node_neighbours_but_never_replaced_elements():
+    from pdnsm_rs.mesh import grid_mesh
+    from pdnsm_rs.policy import MasterState, MaxPrincipalStrain
+
+    nodes, elements = grid_mesh([0.0, 1.0, 2.0, 3.0, 4.0], [0.0, 1.0, 2.0, 3.0])  # 4 x 3 elements
+    strain = np.zeros(len(elements))
+    strain[5] = 1.0  # the element (i=1, j=1), interior
+    replaced = np.zeros(len(elements), dtype=bool)
+    replaced[0] = True
+    p = MaxPrincipalStrain(threshold=0.5, every=1, growth=False, buffer=1)
+    got = p.select(
+        MasterState(step=1, load=0.0, element_strain=strain, replaced=replaced, critical_stretch=1.0,
+                    element_nodes=elements)
+    )
+    # Its 8 node-neighbours (i in 0..2, j in 0..2) minus the replaced element 0.
+    expected = sorted({j * 4 + i for i in range(3) for j in range(3)} - {0})
+    assert got == expected
+    p0 = MaxPrincipalStrain(threshold=0.5, every=1, growth=False, buffer=0)
+    assert p0.select(MasterState(step=1, load=0.0, element_strain=strain, replaced=replaced,
+                                 critical_stretch=1.0, element_nodes=elements)) == [5]

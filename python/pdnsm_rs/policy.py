@@ -38,6 +38,7 @@ class MasterState:
     replaced: np.ndarray
     growth_candidates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     critical_stretch: float = 0.0
+    element_nodes: Optional[np.ndarray] = None  # (E, 4) connectivity, for the buffer rings
 
 
 @runtime_checkable
@@ -60,7 +61,7 @@ class MaxPrincipalStrain:
     crack that reaches a collar must not wait.
     """
 
-    def __init__(self, threshold: float = 0.4, every: int = 100, growth: bool = True) -> None:
+    def __init__(self, threshold: float = 0.4, every: int = 100, growth: bool = True, buffer: int = 0) -> None:
         if not (isinstance(threshold, (int, float)) and np.isfinite(threshold) and threshold > 0):
             raise ValueError(f"threshold must be a positive number, got {threshold!r}")
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
@@ -68,6 +69,9 @@ class MaxPrincipalStrain:
         self.threshold = float(threshold)
         self.every = int(every)
         self.growth = bool(growth)
+        if isinstance(buffer, bool) or not isinstance(buffer, (int, np.integer)) or buffer < 0:
+            raise ValueError(f"buffer must be an integer >= 0, got {buffer!r}")
+        self.buffer = int(buffer)
         self._last_check: Optional[int] = None
 
     def __repr__(self) -> str:
@@ -93,7 +97,11 @@ class MaxPrincipalStrain:
                 raise ValueError(f"critical_stretch must be positive, got {s0!r}")
             with np.errstate(invalid="ignore"):
                 hit = (strain >= self.threshold * s0) & ~replaced  # NaN never trips
-            chosen.update(np.flatnonzero(hit).tolist())
+            tripped = np.flatnonzero(hit)
+            chosen.update(tripped.tolist())
+            if self.buffer and tripped.size and state.element_nodes is not None:
+                chosen.update(_rings(np.asarray(state.element_nodes), tripped, self.buffer).tolist())
+            chosen.difference_update(np.flatnonzero(replaced).tolist())
         if self.growth:
             cand = np.asarray(state.growth_candidates, dtype=np.int64).reshape(-1)
             if cand.size and (cand.min() < 0 or cand.max() >= replaced.size):
@@ -102,9 +110,21 @@ class MaxPrincipalStrain:
         return sorted(chosen)
 
 
+def _rings(elements: np.ndarray, seeds: np.ndarray, rings: int) -> np.ndarray:
+    """Elements within `rings` node-sharing steps of `seeds` (the seeds included)."""
+    n_nodes = int(elements.max()) + 1 if elements.size else 0
+    sel = np.zeros(len(elements), dtype=bool)
+    sel[seeds] = True
+    for _ in range(rings):
+        nodes = np.zeros(n_nodes, dtype=bool)
+        nodes[elements[sel].ravel()] = True
+        sel |= nodes[elements].any(axis=1)
+    return np.flatnonzero(sel)
+
+
 def policy_from_deck(deck: "Deck") -> Optional[CrackPolicy]:
     """The deck's policy ([crack_detection]); None when detection is off or the method is not nsm."""
     cd = deck.crack_detection
     if not cd.enabled or deck.analysis.method != "nsm":
         return None
-    return MaxPrincipalStrain(threshold=cd.threshold, every=cd.every, growth=cd.growth)
+    return MaxPrincipalStrain(threshold=cd.threshold, every=cd.every, growth=cd.growth, buffer=cd.buffer)

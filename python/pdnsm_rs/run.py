@@ -290,6 +290,8 @@ def run(
             writer=snap["writer"],
         )
 
+    fe_elements = model.fe_elements()
+
     def post_chunk(stopped: bool) -> None:
         """After a chunk: crack-detection policy, then the record if one is due."""
         if policy is not None and not stopped:
@@ -300,6 +302,7 @@ def run(
                 replaced=np.asarray(model.replaced(), dtype=bool),
                 growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
                 critical_stretch=s0,
+                element_nodes=fe_elements,
             )
             chosen = policy.select(state)
             if chosen:
