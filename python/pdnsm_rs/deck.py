@@ -203,7 +203,7 @@ class CrackDetection(_Section):
     threshold: Annotated[float, Field(gt=0.0, le=1.0)] = 0.4
     every: Annotated[int, Field(ge=1)] = 100
     growth: bool = True
-    buffer: Annotated[int, Field(ge=0, le=5)] = 1
+    buffer: Annotated[int, Field(ge=0, le=5)] = 0
 
 
 def _only_zero_delay(v: int) -> int:
