@@ -1,8 +1,12 @@
 //! Criterion benchmarks of the PD hot path (issue 3 item 7): the bond pass on square grids
 //! (DESIGN.md §4.1: δ = 3dx, constant kernel, all bonds intact) and one full ADR iteration on the
 //! paper's substructure size (56 × 100 particles). Run with RAYON_NUM_THREADS=1 and 2.
+//!
+//! `PDNSM_QUICK=1 cargo bench --bench bond_forces` instead runs a quick interleaved A/B probe on
+//! a shared machine: 1- and 2-thread pools side by side, batches alternated, min and median
+//! µs per call printed (the minimum is the least disturbed by other processes).
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use criterion::{criterion_group, BenchmarkId, Criterion, Throughput};
 use pdnsm::pd::{Failure, Kernel, ParticleSet, PdBody, PdParams, Role, SurfaceCorrection};
 
 fn bench_params() -> PdParams {
@@ -39,6 +43,24 @@ fn bond_pass(c: &mut Criterion) {
     g.finish();
 }
 
+/// The paper's substructure: 50 × 100 free particles plus 3 embedded columns on each side.
+fn paper_body() -> PdBody {
+    let mut set = ParticleSet::grid_block(56, 100, 0.002, [-0.006, 0.0]);
+    for k in 0..set.x.len() {
+        if set.key[k][0] < 3 || set.key[k][0] >= 53 {
+            set.role[k] = Role::Embedded;
+        }
+    }
+    let mut body = PdBody::new(set, &PdParams::paper(), &[]).unwrap();
+    for p in 0..body.n_particles() {
+        if body.roles()[p] == Role::Embedded {
+            let x = body.positions()[p];
+            body.set_prescribed(p, [1e-6 * x[0], 0.0]);
+        }
+    }
+    body
+}
+
 fn adr_iteration(c: &mut Criterion) {
     // The paper's substructure: 50 × 100 free particles plus 3 embedded columns on each side.
     let mut set = ParticleSet::grid_block(56, 100, 0.002, [-0.006, 0.0]);
@@ -61,4 +83,85 @@ fn adr_iteration(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bond_pass, adr_iteration);
-criterion_main!(benches);
+
+/// Interleaved min/median probe (see the module doc).
+fn quick() {
+    use std::time::Instant;
+    let pools: Vec<_> = [1usize, 2]
+        .iter()
+        .map(|&t| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .unwrap()
+        })
+        .collect();
+    let mut paper: Vec<PdBody> = pools.iter().map(|_| paper_body()).collect();
+    let big = || {
+        let mut b = PdBody::new(
+            ParticleSet::grid_block(300, 300, 1e-3, [0.0; 2]),
+            &bench_params(),
+            &[],
+        )
+        .unwrap();
+        b.initialize_free(&|x| [1e-6 * (x[0] * 37.0).sin(), 1e-6 * (x[1] * 23.0).cos()]);
+        b
+    };
+    let mut bigs: Vec<PdBody> = pools.iter().map(|_| big()).collect();
+    let reps: usize = std::env::var("PDNSM_QUICK_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(15);
+    // CPU time of the calling thread (ns), robust to other processes on a shared machine.
+    let cpu = || -> f64 {
+        std::fs::read_to_string("/proc/thread-self/schedstat")
+            .ok()
+            .and_then(|s| s.split_whitespace().next()?.parse().ok())
+            .unwrap_or(0.0)
+    };
+    let mut c_paper = vec![Vec::new(); pools.len()];
+    let mut t_paper = vec![Vec::new(); pools.len()];
+    let mut t_big = vec![Vec::new(); pools.len()];
+    for _ in 0..reps {
+        for (i, pool) in pools.iter().enumerate() {
+            pool.install(|| {
+                let (t, c) = (Instant::now(), cpu());
+                for _ in 0..400 {
+                    paper[i].iterate(1);
+                }
+                t_paper[i].push(t.elapsed().as_secs_f64() / 400.0 * 1e6);
+                c_paper[i].push((cpu() - c) / 400.0 * 1e-3);
+                let t = Instant::now();
+                for _ in 0..10 {
+                    bigs[i].compute_forces();
+                }
+                t_big[i].push(t.elapsed().as_secs_f64() / 10.0 * 1e6);
+            });
+        }
+    }
+    let stats = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (v[0], v[v.len() / 2])
+    };
+    for i in 0..pools.len() {
+        let (pmin, pmed) = stats(&mut t_paper[i]);
+        let (cmin, _) = stats(&mut c_paper[i]);
+        let (bmin, bmed) = stats(&mut t_big[i]);
+        let bonds = bigs[i].n_bonds() as f64;
+        println!(
+            "threads {}: paper iterate(1) min {pmin:.1} med {pmed:.1} us (cpu of caller {cmin:.1}) | 300x300 pass min {bmin:.0} med {bmed:.0} us = {:.0} M/s (best), {:.0} M/s (median)",
+            i + 1,
+            bonds / bmin,
+            bonds / bmed
+        );
+    }
+}
+
+fn main() {
+    if std::env::var_os("PDNSM_QUICK").is_some() {
+        quick();
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -2,11 +2,12 @@
 //! corrections, failure, ADR state (PHYSICS.md §1–3, §5.3).
 
 use std::collections::HashMap;
+use std::sync::OnceLock;
 
 use rayon::prelude::*;
 
 use super::geometry::{Notch, Precrack};
-use super::kernel::{self, AdrPartial, AdrRows, Ctx, ALIVE, BROKEN, NONE, PRECUT};
+use super::kernel::{self, AdrFields, AdrPartial, Chunk, Ctx, ALIVE, BROKEN, LANES, NONE, PRECUT};
 use super::params::{BondFactor, PdParams, Role, SurfaceCorrection, SurfaceReference};
 use super::particles::ParticleSet;
 use crate::{Error, Result};
@@ -17,8 +18,10 @@ pub const MAX_LATTICE_SLOTS: usize = 64_000_000;
 pub const MAX_BOND_SLOTS: usize = 512_000_000;
 /// Below this many lattice slots a pass runs on the calling thread (rayon overhead dominates).
 pub const PARALLEL_MIN_SLOTS: usize = 4_096;
-/// Minimum rows per chunk of the bond pass (the chunking is fixed: results do not depend on threads).
-const CHUNK_ROWS: usize = 16;
+/// Minimum rows per chunk of the bond pass (the chunking is fixed: results do not depend on
+/// threads). Small enough that the paper's 100-row substructure splits into evenly loaded halves
+/// on two threads, large enough that the sequential spill (pad rows per chunk) stays small.
+const CHUNK_ROWS: usize = 10;
 /// Strain ε̄ of the energy-method loadings (PHYSICS.md §2.2).
 const SURFACE_STRAIN: f64 = 1e-3;
 
@@ -62,6 +65,8 @@ struct Stencil {
     xi: Vec<[f64; 2]>,
     len: Vec<f64>,
     inv_len: Vec<f64>,
+    /// Slot shift b·w + a per offset (set once the lattice width is known).
+    off: Vec<usize>,
     /// c0 g β A per offset (N/m³ per unit stretch, before the surface factor).
     cba: Vec<f64>,
     /// β A per offset (damage weights).
@@ -83,10 +88,11 @@ pub struct PdBody {
     host: Vec<u32>,
     natural: Vec<[f64; 2]>,
     h: Vec<[f64; 2]>,
-    u_view: Vec<[f64; 2]>,
+    /// Displacements per particle, gathered lazily (only outputs read them).
+    u_view: OnceLock<Vec<[f64; 2]>>,
     fb_view: Vec<[f64; 2]>,
     slot: Vec<usize>,
-    /// Per particle: index of its x component in the vector fields (y is + w).
+    /// Per particle: index of its x component in the vector fields (y is + n).
     fidx: Vec<usize>,
     non_free: Vec<usize>,
     // lattice
@@ -95,26 +101,36 @@ pub struct PdBody {
     pad: usize,
     cr: usize,
     nchunks: usize,
+    /// Field stride: x block [0, n), y block [n, 2n); covers every slot a pass touches.
+    n: usize,
+    /// Bond slots per (chunk, offset): ntile·tl.
+    lp: usize,
+    /// Tile length of the chunk streams (`kernel::Ctx::tl`).
+    tl: usize,
     extent: Vec<[u32; 2]>,
     pslot: Vec<u32>,
     free_mask: Vec<f64>,
+    present_mask: Vec<f64>,
     st: Stencil,
     nk: usize,
-    /// Per offset: coefficient shared by the bulk bonds (uniform runs, see `kernel::pack_run`).
-    cuni: Vec<f64>,
-    // bonds, [(r·nk + k)·w + col]
+    // bonds, chunk-major [(chunk·nk + k)·lp + j] (see `kernel`)
     bc: Vec<f64>,
     bcy: Option<Vec<f64>>,
     status: Vec<u8>,
-    // state, row-interleaved vector fields over (ny + pad) rows
+    /// Damage per slot (paper Eq. 4), kept up to date when a bond changes status.
+    dmg: Vec<f64>,
+    // state, vector fields (x block, y block)
     u: Vec<f64>,
     v: Vec<f64>,
     f: Vec<f64>,
     fo: Vec<f64>,
     ext: Option<Vec<f64>>,
-    scratch: Vec<f64>,
-    chunk_broken: Vec<usize>,
-    partials: Vec<AdrPartial>,
+    /// Private per-chunk accumulators (rows + spill), 2·acc_half each.
+    acc: Vec<f64>,
+    acc_half: usize,
+    chunk_broken: Vec<Vec<usize>>,
+    /// Per chunk: damping partials of its head rows (after the spill) and of the rest.
+    partials: Vec<[AdrPartial; 2]>,
     started: bool,
     damping: f64,
     residual: f64,
@@ -177,8 +193,18 @@ impl PdBody {
         let w = nx + 2 * pad;
         let rows = ny + pad;
         let cr = CHUNK_ROWS.max(pad);
-        let st = build_stencil(params, pad);
+        let mut st = build_stencil(params, pad);
         let nk = st.a.len();
+        st.off = (0..nk)
+            .map(|k| (st.b[k] * w) as isize + st.a[k])
+            .map(|o| o as usize)
+            .collect();
+        let nchunks = ny.div_ceil(cr);
+        let ntile = (cr * w).div_ceil(kernel::TILE);
+        let tl = (cr * w).div_ceil(ntile).div_ceil(LANES) * LANES;
+        let lp = ntile * tl;
+        let nf = (ny + pad + 1) * w + LANES;
+        let acc_half = (cr + pad + 1) * w + LANES;
         if rows.checked_mul(w).is_none_or(|s| s > MAX_LATTICE_SLOTS)
             || ny
                 .checked_mul(w)
@@ -189,10 +215,11 @@ impl PdBody {
                 "PdBody: lattice {w} x {rows} with {nk} offsets exceeds the memory cap ({MAX_LATTICE_SLOTS} slots, {MAX_BOND_SLOTS} bond slots)"
             )));
         }
-        let mut pslot = vec![u32::MAX; rows * w];
+        let mut pslot = vec![u32::MAX; nf];
         let mut slot = vec![0usize; np];
         let mut extent = vec![[u32::MAX, 0u32]; ny];
-        let mut free_mask = vec![0.0; rows * w];
+        let mut free_mask = vec![0.0; nf];
+        let mut present_mask = vec![0.0; nf];
         for p in 0..np {
             let k = ps.key[p];
             let r = (k[1] - jmin) as usize;
@@ -205,6 +232,7 @@ impl PdBody {
                 )));
             }
             pslot[s] = p as u32;
+            present_mask[s] = 1.0;
             slot[p] = s;
             extent[r][0] = extent[r][0].min(col as u32);
             extent[r][1] = extent[r][1].max(col as u32 + 1);
@@ -230,8 +258,8 @@ impl PdBody {
             .collect::<Result<_>>()?;
         let cut = params.notch == super::params::NotchMode::Cut;
         // Bonds.
-        let mut status = vec![NONE; ny * nk * w];
-        let mut bc = vec![0.0; ny * nk * w];
+        let mut status = vec![NONE; nchunks * nk * lp];
+        let mut bc = vec![0.0; nchunks * nk * lp];
         let (mut n_bonds, mut n_precut) = (0usize, 0usize);
         for r in 0..ny {
             let [c0, c1] = extent[r];
@@ -247,7 +275,7 @@ impl PdBody {
                     if pj == u32::MAX || (free_mask[si] == 0.0 && free_mask[sj] == 0.0) {
                         continue;
                     }
-                    let bi = (r * nk + k) * w + col;
+                    let bi = bond_index(k, si, w, cr, nk, [lp, tl]);
                     n_bonds += 1;
                     if cut
                         && notches
@@ -263,7 +291,6 @@ impl PdBody {
                 }
             }
         }
-        let nchunks = ny.div_ceil(cr);
         let mut body = PdBody {
             c0: params.micromodulus_areal(),
             s0: params.critical_stretch(),
@@ -276,9 +303,9 @@ impl PdBody {
             host: particles.host,
             natural: particles.natural,
             h: vec![[1.0, 1.0]; np],
-            u_view: vec![[0.0; 2]; np],
+            u_view: OnceLock::new(),
             fb_view: vec![[0.0; 2]; np],
-            fidx: slot.iter().map(|&s| 2 * (s / w) * w + s % w).collect(),
+            fidx: slot.clone(),
             slot,
             non_free: Vec::new(),
             w,
@@ -286,23 +313,28 @@ impl PdBody {
             pad,
             cr,
             nchunks,
+            n: nf,
+            lp,
+            tl,
             extent,
             pslot,
             free_mask,
-            cuni: Vec::new(),
+            present_mask,
             st,
             nk,
             bc,
             bcy: None,
             status,
-            u: vec![0.0; 2 * rows * w],
-            v: vec![0.0; 2 * rows * w],
-            f: vec![0.0; 2 * rows * w],
-            fo: vec![0.0; 2 * rows * w],
+            dmg: Vec::new(),
+            u: vec![0.0; 2 * nf],
+            v: vec![0.0; 2 * nf],
+            f: vec![0.0; 2 * nf],
+            fo: vec![0.0; 2 * nf],
             ext: None,
-            scratch: vec![0.0; nchunks * (2 * pad + 2) * w],
-            chunk_broken: vec![0; nchunks],
-            partials: vec![AdrPartial::default(); nchunks],
+            acc: vec![0.0; nchunks * 2 * acc_half],
+            acc_half,
+            chunk_broken: vec![Vec::new(); nchunks],
+            partials: vec![[AdrPartial::default(); 2]; nchunks],
             started: false,
             damping: 0.0,
             residual: 0.0,
@@ -311,9 +343,8 @@ impl PdBody {
             n_broken: 0,
         };
         body.non_free = (0..np).filter(|&p| body.role[p] != Role::Free).collect();
-        body.cuni = body.st.cba.clone();
         body.apply_surface_correction();
-        body.refresh_uniform_runs();
+        body.refresh_damage_all();
         Ok(body)
     }
 
@@ -382,10 +413,6 @@ impl PdBody {
                 self.h[p] = [factor(wx[s], wbx, winf_x), factor(wy[s], wby, winf_y)];
             }
         }
-        let hb = [factor(wbx, wbx, winf_x), factor(wby, wby, winf_y)];
-        for k in 0..self.nk {
-            self.cuni[k] = self.coefficient_for(k, hb, hb).0;
-        }
         if combination == BondFactor::PaperLiteral {
             self.bcy = Some(vec![0.0; self.bc.len()]);
         }
@@ -403,35 +430,51 @@ impl PdBody {
         }
     }
 
-    /// For every (row, offset), store the longest run of intact bonds whose coefficient equals
-    /// the bulk one, so the bond pass can skip reading their coefficients (paper-literal: none).
-    fn refresh_uniform_runs(&mut self) {
-        let w = self.w;
-        for r in 0..self.ny {
-            let [c0, c1] = self.extent[r];
-            for k in 0..self.nk {
-                let row = (r * self.nk + k) * w;
-                let (mut best, mut start) = ((0usize, 0usize), None);
-                if self.bcy.is_none() {
-                    for col in c0 as usize..=c1 as usize {
-                        let ok = col < c1 as usize
-                            && self.status[row + col] == ALIVE
-                            && self.bc[row + col] == self.cuni[k];
-                        match (ok, start) {
-                            (true, None) => start = Some(col),
-                            (false, Some(s0)) => {
-                                if col - s0 > best.1 - best.0 {
-                                    best = (s0, col);
-                                }
-                                start = None;
-                            }
-                            _ => {}
-                        }
+    /// Damage of the particle at slot s (paper Eq. 4, PHYSICS.md §1.5) from its own family, in a
+    /// fixed order (forward then backward bond of each offset): the value depends only on which
+    /// bonds are intact, never on the order in which they broke.
+    fn slot_damage(&self, s: usize) -> f64 {
+        let (mut alive, mut all) = (0.0, 0.0);
+        let owned = self.ny * self.w;
+        for k in 0..self.nk {
+            let wgt = self.st.ba[k];
+            let off = self.st.off[k];
+            let mut visit = |si: usize| {
+                let st = self.status[self.bidx(k, si)];
+                if st != NONE {
+                    all += wgt;
+                    if st == ALIVE {
+                        alive += wgt;
                     }
                 }
-                self.bc[row] = kernel::pack_run(best.0, best.1);
+            };
+            if s < owned {
+                visit(s);
+            }
+            if s >= off && s - off < owned {
+                visit(s - off);
             }
         }
+        if all > 0.0 {
+            1.0 - alive / all
+        } else {
+            0.0
+        }
+    }
+
+    /// Recompute the damage of every slot (after bulk status changes).
+    fn refresh_damage_all(&mut self) {
+        let mut d = vec![0.0; self.pslot.len()];
+        for &s in &self.slot {
+            d[s] = self.slot_damage(s);
+        }
+        self.dmg = d;
+    }
+
+    /// Index of the bond of offset k whose first end is slot s.
+    #[inline]
+    fn bidx(&self, k: usize, s: usize) -> usize {
+        bond_index(k, s, self.w, self.cr, self.nk, [self.lp, self.tl])
     }
 
     /// Surface factors of the particle at slot s (1 for absent or non-free).
@@ -476,13 +519,12 @@ impl PdBody {
             let [c0, c1] = self.extent[r];
             for k in 0..self.nk {
                 for col in c0 as usize..c1 as usize {
-                    let bi = (r * self.nk + k) * self.w + col;
+                    let si = r * self.w + col;
+                    let bi = self.bidx(k, si);
                     if self.status[bi] == NONE {
                         continue;
                     }
-                    let si = r * self.w + col;
-                    let sj = (r + self.st.b[k]) * self.w + (col as isize + self.st.a[k]) as usize;
-                    fun(k, bi, si, sj, self);
+                    fun(k, bi, si, si + self.st.off[k], self);
                 }
             }
         }
@@ -545,7 +587,7 @@ impl PdBody {
 
     /// Displacements (m).
     pub fn displacements(&self) -> &[[f64; 2]] {
-        &self.u_view
+        self.u_view.get_or_init(|| self.gather(&self.u))
     }
 
     /// ADR velocities per particle (pseudo-time units).
@@ -561,20 +603,18 @@ impl PdBody {
     fn gather(&self, field: &[f64]) -> Vec<[f64; 2]> {
         self.fidx
             .iter()
-            .map(|&i| [field[i], field[i + self.w]])
+            .map(|&i| [field[i], field[i + self.n]])
             .collect()
     }
 
     #[inline]
     fn idx(&self, s: usize) -> (usize, usize) {
-        let (r, col) = (s / self.w, s % self.w);
-        let i = 2 * r * self.w + col;
-        (i, i + self.w)
+        (s, s + self.n)
     }
 
     #[inline]
     fn pidx(&self, p: usize) -> (usize, usize) {
-        (self.fidx[p], self.fidx[p] + self.w)
+        (self.fidx[p], self.fidx[p] + self.n)
     }
 
     #[inline]
@@ -614,18 +654,20 @@ impl PdBody {
         }
         let ij = self.pidx(i);
         Self::put(&mut self.u, ij, u);
-        self.u_view[i] = u;
+        if let Some(view) = self.u_view.get_mut() {
+            view[i] = u;
+        }
         Ok(())
     }
 
     /// Adaptive NSM start: u = f(x) on free particles, at rest, ADR history reset (PHYSICS.md §5.4 step 5).
     pub fn initialize_free(&mut self, f: &dyn Fn([f64; 2]) -> [f64; 2]) {
+        self.u_view.take();
         for p in 0..self.x.len() {
             let ij = self.pidx(p);
             if self.role[p] == Role::Free {
                 let u = f(self.x[p]);
                 Self::put(&mut self.u, ij, u);
-                self.u_view[p] = u;
             }
             Self::put(&mut self.v, ij, [0.0; 2]);
             Self::put(&mut self.fo, ij, [0.0; 2]);
@@ -668,173 +710,142 @@ impl PdBody {
 
     /// One bond pass: stretches, irreversible breakage at s ≥ s0, force densities b_i of all
     /// particles (PHYSICS.md §1.1). Returns the number of bonds broken. Does not move particles.
-    #[allow(clippy::type_complexity)]
     pub fn compute_forces(&mut self) -> usize {
-        let w = self.w;
+        self.force_pass(false)
+    }
+
+    /// The bond pass fused with the ADR damping partial sums (PHYSICS.md §1.1, §3 item 2), in ONE
+    /// parallel region over the fixed chunks; then, sequentially in chunk order, each chunk's
+    /// spill is added to the next chunk's head rows and their partials are taken, and the broken
+    /// bonds are booked (damage of their ends). Returns the number of bonds broken. Without
+    /// `partials` the damping sums are skipped (a bare force evaluation).
+    fn force_pass(&mut self, partials: bool) -> usize {
+        let (w, n, cr, pad) = (self.w, self.n, self.cr, self.pad);
         let ctx = Ctx {
             u: &self.u,
+            n,
             free: &self.free_mask,
             w,
             nk: self.nk,
-            cr: self.cr,
-            pad: self.pad,
-            extent: &self.extent,
-            a: &self.st.a,
-            b: &self.st.b,
+            cr,
+            tl: self.tl,
+            off: &self.st.off,
             xi: &self.st.xi,
             inv_len: &self.st.inv_len,
             qcrit: self.s0 * (2.0 + self.s0),
-            cuni: &self.cuni,
             breakable_all: self.params.boundary_bonds_breakable,
         };
-        let (fl, bl, sl) = (
-            self.cr * 2 * w,
-            self.cr * self.nk * w,
-            (2 * self.pad + 2) * w,
-        );
-        let par = self.pslot.len() >= PARALLEL_MIN_SLOTS && rayon::current_num_threads() > 1;
-        let owned = 2 * self.ny * w;
-        let f = &mut self.f[..owned];
-        let nb = self.bc.len();
-        match self.bcy.as_mut() {
-            None => {
-                let work = |(c, ((((f, bc), st), sc), out)): (
-                    usize,
-                    (
-                        (((&mut [f64], &mut [f64]), &mut [u8]), &mut [f64]),
-                        &mut usize,
-                    ),
-                )| {
-                    *out = kernel::force_chunk(&ctx, c, f, bc, None, st, sc);
-                };
-                if par {
-                    f.par_chunks_mut(fl)
-                        .zip(self.bc[..nb].par_chunks_mut(bl))
-                        .zip(self.status.par_chunks_mut(bl))
-                        .zip(self.scratch.par_chunks_mut(sl))
-                        .zip(self.chunk_broken.par_iter_mut())
-                        .enumerate()
-                        .for_each(work);
-                } else {
-                    f.chunks_mut(fl)
-                        .zip(self.bc[..nb].chunks_mut(bl))
-                        .zip(self.status.chunks_mut(bl))
-                        .zip(self.scratch.chunks_mut(sl))
-                        .zip(self.chunk_broken.iter_mut())
-                        .enumerate()
-                        .for_each(work);
-                }
+        let fields = AdrFields {
+            u: &self.u,
+            v: &self.v,
+            fo: &self.fo,
+            ext: self.ext.as_deref(),
+            free: &self.free_mask,
+            present: &self.present_mask,
+            n,
+            inv_lam: self.inv_lam,
+        };
+        let par = self.parallel();
+        let owned = self.ny * w;
+        let cl = cr * w;
+        let bl = self.nk * self.lp;
+        let (fx, fy) = self.f.split_at_mut(n);
+        let mut bcy_chunks: Vec<Option<&mut [f64]>> = match self.bcy.as_mut() {
+            Some(v) => v.chunks_mut(bl).map(Some).collect(),
+            None => (0..self.nchunks).map(|_| None).collect(),
+        };
+        let mut jobs: Vec<(Chunk, &mut [AdrPartial; 2])> = fx[..owned]
+            .chunks_mut(cl)
+            .zip(fy[..owned].chunks_mut(cl))
+            .zip(self.acc.chunks_mut(2 * self.acc_half))
+            .zip(self.bc.chunks_mut(bl))
+            .zip(self.status.chunks_mut(bl))
+            .zip(self.chunk_broken.iter_mut())
+            .zip(bcy_chunks.iter_mut())
+            .zip(self.partials.iter_mut())
+            .enumerate()
+            .map(
+                |(index, (((((((fx, fy), acc), bc), status), broken), bcy), p))| {
+                    let ch = Chunk {
+                        index,
+                        fx,
+                        fy,
+                        acc,
+                        bc,
+                        bcy: bcy.take(),
+                        status,
+                        broken,
+                    };
+                    (ch, p)
+                },
+            )
+            .collect();
+        let work = |(ch, p): &mut (Chunk, &mut [AdrPartial; 2])| {
+            kernel::force_chunk(&ctx, ch);
+            // Rows past the head are final: no other chunk adds to them.
+            let rows = ch.fx.len() / w;
+            let h = if ch.index == 0 { 0 } else { pad.min(rows) * w };
+            let a = ch.index * cl;
+            if partials {
+                p[1] = kernel::adr_partial(&fields, a + h, &ch.fx[h..], &ch.fy[h..]);
             }
-            Some(bcy) => {
-                type Item<'a> = (
-                    usize,
-                    (
-                        (
-                            (
-                                ((&'a mut [f64], &'a mut [f64]), &'a mut [f64]),
-                                &'a mut [u8],
-                            ),
-                            &'a mut [f64],
-                        ),
-                        &'a mut usize,
-                    ),
-                );
-                let work = |(c, (((((f, bc), by), st), sc), out)): Item| {
-                    *out = kernel::force_chunk(&ctx, c, f, bc, Some(by), st, sc);
-                };
-                if par {
-                    f.par_chunks_mut(fl)
-                        .zip(self.bc.par_chunks_mut(bl))
-                        .zip(bcy.par_chunks_mut(bl))
-                        .zip(self.status.par_chunks_mut(bl))
-                        .zip(self.scratch.par_chunks_mut(sl))
-                        .zip(self.chunk_broken.par_iter_mut())
-                        .enumerate()
-                        .for_each(work);
-                } else {
-                    f.chunks_mut(fl)
-                        .zip(self.bc.chunks_mut(bl))
-                        .zip(bcy.chunks_mut(bl))
-                        .zip(self.status.chunks_mut(bl))
-                        .zip(self.scratch.chunks_mut(sl))
-                        .zip(self.chunk_broken.iter_mut())
-                        .enumerate()
-                        .for_each(work);
-                }
+        };
+        if par {
+            jobs.par_iter_mut().for_each(work);
+        } else {
+            jobs.iter_mut().for_each(work);
+        }
+        drop(jobs);
+        // Spill of chunk c − 1 into the head rows of chunk c, in chunk order (fixed order).
+        for c in 1..self.nchunks {
+            let a = c * cl;
+            let rows = (owned - a).min(cl) / w;
+            let h = pad.min(rows) * w;
+            let acc = &self.acc[(c - 1) * 2 * self.acc_half..c * 2 * self.acc_half];
+            let (sx, sy) = acc.split_at(self.acc_half);
+            for (d, s) in fx[a..a + h].iter_mut().zip(&sx[cl..cl + h]) {
+                *d += *s;
+            }
+            for (d, s) in fy[a..a + h].iter_mut().zip(&sy[cl..cl + h]) {
+                *d += *s;
+            }
+            if partials {
+                self.partials[c][0] = kernel::adr_partial(&fields, a, &fx[a..a + h], &fy[a..a + h]);
             }
         }
-        // Spill rows into the next chunk, sequentially in chunk order (fixed summation order).
-        for c in 0..self.nchunks.saturating_sub(1) {
-            let sc = &self.scratch[c * sl..c * sl + 2 * self.pad * w];
-            for q in 0..self.pad {
-                let r = (c + 1) * self.cr + q;
-                if r >= self.ny {
-                    break;
-                }
-                let dst = &mut self.f[2 * r * w..2 * (r + 1) * w];
-                for (d, s) in dst.iter_mut().zip(&sc[2 * q * w..2 * (q + 1) * w]) {
-                    *d += *s;
-                }
-            }
+        if let Some(p) = self.partials.first_mut() {
+            p[0] = AdrPartial::default();
         }
-        let broken: usize = self.chunk_broken.iter().sum();
+        // Book the broken bonds (damage of both ends), chunk by chunk in stream order.
+        let mut broken = 0;
+        for c in 0..self.nchunks {
+            if self.chunk_broken[c].is_empty() {
+                continue;
+            }
+            let list = std::mem::take(&mut self.chunk_broken[c]);
+            for &b in &list {
+                let (k, j) = kernel::local_bond_inv(b, self.nk, self.tl);
+                let si = c * cl + j;
+                let sj = si + self.st.off[k];
+                self.dmg[si] = self.slot_damage(si);
+                self.dmg[sj] = self.slot_damage(sj);
+            }
+            broken += list.len();
+            self.chunk_broken[c] = list;
+        }
         self.n_broken += broken;
         broken
     }
 
-    /// Damping reduction (§3 item 2) over fixed chunks; returns (c, max|b_free|, max|b_all|).
-    #[allow(clippy::type_complexity)]
-    fn adr_damping(&mut self) -> (f64, f64, f64) {
-        let w = self.w;
-        let rl = self.cr * 2 * w;
-        let owned = 2 * self.ny * w;
-        let inv_lam = self.inv_lam;
-        let extent = &self.extent;
-        let cr = self.cr;
-        let ext = self.ext.as_deref();
-        let work = |(c, ((((u, v), fo), f), p)): (
-            usize,
-            (
-                (((&mut [f64], &mut [f64]), &mut [f64]), &[f64]),
-                &mut AdrPartial,
-            ),
-        )| {
-            let rows = AdrRows {
-                u,
-                v,
-                fo,
-                f,
-                ext: ext.map(|e| &e[c * rl..(c * rl + rl).min(owned)]),
-                free: &self.free_mask[c * cr * w..],
-            };
-            *p = kernel::adr_reduce(&rows, w, &extent[c * cr..], inv_lam);
-        };
-        if self.parallel() {
-            self.u[..owned]
-                .par_chunks_mut(rl)
-                .zip(self.v[..owned].par_chunks_mut(rl))
-                .zip(self.fo[..owned].par_chunks_mut(rl))
-                .zip(self.f[..owned].par_chunks(rl))
-                .zip(self.partials.par_iter_mut())
-                .enumerate()
-                .for_each(work);
-        } else {
-            self.u[..owned]
-                .chunks_mut(rl)
-                .zip(self.v[..owned].chunks_mut(rl))
-                .zip(self.fo[..owned].chunks_mut(rl))
-                .zip(self.f[..owned].chunks(rl))
-                .zip(self.partials.iter_mut())
-                .enumerate()
-                .for_each(work);
-        }
-        let (mut num, mut den, mut rf, mut ra) = (0.0, 0.0, 0.0f64, 0.0f64);
+    /// Damping coefficient from the partials of the latest force pass (§3 item 2), summed in chunk
+    /// order; returns (c, max|b_free|, max|b_all|).
+    fn adr_damping(&self) -> (f64, f64, f64) {
+        let mut t = AdrPartial::default();
         for p in &self.partials {
-            num += p.num;
-            den += p.den;
-            rf = rf.max(p.res_free);
-            ra = ra.max(p.res_all);
+            t.add(&p[0]);
+            t.add(&p[1]);
         }
+        let (num, den) = (t.num, t.den);
         let mut c = if den != 0.0 && num / den > 0.0 {
             2.0 * (num / den).sqrt()
         } else {
@@ -843,61 +854,38 @@ impl PdBody {
         if c > 2.0 {
             c = 1.9;
         }
-        (c, rf, ra)
+        (c, t.res_free, t.res_all)
     }
 
-    /// ADR update of the free DOFs with damping c (§3 item 3).
-    #[allow(clippy::type_complexity)]
+    /// ADR update of the free DOFs with damping c (§3 item 3). Sequential: it is a few µs of
+    /// element-wise vector work, cheaper than a second parallel region per iteration.
     fn adr_step(&mut self, c: f64) {
-        let w = self.w;
-        let rl = self.cr * 2 * w;
-        let owned = 2 * self.ny * w;
-        let inv_lam = self.inv_lam;
+        let (n, m) = (self.n, self.ny * self.w);
         let first = !self.started;
-        let extent = &self.extent;
-        let cr = self.cr;
-        let ext = self.ext.as_deref();
-        let work =
-            |(ci, (((u, v), fo), f)): (usize, (((&mut [f64], &mut [f64]), &mut [f64]), &[f64]))| {
-                let mut rows = AdrRows {
-                    u,
-                    v,
-                    fo,
-                    f,
-                    ext: ext.map(|e| &e[ci * rl..(ci * rl + rl).min(owned)]),
-                    free: &self.free_mask[ci * cr * w..],
-                };
-                kernel::adr_update(&mut rows, w, &extent[ci * cr..], inv_lam, c, first);
-            };
-        if self.parallel() {
-            self.u[..owned]
-                .par_chunks_mut(rl)
-                .zip(self.v[..owned].par_chunks_mut(rl))
-                .zip(self.fo[..owned].par_chunks_mut(rl))
-                .zip(self.f[..owned].par_chunks(rl))
-                .enumerate()
-                .for_each(work);
-        } else {
-            self.u[..owned]
-                .chunks_mut(rl)
-                .zip(self.v[..owned].chunks_mut(rl))
-                .zip(self.fo[..owned].chunks_mut(rl))
-                .zip(self.f[..owned].chunks(rl))
-                .enumerate()
-                .for_each(work);
+        for comp in 0..2 {
+            let r = comp * n..comp * n + m;
+            kernel::adr_update(
+                &mut self.u[r.clone()],
+                &mut self.v[r.clone()],
+                &mut self.fo[r.clone()],
+                &self.f[r.clone()],
+                self.ext.as_deref().map(|e| &e[r.clone()]),
+                &self.free_mask[..m],
+                self.inv_lam,
+                c,
+                first,
+            );
         }
         self.started = true;
         self.damping = c;
     }
 
     fn refresh_views(&mut self) {
-        let w = self.w;
-        for (uv, &i) in self.u_view.iter_mut().zip(&self.fidx) {
-            *uv = [self.u[i], self.u[i + w]];
-        }
+        self.u_view.take();
+        let n = self.n;
         for &p in &self.non_free {
             let i = self.fidx[p];
-            self.fb_view[p] = [self.f[i] * self.vol, self.f[i + w] * self.vol];
+            self.fb_view[p] = [self.f[i] * self.vol, self.f[i + n] * self.vol];
         }
     }
 
@@ -910,7 +898,7 @@ impl PdBody {
             newly_broken: 0,
         };
         for _ in 0..n {
-            stats.newly_broken += self.compute_forces();
+            stats.newly_broken += self.force_pass(true);
             let (c, rf, _) = self.adr_damping();
             let c = if self.started { c } else { 0.0 };
             self.adr_step(c);
@@ -936,7 +924,7 @@ impl PdBody {
             newly_broken: 0,
         };
         loop {
-            stats.newly_broken += self.compute_forces();
+            stats.newly_broken += self.force_pass(true);
             let (c, rf, ra) = self.adr_damping();
             self.residual = rf;
             stats.residual = rf;
@@ -993,28 +981,9 @@ impl PdBody {
 
     /// Damage D_i = 1 − Σ μ β A / Σ β A over the initial family (paper Eq. 4, PHYSICS.md §1.5);
     /// pre-cut bonds count as broken.
+    /// O(N): the per-particle values are kept up to date as bonds change status.
     pub fn damage(&self) -> Vec<f64> {
-        let ns = self.pslot.len();
-        let (mut alive, mut all) = (vec![0.0; ns], vec![0.0; ns]);
-        self.for_each_bond(|k, bi, si, sj, b| {
-            let wgt = b.st.ba[k];
-            all[si] += wgt;
-            all[sj] += wgt;
-            if b.status[bi] == ALIVE {
-                alive[si] += wgt;
-                alive[sj] += wgt;
-            }
-        });
-        self.slot
-            .iter()
-            .map(|&s| {
-                if all[s] > 0.0 {
-                    1.0 - alive[s] / all[s]
-                } else {
-                    0.0
-                }
-            })
-            .collect()
+        self.slot.iter().map(|&s| self.dmg[s]).collect()
     }
 
     /// Bonds broken during the run (pre-cuts not counted).
@@ -1102,16 +1071,13 @@ impl PdBody {
         let (ri, ci) = ((si / self.w) as i64, (si % self.w) as i64);
         let (rj, cj) = ((sj / self.w) as i64, (sj % self.w) as i64);
         let (mut a, mut b) = (cj - ci, rj - ri);
-        let (mut r, mut col) = (ri, ci);
         if b < 0 || (b == 0 && a < 0) {
             a = -a;
             b = -b;
-            r = rj;
-            col = cj;
             std::mem::swap(&mut si, &mut sj);
         }
         let k = (0..self.nk).find(|&k| self.st.a[k] as i64 == a && self.st.b[k] as i64 == b)?;
-        let bi = (r as usize * self.nk + k) * self.w + col as usize;
+        let bi = self.bidx(k, si);
         (self.status[bi] != NONE).then_some((bi, k, si, sj))
     }
 
@@ -1141,11 +1107,12 @@ impl PdBody {
         }
         self.status[bi] = code;
         self.bc[bi] = 0.0;
-        let row_start = bi - bi % self.w;
-        self.bc[row_start] = kernel::pack_run(0, 0);
         if let Some(v) = self.bcy.as_mut() {
             v[bi] = 0.0;
         }
+        let (si, sj) = (self.slot[p], self.slot[q]);
+        self.dmg[si] = self.slot_damage(si);
+        self.dmg[sj] = self.slot_damage(sj);
         if code == BROKEN {
             self.n_broken += 1;
         } else {
@@ -1186,10 +1153,8 @@ impl PdBody {
                 }
             }
         }
-        for p in 0..self.x.len() {
-            self.u_view[p] = self.get(&self.u, self.slot[p]);
-        }
-        self.refresh_uniform_runs();
+        self.u_view.take();
+        self.refresh_damage_all();
     }
 
     /// Full state for checkpoints.
@@ -1252,7 +1217,7 @@ impl PdBody {
         }
         self.started = s.started;
         self.damping = s.damping;
-        self.refresh_uniform_runs();
+        self.refresh_damage_all();
         self.refresh_views();
         Ok(())
     }
@@ -1267,6 +1232,7 @@ fn build_stencil(p: &PdParams, pad: usize) -> Stencil {
         xi: vec![],
         len: vec![],
         inv_len: vec![],
+        off: vec![],
         cba: vec![],
         ba: vec![],
     };
@@ -1293,4 +1259,209 @@ fn build_stencil(p: &PdParams, pad: usize) -> Stencil {
         }
     }
     st
+}
+
+/// Index of the bond of offset k whose first end is slot s, chunk-major (see `kernel`).
+#[inline]
+fn bond_index(k: usize, s: usize, w: usize, cr: usize, nk: usize, [lp, tl]: [usize; 2]) -> usize {
+    let c = s / w / cr;
+    c * nk * lp + kernel::local_bond(k, s - c * cr * w, nk, tl)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pd::params::{Failure, Kernel};
+
+    /// Body of nx × ny particles with the outer `collar` columns non-free, prescribed (or free
+    /// and displaced) by a smooth field with stretches around ±1e-4.
+    fn body(nx: usize, ny: usize, collar: usize, params: &PdParams) -> PdBody {
+        let mut set = ParticleSet::grid_block(nx, ny, params.spacing, [0.0; 2]);
+        for p in 0..set.x.len() {
+            if (set.key[p][0] as usize) < collar || set.key[p][0] as usize >= nx - collar {
+                set.role[p] = Role::Embedded;
+            }
+        }
+        let mut b = PdBody::new(set, params, &[]).unwrap();
+        let field = |x: [f64; 2]| {
+            [
+                1e-4 * x[0] + 3e-7 * (x[1] * 913.0).sin(),
+                -4e-5 * x[1] + 2e-7 * (x[0] * 577.0).cos(),
+            ]
+        };
+        b.initialize_free(&field);
+        for p in 0..b.n_particles() {
+            if b.roles()[p] != Role::Free {
+                b.set_prescribed(p, field(b.positions()[p]));
+            }
+        }
+        b
+    }
+
+    /// Force densities by a direct double loop over particle pairs (PHYSICS.md §1.1 with the
+    /// body's own coefficients): f = c (1/L − 1/l) d on intact bonds.
+    fn brute_forces(b: &PdBody) -> Vec<[f64; 2]> {
+        let mut f = vec![[0.0; 2]; b.n_particles()];
+        let u = b.displacements().to_vec();
+        b.for_each_bond(|k, bi, si, sj, b| {
+            if b.status[bi] != ALIVE {
+                return;
+            }
+            let (p, q) = (b.pslot[si] as usize, b.pslot[sj] as usize);
+            let d = [
+                b.st.xi[k][0] + u[q][0] - u[p][0],
+                b.st.xi[k][1] + u[q][1] - u[p][1],
+            ];
+            let l = d[0].hypot(d[1]);
+            let t = b.bc[bi] * (b.st.inv_len[k] - 1.0 / l);
+            // Paper-literal factor (§2.3): the y component carries k_y instead of k_x.
+            let ty = b.bcy.as_ref().map_or(t, |v| t * v[bi] / b.bc[bi]);
+            for (c, t) in [(0, t), (1, ty)] {
+                f[p][c] += t * d[c];
+                f[q][c] -= t * d[c];
+            }
+        });
+        f
+    }
+
+    /// Damage by the first design's O(bonds) sum over all bonds.
+    fn brute_damage(b: &PdBody) -> Vec<f64> {
+        let ns = b.pslot.len();
+        let (mut alive, mut all) = (vec![0.0; ns], vec![0.0; ns]);
+        b.for_each_bond(|k, bi, si, sj, b| {
+            let wgt = b.st.ba[k];
+            all[si] += wgt;
+            all[sj] += wgt;
+            if b.status[bi] == ALIVE {
+                alive[si] += wgt;
+                alive[sj] += wgt;
+            }
+        });
+        b.slot
+            .iter()
+            .map(|&s| {
+                if all[s] > 0.0 {
+                    1.0 - alive[s] / all[s]
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+
+    fn check_forces(b: &mut PdBody) {
+        b.compute_forces();
+        let got = b.force_densities();
+        let want = brute_forces(b);
+        let scale = want
+            .iter()
+            .map(|v| v[0].abs().max(v[1].abs()))
+            .fold(0.0, f64::max);
+        assert!(scale > 0.0);
+        for (p, (g, w)) in got.iter().zip(&want).enumerate() {
+            for c in 0..2 {
+                assert!(
+                    (g[c] - w[c]).abs() <= 1e-9 * scale,
+                    "particle {p} comp {c}: {} vs {}",
+                    g[c],
+                    w[c]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn stream_kernel_matches_direct_pair_sum_on_odd_shapes() {
+        // Narrow lattices (off_k < LANES for b ≥ 1), a short last chunk, a horizon wider than
+        // the chunk rows, and the constant kernel (offsets with |ξ| = δ).
+        let p = PdParams::paper();
+        let wide = PdParams {
+            horizon: 5.5 * p.spacing,
+            kernel: Kernel::Constant,
+            ..p.clone()
+        };
+        let deep = PdParams {
+            horizon: 12.0 * p.spacing,
+            ..p.clone()
+        };
+        let literal = PdParams {
+            surface_correction: SurfaceCorrection::Energy {
+                reference: SurfaceReference::Classical,
+                combination: BondFactor::PaperLiteral,
+            },
+            ..p.clone()
+        };
+        for (nx, ny, collar, params) in [
+            (1, 1, 0, &p),
+            (2, 7, 0, &p),
+            (7, 23, 3, &p),
+            (56, 33, 3, &p),
+            (9, 41, 2, &wide),
+            (30, 31, 0, &deep),
+            (21, 17, 3, &literal),
+        ] {
+            let mut b = body(nx, ny, collar, params);
+            if b.n_bonds() == 0 {
+                b.compute_forces();
+                assert!(b.force_densities().iter().all(|f| *f == [0.0; 2]));
+                continue;
+            }
+            check_forces(&mut b);
+        }
+    }
+
+    #[test]
+    fn simd_levels_and_threads_give_the_same_bits() {
+        let params = PdParams {
+            failure: Failure::CriticalStretch(6e-5),
+            ..PdParams::paper()
+        };
+        let run = |level: u8, threads: usize| {
+            kernel::SIMD_TEST_CAP.store(level, std::sync::atomic::Ordering::Relaxed);
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let out = pool.install(|| {
+                let mut b = body(64, 90, 3, &params);
+                let st = b.iterate(25);
+                (b.state_vectors(), st.damping.to_bits(), b.damage())
+            });
+            kernel::SIMD_TEST_CAP.store(255, std::sync::atomic::Ordering::Relaxed);
+            out
+        };
+        let reference = run(255, 1);
+        assert!(!reference.0.broken.is_empty(), "the test must break bonds");
+        for (level, threads) in [(0, 1), (1, 2), (255, 2), (0, 2)] {
+            assert!(
+                run(level, threads) == reference,
+                "level {level}, {threads} threads"
+            );
+        }
+    }
+
+    #[test]
+    fn incremental_damage_matches_full_recount() {
+        let params = PdParams {
+            failure: Failure::CriticalStretch(5e-5),
+            ..PdParams::paper()
+        };
+        let mut b = body(40, 37, 3, &params);
+        assert_eq!(b.damage(), vec![0.0; b.n_particles()]);
+        b.iterate(30);
+        assert!(b.broken_bonds() > 0);
+        // A bond broken by hand as well.
+        let pairs = b.bond_pairs();
+        let [p, q] = pairs[pairs.len() / 2];
+        if b.bond_alive(p, q) {
+            assert!(b.break_bond(p, q));
+        }
+        let (got, want) = (b.damage(), brute_damage(&b));
+        assert!(got.iter().any(|&d| d > 0.0));
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() <= 1e-14, "{g} vs {w}");
+        }
+        // Forces of the remaining bonds still agree with the direct sum.
+        check_forces(&mut b);
+    }
 }

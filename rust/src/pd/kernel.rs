@@ -1,24 +1,56 @@
-//! The hot loops: the fused bond pass (stretch, breakage, force accumulation) and the two ADR
-//! passes (damping reduction, update), over a padded lattice of slots (PHYSICS.md §1.1, §3).
+//! The hot loops: the fused bond pass (stretch, breakage, force accumulation, ADR damping partial
+//! sums) and the ADR update, over a padded lattice of slots (PHYSICS.md §1.1, §3).
 //!
-//! Layout. Particles live on a padded row-major lattice of width `w`; a per-slot vector field is
-//! stored row-interleaved: `v[(2 r + c)·w + col]` (component c of row r), so that one row of one
-//! component is contiguous. Unique bonds are the half stencil (b > 0, or b = 0 and a > 0), a bond
-//! goes from slot s to s + off_k, and its constants live at `[(r·nk + k)·w + col]`. For one row and
-//! one offset the inner loop is a contiguous, branch-free, vectorisable stream.
+//! Layout. Particles live on a padded row-major lattice of width `w`: slot s = r·w + col. A
+//! vector field stores all x components first, then all y components: `v[s]`, `v[n + s]` (n =
+//! field stride ≥ all slots a pass can touch). Unique bonds are the half stencil (b > 0, or b = 0
+//! and a > 0); a bond goes from slot s to s + off_k with off_k = b·w + a, a constant per offset,
+//! so for one chunk of rows and one offset the bonds form ONE contiguous stream over the chunk's
+//! slots (padding columns included: their coefficient is 0). Per-bond constants live chunk-major
+//! at `[(chunk·nk + k)·lp + j]`, j = s − chunk·cr·w. Why: the paper's substructure is only ~56
+//! particles wide, so per-row segments (the first design) spent much of the time in segment set-up
+//! and vector remainders; whole-chunk streams of ~1000 bonds do not.
+//!
+//! Vector blocks. The stream is processed in blocks of [`LANES`] bonds written as fixed-size array
+//! loops, so the compiler maps one block to one AVX-512 register (or two AVX2, or four SSE2 ones)
+//! with the SAME operations in the same order: the results are bitwise identical at every SIMD
+//! level (no FMA contraction happens in Rust; sqrt/div are exact IEEE operations). A block first
+//! adds its forces to its own ends, then subtracts them at the other ends, which is well defined
+//! even when off_k < LANES (then the two ranges overlap).
 //!
 //! Determinism. Rows are cut into chunks of a fixed number of rows (never depending on the thread
-//! count). A chunk accumulates its own bonds' forces in a fixed order; reactions landing beyond the
-//! chunk go to a spill buffer that is added afterwards, sequentially, in chunk order. Global sums
-//! (damping num/den) are per-chunk partials summed in chunk order. Results are therefore bitwise
-//! identical for any number of threads. No FMA contraction happens in Rust, and sqrt/div are exact
-//! IEEE operations, so the AVX2 build of the loop gives the same bits as the baseline one.
+//! count); the stream of a chunk is cut into fixed tiles of [`TILE`] slots (all offsets of a tile
+//! before the next tile: the working set stays in L1 for wide lattices). A chunk accumulates its
+//! bonds' forces into a private buffer that also holds the `pad` rows beyond the chunk (spill);
+//! the spill is added to the next chunk's head rows afterwards, sequentially, in chunk order.
+//! Damping sums are explicit 8-lane partials over fixed slot ranges, summed in a fixed order.
+//! Results are therefore bitwise identical for any number of threads.
+
+/// Bonds per vector block (one AVX-512 register of f64).
+pub(crate) const LANES: usize = 8;
+/// Largest tile of a chunk stream (multiple of [`LANES`]).
+pub(crate) const TILE: usize = 512;
+
+/// Local bond index in a chunk of the bond of offset k at stream position j (see [`Ctx::tl`]).
+#[inline]
+pub(crate) fn local_bond(k: usize, j: usize, nk: usize, tl: usize) -> usize {
+    ((j / tl) * nk + k) * tl + j % tl
+}
+
+/// Inverse of [`local_bond`]: (k, j).
+#[inline]
+pub(crate) fn local_bond_inv(b: usize, nk: usize, tl: usize) -> (usize, usize) {
+    let (t, r) = (b / (nk * tl), b % (nk * tl));
+    (r / tl, t * tl + r % tl)
+}
 
 /// Read-only context of a bond pass.
 pub(crate) struct Ctx<'a> {
-    /// Displacements, row-interleaved vector field over all lattice rows (owned + padding).
+    /// Displacements: x block [0, n), y block [n, 2n).
     pub u: &'a [f64],
-    /// 1.0 on free slots, 0.0 elsewhere (per slot, r·w + col).
+    /// Field stride (start of the y block).
+    pub n: usize,
+    /// 1.0 on free slots, 0.0 elsewhere (length n).
     pub free: &'a [f64],
     /// Lattice width (columns incl. padding).
     pub w: usize,
@@ -26,22 +58,18 @@ pub(crate) struct Ctx<'a> {
     pub nk: usize,
     /// Rows per chunk.
     pub cr: usize,
-    /// Padding / stencil reach R (rows and columns).
-    pub pad: usize,
-    /// Present column range [c0, c1) per owned row.
-    pub extent: &'a [[u32; 2]],
-    /// Per offset: column shift a.
-    pub a: &'a [isize],
-    /// Per offset: row shift b ≥ 0.
-    pub b: &'a [usize],
+    /// Tile length (multiple of LANES, ≤ TILE): the chunk stream is ntile tiles of tl slots,
+    /// and a chunk's bond constants are stored tile by tile, offset by offset: local bond
+    /// index (t·nk + k)·tl + jj for stream position j = t·tl + jj (one sequential stream).
+    pub tl: usize,
+    /// Per offset: slot shift off_k = b·w + a (> 0).
+    pub off: &'a [usize],
     /// Per offset: reference bond vector ξ (m).
     pub xi: &'a [[f64; 2]],
     /// Per offset: 1/|ξ|.
     pub inv_len: &'a [f64],
     /// Break threshold on q = (l² − L²)/L²: s ≥ s0 ⟺ q ≥ s0 (2 + s0).
     pub qcrit: f64,
-    /// Per offset: the coefficient of the uniform runs.
-    pub cuni: &'a [f64],
     /// Whether bonds with a non-free end may break.
     pub breakable_all: bool,
 }
@@ -82,319 +110,166 @@ pub(crate) fn exact_factor(c: f64, q: f64, inv_len: f64) -> f64 {
     c * q * len / (l * (l + len))
 }
 
-/// Bond coefficients of a row segment: a slice, or one constant for a uniform run.
-trait Coef: Copy {
-    /// Restrict to n entries (lets the compiler drop bounds checks).
-    fn take(self, n: usize) -> Self;
-    /// Coefficient of entry i.
-    fn at(self, i: usize) -> f64;
+/// Mutable data of one chunk of the bond pass.
+pub(crate) struct Chunk<'a> {
+    /// Chunk index.
+    pub index: usize,
+    /// Final force densities of the chunk's rows: x part.
+    pub fx: &'a mut [f64],
+    /// Final force densities of the chunk's rows: y part.
+    pub fy: &'a mut [f64],
+    /// Private accumulator: x block then y block, each `acc.len()/2` long (rows + spill).
+    pub acc: &'a mut [f64],
+    /// Bond coefficients of the chunk (x, or both without the paper-literal factor), nk·lp.
+    pub bc: &'a mut [f64],
+    /// Paper-literal y coefficients (§2.3), nk·lp.
+    pub bcy: Option<&'a mut [f64]>,
+    /// Bond status of the chunk, nk·lp.
+    pub status: &'a mut [u8],
+    /// Local bond indices (k·lp + j) broken in this pass, in stream order.
+    pub broken: &'a mut Vec<usize>,
 }
 
-impl Coef for &[f64] {
-    #[inline(always)]
-    fn take(self, n: usize) -> Self {
-        &self[..n]
-    }
-    #[inline(always)]
-    fn at(self, i: usize) -> f64 {
-        self[i]
-    }
-}
+/// Forces that replace the fast path's ones in some lanes of a block.
+type Override = ([bool; LANES], [f64; LANES], [f64; LANES]);
 
-/// All bonds of the run are intact with the same coefficient (the bulk: no stream to read).
-#[derive(Clone, Copy)]
-struct Uniform(f64);
-
-impl Coef for Uniform {
-    #[inline(always)]
-    fn take(self, _: usize) -> Self {
-        self
-    }
-    #[inline(always)]
-    fn at(self, _: usize) -> f64 {
-        self.0
-    }
-}
-
-/// Packs the uniform column run [u0, u1) of a (row, offset) into the unused padding column 0 of
-/// its coefficient row (column 0 never holds a bond: present columns start at `pad` ≥ 1).
-#[inline(always)]
-pub(crate) fn pack_run(u0: usize, u1: usize) -> f64 {
-    f64::from_bits((u0 as u64) | ((u1 as u64) << 32))
-}
-
-#[inline(always)]
-fn unpack_run(v: f64) -> (usize, usize) {
-    let b = v.to_bits();
-    ((b & 0xffff_ffff) as usize, (b >> 32) as usize)
-}
-
-/// Bond geometry of one row segment for one offset: relative displacement η = u_j − u_i.
-struct Seg<'a> {
-    uix: &'a [f64],
-    uiy: &'a [f64],
-    ujx: &'a [f64],
-    ujy: &'a [f64],
-}
-
-/// Stretch/force of one row segment for one offset, accumulated into (ox, oy) with + and into
-/// (px, py) with − (Newton's third law), or into (tx, ty) only when `P` is false. Bonds that
-/// reach q ≥ q_crit (s ≥ s0) or leave the series range get zero force here and a flag; the cold
-/// path decides (break, or add the exact force). Returns whether any live bond was flagged.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn row_forces<const P: bool, C: Coef>(
-    g: &Seg,
-    bc: C,
-    n: usize,
-    ox: &mut [f64],
-    oy: &mut [f64],
-    px: &mut [f64],
-    py: &mut [f64],
-    xi: [f64; 2],
-    inv_len: f64,
-    qcrit: f64,
-) -> bool {
-    let bc = bc.take(n);
-    let (uix, uiy, ujx, ujy) = (&g.uix[..n], &g.uiy[..n], &g.ujx[..n], &g.ujy[..n]);
-    let (ox, oy) = (&mut ox[..n], &mut oy[..n]);
-    let (px, py) = if P {
-        (&mut px[..n], &mut py[..n])
-    } else {
-        (&mut px[..0], &mut py[..0])
-    };
-    let inv_len2 = inv_len * inv_len;
-    let mut flag = 0u8;
-    for i in 0..n {
-        let ex = ujx[i] - uix[i];
-        let ey = ujy[i] - uiy[i];
-        let q = (2.0 * (xi[0] * ex + xi[1] * ey) + (ex * ex + ey * ey)) * inv_len2;
-        let c = bc.at(i);
-        let ok = q < qcrit && q.abs() <= Q_SERIES_MAX;
-        let t = if ok { c * inv_len * phi_series(q) } else { 0.0 };
-        let fx = t * (xi[0] + ex);
-        let fy = t * (xi[1] + ey);
-        flag |= ((!ok) as u8) & ((c != 0.0) as u8);
-        if P {
-            ox[i] += fx;
-            oy[i] += fy;
-            px[i] -= fx;
-            py[i] -= fy;
-        } else {
-            ox[i] = fx;
-            oy[i] = fy;
-        }
-    }
-    flag != 0
-}
-
-/// One chunk of the bond pass. `f` are the chunk's force rows (zeroed here), `bc`/`bcy`/`status`
-/// its bonds, `scratch` its spill rows (2·pad·w) followed by a 2·w temporary row. Returns the
-/// number of bonds broken in this pass.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn chunk_impl(
-    ctx: &Ctx,
-    chunk: usize,
-    f: &mut [f64],
-    bc: &mut [f64],
-    mut bcy: Option<&mut [f64]>,
-    status: &mut [u8],
-    scratch: &mut [f64],
-) -> usize {
-    let w = ctx.w;
-    let nk = ctx.nk;
-    let nrows = f.len() / (2 * w);
-    f.fill(0.0);
-    let (spill, tmp) = scratch.split_at_mut(2 * ctx.pad * w);
-    spill.fill(0.0);
-    let (tx, ty) = tmp.split_at_mut(w);
-    let mut broken = 0usize;
-    let literal = bcy.is_some();
-    for lr in 0..nrows {
-        let r = chunk * ctx.cr + lr;
-        let [e0, e1] = ctx.extent[r];
-        let (e0, e1) = (e0 as usize, e1 as usize);
-        if e0 >= e1 {
+/// Slow path of one block: lanes with c ≠ 0 that left the series range or reached q ≥ q_crit
+/// (they got zero force so far). Break them (irreversible, PHYSICS.md §1.1) or give them the
+/// exact force (outside the series range, or unbreakable). Returns the replacement forces by
+/// value (the fast path's arrays never have their address taken: they stay in registers).
+#[cold]
+#[inline(never)]
+fn cold_block(ctx: &Ctx, ch: &mut Chunk, k: usize, b0: usize, s: usize) -> Override {
+    let n = ctx.n;
+    let off = ctx.off[k];
+    let (xk, il) = (ctx.xi[k], ctx.inv_len[k]);
+    let mut out: Override = ([false; LANES], [0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        let c = ch.bc[b0 + l];
+        if c == 0.0 {
             continue;
         }
-        let bx = 2 * r * w;
-        let mut run = (e1, e1);
-        for piece in 0..3 * nk {
-            let k = piece / 3;
-            if piece % 3 == 0 {
-                // Read once per offset: a break below invalidates the stored run, not this one.
-                let (u0, u1) = unpack_run(bc[(lr * nk + k) * w]);
-                run = if u0 < u1 {
-                    (u0.max(e0), u1.min(e1).max(u0.max(e0)))
-                } else {
-                    (e1, e1)
-                };
+        let (si, sj) = (s + l, s + l + off);
+        let ex = ctx.u[sj] - ctx.u[si];
+        let ey = ctx.u[n + sj] - ctx.u[n + si];
+        let q = (2.0 * (xk[0] * ex + xk[1] * ey) + (ex * ex + ey * ey)) * (il * il);
+        if q < ctx.qcrit && q.abs() <= Q_SERIES_MAX {
+            continue;
+        }
+        if q >= ctx.qcrit && (ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0)) {
+            let bi = b0 + l;
+            ch.bc[bi] = 0.0;
+            if let Some(bcy) = ch.bcy.as_deref_mut() {
+                bcy[bi] = 0.0;
             }
-            let (u0, u1) = run;
-            let (c0, c1, uniform) = match piece % 3 {
-                0 => (e0, u0.max(e0), false),
-                1 => (u0, u1, true),
-                _ => (u1.max(e0), e1, false),
-            };
-            if c0 >= c1 {
-                continue;
-            }
-            let n = c1 - c0;
-            let a = ctx.a[k];
-            let b = ctx.b[k];
-            let bj = 2 * (r + b) * w;
-            let cj = (c0 as isize + a) as usize;
-            let bo = (lr * nk + k) * w + c0;
-            let seg = Seg {
-                uix: &ctx.u[bx + c0..bx + c1],
-                uiy: &ctx.u[bx + w + c0..bx + w + c1],
-                ujx: &ctx.u[bj + cj..bj + cj + n],
-                ujy: &ctx.u[bj + w + cj..bj + w + cj + n],
-            };
-            let lt = lr + b;
-            let ox = 2 * lr * w;
-            // Fused path: the other end lies in another row (b > 0), central forces.
-            let fused = b > 0 && !literal;
-            let flag = if fused {
-                let (head, tail) = f.split_at_mut(2 * (lr + 1) * w);
-                let (own_x, own_y) = head[ox..].split_at_mut(w);
-                let (dst, base) = if lt < nrows {
-                    (tail, 2 * (lt - lr - 1) * w)
-                } else {
-                    (&mut *spill, 2 * (lt - nrows) * w)
-                };
-                let (oth_x, oth_y) = dst[base..base + 2 * w].split_at_mut(w);
-                let (ox_, oy_) = (&mut own_x[c0..c1], &mut own_y[c0..c1]);
-                let (px_, py_) = (&mut oth_x[cj..cj + n], &mut oth_y[cj..cj + n]);
-                let (xk, il) = (ctx.xi[k], ctx.inv_len[k]);
-                if uniform {
-                    row_forces::<true, _>(
-                        &seg,
-                        Uniform(ctx.cuni[k]),
-                        n,
-                        ox_,
-                        oy_,
-                        px_,
-                        py_,
-                        xk,
-                        il,
-                        ctx.qcrit,
-                    )
-                } else {
-                    row_forces::<true, _>(
-                        &seg,
-                        &bc[bo..bo + n],
-                        n,
-                        ox_,
-                        oy_,
-                        px_,
-                        py_,
-                        xk,
-                        il,
-                        ctx.qcrit,
-                    )
+            ch.status[bi] = BROKEN;
+            ch.broken.push(bi);
+            out.0[l] = true;
+            continue;
+        }
+        let t = exact_factor(c, q, il);
+        out = {
+            let (mut m, mut x, mut y) = out;
+            m[l] = true;
+            x[l] = t * (xk[0] + ex);
+            y[l] = t * (xk[1] + ey);
+            (m, x, y)
+        };
+    }
+    out
+}
+
+/// One chunk of the bond pass into its private accumulator, then its rows copied to `fx`/`fy`.
+/// Returns the number of bonds broken in this pass.
+#[inline(always)]
+fn chunk_impl(ctx: &Ctx, ch: &mut Chunk) -> usize {
+    let (w, nk, tl, n) = (ctx.w, ctx.nk, ctx.tl, ctx.n);
+    let c = ch.index;
+    let s0 = c * ctx.cr * w;
+    let len = ch.fx.len();
+    let ln = len.div_ceil(LANES) * LANES;
+    let half = ch.acc.len() / 2;
+    ch.acc.fill(0.0);
+    ch.broken.clear();
+    let (ux, uy) = ctx.u.split_at(n);
+    let mut t0 = 0;
+    while t0 < ln {
+        let t1 = (t0 + tl).min(ln);
+        for k in 0..nk {
+            let tb = ((t0 / tl) * nk + k) * tl;
+            let off = ctx.off[k];
+            let xi = ctx.xi[k];
+            let il = ctx.inv_len[k];
+            let il2 = il * il;
+            let qcrit = ctx.qcrit;
+            let mut j = t0;
+            while j < t1 {
+                let s = s0 + j;
+                let uix: &[f64; LANES] = ux[s..s + LANES].try_into().unwrap();
+                let uiy: &[f64; LANES] = uy[s..s + LANES].try_into().unwrap();
+                let ujx: &[f64; LANES] = ux[s + off..s + off + LANES].try_into().unwrap();
+                let ujy: &[f64; LANES] = uy[s + off..s + off + LANES].try_into().unwrap();
+                let b0 = tb + (j - t0);
+                let cc: [f64; LANES] = ch.bc[b0..b0 + LANES].try_into().unwrap();
+                let mut fx = [0.0; LANES];
+                let mut fy = [0.0; LANES];
+                let mut bad = [false; LANES];
+                for l in 0..LANES {
+                    let ex = ujx[l] - uix[l];
+                    let ey = ujy[l] - uiy[l];
+                    let q = (2.0 * (xi[0] * ex + xi[1] * ey) + (ex * ex + ey * ey)) * il2;
+                    // Non-short-circuit `&`/`|`: branch-free, so one block is one vector.
+                    let ok = (q < qcrit) & (q.abs() <= Q_SERIES_MAX);
+                    let t = cc[l] * il * phi_series(q);
+                    let t = if ok { t } else { 0.0 };
+                    fx[l] = t * (xi[0] + ex);
+                    fy[l] = t * (xi[1] + ey);
+                    bad[l] = !ok & (cc[l] != 0.0);
                 }
-            } else {
-                let (z0, z1) = (&mut [][..], &mut [][..]);
-                row_forces::<false, _>(
-                    &seg,
-                    &bc[bo..bo + n],
-                    n,
-                    tx,
-                    ty,
-                    z0,
-                    z1,
-                    ctx.xi[k],
-                    ctx.inv_len[k],
-                    ctx.qcrit,
-                )
-            };
-            // Flagged bonds (rare): break them (irreversible, PHYSICS.md §1.1), or give them the
-            // exact force (outside the series range, or unbreakable). Zero force was used so far.
-            if flag {
-                for i in 0..n {
-                    let c = bc[bo + i];
-                    if c == 0.0 {
-                        continue;
+                if bad.iter().fold(false, |a, &b| a | b) {
+                    let (m, x, y) = cold_block(ctx, ch, k, b0, s);
+                    for l in 0..LANES {
+                        fx[l] = if m[l] { x[l] } else { fx[l] };
+                        fy[l] = if m[l] { y[l] } else { fy[l] };
                     }
-                    let ex = seg.ujx[i] - seg.uix[i];
-                    let ey = seg.ujy[i] - seg.uiy[i];
-                    let (xk, il) = (ctx.xi[k], ctx.inv_len[k]);
-                    let q = (2.0 * (xk[0] * ex + xk[1] * ey) + (ex * ex + ey * ey)) * (il * il);
-                    if q < ctx.qcrit && q.abs() <= Q_SERIES_MAX {
-                        continue;
-                    }
-                    let si = r * w + c0 + i;
-                    let sj = (r + b) * w + cj + i;
-                    if q >= ctx.qcrit
-                        && (ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0))
-                    {
-                        bc[bo + i] = 0.0;
-                        if let Some(bcy) = bcy.as_deref_mut() {
-                            bcy[bo + i] = 0.0;
+                }
+                if let Some(bcy) = ch.bcy.as_deref() {
+                    // Paper-literal factor: the y component carries k_y instead of k_x (§2.3).
+                    let cy: &[f64; LANES] = bcy[b0..b0 + LANES].try_into().unwrap();
+                    for l in 0..LANES {
+                        let cx = ch.bc[b0 + l];
+                        if cx != 0.0 {
+                            fy[l] *= cy[l] / cx;
                         }
-                        status[bo + i] = BROKEN;
-                        broken += 1;
-                        // The run is no longer uniform: later passes read the coefficients.
-                        bc[(lr * nk + k) * w] = pack_run(0, 0);
-                        continue;
-                    }
-                    let t = exact_factor(c, q, il);
-                    let (fx, fy) = (t * (xk[0] + ex), t * (xk[1] + ey));
-                    if fused {
-                        f[ox + c0 + i] += fx;
-                        f[ox + w + c0 + i] += fy;
-                        let (dst, base) = if lt < nrows {
-                            (&mut *f, 2 * lt * w)
-                        } else {
-                            (&mut *spill, 2 * (lt - nrows) * w)
-                        };
-                        dst[base + cj + i] -= fx;
-                        dst[base + w + cj + i] -= fy;
-                    } else {
-                        tx[i] = fx;
-                        ty[i] = fy;
                     }
                 }
-            }
-            if fused {
-                continue;
-            }
-            if let Some(bcy) = bcy.as_deref_mut() {
-                // Paper-literal factor: the y component carries k_y instead of k_x (§2.3).
-                for i in 0..n {
-                    let c = bc[bo + i];
-                    if c != 0.0 {
-                        ty[i] *= bcy[bo + i] / c;
-                    }
+                let (ax, ay) = ch.acc.split_at_mut(half);
+                // Own end: + f.
+                let ox: &mut [f64; LANES] = (&mut ax[j..j + LANES]).try_into().unwrap();
+                for l in 0..LANES {
+                    ox[l] += fx[l];
                 }
-            }
-            // Own end: + f.
-            for (d, s) in f[ox + c0..ox + c1].iter_mut().zip(&tx[..n]) {
-                *d += *s;
-            }
-            for (d, s) in f[ox + w + c0..ox + w + c1].iter_mut().zip(&ty[..n]) {
-                *d += *s;
-            }
-            // Other end: − f (Newton's third law), into this chunk or its spill rows.
-            let (dst, base) = if lt < nrows {
-                (&mut *f, 2 * lt * w)
-            } else {
-                (&mut *spill, 2 * (lt - nrows) * w)
-            };
-            for (d, s) in dst[base + cj..base + cj + n].iter_mut().zip(&tx[..n]) {
-                *d -= *s;
-            }
-            for (d, s) in dst[base + w + cj..base + w + cj + n]
-                .iter_mut()
-                .zip(&ty[..n])
-            {
-                *d -= *s;
+                let oy: &mut [f64; LANES] = (&mut ay[j..j + LANES]).try_into().unwrap();
+                for l in 0..LANES {
+                    oy[l] += fy[l];
+                }
+                // Other end: − f (Newton's third law).
+                let px: &mut [f64; LANES] = (&mut ax[j + off..j + off + LANES]).try_into().unwrap();
+                for l in 0..LANES {
+                    px[l] -= fx[l];
+                }
+                let py: &mut [f64; LANES] = (&mut ay[j + off..j + off + LANES]).try_into().unwrap();
+                for l in 0..LANES {
+                    py[l] -= fy[l];
+                }
+                j += LANES;
             }
         }
+        t0 = t1;
     }
-    broken
+    ch.fx.copy_from_slice(&ch.acc[..len]);
+    ch.fy.copy_from_slice(&ch.acc[half..half + len]);
+    ch.broken.len()
 }
 
 /// Instantiates `chunk_impl` for one set of target features (no FMA: same bits as baseline).
@@ -402,26 +277,32 @@ macro_rules! chunk_variant {
     ($name:ident, $feat:literal) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $feat)]
-        #[allow(clippy::too_many_arguments)]
-        fn $name(
-            ctx: &Ctx,
-            chunk: usize,
-            f: &mut [f64],
-            bc: &mut [f64],
-            bcy: Option<&mut [f64]>,
-            status: &mut [u8],
-            scratch: &mut [f64],
-        ) -> usize {
-            chunk_impl(ctx, chunk, f, bc, bcy, status, scratch)
+        fn $name(ctx: &Ctx, ch: &mut Chunk) -> usize {
+            chunk_impl(ctx, ch)
         }
     };
 }
 chunk_variant!(chunk_avx2, "avx2");
 chunk_variant!(chunk_avx512, "avx512f,avx512vl,avx512dq,avx2");
 
+/// Test hook: a further cap on the vector level (255 = none), so one process can compare levels.
+#[cfg(test)]
+pub(crate) static SIMD_TEST_CAP: std::sync::atomic::AtomicU8 =
+    std::sync::atomic::AtomicU8::new(255);
+
 /// Vector level used by the bond pass: 2 = AVX-512, 1 = AVX2, 0 = baseline. Detected once;
 /// `PDNSM_SIMD=avx2|baseline` caps it (results are the same bits at every level).
 pub(crate) fn simd_level() -> u8 {
+    #[cfg(test)]
+    {
+        let cap = SIMD_TEST_CAP.load(std::sync::atomic::Ordering::Relaxed);
+        detected_level().min(cap)
+    }
+    #[cfg(not(test))]
+    detected_level()
+}
+
+fn detected_level() -> u8 {
     static LEVEL: std::sync::OnceLock<u8> = std::sync::OnceLock::new();
     *LEVEL.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]
@@ -452,30 +333,21 @@ pub(crate) fn simd_level() -> u8 {
 
 /// One chunk of the bond pass, with the widest vector unit available (same bits either way:
 /// only IEEE add/mul/div/sqrt are used and Rust never contracts them into FMA).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn force_chunk(
-    ctx: &Ctx,
-    chunk: usize,
-    f: &mut [f64],
-    bc: &mut [f64],
-    bcy: Option<&mut [f64]>,
-    status: &mut [u8],
-    scratch: &mut [f64],
-) -> usize {
+pub(crate) fn force_chunk(ctx: &Ctx, ch: &mut Chunk) -> usize {
     #[cfg(target_arch = "x86_64")]
     {
         match simd_level() {
             // SAFETY: simd_level() checked that the CPU supports these features.
-            2 => return unsafe { chunk_avx512(ctx, chunk, f, bc, bcy, status, scratch) },
+            2 => return unsafe { chunk_avx512(ctx, ch) },
             // SAFETY: as above, AVX2.
-            1 => return unsafe { chunk_avx2(ctx, chunk, f, bc, bcy, status, scratch) },
+            1 => return unsafe { chunk_avx2(ctx, ch) },
             _ => {}
         }
     }
-    chunk_impl(ctx, chunk, f, bc, bcy, status, scratch)
+    chunk_impl(ctx, ch)
 }
 
-/// Per-chunk partial sums of the ADR damping estimate and residuals (PHYSICS.md §3 item 2).
+/// Partial sums of the ADR damping estimate and residuals over a slot range (PHYSICS.md §3 item 2).
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct AdrPartial {
     /// Σ U² K_ii over free DOFs with v ≠ 0.
@@ -488,86 +360,249 @@ pub(crate) struct AdrPartial {
     pub res_all: f64,
 }
 
-/// ADR inputs of one chunk of rows (row-interleaved fields, slices of the chunk's rows).
-pub(crate) struct AdrRows<'a> {
-    /// Displacement rows.
-    pub u: &'a mut [f64],
-    /// Velocity rows.
-    pub v: &'a mut [f64],
-    /// Previous internal force rows.
-    pub fo: &'a mut [f64],
-    /// Current internal force rows.
-    pub f: &'a [f64],
-    /// Body force rows (None = zero).
-    pub ext: Option<&'a [f64]>,
-    /// Free mask of the chunk's slots.
-    pub free: &'a [f64],
+impl AdrPartial {
+    /// Add another partial (sums in call order; maxima are order-free).
+    pub fn add(&mut self, o: &AdrPartial) {
+        self.num += o.num;
+        self.den += o.den;
+        self.res_free = self.res_free.max(o.res_free);
+        self.res_all = self.res_all.max(o.res_all);
+    }
 }
 
-/// Damping reduction of one chunk: K_ii = −(F^n − F^{n−1})/(λ v^{n−1/2}), skipped where v = 0.
-pub(crate) fn adr_reduce(
-    rows: &AdrRows,
-    w: usize,
-    extent: &[[u32; 2]],
-    inv_lam: f64,
-) -> AdrPartial {
-    let mut p = AdrPartial::default();
-    let nrows = rows.f.len() / (2 * w);
-    for lr in 0..nrows {
-        let [c0, c1] = extent[lr];
-        for comp in 0..2 {
-            let o = (2 * lr + comp) * w;
-            for col in c0 as usize..c1 as usize {
-                let i = o + col;
-                let fi = rows.f[i];
-                let ft = fi + rows.ext.map_or(0.0, |e| e[i]);
-                if rows.free[lr * w + col] != 0.0 {
-                    let u = rows.u[i];
-                    let v = rows.v[i];
-                    if v != 0.0 {
-                        p.num += u * u * (-(fi - rows.fo[i]) * inv_lam / v);
-                    }
-                    p.den += u * u;
-                    p.res_free = p.res_free.max(ft.abs());
-                }
-                p.res_all = p.res_all.max(ft.abs());
-            }
+/// ADR state fields (x block then y block, stride `n`, as in [`Ctx`]).
+pub(crate) struct AdrFields<'a> {
+    /// Displacements.
+    pub u: &'a [f64],
+    /// Velocities.
+    pub v: &'a [f64],
+    /// Previous internal forces F^{n−1}.
+    pub fo: &'a [f64],
+    /// Body force (None = zero).
+    pub ext: Option<&'a [f64]>,
+    /// Free mask (length n).
+    pub free: &'a [f64],
+    /// Present mask (length n).
+    pub present: &'a [f64],
+    /// Field stride.
+    pub n: usize,
+    /// 1/λ (ADR mass, PHYSICS.md §3 item 1).
+    pub inv_lam: f64,
+}
+
+/// Damping partial over slots [a, a + fx.len()) with the current forces `fx`, `fy` of those
+/// slots: K_ii = −(F^n − F^{n−1})/(λ v^{n−1/2}), skipped where v = 0 (PHYSICS.md §3 item 2).
+/// Explicit 8-lane sums (x then y), lanes added in order: the same bits at every SIMD level.
+#[inline(always)]
+fn partial_impl(fl: &AdrFields, a: usize, fx: &[f64], fy: &[f64]) -> AdrPartial {
+    type B = [f64; LANES];
+    /// Lane accumulators: Σ U² K_ii, Σ U², max |b| free, max |b| present.
+    #[derive(Default)]
+    struct Acc {
+        num: B,
+        den: B,
+        rf: B,
+        ra: B,
+    }
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn block(acc: &mut Acc, f: &B, u: &B, v: &B, fo: &B, e: &B, free: &B, pres: &B, il: f64) {
+        for l in 0..LANES {
+            let fi = f[l];
+            let ft = fi + e[l];
+            let fr = free[l] != 0.0;
+            let (ui, vi) = (u[l], v[l]);
+            let t = ui * ui * (-(fi - fo[l]) * il / vi);
+            acc.num[l] += if fr & (vi != 0.0) { t } else { 0.0 };
+            acc.den[l] += if fr { ui * ui } else { 0.0 };
+            let x = if fr { ft.abs() } else { 0.0 };
+            acc.rf[l] = if x > acc.rf[l] { x } else { acc.rf[l] };
+            let y = if pres[l] != 0.0 { ft.abs() } else { 0.0 };
+            acc.ra[l] = if y > acc.ra[l] { y } else { acc.ra[l] };
         }
+    }
+    let mut acc = Acc::default();
+    let m = fx.len();
+    let zero = [0.0; LANES];
+    for (comp, f) in [(0usize, fx), (1usize, fy)] {
+        let base = comp * fl.n + a;
+        let (u, v, fo) = (
+            &fl.u[base..base + m],
+            &fl.v[base..base + m],
+            &fl.fo[base..base + m],
+        );
+        let (free, pres) = (&fl.free[a..a + m], &fl.present[a..a + m]);
+        let ext = fl.ext.map(|e| &e[base..base + m]);
+        let full = m / LANES * LANES;
+        let arr = |x: &[f64], i: usize| -> B { x[i..i + LANES].try_into().unwrap() };
+        let mut i = 0;
+        while i < full {
+            let e = ext.map_or(zero, |e| arr(e, i));
+            let (bf, bu, bv, bo) = (arr(f, i), arr(u, i), arr(v, i), arr(fo, i));
+            let (bfr, bpr) = (arr(free, i), arr(pres, i));
+            block(&mut acc, &bf, &bu, &bv, &bo, &e, &bfr, &bpr, fl.inv_lam);
+            i += LANES;
+        }
+        if full < m {
+            // Tail as a block whose missing lanes are absent slots (no contribution).
+            let pad = |x: &[f64]| -> B {
+                let mut b = zero;
+                b[..m - full].copy_from_slice(&x[full..m]);
+                b
+            };
+            let e = ext.map_or(zero, pad);
+            let (bf, bu, bv, bo) = (pad(f), pad(u), pad(v), pad(fo));
+            let (bfr, bpr) = (pad(free), pad(pres));
+            block(&mut acc, &bf, &bu, &bv, &bo, &e, &bfr, &bpr, fl.inv_lam);
+        }
+    }
+    let mut p = AdrPartial::default();
+    for l in 0..LANES {
+        p.num += acc.num[l];
+        p.den += acc.den[l];
+        p.res_free = p.res_free.max(acc.rf[l]);
+        p.res_all = p.res_all.max(acc.ra[l]);
     }
     p
 }
 
-/// ADR update of one chunk (paper Eqs. 19–20, PHYSICS.md §3 item 3) with Δt = 1:
-/// first step v = F/(2λ); then v ← ((2 − c) v + 2F/λ)/(2 + c); U ← U + v; F^{n−1} ← F^n.
-pub(crate) fn adr_update(
-    rows: &mut AdrRows,
-    w: usize,
-    extent: &[[u32; 2]],
+macro_rules! partial_variant {
+    ($name:ident, $feat:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feat)]
+        fn $name(fl: &AdrFields, a: usize, fx: &[f64], fy: &[f64]) -> AdrPartial {
+            partial_impl(fl, a, fx, fy)
+        }
+    };
+}
+partial_variant!(partial_avx2, "avx2");
+partial_variant!(partial_avx512, "avx512f,avx512vl,avx512dq,avx2");
+
+/// Damping partial over slots [a, a + fx.len()), widest vector unit (same bits at every level).
+pub(crate) fn adr_partial(fl: &AdrFields, a: usize, fx: &[f64], fy: &[f64]) -> AdrPartial {
+    #[cfg(target_arch = "x86_64")]
+    {
+        match simd_level() {
+            // SAFETY: simd_level() checked that the CPU supports these features.
+            2 => return unsafe { partial_avx512(fl, a, fx, fy) },
+            // SAFETY: as above, AVX2.
+            1 => return unsafe { partial_avx2(fl, a, fx, fy) },
+            _ => {}
+        }
+    }
+    partial_impl(fl, a, fx, fy)
+}
+
+/// ADR update of one component block (paper Eqs. 19–20, PHYSICS.md §3 item 3) with Δt = 1:
+/// first step v = F/(2λ); then v ← ((2 − c) v + 2F/λ)/(2 + c); U ← U + v on free DOFs;
+/// F^{n−1} ← F^n everywhere. Element-wise: no order dependence.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn update_impl(
+    u: &mut [f64],
+    v: &mut [f64],
+    fo: &mut [f64],
+    f: &[f64],
+    ext: Option<&[f64]>,
+    free: &[f64],
     inv_lam: f64,
     c: f64,
     first: bool,
 ) {
-    let nrows = rows.f.len() / (2 * w);
+    let m = f.len();
+    let (u, v, fo, free) = (&mut u[..m], &mut v[..m], &mut fo[..m], &free[..m]);
     let (a, d) = (2.0 - c, 2.0 + c);
-    for lr in 0..nrows {
-        let [c0, c1] = extent[lr];
-        for comp in 0..2 {
-            let o = (2 * lr + comp) * w;
-            for col in c0 as usize..c1 as usize {
-                let i = o + col;
-                let fi = rows.f[i];
-                if rows.free[lr * w + col] != 0.0 {
-                    let ft = fi + rows.ext.map_or(0.0, |e| e[i]);
-                    let vn = if first {
-                        0.5 * ft * inv_lam
-                    } else {
-                        (a * rows.v[i] + 2.0 * ft * inv_lam) / d
-                    };
-                    rows.v[i] = vn;
-                    rows.u[i] += vn;
-                }
-                rows.fo[i] = fi;
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn one(
+        u: &mut f64,
+        v: &mut f64,
+        fo: &mut f64,
+        fi: f64,
+        e: f64,
+        fr: f64,
+        k: [f64; 4],
+        first: bool,
+    ) {
+        let [inv_lam, a, d, _] = k;
+        let ft = fi + e;
+        let vn = if first {
+            0.5 * ft * inv_lam
+        } else {
+            (a * *v + 2.0 * ft * inv_lam) / d
+        };
+        let fr = fr != 0.0;
+        *v = if fr { vn } else { *v };
+        *u = if fr { *u + vn } else { *u };
+        *fo = fi;
+    }
+    let k = [inv_lam, a, d, 0.0];
+    let it = u
+        .iter_mut()
+        .zip(v.iter_mut())
+        .zip(fo.iter_mut())
+        .zip(f)
+        .zip(free);
+    match ext {
+        None => {
+            for ((((u, v), fo), &fi), &fr) in it {
+                one(u, v, fo, fi, 0.0, fr, k, first);
+            }
+        }
+        Some(e) => {
+            for (((((u, v), fo), &fi), &fr), &e) in it.zip(&e[..m]) {
+                one(u, v, fo, fi, e, fr, k, first);
             }
         }
     }
+}
+
+macro_rules! update_variant {
+    ($name:ident, $feat:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feat)]
+        #[allow(clippy::too_many_arguments)]
+        fn $name(
+            u: &mut [f64],
+            v: &mut [f64],
+            fo: &mut [f64],
+            f: &[f64],
+            ext: Option<&[f64]>,
+            free: &[f64],
+            inv_lam: f64,
+            c: f64,
+            first: bool,
+        ) {
+            update_impl(u, v, fo, f, ext, free, inv_lam, c, first)
+        }
+    };
+}
+update_variant!(update_avx2, "avx2");
+update_variant!(update_avx512, "avx512f,avx512vl,avx512dq,avx2");
+
+/// ADR update of one component block over slots [0, f.len()), widest vector unit (element-wise
+/// IEEE operations: same bits at every level).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn adr_update(
+    u: &mut [f64],
+    v: &mut [f64],
+    fo: &mut [f64],
+    f: &[f64],
+    ext: Option<&[f64]>,
+    free: &[f64],
+    inv_lam: f64,
+    c: f64,
+    first: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        match simd_level() {
+            // SAFETY: simd_level() checked that the CPU supports these features.
+            2 => return unsafe { update_avx512(u, v, fo, f, ext, free, inv_lam, c, first) },
+            // SAFETY: as above, AVX2.
+            1 => return unsafe { update_avx2(u, v, fo, f, ext, free, inv_lam, c, first) },
+            _ => {}
+        }
+    }
+    update_impl(u, v, fo, f, ext, free, inv_lam, c, first)
 }
