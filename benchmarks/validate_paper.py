@@ -148,11 +148,27 @@ def path_disagreement(a: Path, b: Path, load: float, crack_damage: float = 0.35)
     ca = {k for k in common if keys_a[k]}
     cb = {k for k in common if keys_b[k]}
     union = ca | cb
+    # The same fraction with a tolerance: a cracked particle agrees if the other run has a cracked
+    # particle within one horizon (3 dx) of it, so a crack shifted by a particle or two still agrees.
+    pa = np.array(sorted(ca), dtype=np.float64).reshape(-1, 2) * 1e-4
+    pb = np.array(sorted(cb), dtype=np.float64).reshape(-1, 2) * 1e-4
+    tol = 0.006 + 1e-9
+
+    def far(p: np.ndarray, q: np.ndarray) -> int:
+        if not len(p):
+            return 0
+        if not len(q):
+            return len(p)
+        d = np.sqrt(((p[:, None, :] - q[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+        return int((d > tol).sum())
+
+    n = len(pa) + len(pb)
     return {
         "load": load,
         "record_loads": [ra[2], rb[2]],
         "cracked": [len(ca), len(cb)],
         "disagreement": (len(ca ^ cb) / len(union)) if union else 0.0,
+        "disagreement_within_horizon": ((far(pa, pb) + far(pb, pa)) / n) if n else 0.0,
     }
 
 

@@ -32,12 +32,13 @@ def main(path: str) -> int:
         )
     if r.get("paths"):
         print()
-        print("| case | paper frame (kN) | records used (kN) | cracked particles nsm / pdfem | disagreement |")
-        print("|---|---|---|---|---|")
+        print("| case | paper frame (kN) | records used (kN) | cracked particles nsm / pdfem | disagreement, exact particles | disagreement, within one horizon |")
+        print("|---|---|---|---|---|---|")
         for p in r["paths"]:
             print(
                 f"| {p['case']} | {kn(p['load'])} | {kn(p['record_loads'][0])} / {kn(p['record_loads'][1])} | "
-                f"{p['cracked'][0]} / {p['cracked'][1]} | {100 * p['disagreement']:.0f} % |"
+                f"{p['cracked'][0]} / {p['cracked'][1]} | {100 * p['disagreement']:.0f} % | "
+                f"{100 * p.get('disagreement_within_horizon', float('nan')):.0f} % |"
             )
     for group, base_case in (("sensitivity", "case I"), ("sensitivity_case2", "case II")):
         rows = r.get(group) or []
