@@ -32,7 +32,7 @@ EXAMPLES = int(os.environ.get("PDNSM_FUZZ_EXAMPLES", "300"))
 FUZZ = settings(
     max_examples=EXAMPLES,
     deadline=None,
-    derandomize=True,
+    derandomize=os.environ.get("PDNSM_FUZZ_RANDOM", "") in ("", "0"),  # PDNSM_FUZZ_RANDOM=1 explores
     database=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )

@@ -4,7 +4,7 @@
 //! the same everywhere: `Ok` or `Err` with a message, never a panic (proptest counts a panic as a
 //! failure), in bounded time and memory (sizes are drawn small, huge requests must be refused).
 //!
-//! The number of cases per property is `PROPTEST_CASES` (default 256 here; CI runs the default).
+//! The number of cases per property is `PROPTEST_CASES` (default 1024 here; CI runs the default, under a minute in release).
 //! Failing inputs found while writing these are pinned in `regressions()` below and in
 //! `tests/fuzz_corpus/`.
 
@@ -20,7 +20,7 @@ fn cases() -> u32 {
     std::env::var("PROPTEST_CASES")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(256)
+        .unwrap_or(1024)
 }
 
 /// Any f64, weighted towards the troublesome ones.
