@@ -172,7 +172,10 @@ def test_changed_deck_is_refused(tmp_path: Path):
 
 def test_deck_hash_ignores_only_where_and_how_many_threads():
     base = parse_deck(case1_text())
-    assert deck_hash(base) == deck_hash(parse_deck(case1_text() + '\n[output.x]\n'.replace("[output.x]\n", "")))
+    # comments, spacing and key order are not content
+    assert deck_hash(base) == deck_hash(parse_deck("# a comment\n" + case1_text().replace(" = ", "=")))
+    threads = parse_deck(case1_text().replace('method = "nsm"', 'method = "nsm"\nthreads = 2'))
+    assert deck_hash(threads) == deck_hash(base)
     moved = parse_deck(case1_text().replace("[output]", '[output]\ndirectory = "elsewhere"'))
     assert deck_hash(moved) == deck_hash(base)
     other = parse_deck(case1_text(increment=3.5))
