@@ -115,6 +115,8 @@ pub struct PdBody {
     nk: usize,
     // bonds, chunk-major [(chunk·nk + k)·lp + j] (see `kernel`)
     bc: Vec<f64>,
+    /// c/|ξ| per bond (0 unless intact): the bond pass's stream (`kernel::Chunk::bcl`).
+    bcl: Vec<f64>,
     bcy: Option<Vec<f64>>,
     status: Vec<u8>,
     /// Damage per slot (paper Eq. 4), kept up to date when a bond changes status.
@@ -190,7 +192,10 @@ impl PdBody {
         }
         let nx = (imax - imin + 1) as usize;
         let ny = (jmax - jmin + 1) as usize;
-        let w = nx + 2 * pad;
+        // No column padding: a bond whose partner column falls outside the lattice simply does
+        // not exist (coefficient 0), even though its flat slot index wraps into the next row.
+        // Only w > pad is needed, so that every slot shift b·w + a is positive.
+        let w = nx.max(pad + 1);
         let rows = ny + pad;
         let cr = CHUNK_ROWS.max(pad);
         let mut st = build_stencil(params, pad);
@@ -223,7 +228,7 @@ impl PdBody {
         for p in 0..np {
             let k = ps.key[p];
             let r = (k[1] - jmin) as usize;
-            let col = (k[0] - imin) as usize + pad;
+            let col = (k[0] - imin) as usize;
             let s = r * w + col;
             if pslot[s] != u32::MAX {
                 return Err(Error::InvalidInput(format!(
@@ -270,7 +275,11 @@ impl PdBody {
                     continue;
                 }
                 for k in 0..nk {
-                    let sj = (r + st.b[k]) * w + (col as isize + st.a[k]) as usize;
+                    let cj = col as isize + st.a[k];
+                    if cj < 0 || cj >= w as isize {
+                        continue;
+                    }
+                    let sj = (r + st.b[k]) * w + cj as usize;
                     let pj = pslot[sj];
                     if pj == u32::MAX || (free_mask[si] == 0.0 && free_mask[sj] == 0.0) {
                         continue;
@@ -323,6 +332,7 @@ impl PdBody {
             st,
             nk,
             bc,
+            bcl: Vec::new(),
             bcy: None,
             status,
             dmg: Vec::new(),
@@ -344,6 +354,7 @@ impl PdBody {
         };
         body.non_free = (0..np).filter(|&p| body.role[p] != Role::Free).collect();
         body.apply_surface_correction();
+        body.refresh_bcl();
         body.refresh_damage_all();
         Ok(body)
     }
@@ -460,6 +471,17 @@ impl PdBody {
         } else {
             0.0
         }
+    }
+
+    /// c/|ξ| of every intact bond (after bulk coefficient changes).
+    fn refresh_bcl(&mut self) {
+        let mut bcl = vec![0.0; self.bc.len()];
+        self.for_each_bond(|k, bi, _, _, b| {
+            if b.status[bi] == ALIVE {
+                bcl[bi] = b.bc[bi] * b.st.inv_len[k];
+            }
+        });
+        self.bcl = bcl;
     }
 
     /// Recompute the damage of every slot (after bulk status changes).
@@ -733,6 +755,7 @@ impl PdBody {
             xi: &self.st.xi,
             inv_len: &self.st.inv_len,
             qcrit: self.s0 * (2.0 + self.s0),
+            short_series: self.s0 * (2.0 + self.s0) <= kernel::Q_SERIES5_MAX,
             breakable_all: self.params.boundary_bonds_breakable,
         };
         let fields = AdrFields {
@@ -758,20 +781,21 @@ impl PdBody {
             .chunks_mut(cl)
             .zip(fy[..owned].chunks_mut(cl))
             .zip(self.acc.chunks_mut(2 * self.acc_half))
-            .zip(self.bc.chunks_mut(bl))
+            .zip(self.bc.chunks_mut(bl).zip(self.bcl.chunks_mut(bl)))
             .zip(self.status.chunks_mut(bl))
             .zip(self.chunk_broken.iter_mut())
             .zip(bcy_chunks.iter_mut())
             .zip(self.partials.iter_mut())
             .enumerate()
             .map(
-                |(index, (((((((fx, fy), acc), bc), status), broken), bcy), p))| {
+                |(index, (((((((fx, fy), acc), (bc, bcl)), status), broken), bcy), p))| {
                     let ch = Chunk {
                         index,
                         fx,
                         fy,
                         acc,
                         bc,
+                        bcl,
                         bcy: bcy.take(),
                         status,
                         broken,
@@ -1107,6 +1131,7 @@ impl PdBody {
         }
         self.status[bi] = code;
         self.bc[bi] = 0.0;
+        self.bcl[bi] = 0.0;
         if let Some(v) = self.bcy.as_mut() {
             v[bi] = 0.0;
         }
@@ -1204,6 +1229,7 @@ impl PdBody {
                 v[bi] = cy;
             }
         }
+        self.refresh_bcl();
         self.n_broken = 0;
         for &[a, b] in &s.broken {
             self.set_bond_status(a, b, BROKEN);
@@ -1375,9 +1401,11 @@ mod tests {
         // Narrow lattices (off_k < LANES for b ≥ 1), a short last chunk, a horizon wider than
         // the chunk rows, and the constant kernel (offsets with |ξ| = δ).
         let p = PdParams::paper();
+        // Also the long series (s0 = 1e-3: q_crit > Q_SERIES5_MAX).
         let wide = PdParams {
             horizon: 5.5 * p.spacing,
             kernel: Kernel::Constant,
+            failure: Failure::CriticalStretch(1e-3),
             ..p.clone()
         };
         let deep = PdParams {

@@ -70,6 +70,8 @@ pub(crate) struct Ctx<'a> {
     pub inv_len: &'a [f64],
     /// Break threshold on q = (l² − L²)/L²: s ≥ s0 ⟺ q ≥ s0 (2 + s0).
     pub qcrit: f64,
+    /// Whether q_crit ≤ [`Q_SERIES5_MAX`]: then the shorter series φ₅ is used (see there).
+    pub short_series: bool,
     /// Whether bonds with a non-free end may break.
     pub breakable_all: bool,
 }
@@ -85,6 +87,11 @@ pub(crate) const BROKEN: u8 = 3;
 
 /// Largest |q| (q = (l² − L²)/L², i.e. stretch up to ~1e-3) evaluated by the series below.
 pub(crate) const Q_SERIES_MAX: f64 = 2e-3;
+/// Largest |q| evaluated by the series to q⁵: the first omitted term, 231/1024 q⁶, is below
+/// 0.5 ulp of φ (≈ q/2) for |q| ≤ 7e-4 (0.451 q⁵ ≤ 7.6e-17). Bodies whose bonds break before
+/// that (q_crit ≤ 7e-4, s0 ≤ 3.5e-4, e.g. the paper's concrete, s0 = 8e-5) use it: one
+/// multiply and one add less per bond; larger |q| (strong compression) take the exact path.
+pub(crate) const Q_SERIES5_MAX: f64 = 7e-4;
 
 /// φ(q) = 1 − (1 + q)^(−1/2) by its Taylor series to q⁶; the first omitted term,
 /// 429/2048 q⁷, is < 3e-20 for |q| ≤ 2e-3, i.e. below the last bit of φ (≥ 1e-3·|q|/2).
@@ -99,6 +106,17 @@ fn phi_series(q: f64) -> f64 {
     const C5: f64 = 63.0 / 256.0;
     const C6: f64 = -231.0 / 1024.0;
     q * (C1 + q * (C2 + q * (C3 + q * (C4 + q * (C5 + q * C6)))))
+}
+
+/// φ(q) by its Taylor series to q⁵, for |q| ≤ [`Q_SERIES5_MAX`].
+#[inline(always)]
+fn phi_series5(q: f64) -> f64 {
+    const C1: f64 = 0.5;
+    const C2: f64 = -3.0 / 8.0;
+    const C3: f64 = 5.0 / 16.0;
+    const C4: f64 = -35.0 / 128.0;
+    const C5: f64 = 63.0 / 256.0;
+    q * (C1 + q * (C2 + q * (C3 + q * (C4 + q * C5))))
 }
 
 /// Exact force factor t with f = t·d for a bond of reference length L (1/L = `inv_len`) and
@@ -120,8 +138,10 @@ pub(crate) struct Chunk<'a> {
     pub fy: &'a mut [f64],
     /// Private accumulator: x block then y block, each `acc.len()/2` long (rows + spill).
     pub acc: &'a mut [f64],
-    /// Bond coefficients of the chunk (x, or both without the paper-literal factor), nk·lp.
+    /// Bond coefficients c of the chunk (x, or both without the paper-literal factor), nk·lp.
     pub bc: &'a mut [f64],
+    /// c/|ξ| of the same bonds: the only stream the fast path reads (t = (c/|ξ|)·φ(q)).
+    pub bcl: &'a mut [f64],
     /// Paper-literal y coefficients (§2.3), nk·lp.
     pub bcy: Option<&'a mut [f64]>,
     /// Bond status of the chunk, nk·lp.
@@ -153,12 +173,18 @@ fn cold_block(ctx: &Ctx, ch: &mut Chunk, k: usize, b0: usize, s: usize) -> Overr
         let ex = ctx.u[sj] - ctx.u[si];
         let ey = ctx.u[n + sj] - ctx.u[n + si];
         let q = (2.0 * (xk[0] * ex + xk[1] * ey) + (ex * ex + ey * ey)) * (il * il);
-        if q < ctx.qcrit && q.abs() <= Q_SERIES_MAX {
+        let qmax = if ctx.short_series {
+            Q_SERIES5_MAX
+        } else {
+            Q_SERIES_MAX
+        };
+        if q < ctx.qcrit && q.abs() <= qmax {
             continue;
         }
         if q >= ctx.qcrit && (ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0)) {
             let bi = b0 + l;
             ch.bc[bi] = 0.0;
+            ch.bcl[bi] = 0.0;
             if let Some(bcy) = ch.bcy.as_deref_mut() {
                 bcy[bi] = 0.0;
             }
@@ -182,7 +208,7 @@ fn cold_block(ctx: &Ctx, ch: &mut Chunk, k: usize, b0: usize, s: usize) -> Overr
 /// One chunk of the bond pass into its private accumulator, then its rows copied to `fx`/`fy`.
 /// Returns the number of bonds broken in this pass.
 #[inline(always)]
-fn chunk_impl(ctx: &Ctx, ch: &mut Chunk) -> usize {
+fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
     let (w, nk, tl, n) = (ctx.w, ctx.nk, ctx.tl, ctx.n);
     let c = ch.index;
     let s0 = c * ctx.cr * w;
@@ -202,6 +228,7 @@ fn chunk_impl(ctx: &Ctx, ch: &mut Chunk) -> usize {
             let il = ctx.inv_len[k];
             let il2 = il * il;
             let qcrit = ctx.qcrit;
+            let qmax = if SHORT { Q_SERIES5_MAX } else { Q_SERIES_MAX };
             let mut j = t0;
             while j < t1 {
                 let s = s0 + j;
@@ -210,7 +237,12 @@ fn chunk_impl(ctx: &Ctx, ch: &mut Chunk) -> usize {
                 let ujx: &[f64; LANES] = ux[s + off..s + off + LANES].try_into().unwrap();
                 let ujy: &[f64; LANES] = uy[s + off..s + off + LANES].try_into().unwrap();
                 let b0 = tb + (j - t0);
-                let cc: [f64; LANES] = ch.bc[b0..b0 + LANES].try_into().unwrap();
+                let cc: [f64; LANES] = ch.bcl[b0..b0 + LANES].try_into().unwrap();
+                if cc == [0.0; LANES] {
+                    // No bond in the block (padding, collar pairs, broken): nothing to add.
+                    j += LANES;
+                    continue;
+                }
                 let mut fx = [0.0; LANES];
                 let mut fy = [0.0; LANES];
                 let mut bad = [false; LANES];
@@ -219,8 +251,8 @@ fn chunk_impl(ctx: &Ctx, ch: &mut Chunk) -> usize {
                     let ey = ujy[l] - uiy[l];
                     let q = (2.0 * (xi[0] * ex + xi[1] * ey) + (ex * ex + ey * ey)) * il2;
                     // Non-short-circuit `&`/`|`: branch-free, so one block is one vector.
-                    let ok = (q < qcrit) & (q.abs() <= Q_SERIES_MAX);
-                    let t = cc[l] * il * phi_series(q);
+                    let ok = (q < qcrit) & (q.abs() <= qmax);
+                    let t = cc[l] * if SHORT { phi_series5(q) } else { phi_series(q) };
                     let t = if ok { t } else { 0.0 };
                     fx[l] = t * (xi[0] + ex);
                     fy[l] = t * (xi[1] + ey);
@@ -278,7 +310,11 @@ macro_rules! chunk_variant {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $feat)]
         fn $name(ctx: &Ctx, ch: &mut Chunk) -> usize {
-            chunk_impl(ctx, ch)
+            if ctx.short_series {
+                chunk_impl::<true>(ctx, ch)
+            } else {
+                chunk_impl::<false>(ctx, ch)
+            }
         }
     };
 }
@@ -344,7 +380,11 @@ pub(crate) fn force_chunk(ctx: &Ctx, ch: &mut Chunk) -> usize {
             _ => {}
         }
     }
-    chunk_impl(ctx, ch)
+    if ctx.short_series {
+        chunk_impl::<true>(ctx, ch)
+    } else {
+        chunk_impl::<false>(ctx, ch)
+    }
 }
 
 /// Partial sums of the ADR damping estimate and residuals over a slot range (PHYSICS.md §3 item 2).
