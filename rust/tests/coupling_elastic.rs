@@ -207,3 +207,30 @@ fn nsm_and_pdfem_are_elastically_transparent() {
         "pdfem {pdfem:e} vs nsm {nsm:e}"
     );
 }
+
+#[test]
+fn isolate_skips_elements_under_the_load_and_merges_touching_sets() {
+    let mut m = Model::new(
+        case1_master(LoadKind::Ramp { increment: 0.03 }),
+        options(Method::Nsm, false),
+        vec![],
+    )
+    .unwrap();
+    let tip_elements = in_box([0.95, 0.05, 1.0, 0.15]);
+    assert_eq!(tip_elements.len(), 2);
+    assert_eq!(m.isolate(&tip_elements).unwrap(), 0);
+    assert!(m.substructures().is_empty());
+    let root_top = in_box([0.0, 0.15, 0.1, 0.2]);
+    assert_eq!(m.isolate(&root_top).unwrap(), 1);
+    let crit_one = m.critical_time_step();
+    assert!(crit_one < m.critical_time_step_fe());
+    // An element touching the first substructure merges with it.
+    let below = in_box([0.0, 0.1, 0.1, 0.15]);
+    assert_eq!(m.isolate(&below).unwrap(), 1);
+    assert_eq!(m.substructures().len(), 1);
+    assert_eq!(m.substructures()[0].elements().len(), 2);
+    // A distant element makes a second, independent substructure.
+    let far = in_box([0.5, 0.15, 0.55, 0.2]);
+    assert_eq!(m.isolate(&far).unwrap(), 1);
+    assert_eq!(m.substructures().len(), 2);
+}

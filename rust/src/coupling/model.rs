@@ -434,6 +434,19 @@ impl Model {
         Ok(self.subs.len() - 1)
     }
 
+    /// Master nodes with a nodal load (at step 0 or 1: constant or ramped loads).
+    fn loaded_nodes(&self) -> Vec<bool> {
+        let nd = self.master.n_dofs();
+        let (mut f0, mut f1) = (vec![0.0; nd], vec![0.0; nd]);
+        self.master.external_force(0, &mut f0);
+        self.master.external_force(1, &mut f1);
+        (0..nd / 2)
+            .map(|n| {
+                f0[2 * n] != 0.0 || f0[2 * n + 1] != 0.0 || f1[2 * n] != 0.0 || f1[2 * n + 1] != 0.0
+            })
+            .collect()
+    }
+
     /// A load on a master node that no longer has a linear element would push an unsupported
     /// node: refuse it (PHYSICS.md §5.1).
     fn check_loads_outside_regions(&self) -> Result<()> {
@@ -802,6 +815,10 @@ impl Model {
     /// touching existing substructures merge with them; their particles keep their state and
     /// broken bonds, new particles start from the interpolated master field at rest. The master
     /// model itself never changes. Returns the number of newly replaced elements.
+    ///
+    /// Elements with a loaded node stay linear (they are skipped): a nodal load needs a linear
+    /// element under it (see `check_loads_outside_regions`), and the load point is not where a
+    /// crack is resolved.
     pub fn isolate(&mut self, elements: &[usize]) -> Result<usize> {
         if self.options.method != Method::Nsm {
             return Err(Error::Unsupported(format!(
@@ -810,6 +827,7 @@ impl Model {
             )));
         }
         let n_el = self.master.mesh().n_elements();
+        let loaded = self.loaded_nodes();
         let mut new: BTreeSet<usize> = BTreeSet::new();
         for &e in elements {
             if e >= n_el {
@@ -817,7 +835,8 @@ impl Model {
                     "element {e} does not exist (the mesh has {n_el} elements)"
                 )));
             }
-            if !self.replaced[e] {
+            let carries_load = self.master.mesh().elements()[e].iter().any(|&n| loaded[n]);
+            if !self.replaced[e] && !carries_load {
                 new.insert(e);
             }
         }
