@@ -154,18 +154,31 @@ pub(crate) struct Chunk<'a> {
 type Override = ([bool; LANES], [f64; LANES], [f64; LANES]);
 
 /// Slow path of one block: lanes with c ≠ 0 that left the series range or reached q ≥ q_crit
-/// (they got zero force so far). Break them (irreversible, PHYSICS.md §1.1) or give them the
-/// exact force (outside the series range, or unbreakable). Returns the replacement forces by
-/// value (the fast path's arrays never have their address taken: they stay in registers).
+/// (they got zero force so far). Break them (irreversible, PHYSICS.md §1.1; booked in `broken`
+/// and applied to the bond arrays after the chunk, as nothing reads them again in this pass) or
+/// give them the exact force (outside the series range, or unbreakable). Returns the
+/// replacement forces by value (the fast path's arrays stay in registers).
 #[cold]
 #[inline(never)]
-fn cold_block(ctx: &Ctx, ch: &mut Chunk, k: usize, b0: usize, s: usize) -> Override {
+fn cold_block(
+    ctx: &Ctx,
+    bc: &[f64],
+    broken: &mut Vec<usize>,
+    k: usize,
+    b0: usize,
+    s: usize,
+) -> Override {
     let n = ctx.n;
     let off = ctx.off[k];
     let (xk, il) = (ctx.xi[k], ctx.inv_len[k]);
+    let qmax = if ctx.short_series {
+        Q_SERIES5_MAX
+    } else {
+        Q_SERIES_MAX
+    };
     let mut out: Override = ([false; LANES], [0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
-        let c = ch.bc[b0 + l];
+        let c = bc[b0 + l];
         if c == 0.0 {
             continue;
         }
@@ -173,34 +186,17 @@ fn cold_block(ctx: &Ctx, ch: &mut Chunk, k: usize, b0: usize, s: usize) -> Overr
         let ex = ctx.u[sj] - ctx.u[si];
         let ey = ctx.u[n + sj] - ctx.u[n + si];
         let q = (2.0 * (xk[0] * ex + xk[1] * ey) + (ex * ex + ey * ey)) * (il * il);
-        let qmax = if ctx.short_series {
-            Q_SERIES5_MAX
-        } else {
-            Q_SERIES_MAX
-        };
         if q < ctx.qcrit && q.abs() <= qmax {
             continue;
         }
+        out.0[l] = true;
         if q >= ctx.qcrit && (ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0)) {
-            let bi = b0 + l;
-            ch.bc[bi] = 0.0;
-            ch.bcl[bi] = 0.0;
-            if let Some(bcy) = ch.bcy.as_deref_mut() {
-                bcy[bi] = 0.0;
-            }
-            ch.status[bi] = BROKEN;
-            ch.broken.push(bi);
-            out.0[l] = true;
+            broken.push(b0 + l);
             continue;
         }
         let t = exact_factor(c, q, il);
-        out = {
-            let (mut m, mut x, mut y) = out;
-            m[l] = true;
-            x[l] = t * (xk[0] + ex);
-            y[l] = t * (xk[1] + ey);
-            (m, x, y)
-        };
+        out.1[l] = t * (xk[0] + ex);
+        out.2[l] = t * (xk[1] + ey);
     }
     out
 }
@@ -210,39 +206,58 @@ fn cold_block(ctx: &Ctx, ch: &mut Chunk, k: usize, b0: usize, s: usize) -> Overr
 #[inline(always)]
 fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
     let (w, nk, tl, n) = (ctx.w, ctx.nk, ctx.tl, ctx.n);
-    let c = ch.index;
-    let s0 = c * ctx.cr * w;
-    let len = ch.fx.len();
+    let Chunk {
+        index,
+        fx: out_x,
+        fy: out_y,
+        acc,
+        bc,
+        bcl,
+        bcy,
+        status,
+        broken,
+    } = ch;
+    let s0 = *index * ctx.cr * w;
+    let len = out_x.len();
     let ln = len.div_ceil(LANES) * LANES;
-    let half = ch.acc.len() / 2;
-    ch.acc.fill(0.0);
-    ch.broken.clear();
+    let half = acc.len() / 2;
+    acc.fill(0.0);
+    broken.clear();
     let (ux, uy) = ctx.u.split_at(n);
+    let (ax, ay) = acc.split_at_mut(half);
+    let qcrit = ctx.qcrit;
+    let qmax = if SHORT { Q_SERIES5_MAX } else { Q_SERIES_MAX };
     let mut t0 = 0;
     while t0 < ln {
         let t1 = (t0 + tl).min(ln);
+        let m = t1 - t0;
         for k in 0..nk {
             let tb = ((t0 / tl) * nk + k) * tl;
             let off = ctx.off[k];
             let xi = ctx.xi[k];
             let il = ctx.inv_len[k];
             let il2 = il * il;
-            let qcrit = ctx.qcrit;
-            let qmax = if SHORT { Q_SERIES5_MAX } else { Q_SERIES_MAX };
-            let mut j = t0;
-            while j < t1 {
-                let s = s0 + j;
-                let uix: &[f64; LANES] = ux[s..s + LANES].try_into().unwrap();
-                let uiy: &[f64; LANES] = uy[s..s + LANES].try_into().unwrap();
-                let ujx: &[f64; LANES] = ux[s + off..s + off + LANES].try_into().unwrap();
-                let ujy: &[f64; LANES] = uy[s + off..s + off + LANES].try_into().unwrap();
-                let b0 = tb + (j - t0);
-                let cc: [f64; LANES] = ch.bcl[b0..b0 + LANES].try_into().unwrap();
-                if cc == [0.0; LANES] {
-                    // No bond in the block (padding, collar pairs, broken): nothing to add.
-                    j += LANES;
+            // Per (tile, offset) streams, sliced once: no bounds checks in the block loop.
+            let (a, b) = (s0 + t0, s0 + t0 + off);
+            let (uix, uiy) = (&ux[a..a + m], &uy[a..a + m]);
+            let (ujx, ujy) = (&ux[b..b + m], &uy[b..b + m]);
+            let cls = &bcl[tb..tb + m];
+            let blocks = uix
+                .chunks_exact(LANES)
+                .zip(uiy.chunks_exact(LANES))
+                .zip(ujx.chunks_exact(LANES).zip(ujy.chunks_exact(LANES)))
+                .zip(cls.chunks_exact(LANES))
+                .enumerate();
+            for (bk, (((uix, uiy), (ujx, ujy)), cc)) in blocks {
+                let cc: &[f64; LANES] = cc.try_into().unwrap();
+                if *cc == [0.0; LANES] {
+                    // No bond in the block (collar pairs, outside columns, broken).
                     continue;
                 }
+                let (uix, uiy): (&[f64; LANES], &[f64; LANES]) =
+                    (uix.try_into().unwrap(), uiy.try_into().unwrap());
+                let (ujx, ujy): (&[f64; LANES], &[f64; LANES]) =
+                    (ujx.try_into().unwrap(), ujy.try_into().unwrap());
                 let mut fx = [0.0; LANES];
                 let mut fy = [0.0; LANES];
                 let mut bad = [false; LANES];
@@ -258,24 +273,24 @@ fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
                     fy[l] = t * (xi[1] + ey);
                     bad[l] = !ok & (cc[l] != 0.0);
                 }
+                let j = t0 + bk * LANES;
+                let b0 = tb + bk * LANES;
                 if bad.iter().fold(false, |a, &b| a | b) {
-                    let (m, x, y) = cold_block(ctx, ch, k, b0, s);
+                    let (mk, x, y) = cold_block(ctx, bc, broken, k, b0, s0 + j);
                     for l in 0..LANES {
-                        fx[l] = if m[l] { x[l] } else { fx[l] };
-                        fy[l] = if m[l] { y[l] } else { fy[l] };
+                        fx[l] = if mk[l] { x[l] } else { fx[l] };
+                        fy[l] = if mk[l] { y[l] } else { fy[l] };
                     }
                 }
-                if let Some(bcy) = ch.bcy.as_deref() {
+                if let Some(bcy) = bcy.as_deref() {
                     // Paper-literal factor: the y component carries k_y instead of k_x (§2.3).
-                    let cy: &[f64; LANES] = bcy[b0..b0 + LANES].try_into().unwrap();
                     for l in 0..LANES {
-                        let cx = ch.bc[b0 + l];
+                        let cx = bc[b0 + l];
                         if cx != 0.0 {
-                            fy[l] *= cy[l] / cx;
+                            fy[l] *= bcy[b0 + l] / cx;
                         }
                     }
                 }
-                let (ax, ay) = ch.acc.split_at_mut(half);
                 // Own end: + f.
                 let ox: &mut [f64; LANES] = (&mut ax[j..j + LANES]).try_into().unwrap();
                 for l in 0..LANES {
@@ -294,14 +309,22 @@ fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
                 for l in 0..LANES {
                     py[l] -= fy[l];
                 }
-                j += LANES;
             }
         }
         t0 = t1;
     }
-    ch.fx.copy_from_slice(&ch.acc[..len]);
-    ch.fy.copy_from_slice(&ch.acc[half..half + len]);
-    ch.broken.len()
+    // Breaks of this pass: irreversible from the next pass on.
+    for &bi in broken.iter() {
+        bc[bi] = 0.0;
+        bcl[bi] = 0.0;
+        if let Some(bcy) = bcy.as_deref_mut() {
+            bcy[bi] = 0.0;
+        }
+        status[bi] = BROKEN;
+    }
+    out_x.copy_from_slice(&acc[..len]);
+    out_y.copy_from_slice(&acc[half..half + len]);
+    broken.len()
 }
 
 /// Instantiates `chunk_impl` for one set of target features (no FMA: same bits as baseline).
