@@ -1,5 +1,5 @@
-//! A PD body: particles on a padded lattice, CSR-like bond arrays per half-stencil offset,
-//! corrections, failure, ADR state (PHYSICS.md §1–3, §5.3).
+//! A PD body: particles on a row-major lattice (row padding only), chunk-major bond arrays per
+//! half-stencil offset, corrections, failure, ADR state (PHYSICS.md §1–3, §5.3).
 
 use std::collections::HashMap;
 use std::sync::OnceLock;

@@ -1,13 +1,14 @@
 //! The hot loops: the fused bond pass (stretch, breakage, force accumulation, ADR damping partial
-//! sums) and the ADR update, over a padded lattice of slots (PHYSICS.md §1.1, §3).
+//! sums) and the ADR update, over a lattice of slots (PHYSICS.md §1.1, §3).
 //!
-//! Layout. Particles live on a padded row-major lattice of width `w`: slot s = r·w + col. A
+//! Layout. Particles live on a row-major lattice of width `w`: slot s = r·w + col. A
 //! vector field stores all x components first, then all y components: `v[s]`, `v[n + s]` (n =
 //! field stride ≥ all slots a pass can touch). Unique bonds are the half stencil (b > 0, or b = 0
 //! and a > 0); a bond goes from slot s to s + off_k with off_k = b·w + a, a constant per offset,
 //! so for one chunk of rows and one offset the bonds form ONE contiguous stream over the chunk's
-//! slots (padding columns included: their coefficient is 0). Per-bond constants live chunk-major
-//! at `[(chunk·nk + k)·lp + j]`, j = s − chunk·cr·w. Why: the paper's substructure is only ~56
+//! slots (slots without a bond, e.g. partners past the row end whose flat index wraps into the
+//! next row, have coefficient 0). Per-bond constants live chunk-major, tile by tile (see
+//! [`Ctx::tl`]), so the pass reads them as one sequential stream. Why: the paper's substructure is only ~56
 //! particles wide, so per-row segments (the first design) spent much of the time in segment set-up
 //! and vector remainders; whole-chunk streams of ~1000 bonds do not.
 //!
