@@ -5,7 +5,15 @@ Public API (DESIGN.md §4.4): :func:`load_deck`, :func:`run` (-> :class:`Result`
 (:class:`Model`, :func:`build_model`).
 """
 
-from pdnsm_rs._core import Model, __version__
+import os as _os
+
+# numpy's OpenBLAS threads spin in the background and steal a core from the PD threads; pdnsm does
+# no large BLAS work, so keep BLAS single-threaded unless the user chose otherwise (set before numpy
+# is first imported).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
+
+from pdnsm_rs._core import Model, __version__  # noqa: E402
 from pdnsm_rs.errors import (
     DeckError,
     InstabilityError,
