@@ -279,8 +279,8 @@ def python_profile(deck: Path, out: Path, threads: int) -> dict[str, Any]:
 
 # perf symbol -> category (first match wins); shared objects outside _core go by name
 _CORE_RULES = [
+    ("adr", ("PdBody::adr", "PdBody::iterate", "pd::kernel::update")),  # the fused ADR update
     ("bond_loop", ("pd::kernel::",)),
-    ("adr", ("PdBody::adr", "PdBody::iterate")),
     ("pd_other", ("pdnsm::pd::",)),
     ("coupling", ("pdnsm::coupling::",)),
     ("master", ("pdnsm::fe::",)),
