@@ -401,14 +401,13 @@ fn body_without_bonds_is_refused_by_the_model() {
         };
         let err = Model::new(master.clone(), options, vec![vec![0]]).err();
         let msg = err.map(|e| e.to_string()).unwrap_or_default();
-        assert!(msg.contains("no bonds"), "{method:?}: {msg}");
+        assert!(msg.contains("no bond"), "{method:?}: {msg}");
     }
 }
 
-/// KNOWN BUG, owned by pd/ (reported): a `PdBody` without bonds panics in `iterate`
-/// (`chunks_mut(0)`); `PdBody::new` or `PdParams::validate` should refuse it.
+/// Was a known bug: a `PdBody` without bonds panicked in `iterate`
+/// (`chunks_mut(0)`); `PdParams::validate` now refuses a horizon where no bond carries force.
 #[test]
-#[ignore = "pd/body.rs panics on a body without bonds; owned by pd/"]
 fn body_without_bonds_known_bug() {
     let region = [[[0.0, 0.0], [0.05, 0.0], [0.05, 0.1], [0.0, 0.1]]];
     let set = ParticleSet::build(0.01, 0.01, [0.0, 0.0], &region, &[], &[]).unwrap();
@@ -425,13 +424,12 @@ fn body_without_bonds_known_bug() {
     );
 }
 
-/// KNOWN BUG, owned by pd/ (reported): `ParticleSet::build` computes its cell range with
+/// Was a known bug: `ParticleSet::build` computed its cell range with
 /// `as i64` casts and unchecked `+ pad`, which overflow (a panic in debug builds, wrap-around in
 /// release) when horizon/spacing or |coordinate|/spacing is huge. The coupled model never gets
 /// there (PdParams::validate caps the ratio at 20; the memory estimate refuses far regions), but
-/// the builder should refuse such input itself. Run with `cargo test -- --ignored`.
+/// the builder now refuses such input itself (MAX_HORIZON_CELLS, MAX_GRID_INDEX).
 #[test]
-#[ignore = "pd/particles.rs overflows on huge ratios/coordinates; owned by pd/"]
 fn particle_grid_overflow_known_bug() {
     let region = [[[0.0, 0.0], [0.02, 0.0], [0.02, 0.02], [0.0, 0.02]]];
     let r = std::panic::catch_unwind(|| {

@@ -213,6 +213,24 @@ impl PdParams {
             Failure::CriticalStretch(s) => pos(s, "critical_stretch")?,
             Failure::FractureEnergy(g) => pos(g, "fracture_energy")?,
         }
+        // At least one grid offset inside the horizon must carry force (with g(δ) = 0, a horizon
+        // of exactly one spacing leaves no bond: refuse it rather than build a body without bonds).
+        let h = ratio.ceil() as i64;
+        let carries = (-h..=h).any(|i| {
+            (-h..=h).any(|j| {
+                let xi = self.spacing * ((i * i + j * j) as f64).sqrt();
+                (i, j) != (0, 0)
+                    && xi <= self.horizon * (1.0 + 1e-9)
+                    && self.micromodulus_at(xi) * self.beta(xi) > 0.0
+            })
+        });
+        if !carries {
+            return Err(Error::InvalidInput(format!(
+                "peridynamics: no bond within the horizon {} m carries force with this kernel and \
+                 spacing {} m (the kernel vanishes at the horizon): use a larger horizon",
+                self.horizon, self.spacing
+            )));
+        }
         Ok(())
     }
 

@@ -10,6 +10,10 @@ use crate::{Error, Result};
 /// Largest number of candidate grid cells `ParticleSet::build` scans (16 million, i.e. about
 /// 4000 × 4000 cells, a few GB of bond data): larger requests are refused with `InvalidInput`.
 pub const MAX_GRID_CELLS: u64 = 16_000_000;
+/// Largest horizon in grid cells (the family stencil is (2h+1)² offsets).
+pub const MAX_HORIZON_CELLS: f64 = 64.0;
+/// Largest distance of any region or host corner from the grid origin, in cells (keys are i64).
+pub const MAX_GRID_INDEX: f64 = 1e12;
 
 /// An auxiliary element around a PD region (Embedded) or a fictitious clamp quad (Fixed).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,6 +92,14 @@ impl ParticleSet {
                 "particles: origin must be finite".into(),
             ));
         }
+        // Integer grid keys must not overflow: bound the horizon in cells and every coordinate's
+        // distance from the origin in cells (far beyond any memory cap anyway).
+        if horizon / spacing > MAX_HORIZON_CELLS {
+            return Err(Error::InvalidInput(format!(
+                "particles: horizon / spacing = {:.3e} exceeds {MAX_HORIZON_CELLS} cells",
+                horizon / spacing
+            )));
+        }
         for (k, q) in region
             .iter()
             .chain(hosts.iter().map(|h| &h.quad))
@@ -96,6 +108,14 @@ impl ParticleSet {
             if q.iter().any(|p| !(p[0].is_finite() && p[1].is_finite())) {
                 return Err(Error::InvalidInput(format!(
                     "particles: quad {k} has non-finite corners"
+                )));
+            }
+            if q.iter().any(|p| {
+                ((p[0] - origin[0]) / spacing).abs() > MAX_GRID_INDEX
+                    || ((p[1] - origin[1]) / spacing).abs() > MAX_GRID_INDEX
+            }) {
+                return Err(Error::InvalidInput(format!(
+                    "particles: quad {k} lies more than {MAX_GRID_INDEX:e} grid cells from the origin"
                 )));
             }
         }
