@@ -192,6 +192,14 @@ def _as_elements(a: Any, n_nodes: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
+def _write_vtu(path: Path, mesh: "meshio.Mesh") -> None:
+    """Binary VTU without compression: 4-5x faster to write than zlib (about 4 ms instead of 17 ms for
+    5,000 particles) for files about 40 % larger; records are written every few hundred steps."""
+    import meshio
+
+    meshio.vtu.write(path, mesh, binary=True, compression=None)
+
+
 class ResultWriter:
     """Writes the results directory of one run, record by record (DESIGN.md §4.3).
 
@@ -354,7 +362,7 @@ class ResultWriter:
                 [("vertex", np.arange(x.shape[0], dtype=np.int64).reshape(-1, 1))],
                 point_data={"damage": d.astype(np.float64), "displacement": _points3(u)},
             )
-            meshio.write(self.out_dir / name, mesh, file_format="vtu")
+            _write_vtu(self.out_dir / name, mesh)
             self._pvd_entries.append((load, 0, name))
         if self.fe_nodes.shape[0] and self.fe_elements.shape[0]:
             name = f"fields/fe_{k:06d}.vtu"
@@ -364,7 +372,7 @@ class ResultWriter:
                 point_data={"displacement": _points3(fu)},
                 cell_data={"replaced": [rep.astype(np.int32)]},
             )
-            meshio.write(self.out_dir / name, mesh, file_format="vtu")
+            _write_vtu(self.out_dir / name, mesh)
             self._pvd_entries.append((load, 1, name))
         self._write_pvd()
 
@@ -381,7 +389,9 @@ class ResultWriter:
             )
         lines += ["  </Collection>", "</VTKFile>", ""]
         data = "\n".join(lines).encode("utf-8")
-        atomic_write(self.out_dir / "fields.pvd", lambda f: f.write(data), fsync=True)
+        # Atomic rename, no fsync: a killed process (even SIGKILL) leaves the old or the new index,
+        # both valid; fsync would only guard against power loss and cost a disk flush per record.
+        atomic_write(self.out_dir / "fields.pvd", lambda f: f.write(data))
 
     # ---- snapshots, end of run -------------------------------------------------------------------
 
