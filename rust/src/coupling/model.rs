@@ -577,6 +577,7 @@ impl Model {
 
     /// Recompute the coupled critical step and the step in use (at creation and growth).
     fn update_time_step(&mut self) -> Result<()> {
+        self.balance_parallelism();
         self.dt_critical = match self.options.method {
             Method::Fe | Method::FullPd => self.dt_critical_fe,
             Method::Nsm | Method::PdFem => {
@@ -615,6 +616,16 @@ impl Model {
                 self.dt = 0.9 * self.dt_critical;
                 Ok(())
             }
+        }
+    }
+
+    /// With at least as many substructures as threads, the parallel phase already keeps every
+    /// thread busy: nested parallelism inside the bodies would only add hand-offs.
+    fn balance_parallelism(&mut self) {
+        let serial =
+            self.subs.len() >= self.pool.current_num_threads().max(1) && self.subs.len() > 1;
+        for s in &mut self.subs {
+            s.body_mut().set_serial(serial);
         }
     }
 

@@ -76,6 +76,9 @@ struct Stencil {
 /// A bond-based PD body (areal convention, PHYSICS.md §1.3 Option A).
 #[derive(Debug, Clone)]
 pub struct PdBody {
+    /// Run the passes on the calling thread only (the coupled model sets this when it already
+    /// runs one substructure per thread); results are bitwise the same either way.
+    serial: bool,
     params: PdParams,
     c0: f64,
     s0: f64,
@@ -351,6 +354,7 @@ impl PdBody {
             n_bonds,
             n_precut,
             n_broken: 0,
+            serial: false,
         };
         body.non_free = (0..np).filter(|&p| body.role[p] != Role::Free).collect();
         body.apply_surface_correction();
@@ -727,7 +731,14 @@ impl PdBody {
     }
 
     fn parallel(&self) -> bool {
-        self.pslot.len() >= PARALLEL_MIN_SLOTS && rayon::current_num_threads() > 1
+        !self.serial && self.pslot.len() >= PARALLEL_MIN_SLOTS && rayon::current_num_threads() > 1
+    }
+
+    /// Keep every pass on the calling thread (true) or let large bodies use the rayon pool
+    /// (false, the default). Only the speed changes: the fixed-chunk reductions make the results
+    /// identical for any setting and thread count.
+    pub fn set_serial(&mut self, serial: bool) {
+        self.serial = serial;
     }
 
     /// One bond pass: stretches, irreversible breakage at s ≥ s0, force densities b_i of all
