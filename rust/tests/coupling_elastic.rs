@@ -234,3 +234,24 @@ fn isolate_skips_elements_under_the_load_and_merges_touching_sets() {
     assert_eq!(m.isolate(&far).unwrap(), 1);
     assert_eq!(m.substructures().len(), 2);
 }
+
+#[test]
+fn clamp_layer_continues_past_a_substructure_but_not_past_a_free_corner() {
+    let top_left = in_box([0.0, 0.15, 0.1, 0.2]);
+    let m = Model::new(
+        case1_master(LoadKind::Ramp { increment: 0.03 }),
+        options(Method::Nsm, false),
+        vec![top_left],
+    )
+    .unwrap();
+    let body = m.substructures()[0].body();
+    let fixed: Vec<[f64; 2]> = (0..body.n_particles())
+        .filter(|&i| body.roles()[i] == pdnsm::pd::Role::Fixed)
+        .map(|i| body.positions()[i])
+        .collect();
+    assert!(fixed.iter().all(|p| p[0] < 0.0));
+    // The clamp goes on below y = 0.15 (the next element's edge is clamped too) ...
+    assert!(fixed.iter().any(|p| p[1] < 0.15));
+    // ... but not above the beam's free top face.
+    assert!(fixed.iter().all(|p| p[1] < 0.2));
+}

@@ -70,10 +70,26 @@ pub struct Substructure {
 
 /// Fictitious clamp quad beyond a fully fixed boundary edge a→b (ccw in its element): the fixed
 /// PD layer of PHYSICS.md §5.3 / §8.1 ("300 fixed PD nodes").
-fn clamp_quad(a: [f64; 2], b: [f64; 2], width: f64) -> Quad {
+///
+/// `extend_a` / `extend_b` lengthen the quad by `width` beyond a / b along the edge: where the
+/// clamp continues past the substructure (a clamped boundary edge of a linear element), the
+/// particles near the end of the edge keep their fixed neighbours instead of seeing a spurious
+/// free surface. At a free corner of the structure the quad is not extended.
+fn clamp_quad(a: [f64; 2], b: [f64; 2], width: f64, extend_a: bool, extend_b: bool) -> Quad {
     let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
     let l = (ex * ex + ey * ey).sqrt();
+    let t = [ex / l * width, ey / l * width];
     let n = [ey / l * width, -ex / l * width];
+    let a = if extend_a {
+        [a[0] - t[0], a[1] - t[1]]
+    } else {
+        a
+    };
+    let b = if extend_b {
+        [b[0] + t[0], b[1] + t[1]]
+    } else {
+        b
+    };
     [b, a, [a[0] + n[0], a[1] + n[1]], [b[0] + n[0], b[1] + n[1]]]
 }
 
@@ -123,10 +139,32 @@ impl Substructure {
         let p = &layout.params;
         let width = p.horizon * (1.0 + 1e-6) + p.spacing;
         let nodes_xy = mesh.nodes();
-        for (e, [a, b]) in mesh.boundary_edges() {
-            if set.contains(&e) && clamped_node[a] && clamped_node[b] {
+        let boundary = mesh.boundary_edges();
+        let clamped_edge = |a: usize, b: usize| clamped_node[a] && clamped_node[b];
+        // Does the clamp continue beyond node `n` along the direction of edge (a, b), on an edge of
+        // an element outside this substructure?
+        let continues = |n: usize, a: usize, b: usize| {
+            let (pa, pb) = (nodes_xy[a], nodes_xy[b]);
+            let d = [pb[0] - pa[0], pb[1] - pa[1]];
+            boundary.iter().any(|&(f, [c, g])| {
+                if set.contains(&f) || !clamped_edge(c, g) || (c != n && g != n) {
+                    return false;
+                }
+                let (pc, pg) = (nodes_xy[c], nodes_xy[g]);
+                let q = [pg[0] - pc[0], pg[1] - pc[1]];
+                (d[0] * q[1] - d[1] * q[0]).abs() <= 1e-9 * (d[0].hypot(d[1]) * q[0].hypot(q[1]))
+            })
+        };
+        for &(e, [a, b]) in &boundary {
+            if set.contains(&e) && clamped_edge(a, b) {
                 hosts.push(Host {
-                    quad: clamp_quad(nodes_xy[a], nodes_xy[b], width),
+                    quad: clamp_quad(
+                        nodes_xy[a],
+                        nodes_xy[b],
+                        width,
+                        continues(a, a, b),
+                        continues(b, a, b),
+                    ),
                     role: Role::Fixed,
                     id: usize::MAX,
                 });
