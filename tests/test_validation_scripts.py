@@ -44,3 +44,17 @@ def test_validate_paper_smoke_and_tables(tmp_path: Path):
     )
     assert t.returncode == 0, t.stderr
     assert "| case1 | nsm |" in t.stdout and "| case1 | pdfem |" in t.stdout
+
+
+def test_fullpd_elastic_smoke():
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "fullpd_elastic.py"), "--smoke"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert set(r["runs"]) == {"fe", "nsm", "fullpd"}
+    assert r["runs"]["fullpd"]["pd_nodes"] == 50300
+    assert all(v["tip_deflection_m"] > 0 for v in r["runs"].values())
