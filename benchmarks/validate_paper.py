@@ -120,7 +120,7 @@ def run_one(d: dict, out: Path, *, method: str, smoke: bool) -> dict:
         "collapse_load": s["collapse_load"],
         "failure_mode": s["failure_mode"],
         "broken_bonds": s["broken_bonds"],
-        "out": str(out),
+        "out": out.name,  # a folder under --out (no machine paths in the report)
     }
 
 
@@ -227,7 +227,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sensitivity", action="store_true", help="also run the case I variants")
     ap.add_argument("--sensitivity2", action="store_true", help="also run the case II variants")
     ap.add_argument("--figures", type=Path, default=None, help="write crack-path figures into this folder")
-    ap.add_argument("--out", type=Path, default=ROOT / "results" / "validation")
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "validation",
+                    help="folder of the runs' results (also where --postprocess finds them)")
     ap.add_argument("--postprocess", nargs="+", type=Path, default=None,
                     help="merge earlier JSON reports and recompute the diagnostics from their result folders")
     a = ap.parse_args(argv)
@@ -241,9 +242,9 @@ def main(argv=None) -> int:
                     merged.setdefault(k, v)
         for group in ("table", "sensitivity", "sensitivity_case2"):
             for r in merged.get(group, []):
-                r["crack_at_region_boundary_load"] = crack_reaches_boundary(Path(r["out"]))
+                r["crack_at_region_boundary_load"] = crack_reaches_boundary(a.out / r["out"])
         merged["paths"] = []
-        runs = {(r["case"], r["method"]): Path(r["out"]) for r in merged.get("table", [])}
+        runs = {(r["case"], r["method"]): a.out / r["out"] for r in merged.get("table", [])}
         for case in PAPER:
             if (case, "nsm") in runs and (case, "pdfem") in runs:
                 for L in PAPER[case]["frames"]:
@@ -298,7 +299,7 @@ def main(argv=None) -> int:
             print(json.dumps(r), file=sys.stderr)
     for group in ("table", "sensitivity", "sensitivity_case2"):
         for r in report.get(group, []):
-            r["crack_at_region_boundary_load"] = crack_reaches_boundary(Path(r["out"]))
+            r["crack_at_region_boundary_load"] = crack_reaches_boundary(a.out / r["out"])
     print(json.dumps(report, indent=2))
     return 0
 

@@ -27,7 +27,7 @@ def test_validate_paper_smoke_and_tables(tmp_path: Path):
     rep = tmp_path / "report.json"
     rep.write_text(p.stdout)
     q = subprocess.run(
-        [sys.executable, str(script), "--postprocess", str(rep), "--figures", str(tmp_path / "fig")],
+        [sys.executable, str(script), "--postprocess", str(rep), "--out", str(tmp_path), "--figures", str(tmp_path / "fig")],
         capture_output=True,
         text=True,
         timeout=600,
@@ -58,3 +58,15 @@ def test_fullpd_elastic_smoke():
     assert set(r["runs"]) == {"fe", "nsm", "fullpd"}
     assert r["runs"]["fullpd"]["pd_nodes"] == 50300
     assert all(v["tip_deflection_m"] > 0 for v in r["runs"].values())
+
+
+def test_case1_step_probe_smoke():
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "case1_step_probe.py"), "--steps", "20", "--repeats", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["us_per_step_1_thread"] > 0 and r["us_per_step_2_threads"] > 0
