@@ -89,12 +89,7 @@ fn quick() {
     use std::time::Instant;
     let pools: Vec<_> = [1usize, 2]
         .iter()
-        .map(|&t| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(t)
-                .build()
-                .unwrap()
-        })
+        .map(|&t| pdnsm::par::Team::new(t).unwrap())
         .collect();
     let mut paper: Vec<PdBody> = pools.iter().map(|_| paper_body()).collect();
     let big = || {

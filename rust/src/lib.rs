@@ -10,6 +10,7 @@
 pub mod coupling;
 pub mod error;
 pub mod fe;
+pub mod par;
 pub mod pd;
 
 #[cfg(feature = "python")]

@@ -578,11 +578,8 @@ fn adr_converges_to_uniform_strain_on_50x100_block() {
 fn results_do_not_depend_on_thread_count() {
     // Large enough for the parallel path; with breakage and ADR damping.
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        let team = pdnsm::par::Team::new(threads).unwrap();
+        team.install(|| {
             let mut set = ParticleSet::grid_block(140, 130, 0.002, [0.0; 2]);
             for p in 0..set.x.len() {
                 if set.key[p][0] < 3 || set.key[p][0] >= 137 {

@@ -7,8 +7,6 @@
 
 use std::collections::{BTreeSet, HashMap};
 
-use rayon::prelude::*;
-
 use crate::coupling::crack::BoundarySides;
 use crate::coupling::substructure::{AdrMode, PdLayout, Substructure};
 use crate::fe::master::Master;
@@ -84,7 +82,7 @@ pub struct ModelOptions {
     pub crack_damage: f64,
     /// Collapse when the loaded displacement exceeds this × its linear-elastic value.
     pub collapse_factor: f64,
-    /// Worker threads (0: rayon's default).
+    /// Worker threads (0: one per available core).
     pub threads: usize,
     /// Verification mode (PHYSICS.md §5.1): every substructure answers with its own elements'
     /// linear response R_s = K_s D_s instead of PD, so the corrector must cancel exactly and the
@@ -159,7 +157,7 @@ pub struct Model {
     dt_critical_fe: f64,
     alpha: f64,
     compliance: f64,
-    pool: std::sync::Arc<rayon::ThreadPool>,
+    team: std::sync::Arc<crate::par::Team>,
     /// Bonds broke since the last through-crack check.
     crack_check_pending: bool,
     fext: Vec<f64>,
@@ -244,12 +242,7 @@ impl Model {
         options: ModelOptions,
         substructures: Vec<Vec<usize>>,
     ) -> Result<Model> {
-        let pool = std::sync::Arc::new(
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(options.threads)
-                .build()
-                .map_err(|e| Error::InvalidInput(format!("thread pool: {e}")))?,
-        );
+        let team = std::sync::Arc::new(crate::par::Team::new(options.threads)?);
         if !(options.crack_damage > 0.0 && options.crack_damage <= 1.0) {
             return Err(Error::InvalidInput(format!(
                 "crack_damage must be in (0, 1], got {}",
@@ -347,7 +340,7 @@ impl Model {
             dt_critical_fe,
             alpha,
             compliance,
-            pool,
+            team,
             crack_check_pending: false,
             fext: vec![0.0; n_dofs],
             rhs: vec![0.0; n_dofs],
@@ -622,8 +615,7 @@ impl Model {
     /// With at least as many substructures as threads, the parallel phase already keeps every
     /// thread busy: nested parallelism inside the bodies would only add hand-offs.
     fn balance_parallelism(&mut self) {
-        let serial =
-            self.subs.len() >= self.pool.current_num_threads().max(1) && self.subs.len() > 1;
+        let serial = self.subs.len() >= self.team.threads().max(1) && self.subs.len() > 1;
         for s in &mut self.subs {
             s.body_mut().set_serial(serial);
         }
@@ -645,8 +637,8 @@ impl Model {
                 let master = &self.master;
                 let d = master.d();
                 let subs = &mut self.subs;
-                self.pool.install(|| {
-                    subs.par_iter_mut().for_each(|s| {
+                self.team.install(|| {
+                    crate::par::for_each_mut(subs, |s| {
                         if linear {
                             s.exchange_linear(d, master)
                         } else {
@@ -701,7 +693,7 @@ impl Model {
         let adr = self.options.adr;
         let sub = &mut self.subs[0];
         sub.body_mut().set_external_forces(&loads.force)?;
-        let stats = self.pool.install(|| match adr {
+        let stats = self.team.install(|| match adr {
             AdrMode::Fixed(k) => sub.body_mut().iterate(k),
             AdrMode::Tolerance {
                 tol,
@@ -798,14 +790,14 @@ impl Model {
 
     /// Advance up to `n` steps; stop early at the event named by `stop`. Returns the steps done.
     ///
-    /// The whole chunk runs inside the model's thread pool, so that the per-step parallel phase
+    /// The whole chunk runs with the model's team current, so that the per-step parallel phase
     /// does not pay a cross-thread hand-off.
     pub fn advance(&mut self, n: u64, stop: StopAt) -> Result<u64> {
-        let pool = std::sync::Arc::clone(&self.pool);
-        pool.install(|| self.advance_in_pool(n, stop))
+        let team = std::sync::Arc::clone(&self.team);
+        team.install(|| self.advance_on_team(n, stop))
     }
 
-    fn advance_in_pool(&mut self, n: u64, stop: StopAt) -> Result<u64> {
+    fn advance_on_team(&mut self, n: u64, stop: StopAt) -> Result<u64> {
         for k in 0..n {
             self.step()?;
             let done = match stop {

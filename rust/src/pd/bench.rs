@@ -18,13 +18,13 @@ pub struct BenchReport {
     pub seconds_per_step: f64,
     /// bonds × steps / seconds.
     pub bond_updates_per_second: f64,
-    /// Threads of the current rayon pool.
+    /// Threads of the current team (`crate::par`).
     pub threads: usize,
 }
 
 /// Time `steps` bond passes (stretch, force, breakage check, accumulation) on an nx × ny square
-/// grid, δ = 3 dx, constant kernel, all bonds intact (huge critical stretch), in the current rayon
-/// pool. The particles carry a small smooth displacement field so every bond is stretched.
+/// grid, δ = 3 dx, constant kernel, all bonds intact (huge critical stretch), in the current
+/// team (`crate::par`). The particles carry a small smooth displacement field so every bond is stretched.
 pub fn bond_throughput(nx: usize, ny: usize, steps: usize) -> Result<BenchReport> {
     if nx == 0 || ny == 0 || steps == 0 {
         return Err(Error::InvalidInput(format!(
@@ -64,6 +64,6 @@ pub fn bond_throughput(nx: usize, ny: usize, steps: usize) -> Result<BenchReport
         steps,
         seconds_per_step: secs / steps as f64,
         bond_updates_per_second: bonds as f64 * steps as f64 / secs,
-        threads: rayon::current_num_threads(),
+        threads: crate::par::current_threads(),
     })
 }

@@ -4,8 +4,6 @@
 use std::collections::HashMap;
 use std::sync::OnceLock;
 
-use rayon::prelude::*;
-
 use super::geometry::{Notch, Precrack};
 use super::kernel::{self, AdrFields, AdrPartial, Chunk, Ctx, ALIVE, BROKEN, LANES, NONE, PRECUT};
 use super::params::{BondFactor, PdParams, Role, SurfaceCorrection, SurfaceReference};
@@ -16,12 +14,21 @@ use crate::{Error, Result};
 pub const MAX_LATTICE_SLOTS: usize = 64_000_000;
 /// Largest number of bond slots (lattice slots × half-stencil offsets) a body accepts (~4 GB).
 pub const MAX_BOND_SLOTS: usize = 512_000_000;
-/// Below this many lattice slots a pass runs on the calling thread (rayon overhead dominates).
+/// Below this many lattice slots a pass runs on the calling thread (the hand-off would dominate).
 pub const PARALLEL_MIN_SLOTS: usize = 4_096;
 /// Minimum rows per chunk of the bond pass (the chunking is fixed: results do not depend on
 /// threads). Small enough that the paper's 100-row substructure splits into evenly loaded halves
 /// on two threads, large enough that the sequential spill (pad rows per chunk) stays small.
 const CHUNK_ROWS: usize = 10;
+
+/// The rows [a, a + len) of both components of u, v and the previous forces: one part of the
+/// ADR update (`PdBody::adr_step`).
+struct AdrRows<'a> {
+    a: usize,
+    u: [&'a mut [f64]; 2],
+    v: [&'a mut [f64]; 2],
+    fo: [&'a mut [f64]; 2],
+}
 /// Strain ε̄ of the energy-method loadings (PHYSICS.md §2.2).
 const SURFACE_STRAIN: f64 = 1e-3;
 
@@ -731,10 +738,10 @@ impl PdBody {
     }
 
     fn parallel(&self) -> bool {
-        !self.serial && self.pslot.len() >= PARALLEL_MIN_SLOTS && rayon::current_num_threads() > 1
+        !self.serial && self.pslot.len() >= PARALLEL_MIN_SLOTS && crate::par::current_threads() > 1
     }
 
-    /// Keep every pass on the calling thread (true) or let large bodies use the rayon pool
+    /// Keep every pass on the calling thread (true) or let large bodies use the current team (`crate::par`)
     /// (false, the default). Only the speed changes: the fixed-chunk reductions make the results
     /// identical for any setting and thread count.
     pub fn set_serial(&mut self, serial: bool) {
@@ -826,7 +833,7 @@ impl PdBody {
             }
         };
         if par {
-            jobs.par_iter_mut().for_each(work);
+            crate::par::for_each_mut(&mut jobs, work);
         } else {
             jobs.iter_mut().for_each(work);
         }
@@ -892,25 +899,75 @@ impl PdBody {
         (c, t.res_free, t.res_all)
     }
 
-    /// ADR update of the free DOFs with damping c (§3 item 3). Sequential: it is a few µs of
-    /// element-wise vector work, cheaper than a second parallel region per iteration.
+    /// ADR update of the free DOFs with damping c (§3 item 3). Element-wise, so any split gives the
+    /// same bits; on a team it is split by the force pass's chunks, so that each thread updates
+    /// the rows whose forces it has just computed (they are in its cache: done on one thread, the
+    /// update cost 16 µs instead of 3 µs per case I step, from cross-core cache traffic).
     fn adr_step(&mut self, c: f64) {
         let (n, m) = (self.n, self.ny * self.w);
         let first = !self.started;
-        for comp in 0..2 {
-            let r = comp * n..comp * n + m;
-            kernel::adr_update(
-                &mut self.u[r.clone()],
-                &mut self.v[r.clone()],
-                &mut self.fo[r.clone()],
-                &self.f[r.clone()],
-                self.ext.as_deref().map(|e| &e[r.clone()]),
-                &self.free_mask[..m],
-                self.inv_lam,
-                c,
-                first,
-            );
+        let inv_lam = self.inv_lam;
+        let cl = if self.parallel() {
+            self.cr * self.w
+        } else {
+            m.max(1)
+        };
+        let (ux, uy) = self.u.split_at_mut(n);
+        let (vx, vy) = self.v.split_at_mut(n);
+        let (ox, oy) = self.fo.split_at_mut(n);
+        let (fx, fy) = self.f.split_at(n);
+        let (ex, ey) = match self.ext.as_deref() {
+            Some(e) => {
+                let (a, b) = e.split_at(n);
+                (Some(&a[..m]), Some(&b[..m]))
+            }
+            None => (None, None),
+        };
+        let free = &self.free_mask[..m];
+        let mut parts: Vec<AdrRows> = Vec::with_capacity(m.div_ceil(cl));
+        let mut rest = (
+            &mut ux[..m],
+            &mut uy[..m],
+            &mut vx[..m],
+            &mut vy[..m],
+            &mut ox[..m],
+            &mut oy[..m],
+        );
+        let mut a = 0;
+        while a < m {
+            let len = cl.min(m - a);
+            let (u0, u1) = std::mem::take(&mut rest.0).split_at_mut(len);
+            let (u2, u3) = std::mem::take(&mut rest.1).split_at_mut(len);
+            let (v0, v1) = std::mem::take(&mut rest.2).split_at_mut(len);
+            let (v2, v3) = std::mem::take(&mut rest.3).split_at_mut(len);
+            let (o0, o1) = std::mem::take(&mut rest.4).split_at_mut(len);
+            let (o2, o3) = std::mem::take(&mut rest.5).split_at_mut(len);
+            parts.push(AdrRows {
+                a,
+                u: [u0, u2],
+                v: [v0, v2],
+                fo: [o0, o2],
+            });
+            rest = (u1, u3, v1, v3, o1, o3);
+            a += len;
         }
+        let work = |p: &mut AdrRows| {
+            let r = p.a..p.a + p.u[0].len();
+            for (comp, (f, e)) in [(fx, ex), (fy, ey)].into_iter().enumerate() {
+                kernel::adr_update(
+                    p.u[comp],
+                    p.v[comp],
+                    p.fo[comp],
+                    &f[r.clone()],
+                    e.map(|e| &e[r.clone()]),
+                    &free[r.clone()],
+                    inv_lam,
+                    c,
+                    first,
+                );
+            }
+        };
+        crate::par::for_each_mut(&mut parts, work);
         self.started = true;
         self.damping = c;
     }
@@ -1457,11 +1514,8 @@ mod tests {
         };
         let run = |level: u8, threads: usize| {
             kernel::SIMD_TEST_CAP.store(level, std::sync::atomic::Ordering::Relaxed);
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            let out = pool.install(|| {
+            let team = crate::par::Team::new(threads).unwrap();
+            let out = team.install(|| {
                 let mut b = body(64, 90, 3, &params);
                 let st = b.iterate(25);
                 (b.state_vectors(), st.damping.to_bits(), b.damage())

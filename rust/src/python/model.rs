@@ -698,7 +698,7 @@ impl PyModel {
     }
 }
 
-/// PD bond-force throughput on a square grid (DESIGN.md §4.1), in a pool of `threads` threads.
+/// PD bond-force throughput on a square grid (DESIGN.md §4.1), on a team of `threads` threads.
 #[pyfunction]
 #[pyo3(signature = (nx, ny, steps, threads = 0))]
 pub fn bond_throughput<'py>(
@@ -710,11 +710,8 @@ pub fn bond_throughput<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let r = py
         .detach(|| -> crate::Result<crate::pd::bench::BenchReport> {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .map_err(|e| crate::Error::InvalidInput(format!("thread pool: {e}")))?;
-            pool.install(|| crate::pd::bench::bond_throughput(nx, ny, steps))
+            let team = crate::par::Team::new(threads)?;
+            team.install(|| crate::pd::bench::bond_throughput(nx, ny, steps))
         })
         .map_err(to_pyerr)?;
     let d = PyDict::new(py);
