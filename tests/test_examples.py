@@ -78,3 +78,20 @@ def test_case1_with_other_methods(tmp_path: Path, method: str):
     s = json.loads((out / "summary.json").read_text())
     assert s["method"] == method and s["steps"] == 200
     assert s["final_displacement"] > 0
+
+
+def test_adaptive_example_creates_no_region_before_its_threshold(tmp_path: Path):
+    """examples/case1_adaptive.toml, reduced: at 0.03 N/step nothing may be isolated in the first
+    1000 steps (30 N, far below the ~1.36 kN at which the root's FE strain reaches 0.46 s0)."""
+    deck = reduced(EXAMPLES / "case1_adaptive.toml", tmp_path)
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["substructures"] == 0 and s["pd_nodes"] == 0
+    assert abs(s["final_load"] - 0.03 * 999) < 1e-9

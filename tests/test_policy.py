@@ -108,3 +108,33 @@ def test_buffer_rings_add_node_neighbours_but_never_replaced_elements():
     p0 = MaxPrincipalStrain(threshold=0.5, every=1, growth=False, buffer=0)
     assert p0.select(MasterState(step=1, load=0.0, element_strain=strain, replaced=replaced,
                                  critical_stretch=1.0, element_nodes=elements)) == [5]
+
+
+def test_along_support_brings_the_whole_supported_face():
+    """A tripped element with an edge on the clamp brings every element along that clamp (and only
+    those); an element off the support, or the rule switched off, brings nothing."""
+    from pdnsm_rs.mesh import grid_mesh
+
+    xs, ys = [0.0, 1.0, 2.0, 3.0], [0.0, 1.0, 2.0, 3.0, 4.0]
+    nodes, elements = grid_mesh(xs, ys)  # 3 columns x 4 rows, element id = j * 3 + i
+    supported = np.isclose(nodes[:, 0], 0.0)  # clamped left edge
+    # A single clamped corner node at the bottom right must not chain the bottom row in.
+    supported |= np.isclose(nodes[:, 0], 3.0) & np.isclose(nodes[:, 1], 0.0)
+    n_el = len(elements)
+
+    def pick(tripped_el, along, replaced=()):
+        strain = np.zeros(n_el)
+        strain[tripped_el] = 1.0
+        rep = np.zeros(n_el, dtype=bool)
+        rep[list(replaced)] = True
+        p = MaxPrincipalStrain(threshold=0.5, every=1, growth=False, along_support=along)
+        return p.select(MasterState(step=1, load=0.0, element_strain=strain, replaced=rep, critical_stretch=1.0,
+                                    element_nodes=elements, supported_nodes=supported))
+
+    left_column = [j * 3 for j in range(4)]
+    top_left = 3 * 3
+    assert pick(top_left, True) == left_column
+    assert pick(top_left, False) == [top_left]
+    assert pick(3 * 3 + 1, True) == [3 * 3 + 1]  # the top row's middle element: not on the support
+    assert pick(2, True) == [2]  # bottom right: touches the clamped corner node, but no clamped edge
+    assert pick(top_left, True, replaced=[0]) == [3, 6, 9]  # never a replaced element

@@ -204,6 +204,7 @@ class CrackDetection(_Section):
     every: Annotated[int, Field(ge=1)] = 100
     growth: bool = True
     buffer: Annotated[int, Field(ge=0, le=5)] = 0
+    along_support: bool = True
 
 
 def _only_zero_delay(v: int) -> int:

@@ -39,6 +39,7 @@ class MasterState:
     growth_candidates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     critical_stretch: float = 0.0
     element_nodes: Optional[np.ndarray] = None  # (E, 4) connectivity, for the buffer rings
+    supported_nodes: Optional[np.ndarray] = None  # (N,) bool: nodes with a fixed DOF (along_support)
 
 
 @runtime_checkable
@@ -59,9 +60,23 @@ class MaxPrincipalStrain:
     (the run loop calls the policy between chunks, which need not be multiples of ``every``). With
     ``growth`` on, the core's growth candidates are returned at every call, checked or not, because a
     crack that reaches a collar must not wait.
+
+    With ``along_support`` on, a tripped element that has an edge on a support brings along every
+    element connected to it through supported edges (the whole supported face of case I's root
+    column): a PD region that ends part-way along a support puts a PD/FE boundary on the clamp,
+    where the particles' fixed layer meets the coarse element's nodal clamp, and that corner cracks
+    first (case I: the elastic limit fell 3.8 % below the run with the region given up front;
+    docs/validation.md §5).
     """
 
-    def __init__(self, threshold: float = 0.4, every: int = 100, growth: bool = True, buffer: int = 0) -> None:
+    def __init__(
+        self,
+        threshold: float = 0.4,
+        every: int = 100,
+        growth: bool = True,
+        buffer: int = 0,
+        along_support: bool = True,
+    ) -> None:
         if not (isinstance(threshold, (int, float)) and np.isfinite(threshold) and threshold > 0):
             raise ValueError(f"threshold must be a positive number, got {threshold!r}")
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
@@ -72,10 +87,14 @@ class MaxPrincipalStrain:
         if isinstance(buffer, bool) or not isinstance(buffer, (int, np.integer)) or buffer < 0:
             raise ValueError(f"buffer must be an integer >= 0, got {buffer!r}")
         self.buffer = int(buffer)
+        self.along_support = bool(along_support)
         self._last_check: Optional[int] = None
 
     def __repr__(self) -> str:
-        return f"MaxPrincipalStrain(threshold={self.threshold}, every={self.every}, growth={self.growth})"
+        return (
+            f"MaxPrincipalStrain(threshold={self.threshold}, every={self.every}, growth={self.growth}, "
+            f"buffer={self.buffer}, along_support={self.along_support})"
+        )
 
     def due(self, step: int) -> bool:
         """True if the strain criterion is to be checked at ``step``."""
@@ -107,6 +126,12 @@ class MaxPrincipalStrain:
             if cand.size and (cand.min() < 0 or cand.max() >= replaced.size):
                 raise ValueError("growth candidate out of range of the element ids")
             chosen.update(int(e) for e in cand if not replaced[e])
+        if self.along_support and chosen and state.element_nodes is not None and state.supported_nodes is not None:
+            seeds = np.asarray(sorted(chosen), dtype=np.int64)
+            extra = _along_support(
+                np.asarray(state.element_nodes), np.asarray(state.supported_nodes, dtype=bool), seeds
+            )
+            chosen.update(int(e) for e in extra if not replaced[e])
         return sorted(chosen)
 
 
@@ -122,9 +147,35 @@ def _rings(elements: np.ndarray, seeds: np.ndarray, rings: int) -> np.ndarray:
     return np.flatnonzero(sel)
 
 
+def _along_support(elements: np.ndarray, supported: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """Elements reachable from the supported-edge elements among `seeds` through supported edges.
+
+    An element is on the support when one of its edges has both nodes supported; two such elements
+    are connected when they share a supported node."""
+    if elements.size == 0 or supported.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    nxt = np.roll(elements, -1, axis=1)
+    on_edge = supported[elements] & supported[nxt]  # (E, 4): edge k = (node k, node k+1)
+    edge_el = on_edge.any(axis=1)
+    sel = np.zeros(len(elements), dtype=bool)
+    sel[seeds[edge_el[seeds]]] = True
+    if not sel.any():
+        return np.zeros(0, dtype=np.int64)
+    node_sup = supported[elements]  # (E, 4)
+    while True:
+        reach = np.zeros(supported.size, dtype=bool)
+        reach[elements[sel][node_sup[sel]]] = True
+        grown = sel | (edge_el & (reach[elements] & node_sup).any(axis=1))
+        if grown.sum() == sel.sum():
+            return np.flatnonzero(sel)
+        sel = grown
+
+
 def policy_from_deck(deck: "Deck") -> Optional[CrackPolicy]:
     """The deck's policy ([crack_detection]); None when detection is off or the method is not nsm."""
     cd = deck.crack_detection
     if not cd.enabled or deck.analysis.method != "nsm":
         return None
-    return MaxPrincipalStrain(threshold=cd.threshold, every=cd.every, growth=cd.growth, buffer=cd.buffer)
+    return MaxPrincipalStrain(
+        threshold=cd.threshold, every=cd.every, growth=cd.growth, buffer=cd.buffer, along_support=cd.along_support
+    )

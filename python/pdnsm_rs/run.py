@@ -86,6 +86,19 @@ def _stop_reached(ev: dict[str, Any], stop_at: str) -> bool:
     return False
 
 
+def _supported_nodes(deck, model: "_core.Model") -> np.ndarray:
+    """(N,) bool: master nodes with a fixed DOF (for the policy's ``along_support`` rule)."""
+    from pdnsm_rs.mesh import box_tolerance, nodes_in_box
+
+    nodes = np.asarray(model.fe_nodes(), dtype=np.float64).reshape(-1, 2)
+    sup = np.zeros(len(nodes), dtype=bool)
+    if len(nodes):
+        tol = box_tolerance(nodes)
+        for s in deck.support:
+            sup[nodes_in_box(nodes, s.box, tol)] = True
+    return sup
+
+
 def _record(writer: ResultWriter, model: "_core.Model") -> None:
     x, u, dmg = model.pd_fields()
     writer.record(
@@ -291,6 +304,7 @@ def run(
         )
 
     fe_elements = model.fe_elements()
+    supported_nodes = _supported_nodes(deck, model)
 
     def post_chunk(stopped: bool) -> None:
         """After a chunk: crack-detection policy, then the record if one is due."""
@@ -303,6 +317,7 @@ def run(
                 growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
                 critical_stretch=s0,
                 element_nodes=fe_elements,
+                supported_nodes=supported_nodes,
             )
             chosen = policy.select(state)
             if chosen:
