@@ -284,7 +284,7 @@ _CORE_RULES = [
     ("pd_other", ("pdnsm::pd::",)),
     ("coupling", ("pdnsm::coupling::",)),
     ("master", ("pdnsm::fe::",)),
-    ("thread_pool", ("rayon", "crossbeam", "Mutex", "futex", "Condvar", "std::thread")),
+    ("thread_pool", ("pdnsm::par", "rayon", "crossbeam", "Mutex", "futex", "Condvar", "std::thread", "__rust_begin_short_backtrace")),
 ]
 
 

@@ -838,23 +838,42 @@ impl PdBody {
             jobs.iter_mut().for_each(work);
         }
         drop(jobs);
-        // Spill of chunk c − 1 into the head rows of chunk c, in chunk order (fixed order).
-        for c in 1..self.nchunks {
+        // Spill of chunk c − 1 into the head rows of chunk c, and those rows' partials: each chunk
+        // is summed in a fixed order (its own rows, then the spill), on the thread that owns it.
+        let acc_all = &self.acc;
+        let acc_half = self.acc_half;
+        let mut heads: Vec<(usize, &mut [f64], &mut [f64], &mut [AdrPartial; 2])> = fx[..owned]
+            .chunks_mut(cl)
+            .zip(fy[..owned].chunks_mut(cl))
+            .zip(self.partials.iter_mut())
+            .enumerate()
+            .map(|(c, ((x, y), p))| (c, x, y, p))
+            .collect();
+        let spill = |(c, hx, hy, p): &mut (usize, &mut [f64], &mut [f64], &mut [AdrPartial; 2])| {
+            let c = *c;
+            if c == 0 {
+                return;
+            }
             let a = c * cl;
-            let rows = (owned - a).min(cl) / w;
-            let h = pad.min(rows) * w;
-            let acc = &self.acc[(c - 1) * 2 * self.acc_half..c * 2 * self.acc_half];
-            let (sx, sy) = acc.split_at(self.acc_half);
-            for (d, s) in fx[a..a + h].iter_mut().zip(&sx[cl..cl + h]) {
+            let h = pad.min(hx.len() / w) * w;
+            let acc = &acc_all[(c - 1) * 2 * acc_half..c * 2 * acc_half];
+            let (sx, sy) = acc.split_at(acc_half);
+            for (d, s) in hx[..h].iter_mut().zip(&sx[cl..cl + h]) {
                 *d += *s;
             }
-            for (d, s) in fy[a..a + h].iter_mut().zip(&sy[cl..cl + h]) {
+            for (d, s) in hy[..h].iter_mut().zip(&sy[cl..cl + h]) {
                 *d += *s;
             }
             if partials {
-                self.partials[c][0] = kernel::adr_partial(&fields, a, &fx[a..a + h], &fy[a..a + h]);
+                p[0] = kernel::adr_partial(&fields, a, &hx[..h], &hy[..h]);
             }
+        };
+        if par {
+            crate::par::for_each_mut(&mut heads, spill);
+        } else {
+            heads.iter_mut().for_each(spill);
         }
+        drop(heads);
         if let Some(p) = self.partials.first_mut() {
             p[0] = AdrPartial::default();
         }
