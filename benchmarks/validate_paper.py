@@ -2,6 +2,7 @@
 agreement between the two, and a sensitivity study of case I. Prints JSON; writes figures with --figures.
 
     python benchmarks/validate_paper.py                    # the table (6 runs, ~3-5 min here)
+    python benchmarks/validate_paper.py --max-steps 110000 # the same, capped at 3.3 kN instead
     python benchmarks/validate_paper.py --sensitivity      # + case I variants
     python benchmarks/validate_paper.py --smoke            # tiny, for the test suite
 """
@@ -101,8 +102,10 @@ def apply(d: dict, changes: dict) -> dict:
     return d
 
 
-def run_one(d: dict, out: Path, *, method: str, smoke: bool) -> dict:
+def run_one(d: dict, out: Path, *, method: str, smoke: bool, max_steps: int | None = None) -> dict:
     d = apply(d, {"analysis": {"method": method, "stop_at": "through_crack"}, "output": {"vtk": False, "plots": False}})
+    if max_steps is not None:
+        d = apply(d, {"analysis": {"max_steps": max_steps}})
     if smoke:
         d = apply(d, {"analysis": {"max_steps": 300, "record_every": 100}})
         d["load"][0]["increment"] = 10.0
@@ -227,6 +230,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sensitivity", action="store_true", help="also run the case I variants")
     ap.add_argument("--sensitivity2", action="store_true", help="also run the case II variants")
     ap.add_argument("--figures", type=Path, default=None, help="write crack-path figures into this folder")
+    ap.add_argument("--max-steps", type=int, default=None,
+                    help="step cap of the table's runs (default: each example deck's max_steps)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "validation",
                     help="folder of the runs' results (also where --postprocess finds them)")
     ap.add_argument("--postprocess", nargs="+", type=Path, default=None,
@@ -265,7 +270,7 @@ def main(argv=None) -> int:
         runs = {}
         for m in methods:
             out = a.out / f"{case}_{m}"
-            r = run_one(deck_dict(case), out, method=m, smoke=a.smoke)
+            r = run_one(deck_dict(case), out, method=m, smoke=a.smoke, max_steps=a.max_steps)
             paper = PAPER[case][m]
             r["case"] = case
             r["paper_elastic_limit"], r["paper_ultimate"] = paper

@@ -214,3 +214,21 @@ def test_interrupted_run_without_summary(tmp_path: Path) -> None:
 def test_not_a_results_directory(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError):
         plot.plot_results(tmp_path)
+
+
+def test_lattice_image_places_every_particle_and_refuses_off_lattice_points():
+    from pdnsm_rs.plot import _lattice_image
+
+    h = 0.002
+    keys = np.array([[0, 0], [1, 0], [3, 2], [0, 2]])
+    x = keys * h + np.array([0.1, -0.05])
+    vals = np.array([0.1, 0.2, 0.3, 0.4])
+    grid, extent = _lattice_image(x, vals, h)
+    assert grid.shape == (3, 4)
+    for (i, j), v in zip(keys, vals):
+        assert grid[j, i] == v
+    assert np.isnan(grid).sum() == 12 - 4  # the cells without a particle stay empty
+    assert np.allclose(extent, (0.1 - h / 2, 0.1 + 3.5 * h, -0.05 - h / 2, -0.05 + 2.5 * h))
+    jittered = x.copy()
+    jittered[2, 0] += 0.3 * h
+    assert _lattice_image(jittered, vals, h) is None

@@ -183,6 +183,26 @@ def _squares(x: np.ndarray, h: float) -> np.ndarray:
     return x[:, None, :].astype(np.float64) + off[None, :, :]
 
 
+def _lattice_image(x: np.ndarray, vals: np.ndarray, h: float, max_cells: int = 4_000_000):
+    """(grid, extent) when every particle sits on one square lattice of spacing ``h`` (cells without
+    a particle are NaN, drawn transparent), else None (the caller draws squares)."""
+    if x.size == 0 or not (np.isfinite(h) and h > 0) or not np.all(np.isfinite(x)):
+        return None
+    lo = x.min(axis=0)
+    k = (x - lo) / h
+    ki = np.rint(k)
+    if np.max(np.abs(k - ki)) > 1e-6:
+        return None
+    ki = ki.astype(np.int64)
+    nx, ny = int(ki[:, 0].max()) + 1, int(ki[:, 1].max()) + 1
+    if nx * ny > max_cells:
+        return None
+    grid = np.full((ny, nx), np.nan)
+    grid[ki[:, 1], ki[:, 0]] = vals
+    extent = (lo[0] - 0.5 * h, lo[0] + (nx - 0.5) * h, lo[1] - 0.5 * h, lo[1] + (ny - 0.5) * h)
+    return grid, extent
+
+
 def _grid_shape(n: int, aspect: float) -> tuple[int, int]:
     """(rows, cols) for ``n`` panels of width/height ``aspect``: tall panels side by side, wide ones
     stacked, so the figure stays roughly 2:1 with few empty slots."""
@@ -252,11 +272,17 @@ def plot_damage(
         x, d = xs[i], ds[i]
         if mesh_lines is not None:
             ax.add_collection(LineCollection(list(mesh_lines), colors="0.6", linewidths=0.6, zorder=1))
-        pc = PolyCollection(
-            list(_squares(x, h)) if x.size else [], cmap=cmap, norm=norm, edgecolors="none", zorder=2
-        )
-        pc.set_array(d if d.size == x.shape[0] else np.full(x.shape[0], np.nan))
-        ax.add_collection(pc)
+        vals = d if d.size == x.shape[0] else np.full(x.shape[0], np.nan)
+        img = _lattice_image(x, vals, h)
+        if img is not None:  # particles on one lattice: an image is ~10x faster to draw than squares
+            grid, extent = img
+            pc = ax.imshow(grid, origin="lower", extent=extent, cmap=cmap.with_extremes(bad=(0, 0, 0, 0)),
+                           norm=norm, interpolation="nearest", zorder=2)
+        else:
+            pc = PolyCollection(list(_squares(x, h)) if x.size else [], cmap=cmap, norm=norm,
+                                edgecolors="none", zorder=2)
+            pc.set_array(vals)
+            ax.add_collection(pc)
         if mesh_lines is not None:  # element edges over the particles too, faintly, like the paper
             ax.add_collection(
                 LineCollection(list(mesh_lines), colors="k", linewidths=0.4, alpha=0.25, zorder=3)
