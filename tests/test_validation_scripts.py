@@ -70,3 +70,20 @@ def test_case1_step_probe_smoke():
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
     assert r["us_per_step_1_thread"] > 0 and r["us_per_step_2_threads"] > 0
+
+
+def test_adaptive_case1_smoke(tmp_path: Path):
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "adaptive_case1.py"), "--smoke", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert len(r["runs"]) == 6
+    given, adaptive = r["runs"][0], r["runs"][-1]
+    assert given["first_region_load"] == 0.0  # the region exists from step 0
+    assert given["pd_nodes"] == 5600
+    # At 3 N per step the root trips within the run, so the adaptive one has a region too.
+    assert adaptive["first_region_load"] is not None and adaptive["first_region_load"] > 0
