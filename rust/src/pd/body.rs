@@ -21,6 +21,9 @@ pub const PARALLEL_MIN_SLOTS: usize = 4_096;
 /// on two threads, large enough that the sequential spill (pad rows per chunk) stays small.
 const CHUNK_ROWS: usize = 10;
 
+/// Chunk index, its x and y force rows, and its ADR partials: the spill phase of a force pass.
+type HeadRows<'a> = (usize, &'a mut [f64], &'a mut [f64], &'a mut [AdrPartial; 2]);
+
 /// The rows [a, a + len) of both components of u, v and the previous forces: one part of the
 /// ADR update (`PdBody::adr_step`).
 struct AdrRows<'a> {
@@ -842,14 +845,14 @@ impl PdBody {
         // is summed in a fixed order (its own rows, then the spill), on the thread that owns it.
         let acc_all = &self.acc;
         let acc_half = self.acc_half;
-        let mut heads: Vec<(usize, &mut [f64], &mut [f64], &mut [AdrPartial; 2])> = fx[..owned]
+        let mut heads: Vec<HeadRows> = fx[..owned]
             .chunks_mut(cl)
             .zip(fy[..owned].chunks_mut(cl))
             .zip(self.partials.iter_mut())
             .enumerate()
             .map(|(c, ((x, y), p))| (c, x, y, p))
             .collect();
-        let spill = |(c, hx, hy, p): &mut (usize, &mut [f64], &mut [f64], &mut [AdrPartial; 2])| {
+        let spill = |(c, hx, hy, p): &mut HeadRows| {
             let c = *c;
             if c == 0 {
                 return;
