@@ -7,6 +7,8 @@ in the adaptive test, substructures created and merged at run time.
 
 from __future__ import annotations
 
+import re
+
 import importlib
 import json
 import subprocess
@@ -39,7 +41,8 @@ def case1_text(
 ) -> str:
     """Case I reduced: load increment 3 N/step (bonds break within ~1,200 steps)."""
     t = CASE1.replace("increment = 0.03", f"increment = {increment!r}")
-    t = t.replace("max_steps = 80000", f"max_steps = {max_steps}")
+    t, n = re.subn(r"(?m)^max_steps\s*=.*$", f"max_steps = {max_steps}", t)
+    assert n == 1, "the example deck's max_steps line moved"
     t = t.replace("record_every = 500", f"record_every = {record}")
     t = t.replace('stop_at = "through_crack"', f'stop_at = "{stop_at}"')
     t = t.replace("vtk = true", f"vtk = {'true' if vtk else 'false'}")

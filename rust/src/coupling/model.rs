@@ -929,6 +929,12 @@ impl Model {
         out
     }
 
+    /// Full PD: each loaded master node with the particles its force is spread over (equal
+    /// shares); None for the other methods.
+    pub fn fullpd_load_particles(&self) -> Option<&[(usize, Vec<usize>)]> {
+        self.fullpd.as_ref().map(|f| f.spread.as_slice())
+    }
+
     /// The master model.
     pub fn master(&self) -> &Master {
         &self.master

@@ -15,7 +15,7 @@ mod kernel;
 pub mod params;
 pub mod particles;
 
-pub use body::{AdrStats, PdBody, PdState};
+pub use body::{AdrStats, LinearBonds, PdBody, PdState};
 pub use geometry::{Precrack, Quad};
 pub use params::{
     BondFactor, Failure, Kernel, NotchMode, PdParams, Role, SurfaceCorrection, SurfaceReference,

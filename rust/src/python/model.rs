@@ -509,6 +509,109 @@ impl PyModel {
             .into_any())
     }
 
+    /// The bonds of substructure `sub`, linearised, for a static reference solve
+    /// (`pdnsm_rs.static`): a dict of arrays `i`, `j`, `stiffness` (N/m), `length` (m),
+    /// `direction` (M, 2), `weight`, `status` (1 intact, 2 pre-cut, 3 broken), and per particle
+    /// `x` (N, 2), `u` (N, 2) and `role` (0 free, 1 embedded, 2 fixed).
+    fn pd_bonds<'py>(&self, py: Python<'py>, sub: usize) -> PyResult<Bound<'py, PyDict>> {
+        let subs = self.inner.substructures();
+        let s = subs.get(sub).ok_or_else(|| {
+            to_pyerr(crate::Error::InvalidInput(format!(
+                "substructure {sub} out of range (the model has {})",
+                subs.len()
+            )))
+        })?;
+        let body = s.body();
+        let lb = body.linear_bonds().map_err(to_pyerr)?;
+        let d = PyDict::new(py);
+        let idx = |v: &[usize]| PyArray1::from_vec(py, v.iter().map(|&x| x as i64).collect());
+        d.set_item("i", idx(&lb.i))?;
+        d.set_item("j", idx(&lb.j))?;
+        d.set_item("stiffness", PyArray1::from_vec(py, lb.stiffness))?;
+        d.set_item("length", PyArray1::from_vec(py, lb.length))?;
+        d.set_item("direction", vec2_array(py, &lb.direction)?)?;
+        d.set_item("weight", PyArray1::from_vec(py, lb.weight))?;
+        d.set_item("status", PyArray1::from_vec(py, lb.status))?;
+        d.set_item("x", vec2_array(py, body.positions())?)?;
+        d.set_item("u", vec2_array(py, body.displacements())?)?;
+        let role: Vec<u8> = body
+            .roles()
+            .iter()
+            .map(|r| match r {
+                crate::pd::Role::Free => 0,
+                crate::pd::Role::Embedded => 1,
+                crate::pd::Role::Fixed => 2,
+            })
+            .collect();
+        d.set_item("role", PyArray1::from_vec(py, role))?;
+        Ok(d)
+    }
+
+    /// The embedding of substructure `sub` (Eq. 11, CSR): `particle` (R,), `offsets` (R + 1,),
+    /// `node` and `weight` (nnz,): u_particle = Σ weight · D_node.
+    fn embedding<'py>(&self, py: Python<'py>, sub: usize) -> PyResult<Bound<'py, PyDict>> {
+        let subs = self.inner.substructures();
+        let s = subs.get(sub).ok_or_else(|| {
+            to_pyerr(crate::Error::InvalidInput(format!(
+                "substructure {sub} out of range (the model has {})",
+                subs.len()
+            )))
+        })?;
+        let e = s.embedding();
+        let idx = |v: &[usize]| PyArray1::from_vec(py, v.iter().map(|&x| x as i64).collect());
+        let d = PyDict::new(py);
+        d.set_item("particle", idx(&e.particle))?;
+        d.set_item("offsets", idx(&e.offsets))?;
+        d.set_item("node", idx(&e.node))?;
+        d.set_item("weight", PyArray1::from_vec(py, e.weight.clone()))?;
+        Ok(d)
+    }
+
+    /// Element stiffness matrices (E, 8, 8) in the DOF order of `element_dofs` (E, 8).
+    fn element_stiffness<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let m = self.inner.master();
+        let ne = m.mesh().elements().len();
+        let mut k: Vec<f64> = Vec::with_capacity(ne * 64);
+        let mut dofs = Vec::with_capacity(ne * 8);
+        for e in 0..ne {
+            k.extend(m.element_stiffness(e).iter().flatten());
+            dofs.extend(m.dofs_of(e).iter().map(|&g| g as i64));
+        }
+        Ok((
+            PyArray1::from_vec(py, k).reshape([ne, 8, 8])?.into_any(),
+            PyArray1::from_vec(py, dofs).reshape([ne, 8])?.into_any(),
+        ))
+    }
+
+    /// Supported master DOFs (2M,) bool.
+    fn fixed_dofs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_vec(py, self.inner.master().fixed().to_vec())
+    }
+
+    /// The external master force vector (2M,) at master step `step` (ramped loads included).
+    fn external_force<'py>(&self, py: Python<'py>, step: u64) -> Bound<'py, PyArray1<f64>> {
+        let mut f = vec![0.0; self.inner.master().n_dofs()];
+        self.inner.master().external_force(step, &mut f);
+        PyArray1::from_vec(py, f)
+    }
+
+    /// The applied load (N, as reported in `summary.json`) at master step `step`.
+    fn load_at(&self, step: u64) -> f64 {
+        self.inner.master().load_magnitude(step)
+    }
+
+    /// Full PD: (node, particles) for each loaded master node, its force being spread equally
+    /// over those particles; empty for the other methods.
+    fn fullpd_load_particles(&self) -> Vec<(usize, Vec<usize>)> {
+        self.inner
+            .fullpd_load_particles()
+            .map(|v| v.to_vec())
+            .unwrap_or_default()
+    }
+
     /// Replaced-element flags (E,).
     fn replaced(&self) -> Vec<bool> {
         self.inner.replaced().to_vec()
