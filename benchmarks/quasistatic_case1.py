@@ -69,7 +69,8 @@ def main(argv=None) -> int:
         qs = QuasiStatic(model, s0=s0, crack_damage=cd,
                          linear_beyond_x=a.linear_beyond if method == "fullpd" else None)
         elastic = qs.elastic_displacement(1000.0)
-        r = qs.run(a.increment, a.max_load, snapshot_loads=FRAMES, band=a.band)
+        r = qs.run(a.increment, a.max_load, snapshot_loads=FRAMES, band=a.band,
+                   log=lambda msg: print(f"{msg}, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True))
         row = r.summary()
         row["tip_deflection_1kN_m"] = elastic
         row["wall_time_s"] = round(time.perf_counter() - t0, 1)

@@ -87,3 +87,21 @@ def test_adaptive_case1_smoke(tmp_path: Path):
     assert given["pd_nodes"] == 5600
     # At 3 N per step the root trips within the run, so the adaptive one has a region too.
     assert adaptive["first_region_load"] is not None and adaptive["first_region_load"] > 0
+
+
+def test_quasistatic_case1_smoke(tmp_path: Path):
+    pytest = __import__("pytest")
+    pytest.importorskip("scipy")
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "quasistatic_case1.py"), "--smoke", "--figure", str(tmp_path / "f.png")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    for m in ("nsm", "fullpd"):
+        run = r["runs"][m]
+        assert 0 < run["first_failure_load"] <= run["elastic_limit_load"]
+        assert run["tip_deflection_1kN_m"] > 0
+    assert (tmp_path / "f.png").stat().st_size > 5000

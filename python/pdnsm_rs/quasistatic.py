@@ -42,6 +42,12 @@ def _scipy():
     return sp, sla
 
 
+def _factor(K):
+    """Sparse LU of a symmetric matrix (minimum degree on A + Aᵀ: ~3x faster than COLAMD here)."""
+    _, sla = _scipy()
+    return sla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+
+
 @dataclass
 class StaticResult:
     """Loads (N) of the events and the damage snapshots of a quasi-static run."""
@@ -235,7 +241,7 @@ class QuasiStatic:
             return
         a, f = ~self.far, self.far
         Kff = K0[f][:, f].tocsc()
-        lu = sla.splu(Kff, permc_spec="COLAMD")
+        lu = _factor(Kff)
         Kfa = K0[f][:, a].tocsc()
         cols = np.flatnonzero(np.diff(Kfa.indptr))  # near unknowns coupled to the far block
         Kfc = Kfa[:, cols].toarray()
@@ -274,8 +280,8 @@ class QuasiStatic:
                 on = on[~self.far]
             K = K + sp.diags(np.where(on, self._eps, 0.0))
         if self.far is None:
-            return sla.splu(K.tocsc(), permc_spec="COLAMD").solve(load * self.F)
-        ua = sla.splu(K.tocsc(), permc_spec="COLAMD").solve(load * self._Fa)
+            return _factor(K).solve(load * self.F)
+        ua = _factor(K).solve(load * self._Fa)
         u = np.zeros(self.n_u)
         u[~self.far] = ua
         return u
@@ -331,7 +337,7 @@ class QuasiStatic:
     # ------------------------------------------------------------------ the run
 
     def run(self, increment: float, max_load: float, snapshot_loads: Sequence[float] = (),
-            max_breaks_per_level: int = 10_000, band: float = 0.05) -> StaticResult:
+            max_breaks_per_level: int = 10_000, band: float = 0.05, log=None) -> StaticResult:
         """Quasi-static loading from the first bond failure (found exactly, the response being
         linear until then) in steps of ``increment`` N up to ``max_load``, or to the through-crack.
 
@@ -377,7 +383,7 @@ class QuasiStatic:
                     collapsed = True
                     break
                 # A crack that runs on at a fixed load: stop once it is through the section.
-                if it % 20 == 19 and self._through(self.free & (self._run_damage(alive0, alive) >= self.crack_damage)):
+                if it % 5 == 4 and self._through(self.free & (self._run_damage(alive0, alive) >= self.crack_damage)):
                     through = True
                     break
             d = self._run_damage(alive0, alive)
@@ -388,6 +394,8 @@ class QuasiStatic:
                 res.far_max_stretch = max(res.far_max_stretch, float(np.max(sf[self.far_bonds & alive], initial=0.0)))
             res.loads.append(float(load))
             res.broken_bonds.append(int(np.sum(alive0 & ~alive)))
+            if log is not None:
+                log(f"{self.method}: {load:.1f} N, {res.broken_bonds[-1]} broken, {self.solves} solves")
             v = up if self.method == "fullpd" else self._master_u(u)
             res.displacement.append(float(self._measure @ v))
             cracked = self.free & (d >= self.crack_damage)
