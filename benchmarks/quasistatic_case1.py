@@ -4,6 +4,7 @@ until no bond exceeds s0), compared on their loads and crack paths. Prints JSON;
 also draws the damage of both at the paper's frames.
 
     python benchmarks/quasistatic_case1.py [--increment 15] [--max-load 3300] [--figure F]   # ~5-15 min
+    python benchmarks/quasistatic_case1.py --solve-cost     # cost of one solve per method (~1 min)
     python benchmarks/quasistatic_case1.py --smoke                                           # tiny
 
 The full-PD beam (50,000 particles) is condensed beyond x = 0.2 m (`--linear-beyond`). Its bonds
@@ -52,7 +53,11 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="nsm,fullpd")
     ap.add_argument("--figure", type=Path, default=None)
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--solve-cost", action="store_true",
+                    help="only time one factorisation + solve per method (median of 3), full PD with and without condensation")
     a = ap.parse_args(argv)
+    if a.solve_cost:
+        return solve_cost(small_deck() if a.smoke else deck_dict("case1"), a.linear_beyond)
     base = small_deck() if a.smoke else deck_dict("case1")
     if a.smoke:
         a.max_load, a.increment, a.linear_beyond = 2000.0, 100.0, 0.2
@@ -94,6 +99,33 @@ def main(argv=None) -> int:
     if a.figure is not None:
         _figure(results, cd, a.figure)
     print(json.dumps(report, indent=2))
+    return 0
+
+
+def solve_cost(base: dict, linear_beyond: float) -> int:
+    from pdnsm_rs.quasistatic import _factor
+
+    s0 = float(base["peridynamics"]["critical_stretch"])
+    out = {"benchmark": "quasistatic_case1 --solve-cost", "version": pdnsm_rs.__version__, "runs": []}
+    for method, x_lin in (("fullpd", None), ("fullpd", linear_beyond), ("nsm", None)):
+        d = apply(base, {"analysis": {"method": method}, "output": {"vtk": False, "plots": False}})
+        model = pdnsm_rs.build_model(parse_deck(dump_toml(d), source=f"qs_{method}.toml", base_dir=EXAMPLES))
+        qs = QuasiStatic(model, s0=s0, linear_beyond_x=x_lin)
+        t0 = time.perf_counter()
+        qs._prepare()
+        prep = time.perf_counter() - t0
+        rhs = qs.F if x_lin is None else qs._Fa
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            _factor(qs._K0).solve(rhs)
+            times.append(time.perf_counter() - t0)
+        out["runs"].append({"method": method, "linear_beyond_x": x_lin, "unknowns": int(qs._K0.shape[0]),
+                            "prepare_s": round(prep, 3), "factor_solve_s": sorted(times)[1]})
+    nsm = out["runs"][-1]["factor_solve_s"]
+    for r in out["runs"]:
+        r["vs_nsm"] = r["factor_solve_s"] / nsm
+    print(json.dumps(out, indent=2))
     return 0
 
 
