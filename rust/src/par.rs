@@ -42,6 +42,9 @@ struct Shared {
     sleepers: AtomicUsize,
     lock: Mutex<()>,
     wake: Condvar,
+    /// How long idle threads spin before yielding: 0 when the team has more threads than the
+    /// machine has cores (spinning would then take the core from a thread with work).
+    spin: Duration,
 }
 
 // SAFETY: `job` is written only by the single broadcasting thread while no worker reads it (all
@@ -66,11 +69,8 @@ thread_local! {
 impl Team {
     /// Spawn a team of `threads` threads (0: one per available core).
     pub fn new(threads: usize) -> Result<Team> {
-        let threads = if threads == 0 {
-            std::thread::available_parallelism().map_or(1, |n| n.get())
-        } else {
-            threads
-        };
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = if threads == 0 { cores } else { threads };
         let shared = Arc::new(Shared {
             epoch: AtomicUsize::new(0),
             job: UnsafeCell::new(None),
@@ -80,6 +80,11 @@ impl Team {
             sleepers: AtomicUsize::new(0),
             lock: Mutex::new(()),
             wake: Condvar::new(),
+            spin: if threads > cores {
+                Duration::ZERO
+            } else {
+                SPIN_FOR
+            },
         });
         let mut workers = Vec::with_capacity(threads - 1);
         for tid in 1..threads {
@@ -155,7 +160,7 @@ impl Team {
             sh.wake.notify_all();
         }
         let mine = run_part(job, 0);
-        wait_until(|| sh.pending.load(Ordering::Acquire) == 0);
+        wait_until(sh.spin, || sh.pending.load(Ordering::Acquire) == 0);
         unsafe { *sh.job.get() = None };
         drop(guard);
         if let Err(p) = mine {
@@ -188,13 +193,13 @@ fn run_part(job: &(dyn Fn(usize) + Sync + '_), tid: usize) -> std::thread::Resul
     r
 }
 
-/// Spin, then yield; `done` is polled throughout.
-fn wait_until(done: impl Fn() -> bool) {
+/// Spin for `spin`, then yield; `done` is polled throughout.
+fn wait_until(spin: Duration, done: impl Fn() -> bool) {
     let start = Instant::now();
     let mut spins = 0u32;
     while !done() {
         spins = spins.wrapping_add(1);
-        if spins % 128 == 0 && start.elapsed() > SPIN_FOR {
+        if spins % 128 == 0 && start.elapsed() > spin {
             std::thread::yield_now();
         } else {
             std::hint::spin_loop();
@@ -231,7 +236,7 @@ fn worker(sh: &Shared, tid: usize) {
                     g = sh.wake.wait(g).unwrap_or_else(|e| e.into_inner());
                 }
                 sh.sleepers.fetch_sub(1, Ordering::SeqCst);
-            } else if idle > SPIN_FOR {
+            } else if idle > sh.spin {
                 std::thread::yield_now();
             }
         }
@@ -330,6 +335,20 @@ mod tests {
         });
         assert!(outer.iter().flatten().all(|&x| x == 1));
         assert_eq!(current_threads(), 1, "install restores the previous team");
+    }
+
+    #[test]
+    fn an_oversubscribed_team_still_finishes() {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let team = Team::new(4 * cores + 1).unwrap();
+        assert_eq!(team.shared.spin, Duration::ZERO);
+        let mut v = vec![0u64; 64];
+        team.install(|| {
+            for _ in 0..200 {
+                for_each_mut(&mut v, |x| *x += 1);
+            }
+        });
+        assert!(v.iter().all(|&x| x == 200));
     }
 
     #[test]
