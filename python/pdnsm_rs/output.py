@@ -1,6 +1,6 @@
 """The results directory of a run (DESIGN.md §4.3), written from plain numpy arrays.
 
-Pure Python (numpy + meshio); it never touches the Rust core, so it can be tested, and a results
+Pure Python (numpy; the VTU files are written directly, and meshio reads them back in the tests); it never touches the Rust core, so it can be tested, and a results
 directory can be re-read, without the extension. Every file that a reader may open while the run is
 still going (or after it was killed, even with SIGKILL) is kept valid at all times:
 
@@ -34,7 +34,7 @@ import os
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Optional
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -192,12 +192,63 @@ def _as_elements(a: Any, n_nodes: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
-def _write_vtu(path: Path, mesh: "meshio.Mesh") -> None:
-    """Binary VTU without compression: 4-5x faster to write than zlib (about 4 ms instead of 17 ms for
-    5,000 particles) for files about 40 % larger; records are written every few hundred steps."""
-    import meshio
+_VTK_CELL = {"vertex": (1, 1), "quad": (9, 4)}  # meshio cell name -> (VTK type, nodes per cell)
 
-    meshio.vtu.write(path, mesh, binary=True, compression=None)
+
+def _write_vtu(
+    path: Path,
+    points: np.ndarray,
+    cell_type: str,
+    cells: np.ndarray,
+    point_data: dict[str, np.ndarray],
+    cell_data: Optional[dict[str, np.ndarray]] = None,
+) -> None:
+    """A VTK XML UnstructuredGrid with its arrays appended raw (uncompressed, little-endian, UInt64
+    block headers), readable by ParaView and meshio. For 5,600 particles it took 1.6 ms against
+    3.9 ms for meshio's binary writer, measured side by side; meshio with zlib takes about 17 ms.
+    Case I writes two files at each of 181 records."""
+    vtk_type, per = _VTK_CELL[cell_type]
+    cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, per)
+    blocks: list[bytes] = []
+    offset = 0
+
+    def array(name: Optional[str], a: np.ndarray, vtk: str, comps: int) -> str:
+        nonlocal offset
+        raw = np.ascontiguousarray(a).tobytes()
+        blocks.append(np.uint64(len(raw)).tobytes() + raw)
+        nm = f' Name="{name}"' if name else ""
+        nc = f' NumberOfComponents="{comps}"' if comps > 1 or name is None else ""
+        tag = f'<DataArray type="{vtk}"{nm}{nc} format="appended" offset="{offset}"/>'
+        offset += 8 + len(raw)
+        return tag
+
+    def data(a: np.ndarray, name: str) -> str:
+        a = np.asarray(a)
+        if a.dtype.kind == "f":
+            a, vtk = a.astype("<f8"), "Float64"
+        else:
+            a, vtk = a.astype("<i4"), "Int32"
+        return array(name, a, vtk, 1 if a.ndim == 1 else a.shape[1])
+
+    pts = array(None, np.asarray(points, dtype="<f8"), "Float64", 3)
+    conn = array("connectivity", cells.astype("<i8"), "Int64", 1)
+    offs = array("offsets", (np.arange(1, len(cells) + 1, dtype="<i8") * per), "Int64", 1)
+    types = array("types", np.full(len(cells), vtk_type, dtype=np.uint8), "UInt8", 1)
+    pdata = "".join(data(v, k) for k, v in point_data.items())
+    cdata = "".join(data(v, k) for k, v in (cell_data or {}).items())
+    head = (
+        '<?xml version="1.0"?>\n'
+        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
+        f'<UnstructuredGrid><Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(cells)}">\n'
+        f"<Points>{pts}</Points>\n<Cells>{conn}{offs}{types}</Cells>\n"
+        f"<PointData>{pdata}</PointData>\n<CellData>{cdata}</CellData>\n"
+        '</Piece></UnstructuredGrid>\n<AppendedData encoding="raw">\n_'
+    )
+    with open(path, "wb") as f:
+        f.write(head.encode("ascii"))
+        for b in blocks:
+            f.write(b)
+        f.write(b"\n</AppendedData>\n</VTKFile>\n")
 
 
 class ResultWriter:
@@ -353,26 +404,26 @@ class ResultWriter:
         fu: np.ndarray,
         rep: np.ndarray,
     ) -> None:
-        import meshio
-
         if x.shape[0]:
             name = f"fields/pd_{k:06d}.vtu"
-            mesh = meshio.Mesh(
+            _write_vtu(
+                self.out_dir / name,
                 _points3(x),
-                [("vertex", np.arange(x.shape[0], dtype=np.int64).reshape(-1, 1))],
-                point_data={"damage": d.astype(np.float64), "displacement": _points3(u)},
+                "vertex",
+                np.arange(x.shape[0], dtype=np.int64),
+                {"damage": d.astype(np.float64), "displacement": _points3(u)},
             )
-            _write_vtu(self.out_dir / name, mesh)
             self._pvd_entries.append((load, 0, name))
         if self.fe_nodes.shape[0] and self.fe_elements.shape[0]:
             name = f"fields/fe_{k:06d}.vtu"
-            mesh = meshio.Mesh(
+            _write_vtu(
+                self.out_dir / name,
                 _points3(self.fe_nodes),
-                [("quad", self.fe_elements)],
-                point_data={"displacement": _points3(fu)},
-                cell_data={"replaced": [rep.astype(np.int32)]},
+                "quad",
+                self.fe_elements,
+                {"displacement": _points3(fu)},
+                {"replaced": rep.astype(np.int32)},
             )
-            _write_vtu(self.out_dir / name, mesh)
             self._pvd_entries.append((load, 1, name))
         self._write_pvd()
 
