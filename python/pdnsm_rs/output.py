@@ -1,7 +1,8 @@
 """The results directory of a run (DESIGN.md §4.3), written from plain numpy arrays.
 
-Pure Python (numpy; the VTU files are written directly, and meshio reads them back in the tests); it never touches the Rust core, so it can be tested, and a results
-directory can be re-read, without the extension. Every file that a reader may open while the run is
+Pure Python (numpy; the VTU files are written directly, and the tests read them back with meshio).
+It never touches the Rust core, so it can be tested, and a results directory can be re-read, without
+the extension. Every file that a reader may open while the run is
 still going (or after it was killed, even with SIGKILL) is kept valid at all times:
 
 - ``history.csv`` gets one full row per record, flushed immediately;
