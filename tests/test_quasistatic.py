@@ -21,8 +21,13 @@ from quasistatic_case1 import small_deck  # noqa: E402
 from validate_paper import EXAMPLES, apply, dump_toml  # noqa: E402
 
 
-def build(method: str, constant: bool = False, **analysis):
+EDGE = [{"box": [0.4, 0.0, 0.4, 0.1], "direction": [0.3, -1.0], "increment": 0.03}]  # 3 nodes, oblique
+
+
+def build(method: str, constant: bool = False, load=None, **analysis):
     d = small_deck()
+    if load is not None:
+        d["load"] = [dict(x) for x in load]
     if constant:
         d["load"][0].pop("increment")
         d["load"][0]["value"] = 1000.0
@@ -31,10 +36,11 @@ def build(method: str, constant: bool = False, **analysis):
     return pdnsm_rs.build_model(parse_deck(dump_toml(d), source=f"{method}.toml", base_dir=EXAMPLES))
 
 
+@pytest.mark.parametrize("load", [None, EDGE], ids=["tip node", "tip edge, oblique"])
 @pytest.mark.parametrize("method", ["nsm", "fullpd"])
-def test_static_deflection_equals_the_settled_explicit_run(method: str):
-    static = QuasiStatic(build(method), s0=8e-5).elastic_displacement(1000.0)
-    m = build(method, constant=True)
+def test_static_deflection_equals_the_settled_explicit_run(method: str, load):
+    static = QuasiStatic(build(method, load=load), s0=8e-5).elastic_displacement(1000.0)
+    m = build(method, constant=True, load=load)
     prev = None
     for _ in range(200):  # settle: the tip deflection changes by < 1e-6 over 500 steps
         m.advance(500)

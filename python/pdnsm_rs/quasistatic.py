@@ -65,6 +65,7 @@ class StaticResult:
     x: Optional[np.ndarray] = None
     free: Optional[np.ndarray] = None
     far_max_stretch: float = 0.0
+    unconverged_levels: list[float] = field(default_factory=list)  # levels that hit max_breaks_per_level
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -78,6 +79,7 @@ class StaticResult:
             "broken_bonds": self.broken_bonds[-1] if self.broken_bonds else 0,
             "solves": self.solves,
             "far_max_stretch": self.far_max_stretch,
+            "unconverged_levels": self.unconverged_levels,
         }
 
 
@@ -105,6 +107,7 @@ class QuasiStatic:
         self.weight = b["weight"]
         status = b["status"]
         self.alive = status == 1
+        self.precut = status == 2
         free = self.role == 0
         self.free = free
         self.breakable = np.ones(len(self.bi), dtype=bool) if breakable_boundary else (free[self.bi] & free[self.bj])
@@ -126,16 +129,18 @@ class QuasiStatic:
                     f_pd[2 * p] += ext[2 * node] / len(parts)
                     f_pd[2 * p + 1] += ext[2 * node + 1] / len(parts)
             self.F = T.T @ f_pd
-            # The reported displacement, as the core reports it for full PD: the mean over the free
-            # particles within 1.5 dx of each loaded node, along the load (decisions.md).
+            # The reported displacement, as the core reports it for full PD: the mean over the
+            # loaded nodes of the mean displacement of the free particles within 1.5 dx of each,
+            # along the load direction (decisions.md).
             nodes = np.asarray(model.fe_nodes())
             h = float(np.min(self.length))
             meas = np.zeros(2 * n_p)
             loaded = [nd for nd, _ in model.fullpd_load_particles()]
             for nd in loaded:
+                e = ext[2 * nd:2 * nd + 2]
                 near = np.flatnonzero(free & (np.linalg.norm(self.x - nodes[nd], axis=1) <= 1.5 * h * (1 + 1e-9)))
                 for p in near:
-                    meas[2 * p:2 * p + 2] += ext[2 * nd:2 * nd + 2] / max(len(near), 1) / max(len(loaded), 1)
+                    meas[2 * p:2 * p + 2] += e / max(np.linalg.norm(e), 1e-300) / len(near) / len(loaded)
             self._measure = meas
             self.K_fe = sp.csr_matrix((n_u, n_u))
             self.master_cols = None
@@ -187,7 +192,13 @@ class QuasiStatic:
             self.master_cols = mcol
             self.loaded_dofs = np.flatnonzero(ext != 0.0)
             self.load_dir = ext
-            self._measure = ext / max(np.abs(ext).sum(), 1e-300)
+            # The mean over the loaded nodes of the displacement along the load direction.
+            e2 = ext.reshape(-1, 2)
+            norms = np.linalg.norm(e2, axis=1)
+            on = norms > 0
+            meas = np.zeros_like(e2)
+            meas[on] = e2[on] / norms[on, None] / max(int(on.sum()), 1)
+            self._measure = meas.ravel()
         self.T = T
         self.n_u = n_u
         if self.method == "fullpd":
@@ -268,11 +279,13 @@ class QuasiStatic:
                 dK = dK[a][:, a]
             K = K - dK
         # A weak spring to ground (1e-10 of the median stiffness) on the unknowns of particles that
-        # lost bonds: one that lost them all, or hangs on collinear ones, is a mechanism.
-        if broken.any():
+        # lost bonds (in the run or to a pre-crack): one that lost them all, or hangs on collinear
+        # ones, is a mechanism.
+        weak = broken | self.precut
+        if weak.any():
             sp, _ = _scipy()
             touched = np.zeros(2 * len(self.x))
-            ends = np.concatenate([self.bi[broken], self.bj[broken]])
+            ends = np.concatenate([self.bi[weak], self.bj[weak]])
             touched[2 * ends] = 1.0
             touched[2 * ends + 1] = 1.0
             on = np.asarray(abs(self.T).T @ touched).ravel() > 0
@@ -381,11 +394,15 @@ class QuasiStatic:
                 alive &= ~hit
                 if np.sum(alive0 & ~alive) > 0.25 * len(alive):
                     collapsed = True
-                    break
                 # A crack that runs on at a fixed load: stop once it is through the section.
-                if it % 5 == 4 and self._through(self.free & (self._run_damage(alive0, alive) >= self.crack_damage)):
+                elif it % 5 == 4 and self._through(self.free & (self._run_damage(alive0, alive) >= self.crack_damage)):
                     through = True
+                if collapsed or through:
+                    u = self._solve(alive, load)  # the state that goes with the damage recorded
+                    up = self.T @ u
                     break
+            else:
+                res.unconverged_levels.append(float(load))
             d = self._run_damage(alive0, alive)
             if self.far is not None:  # the far part of the solution, and its check
                 u = self._far_displacements(u, load)

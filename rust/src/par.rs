@@ -163,10 +163,11 @@ impl Team {
         wait_until(sh.spin, || sh.pending.load(Ordering::Acquire) == 0);
         unsafe { *sh.job.get() = None };
         drop(guard);
+        let worker_panicked = sh.panicked.swap(false, Ordering::SeqCst);
         if let Err(p) = mine {
             resume_unwind(p);
         }
-        if sh.panicked.swap(false, Ordering::SeqCst) {
+        if worker_panicked {
             panic!("a pdnsm worker thread panicked");
         }
     }
@@ -385,5 +386,17 @@ mod tests {
         let mut w = vec![1u32; 4];
         team.install(|| for_each_mut(&mut w, |x| *x *= 2));
         assert_eq!(w, vec![2; 4]);
+        // Both parts panic: the caller's panic is re-raised, and the worker's flag is cleared
+        // with it, so the next healthy call does not report a stale panic.
+        let mut both = vec![1u32, 1];
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            team.install(|| for_each_mut(&mut both, |_| panic!("boom")))
+        }));
+        assert!(r.is_err());
+        let ok = catch_unwind(AssertUnwindSafe(|| {
+            team.install(|| for_each_mut(&mut w, |x| *x += 1))
+        }));
+        assert!(ok.is_ok(), "a stale worker panic leaked into the next call");
+        assert_eq!(w, vec![3; 4]);
     }
 }
