@@ -48,7 +48,7 @@ def test_bad_deck_names_key_and_file(path: Path):
         assert line.startswith(str(path) + ": "), line
 
 
-@pytest.mark.parametrize("name", ["case1", "case2", "case3"])
+@pytest.mark.parametrize("name", ["case1", "case2", "case3", "case1_adaptive"])
 def test_examples_validate(examples_dir: Path, name: str):
     deck = load_deck(examples_dir / f"{name}.toml")
     assert deck.method == "nsm"
@@ -59,6 +59,9 @@ def test_examples_validate(examples_dir: Path, name: str):
     assert deck.load[0].increment == 0.03
     assert deck.critical_stretch() == 8e-5
     assert deck.output.vtk and deck.output.plots
+    if name == "case1_adaptive":  # no region up front: the master's strain criterion creates it
+        assert deck.crack_detection.enabled and deck.crack_detection.along_support
+        assert not deck.substructure
 
 
 def test_good_decks_validate(decks_dir: Path):
