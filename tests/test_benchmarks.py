@@ -107,3 +107,10 @@ def test_memory_smoke() -> None:
     assert p["run_fullpd"] > p["run_nsm"]
     assert d["details"]["run_nsm"]["steps"] == 200
     assert d["details"]["model_fullpd"]["bonds"] > 9 * d["details"]["model_nsm"]["bonds"]
+
+
+def test_parallel_substructures_smoke() -> None:
+    d = run_script("parallel_substructures.py", "--steps", "20", "--repeats", "1")
+    assert d["substructures"] == 2
+    assert d["seconds_per_step_1_thread"] > 0 and d["seconds_per_step_2_threads"] > 0
+    assert len(d["all_runs"]["1"]) == len(d["all_runs"]["2"]) == 1
