@@ -36,20 +36,25 @@ def build(method: str, constant: bool = False, load=None, **analysis):
     return pdnsm_rs.build_model(parse_deck(dump_toml(d), source=f"{method}.toml", base_dir=EXAMPLES))
 
 
+def settled(method: str, load):
+    """An explicit run under a constant 1000 N with unbreakable bonds, until the tip deflection
+    changes by < 1e-6 (relative) over 500 steps."""
+    m = build(method, constant=True, load=load)
+    prev = None
+    for _ in range(200):
+        m.advance(500)
+        u = m.loaded_displacement
+        if prev is not None and abs(u - prev) < 1e-6 * abs(u):
+            return m
+        prev = u
+    pytest.fail(f"explicit {method} did not settle")
+
+
 @pytest.mark.parametrize("load", [None, EDGE], ids=["tip node", "tip edge, oblique"])
 @pytest.mark.parametrize("method", ["nsm", "fullpd"])
 def test_static_deflection_equals_the_settled_explicit_run(method: str, load):
     static = QuasiStatic(build(method, load=load), s0=8e-5).elastic_displacement(1000.0)
-    m = build(method, constant=True, load=load)
-    prev = None
-    for _ in range(200):  # settle: the tip deflection changes by < 1e-6 over 500 steps
-        m.advance(500)
-        u = m.loaded_displacement
-        if prev is not None and abs(u - prev) < 1e-6 * abs(u):
-            break
-        prev = u
-    else:
-        pytest.fail(f"explicit {method} did not settle")
+    u = settled(method, load).loaded_displacement
     assert static > 0
     assert abs(static - u) / u < 2e-3, (static, u)
 
@@ -67,11 +72,14 @@ def test_condensing_the_linear_far_region_changes_nothing():
     assert rb.far_max_stretch < 8e-5  # the condensed bonds indeed stay below s0
 
 
-def test_first_failure_is_where_the_most_stretched_bond_reaches_s0():
+def test_first_failure_load_matches_the_settled_explicit_stretches():
+    """The first failure is where the most stretched bond reaches s0: checked against the bond
+    stretches of the explicit run settled at 1000 N (the response is linear until then)."""
     q = QuasiStatic(build("nsm"), s0=8e-5)
     r = q.run(50.0, 1500.0)
-    # Linear before the first failure: twice the load, twice the stretch.
-    u1 = q._solve(q.alive.copy(), r.first_failure_load)
-    s = q._stretch(q.T @ u1)
-    assert np.max(s[q.alive & q.breakable]) == pytest.approx(8e-5, rel=1e-9)
-    assert r.broken_bonds[0] >= 1
+    b = settled("nsm", None).pd_bonds(0)
+    u = b["u"]
+    s = np.einsum("ij,ij->i", b["direction"], u[b["j"]] - u[b["i"]]) / b["length"]
+    explicit = 8e-5 / np.max(s[b["status"] == 1]) * 1000.0
+    assert r.first_failure_load == pytest.approx(explicit, rel=1e-3)
+    assert r.broken_bonds[0] >= 1  # that bond breaks at the first level

@@ -113,21 +113,24 @@ class QuasiStatic:
         self.breakable = np.ones(len(self.bi), dtype=bool) if breakable_boundary else (free[self.bi] & free[self.bj])
         # Damage bookkeeping (run damage: bonds broken here over the family incl. pre-cuts).
         self.total_w = np.bincount(self.bi, self.weight, len(self.x)) + np.bincount(self.bj, self.weight, len(self.x))
-        self.unit_load = model.load_at(1000)
-        # Unknowns and the map T from them to every particle DOF (2N) and the master DOFs.
+        # The external force per newton of applied load (the load is linear in the step).
+        ext = model.external_force(1000) / model.load_at(1000)
+        # Unknowns: the free particles' DOFs first (then, for NSM, the master's), and the map T
+        # from them to every particle DOF (2N).
         n_p = len(self.x)
+        fidx = np.flatnonzero(free)
+        n_f = 2 * len(fidx)
+        rows = [2 * fidx, 2 * fidx + 1]
+        cols = [2 * np.arange(len(fidx)), 2 * np.arange(len(fidx)) + 1]
+        vals = [np.ones(len(fidx)), np.ones(len(fidx))]
         if self.method == "fullpd":
-            fidx = np.flatnonzero(free)
-            n_u = 2 * len(fidx)
-            rows = np.concatenate([2 * fidx, 2 * fidx + 1])
-            cols = np.concatenate([2 * np.arange(len(fidx)), 2 * np.arange(len(fidx)) + 1])
-            T = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(2 * n_p, n_u))
+            n_u = n_f
+            T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                              shape=(2 * n_p, n_u))
             f_pd = np.zeros(2 * n_p)
-            ext = model.external_force(1000) / self.unit_load
             for node, parts in model.fullpd_load_particles():
                 for p in parts:
-                    f_pd[2 * p] += ext[2 * node] / len(parts)
-                    f_pd[2 * p + 1] += ext[2 * node + 1] / len(parts)
+                    f_pd[2 * p:2 * p + 2] += ext[2 * node:2 * node + 2] / len(parts)
             self.F = T.T @ f_pd
             # The reported displacement, as the core reports it for full PD: the mean over the
             # loaded nodes of the mean displacement of the free particles within 1.5 dx of each,
@@ -145,12 +148,9 @@ class QuasiStatic:
             self.K_fe = sp.csr_matrix((n_u, n_u))
             self.master_cols = None
         else:
-            fidx = np.flatnonzero(free)
-            n_f = 2 * len(fidx)
             fixed = np.asarray(model.fixed_dofs(), dtype=bool)
             ke, edofs = model.element_stiffness()
-            replaced = np.asarray(model.replaced(), dtype=bool)
-            keep = ~replaced
+            keep = ~np.asarray(model.replaced(), dtype=bool)
             # Master DOFs that carry stiffness or host an embedded particle, minus the supports.
             emb = model.embedding(0)
             used = np.zeros(len(fixed), dtype=bool)
@@ -161,18 +161,15 @@ class QuasiStatic:
             mcol = -np.ones(len(fixed), dtype=np.int64)
             mcol[mdofs] = n_f + np.arange(len(mdofs))
             n_u = n_f + len(mdofs)
-            rows = [2 * fidx, 2 * fidx + 1]
-            cols = [2 * np.arange(len(fidx)), 2 * np.arange(len(fidx)) + 1]
-            vals = [np.ones(len(fidx)), np.ones(len(fidx))]
+            # Embedded particles follow u = N D (Eq. 11): the CSR weights as rows of T.
             part, off, node, w = emb["particle"], emb["offsets"], emb["node"], emb["weight"]
-            for r in range(len(part)):
-                for q in range(off[r], off[r + 1]):
-                    for c in range(2):
-                        g = mcol[2 * node[q] + c]
-                        if g >= 0:
-                            rows.append(np.array([2 * part[r] + c]))
-                            cols.append(np.array([g]))
-                            vals.append(np.array([w[q]]))
+            owner = np.repeat(part, np.diff(off))
+            for c in range(2):
+                g = mcol[2 * node + c]
+                ok = g >= 0
+                rows.append(2 * owner[ok] + c)
+                cols.append(g[ok])
+                vals.append(w[ok])
             T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                               shape=(2 * n_p, n_u))
             # K of the non-replaced elements on the master unknowns.
@@ -185,13 +182,10 @@ class QuasiStatic:
                 c_.append(gj.ravel())
                 v_.append(ke[e][np.ix_(m, m)].ravel())
             self.K_fe = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(n_u, n_u))
-            ext = model.external_force(1000) / self.unit_load
             self.F = np.zeros(n_u)
             ok = mcol >= 0
             self.F[mcol[ok]] = ext[ok]
             self.master_cols = mcol
-            self.loaded_dofs = np.flatnonzero(ext != 0.0)
-            self.load_dir = ext
             # The mean over the loaded nodes of the displacement along the load direction.
             e2 = ext.reshape(-1, 2)
             norms = np.linalg.norm(e2, axis=1)
@@ -201,8 +195,6 @@ class QuasiStatic:
             self._measure = meas.ravel()
         self.T = T
         self.n_u = n_u
-        if self.method == "fullpd":
-            self.load_dir = f_pd
         # Condensation of a region assumed to stay linear.
         self.far = None
         if linear_beyond_x is not None:
@@ -244,7 +236,7 @@ class QuasiStatic:
 
     def _prepare(self) -> None:
         """K of the intact model, and with `linear_beyond_x` the condensed far block."""
-        sp, sla = _scipy()
+        sp, _ = _scipy()
         K0 = self._k_bonds(self.alive) + self.K_fe
         self._eps = 1e-10 * float(np.median(np.abs(K0.diagonal())))
         if self.far is None:
@@ -266,7 +258,6 @@ class QuasiStatic:
         self._far_factor = (lu, Kfa, g)
 
     def _solve(self, alive: np.ndarray, load: float) -> np.ndarray:
-        _, sla = _scipy()
         if self._K0 is None:
             self._prepare()
         broken = self.alive & ~alive

@@ -86,19 +86,6 @@ def _stop_reached(ev: dict[str, Any], stop_at: str) -> bool:
     return False
 
 
-def _supported_nodes(deck, model: "_core.Model") -> np.ndarray:
-    """(N,) bool: master nodes with a fixed DOF (for the policy's ``along_support`` rule)."""
-    from pdnsm_rs.mesh import box_tolerance, nodes_in_box
-
-    nodes = np.asarray(model.fe_nodes(), dtype=np.float64).reshape(-1, 2)
-    sup = np.zeros(len(nodes), dtype=bool)
-    if len(nodes):
-        tol = box_tolerance(nodes)
-        for s in deck.support:
-            sup[nodes_in_box(nodes, s.box, tol)] = True
-    return sup
-
-
 def _record(writer: ResultWriter, model: "_core.Model") -> None:
     x, u, dmg = model.pd_fields()
     writer.record(
@@ -304,7 +291,8 @@ def run(
         )
 
     fe_elements = model.fe_elements()
-    supported_nodes = _supported_nodes(deck, model)
+    # (N,) bool: master nodes with a fixed DOF (the policy's ``along_support`` rule)
+    supported_nodes = np.asarray(model.fixed_dofs(), dtype=bool).reshape(-1, 2).any(axis=1)
 
     def post_chunk(stopped: bool) -> None:
         """After a chunk: crack-detection policy, then the record if one is due."""

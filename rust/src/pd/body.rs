@@ -965,33 +965,19 @@ impl PdBody {
             None => (None, None),
         };
         let free = &self.free_mask[..m];
-        let mut parts: Vec<AdrRows> = Vec::with_capacity(m.div_ceil(cl));
-        let mut rest = (
-            &mut ux[..m],
-            &mut uy[..m],
-            &mut vx[..m],
-            &mut vy[..m],
-            &mut ox[..m],
-            &mut oy[..m],
-        );
-        let mut a = 0;
-        while a < m {
-            let len = cl.min(m - a);
-            let (u0, u1) = std::mem::take(&mut rest.0).split_at_mut(len);
-            let (u2, u3) = std::mem::take(&mut rest.1).split_at_mut(len);
-            let (v0, v1) = std::mem::take(&mut rest.2).split_at_mut(len);
-            let (v2, v3) = std::mem::take(&mut rest.3).split_at_mut(len);
-            let (o0, o1) = std::mem::take(&mut rest.4).split_at_mut(len);
-            let (o2, o3) = std::mem::take(&mut rest.5).split_at_mut(len);
-            parts.push(AdrRows {
-                a,
-                u: [u0, u2],
-                v: [v0, v2],
-                fo: [o0, o2],
-            });
-            rest = (u1, u3, v1, v3, o1, o3);
-            a += len;
-        }
+        let mut parts: Vec<AdrRows> = ux[..m]
+            .chunks_mut(cl)
+            .zip(uy[..m].chunks_mut(cl))
+            .zip(vx[..m].chunks_mut(cl).zip(vy[..m].chunks_mut(cl)))
+            .zip(ox[..m].chunks_mut(cl).zip(oy[..m].chunks_mut(cl)))
+            .enumerate()
+            .map(|(c, (((u0, u1), (v0, v1)), (o0, o1)))| AdrRows {
+                a: c * cl,
+                u: [u0, u1],
+                v: [v0, v1],
+                fo: [o0, o1],
+            })
+            .collect();
         let work = |p: &mut AdrRows| {
             let r = p.a..p.a + p.u[0].len();
             for (comp, (f, e)) in [(fx, ex), (fy, ey)].into_iter().enumerate() {

@@ -159,6 +159,10 @@ fn rows4(a: &PyReadonlyArray2<'_, i64>) -> PyResult<Vec<[usize; 4]>> {
     Ok(out)
 }
 
+fn index_array<'py>(py: Python<'py>, v: &[usize]) -> Bound<'py, PyArray1<i64>> {
+    PyArray1::from_vec(py, v.iter().map(|&x| x as i64).collect())
+}
+
 fn vec2_array<'py>(py: Python<'py>, v: &[[f64; 2]]) -> PyResult<Bound<'py, PyAny>> {
     let flat: Vec<f64> = v.iter().flat_map(|p| [p[0], p[1]]).collect();
     Ok(PyArray1::from_vec(py, flat)
@@ -510,21 +514,15 @@ impl PyModel {
     }
 
     /// The bonds of substructure `sub`, linearised, for a static reference solve
-    /// (`pdnsm_rs.static`): a dict of arrays `i`, `j`, `stiffness` (N/m), `length` (m),
+    /// (`pdnsm_rs.quasistatic`): a dict of arrays `i`, `j`, `stiffness` (N/m), `length` (m),
     /// `direction` (M, 2), `weight`, `status` (1 intact, 2 pre-cut, 3 broken), and per particle
     /// `x` (N, 2), `u` (N, 2) and `role` (0 free, 1 embedded, 2 fixed).
     fn pd_bonds<'py>(&self, py: Python<'py>, sub: usize) -> PyResult<Bound<'py, PyDict>> {
-        let subs = self.inner.substructures();
-        let s = subs.get(sub).ok_or_else(|| {
-            to_pyerr(crate::Error::InvalidInput(format!(
-                "substructure {sub} out of range (the model has {})",
-                subs.len()
-            )))
-        })?;
+        let s = self.substructure(sub)?;
         let body = s.body();
         let lb = body.linear_bonds().map_err(to_pyerr)?;
         let d = PyDict::new(py);
-        let idx = |v: &[usize]| PyArray1::from_vec(py, v.iter().map(|&x| x as i64).collect());
+        let idx = |v: &[usize]| index_array(py, v);
         d.set_item("i", idx(&lb.i))?;
         d.set_item("j", idx(&lb.j))?;
         d.set_item("stiffness", PyArray1::from_vec(py, lb.stiffness))?;
@@ -534,15 +532,7 @@ impl PyModel {
         d.set_item("status", PyArray1::from_vec(py, lb.status))?;
         d.set_item("x", vec2_array(py, body.positions())?)?;
         d.set_item("u", vec2_array(py, body.displacements())?)?;
-        let role: Vec<u8> = body
-            .roles()
-            .iter()
-            .map(|r| match r {
-                crate::pd::Role::Free => 0,
-                crate::pd::Role::Embedded => 1,
-                crate::pd::Role::Fixed => 2,
-            })
-            .collect();
+        let role: Vec<u8> = body.roles().iter().map(|&r| r as u8).collect();
         d.set_item("role", PyArray1::from_vec(py, role))?;
         Ok(d)
     }
@@ -550,15 +540,9 @@ impl PyModel {
     /// The embedding of substructure `sub` (Eq. 11, CSR): `particle` (R,), `offsets` (R + 1,),
     /// `node` and `weight` (nnz,): u_particle = Σ weight · D_node.
     fn embedding<'py>(&self, py: Python<'py>, sub: usize) -> PyResult<Bound<'py, PyDict>> {
-        let subs = self.inner.substructures();
-        let s = subs.get(sub).ok_or_else(|| {
-            to_pyerr(crate::Error::InvalidInput(format!(
-                "substructure {sub} out of range (the model has {})",
-                subs.len()
-            )))
-        })?;
+        let s = self.substructure(sub)?;
         let e = s.embedding();
-        let idx = |v: &[usize]| PyArray1::from_vec(py, v.iter().map(|&x| x as i64).collect());
+        let idx = |v: &[usize]| index_array(py, v);
         let d = PyDict::new(py);
         d.set_item("particle", idx(&e.particle))?;
         d.set_item("offsets", idx(&e.offsets))?;
@@ -567,7 +551,7 @@ impl PyModel {
         Ok(d)
     }
 
-    /// Element stiffness matrices (E, 8, 8) in the DOF order of `element_dofs` (E, 8).
+    /// (K_e (E, 8, 8), DOFs (E, 8)): every master element's stiffness and its global DOF numbers.
     fn element_stiffness<'py>(
         &self,
         py: Python<'py>,
@@ -798,6 +782,18 @@ impl PyModel {
     #[getter]
     fn max_damage(&self) -> f64 {
         self.inner.max_damage()
+    }
+}
+
+impl PyModel {
+    fn substructure(&self, sub: usize) -> PyResult<&crate::coupling::Substructure> {
+        let subs = self.inner.substructures();
+        subs.get(sub).ok_or_else(|| {
+            to_pyerr(crate::Error::InvalidInput(format!(
+                "substructure {sub} out of range (the model has {})",
+                subs.len()
+            )))
+        })
     }
 }
 
