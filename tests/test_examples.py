@@ -26,10 +26,8 @@ def reduced(deck: Path, tmp: Path, steps: int = 1000, record: int = 250) -> Path
     return out
 
 
-@pytest.mark.parametrize("case", ["case1", "case2", "case3"])
-def test_example_runs_and_writes_every_result(tmp_path: Path, case: str):
-    deck = reduced(EXAMPLES / f"{case}.toml", tmp_path)
-    out = tmp_path / "out"
+def run_cli(deck: Path, out: Path) -> dict:
+    """`pdnsm run DECK --out OUT --quiet` in a subprocess; its summary.json."""
     p = subprocess.run(
         [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
         capture_output=True,
@@ -37,7 +35,14 @@ def test_example_runs_and_writes_every_result(tmp_path: Path, case: str):
         timeout=600,
     )
     assert p.returncode == 0, p.stderr
-    s = json.loads((out / "summary.json").read_text())
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("case", ["case1", "case2", "case3"])
+def test_example_runs_and_writes_every_result(tmp_path: Path, case: str):
+    deck = reduced(EXAMPLES / f"{case}.toml", tmp_path)
+    out = tmp_path / "out"
+    s = run_cli(deck, out)
     for key in (
         "title", "method", "steps", "time_step", "wall_time_s", "threads", "version", "first_failure_load",
         "elastic_limit_load", "ultimate_load", "collapse_load", "collapsed", "failure_mode", "final_load",
@@ -85,13 +90,6 @@ def test_adaptive_example_creates_no_region_before_its_threshold(tmp_path: Path)
     1000 steps (30 N, far below the ~1.36 kN at which the root's FE strain reaches 0.46 s0)."""
     deck = reduced(EXAMPLES / "case1_adaptive.toml", tmp_path)
     out = tmp_path / "out"
-    p = subprocess.run(
-        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert p.returncode == 0, p.stderr
-    s = json.loads((out / "summary.json").read_text())
+    s = run_cli(deck, out)
     assert s["substructures"] == 0 and s["pd_nodes"] == 0
     assert abs(s["final_load"] - 0.03 * 999) < 1e-9
