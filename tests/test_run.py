@@ -168,6 +168,30 @@ def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path
     assert s["first_failure_load"] is None or s["first_failure_load"] > first_sub
 
 
+def test_history_time_sums_the_steps_when_isolation_shortens_the_step(tmp_path: Path):
+    """history.csv's time is Σ Δt: creating a substructure shrinks the step (PHYSICS.md §5.6), and
+    the time of the records before it must not be rescaled to the new step."""
+    text = deck_text(
+        load="increment = 3.0",
+        steps=1200,
+        record=100,
+        tail="\n[crack_detection]\nenabled = true\nthreshold = 0.4\nevery = 20\n",
+    )
+    deck = parse_deck(text)
+    model = pdnsm_rs.build_model(deck)
+    dt_fe = model.time_step
+    res = pdnsm_rs.run(deck, out=tmp_path / "ad", progress=False)
+    h = res.history
+    dt_end = res.summary["time_step"]
+    assert dt_end < 0.9 * dt_fe  # the run did change its step
+    assert np.all(np.diff(h["time"]) > 0)
+    # Between two records the time advances by 100 steps of whichever step was in use.
+    dts = np.diff(h["time"]) / np.diff(h["step"])
+    assert np.allclose(dts[0], dt_fe, rtol=1e-12)
+    assert np.allclose(dts[-1], dt_end, rtol=1e-12)
+    assert h["time"][-1] > h["step"][-1] * dt_end * (1 + 1e-6)
+
+
 def test_interrupt_writes_valid_results(tmp_path: Path):
     """SIGINT during `pdnsm run`: exit 130, a summary marked interrupted, a valid history."""
     import signal

@@ -53,7 +53,7 @@ class Model:
     def fullpd_load_particles(self) -> list[tuple[int, list[int]]]: ...
     def state(self) -> dict[str, Any]:
         """The complete mutable state (checkpoint/restart): step, displacements, velocities,
-        time_step, critical_time_step, external_work, broken_total, crack_check_pending, events,
+        time_step, critical_time_step, external_work, time, broken_total, crack_check_pending, events,
         substructures (list of dicts: elements, u, v, f, f_prev, started, damping, broken, precut)."""
     def restore(self, state: dict[str, Any]) -> None:
         """Restore a ``state()`` into a model built from the same deck (DeckError if it does not fit)."""
@@ -69,6 +69,10 @@ class Model:
     def step(self) -> int: ...
     @property
     def time_step(self) -> float: ...
+    @property
+    def time(self) -> float:
+        """Simulated time so far, the sum of the steps taken (s): not step × time_step, since
+        the step changes when substructures are created or grow."""
     @property
     def critical_time_step(self) -> float: ...
     @property

@@ -62,7 +62,7 @@ __all__ = [
 #: File name of the checkpoint inside a results directory.
 CHECKPOINT_NAME = "checkpoint.npz"
 #: Version of the checkpoint layout; a checkpoint of another version is refused.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the model state carries the simulated time
 _FORMAT = "pdnsm-checkpoint"
 _INT_COLUMNS = frozenset({"step", "broken_bonds", "substructures"})
 #: Deck keys that do not change the results (left out of the hash): where they go, how many threads.

@@ -90,7 +90,7 @@ def _record(writer: ResultWriter, model: "_core.Model") -> None:
     x, u, dmg = model.pd_fields()
     writer.record(
         step=model.step,
-        time=model.step * model.time_step,
+        time=model.time,
         load=model.load,
         displacement=model.loaded_displacement,
         broken_bonds=model.broken_bonds,

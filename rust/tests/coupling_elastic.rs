@@ -236,6 +236,35 @@ fn isolate_skips_elements_under_the_load_and_merges_touching_sets() {
 }
 
 #[test]
+fn simulated_time_sums_the_steps_across_a_change_of_time_step() {
+    let mut m = Model::new(
+        case1_master(LoadKind::Ramp { increment: 0.03 }),
+        options(Method::Nsm, false),
+        vec![],
+    )
+    .unwrap();
+    let dt_fe = m.time_step();
+    for _ in 0..40 {
+        m.step().unwrap();
+    }
+    assert_eq!(m.time(), (0..40).fold(0.0, |t, _| t + dt_fe));
+    // Isolating an element stiffens the auxiliary nodes: the step shrinks (PHYSICS.md §5.6).
+    m.isolate(&in_box([0.0, 0.15, 0.1, 0.2])).unwrap();
+    let dt_pd = m.time_step();
+    assert!(dt_pd < 0.9 * dt_fe, "{dt_pd:e} vs {dt_fe:e}");
+    for _ in 0..60 {
+        m.step().unwrap();
+    }
+    let expected = (0..60).fold((0..40).fold(0.0, |t, _| t + dt_fe), |t, _| t + dt_pd);
+    assert!((m.time() - expected).abs() <= 1e-15 * expected);
+    // Not step × Δt, which would rescale the whole past to the new step.
+    assert!((m.time() - 100.0 * dt_pd) > 30.0 * (dt_fe - dt_pd));
+    // A checkpoint carries it.
+    let s = m.state();
+    assert_eq!(s.time, m.time());
+}
+
+#[test]
 fn clamp_layer_continues_past_a_substructure_but_not_past_a_free_corner() {
     let top_left = in_box([0.0, 0.15, 0.1, 0.2]);
     let m = Model::new(

@@ -166,6 +166,9 @@ pub struct Model {
     broken_total: usize,
     /// Work of the external loads on the master so far, Σ Δt F^n·Ḋ^{n+1/2} (J): the energy guard.
     external_work: f64,
+    /// Simulated time so far, Σ Δt over the steps taken (s). Not step × Δt: the step changes
+    /// when substructures are created or grow (PHYSICS.md §5.6).
+    time: f64,
     /// Test-only escape hatch: a time step imposed without the stability check.
     forced_dt: Option<f64>,
     /// Refuse PD bodies whose memory estimate exceeds this (bytes).
@@ -347,6 +350,7 @@ impl Model {
             events: Events::default(),
             broken_total: 0,
             external_work: 0.0,
+            time: 0.0,
             forced_dt: None,
             memory_limit: memory_limit_from_env()?,
         };
@@ -667,6 +671,7 @@ impl Model {
             self.master.step(self.dt, self.alpha, &self.rhs);
             self.accumulate_external_work();
         }
+        self.time += self.dt;
         self.broken_total += newly;
         self.detect_events(n, newly);
         if n % 64 == 0 {
@@ -1155,6 +1160,8 @@ pub struct ModelState {
     pub critical_time_step: f64,
     /// Work of the external loads so far (J).
     pub external_work: f64,
+    /// Simulated time so far (s).
+    pub time: f64,
     /// Events so far.
     pub events: Events,
     /// Bonds broken so far (sum of per-step counts).
@@ -1175,6 +1182,7 @@ impl Model {
             time_step: self.dt,
             critical_time_step: self.dt_critical,
             external_work: self.external_work,
+            time: self.time,
             events: self.events.clone(),
             broken_total: self.broken_total,
             crack_check_pending: self.crack_check_pending,
@@ -1231,6 +1239,12 @@ impl Model {
             return Err(Error::InvalidInput(
                 "checkpoint: external_work is not finite".into(),
             ));
+        }
+        if !(s.time >= 0.0 && s.time.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "checkpoint: time must be a non-negative number, got {}",
+                s.time
+            )));
         }
         // Rebuild (or reuse) the substructures.
         let mut subs: Vec<Substructure> = Vec::with_capacity(s.substructures.len());
@@ -1347,6 +1361,7 @@ impl Model {
         self.dt = s.time_step;
         self.dt_critical = s.critical_time_step;
         self.external_work = s.external_work;
+        self.time = s.time;
         self.events = s.events.clone();
         self.broken_total = s.broken_total;
         self.crack_check_pending = s.crack_check_pending;
@@ -1369,6 +1384,11 @@ impl Model {
     /// Work of the external loads on the master so far (J).
     pub fn external_work(&self) -> f64 {
         self.external_work
+    }
+
+    /// Simulated time so far, Σ Δt (s).
+    pub fn time(&self) -> f64 {
+        self.time
     }
 
     /// Kinetic energy of the master (J).

@@ -623,6 +623,7 @@ impl PyModel {
         d.set_item("time_step", s.time_step)?;
         d.set_item("critical_time_step", s.critical_time_step)?;
         d.set_item("external_work", s.external_work)?;
+        d.set_item("time", s.time)?;
         d.set_item("broken_total", s.broken_total)?;
         d.set_item("crack_check_pending", s.crack_check_pending)?;
         let ev = PyDict::new(py);
@@ -702,6 +703,7 @@ impl PyModel {
             time_step: get_f64(state, "time_step")?,
             critical_time_step: get_f64(state, "critical_time_step")?,
             external_work: get_f64(state, "external_work")?,
+            time: get_f64(state, "time")?,
             events,
             broken_total: get_u64(state, "broken_total")? as usize,
             crack_check_pending: get_bool(state, "crack_check_pending")?,
@@ -738,6 +740,11 @@ impl PyModel {
     #[getter]
     fn time_step(&self) -> f64 {
         self.inner.time_step()
+    }
+    /// Simulated time so far, the sum of the steps taken (s).
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.time()
     }
     #[getter]
     fn critical_time_step(&self) -> f64 {
