@@ -175,18 +175,23 @@ def path_disagreement(a: Path, b: Path, load: float, crack_damage: float = 0.35)
     }
 
 
+def cracked_records(out: Path, crack_damage: float = 0.35):
+    """(load, particle positions, cracked mask) of each record of a run with PD particles (none
+    when the run wrote no snapshots)."""
+    snap = read_snapshots(out)
+    if snap is None:
+        return
+    for k, load in enumerate(snap["load"]):
+        x = np.asarray(snap["x"][k], dtype=np.float64)
+        if len(x):
+            yield float(load), x, np.asarray(snap["damage"][k]) >= crack_damage
+
+
 def crack_reaches_boundary(out: Path, crack_damage: float = 0.35) -> float | None:
     """Load of the first record at which a cracked particle lies within 1.5 dx of the PD region's
     left or right edge (the collar, or the clamp layer: where a fixed region stops the crack), not
     counting the clamp side of case I/II (x < 2.5 mm), whose corner fails first."""
-    snap = read_snapshots(out)
-    if snap is None:
-        return None
-    for k, load in enumerate(snap["load"]):
-        x = np.asarray(snap["x"][k], dtype=np.float64)
-        if not len(x):
-            continue
-        c = np.asarray(snap["damage"][k]) >= crack_damage
+    for load, x, c in cracked_records(out, crack_damage):
         hi = x[:, 0].max() - 0.0025
         lo = x[:, 0].min() + 0.0025
         near = (x[:, 0] >= hi) | ((x[:, 0] <= lo) & (x[:, 0].min() > 0.01))

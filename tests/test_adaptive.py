@@ -36,3 +36,49 @@ def test_substructure_grows_and_the_crack_crosses_the_old_boundary(tmp_path):
     cracked = d >= 0.35
     assert cracked[x[:, 1] > 0.15].any()
     assert cracked[x[:, 1] < 0.14].sum() >= 5, "crack arrested at the old substructure boundary"
+
+
+def test_adaptive_case1_matches_the_region_given_up_front(tmp_path):
+    """Issue 4, "Adaptive", at the paper's loading (0.03 N per step, full resolution) up to 1.74 kN:
+    examples/case1_adaptive.toml against the same deck with the root column given up front (same
+    crack detection and growth), and against examples/case1.toml (root column, no growth). The
+    region is created before the first bond breaks; the elastic limits agree within 3 % with both,
+    and the crack's descent to mid-depth within 3 % with the like-for-like run. The ultimate loads
+    are compared in benchmarks/adaptive_ultimate.py (docs/validation.md §5)."""
+    import re
+    import sys
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    sys.path.insert(0, str(examples.parent / "benchmarks"))
+    from adaptive_ultimate import crack_depths
+
+    def deck(name: str, extra: str = ""):
+        text = (examples / name).read_text()
+        for key, value in (("max_steps", "58000"), ("record_every", "500"), ("vtk", "false"), ("plots", "false")):
+            text = re.sub(rf"(?m)^{key}\s*=.*$", f"{key} = {value}", text)
+        return parse_deck(text + extra, source=name, base_dir=examples)
+
+    root_column = "\n[[substructure]]\nbox = [0.0, 0.0, 0.1, 0.2]\n"
+    runs = {
+        "adaptive": deck("case1_adaptive.toml"),
+        "given, same growth": deck("case1_adaptive.toml", root_column),
+        "given, no growth": deck("case1.toml"),
+    }
+    res = {k: pdnsm_rs.run(d, out=tmp_path / str(i), progress=False) for i, (k, d) in enumerate(runs.items())}
+    s = {k: r.summary for k, r in res.items()}
+
+    h = res["adaptive"].history
+    created = h["load"][np.argmax(h["substructures"] > 0)]
+    assert h["substructures"][0] == 0 and created > 0
+    assert created < s["adaptive"]["first_failure_load"]
+    assert created < s["given, no growth"]["first_failure_load"]
+
+    el = {k: v["elastic_limit_load"] for k, v in s.items()}
+    assert all(v is not None for v in el.values()), el
+    assert abs(el["adaptive"] / el["given, same growth"] - 1) < 0.03, el
+    assert abs(el["adaptive"] / el["given, no growth"] - 1) < 0.03, el
+
+    depth = {k: crack_depths(res[k].out, 0.35)["0.10"] for k in ("adaptive", "given, same growth")}
+    assert None not in depth.values(), depth
+    assert abs(depth["adaptive"] / depth["given, same growth"] - 1) < 0.03, depth

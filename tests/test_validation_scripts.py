@@ -89,6 +89,51 @@ def test_adaptive_case1_smoke(tmp_path: Path):
     assert adaptive["first_region_load"] is not None and adaptive["first_region_load"] > 0
 
 
+def test_adaptive_ultimate_smoke(tmp_path: Path):
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "adaptive_ultimate.py"), "--smoke", "--out", str(tmp_path),
+         "--figure", str(tmp_path / "f.png")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    groups = [run["group"] for run in r["runs"]]
+    assert groups.count("column") == len(r["perturbations"]) == 2
+    assert groups.count("long") == 2
+    col = [run for run in r["runs"] if run["group"] == "column"]
+    assert col[0]["pd_nodes"] == 5600  # the root column from step 0
+    # The perturbation is on the load increment: the same number of steps gives a load larger by
+    # the relative perturbation (the ramp is linear in the step).
+    same = [c for c in col if c["steps"] == col[0]["steps"]]
+    if len(same) == 2:
+        assert abs(same[1]["final_load"] / same[0]["final_load"] - 1 - r["perturbations"][1]) < 1e-14
+    assert set(r["like_with_like"]["crack_depth_loads"]) == {"0.15", "0.10", "0.05", "0.03"}
+    assert (tmp_path / "f.png").stat().st_size > 5000
+
+
+def test_crack_depth_follows_the_crack_from_the_top_only():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import numpy as np
+    from adaptive_ultimate import lowest_connected_to_top
+
+    dx = 0.002
+    # A crack two particles wide from the top (y = 0.199) down to y = 0.051, and a separate
+    # damaged patch at the bottom, as the crushed corner of case I.
+    ys = 0.001 + dx * np.arange(25, 100)
+    crack = [(x, y) for y in ys for x in (0.011, 0.013)]
+    patch = [(x, 0.001 + dx * k) for k in range(3) for x in (0.011, 0.013, 0.015)]
+    p = np.array(crack + patch, dtype=np.float32)  # snapshots store float32
+    assert abs(lowest_connected_to_top(p, dx) - 0.051) < 1e-6
+    # Joined to the patch through a diagonal step, the crack reaches the bottom.
+    link = [(0.015, 0.049 - dx * k) for k in range(22)]
+    q = np.array(crack + link + patch, dtype=np.float32)
+    assert abs(lowest_connected_to_top(q, dx) - 0.001) < 1e-6
+    # Without a cracked particle at the top surface there is no crack from the top.
+    assert lowest_connected_to_top(np.array(patch, dtype=np.float32), dx) is None
+
+
 def test_quasistatic_case1_smoke(tmp_path: Path):
     pytest = __import__("pytest")
     pytest.importorskip("scipy")

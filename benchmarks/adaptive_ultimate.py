@@ -1,0 +1,279 @@
+"""Case I's ultimate load: adaptive NSM against the region given up front (issue 4, "Adaptive").
+
+The through-crack load of the explicit scheme (one ADR iteration per master step) is not a
+well-conditioned number for case I. This script measures how it behaves, in three parts:
+
+1. **Reproducibility of the reference.** The run with the paper's root column given up front
+   (`examples/case1.toml`, no growth) is repeated with the load increment changed by a relative
+   1e-12 to 1e-10 (round-off: 3e-14 N per step). Per run: the through-crack load and the path
+   class (down the clamp face, or into the body as in the paper's Fig. 7).
+2. **The adaptive run under the same perturbations** (`examples/case1_adaptive.toml`).
+3. **Like with like.** The adaptive deck with the root column given up front as well: the same
+   crack detection and growth, only the first region's creation time differs. Both are run far
+   (default 200,000 steps, 6 kN), and their load-displacement curves and crack depths are compared
+   load by load.
+
+Prints JSON (docs/adaptive_ultimate.json); ``--figure`` draws the final damage of the runs.
+
+    python benchmarks/adaptive_ultimate.py [--ensemble-steps 125000] [--long-steps 200000]
+                                           [--figure docs/figures/adaptive_ultimate.png]  # ~10 min
+    python benchmarks/adaptive_ultimate.py --smoke                                       # tiny
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import pdnsm_rs  # noqa: E402
+from pdnsm_rs.deck import parse_deck  # noqa: E402
+from pdnsm_rs.plot import _lattice_image  # noqa: E402
+from validate_paper import EXAMPLES, ROOT, apply, cracked_records, deck_dict, dump_toml  # noqa: E402
+
+#: Relative changes of the load increment (0 = the deck itself).
+PERTURBATIONS = [0.0, 1e-12, -1e-12, 2e-12, -2e-12, 3e-12, 1e-11, -1e-11, 1e-10, -1e-10]
+#: The adaptive deck's crack detection, for the run with the region given up front and growth on.
+ROOT_COLUMN = [{"box": [0.0, 0.0, 0.1, 0.2]}]
+#: Depths (m, y of the crack's lowest cracked particle) at which the crack growth is compared.
+DEPTHS = [0.15, 0.10, 0.05, 0.03]
+#: The summary entries kept per run (DESIGN.md §4.3).
+SUMMARY_KEYS = ("first_failure_load", "elastic_limit_load", "ultimate_load", "collapse_load", "final_load",
+                "final_displacement", "pd_nodes")
+#: Loads (N) at which the load-displacement curves are compared.
+COMPARE_LOADS = [1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]
+
+
+def path_class(x: np.ndarray, cracked: np.ndarray) -> str | None:
+    """"clamp face" when most cracked particles between y = 60 and 150 mm lie within 4 mm of the
+    clamp (x = 0), "body" otherwise; None without a crack there."""
+    band = cracked & (x[:, 1] > 0.06) & (x[:, 1] < 0.15)
+    if not band.any():
+        return None
+    return "clamp face" if np.mean(x[band, 0] < 0.004) > 0.5 else "body"
+
+
+def crack_depths(out: Path, crack_damage: float) -> dict[str, float | None]:
+    """Load of the first record at which a cracked particle connected to the top surface by
+    cracked particles lies at or below each depth of DEPTHS (the crack tip's descent)."""
+    res: dict[str, float | None] = {f"{y:.2f}": None for y in DEPTHS}
+    for load, x, c in cracked_records(out, crack_damage):
+        low = lowest_connected_to_top(x[c], spacing=0.002)
+        for y in DEPTHS:
+            key = f"{y:.2f}"
+            if res[key] is None and low is not None and low <= y + 1e-9:
+                res[key] = load
+    return res
+
+
+def lowest_connected_to_top(p: np.ndarray, spacing: float) -> float | None:
+    """Lowest y of the cracked particles reachable from the top row through neighbours within
+    1.5 spacings (8-connectivity on the lattice)."""
+    if not len(p):
+        return None
+    ij = np.floor(p / spacing).astype(np.int64)  # particles sit at cell centres, (k + 1/2) dx
+    key = {tuple(v): i for i, v in enumerate(ij.tolist())}
+    top = ij[:, 1].max()
+    if p[:, 1].max() < 0.2 - 1.5 * spacing:  # nothing at the top surface
+        return None
+    seen = {i for i in range(len(p)) if ij[i, 1] == top}
+    stack = list(seen)
+    while stack:
+        i = stack.pop()
+        a, b = ij[i]
+        for da in (-1, 0, 1):
+            for db in (-1, 0, 1):
+                j = key.get((a + da, b + db))
+                if j is not None and j not in seen:
+                    seen.add(j)
+                    stack.append(j)
+    return float(p[list(seen), 1].min())
+
+
+def displacement_at(out: Path, loads: list[float]) -> dict[str, float | None]:
+    """Loaded displacement (m) at the record nearest each load (records are 15 N apart)."""
+    h = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
+    res: dict[str, float | None] = {}
+    for L in loads:
+        k = int(np.argmin(np.abs(h["load"] - L)))
+        res[f"{L:.0f}"] = float(h["displacement"][k]) if abs(h["load"][k] - L) <= 15.0 else None
+    return res
+
+
+def one_run(job: dict[str, Any]) -> dict[str, Any]:
+    d = job["deck"]
+    out = Path(job["out"])
+    deck = parse_deck(dump_toml(d), source=f"{out.name}.toml", base_dir=EXAMPLES)
+    t0 = time.perf_counter()
+    s = pdnsm_rs.run(deck, out=out, progress=False, threads=1).summary
+    z = np.load(out / "final_state.npz")
+    x, dmg = z["pd_x"], z["pd_damage"]
+    r = {
+        "name": job["name"],
+        "perturbation": job["rel"],
+        "steps": s["steps"],
+        "wall_time_s": round(time.perf_counter() - t0, 2),
+        **{k: s[k] for k in SUMMARY_KEYS},
+        "path": path_class(x, dmg >= 0.35) if len(x) else None,
+        "out": out.name,
+    }
+    if job.get("long"):
+        r["crack_depth_loads"] = crack_depths(out, 0.35)
+        r["displacement_at"] = displacement_at(out, COMPARE_LOADS)
+    return r
+
+
+def build_deck(base: str, rel: float, steps: int, record_every: int, extra: dict[str, Any],
+               smoke: bool) -> dict[str, Any]:
+    d = apply(deck_dict(base), extra)
+    d = apply(d, {"analysis": {"max_steps": steps, "stop_at": "through_crack", "record_every": record_every},
+                  "output": {"vtk": False, "plots": False}})
+    d["load"][0]["increment"] = d["load"][0]["increment"] * (1.0 + rel)
+    if smoke:
+        d["load"][0]["increment"] *= 100.0  # the master responds within ~1,300 steps (one period)
+        d.setdefault("crack_detection", {})["every"] = 20
+    return d
+
+
+def relative(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else (a - b) / b
+
+
+def figure(rows: list[dict[str, Any]], out_dir: Path, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.6), squeeze=False)
+    for ax, r in zip(axes[0], rows):
+        z = np.load(out_dir / r["out"] / "final_state.npz")
+        grid, extent = _lattice_image(z["pd_x"], z["pd_damage"], 0.002)
+        ax.imshow(grid, origin="lower", extent=extent, cmap=plt.get_cmap("jet").with_extremes(bad=(0, 0, 0, 0)),
+                  vmin=0.0, vmax=0.6, interpolation="nearest")
+        ax.set_xlim(0.0, 0.36)
+        ax.set_ylim(0.0, 0.2)
+        ax.set_aspect("equal")
+        end = f"through-crack {r['ultimate_load'] / 1e3:.3f} kN" if r["ultimate_load"] else \
+            f"no through-crack by {r['final_load'] / 1e3:.2f} kN"
+        rel = f", load increment x (1 {r['perturbation']:+.0e})" if r["perturbation"] else ""
+        ax.set_title(f"{r['name']}{rel}\n{end}", fontsize=8)
+        ax.set_xlabel("x (m)")
+    axes[0][0].set_ylabel("y (m)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def figure_of(results: list[dict[str, Any]], out_dir: Path, path: Path) -> None:
+    """The unperturbed reference, one reference run on the other path, and the two long runs."""
+    col = [r for r in results if r["group"] == "column"]
+    picks = [col[0]] + [r for r in col[1:] if r["path"] != col[0]["path"]][:1]
+    long_a, long_c = [r for r in results if r["group"] == "long"]
+    figure(picks + [long_c, long_a], out_dir, path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ensemble-steps", type=int, default=125000, help="step cap of parts 1-2 (3.75 kN)")
+    ap.add_argument("--long-steps", type=int, default=200000, help="step cap of part 3 (6 kN)")
+    ap.add_argument("--adaptive-ensemble", type=int, default=5, help="perturbations of the adaptive run")
+    ap.add_argument("--workers", type=int, default=2, help="runs at once (each on one thread)")
+    ap.add_argument("--smoke", action="store_true", help="tiny runs for the test suite")
+    ap.add_argument("--figure", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "adaptive_ultimate")
+    ap.add_argument("--replot", type=Path, default=None,
+                    help="only draw --figure from this earlier JSON report and the runs under --out")
+    a = ap.parse_args(argv)
+    if a.replot is not None:
+        if a.figure is None:
+            ap.error("--replot needs --figure")
+        figure_of(json.loads(a.replot.read_text())["runs"], a.out, a.figure)
+        return 0
+    pert = PERTURBATIONS[:2] if a.smoke else PERTURBATIONS
+    ens_steps, long_steps = (1500, 1500) if a.smoke else (a.ensemble_steps, a.long_steps)
+    adaptive = apply(deck_dict("case1_adaptive"), {})
+    growth = {"crack_detection": adaptive["crack_detection"], "substructure": ROOT_COLUMN}
+    jobs: list[dict[str, Any]] = []
+    for k, rel in enumerate(pert):
+        jobs.append({"group": "column", "name": "root column given, no growth (examples/case1.toml)", "rel": rel,
+                     "deck": build_deck("case1", rel, ens_steps, 500, {}, a.smoke), "out": str(a.out / f"column_{k}")})
+    for k, rel in enumerate(pert[: max(1, min(a.adaptive_ensemble, len(pert)))]):
+        jobs.append({"group": "adaptive", "name": "adaptive (examples/case1_adaptive.toml)", "rel": rel,
+                     "deck": build_deck("case1_adaptive", rel, ens_steps, 500, {}, a.smoke),
+                     "out": str(a.out / f"adaptive_{k}")})
+    jobs.append({"group": "long", "name": "adaptive", "rel": 0.0, "long": True,
+                 "deck": build_deck("case1_adaptive", 0.0, long_steps, 500, {}, a.smoke),
+                 "out": str(a.out / "long_adaptive")})
+    jobs.append({"group": "long", "name": "root column given, same growth", "rel": 0.0, "long": True,
+                 "deck": build_deck("case1", 0.0, long_steps, 500, growth, a.smoke),
+                 "out": str(a.out / "long_column_growth")})
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, a.workers)) as ex:
+        results = list(ex.map(one_run, jobs))
+    for j, r in zip(jobs, results):
+        r["group"] = j["group"]
+        print(json.dumps(r), file=sys.stderr)
+
+    def summary(group: str) -> dict[str, Any]:
+        rows = [r for r in results if r["group"] == group]
+        ult = [r["ultimate_load"] for r in rows if r["ultimate_load"] is not None]
+        el = [r["elastic_limit_load"] for r in rows if r["elastic_limit_load"] is not None]
+        return {
+            "runs": len(rows),
+            "through_cracks": len(ult),
+            "ultimate_load_min": min(ult) if ult else None,
+            "ultimate_load_median": float(np.median(ult)) if ult else None,
+            "ultimate_load_max": max(ult) if ult else None,
+            "ultimate_spread_vs_unperturbed": (None if not ult or rows[0]["ultimate_load"] is None else
+                                               [relative(min(ult), rows[0]["ultimate_load"]),
+                                                relative(max(ult), rows[0]["ultimate_load"])]),
+            "elastic_limit_load_min": min(el) if el else None,
+            "elastic_limit_load_max": max(el) if el else None,
+            "paths": {str(p): sum(1 for r in rows if r["path"] == p) for p in ("clamp face", "body", None)},
+        }
+
+    long_a, long_c = [r for r in results if r["group"] == "long"]
+    compare = {
+        key: {"adaptive": long_a[key], "given": long_c[key], "relative": relative(long_a[key], long_c[key])}
+        for key in SUMMARY_KEYS
+    }
+    compare["crack_depth_loads"] = {
+        y: {"adaptive": long_a["crack_depth_loads"][y], "given": long_c["crack_depth_loads"][y],
+            "relative": relative(long_a["crack_depth_loads"][y], long_c["crack_depth_loads"][y])}
+        for y in long_a["crack_depth_loads"]
+    }
+    compare["displacement_at"] = {
+        L: {"adaptive": long_a["displacement_at"][L], "given": long_c["displacement_at"][L],
+            "relative": relative(long_a["displacement_at"][L], long_c["displacement_at"][L])}
+        for L in long_a["displacement_at"]
+    }
+    report = {
+        "benchmark": "adaptive_ultimate",
+        "version": pdnsm_rs.__version__,
+        "ensemble_steps": ens_steps,
+        "long_steps": long_steps,
+        "perturbations": pert,
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+        "column": summary("column"),
+        "adaptive": summary("adaptive"),
+        "like_with_like": compare,
+        "runs": results,
+    }
+    if a.figure is not None:
+        figure_of(results, a.out, a.figure)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
