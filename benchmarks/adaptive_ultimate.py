@@ -5,18 +5,19 @@ well-conditioned number for case I. This script measures how it behaves, in thre
 
 1. **Reproducibility of the reference.** The run with the paper's root column given up front
    (`examples/case1.toml`, no growth) is repeated with the load increment changed by a relative
-   1e-12 to 1e-10 (round-off: 3e-14 N per step). Per run: the through-crack load and the path
-   class (down the clamp face, or into the body as in the paper's Fig. 7).
-2. **The adaptive run under the same perturbations** (`examples/case1_adaptive.toml`).
+   1e-12 to 1e-10 (round-off: 3e-14 to 3e-12 N per step). Per run: the through-crack or collapse
+   load, the path class (down the clamp face, or into the body as in the paper's Fig. 7), and
+   whether the crack reached the PD region's edge.
+2. **The adaptive run under the first perturbations** (`examples/case1_adaptive.toml`).
 3. **Like with like.** The adaptive deck with the root column given up front as well: the same
-   crack detection and growth, only the first region's creation time differs. Both are run far
-   (default 200,000 steps, 6 kN), and their load-displacement curves and crack depths are compared
-   load by load.
+   crack detection and growth, only the first region's creation time differs. Run under the same
+   perturbations as part 2, and once each far (default 200,000 steps, 6 kN). Their crack depths
+   and load-displacement curves are compared load by load, as ranges over the perturbations.
 
 Prints JSON (docs/adaptive_ultimate.json); ``--figure`` draws the final damage of the runs.
 
     python benchmarks/adaptive_ultimate.py [--ensemble-steps 125000] [--long-steps 200000]
-                                           [--figure docs/figures/adaptive_ultimate.png]  # ~10 min
+                                           [--figure docs/figures/adaptive_ultimate.png]  # ~7 min
     python benchmarks/adaptive_ultimate.py --smoke                                       # tiny
 """
 
@@ -37,7 +38,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import pdnsm_rs  # noqa: E402
 from pdnsm_rs.deck import parse_deck  # noqa: E402
 from pdnsm_rs.plot import _lattice_image  # noqa: E402
-from validate_paper import EXAMPLES, ROOT, apply, cracked_records, deck_dict, dump_toml  # noqa: E402
+from validate_paper import (  # noqa: E402
+    EXAMPLES,
+    ROOT,
+    apply,
+    crack_reaches_boundary,
+    cracked_records,
+    deck_dict,
+    dump_toml,
+)
 
 #: Relative changes of the load increment (0 = the deck itself).
 PERTURBATIONS = [0.0, 1e-12, -1e-12, 2e-12, -2e-12, 3e-12, 1e-11, -1e-11, 1e-10, -1e-10]
@@ -61,12 +70,14 @@ def path_class(x: np.ndarray, cracked: np.ndarray) -> str | None:
     return "clamp face" if np.mean(x[band, 0] < 0.004) > 0.5 else "body"
 
 
-def crack_depths(out: Path, crack_damage: float) -> dict[str, float | None]:
+def crack_depths(out: Path, crack_damage: float, spacing: float) -> dict[str, float | None]:
     """Load of the first record at which a cracked particle connected to the top surface by
-    cracked particles lies at or below each depth of DEPTHS (the crack tip's descent)."""
+    cracked particles lies at or below each depth of DEPTHS (the crack tip's descent). The top
+    surface is the master mesh's top, ``spacing`` the particle spacing."""
     res: dict[str, float | None] = {f"{y:.2f}": None for y in DEPTHS}
+    top = float(np.load(out / "final_state.npz")["fe_nodes"][:, 1].max())
     for load, x, c in cracked_records(out, crack_damage):
-        low = lowest_connected_to_top(x[c], spacing=0.002)
+        low = lowest_connected_to_top(x[c], spacing=spacing, top=top)
         for y in DEPTHS:
             key = f"{y:.2f}"
             if res[key] is None and low is not None and low <= y + 1e-9:
@@ -74,17 +85,18 @@ def crack_depths(out: Path, crack_damage: float) -> dict[str, float | None]:
     return res
 
 
-def lowest_connected_to_top(p: np.ndarray, spacing: float) -> float | None:
-    """Lowest y of the cracked particles reachable from the top row through neighbours within
-    1.5 spacings (8-connectivity on the lattice)."""
+def lowest_connected_to_top(p: np.ndarray, spacing: float, top: float = 0.2) -> float | None:
+    """Lowest y of the cracked particles reachable from the top row (the row next to the surface
+    y = ``top``) through neighbours on the lattice (8-connectivity); None if no cracked particle
+    lies in the top row."""
     if not len(p):
         return None
     ij = np.floor(p / spacing).astype(np.int64)  # particles sit at cell centres, (k + 1/2) dx
     key = {tuple(v): i for i, v in enumerate(ij.tolist())}
-    top = ij[:, 1].max()
-    if p[:, 1].max() < 0.2 - 1.5 * spacing:  # nothing at the top surface
+    if p[:, 1].max() < top - spacing:  # the top row's centres sit at top - spacing / 2
         return None
-    seen = {i for i in range(len(p)) if ij[i, 1] == top}
+    row = ij[:, 1].max()
+    seen = {i for i in range(len(p)) if ij[i, 1] == row}
     stack = list(seen)
     while stack:
         i = stack.pop()
@@ -125,9 +137,9 @@ def one_run(job: dict[str, Any]) -> dict[str, Any]:
         "path": path_class(x, dmg >= 0.35) if len(x) else None,
         "out": out.name,
     }
-    if job.get("long"):
-        r["crack_depth_loads"] = crack_depths(out, 0.35)
-        r["displacement_at"] = displacement_at(out, COMPARE_LOADS)
+    r["crack_at_region_edge_load"] = crack_reaches_boundary(out, 0.35)
+    r["crack_depth_loads"] = crack_depths(out, 0.35, float(d["peridynamics"]["spacing"]))
+    r["displacement_at"] = displacement_at(out, COMPARE_LOADS)
     return r
 
 
@@ -148,26 +160,45 @@ def relative(a: float | None, b: float | None) -> float | None:
 
 
 def figure(rows: list[dict[str, Any]], out_dir: Path, path: Path) -> None:
+    """Top row: the final damage near the root (x ≤ 0.36 m) of every run given; bottom row: the
+    whole final PD region of the last two (the long runs)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.6), squeeze=False)
-    for ax, r in zip(axes[0], rows):
-        z = np.load(out_dir / r["out"] / "final_state.npz")
-        grid, extent = _lattice_image(z["pd_x"], z["pd_damage"], 0.002)
-        ax.imshow(grid, origin="lower", extent=extent, cmap=plt.get_cmap("jet").with_extremes(bad=(0, 0, 0, 0)),
-                  vmin=0.0, vmax=0.6, interpolation="nearest")
-        ax.set_xlim(0.0, 0.36)
+    states = [np.load(out_dir / r["out"] / "final_state.npz") for r in rows]
+    cmap = plt.get_cmap("jet").with_extremes(bad=(0, 0, 0, 0))
+    fig = plt.figure(figsize=(3.6 * len(rows), 6.2))
+    grid = fig.add_gridspec(2, len(rows), height_ratios=[1.0, 0.75])
+
+    def draw(ax, z, width: float) -> None:
+        img, extent = _lattice_image(z["pd_x"], z["pd_damage"], 0.002)
+        ax.imshow(img, origin="lower", extent=extent, cmap=cmap, vmin=0.0, vmax=0.6, interpolation="nearest")
+        ax.set_xlim(0.0, width)
         ax.set_ylim(0.0, 0.2)
         ax.set_aspect("equal")
-        end = f"through-crack {r['ultimate_load'] / 1e3:.3f} kN" if r["ultimate_load"] else \
-            f"no through-crack by {r['final_load'] / 1e3:.2f} kN"
-        rel = f", load increment x (1 {r['perturbation']:+.0e})" if r["perturbation"] else ""
-        ax.set_title(f"{r['name']}{rel}\n{end}", fontsize=8)
         ax.set_xlabel("x (m)")
-    axes[0][0].set_ylabel("y (m)")
+
+    for k, (r, z) in enumerate(zip(rows, states)):
+        ax = fig.add_subplot(grid[0, k])
+        draw(ax, z, 0.36)
+        if r["ultimate_load"]:
+            end = f"through-crack {r['ultimate_load'] / 1e3:.3f} kN"
+        elif r["collapse_load"]:
+            end = f"collapse {r['collapse_load'] / 1e3:.3f} kN"
+        else:
+            end = f"no through-crack by {r['final_load'] / 1e3:.2f} kN"
+        rel = f"\nload increment x (1 {r['perturbation']:+.0e})" if r["perturbation"] else ""
+        ax.set_title(f"{r['name']}{rel}\n{end}", fontsize=8)
+        if k == 0:
+            ax.set_ylabel("y (m)")
+    half = len(rows) // 2
+    for k, (r, z) in enumerate(zip(rows[-2:], states[-2:])):
+        ax = fig.add_subplot(grid[1, k * half:(k + 1) * half])
+        draw(ax, z, 1.0)
+        ax.set_title(f"{r['name']}: the whole PD region at {r['final_load'] / 1e3:.2f} kN "
+                     f"({r['pd_nodes']:,} particles)", fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
@@ -182,11 +213,44 @@ def figure_of(results: list[dict[str, Any]], out_dir: Path, path: Path) -> None:
     figure(picks + [long_c, long_a], out_dir, path)
 
 
+def group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts and ranges over one group of runs; rows[0] is the unperturbed one."""
+    ult = [r["ultimate_load"] for r in rows if r["ultimate_load"] is not None]
+    el = [r["elastic_limit_load"] for r in rows if r["elastic_limit_load"] is not None]
+    base = rows[0]["ultimate_load"]
+    vs_base = [relative(r["ultimate_load"], base) for r in rows[1:]]
+
+    def span(values: list[Any]) -> list[Any] | None:
+        """[min, max] when every run has the value, else None."""
+        v = [x for x in values if x is not None]
+        return [min(v), max(v)] if v and len(v) == len(values) else None
+
+    return {
+        "runs": len(rows),
+        "through_cracks": len(ult),
+        "ultimate_load_min": min(ult) if ult else None,
+        "ultimate_load_median": float(np.median(ult)) if ult else None,
+        "ultimate_load_max": max(ult) if ult else None,
+        "collapses": [r["collapse_load"] for r in rows if r["ultimate_load"] is None and r["collapse_load"]],
+        "perturbed_ultimate_vs_unperturbed": vs_base,
+        "perturbed_within_3_percent": sum(1 for v in vs_base if v is not None and abs(v) <= 0.03),
+        "elastic_limit_load_range": [min(el), max(el)] if el else None,
+        "first_failure_load_range": span([r["first_failure_load"] for r in rows]),
+        "paths": {str(p): sum(1 for r in rows if r["path"] == p) for p in ("clamp face", "body", None)},
+        "crack_at_region_edge": sum(1 for r in rows if r["crack_at_region_edge_load"] is not None),
+        "crack_depth_load_range": {y: span([r["crack_depth_loads"][y] for r in rows])
+                                   for y in rows[0]["crack_depth_loads"]},
+        "displacement_range": {L: span([r["displacement_at"][L] for r in rows]) for L in rows[0]["displacement_at"]},
+        "pd_nodes_range": span([r["pd_nodes"] for r in rows]),
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--ensemble-steps", type=int, default=125000, help="step cap of parts 1-2 (3.75 kN)")
-    ap.add_argument("--long-steps", type=int, default=200000, help="step cap of part 3 (6 kN)")
-    ap.add_argument("--adaptive-ensemble", type=int, default=5, help="perturbations of the adaptive run")
+    ap.add_argument("--ensemble-steps", type=int, default=125000, help="step cap of the perturbed runs (3.75 kN)")
+    ap.add_argument("--long-steps", type=int, default=200000, help="step cap of the two long runs (6 kN)")
+    ap.add_argument("--adaptive-ensemble", type=int, default=5,
+                    help="perturbations of the adaptive run and of the given region with growth")
     ap.add_argument("--workers", type=int, default=2, help="runs at once (each on one thread)")
     ap.add_argument("--smoke", action="store_true", help="tiny runs for the test suite")
     ap.add_argument("--figure", type=Path, default=None)
@@ -211,10 +275,13 @@ def main(argv=None) -> int:
         jobs.append({"group": "adaptive", "name": "adaptive (examples/case1_adaptive.toml)", "rel": rel,
                      "deck": build_deck("case1_adaptive", rel, ens_steps, 500, {}, a.smoke),
                      "out": str(a.out / f"adaptive_{k}")})
-    jobs.append({"group": "long", "name": "adaptive", "rel": 0.0, "long": True,
+        jobs.append({"group": "column_growth", "name": "root column given, same growth", "rel": rel,
+                     "deck": build_deck("case1", rel, ens_steps, 500, growth, a.smoke),
+                     "out": str(a.out / f"column_growth_{k}")})
+    jobs.append({"group": "long", "name": "adaptive", "rel": 0.0,
                  "deck": build_deck("case1_adaptive", 0.0, long_steps, 500, {}, a.smoke),
                  "out": str(a.out / "long_adaptive")})
-    jobs.append({"group": "long", "name": "root column given, same growth", "rel": 0.0, "long": True,
+    jobs.append({"group": "long", "name": "root column given, same growth", "rel": 0.0,
                  "deck": build_deck("case1", 0.0, long_steps, 500, growth, a.smoke),
                  "out": str(a.out / "long_column_growth")})
     t0 = time.perf_counter()
@@ -224,23 +291,8 @@ def main(argv=None) -> int:
         r["group"] = j["group"]
         print(json.dumps(r), file=sys.stderr)
 
-    def summary(group: str) -> dict[str, Any]:
-        rows = [r for r in results if r["group"] == group]
-        ult = [r["ultimate_load"] for r in rows if r["ultimate_load"] is not None]
-        el = [r["elastic_limit_load"] for r in rows if r["elastic_limit_load"] is not None]
-        return {
-            "runs": len(rows),
-            "through_cracks": len(ult),
-            "ultimate_load_min": min(ult) if ult else None,
-            "ultimate_load_median": float(np.median(ult)) if ult else None,
-            "ultimate_load_max": max(ult) if ult else None,
-            "ultimate_spread_vs_unperturbed": (None if not ult or rows[0]["ultimate_load"] is None else
-                                               [relative(min(ult), rows[0]["ultimate_load"]),
-                                                relative(max(ult), rows[0]["ultimate_load"])]),
-            "elastic_limit_load_min": min(el) if el else None,
-            "elastic_limit_load_max": max(el) if el else None,
-            "paths": {str(p): sum(1 for r in rows if r["path"] == p) for p in ("clamp face", "body", None)},
-        }
+    def rows(group: str) -> list[dict[str, Any]]:
+        return [r for r in results if r["group"] == group]
 
     long_a, long_c = [r for r in results if r["group"] == "long"]
     compare = {
@@ -264,8 +316,9 @@ def main(argv=None) -> int:
         "long_steps": long_steps,
         "perturbations": pert,
         "wall_time_s": round(time.perf_counter() - t0, 1),
-        "column": summary("column"),
-        "adaptive": summary("adaptive"),
+        "column": group_summary(rows("column")),
+        "adaptive": group_summary(rows("adaptive")),
+        "column_growth": group_summary(rows("column_growth")),
         "like_with_like": compare,
         "runs": results,
     }

@@ -239,7 +239,7 @@ def test_hostile_meshes_never_panic(case):
 
 @st.composite
 def mutated_state(draw):
-    return draw(st.sampled_from(["u", "v", "f", "f_prev", "broken", "precut", "elements", "step", "displacements", "time_step", "events", "substructures", "started"])), draw(
+    return draw(st.sampled_from(["u", "v", "f", "f_prev", "broken", "precut", "elements", "step", "displacements", "time_step", "time", "events", "substructures", "started"])), draw(
         st.sampled_from(["drop", "nan", "short", "long", "neg", "type", "huge"])
     )
 

@@ -185,10 +185,14 @@ def test_history_time_sums_the_steps_when_isolation_shortens_the_step(tmp_path: 
     dt_end = res.summary["time_step"]
     assert dt_end < 0.9 * dt_fe  # the run did change its step
     assert np.all(np.diff(h["time"]) > 0)
-    # Between two records the time advances by 100 steps of whichever step was in use.
-    dts = np.diff(h["time"]) / np.diff(h["step"])
-    assert np.allclose(dts[0], dt_fe, rtol=1e-12)
-    assert np.allclose(dts[-1], dt_end, rtol=1e-12)
+    # Until the first substructure the master alone runs, at its own step.
+    before = h["substructures"] == 0
+    assert before.sum() >= 2
+    assert np.allclose(h["time"][before], h["step"][before] * dt_fe, rtol=1e-12, atol=0.0)
+    # After it, each step is at most the master's (the collar only stiffens, PHYSICS.md §5.6) ...
+    k = int(np.argmax(~before))
+    assert h["time"][-1] - h["time"][k - 1] <= (h["step"][-1] - h["step"][k - 1]) * dt_fe * (1 + 1e-12)
+    # ... and the past is not rescaled to the final step (the old step x time_step).
     assert h["time"][-1] > h["step"][-1] * dt_end * (1 + 1e-6)
 
 

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -101,21 +103,20 @@ def test_adaptive_ultimate_smoke(tmp_path: Path):
     r = json.loads(p.stdout)
     groups = [run["group"] for run in r["runs"]]
     assert groups.count("column") == len(r["perturbations"]) == 2
-    assert groups.count("long") == 2
     col = [run for run in r["runs"] if run["group"] == "column"]
     assert col[0]["pd_nodes"] == 5600  # the root column from step 0
-    # The perturbation is on the load increment: the same number of steps gives a load larger by
-    # the relative perturbation (the ramp is linear in the step).
-    same = [c for c in col if c["steps"] == col[0]["steps"]]
-    if len(same) == 2:
-        assert abs(same[1]["final_load"] / same[0]["final_load"] - 1 - r["perturbations"][1]) < 1e-14
-    assert set(r["like_with_like"]["crack_depth_loads"]) == {"0.15", "0.10", "0.05", "0.03"}
+    # The perturbation is on the load increment, and the ramp is linear in the step: at a common
+    # step the perturbed run's load is larger by the relative perturbation.
+    h0, h1 = (np.genfromtxt(tmp_path / c["out"] / "history.csv", delimiter=",", names=True) for c in col)
+    step = np.intersect1d(h0["step"], h1["step"]).max()
+    load0, load1 = h0["load"][h0["step"] == step][0], h1["load"][h1["step"] == step][0]
+    assert load0 > 0 and abs(load1 / load0 - 1 - r["perturbations"][1]) < 1e-14
+    assert r["column"]["runs"] == 2 and r["column_growth"]["runs"] == r["adaptive"]["runs"] >= 1
     assert (tmp_path / "f.png").stat().st_size > 5000
 
 
 def test_crack_depth_follows_the_crack_from_the_top_only():
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    import numpy as np
     from adaptive_ultimate import lowest_connected_to_top
 
     dx = 0.002

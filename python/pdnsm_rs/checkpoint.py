@@ -5,9 +5,9 @@ A checkpoint is the complete state of a run at one master step, in one ``.npz`` 
 leaves either the previous checkpoint or the new one, never half of one):
 
 - the core model's state (``_core.Model.state()``): master D^n, Ḋ^{n-1/2}, step n, time step in
-  use, coupled critical step, external work, events and counters, and for every substructure (in
-  model order) its element list and its PD body's state (displacements, ADR velocities, F and
-  F_prev, ADR flags, broken bonds, pre-cut bonds for a consistency check);
+  use, coupled critical step, external work, simulated time (Σ Δt), events and counters, and for
+  every substructure (in model order) its element list and its PD body's state (displacements,
+  ADR velocities, F and F_prev, ADR flags, broken bonds, pre-cut bonds for a consistency check);
 - the run loop's state: whether the post-chunk work (crack-detection policy, record) of step n is
   done, the policy's attributes, the accumulated wall time, why the checkpoint was written;
 - the results written so far (``ResultWriter``): history rows, per-record snapshots, ParaView

@@ -271,7 +271,7 @@ proptest! {
     #[test]
     fn tampered_states_are_refused(
         cut in 0usize..4,
-        which in 0usize..8,
+        which in 0usize..10,
         v in hostile_f64(),
         idx in any::<usize>(),
     ) {
@@ -286,7 +286,9 @@ proptest! {
             4 => { s.substructures[0].body.displacements.truncate(cut); }
             5 => { s.substructures[0].body.broken.push([idx, idx / 2]); }
             6 => { s.substructures[0].elements.clear(); }
-            _ => { let e = s.substructures[0].elements[0]; s.substructures.push(s.substructures[0].clone()); s.substructures[1].elements = vec![e]; }
+            7 => { let e = s.substructures[0].elements[0]; s.substructures.push(s.substructures[0].clone()); s.substructures[1].elements = vec![e]; }
+            8 => { s.time = if v > 0.0 && v.is_finite() { -v } else { v }; }
+            _ => { s.step = 0; } // ten steps of time at step 0
         }
         let mut fresh = small_model();
         prop_assert!(fresh.restore(&s).is_err());

@@ -1240,10 +1240,11 @@ impl Model {
                 "checkpoint: external_work is not finite".into(),
             ));
         }
-        if !(s.time >= 0.0 && s.time.is_finite()) {
+        // Σ Δt over `step` steps: zero exactly when no step was taken, positive otherwise.
+        if !(s.time.is_finite() && s.time >= 0.0 && (s.time > 0.0) == (s.step > 0)) {
             return Err(Error::InvalidInput(format!(
-                "checkpoint: time must be a non-negative number, got {}",
-                s.time
+                "checkpoint: time {} s does not fit step {} (it must be 0 at step 0 and positive after)",
+                s.time, s.step
             )));
         }
         // Rebuild (or reuse) the substructures.
