@@ -57,8 +57,12 @@ DEPTHS = [0.15, 0.10, 0.05, 0.03]
 #: The summary entries kept per run (DESIGN.md §4.3).
 SUMMARY_KEYS = ("first_failure_load", "elastic_limit_load", "ultimate_load", "collapse_load", "final_load",
                 "final_displacement", "pd_nodes")
+#: A crack beyond this x (m) is a second flexural crack, away from the root's.
+SECOND_CRACK_X = 0.4
+#: x (m) at which the final top-fibre strain is compared with beam theory.
+TOP_FIBRE_X = [0.225, 0.325, 0.525]
 #: Loads (N) at which the load-displacement curves are compared.
-COMPARE_LOADS = [1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0]
+COMPARE_LOADS = [1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0, 9000.0, 12000.0]
 
 
 def path_class(x: np.ndarray, cracked: np.ndarray) -> str | None:
@@ -120,6 +124,28 @@ def displacement_at(out: Path, loads: list[float]) -> dict[str, float | None]:
     return res
 
 
+def top_fibre_strain(out: Path, load: float, deck: dict[str, Any]) -> dict[str, float | None]:
+    """PD top-row strain ε_xx at the x of TOP_FIBRE_X in the final state, as a ratio to beam
+    theory's 6 P (L - x) / (E b h²) for the final load P: how far the region carries its share
+    of the bending moment (1 at equilibrium, away from the root's stress concentration)."""
+    z = np.load(out / "final_state.npz")
+    x, u, nodes = z["pd_x"], z["pd_u"], z["fe_nodes"]
+    length, h = float(nodes[:, 0].max()), float(nodes[:, 1].max())
+    dx = float(deck["peridynamics"]["spacing"])
+    e, b = float(deck["material"]["youngs_modulus"]), float(deck["material"]["thickness"])
+    res: dict[str, float | None] = {}
+    row = np.abs(x[:, 1] - (h - dx / 2)) < dx / 4
+    for xc in TOP_FIBRE_X:
+        lo = row & (np.abs(x[:, 0] - (xc - 0.024)) < dx / 4)
+        hi = row & (np.abs(x[:, 0] - (xc + 0.024)) < dx / 4)
+        if not (lo.any() and hi.any()):
+            res[f"{xc:.3f}"] = None
+            continue
+        strain = (u[hi, 0][0] - u[lo, 0][0]) / (x[hi, 0][0] - x[lo, 0][0])
+        res[f"{xc:.3f}"] = float(strain / (6.0 * load * (length - xc) / (e * b * h * h)))
+    return res
+
+
 def one_run(job: dict[str, Any]) -> dict[str, Any]:
     d = job["deck"]
     out = Path(job["out"])
@@ -138,8 +164,11 @@ def one_run(job: dict[str, Any]) -> dict[str, Any]:
         "out": out.name,
     }
     r["crack_at_region_edge_load"] = crack_reaches_boundary(out, 0.35)
+    r["second_crack_load"] = next((load for load, x, c in cracked_records(out, 0.35)
+                                   if (c & (x[:, 0] > SECOND_CRACK_X)).any()), None)
     r["crack_depth_loads"] = crack_depths(out, 0.35, float(d["peridynamics"]["spacing"]))
     r["displacement_at"] = displacement_at(out, COMPARE_LOADS)
+    r["top_fibre_strain_vs_beam_theory"] = top_fibre_strain(out, s["final_load"], d)
     return r
 
 
@@ -245,19 +274,42 @@ def group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def pair_comparison(ad: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]:
+    """Adaptive against the region given up front, quantity by quantity (relative = ad/given - 1)."""
+
+    def pair(a: Any, b: Any) -> dict[str, Any]:
+        return {"adaptive": a, "given": b, "relative": relative(a, b)}
+
+    res: dict[str, Any] = {k: pair(ad[k], given[k]) for k in SUMMARY_KEYS + ("second_crack_load",)}
+    for k in ("crack_depth_loads", "displacement_at"):
+        res[k] = {y: pair(ad[k][y], given[k][y]) for y in ad[k]}
+    return res
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ensemble-steps", type=int, default=125000, help="step cap of the perturbed runs (3.75 kN)")
     ap.add_argument("--long-steps", type=int, default=200000, help="step cap of the two long runs (6 kN)")
+    ap.add_argument("--far-steps", type=int, default=0,
+                    help="also run both unperturbed like-for-like decks this far (400,000 = 12 kN; 0 = not)")
     ap.add_argument("--adaptive-ensemble", type=int, default=5,
                     help="perturbations of the adaptive run and of the given region with growth")
     ap.add_argument("--workers", type=int, default=2, help="runs at once (each on one thread)")
     ap.add_argument("--smoke", action="store_true", help="tiny runs for the test suite")
     ap.add_argument("--figure", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "adaptive_ultimate")
+    ap.add_argument("--postprocess", type=Path, default=None,
+                    help="add the top-fibre strains to this earlier JSON report from the runs under --out")
     ap.add_argument("--replot", type=Path, default=None,
                     help="only draw --figure from this earlier JSON report and the runs under --out")
     a = ap.parse_args(argv)
+    if a.postprocess is not None:  # add the top-fibre strains to an earlier report's runs
+        rep = json.loads(a.postprocess.read_text())
+        for r in rep["runs"]:
+            r["top_fibre_strain_vs_beam_theory"] = top_fibre_strain(a.out / r["out"], r["final_load"],
+                                                                    deck_dict("case1"))
+        print(json.dumps(rep, indent=2))
+        return 0
     if a.replot is not None:
         if a.figure is None:
             ap.error("--replot needs --figure")
@@ -278,6 +330,13 @@ def main(argv=None) -> int:
         jobs.append({"group": "column_growth", "name": "root column given, same growth", "rel": rel,
                      "deck": build_deck("case1", rel, ens_steps, 500, growth, a.smoke),
                      "out": str(a.out / f"column_growth_{k}")})
+    if a.far_steps:  # the longest runs first, so that the two workers finish together
+        far_steps = 1500 if a.smoke else a.far_steps
+        for base, extra, name in (("case1_adaptive", {}, "adaptive"), ("case1", growth, "root column given, same growth")):
+            jobs.insert(0, {"group": "far", "name": name, "rel": 0.0,
+                            "deck": build_deck(base, 0.0, far_steps, 1000, extra, a.smoke),
+                            "out": str(a.out / f"far_{base}")})
+        jobs[:2] = jobs[1::-1]  # adaptive first
     jobs.append({"group": "long", "name": "adaptive", "rel": 0.0,
                  "deck": build_deck("case1_adaptive", 0.0, long_steps, 500, {}, a.smoke),
                  "out": str(a.out / "long_adaptive")})
@@ -294,32 +353,20 @@ def main(argv=None) -> int:
     def rows(group: str) -> list[dict[str, Any]]:
         return [r for r in results if r["group"] == group]
 
-    long_a, long_c = [r for r in results if r["group"] == "long"]
-    compare = {
-        key: {"adaptive": long_a[key], "given": long_c[key], "relative": relative(long_a[key], long_c[key])}
-        for key in SUMMARY_KEYS
-    }
-    compare["crack_depth_loads"] = {
-        y: {"adaptive": long_a["crack_depth_loads"][y], "given": long_c["crack_depth_loads"][y],
-            "relative": relative(long_a["crack_depth_loads"][y], long_c["crack_depth_loads"][y])}
-        for y in long_a["crack_depth_loads"]
-    }
-    compare["displacement_at"] = {
-        L: {"adaptive": long_a["displacement_at"][L], "given": long_c["displacement_at"][L],
-            "relative": relative(long_a["displacement_at"][L], long_c["displacement_at"][L])}
-        for L in long_a["displacement_at"]
-    }
+    long_a, long_c = rows("long")
     report = {
         "benchmark": "adaptive_ultimate",
         "version": pdnsm_rs.__version__,
         "ensemble_steps": ens_steps,
         "long_steps": long_steps,
+        "far_steps": a.far_steps or None,
         "perturbations": pert,
         "wall_time_s": round(time.perf_counter() - t0, 1),
         "column": group_summary(rows("column")),
         "adaptive": group_summary(rows("adaptive")),
         "column_growth": group_summary(rows("column_growth")),
-        "like_with_like": compare,
+        "like_with_like": pair_comparison(long_a, long_c),
+        "like_with_like_far": pair_comparison(*rows("far")) if rows("far") else None,
         "runs": results,
     }
     if a.figure is not None:

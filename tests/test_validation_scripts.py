@@ -12,6 +12,18 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def script_json(name: str, *args: str) -> dict:
+    """Run benchmarks/NAME with ARGS in a child process; its JSON report."""
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / name), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
 def test_validate_paper_smoke_and_tables(tmp_path: Path):
     script = ROOT / "benchmarks" / "validate_paper.py"
     p = subprocess.run(
@@ -49,14 +61,7 @@ def test_validate_paper_smoke_and_tables(tmp_path: Path):
 
 
 def test_fullpd_elastic_smoke():
-    p = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "fullpd_elastic.py"), "--smoke"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert p.returncode == 0, p.stderr
-    r = json.loads(p.stdout)
+    r = script_json("fullpd_elastic.py", "--smoke")
     assert set(r["runs"]) == {"fe", "nsm", "fullpd"}
     assert r["runs"]["fullpd"]["pd_nodes"] == 50300
     assert all(v["tip_deflection_m"] > 0 for v in r["runs"].values())
@@ -75,14 +80,7 @@ def test_case1_step_probe_smoke():
 
 
 def test_adaptive_case1_smoke(tmp_path: Path):
-    p = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "adaptive_case1.py"), "--smoke", "--out", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert p.returncode == 0, p.stderr
-    r = json.loads(p.stdout)
+    r = script_json("adaptive_case1.py", "--smoke", "--out", str(tmp_path))
     assert len(r["runs"]) == 6
     given, adaptive = r["runs"][0], r["runs"][-1]
     assert given["first_region_load"] == 0.0  # the region exists from step 0
@@ -92,15 +90,8 @@ def test_adaptive_case1_smoke(tmp_path: Path):
 
 
 def test_adaptive_ultimate_smoke(tmp_path: Path):
-    p = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "adaptive_ultimate.py"), "--smoke", "--out", str(tmp_path),
-         "--figure", str(tmp_path / "f.png")],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert p.returncode == 0, p.stderr
-    r = json.loads(p.stdout)
+    r = script_json("adaptive_ultimate.py", "--smoke", "--out", str(tmp_path), "--figure", str(tmp_path / "f.png"),
+                    "--far-steps", "400000")
     groups = [run["group"] for run in r["runs"]]
     assert groups.count("column") == len(r["perturbations"]) == 2
     col = [run for run in r["runs"] if run["group"] == "column"]
@@ -112,6 +103,9 @@ def test_adaptive_ultimate_smoke(tmp_path: Path):
     load0, load1 = h0["load"][h0["step"] == step][0], h1["load"][h1["step"] == step][0]
     assert load0 > 0 and abs(load1 / load0 - 1 - r["perturbations"][1]) < 1e-14
     assert r["column"]["runs"] == 2 and r["column_growth"]["runs"] == r["adaptive"]["runs"] >= 1
+    far = [run for run in r["runs"] if run["group"] == "far"]
+    assert [run["name"] for run in far] == ["adaptive", "root column given, same growth"]
+    assert r["like_with_like_far"]["final_load"]["adaptive"] == far[0]["final_load"]
     assert (tmp_path / "f.png").stat().st_size > 5000
 
 
@@ -138,16 +132,44 @@ def test_crack_depth_follows_the_crack_from_the_top_only():
 def test_quasistatic_case1_smoke(tmp_path: Path):
     pytest = __import__("pytest")
     pytest.importorskip("scipy")
-    p = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "quasistatic_case1.py"), "--smoke", "--figure", str(tmp_path / "f.png")],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert p.returncode == 0, p.stderr
-    r = json.loads(p.stdout)
+    r = script_json("quasistatic_case1.py", "--smoke", "--figure", str(tmp_path / "f.png"))
     for m in ("nsm", "fullpd"):
         run = r["runs"][m]
         assert 0 < run["first_failure_load"] <= run["elastic_limit_load"]
         assert run["tip_deflection_1kN_m"] > 0
     assert (tmp_path / "f.png").stat().st_size > 5000
+
+
+def test_top_fibre_strain_is_one_for_the_beam_theory_field(tmp_path: Path):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from adaptive_ultimate import TOP_FIBRE_X, top_fibre_strain
+
+    deck = {"peridynamics": {"spacing": 0.002}, "material": {"youngs_modulus": 22e9, "thickness": 0.2}}
+    length, h, load = 1.0, 0.2, 3000.0
+    xs = 0.001 + 0.002 * np.arange(500)
+    x = np.stack([xs, np.full_like(xs, h - 0.001)], axis=1)
+    c = 6.0 * load / (22e9 * 0.2 * h * h)
+    u = np.zeros_like(x)
+    u[:, 0] = c * (length * xs - xs**2 / 2)  # ε_xx = du/dx = 6 P (L - x) / (E b h²)
+    nodes = np.array([[0.0, 0.0], [length, 0.0], [length, h], [0.0, h]])
+    np.savez(tmp_path / "final_state.npz", pd_x=x, pd_u=u, fe_nodes=nodes)
+    r = top_fibre_strain(tmp_path, load, deck)
+    assert set(r) == {f"{v:.3f}" for v in TOP_FIBRE_X}
+    for v in r.values():
+        assert abs(v - 1.0) < 1e-9
+    # Half the strain reads as one half: the check is not a tautology.
+    np.savez(tmp_path / "final_state.npz", pd_x=x, pd_u=u / 2, fe_nodes=nodes)
+    assert all(abs(v - 0.5) < 1e-9 for v in top_fibre_strain(tmp_path, load, deck).values())
+
+
+def test_strip_relaxation_smoke():
+    r = script_json("strip_relaxation.py", "--smoke")
+    fe, column = r["runs"][0], r["runs"][1]
+    assert fe["method"] == "fe" and fe["pd_nodes"] == 0 and fe["tip_vs_fe_at_end"] == 1.0
+    assert column["pd_nodes"] == 5600  # the paper's 50 x 100 particles plus the layers
+    # The simulated time is the sum of the steps: with one step size throughout, steps x step.
+    for run in r["runs"]:
+        assert run["steps"] == r["steps"]
+        assert abs(run["time_s"] / (run["steps"] * run["time_step"]) - 1) < 1e-12
+    # The coupled step is below the master's (PHYSICS.md §5.6).
+    assert column["time_step"] < fe["time_step"]

@@ -1,0 +1,92 @@
+"""How fast a coupled model settles, by the shape and place of its PD region (docs/validation.md §5.2).
+
+The adaptive case I grows its region along the top row, since the strain criterion trips the top
+elements from the root outwards as the load rises. By 6 kN the region is a strip 0.05 m deep
+reaching x = 0.8 m. This script measures how such regions, and regions away from the clamp, settle
+under a constant 1000 N at the tip, with no failure (critical stretch 1.0), against the master
+alone (`fe`), on the mesh of examples/case1.toml.
+
+Per run it records the tip deflection after each 1,000 steps, its ratio to the FE deflection at
+the end, and its drift over the last 1,000 steps.
+
+    python benchmarks/strip_relaxation.py [--steps 20000]   # ~10 min here, two runs at a time
+    python benchmarks/strip_relaxation.py --smoke           # tiny, for the tests
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import pdnsm_rs  # noqa: E402
+from pdnsm_rs.deck import parse_deck  # noqa: E402
+from validate_paper import EXAMPLES, apply, deck_dict, dump_toml  # noqa: E402
+
+#: (name, method, [[substructure]] boxes, ADR iterations per step)
+RUNS: list[tuple[str, str, list[list[float]], int]] = [
+    ("master alone", "fe", [], 1),
+    ("root column [0, 0.1] x [0, 0.2] (examples/case1.toml)", "nsm", [[0.0, 0.0, 0.1, 0.2]], 1),
+    ("top row, x = 0-0.3 m", "nsm", [[0.0, 0.15, 0.3, 0.2]], 1),
+    ("top row, x = 0.3-0.45 m", "nsm", [[0.3, 0.15, 0.45, 0.2]], 1),
+    ("top row, x = 0.3-0.6 m", "nsm", [[0.3, 0.15, 0.6, 0.2]], 1),
+    ("two rows, x = 0.3-0.6 m, y = 0.1-0.2 m", "nsm", [[0.3, 0.1, 0.6, 0.2]], 1),
+    ("full depth, x = 0.3-0.6 m", "nsm", [[0.3, 0.0, 0.6, 0.2]], 1),
+    ("case III's region, x = 0.45-0.55 m, full depth (examples/case3.toml's mesh differs)", "nsm",
+     [[0.45, 0.0, 0.55, 0.2]], 1),
+    ("top row, x = 0-0.9 m", "nsm", [[0.0, 0.15, 0.9, 0.2]], 1),
+    ("top row, x = 0-0.9 m, PD-FEM", "pdfem", [[0.0, 0.15, 0.9, 0.2]], 1),
+    ("top row, x = 0-0.9 m, 10 ADR iterations per step", "nsm", [[0.0, 0.15, 0.9, 0.2]], 10),
+]
+
+
+def one(job: tuple[str, str, list[list[float]], int, int, int]) -> dict[str, Any]:
+    name, method, boxes, adr, steps, chunk = job
+    # examples/case1.toml with a constant tip load, no failure, and the region under test.
+    d = apply(deck_dict("case1"), {"peridynamics": {"critical_stretch": 1.0, "adr_iterations": adr},
+                                   "analysis": {"method": method, "max_steps": steps, "stop_at": "max_steps"},
+                                   "output": {"vtk": False, "plots": False}})
+    d["load"][0] = {"box": d["load"][0]["box"], "direction": d["load"][0]["direction"], "value": 1000.0}
+    d["substructure"] = [{"box": b} for b in boxes]
+    if not boxes:
+        del d["substructure"]
+    deck = parse_deck(dump_toml(d), source=f"{name}.toml", base_dir=EXAMPLES)
+    model = pdnsm_rs.build_model(deck, threads=1)
+    t0 = time.perf_counter()
+    tip = []
+    for _ in range(steps // chunk):
+        model.advance(chunk)
+        tip.append(model.loaded_displacement)
+    return {"name": name, "method": method, "boxes": boxes, "adr_iterations": adr, "pd_nodes": model.pd_nodes,
+            "steps": model.step, "time_step": model.time_step, "time_s": model.time, "wall_time_s": round(time.perf_counter() - t0, 1),
+            "tip_deflection": tip}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--smoke", action="store_true")
+    a = ap.parse_args(argv)
+    steps, chunk = (400, 100) if a.smoke else (a.steps, 1000)
+    runs = RUNS[:3] if a.smoke else RUNS
+    with ProcessPoolExecutor(max_workers=max(1, a.workers)) as ex:
+        rows = list(ex.map(one, [(n, m, b, k, steps, chunk) for n, m, b, k in runs]))
+    fe = rows[0]["tip_deflection"][-1]
+    for r in rows:
+        d = r["tip_deflection"]
+        r["tip_vs_fe_at_end"] = d[-1] / fe
+        r["drift_last_chunk_vs_fe"] = (d[-1] - d[-2]) / fe if len(d) > 1 else None
+    print(json.dumps({"benchmark": "strip_relaxation", "version": pdnsm_rs.__version__, "steps": steps,
+                      "load_N": 1000.0, "runs": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
