@@ -115,7 +115,7 @@ def lowest_connected_to_top(p: np.ndarray, spacing: float, top: float = 0.2) -> 
 
 
 def displacement_at(out: Path, loads: list[float]) -> dict[str, float | None]:
-    """Loaded displacement (m) at the record nearest each load (records are 15 N apart)."""
+    """Loaded displacement (m) at the record nearest each load, if one lies within 15 N."""
     h = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
     res: dict[str, float | None] = {}
     for L in loads:
@@ -136,8 +136,9 @@ def top_fibre_strain(out: Path, load: float, deck: dict[str, Any]) -> dict[str, 
     res: dict[str, float | None] = {}
     row = np.abs(x[:, 1] - (h - dx / 2)) < dx / 4
     for xc in TOP_FIBRE_X:
-        lo = row & (np.abs(x[:, 0] - (xc - 0.024)) < dx / 4)
-        hi = row & (np.abs(x[:, 0] - (xc + 0.024)) < dx / 4)
+        # The particles nearest xc ± 12 dx in the top row (a central difference over 24 dx).
+        lo = row & (np.abs(x[:, 0] - (xc - 12 * dx)) <= dx / 2)
+        hi = row & (np.abs(x[:, 0] - (xc + 12 * dx)) <= dx / 2)
         if not (lo.any() and hi.any()):
             res[f"{xc:.3f}"] = None
             continue
@@ -245,7 +246,6 @@ def figure_of(results: list[dict[str, Any]], out_dir: Path, path: Path) -> None:
 def group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts and ranges over one group of runs; rows[0] is the unperturbed one."""
     ult = [r["ultimate_load"] for r in rows if r["ultimate_load"] is not None]
-    el = [r["elastic_limit_load"] for r in rows if r["elastic_limit_load"] is not None]
     base = rows[0]["ultimate_load"]
     vs_base = [relative(r["ultimate_load"], base) for r in rows[1:]]
 
@@ -262,8 +262,9 @@ def group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "ultimate_load_max": max(ult) if ult else None,
         "collapses": [r["collapse_load"] for r in rows if r["ultimate_load"] is None and r["collapse_load"]],
         "perturbed_ultimate_vs_unperturbed": vs_base,
-        "perturbed_within_3_percent": sum(1 for v in vs_base if v is not None and abs(v) <= 0.03),
-        "elastic_limit_load_range": [min(el), max(el)] if el else None,
+        "perturbed_within_3_percent": (None if base is None else
+                                       sum(1 for v in vs_base if v is not None and abs(v) <= 0.03)),
+        "elastic_limit_load_range": span([r["elastic_limit_load"] for r in rows]),
         "first_failure_load_range": span([r["first_failure_load"] for r in rows]),
         "paths": {str(p): sum(1 for r in rows if r["path"] == p) for p in ("clamp face", "body", None)},
         "crack_at_region_edge": sum(1 for r in rows if r["crack_at_region_edge_load"] is not None),
@@ -286,6 +287,21 @@ def pair_comparison(ad: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]
     return res
 
 
+def summaries(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The report's group summaries and like-for-like comparisons, from its runs."""
+
+    def rows(group: str) -> list[dict[str, Any]]:
+        return [r for r in results if r["group"] == group]
+
+    return {
+        "column": group_summary(rows("column")),
+        "adaptive": group_summary(rows("adaptive")),
+        "column_growth": group_summary(rows("column_growth")),
+        "like_with_like": pair_comparison(*rows("long")),
+        "like_with_like_far": pair_comparison(*rows("far")) if rows("far") else None,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ensemble-steps", type=int, default=125000, help="step cap of the perturbed runs (3.75 kN)")
@@ -303,11 +319,12 @@ def main(argv=None) -> int:
     ap.add_argument("--replot", type=Path, default=None,
                     help="only draw --figure from this earlier JSON report and the runs under --out")
     a = ap.parse_args(argv)
-    if a.postprocess is not None:  # add the top-fibre strains to an earlier report's runs
+    if a.postprocess is not None:  # re-derive an earlier report from its runs' result folders
         rep = json.loads(a.postprocess.read_text())
         for r in rep["runs"]:
             r["top_fibre_strain_vs_beam_theory"] = top_fibre_strain(a.out / r["out"], r["final_load"],
                                                                     deck_dict("case1"))
+        rep.update(summaries(rep["runs"]))
         print(json.dumps(rep, indent=2))
         return 0
     if a.replot is not None:
@@ -350,23 +367,15 @@ def main(argv=None) -> int:
         r["group"] = j["group"]
         print(json.dumps(r), file=sys.stderr)
 
-    def rows(group: str) -> list[dict[str, Any]]:
-        return [r for r in results if r["group"] == group]
-
-    long_a, long_c = rows("long")
     report = {
         "benchmark": "adaptive_ultimate",
         "version": pdnsm_rs.__version__,
         "ensemble_steps": ens_steps,
         "long_steps": long_steps,
-        "far_steps": a.far_steps or None,
+        "far_steps": (1500 if a.smoke else a.far_steps) if a.far_steps else None,
         "perturbations": pert,
         "wall_time_s": round(time.perf_counter() - t0, 1),
-        "column": group_summary(rows("column")),
-        "adaptive": group_summary(rows("adaptive")),
-        "column_growth": group_summary(rows("column_growth")),
-        "like_with_like": pair_comparison(long_a, long_c),
-        "like_with_like_far": pair_comparison(*rows("far")) if rows("far") else None,
+        **summaries(results),
         "runs": results,
     }
     if a.figure is not None:

@@ -7,9 +7,11 @@ under a constant 1000 N at the tip, with no failure (critical stretch 1.0), agai
 alone (`fe`), on the mesh of examples/case1.toml.
 
 Per run it records the tip deflection after each 1,000 steps, its ratio to the FE deflection at
-the end, and its drift over the last 1,000 steps.
+the end, its drift over the last 1,000 steps (as a fraction of the FE deflection), and, where the
+region covers it, the final top-fibre strain at x = 0.525 m against beam theory (as
+benchmarks/adaptive_ultimate.py measures it).
 
-    python benchmarks/strip_relaxation.py [--steps 20000]   # ~10 min here, two runs at a time
+    python benchmarks/strip_relaxation.py [--steps 20000]   # ~1.5 min here, two runs at a time
     python benchmarks/strip_relaxation.py --smoke           # tiny, for the tests
 """
 
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -25,8 +28,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import numpy as np  # noqa: E402
+
 import pdnsm_rs  # noqa: E402
 from pdnsm_rs.deck import parse_deck  # noqa: E402
+from adaptive_ultimate import top_fibre_strain  # noqa: E402
 from validate_paper import EXAMPLES, apply, deck_dict, dump_toml  # noqa: E402
 
 #: (name, method, [[substructure]] boxes, ADR iterations per step)
@@ -41,6 +47,8 @@ RUNS: list[tuple[str, str, list[list[float]], int]] = [
     ("case III's region, x = 0.45-0.55 m, full depth (examples/case3.toml's mesh differs)", "nsm",
      [[0.45, 0.0, 0.55, 0.2]], 1),
     ("top row, x = 0-0.9 m", "nsm", [[0.0, 0.15, 0.9, 0.2]], 1),
+    ("the adaptive region at 6 kN: root column, [0.1, 0.2] x [0, 0.05], top row to x = 0.8 m", "nsm",
+     [[0.0, 0.0, 0.1, 0.2], [0.1, 0.0, 0.2, 0.05], [0.1, 0.15, 0.8, 0.2]], 1),
     ("top row, x = 0-0.9 m, PD-FEM", "pdfem", [[0.0, 0.15, 0.9, 0.2]], 1),
     ("top row, x = 0-0.9 m, 10 ADR iterations per step", "nsm", [[0.0, 0.15, 0.9, 0.2]], 10),
 ]
@@ -60,12 +68,18 @@ def one(job: tuple[str, str, list[list[float]], int, int, int]) -> dict[str, Any
     model = pdnsm_rs.build_model(deck, threads=1)
     t0 = time.perf_counter()
     tip = []
-    for _ in range(steps // chunk):
-        model.advance(chunk)
+    while model.step < steps:
+        model.advance(min(chunk, steps - model.step))
         tip.append(model.loaded_displacement)
+    ratio = None
+    if boxes:
+        out = Path(tempfile.mkdtemp())
+        x, u, _ = model.pd_fields()
+        np.savez(out / "final_state.npz", pd_x=x, pd_u=u, fe_nodes=model.fe_nodes())
+        ratio = top_fibre_strain(out, 1000.0, d)["0.525"]
     return {"name": name, "method": method, "boxes": boxes, "adr_iterations": adr, "pd_nodes": model.pd_nodes,
             "steps": model.step, "time_step": model.time_step, "time_s": model.time, "wall_time_s": round(time.perf_counter() - t0, 1),
-            "tip_deflection": tip}
+            "top_fibre_strain_vs_beam_theory_at_0.525": ratio, "tip_deflection": tip}
 
 
 def main(argv=None) -> int:

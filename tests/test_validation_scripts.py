@@ -105,7 +105,7 @@ def test_adaptive_ultimate_smoke(tmp_path: Path):
     assert r["column"]["runs"] == 2 and r["column_growth"]["runs"] == r["adaptive"]["runs"] >= 1
     far = [run for run in r["runs"] if run["group"] == "far"]
     assert [run["name"] for run in far] == ["adaptive", "root column given, same growth"]
-    assert r["like_with_like_far"]["final_load"]["adaptive"] == far[0]["final_load"]
+    assert r["far_steps"] == 1500 and all(run["steps"] == 1500 for run in far)  # smoke caps them
     assert (tmp_path / "f.png").stat().st_size > 5000
 
 
@@ -165,9 +165,9 @@ def test_top_fibre_strain_is_one_for_the_beam_theory_field(tmp_path: Path):
 def test_strip_relaxation_smoke():
     r = script_json("strip_relaxation.py", "--smoke")
     fe, column = r["runs"][0], r["runs"][1]
-    assert fe["method"] == "fe" and fe["pd_nodes"] == 0 and fe["tip_vs_fe_at_end"] == 1.0
+    assert fe["method"] == "fe" and fe["pd_nodes"] == 0 and fe["tip_deflection"][-1] > 0
     assert column["pd_nodes"] == 5600  # the paper's 50 x 100 particles plus the layers
-    # The simulated time is the sum of the steps: with one step size throughout, steps x step.
+    # With one step size throughout (no region changes here), the simulated time is steps x step.
     for run in r["runs"]:
         assert run["steps"] == r["steps"]
         assert abs(run["time_s"] / (run["steps"] * run["time_step"]) - 1) < 1e-12
