@@ -130,8 +130,11 @@ def test_sigkill_leaves_a_readable_pvd_and_the_last_checkpoint(tmp_path: Path):
     hist = read_history(out)
     ck = load_checkpoint(out)
     assert ck.run["reason"] == "periodic"
-    assert 0 < ck.step <= hist["step"][-1]
-    resume_and_compare(tmp_path, deck, out, int(hist["step"][-1]))
+    # A periodic checkpoint is written before its chunk's record (the post-chunk work, redone on
+    # resume): a kill between the two leaves it one record ahead of history.csv.
+    ahead = 0 if ck.run["post_done"] else LONG["record"]
+    assert 0 < ck.step <= hist["step"][-1] + ahead
+    resume_and_compare(tmp_path, deck, out, max(ck.step, int(hist["step"][-1])))
 
 
 def unstable_setup(factor: float = 1.5):
