@@ -11,7 +11,7 @@ the end, its drift over the last 1,000 steps (as a fraction of the FE deflection
 region covers it, the final top-fibre strain at x = 0.525 m against beam theory (as
 benchmarks/adaptive_ultimate.py measures it).
 
-    python benchmarks/strip_relaxation.py [--steps 20000]   # ~1.5 min here, two runs at a time
+    python benchmarks/strip_relaxation.py [--steps 20000]   # ~2 min here, two runs at a time
     python benchmarks/strip_relaxation.py --smoke           # tiny, for the tests
 """
 
@@ -35,13 +35,17 @@ from pdnsm_rs.deck import parse_deck  # noqa: E402
 from adaptive_ultimate import top_fibre_strain  # noqa: E402
 from validate_paper import EXAMPLES, apply, deck_dict, dump_toml  # noqa: E402
 
-#: (name, method, [[substructure]] boxes, ADR iterations per step)
-RUNS: list[tuple[str, str, list[list[float]], int]] = [
+#: (name, method, [[substructure]] boxes, ADR iterations per step, or the [peridynamics] ADR keys)
+RUNS: list[tuple[str, str, list[list[float]], Any]] = [
     ("master alone", "fe", [], 1),
     ("root column [0, 0.1] x [0, 0.2] (examples/case1.toml)", "nsm", [[0.0, 0.0, 0.1, 0.2]], 1),
     ("top row, x = 0-0.3 m", "nsm", [[0.0, 0.15, 0.3, 0.2]], 1),
     ("top row, x = 0.3-0.45 m", "nsm", [[0.3, 0.15, 0.45, 0.2]], 1),
     ("top row, x = 0.3-0.6 m", "nsm", [[0.3, 0.15, 0.6, 0.2]], 1),
+    ("top row, x = 0.3-0.6 m, 3 ADR iterations per step", "nsm", [[0.3, 0.15, 0.6, 0.2]], 3),
+    ("top row, x = 0.3-0.6 m, 30 ADR iterations per step", "nsm", [[0.3, 0.15, 0.6, 0.2]], 30),
+    ("top row, x = 0.3-0.6 m, ADR to a tolerance of 1e-3 (at most 300 iterations)", "nsm",
+     [[0.3, 0.15, 0.6, 0.2]], {"adr_tolerance": 1e-3, "adr_max_iterations": 300}),
     ("two rows, x = 0.3-0.6 m, y = 0.1-0.2 m", "nsm", [[0.3, 0.1, 0.6, 0.2]], 1),
     ("full depth, x = 0.3-0.6 m", "nsm", [[0.3, 0.0, 0.6, 0.2]], 1),
     ("case III's region, x = 0.45-0.55 m, full depth (examples/case3.toml's mesh differs)", "nsm",
@@ -55,9 +59,10 @@ RUNS: list[tuple[str, str, list[list[float]], int]] = [
 
 
 def one(job: tuple[str, str, list[list[float]], int, int, int]) -> dict[str, Any]:
-    name, method, boxes, adr, steps, chunk = job
+    name, method, boxes, adr, steps, chunk = job  # adr: an iteration count or a dict of ADR keys
     # examples/case1.toml with a constant tip load, no failure, and the region under test.
-    d = apply(deck_dict("case1"), {"peridynamics": {"critical_stretch": 1.0, "adr_iterations": adr},
+    adr_keys = adr if isinstance(adr, dict) else {"adr_iterations": adr}
+    d = apply(deck_dict("case1"), {"peridynamics": {"critical_stretch": 1.0, **adr_keys},
                                    "analysis": {"method": method, "max_steps": steps, "stop_at": "max_steps"},
                                    "output": {"vtk": False, "plots": False}})
     d["load"][0] = {"box": d["load"][0]["box"], "direction": d["load"][0]["direction"], "value": 1000.0}
