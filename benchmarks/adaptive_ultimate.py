@@ -1,23 +1,25 @@
 """Case I's ultimate load: adaptive NSM against the region given up front (issue 4, "Adaptive").
 
 The through-crack load of the explicit scheme (one ADR iteration per master step) is not a
-well-conditioned number for case I. This script measures how it behaves, in three parts:
+well-conditioned number for case I. This script measures how it behaves:
 
 1. **Reproducibility of the reference.** The run with the paper's root column given up front
    (`examples/case1.toml`, no growth) is repeated with the load increment changed by a relative
-   1e-12 to 1e-10 (round-off: 3e-14 to 3e-12 N per step). Per run: the through-crack or collapse
+   1e-12 to 1e-10 (near round-off: 3e-14 to 3e-12 N per step). Per run: the through-crack or collapse
    load, the path class (down the clamp face, or into the body as in the paper's Fig. 7), and
    whether the crack reached the PD region's edge.
 2. **The adaptive run under the first perturbations** (`examples/case1_adaptive.toml`).
 3. **Like with like.** The adaptive deck with the root column given up front as well: the same
    crack detection and growth, only the first region's creation time differs. Run under the same
-   perturbations as part 2, and once each far (default 200,000 steps, 6 kN). Their crack depths
-   and load-displacement curves are compared load by load, as ranges over the perturbations.
+   perturbations as part 2, and once each far (default 200,000 steps, 6 kN; with --far-steps
+   also further, e.g. 400,000 steps = 12 kN). Their crack depths, load-displacement curves and
+   final top-fibre strains are compared, as ranges over the perturbations.
 
 Prints JSON (docs/adaptive_ultimate.json); ``--figure`` draws the final damage of the runs.
 
     python benchmarks/adaptive_ultimate.py [--ensemble-steps 125000] [--long-steps 200000]
-                                           [--figure docs/figures/adaptive_ultimate.png]  # ~7 min
+                                           [--far-steps 400000]
+                                           [--figure docs/figures/adaptive_ultimate.png]  # ~11 min
     python benchmarks/adaptive_ultimate.py --smoke                                       # tiny
 """
 
@@ -37,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pdnsm_rs  # noqa: E402
 from pdnsm_rs.deck import parse_deck  # noqa: E402
-from pdnsm_rs.plot import _lattice_image  # noqa: E402
+from pdnsm_rs.plot import _lattice_image, _spacing  # noqa: E402
 from validate_paper import (  # noqa: E402
     EXAMPLES,
     ROOT,
@@ -50,14 +52,14 @@ from validate_paper import (  # noqa: E402
 
 #: Relative changes of the load increment (0 = the deck itself).
 PERTURBATIONS = [0.0, 1e-12, -1e-12, 2e-12, -2e-12, 3e-12, 1e-11, -1e-11, 1e-10, -1e-10]
-#: The adaptive deck's crack detection, for the run with the region given up front and growth on.
+#: The paper's root column, given up front in the like-for-like runs (with the adaptive deck's growth).
 ROOT_COLUMN = [{"box": [0.0, 0.0, 0.1, 0.2]}]
 #: Depths (m, y of the crack's lowest cracked particle) at which the crack growth is compared.
 DEPTHS = [0.15, 0.10, 0.05, 0.03]
 #: The summary entries kept per run (DESIGN.md §4.3).
 SUMMARY_KEYS = ("first_failure_load", "elastic_limit_load", "ultimate_load", "collapse_load", "final_load",
                 "final_displacement", "pd_nodes")
-#: A crack beyond this x (m) is a second flexural crack, away from the root's.
+#: A crack beyond this x (m) is a second crack, away from the root's.
 SECOND_CRACK_X = 0.4
 #: x (m) at which the final top-fibre strain is compared with beam theory.
 TOP_FIBRE_X = [0.225, 0.325, 0.525]
@@ -124,12 +126,12 @@ def displacement_at(out: Path, loads: list[float]) -> dict[str, float | None]:
     return res
 
 
-def top_fibre_strain(out: Path, load: float, deck: dict[str, Any]) -> dict[str, float | None]:
-    """PD top-row strain ε_xx at the x of TOP_FIBRE_X in the final state, as a ratio to beam
-    theory's 6 P (L - x) / (E b h²) for the final load P: how far the region carries its share
-    of the bending moment (1 at equilibrium, away from the root's stress concentration)."""
-    z = np.load(out / "final_state.npz")
-    x, u, nodes = z["pd_x"], z["pd_u"], z["fe_nodes"]
+def top_fibre_ratio(x: np.ndarray, u: np.ndarray, nodes: np.ndarray, load: float,
+                    deck: dict[str, Any]) -> dict[str, float | None]:
+    """PD top-row strain ε_xx at the x of TOP_FIBRE_X, as a ratio to beam theory's
+    6 P (L - x) / (E b h²) for the load P; None where the region does not cover x ± 12 dx. It
+    measures how far the region carries its share of the bending moment: settled regions read
+    0.94-0.95 on it (benchmarks/strip_relaxation.py), not 1."""
     length, h = float(nodes[:, 0].max()), float(nodes[:, 1].max())
     dx = float(deck["peridynamics"]["spacing"])
     e, b = float(deck["material"]["youngs_modulus"]), float(deck["material"]["thickness"])
@@ -145,6 +147,12 @@ def top_fibre_strain(out: Path, load: float, deck: dict[str, Any]) -> dict[str, 
         strain = (u[hi, 0][0] - u[lo, 0][0]) / (x[hi, 0][0] - x[lo, 0][0])
         res[f"{xc:.3f}"] = float(strain / (6.0 * load * (length - xc) / (e * b * h * h)))
     return res
+
+
+def top_fibre_strain(out: Path, load: float, deck: dict[str, Any]) -> dict[str, float | None]:
+    """:func:`top_fibre_ratio` of a run's final state (``out/final_state.npz``)."""
+    z = np.load(out / "final_state.npz")
+    return top_fibre_ratio(z["pd_x"], z["pd_u"], z["fe_nodes"], load, deck)
 
 
 def one_run(job: dict[str, Any]) -> dict[str, Any]:
@@ -203,7 +211,7 @@ def figure(rows: list[dict[str, Any]], out_dir: Path, path: Path) -> None:
     grid = fig.add_gridspec(2, len(rows), height_ratios=[1.0, 0.75])
 
     def draw(ax, z, width: float) -> None:
-        img, extent = _lattice_image(z["pd_x"], z["pd_damage"], 0.002)
+        img, extent = _lattice_image(z["pd_x"], z["pd_damage"], _spacing(z["pd_x"]))
         ax.imshow(img, origin="lower", extent=extent, cmap=cmap, vmin=0.0, vmax=0.6, interpolation="nearest")
         ax.set_xlim(0.0, width)
         ax.set_ylim(0.0, 0.2)

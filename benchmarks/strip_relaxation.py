@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -28,11 +27,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
-
 import pdnsm_rs  # noqa: E402
 from pdnsm_rs.deck import parse_deck  # noqa: E402
-from adaptive_ultimate import top_fibre_strain  # noqa: E402
+from adaptive_ultimate import top_fibre_ratio  # noqa: E402
 from validate_paper import EXAMPLES, apply, deck_dict, dump_toml  # noqa: E402
 
 #: (name, method, [[substructure]] boxes, ADR iterations per step, or the [peridynamics] ADR keys)
@@ -78,10 +75,8 @@ def one(job: tuple[str, str, list[list[float]], int, int, int]) -> dict[str, Any
         tip.append(model.loaded_displacement)
     ratio = None
     if boxes:
-        out = Path(tempfile.mkdtemp())
         x, u, _ = model.pd_fields()
-        np.savez(out / "final_state.npz", pd_x=x, pd_u=u, fe_nodes=model.fe_nodes())
-        ratio = top_fibre_strain(out, 1000.0, d)["0.525"]
+        ratio = top_fibre_ratio(x, u, model.fe_nodes(), 1000.0, d)["0.525"]
     return {"name": name, "method": method, "boxes": boxes, "adr_iterations": adr, "pd_nodes": model.pd_nodes,
             "steps": model.step, "time_step": model.time_step, "time_s": model.time, "wall_time_s": round(time.perf_counter() - t0, 1),
             "top_fibre_strain_vs_beam_theory_at_0.525": ratio, "tip_deflection": tip}
