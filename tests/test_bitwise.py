@@ -1,0 +1,41 @@
+"""The example decks give bitwise the results stored before issue 12 moved the code (tests/bitwise.py
+says how the hashes were made). With ``solver = "adr"``, the paper's scheme, this must go on holding:
+a change that moves a floating-point operation of that scheme fails here."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bitwise import DECKS, HASHES, ROOT, THREADS, run_hashes
+
+STORED = json.loads(HASHES.read_text())
+
+
+@pytest.mark.parametrize("threads", THREADS)
+@pytest.mark.parametrize("deck", DECKS)
+def test_example_results_are_bitwise_unchanged(tmp_path: Path, deck: str, threads: int):
+    got = run_hashes(ROOT / "examples" / f"{deck}.toml", tmp_path / "out", threads)
+    want = STORED[deck]
+    assert got["final_state"].keys() == want["final_state"].keys()
+    changed = [k for k in want["final_state"] if got["final_state"][k] != want["final_state"][k]]
+    assert not changed, f"{deck}, {threads} thread(s): final_state arrays changed: {changed}"
+    assert got["summary"] == want["summary"], f"{deck}, {threads} thread(s): summary.json changed"
+
+
+def test_hashes_see_a_changed_result(tmp_path: Path):
+    """The hash is of the results: one changed bit of one array changes it, the zip's time stamp does not."""
+    import numpy as np
+
+    from bitwise import array_hashes
+
+    a = np.arange(6.0).reshape(3, 2)
+    np.savez(tmp_path / "a.npz", pd_u=a)
+    b = a.copy()
+    b.view(np.uint64)[0, 0] ^= 1
+    np.savez(tmp_path / "b.npz", pd_u=b)
+    np.savez(tmp_path / "c.npz", pd_u=a.copy())
+    assert array_hashes(tmp_path / "a.npz") != array_hashes(tmp_path / "b.npz")
+    assert array_hashes(tmp_path / "a.npz") == array_hashes(tmp_path / "c.npz")
