@@ -27,6 +27,7 @@ from pdnsm_rs.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from pdnsm_rs.deck import parse_deck
 from pdnsm_rs.errors import InstabilityError
 from pdnsm_rs.output import read_history
+from pdnsm_rs.summary import instability_step
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_checkpoint import case1_text, same_results  # noqa: E402
@@ -154,7 +155,7 @@ def blow_up_step(nodes, elements, cfg, dt) -> tuple[int, int]:
         try:
             m.advance(1)
         except InstabilityError as e:
-            return (onset if onset is not None else m.step), run_mod._instability_step(e)
+            return (onset if onset is not None else m.step), instability_step(e)
         bound = 10.0 * m.compliance * abs(m.load)
         u = np.abs(m.fe_u()).max()
         if onset is None and m.step > 1 and not (u <= bound):

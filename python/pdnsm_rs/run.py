@@ -1,10 +1,26 @@
 """The run loop: deck -> core model -> chunks of steps (GIL released in Rust) -> outputs.
 
-Between chunks the loop applies the crack-detection policy (adaptive NSM), records every
-``analysis.record_every`` steps, and stops as ``analysis.stop_at`` says. The core detects the
-events of DESIGN.md §4.3 at the step (first bond failure, elastic limit, through-crack,
-collapse) and guards the integration (non-finite values, kinetic energy above 10 x the external
-work: :class:`InstabilityError` naming the step, the worst node or particle and the likely cause).
+:func:`run` is the API (``pdnsm_rs.run``, CLI ``pdnsm run``); :class:`RunLoop` is the loop, one
+method per step of it, in the order a run takes them:
+
+1. **build or resume** (:class:`RunLoop` construction): the core model from the deck, the
+   crack-detection policy, the results writer; or all three restored from a checkpoint;
+2. **start** (:meth:`RunLoop.start`): the first record (step 0), or on a resume the post-chunk
+   work the checkpoint left undone;
+3. **one chunk** (:meth:`RunLoop.run_chunk`), until ``analysis.max_steps`` or the stop:
+   :meth:`~RunLoop.advance_chunk` (the core steps to the next record or policy step, GIL
+   released, checking signals every ``chunk`` steps), :meth:`~RunLoop.stop_reached` (asks the
+   core: it stops ``advance`` at ``analysis.stop_at``), :meth:`~RunLoop.checkpoint_before_post`,
+   :meth:`~RunLoop.post_chunk` (:meth:`~RunLoop.apply_policy`, then :meth:`~RunLoop.record` if
+   one is due);
+4. **finish** (:meth:`RunLoop.finish`): the last checkpoint, summary.json
+   (:func:`pdnsm_rs.summary.run_summary`), final_state.npz, snapshots.npz, the figures; the
+   run's error or signal re-raised (:meth:`RunLoop.execute` catches them).
+
+The core detects the events of DESIGN.md §4.3 at the step (first bond failure, elastic limit,
+through-crack, collapse) and guards the integration (non-finite values, kinetic energy above 10 x
+the external work: :class:`InstabilityError` naming the step, the worst node or particle and the
+likely cause).
 
 Reliability (issue 7):
 
@@ -13,12 +29,13 @@ Reliability (issue 7):
   before that step's post-chunk work, which a restart redoes) and at the end of the run; on an
   interrupt it is always written. ``run(deck, resume=DIR)`` (CLI ``pdnsm run DECK --resume DIR``)
   continues from it; the results equal those of a run in one go, bit for bit.
-- **Signals**: SIGINT and SIGTERM stop the run cleanly: during a chunk of steps the core checks
-  for them every ``chunk`` steps (sized to ~0.5 s), otherwise at the end of the post-chunk work.
-  What was recorded is written, valid, plus a last record of the interrupted step, with
-  ``"interrupted": true`` and ``"signal"`` in summary.json, a checkpoint is written, and :class:`RunInterrupted` (a KeyboardInterrupt) is
-  raised; the CLI exits 128 + signal number (130 SIGINT, 143 SIGTERM). A SIGKILL leaves the files
-  of the last record (every one is atomic) and the last checkpoint.
+- **Signals** (:mod:`pdnsm_rs.signals`): SIGINT and SIGTERM stop the run cleanly: during a
+  chunk of steps the core checks for them every ``chunk`` steps (sized to ~0.5 s), otherwise at
+  the end of the post-chunk work. What was recorded is written, valid, plus a last record of the
+  interrupted step, with ``"interrupted": true`` and ``"signal"`` in summary.json, a checkpoint is
+  written, and :class:`RunInterrupted` (a KeyboardInterrupt) is raised; the CLI exits 128 + signal
+  number (130 SIGINT, 143 SIGTERM). A SIGKILL leaves the files of the last record (every one is
+  atomic) and the last checkpoint.
 - **Instability** (:class:`InstabilityError`, exit 1): the results up to the last good record are
   written (``final_state.npz`` is that record's state, summary.json holds ``error`` and
   ``instability``); the last periodic checkpoint is kept, the broken state is not saved.
@@ -29,7 +46,6 @@ from __future__ import annotations
 import os
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,25 +59,18 @@ from pdnsm_rs.build import build_model, model_config
 from pdnsm_rs.errors import DeckError, InstabilityError, MeshError, PdnsmError, TimeStepError, UnsupportedError
 from pdnsm_rs.output import ResultWriter
 from pdnsm_rs.policy import MasterState, policy_from_deck
+from pdnsm_rs.signals import RunInterrupted, SignalGuard
+from pdnsm_rs.summary import Failure, run_summary
 
-__all__ = ["Result", "RunInterrupted", "run"]
+__all__ = ["Result", "RunInterrupted", "RunLoop", "run"]
 
 #: summary.json keys that describe how the run was executed, not its results (they may differ
 #: between a run in one go and a resumed one).
 EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from")
 
-
-class RunInterrupted(KeyboardInterrupt):
-    """The run was stopped by a signal (SIGINT or SIGTERM). ``exit_code`` = 128 + signal number."""
-
-    def __init__(self, signum: int = signal.SIGINT) -> None:
-        self.signum = int(signum)
-        self.exit_code = 128 + self.signum
-        try:
-            self.signame = signal.Signals(self.signum).name
-        except ValueError:  # pragma: no cover
-            self.signame = f"signal {self.signum}"
-        super().__init__(self.signame)
+#: Steps per call into the core at the start of a run, between two signal checks; adapted to
+#: ~0.5 s of stepping after every chunk (:meth:`RunLoop.advance_chunk`).
+FIRST_SIGNAL_CHUNK = 500
 
 
 @dataclass
@@ -73,91 +82,429 @@ class Result:
     out: Optional[Path] = None
 
 
-def _event_load(ev: Any) -> Optional[float]:
-    return None if ev is None else float(ev[1])
+def run(
+    deck,
+    out: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+    threads: Optional[int] = None,
+    max_steps: Optional[int] = None,
+    resume: str | os.PathLike[str] | None = None,
+    config_overrides: Optional[dict[str, Any]] = None,
+) -> Result:
+    """Run a deck; write the results directory; return a :class:`Result`.
 
+    ``out`` overrides ``output.directory``; ``threads`` overrides ``analysis.threads``;
+    ``max_steps`` overrides ``analysis.max_steps`` (examples as tests). Progress goes to stderr
+    with tqdm only when ``progress`` and stderr is a terminal. ``resume`` is a results directory
+    (or a checkpoint file) to continue from: it becomes the results directory unless ``out`` is
+    given; the deck must be the one that wrote it (:func:`pdnsm_rs.checkpoint.deck_hash`), else
+    :class:`DeckError`. ``config_overrides`` (tests only) is merged into the core configuration.
 
-def _stop_reached(ev: dict[str, Any], stop_at: str) -> bool:
-    """The core's stop test (``analysis.stop_at``) on the events dict."""
-    if stop_at == "through_crack":
-        return ev["through_crack"] is not None or ev["collapse"] is not None
-    if stop_at == "collapse":
-        return ev["collapse"] is not None
-    return False
-
-
-def _record(writer: ResultWriter, model: "_core.Model") -> None:
-    x, u, dmg = model.pd_fields()
-    writer.record(
-        step=model.step,
-        time=model.time,
-        load=model.load,
-        displacement=model.loaded_displacement,
-        broken_bonds=model.broken_bonds,
-        max_damage=float(dmg.max()) if len(dmg) else 0.0,
-        substructures=model.n_substructures,
-        pd_x=x,
-        pd_u=u,
-        pd_damage=dmg,
-        fe_u=model.fe_u(),
-        replaced=np.asarray(model.replaced(), dtype=bool),
+    Raises :class:`RunInterrupted` (after writing the results and a checkpoint) on SIGINT/SIGTERM
+    and :class:`InstabilityError` (after writing the results up to the last good record).
+    """
+    loop = RunLoop(
+        deck, out=out, threads=threads, max_steps=max_steps, resume=resume, config_overrides=config_overrides
     )
+    return loop.execute(progress=progress)
 
 
-def _progress_bar(total: int, enabled: bool, initial: int = 0):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return None
-    return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, leave=True)
+class RunLoop:
+    """One run of a deck, its steps as methods (see the module docstring for their order).
 
+    Construction builds the model, the policy and the results writer (or restores them from the
+    checkpoint ``resume``) and writes nothing but the empty results directory; :meth:`execute`
+    runs the whole loop. A test can instead call :meth:`start`, :meth:`run_chunk`,
+    :meth:`record`, :meth:`stop_reached` ... one by one and look at :attr:`model` and
+    :attr:`writer` in between (then :meth:`finish` to close the files).
 
-class _Signals:
-    """SIGINT/SIGTERM handlers for the duration of a run (main thread only).
+    State the loop keeps between its steps: :attr:`stopped` (the stop ``analysis.stop_at`` was
+    reached), :attr:`step_at_post` (the step whose post-chunk work, policy and record, is done: a
+    checkpoint taken at another step makes the restart redo it), :attr:`final_snapshot` (the
+    end-of-run checkpoint, taken before the last post-chunk work) and :attr:`chunk` (steps between
+    two signal checks)."""
 
-    While the core advances (``in_advance``) the handler raises :class:`RunInterrupted` at once:
-    the core's ``check_signals`` turns it into an error between two chunks of steps, with the model
-    in a consistent state. Elsewhere (recording, policy, writing) it only notes the signal, and the
-    loop raises at the end of the post-chunk work, so that no file is left half-written."""
+    def __init__(
+        self,
+        deck,
+        *,
+        out: str | os.PathLike[str] | None = None,
+        threads: Optional[int] = None,
+        max_steps: Optional[int] = None,
+        resume: str | os.PathLike[str] | None = None,
+        config_overrides: Optional[dict[str, Any]] = None,
+    ) -> None:
+        a = deck.analysis
+        self.deck = deck
+        self.stop_at: str = a.stop_at
+        self.steps_limit = int(max_steps if max_steps is not None else a.max_steps)
+        self.record_every = int(a.record_every)
+        self.checkpoint_every = int(getattr(deck.output, "checkpoint_every", 0) or 0)
+        self.deck_hash = ckpt.deck_hash(deck)
+        self.resumed: Optional[ckpt.Checkpoint] = None if resume is None else self._open_checkpoint(resume)
+        if out is not None:
+            self.out_dir = Path(out)
+        elif self.resumed is not None:
+            self.out_dir = self.resumed.path.parent
+        else:
+            self.out_dir = deck.output_dir()
+        self.model = _build_model(deck, threads, config_overrides)
+        self.policy = policy_from_deck(deck)
+        self.critical_stretch = deck.critical_stretch() or 0.0
+        self.threads = int(threads or a.threads or os.cpu_count() or 1)
+        #: steps between two calls of the policy (``crack_detection.every``), None without one
+        self.policy_every: Optional[int] = self.policy.every if self.policy is not None else None
+        self.wall_before = 0.0  # wall time of the run before its checkpoint
+        post_done = True
+        if self.resumed is not None:
+            post_done = self._restore(self.resumed)
+        else:
+            self.writer = ResultWriter(
+                self.out_dir,
+                vtk=deck.output.vtk,
+                fe_nodes=self.model.fe_nodes(),
+                fe_elements=self.model.fe_elements(),
+                title=deck.title,
+            )
+        self.resumed_from: Optional[int] = None if self.resumed is None else self.resumed.step
+        self.fe_elements = self.model.fe_elements()
+        # (N,) bool: master nodes with a fixed DOF (the policy's ``along_support`` rule)
+        self.supported_nodes = np.asarray(self.model.fixed_dofs(), dtype=bool).reshape(-1, 2).any(axis=1)
+        self.signals = SignalGuard()
+        self.bar: Any = None
+        self.chunk = FIRST_SIGNAL_CHUNK
+        self.stopped = False
+        self.final_snapshot: Optional[dict[str, Any]] = None
+        self.step_at_post: Optional[int] = self.model.step if post_done else None
+        self.t0 = time.perf_counter()  # reset by execute()
 
-    def __init__(self) -> None:
-        self.in_advance = False
-        self.pending: Optional[int] = None
-        self._old: dict[int, Any] = {}
+    # ---- build or resume -------------------------------------------------------------------------
 
-    def _handler(self, signum, frame) -> None:  # noqa: ARG002 - signal API
-        if self.in_advance:
-            self.in_advance = False
-            raise RunInterrupted(signum)
-        if self.pending is None:
-            self.pending = signum
+    def _open_checkpoint(self, resume: str | os.PathLike[str]) -> ckpt.Checkpoint:
+        """Load the checkpoint to resume from; refuse one of another deck or of a finished run."""
+        chk = ckpt.load_checkpoint(resume)
+        if chk.deck_hash != self.deck_hash:
+            raise DeckError(
+                f"{self.deck.source}: cannot resume from {chk.path}: the deck differs from the one that "
+                f"wrote the checkpoint ({chk.deck or 'unknown deck'}; only output.directory and "
+                f"analysis.threads may change); rerun from the start or restore the deck"
+            )
+        if chk.run.get("stopped"):
+            raise DeckError(
+                f"{chk.path}: nothing to resume: that run already stopped at step {chk.step} "
+                f"(analysis.stop_at = {self.deck.analysis.stop_at!r})"
+            )
+        return chk
 
-    def install(self) -> None:
-        if threading.current_thread() is not threading.main_thread():
-            return  # signal.signal works only in the main thread; KeyboardInterrupt still works
-        for s in (signal.SIGINT, signal.SIGTERM):
+    def _restore(self, chk: ckpt.Checkpoint) -> bool:
+        """Restore the model, the policy, the writer and the wall time from ``chk``; returns
+        whether the post-chunk work of the checkpoint's step was done."""
+        try:
+            self.model.restore(chk.model)
+        except PdnsmError as e:
+            raise DeckError(f"{self.deck.source}: cannot resume from {chk.path}: {e}") from None
+        if self.policy is not None and chk.run.get("policy"):
+            vars(self.policy).update(chk.run["policy"])
+        self.writer = ckpt.reopen_writer(
+            self.out_dir,
+            chk.writer,
+            vtk=self.deck.output.vtk,
+            fe_nodes=self.model.fe_nodes(),
+            fe_elements=self.model.fe_elements(),
+            title=self.deck.title,
+        )
+        self.wall_before = float(chk.run.get("wall_time_s", 0.0))
+        return bool(chk.run.get("post_done", True))
+
+    # ---- where chunks end ------------------------------------------------------------------------
+
+    @property
+    def post_done(self) -> bool:
+        """Whether the post-chunk work (policy, record) of the model's current step is done."""
+        return self.step_at_post == self.model.step
+
+    def chunk_end(self, step: int) -> bool:
+        """Whether the loop of a run in one go ends a chunk at ``step`` (its post-chunk work)."""
+        every, check = self.record_every, self.policy_every
+        return step > 0 and (
+            step % every == 0 or (check is not None and step % check == 0) or step >= self.steps_limit
+        )
+
+    def next_target(self) -> int:
+        """The step the next chunk ends at: the next record step, the next policy step or
+        ``max_steps``, whichever comes first."""
+        step, every, check = self.model.step, self.record_every, self.policy_every
+        target = min(self.steps_limit, (step // every + 1) * every)
+        if check is not None:
+            target = min(target, (step // check + 1) * check)
+        return target
+
+    def record_due(self, step: int) -> bool:
+        """Whether ``step`` gets a record: every ``analysis.record_every`` steps, at the stop and at
+        ``max_steps``."""
+        return step % self.record_every == 0 or self.stopped or step >= self.steps_limit
+
+    # ---- one chunk -------------------------------------------------------------------------------
+
+    def advance_chunk(self) -> tuple[int, int]:
+        """Advance the core to :meth:`next_target` (GIL released in Rust; signals checked every
+        :attr:`chunk` steps, which is then re-sized to ~0.5 s of stepping). The core stops early at
+        ``analysis.stop_at``. Returns (steps asked, steps done)."""
+        n = self.next_target() - self.model.step
+        t_adv = time.perf_counter()
+        self.signals.in_advance = True
+        try:
+            done = self.model.advance(n, stop_at=self.stop_at, chunk=self.chunk)
+        finally:
+            self.signals.in_advance = False
+        dt_adv = time.perf_counter() - t_adv
+        if done > 0 and dt_adv > 0:  # ~0.5 s between signal checks, whatever the model size
+            self.chunk = int(min(500, max(1, 0.5 * done / dt_adv)))
+        return n, done
+
+    def stop_reached(self, asked: int = 0, done: int = 0) -> bool:
+        """Whether the run has reached ``analysis.stop_at``, asking the core.
+
+        The core stops ``Model.advance`` at the step of the stop, so fewer steps done than asked
+        is the core's answer. When the stop fell on the last step asked (or on a resumed state,
+        where nothing was asked) the step count cannot tell: then the core's events are read
+        through :meth:`pdnsm_rs.summary.Failure.ends_run`, the one Python reading of them."""
+        return done < asked or Failure.from_events(self.model.events()).ends_run(self.stop_at)
+
+    def checkpoint_before_post(self) -> None:
+        """Checkpoints due at this chunk end, taken before its post-chunk work: every
+        ``output.checkpoint_every``-th record, and at ``max_steps`` the end-of-run one (written by
+        :meth:`finish`). None at the stop: that run is over."""
+        if self.checkpoint_every <= 0 or self.stopped:
+            return
+        if self.model.step % self.record_every == 0 and self.writer.records % self.checkpoint_every == 0:
+            self.save(self.snapshot(False, "periodic"))
+        if self.model.step >= self.steps_limit:
+            self.final_snapshot = self.snapshot(False, "end")
+
+    def apply_policy(self) -> list[int]:
+        """The crack-detection policy on the master's state (PHYSICS.md §5.4 step 5): isolate the
+        elements it selects into substructures; returns them."""
+        model = self.model
+        state = MasterState(
+            step=model.step,
+            load=model.load,
+            element_strain=model.element_strain(),
+            replaced=np.asarray(model.replaced(), dtype=bool),
+            growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
+            critical_stretch=self.critical_stretch,
+            element_nodes=self.fe_elements,
+            supported_nodes=self.supported_nodes,
+        )
+        assert self.policy is not None
+        chosen = self.policy.select(state)
+        if chosen:
+            model.isolate([int(e) for e in chosen])
+        return chosen
+
+    def record(self) -> None:
+        """One record of the model's state: a history.csv row, the snapshot, the .vtu files."""
+        model = self.model
+        x, u, dmg = model.pd_fields()
+        self.writer.record(
+            step=model.step,
+            time=model.time,
+            load=model.load,
+            displacement=model.loaded_displacement,
+            broken_bonds=model.broken_bonds,
+            max_damage=float(dmg.max()) if len(dmg) else 0.0,
+            substructures=model.n_substructures,
+            pd_x=x,
+            pd_u=u,
+            pd_damage=dmg,
+            fe_u=model.fe_u(),
+            replaced=np.asarray(model.replaced(), dtype=bool),
+        )
+
+    def post_chunk(self) -> None:
+        """After a chunk: the crack-detection policy (not after the stop), then the record if one
+        is due."""
+        if self.policy is not None and not self.stopped:
+            self.apply_policy()
+        if self.record_due(self.model.step):
+            self.record()
+
+    def end_chunk(self) -> None:
+        """The work at a chunk end: checkpoints, then the post-chunk work, which is then done."""
+        self.checkpoint_before_post()
+        self.post_chunk()
+        self.step_at_post = self.model.step
+
+    def start(self) -> None:
+        """Before the first chunk: the record of step 0, or on a resume the post-chunk work that
+        the checkpoint's step still needs (and the stop test of the restored state)."""
+        if self.resumed is None:
+            self.record()
+            self.step_at_post = self.model.step
+            return
+        self.stopped = self.stop_reached()
+        if not self.post_done and (self.chunk_end(self.model.step) or self.stopped):
+            self.end_chunk()
+        self.step_at_post = self.model.step
+
+    def run_chunk(self) -> None:
+        """One chunk: advance, the stop test, the chunk-end work, the progress bar, and a signal
+        noted meanwhile raised."""
+        asked, done = self.advance_chunk()
+        self.stopped = self.stop_reached(asked, done)
+        self.end_chunk()
+        self.show_progress()
+        self.signals.raise_pending()
+
+    def run_chunks(self) -> None:
+        """:meth:`start`, then chunks until ``max_steps`` or the stop."""
+        self.start()
+        self.signals.raise_pending()
+        while self.model.step < self.steps_limit and not self.stopped:
+            self.run_chunk()
+
+    def show_progress(self) -> None:
+        """Update the tqdm bar, if there is one."""
+        bar = self.bar
+        if bar is None:
+            return
+        bar.update(self.model.step - bar.n)
+        bar.set_postfix(
+            load=f"{self.model.load / 1e3:.3f}kN",
+            broken=self.model.broken_bonds,
+            subs=self.model.n_substructures,
+            refresh=False,
+        )
+
+    # ---- checkpoints -----------------------------------------------------------------------------
+
+    def wall_time(self) -> float:
+        """Wall time of the run so far (before the checkpoint it resumed from, plus since then)."""
+        return self.wall_before + (time.perf_counter() - self.t0)
+
+    def snapshot(self, post: bool, why: str) -> dict[str, Any]:
+        """The state to checkpoint now: model, results written so far, the loop's own state."""
+        return {
+            "model": self.model.state(),
+            "writer": ckpt.writer_state(self.writer),
+            "run": {
+                "post_done": post,
+                "policy": _policy_state(self.policy),
+                "reason": why,
+                "wall_time_s": self.wall_time(),
+                "steps_limit": self.steps_limit,
+                "stopped": False,
+            },
+        }
+
+    def save(self, snap: dict[str, Any]) -> Path:
+        """Write ``snap`` (from :meth:`snapshot`) to ``<out>/checkpoint.npz``."""
+        return ckpt.save_checkpoint(
+            self.out_dir,
+            deck_hash_=self.deck_hash,
+            deck_source=str(self.deck.source),
+            model_state=snap["model"],
+            run_state=snap["run"],
+            writer=snap["writer"],
+        )
+
+    # ---- the whole run ---------------------------------------------------------------------------
+
+    def execute(self, progress: bool = True) -> Result:
+        """Run the loop with the signal handlers and the progress bar, then :meth:`finish`.
+
+        A signal (:class:`RunInterrupted`, or a KeyboardInterrupt from elsewhere) or a core error
+        (:class:`PdnsmError`, e.g. an instability) ends the loop; :meth:`finish` writes the
+        results and re-raises it."""
+        m = self.model
+        enabled = progress and sys.stderr.isatty()
+        self.bar = _progress_bar(self.steps_limit, enabled, initial=min(m.step, self.steps_limit))
+        self.signals.install()
+        self.t0 = time.perf_counter()
+        interrupted: Optional[RunInterrupted] = None
+        error: Optional[BaseException] = None
+        try:
+            self.run_chunks()
+        except RunInterrupted as e:
+            interrupted = e
+            error = e
+        except KeyboardInterrupt as e:  # a KeyboardInterrupt raised outside our handler
+            interrupted = RunInterrupted(signal.SIGINT)
+            error = e
+        except PdnsmError as e:
+            error = e
+        finally:
+            if self.bar is not None:
+                self.bar.close()
+        # Signals during the final writing are noted, not raised: the files must be complete.
+        self.signals.in_advance = False
+        try:
+            return self.finish(interrupted, error)
+        finally:
+            self.signals.restore()
+
+    def finish(self, interrupted: Optional[RunInterrupted] = None, error: Optional[BaseException] = None) -> Result:
+        """Write the checkpoint, summary.json, final_state.npz, snapshots.npz and the figures;
+        re-raise the run's error (``interrupted`` first)."""
+        model, writer = self.model, self.writer
+        wall = self.wall_time()
+        post_done = self.post_done
+        unstable = isinstance(error, InstabilityError)
+        checkpoint_path: Optional[Path] = None
+        if interrupted is not None:
+            # the model is consistent (the core stops between steps): resume from exactly here
+            snap = self.snapshot(post_done, "interrupt")
+            snap["run"]["signal"] = interrupted.signame
+            checkpoint_path = self.save(snap)
+            # a last record of the state at the interruption (a restart drops it: it is not in the
+            # checkpoint, and the run in one go has no record at this step)
+            if writer.records == 0 or int(writer.history["step"][-1]) != model.step:
+                self.record()
+        elif error is None and self.checkpoint_every > 0:
+            snap = self.final_snapshot if self.final_snapshot is not None else self.snapshot(post_done, "end")
+            snap["run"]["stopped"] = bool(self.stopped)
+            checkpoint_path = self.save(snap)
+        summary = run_summary(
+            deck=self.deck,
+            model=model,
+            history=writer.history,
+            records=writer.records,
+            threads=self.threads,
+            wall=wall,
+            interrupted=interrupted,
+            error=error,
+            resumed_from=self.resumed_from,
+            checkpoint_name=None if checkpoint_path is None else checkpoint_path.name,
+        )
+        if unstable:
+            final_state = None  # the writer falls back to the last record
+        else:
+            x, u, dmg = model.pd_fields()
+            final_state = {
+                "pd_x": x,
+                "pd_u": u,
+                "pd_damage": dmg,
+                "fe_nodes": model.fe_nodes(),
+                "fe_u": model.fe_u(),
+                "fe_elements": model.fe_elements(),
+            }
+        writer.finish(summary, final_state)
+        if self.deck.output.plots:
             try:
-                self._old[s] = signal.signal(s, self._handler)
-            except (ValueError, OSError):  # pragma: no cover - embedded interpreters
-                pass
+                from pdnsm_rs.plot import plot_results
 
-    def restore(self) -> None:
-        for s, h in self._old.items():
-            try:
-                signal.signal(s, h)
-            except (ValueError, OSError):  # pragma: no cover
-                pass
-        self._old.clear()
-
-    def raise_pending(self) -> None:
-        if self.pending is not None:
-            s, self.pending = self.pending, None
-            raise RunInterrupted(s)
+                plot_results(self.out_dir, self.deck.output.snapshot_loads or None)
+            except Exception as e:  # a figure must never lose the results
+                print(f"pdnsm: warning: plotting failed: {e}", file=sys.stderr)
+        result = Result(summary=summary, history=writer.history, out=self.out_dir)
+        if interrupted is not None:
+            raise interrupted
+        if error is not None:
+            raise error
+        return result
 
 
-def _build(deck, threads: Optional[int], overrides: Optional[dict[str, Any]]) -> "_core.Model":
+def _build_model(deck, threads: Optional[int], overrides: Optional[dict[str, Any]]) -> "_core.Model":
     """:func:`build_model`, or with ``overrides`` merged into the core configuration (test hooks
     such as ``{"time_step": ..., "unsafe_time_step": True}``: see ``_core.Model``)."""
     if not overrides:
@@ -185,356 +532,11 @@ def _policy_state(policy: Any) -> Optional[dict[str, Any]]:
     return out
 
 
-def run(
-    deck,
-    out: str | os.PathLike[str] | None = None,
-    progress: bool = True,
-    threads: Optional[int] = None,
-    max_steps: Optional[int] = None,
-    resume: str | os.PathLike[str] | None = None,
-    config_overrides: Optional[dict[str, Any]] = None,
-) -> Result:
-    """Run a deck; write the results directory; return a :class:`Result`.
-
-    ``out`` overrides ``output.directory``; ``threads`` overrides ``analysis.threads``;
-    ``max_steps`` overrides ``analysis.max_steps`` (examples as tests). Progress goes to stderr
-    with tqdm only when ``progress`` and stderr is a terminal. ``resume`` is a results directory
-    (or a checkpoint file) to continue from: it becomes the results directory unless ``out`` is
-    given; the deck must be the one that wrote it (:func:`pdnsm_rs.checkpoint.deck_hash`), else
-    :class:`DeckError`. ``config_overrides`` (tests only) is merged into the core configuration.
-
-    Raises :class:`RunInterrupted` (after writing the results and a checkpoint) on SIGINT/SIGTERM
-    and :class:`InstabilityError` (after writing the results up to the last good record).
-    """
-    a = deck.analysis
-    steps_limit = int(max_steps if max_steps is not None else a.max_steps)
-    every = int(a.record_every)
-    ck_every = int(getattr(deck.output, "checkpoint_every", 0) or 0)
-    dhash = ckpt.deck_hash(deck)
-    chk: Optional[ckpt.Checkpoint] = None
-    if resume is not None:
-        chk = ckpt.load_checkpoint(resume)
-        if chk.deck_hash != dhash:
-            raise DeckError(
-                f"{deck.source}: cannot resume from {chk.path}: the deck differs from the one that "
-                f"wrote the checkpoint ({chk.deck or 'unknown deck'}; only output.directory and "
-                f"analysis.threads may change); rerun from the start or restore the deck"
-            )
-        if chk.run.get("stopped"):
-            raise DeckError(
-                f"{chk.path}: nothing to resume: that run already stopped at step {chk.step} "
-                f"(analysis.stop_at = {a.stop_at!r})"
-            )
-        out_dir = Path(out) if out is not None else chk.path.parent
-    else:
-        out_dir = Path(out) if out is not None else deck.output_dir()
-    model = _build(deck, threads, config_overrides)
-    policy = policy_from_deck(deck)
-    s0 = deck.critical_stretch() or 0.0
-    n_threads = int(threads or a.threads or os.cpu_count() or 1)
-    check = policy.every if policy is not None else None
-    wall_before = 0.0
-    post_done = True
-    if chk is not None:
-        try:
-            model.restore(chk.model)
-        except PdnsmError as e:
-            raise DeckError(f"{deck.source}: cannot resume from {chk.path}: {e}") from None
-        if policy is not None and chk.run.get("policy"):
-            vars(policy).update(chk.run["policy"])
-        writer = ckpt.reopen_writer(
-            out_dir,
-            chk.writer,
-            vtk=deck.output.vtk,
-            fe_nodes=model.fe_nodes(),
-            fe_elements=model.fe_elements(),
-            title=deck.title,
-        )
-        wall_before = float(chk.run.get("wall_time_s", 0.0))
-        post_done = bool(chk.run.get("post_done", True))
-    else:
-        writer = ResultWriter(
-            out_dir,
-            vtk=deck.output.vtk,
-            fe_nodes=model.fe_nodes(),
-            fe_elements=model.fe_elements(),
-            title=deck.title,
-        )
-    resumed_from = None if chk is None else chk.step
-
-    def chunk_end(step: int) -> bool:
-        """Whether the loop of a run in one go ends a chunk at ``step`` (its post-chunk work)."""
-        return step > 0 and (step % every == 0 or (check is not None and step % check == 0) or step >= steps_limit)
-
-    def snapshot(post: bool, why: str) -> dict[str, Any]:
-        return {
-            "model": model.state(),
-            "writer": ckpt.writer_state(writer),
-            "run": {
-                "post_done": post,
-                "policy": _policy_state(policy),
-                "reason": why,
-                "wall_time_s": wall_before + (time.perf_counter() - t0),
-                "steps_limit": steps_limit,
-                "stopped": False,
-            },
-        }
-
-    def save(snap: dict[str, Any]) -> Path:
-        return ckpt.save_checkpoint(
-            out_dir,
-            deck_hash_=dhash,
-            deck_source=str(deck.source),
-            model_state=snap["model"],
-            run_state=snap["run"],
-            writer=snap["writer"],
-        )
-
-    fe_elements = model.fe_elements()
-    # (N,) bool: master nodes with a fixed DOF (the policy's ``along_support`` rule)
-    supported_nodes = np.asarray(model.fixed_dofs(), dtype=bool).reshape(-1, 2).any(axis=1)
-
-    def post_chunk(stopped: bool) -> None:
-        """After a chunk: crack-detection policy, then the record if one is due."""
-        if policy is not None and not stopped:
-            state = MasterState(
-                step=model.step,
-                load=model.load,
-                element_strain=model.element_strain(),
-                replaced=np.asarray(model.replaced(), dtype=bool),
-                growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
-                critical_stretch=s0,
-                element_nodes=fe_elements,
-                supported_nodes=supported_nodes,
-            )
-            chosen = policy.select(state)
-            if chosen:
-                model.isolate([int(e) for e in chosen])
-        if model.step % every == 0 or stopped or model.step >= steps_limit:
-            _record(writer, model)
-
-    bar = _progress_bar(steps_limit, progress and sys.stderr.isatty(), initial=min(model.step, steps_limit))
-    sig = _Signals()
-    sig.install()
-    t0 = time.perf_counter()
-    interrupted: Optional[RunInterrupted] = None
-    error: Optional[BaseException] = None
-    stopped = False
-    final_snap: Optional[dict[str, Any]] = None  # checkpoint to write at the end (pre post-chunk)
-    chunk = 500
-    # the step whose post-chunk work (policy, record) is done: a checkpoint taken at another step
-    # makes the restart redo it
-    step_at_post: Optional[int] = model.step if post_done else None
-
-    def before_post(stopped: bool) -> None:
-        """Checkpoints due at this chunk end, taken before its post-chunk work."""
-        nonlocal final_snap
-        if ck_every <= 0 or stopped:
-            return
-        if model.step % every == 0 and writer.records % ck_every == 0:
-            save(snapshot(False, "periodic"))
-        if model.step >= steps_limit:
-            final_snap = snapshot(False, "end")
-
-    try:
-        if chk is None:
-            _record(writer, model)
-            step_at_post = model.step
-        else:
-            stopped = _stop_reached(model.events(), a.stop_at)
-            if not post_done and (chunk_end(model.step) or stopped):
-                before_post(stopped)
-                post_chunk(stopped)
-            step_at_post = model.step
-        sig.raise_pending()
-        while model.step < steps_limit and not stopped:
-            step = model.step
-            target = min(steps_limit, (step // every + 1) * every)
-            if check is not None:
-                target = min(target, (step // check + 1) * check)
-            n = target - step
-            t_adv = time.perf_counter()
-            sig.in_advance = True
-            try:
-                done = model.advance(n, stop_at=a.stop_at, chunk=chunk)
-            finally:
-                sig.in_advance = False
-            dt_adv = time.perf_counter() - t_adv
-            if done > 0 and dt_adv > 0:  # ~0.5 s between signal checks, whatever the model size
-                chunk = int(min(500, max(1, 0.5 * done / dt_adv)))
-            stopped = done < n or _stop_reached(model.events(), a.stop_at)
-            before_post(stopped)
-            post_chunk(stopped)
-            step_at_post = model.step
-            if bar is not None:
-                bar.update(model.step - bar.n)
-                bar.set_postfix(
-                    load=f"{model.load / 1e3:.3f}kN",
-                    broken=model.broken_bonds,
-                    subs=model.n_substructures,
-                    refresh=False,
-                )
-            sig.raise_pending()
-    except RunInterrupted as e:
-        interrupted = e
-        error = e
-    except KeyboardInterrupt as e:  # a KeyboardInterrupt raised outside our handler
-        interrupted = RunInterrupted(signal.SIGINT)
-        error = e
-    except PdnsmError as e:
-        error = e
-    finally:
-        if bar is not None:
-            bar.close()
-    # Signals during the final writing are noted, not raised: the files must be complete.
-    sig.in_advance = False
-    try:
-        return _finish(
-            deck=deck,
-            model=model,
-            writer=writer,
-            out_dir=out_dir,
-            n_threads=n_threads,
-            wall=wall_before + (time.perf_counter() - t0),
-            interrupted=interrupted,
-            error=error,
-            stopped=stopped,
-            ck_every=ck_every,
-            final_snap=final_snap,
-            post_done=step_at_post == model.step,
-            snapshot=snapshot,
-            save=save,
-            resumed_from=resumed_from,
-        )
-    finally:
-        sig.restore()
-
-
-def _finish(
-    *,
-    deck,
-    model,
-    writer: ResultWriter,
-    out_dir: Path,
-    n_threads: int,
-    wall: float,
-    interrupted: Optional[RunInterrupted],
-    error: Optional[BaseException],
-    stopped: bool,
-    ck_every: int,
-    final_snap: Optional[dict[str, Any]],
-    post_done: bool,
-    snapshot,
-    save,
-    resumed_from: Optional[int],
-) -> Result:
-    """Write summary.json, final_state.npz, snapshots.npz, the checkpoint and the figures; re-raise
-    the run's error."""
-    unstable = isinstance(error, InstabilityError)
-    checkpoint_path: Optional[Path] = None
-    if interrupted is not None:
-        # the model is consistent (the core stops between steps): resume from exactly here
-        snap = snapshot(post_done, "interrupt")
-        snap["run"]["signal"] = interrupted.signame
-        checkpoint_path = save(snap)
-        # a last record of the state at the interruption (a restart drops it: it is not in the
-        # checkpoint, and the run in one go has no record at this step)
-        if writer.records == 0 or int(writer.history["step"][-1]) != model.step:
-            _record(writer, model)
-    elif error is None and ck_every > 0:
-        snap = final_snap if final_snap is not None else snapshot(post_done, "end")
-        snap["run"]["stopped"] = bool(stopped)
-        checkpoint_path = save(snap)
-    ev = model.events()
-    tc, col = ev["through_crack"], ev["collapse"]
-    mode = None
-    if tc is not None and (col is None or tc[0] <= col[0]):
-        mode = "through_crack"
-    elif col is not None:
-        mode = "collapse"
-    h = writer.history
-    if unstable and writer.records:
-        # the model's state is broken: report the last good record
-        steps, final_load, final_disp = int(h["step"][-1]), float(h["load"][-1]), float(h["displacement"][-1])
-        pd_nodes, broken = model.pd_nodes, int(h["broken_bonds"][-1])
-    else:
-        steps, final_load, final_disp = model.step, model.load, model.loaded_displacement
-        pd_nodes, broken = model.pd_nodes, model.broken_bonds
-    summary: dict[str, Any] = {
-        "title": deck.title,
-        "method": model.method,
-        "steps": steps,
-        "time_step": model.time_step,
-        "critical_time_step": model.critical_time_step,
-        "critical_time_step_fe": model.critical_time_step_fe,
-        "damping": model.damping,
-        "wall_time_s": wall,
-        "threads": n_threads,
-        "version": _core.__version__,
-        "first_failure_load": _event_load(ev["first_failure"]),
-        "elastic_limit_load": _event_load(ev["elastic_limit"]),
-        "ultimate_load": _event_load(tc),
-        "collapse_load": _event_load(col),
-        "collapsed": col is not None,
-        "failure_mode": mode,
-        "final_load": final_load,
-        "final_displacement": final_disp,
-        "substructures": model.n_substructures,
-        "pd_nodes": pd_nodes,
-        "bonds": model.bonds,
-        "broken_bonds": broken,
-        "events": {k: (None if v is None else {"step": int(v[0]), "load": float(v[1])}) for k, v in ev.items()},
-        "interrupted": interrupted is not None,
-        "error": None if error is None or interrupted is not None else f"{type(error).__name__}: {error}",
-        "deck": str(deck.source),
-    }
-    if interrupted is not None:
-        summary["signal"] = interrupted.signame
-    if unstable:
-        summary["instability"] = {"step": _instability_step(error), "message": str(error)}
-    if resumed_from is not None:
-        summary["resumed_from"] = int(resumed_from)
-    if checkpoint_path is not None:
-        summary["checkpoint"] = checkpoint_path.name
-    if unstable:
-        final_state = None  # the writer falls back to the last record
-    else:
-        x, u, dmg = model.pd_fields()
-        final_state = {
-            "pd_x": x,
-            "pd_u": u,
-            "pd_damage": dmg,
-            "fe_nodes": model.fe_nodes(),
-            "fe_u": model.fe_u(),
-            "fe_elements": model.fe_elements(),
-        }
-    writer.finish(summary, final_state)
-    if deck.output.plots:
-        try:
-            from pdnsm_rs.plot import plot_results
-
-            plot_results(out_dir, deck.output.snapshot_loads or None)
-        except Exception as e:  # a figure must never lose the results
-            print(f"pdnsm: warning: plotting failed: {e}", file=sys.stderr)
-    result = Result(summary=summary, history=writer.history, out=out_dir)
-    if interrupted is not None:
-        raise interrupted
-    if error is not None:
-        raise error
-    return result
-
-
-def _instability_step(error: BaseException) -> Optional[int]:
-    """The step named by the core's message "instability at step N: ..."."""
-    text = str(error)
-    key = "at step "
-    i = text.find(key)
-    if i < 0:
+def _progress_bar(total: int, enabled: bool, initial: int = 0):
+    if not enabled:
         return None
-    digits = ""
-    for ch in text[i + len(key) :]:
-        if not ch.isdigit():
-            break
-        digits += ch
-    return int(digits) if digits else None
-
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        return None
+    return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, leave=True)

@@ -1,0 +1,143 @@
+"""What a run reports: ``summary.json`` (DESIGN.md §4.3), and the run loop's one reading of the
+core's failure events.
+
+The core detects the events of DESIGN.md §4.3 at the step (first bond failure, elastic limit,
+through-crack, collapse) and stops ``Model.advance`` at ``analysis.stop_at``. Python does not
+re-derive those events; it only *names* them: :class:`Failure` says which failure mode the events
+show (the summary's ``failure_mode`` and ``collapsed``), and the same two facts say whether the
+run has ended at ``stop_at`` when the core's step count cannot tell (a stop on the last step of a
+chunk, or a resumed state; see :meth:`pdnsm_rs.run.RunLoop.stop_reached`).
+(:mod:`pdnsm_rs.quasistatic` keeps its own through-crack test on purpose: it is the independent
+reference the core is checked against.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Optional
+
+from pdnsm_rs import _core
+from pdnsm_rs.errors import InstabilityError
+
+__all__ = ["Failure", "event_load", "instability_step", "run_summary"]
+
+
+@dataclass(frozen=True)
+class Failure:
+    """The failure the core's events show: ``mode`` is ``"through_crack"`` (a crack through the
+    section first, or at the same step as a collapse), ``"collapse"`` (a collapse without a
+    through-crack before it) or ``None``; ``collapsed`` whether a collapse happened at all."""
+
+    mode: Optional[str]
+    collapsed: bool
+
+    @classmethod
+    def from_events(cls, ev: dict[str, Any]) -> Failure:
+        """Read ``Model.events()`` (each event ``None`` or ``(step, load)``)."""
+        tc, col = ev["through_crack"], ev["collapse"]
+        mode = None
+        if tc is not None and (col is None or tc[0] <= col[0]):
+            mode = "through_crack"
+        elif col is not None:
+            mode = "collapse"
+        return cls(mode=mode, collapsed=col is not None)
+
+    def ends_run(self, stop_at: str) -> bool:
+        """Whether a run with ``analysis.stop_at = stop_at`` is over: at ``"through_crack"`` any
+        failure ends it (a collapse implies the section is through), at ``"collapse"`` only a
+        collapse, at ``"max_steps"`` nothing. The same rule as the core's ``StopAt``."""
+        if stop_at == "through_crack":
+            return self.mode is not None
+        if stop_at == "collapse":
+            return self.collapsed
+        return False
+
+
+def event_load(ev: Any) -> Optional[float]:
+    """The load of an event ``(step, load)``, or ``None`` if it did not happen."""
+    return None if ev is None else float(ev[1])
+
+
+def instability_step(error: BaseException) -> Optional[int]:
+    """The step named by the core's message "instability at step N: ..."."""
+    text = str(error)
+    key = "at step "
+    i = text.find(key)
+    if i < 0:
+        return None
+    digits = ""
+    for ch in text[i + len(key) :]:
+        if not ch.isdigit():
+            break
+        digits += ch
+    return int(digits) if digits else None
+
+
+def run_summary(
+    *,
+    deck,
+    model,
+    history: dict[str, Any],
+    records: int,
+    threads: int,
+    wall: float,
+    interrupted: Optional[BaseException],
+    error: Optional[BaseException],
+    resumed_from: Optional[int],
+    checkpoint_name: Optional[str],
+) -> dict[str, Any]:
+    """The summary.json dict of a run that ended (DESIGN.md §4.3), key order as written.
+
+    After an instability (``error`` an :class:`InstabilityError`) the model's state is broken, so
+    ``steps``, ``final_load``, ``final_displacement`` and ``broken_bonds`` come from the last good
+    record (``history``); ``interrupted`` is the :class:`~pdnsm_rs.signals.RunInterrupted` of a
+    signal, if one stopped the run."""
+    unstable = isinstance(error, InstabilityError)
+    ev = model.events()
+    tc, col = ev["through_crack"], ev["collapse"]
+    failure = Failure.from_events(ev)
+    h = history
+    if unstable and records:
+        # the model's state is broken: report the last good record
+        steps, final_load, final_disp = int(h["step"][-1]), float(h["load"][-1]), float(h["displacement"][-1])
+        pd_nodes, broken = model.pd_nodes, int(h["broken_bonds"][-1])
+    else:
+        steps, final_load, final_disp = model.step, model.load, model.loaded_displacement
+        pd_nodes, broken = model.pd_nodes, model.broken_bonds
+    summary: dict[str, Any] = {
+        "title": deck.title,
+        "method": model.method,
+        "steps": steps,
+        "time_step": model.time_step,
+        "critical_time_step": model.critical_time_step,
+        "critical_time_step_fe": model.critical_time_step_fe,
+        "damping": model.damping,
+        "wall_time_s": wall,
+        "threads": threads,
+        "version": _core.__version__,
+        "first_failure_load": event_load(ev["first_failure"]),
+        "elastic_limit_load": event_load(ev["elastic_limit"]),
+        "ultimate_load": event_load(tc),
+        "collapse_load": event_load(col),
+        "collapsed": failure.collapsed,
+        "failure_mode": failure.mode,
+        "final_load": final_load,
+        "final_displacement": final_disp,
+        "substructures": model.n_substructures,
+        "pd_nodes": pd_nodes,
+        "bonds": model.bonds,
+        "broken_bonds": broken,
+        "events": {k: (None if v is None else {"step": int(v[0]), "load": float(v[1])}) for k, v in ev.items()},
+        "interrupted": interrupted is not None,
+        "error": None if error is None or interrupted is not None else f"{type(error).__name__}: {error}",
+        "deck": str(deck.source),
+    }
+    if interrupted is not None:
+        summary["signal"] = interrupted.signame  # type: ignore[attr-defined]
+    if unstable:
+        summary["instability"] = {"step": instability_step(error), "message": str(error)}  # type: ignore[arg-type]
+    if resumed_from is not None:
+        summary["resumed_from"] = int(resumed_from)
+    if checkpoint_name is not None:
+        summary["checkpoint"] = checkpoint_name
+    return summary
