@@ -108,18 +108,9 @@ class Checkpoint:
 
 
 def writer_state(writer: ResultWriter) -> dict[str, Any]:
-    """What :func:`reopen_writer` needs to continue ``writer``'s results directory.
-
-    Reads the writer's bookkeeping (its private attributes: output.py has no public accessor
-    for them yet)."""
-    return {
-        "columns": {c: list(v) for c, v in writer._columns.items()},
-        "pvd_entries": [list(e) for e in writer._pvd_entries],
-        "snap_x": list(writer._snap_x),
-        "snap_damage": list(writer._snap_damage),
-        "snap_replaced": list(writer._snap_replaced),
-        "last": dict(writer._last),
-    }
+    """What :func:`reopen_writer` needs to continue ``writer``'s results directory
+    (:meth:`ResultWriter.state`)."""
+    return writer.state()
 
 
 def save_checkpoint(
@@ -238,11 +229,6 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     )
 
 
-def _fmt_row(values: dict[str, Any]) -> list[str]:
-    """One history.csv row exactly as ResultWriter writes it (ints as ints, floats with repr)."""
-    return [str(int(values[c])) if c in _INT_COLUMNS else repr(float(values[c])) for c in HISTORY_COLUMNS]
-
-
 def reopen_writer(
     out_dir: str | os.PathLike[str],
     state: dict[str, Any],
@@ -276,22 +262,5 @@ def reopen_writer(
             for f in keep_dir.iterdir():
                 os.replace(f, w.fields_dir / f.name)
         shutil.rmtree(keep_dir, ignore_errors=True)
-    cols = state.get("columns") or {c: [] for c in HISTORY_COLUMNS}
-    n = len(cols["step"])
-    assert w._history_file is not None
-    for k in range(n):
-        row = _fmt_row({c: cols[c][k] for c in HISTORY_COLUMNS})
-        w._csv.writerow(row)
-        for c, cell in zip(HISTORY_COLUMNS, row):
-            w._columns[c].append(int(cell) if c in _INT_COLUMNS else float(cell))
-    w._history_file.flush()
-    w._snap_x = [np.asarray(a) for a in state.get("snap_x", [])]
-    w._snap_damage = [np.asarray(a) for a in state.get("snap_damage", [])]
-    w._snap_replaced = [np.asarray(a) for a in state.get("snap_replaced", [])]
-    w._last = {k: np.asarray(v) for k, v in (state.get("last") or {}).items()}
-    if vtk:
-        w._pvd_entries = [e for e in entries if (out / e[2]).exists()]
-        if w._pvd_entries:
-            w._write_pvd()
-    w.checkpoint()  # snapshots.npz of the records kept
+    w.continue_from(state)
     return w

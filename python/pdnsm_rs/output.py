@@ -1,6 +1,7 @@
 """The results directory of a run (DESIGN.md §4.3), written from plain numpy arrays.
 
-Pure Python (numpy; the VTU files are written directly, and the tests read them back with meshio).
+Pure Python (numpy; the VTU files are written directly by :mod:`pdnsm_rs.vtk`, and the tests read
+them back with meshio).
 It never touches the Rust core, so it can be tested, and a results directory can be re-read, without
 the extension. Every file that a reader may open while the run is
 still going (or after it was killed, even with SIGKILL) is kept valid at all times:
@@ -35,10 +36,11 @@ import os
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import IO, Any, Optional
-from xml.sax.saxutils import quoteattr
+from typing import IO, Any
 
 import numpy as np
+
+from pdnsm_rs.vtk import points3, pvd_bytes, write_vtu
 
 __all__ = [
     "HISTORY_COLUMNS",
@@ -141,13 +143,6 @@ def _fmt(value: Any, integer: bool) -> str:
     return repr(float(value))
 
 
-def _points3(a: np.ndarray) -> np.ndarray:
-    """(n,2) -> (n,3) with z = 0: ParaView wants 3-component points and vectors."""
-    out = np.zeros((a.shape[0], 3), dtype=np.float64)
-    out[:, :2] = a
-    return out
-
-
 def _as_2col(name: str, a: Any, rows: int | None = None) -> np.ndarray:
     """Validate an (n,2) float array (``None`` -> (0,2)); ``rows`` fixes n if given."""
     arr = np.zeros((0, 2)) if a is None else np.asarray(a, dtype=np.float64)
@@ -191,65 +186,6 @@ def _as_elements(a: Any, n_nodes: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 # the writer
 # --------------------------------------------------------------------------------------------------
-
-
-_VTK_CELL = {"vertex": (1, 1), "quad": (9, 4)}  # meshio cell name -> (VTK type, nodes per cell)
-
-
-def _write_vtu(
-    path: Path,
-    points: np.ndarray,
-    cell_type: str,
-    cells: np.ndarray,
-    point_data: dict[str, np.ndarray],
-    cell_data: Optional[dict[str, np.ndarray]] = None,
-) -> None:
-    """A VTK XML UnstructuredGrid with its arrays appended raw (uncompressed, little-endian, UInt64
-    block headers), readable by ParaView and meshio. For 5,600 particles it took 1.6 ms against
-    3.9 ms for meshio's binary writer, measured side by side; meshio with zlib takes about 17 ms.
-    Case I writes two files at each of 181 records."""
-    vtk_type, per = _VTK_CELL[cell_type]
-    cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1, per)
-    blocks: list[bytes] = []
-    offset = 0
-
-    def array(name: Optional[str], a: np.ndarray, vtk: str, comps: int) -> str:
-        nonlocal offset
-        raw = np.ascontiguousarray(a).tobytes()
-        blocks.append(np.uint64(len(raw)).tobytes() + raw)
-        nm = f' Name="{name}"' if name else ""
-        nc = f' NumberOfComponents="{comps}"' if comps > 1 or name is None else ""
-        tag = f'<DataArray type="{vtk}"{nm}{nc} format="appended" offset="{offset}"/>'
-        offset += 8 + len(raw)
-        return tag
-
-    def data(a: np.ndarray, name: str) -> str:
-        a = np.asarray(a)
-        if a.dtype.kind == "f":
-            a, vtk = a.astype("<f8"), "Float64"
-        else:
-            a, vtk = a.astype("<i4"), "Int32"
-        return array(name, a, vtk, 1 if a.ndim == 1 else a.shape[1])
-
-    pts = array(None, np.asarray(points, dtype="<f8"), "Float64", 3)
-    conn = array("connectivity", cells.astype("<i8"), "Int64", 1)
-    offs = array("offsets", (np.arange(1, len(cells) + 1, dtype="<i8") * per), "Int64", 1)
-    types = array("types", np.full(len(cells), vtk_type, dtype=np.uint8), "UInt8", 1)
-    pdata = "".join(data(v, k) for k, v in point_data.items())
-    cdata = "".join(data(v, k) for k, v in (cell_data or {}).items())
-    head = (
-        '<?xml version="1.0"?>\n'
-        '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
-        f'<UnstructuredGrid><Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(cells)}">\n'
-        f"<Points>{pts}</Points>\n<Cells>{conn}{offs}{types}</Cells>\n"
-        f"<PointData>{pdata}</PointData>\n<CellData>{cdata}</CellData>\n"
-        '</Piece></UnstructuredGrid>\n<AppendedData encoding="raw">\n_'
-    )
-    with open(path, "wb") as f:
-        f.write(head.encode("ascii"))
-        for b in blocks:
-            f.write(b)
-        f.write(b"\n</AppendedData>\n</VTKFile>\n")
 
 
 class ResultWriter:
@@ -324,6 +260,46 @@ class ResultWriter:
             c: np.asarray(v, dtype=np.int64 if c in _INT_COLUMNS else np.float64)
             for c, v in self._columns.items()
         }
+
+    # ---- continuing a directory (checkpoint/restart) ---------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        """The records written so far, as plain lists (for a checkpoint): history columns, ParaView
+        entries, per-record snapshot arrays and the last record's fields."""
+        return {
+            "columns": {c: list(v) for c, v in self._columns.items()},
+            "pvd_entries": [list(e) for e in self._pvd_entries],
+            "snap_x": list(self._snap_x),
+            "snap_damage": list(self._snap_damage),
+            "snap_replaced": list(self._snap_replaced),
+            "last": dict(self._last),
+        }
+
+    def continue_from(self, state: Mapping[str, Any]) -> None:
+        """Take over the records of :meth:`state` (of an earlier writer of this directory): rewrite
+        their ``history.csv`` rows, keep their snapshots and last record, re-list those of their
+        ``.vtu`` files that exist in ``fields.pvd``, and rewrite ``snapshots.npz``. Call it on a
+        fresh writer, before any :meth:`record`."""
+        if self.records:
+            raise RuntimeError("ResultWriter.continue_from() called after record()")
+        cols = state.get("columns") or {c: [] for c in HISTORY_COLUMNS}
+        assert self._history_file is not None
+        for k in range(len(cols["step"])):
+            row = [_fmt(cols[c][k], c in _INT_COLUMNS) for c in HISTORY_COLUMNS]
+            self._csv.writerow(row)
+            for c, cell in zip(HISTORY_COLUMNS, row):
+                self._columns[c].append(int(cell) if c in _INT_COLUMNS else float(cell))
+        self._history_file.flush()
+        self._snap_x = [np.asarray(a) for a in state.get("snap_x", [])]
+        self._snap_damage = [np.asarray(a) for a in state.get("snap_damage", [])]
+        self._snap_replaced = [np.asarray(a) for a in state.get("snap_replaced", [])]
+        self._last = {k: np.asarray(v) for k, v in (state.get("last") or {}).items()}
+        if self.vtk:
+            entries = [(float(a), int(b), str(c)) for a, b, c in state.get("pvd_entries", [])]
+            self._pvd_entries = [e for e in entries if (self.out_dir / e[2]).exists()]
+            if self._pvd_entries:
+                self._write_pvd()
+        self.checkpoint()  # snapshots.npz of the records kept
 
     # ---- one record ------------------------------------------------------------------------------
 
@@ -407,22 +383,22 @@ class ResultWriter:
     ) -> None:
         if x.shape[0]:
             name = f"fields/pd_{k:06d}.vtu"
-            _write_vtu(
+            write_vtu(
                 self.out_dir / name,
-                _points3(x),
+                points3(x),
                 "vertex",
                 np.arange(x.shape[0], dtype=np.int64),
-                {"damage": d.astype(np.float64), "displacement": _points3(u)},
+                {"damage": d.astype(np.float64), "displacement": points3(u)},
             )
             self._pvd_entries.append((load, 0, name))
         if self.fe_nodes.shape[0] and self.fe_elements.shape[0]:
             name = f"fields/fe_{k:06d}.vtu"
-            _write_vtu(
+            write_vtu(
                 self.out_dir / name,
-                _points3(self.fe_nodes),
+                points3(self.fe_nodes),
                 "quad",
                 self.fe_elements,
-                {"displacement": _points3(fu)},
+                {"displacement": points3(fu)},
                 {"replaced": rep.astype(np.int32)},
             )
             self._pvd_entries.append((load, 1, name))
@@ -430,17 +406,7 @@ class ResultWriter:
 
     def _write_pvd(self) -> None:
         """Rewrite the ParaView collection atomically (timestep = load, part 0 = PD, 1 = FE)."""
-        lines = [
-            '<?xml version="1.0"?>',
-            '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
-            "  <Collection>",
-        ]
-        for load, part, name in self._pvd_entries:
-            lines.append(
-                f'    <DataSet timestep={quoteattr(repr(load))} group="" part="{part}" file={quoteattr(name)}/>'
-            )
-        lines += ["  </Collection>", "</VTKFile>", ""]
-        data = "\n".join(lines).encode("utf-8")
+        data = pvd_bytes(self._pvd_entries)
         # Atomic rename, no fsync: a killed process (even SIGKILL) leaves the old or the new index,
         # both valid; fsync would only guard against power loss and cost a disk flush per record.
         atomic_write(self.out_dir / "fields.pvd", lambda f: f.write(data))
