@@ -229,3 +229,98 @@ def test_interrupt_writes_valid_results(tmp_path: Path):
     root = ET.parse(out / "fields.pvd").getroot()
     files = [d.get("file") for d in root.iter("DataSet")]
     assert files and all((out / f).exists() for f in files)
+
+
+# ---- the run loop's steps, one by one (pdnsm_rs.run.RunLoop) -----------------------------------
+
+
+def _run_loop(tmp_path: Path, text: str, **kw):
+    import importlib
+
+    run_mod = importlib.import_module("pdnsm_rs.run")  # the module (pdnsm_rs.run is the function)
+    return run_mod.RunLoop(parse_deck(text), out=tmp_path / "loop", **kw)
+
+
+def test_failure_names_the_mode_and_ends_the_run_as_stop_at_says():
+    """The one Python reading of the core's events: the summary's failure mode and the stop rule."""
+    from pdnsm_rs.summary import Failure
+
+    def ev(tc=None, col=None):
+        return {"first_failure": None, "elastic_limit": None, "through_crack": tc, "collapse": col}
+
+    cases = {
+        (None, None): (None, False),
+        ((10, 1.0), None): ("through_crack", False),
+        (None, (12, 1.2)): ("collapse", True),
+        ((10, 1.0), (12, 1.2)): ("through_crack", True),  # a crack through, then the collapse
+        ((12, 1.2), (12, 1.2)): ("through_crack", True),  # both at one step: the crack names it
+        ((14, 1.4), (12, 1.2)): ("collapse", True),
+    }
+    for (tc, col), (mode, collapsed) in cases.items():
+        f = Failure.from_events(ev(tc, col))
+        assert (f.mode, f.collapsed) == (mode, collapsed)
+        assert f.ends_run("through_crack") == (tc is not None or col is not None)
+        assert f.ends_run("collapse") == (col is not None)
+        assert not f.ends_run("max_steps")
+
+
+def test_run_loop_start_one_chunk_record_and_finish(tmp_path: Path):
+    """start() writes the record of step 0; run_chunk() advances to the next record step and records
+    it; finish() writes the summary of where the model is."""
+    loop = _run_loop(tmp_path, deck_text(steps=200, record=100, tail=COLUMN1))
+    assert loop.writer.records == 0 and loop.model.step == 0
+    loop.start()
+    assert loop.writer.records == 1 and loop.post_done
+    assert loop.next_target() == 100
+    assert not loop.chunk_end(0) and loop.chunk_end(100) and not loop.chunk_end(150) and loop.chunk_end(200)
+    asked, done = loop.advance_chunk()
+    assert (asked, done) == (100, 100) and loop.model.step == 100
+    assert not loop.post_done and not loop.stop_reached(asked, done)
+    loop.end_chunk()
+    assert loop.post_done and list(loop.writer.history["step"]) == [0, 100]
+    loop.record()  # a record is a record, due or not
+    assert loop.writer.records == 3
+    res = loop.finish()
+    assert res.summary["steps"] == 100 and res.summary["failure_mode"] is None
+    assert json.loads((tmp_path / "loop" / "summary.json").read_text())["steps"] == 100
+
+
+def test_stop_reached_asks_the_core_and_reads_a_stop_on_the_last_step(tmp_path: Path):
+    """The core stops advance() at the through-crack (fewer steps done than asked); a stop on the
+    last step asked is read from the core's events, with the same answer."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_checkpoint import case1_text
+
+    text = case1_text(max_steps=1600, record=1600, checkpoint_every=0, vtk=False)
+    loop = _run_loop(tmp_path, text)
+    asked, done = loop.advance_chunk()  # to max_steps in one call; the core stops at the crack
+    assert done < asked and loop.stop_reached(asked, done)
+    crack = loop.model.events()["through_crack"]
+    assert crack is not None
+    # the same model again, asked for exactly the steps to the crack: done == asked
+    again = _run_loop(tmp_path / "again", text)
+    n = loop.model.step
+    assert not again.stop_reached(n - 1, again.model.advance(n - 1, stop_at=again.stop_at))
+    assert again.model.advance(1, stop_at=again.stop_at) == 1
+    assert again.stop_reached(1, 1)  # the core's events say so
+    assert again.model.events()["through_crack"] == crack
+
+
+def test_policy_runs_between_chunks_and_not_after_the_stop(tmp_path: Path):
+    """apply_policy() isolates what the policy selects; post_chunk() skips it once stopped."""
+    text = deck_text(
+        load="increment = 40.0",
+        steps=400,
+        record=100,
+        tail="\n[crack_detection]\nenabled = true\nthreshold = 0.05\nevery = 100\n",
+    )
+    loop = _run_loop(tmp_path, text)
+    loop.start()
+    loop.run_chunk()
+    assert loop.model.n_substructures > 0  # the strain of 40 N/step trips 0.05 s0 by step 100
+    before = np.asarray(loop.model.replaced()).sum()
+    loop.stopped = True  # as at the stop: the record is due, the policy is not
+    loop.advance_chunk()
+    loop.post_chunk()
+    assert np.asarray(loop.model.replaced()).sum() == before
+    assert loop.writer.records == 3
