@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,8 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pdnsm_rs  # noqa: E402
-from pdnsm_rs.deck import parse_deck  # noqa: E402
-from validate_paper import EXAMPLES, ROOT, apply, deck_dict, dump_toml  # noqa: E402
+from _common import ROOT, apply, deck_dict, emit, make_deck, progress  # noqa: E402
 
 RUNS: list[tuple[str, str, dict[str, Any]]] = [
     # (name, base deck, changes)
@@ -67,7 +65,7 @@ def main(argv=None) -> int:
             d["load"][0]["increment"] = 3.0  # the master responds within ~1,300 steps (one period)
             d.setdefault("crack_detection", {})["every"] = 20
         out = a.out / f"run_{k}"
-        deck = parse_deck(dump_toml(d), source=f"{out.name}.toml", base_dir=EXAMPLES)
+        deck = make_deck(d, f"{out.name}.toml")
         t0 = time.perf_counter()
         s = pdnsm_rs.run(deck, out=out, progress=False).summary
         r = {
@@ -87,12 +85,12 @@ def main(argv=None) -> int:
             i = int(np.argmax(z["pd_damage"]))
             r["max_damage_at"] = z["pd_x"][i].tolist()
         report["runs"].append(r)
-        print(json.dumps(r), file=sys.stderr)
+        progress(r)
     ref = report["runs"][0]
     for r in report["runs"]:
         for key in ("first_failure_load", "elastic_limit_load", "ultimate_load"):
             r[key + "_vs_given"] = (None if r[key] is None or ref[key] is None else (r[key] - ref[key]) / ref[key])
-    print(json.dumps(report, indent=2))
+    emit(report)
     return 0
 
 

@@ -38,17 +38,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pdnsm_rs  # noqa: E402
-from pdnsm_rs.deck import parse_deck  # noqa: E402
 from pdnsm_rs.plot import _lattice_image, _spacing  # noqa: E402
-from validate_paper import (  # noqa: E402
-    EXAMPLES,
-    ROOT,
-    apply,
-    crack_reaches_boundary,
-    cracked_records,
-    deck_dict,
-    dump_toml,
-)
+
+from _common import ROOT, apply, deck_dict, emit, make_deck, progress  # noqa: E402
+from validate_paper import crack_reaches_boundary, cracked_records  # noqa: E402
 
 #: Relative changes of the load increment (0 = the deck itself).
 PERTURBATIONS = [0.0, 1e-12, -1e-12, 2e-12, -2e-12, 3e-12, 1e-11, -1e-11, 1e-10, -1e-10]
@@ -158,7 +151,7 @@ def top_fibre_strain(out: Path, load: float, deck: dict[str, Any]) -> dict[str, 
 def one_run(job: dict[str, Any]) -> dict[str, Any]:
     d = job["deck"]
     out = Path(job["out"])
-    deck = parse_deck(dump_toml(d), source=f"{out.name}.toml", base_dir=EXAMPLES)
+    deck = make_deck(d, f"{out.name}.toml")
     t0 = time.perf_counter()
     s = pdnsm_rs.run(deck, out=out, progress=False, threads=1).summary
     z = np.load(out / "final_state.npz")
@@ -333,7 +326,7 @@ def main(argv=None) -> int:
             r["top_fibre_strain_vs_beam_theory"] = top_fibre_strain(a.out / r["out"], r["final_load"],
                                                                     deck_dict("case1"))
         rep.update(summaries(rep["runs"]))
-        print(json.dumps(rep, indent=2))
+        emit(rep)
         return 0
     if a.replot is not None:
         if a.figure is None:
@@ -373,7 +366,7 @@ def main(argv=None) -> int:
         results = list(ex.map(one_run, jobs))
     for j, r in zip(jobs, results):
         r["group"] = j["group"]
-        print(json.dumps(r), file=sys.stderr)
+        progress(r)
 
     report = {
         "benchmark": "adaptive_ultimate",
@@ -388,7 +381,7 @@ def main(argv=None) -> int:
     }
     if a.figure is not None:
         figure_of(results, a.out, a.figure)
-    print(json.dumps(report, indent=2))
+    emit(report)
     return 0
 
 

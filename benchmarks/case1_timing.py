@@ -19,10 +19,8 @@ Prints one JSON object. ``--smoke`` runs a 600-step version (tests/test_benchmar
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
-import platform
 import re
 import shutil
 import statistics
@@ -31,155 +29,22 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
-PYTHON = sys.executable
-CLI = [PYTHON, "-m", "pdnsm_rs"]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-# --------------------------------------------------------------------------------------------
-# helpers shared by the other benchmark scripts (memory.py, fullpd_vs_nsm.py import them)
-
-
-def machine() -> dict[str, Any]:
-    """Which machine, which code: CPU model and count, load average, git commit, core library."""
-    model = platform.processor() or "?"
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        m = re.search(r"^Model name:\s*(.+)$", out, re.M)
-        if m:
-            model = m.group(1).strip()
-    except OSError:
-        pass
-    commit = None
-    dirty = None
-    try:
-        commit = subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        st = subprocess.run(
-            ["git", "-C", str(ROOT), "status", "--porcelain", "--", "rust"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-        dirty = bool(st.strip())
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    core = None
-    try:
-        import pdnsm_rs._core as c
-
-        p = Path(c.__file__)
-        core = {
-            "file": p.name,
-            "sha256_12": hashlib.sha256(p.read_bytes()).hexdigest()[:12],
-            "mtime": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(p.stat().st_mtime)),
-            "version": getattr(c, "__version__", None),
-        }
-    except Exception as e:  # pragma: no cover - reported, not fatal
-        core = {"error": str(e)}
-    return {
-        "cpu_model": model,
-        "cpus": os.cpu_count(),
-        "loadavg": list(os.getloadavg()),
-        "git_commit": commit,
-        "rust_tree_dirty": dirty,
-        "core": core,
-        "python": platform.python_version(),
-        "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
-    }
-
-
-def deck_text(deck: Path, max_steps: Optional[int] = None, method: Optional[str] = None) -> str:
-    """The deck's text, optionally with ``analysis.max_steps`` / ``analysis.method`` replaced."""
-    text = deck.read_text(encoding="utf-8")
-    if max_steps is not None:
-        text, n = re.subn(r"(?m)^max_steps\s*=.*$", f"max_steps = {int(max_steps)}", text)
-        if n != 1:
-            raise SystemExit(f"{deck}: cannot find one 'max_steps =' line to replace")
-    if method is not None:
-        text, n = re.subn(r'(?m)^method\s*=\s*"[a-z]+"', f'method = "{method}"', text)
-        if n != 1:
-            raise SystemExit(f"{deck}: cannot find one 'method =' line to replace")
-    return text
-
-
-def write_deck(
-    deck: Path, where: Path, max_steps: Optional[int] = None, method: Optional[str] = None
-) -> Path:
-    """A copy of ``deck`` (edited as :func:`deck_text`) in ``where``; returns its path."""
-    if max_steps is None and method is None:
-        return deck
-    where.mkdir(parents=True, exist_ok=True)
-    p = where / f"{deck.stem}_{method or 'deck'}_{max_steps or 'full'}.toml"
-    p.write_text(deck_text(deck, max_steps, method), encoding="utf-8")
-    return p
-
-
-def run_child(cmd: list[str], cwd: Path = ROOT) -> dict[str, Any]:
-    """Run ``cmd``; wall time, exit code, user/system CPU and peak RSS of that child (os.wait4)."""
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        t0 = time.perf_counter()
-        p = subprocess.Popen(cmd, cwd=str(cwd), stdout=out, stderr=err)
-        _, status, ru = os.wait4(p.pid, 0)
-        wall = time.perf_counter() - t0
-        p.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        stdout = out.read().decode(errors="replace")
-        stderr = err.read().decode(errors="replace")
-    if p.returncode != 0:
-        raise SystemExit(f"command failed ({p.returncode}): {' '.join(cmd)}\n{stderr[-2000:]}")
-    return {
-        "wall_s": wall,
-        "user_s": ru.ru_utime,
-        "sys_s": ru.ru_stime,
-        "max_rss_mb": ru.ru_maxrss / 1024.0,  # Linux: kilobytes
-        "stdout": stdout,
-    }
-
-
-def run_cli(deck: Path, out: Path, threads: Optional[int], method: Optional[str] = None) -> dict[str, Any]:
-    """``pdnsm run DECK --out OUT --quiet [--threads N] [--method M]`` as a child, with its summary."""
-    cmd = CLI + ["run", str(deck), "--out", str(out), "--quiet"]
-    if threads is not None:
-        cmd += ["--threads", str(threads)]
-    if method is not None:
-        cmd += ["--method", method]
-    r = run_child(cmd)
-    r.pop("stdout")
-    s = json.loads((out / "summary.json").read_text())
-    keep = (
-        "method",
-        "steps",
-        "wall_time_s",
-        "threads",
-        "pd_nodes",
-        "bonds",
-        "broken_bonds",
-        "first_failure_load",
-        "elastic_limit_load",
-        "ultimate_load",
-        "final_load",
-        "failure_mode",
-        "time_step",
-    )
-    r["summary"] = {k: s.get(k) for k in keep}
-    return r
-
-
-def stats(values: list[float]) -> dict[str, float]:
-    """Median, min, max and relative spread ((max - min) / median) of a list of timings."""
-    med = statistics.median(values)
-    return {
-        "median": med,
-        "min": min(values),
-        "max": max(values),
-        "spread": (max(values) - min(values)) / med if med else 0.0,
-        "n": len(values),
-    }
-
+from _common import (  # noqa: E402
+    CLI,
+    PYTHON,
+    ROOT,
+    emit,
+    interleaved,
+    machine,
+    run_child,
+    run_cli,
+    stats,
+    write_deck,
+)
 
 # --------------------------------------------------------------------------------------------
 # profiles
@@ -215,7 +80,7 @@ def _pyprofile_child(deck: Path, out: Path, threads: int, result: Path) -> None:
         key = None
         if "advance" in name and "Model" in name:
             key = "rust_advance"
-        elif file.endswith("pdnsm_rs/run.py") and name == "_record":
+        elif file.endswith("pdnsm_rs/run.py") and name == "record":  # RunLoop.record
             key = "records"
         elif "pd_fields" in name:
             key = "records_pd_fields"
@@ -430,10 +295,13 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="pdnsm_case1_") as tmp:
         tmpd = Path(tmp)
         deck = write_deck(a.deck.resolve(), tmpd, max_steps=max_steps)
-        runs: dict[int, list[dict[str, Any]]] = {t: [] for t in threads}
-        for rep in range(a.repeats):  # interleaved
-            for t in threads:
-                runs[t].append(run_cli(deck, tmpd / f"run_t{t}_r{rep}", t))
+        count = {t: 0 for t in threads}
+
+        def one(t: int) -> dict[str, Any]:
+            count[t] += 1
+            return run_cli(deck, tmpd / f"run_t{t}_r{count[t] - 1}", t)
+
+        runs = interleaved(a.repeats, threads, one)
         result: dict[str, Any] = {
             "benchmark": "case1_timing",
             "deck": str(a.deck),
@@ -471,7 +339,7 @@ def main(argv=None) -> int:
                 result["profile_python"] = python_profile(deck, tmpd / "prof_py", pt)
             except SystemExit as e:  # keep the timings measured so far
                 result["profile_python"] = {"error": str(e)[-1500:]}
-                print(json.dumps(result, indent=2))
+                emit(result)
                 return 1
             bd = wall_breakdown(result["profile_python"], result["profile_perf"])
             result["wall_breakdown_s"] = bd
@@ -482,7 +350,7 @@ def main(argv=None) -> int:
                 figure(bd, title, a.figure)
                 result["figure"] = str(a.figure)
         result["machine"]["loadavg_end"] = list(os.getloadavg())
-    print(json.dumps(result, indent=2))
+    emit(result)
     return 0
 
 

@@ -9,22 +9,24 @@ deflection changes by less than 1e-5 (relative) over a block of steps. Prints JS
 from __future__ import annotations
 
 import argparse
-import json
 import re
+import sys
 import time
 from pathlib import Path
 
-import pdnsm_rs
-from pdnsm_rs.deck import parse_deck
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parent.parent
+import pdnsm_rs  # noqa: E402
+from pdnsm_rs.deck import parse_deck  # noqa: E402
+
+from _common import EXAMPLES, emit  # noqa: E402
 
 
 def deck(method: str) -> "pdnsm_rs.deck.Deck":
-    s = (ROOT / "examples" / "case1.toml").read_text()
+    s = (EXAMPLES / "case1.toml").read_text()
     s = s.replace("increment = 0.03", "value = 1000.0").replace("critical_stretch = 8e-5", "critical_stretch = 1.0")
     s = re.sub(r'(?m)^method = "nsm"', f'method = "{method}"', s)
-    return parse_deck(s, source=f"case1_elastic_{method}.toml", base_dir=ROOT / "examples")
+    return parse_deck(s, source=f"case1_elastic_{method}.toml", base_dir=EXAMPLES)
 
 
 def settle(method: str, block: int, max_steps: int, tol: float) -> dict:
@@ -62,7 +64,7 @@ def main(argv=None) -> int:
         "nsm_vs_fullpd": runs["nsm"]["tip_deflection_m"] / runs["fullpd"]["tip_deflection_m"] - 1.0,
         "beam_theory_m": {"euler_bernoulli": 1.1364e-4, "timoshenko": 1.1727e-4},
     }
-    print(json.dumps(out, indent=2))
+    emit(out)
     return 0
 
 

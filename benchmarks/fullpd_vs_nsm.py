@@ -23,10 +23,8 @@ Prints one JSON object. ``--smoke``: a few steps of each (tests/test_benchmarks.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
-import statistics
 import sys
 import tempfile
 import time
@@ -35,7 +33,7 @@ from typing import Any, Optional
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from case1_timing import ROOT, deck_text, machine, run_cli, stats  # noqa: E402
+from _common import ROOT, deck_text, emit, interleaved, machine, run_cli, stats  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -200,11 +198,12 @@ def main(argv=None) -> int:
     del nsm_model
     texts = {m: equal_deck_text(deck, m, dt) for m in ("nsm", "fullpd")}
     n_steps = {"nsm": a.nsm_steps, "fullpd": a.fullpd_steps}
-    raw: dict[str, dict[int, list[dict[str, Any]]]] = {m: {t: [] for t in threads} for m in texts}
-    for _ in range(a.repeats):  # interleaved: method, threads
-        for t in threads:
-            for m in ("nsm", "fullpd"):
-                raw[m][t].append(per_step(texts[m], str(deck), t, n_steps[m], warm))
+    by_config = interleaved(  # threads, then method
+        a.repeats,
+        [(t, m) for t in threads for m in ("nsm", "fullpd")],
+        lambda c: per_step(texts[c[1]], str(deck), c[0], n_steps[c[1]], warm),
+    )
+    raw = {m: {t: by_config[(t, m)] for t in threads} for m in texts}
     result: dict[str, Any] = {
         "benchmark": "fullpd_vs_nsm",
         "smoke": a.smoke,
@@ -292,7 +291,7 @@ def main(argv=None) -> int:
         figure(result, a.figure)
         result["figure"] = str(a.figure)
     result["machine"]["loadavg_end"] = list(os.getloadavg())
-    print(json.dumps(result, indent=2))
+    emit(result)
     return 0
 
 

@@ -17,7 +17,6 @@ Prints one JSON object. ``--smoke``: 200-step runs (tests/test_benchmarks.py).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -25,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from case1_timing import PYTHON, ROOT, machine, run_child, run_cli, write_deck  # noqa: E402
+from _common import PYTHON, ROOT, emit, machine, run_child, run_cli, write_deck  # noqa: E402
 
 _IMPORTS_CORE = "import pdnsm_rs, pdnsm_rs.deck"
 _IMPORTS_ALL = "import pdnsm_rs, pdnsm_rs.deck, pdnsm_rs.run, pdnsm_rs.plot, matplotlib.pyplot, meshio"
@@ -93,7 +92,7 @@ def main(argv=None) -> int:
         if "run_nsm" in p and "run_fullpd" in p:
             res["run_ratio"] = p["run_fullpd"] / p["run_nsm"]
     res["machine"]["loadavg_end"] = list(os.getloadavg())
-    print(json.dumps(res, indent=2))
+    emit(res)
     return 0
 
 

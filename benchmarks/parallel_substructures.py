@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -15,9 +14,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pdnsm_rs  # noqa: E402
 from pdnsm_rs.deck import parse_deck  # noqa: E402
+
+from _common import emit, interleaved  # noqa: E402
 from test_run import deck_text  # noqa: E402
 
 # Two 0.1 x 0.2 m regions of 5000 free particles each (column 1 and the column at x = 0.5..0.6).
@@ -38,27 +40,21 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args(argv)
-    runs: dict[int, list[float]] = {1: [], 2: []}
-    for _ in range(a.repeats):  # interleaved, so that machine noise hits both alike
-        for t in (1, 2):
-            runs[t].append(measure(t, a.steps))
+    runs = interleaved(a.repeats, (1, 2), lambda t: measure(t, a.steps))  # so that noise hits both alike
     med = {t: statistics.median(v) for t, v in runs.items()}
-    print(
-        json.dumps(
-            {
-                "benchmark": "parallel_substructures",
-                "substructures": 2,
-                "particles_per_substructure": 5600,
-                "steps": a.steps,
-                "repeats": a.repeats,
-                "cpus": os.cpu_count(),
-                "seconds_per_step_1_thread": med[1],
-                "seconds_per_step_2_threads": med[2],
-                "speedup": med[1] / med[2],
-                "all_runs": runs,
-            },
-            indent=2,
-        )
+    emit(
+        {
+            "benchmark": "parallel_substructures",
+            "substructures": 2,
+            "particles_per_substructure": 5600,
+            "steps": a.steps,
+            "repeats": a.repeats,
+            "cpus": os.cpu_count(),
+            "seconds_per_step_1_thread": med[1],
+            "seconds_per_step_2_threads": med[2],
+            "speedup": med[1] / med[2],
+            "all_runs": runs,
+        }
     )
     return 0
 

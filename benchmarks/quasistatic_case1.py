@@ -14,7 +14,6 @@ there stay intact; the run reports the largest stretch they reach (`far_max_stre
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,9 +23,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pdnsm_rs  # noqa: E402
-from pdnsm_rs.deck import parse_deck  # noqa: E402
 from pdnsm_rs.quasistatic import QuasiStatic  # noqa: E402
-from validate_paper import EXAMPLES, ROOT, apply, deck_dict, dump_toml  # noqa: E402
+from _common import apply, deck_dict, emit, make_deck, progress  # noqa: E402
 
 FRAMES = [1545.0, 1605.0, 1755.0, 1995.0]  # the paper's case I frames (PHYSICS.md §8.4)
 
@@ -68,7 +66,7 @@ def main(argv=None) -> int:
     results = {}
     for method in a.methods.split(","):
         d = apply(base, {"analysis": {"method": method}, "output": {"vtk": False, "plots": False}})
-        deck = parse_deck(dump_toml(d), source=f"qs_{method}.toml", base_dir=EXAMPLES)
+        deck = make_deck(d, f"qs_{method}.toml")
         t0 = time.perf_counter()
         model = pdnsm_rs.build_model(deck)
         qs = QuasiStatic(model, s0=s0, crack_damage=cd,
@@ -83,7 +81,7 @@ def main(argv=None) -> int:
         row["cracked_at_frames"] = {str(k): int(np.sum(qs.free & (v >= cd))) for k, v in sorted(r.snapshots.items())}
         report["runs"][method] = row
         results[method] = r
-        print(json.dumps(row), file=sys.stderr)
+        progress(row)
     if "nsm" in results and "fullpd" in results:
         # Crack-path agreement in the NSM region (full PD is cut to it), within one horizon.
         h = float(base["peridynamics"]["horizon"])
@@ -98,7 +96,7 @@ def main(argv=None) -> int:
         report["path_disagreement_within_horizon"] = agree
     if a.figure is not None:
         _figure(results, cd, a.figure)
-    print(json.dumps(report, indent=2))
+    emit(report)
     return 0
 
 
@@ -109,7 +107,7 @@ def solve_cost(base: dict, linear_beyond: float) -> int:
     out = {"benchmark": "quasistatic_case1 --solve-cost", "version": pdnsm_rs.__version__, "runs": []}
     for method, x_lin in (("fullpd", None), ("fullpd", linear_beyond), ("nsm", None)):
         d = apply(base, {"analysis": {"method": method}, "output": {"vtk": False, "plots": False}})
-        model = pdnsm_rs.build_model(parse_deck(dump_toml(d), source=f"qs_{method}.toml", base_dir=EXAMPLES))
+        model = pdnsm_rs.build_model(make_deck(d, f"qs_{method}.toml"))
         qs = QuasiStatic(model, s0=s0, linear_beyond_x=x_lin)
         t0 = time.perf_counter()
         qs._prepare()
@@ -125,7 +123,7 @@ def solve_cost(base: dict, linear_beyond: float) -> int:
     nsm = out["runs"][-1]["factor_solve_s"]
     for r in out["runs"]:
         r["vs_nsm"] = r["factor_solve_s"] / nsm
-    print(json.dumps(out, indent=2))
+    emit(out)
     return 0
 
 

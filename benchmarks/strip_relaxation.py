@@ -18,7 +18,6 @@ benchmarks/adaptive_ultimate.py measures it).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -28,9 +27,8 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pdnsm_rs  # noqa: E402
-from pdnsm_rs.deck import parse_deck  # noqa: E402
+from _common import apply, deck_dict, emit, make_deck  # noqa: E402
 from adaptive_ultimate import top_fibre_ratio  # noqa: E402
-from validate_paper import EXAMPLES, apply, deck_dict, dump_toml  # noqa: E402
 
 #: (name, method, [[substructure]] boxes, ADR iterations per step, or the [peridynamics] ADR keys)
 RUNS: list[tuple[str, str, list[list[float]], Any]] = [
@@ -66,7 +64,7 @@ def one(job: tuple[str, str, list[list[float]], int, int, int]) -> dict[str, Any
     d["substructure"] = [{"box": b} for b in boxes]
     if not boxes:
         del d["substructure"]
-    deck = parse_deck(dump_toml(d), source=f"{name}.toml", base_dir=EXAMPLES)
+    deck = make_deck(d, f"{name}.toml")
     model = pdnsm_rs.build_model(deck, threads=1)
     t0 = time.perf_counter()
     tip = []
@@ -97,8 +95,8 @@ def main(argv=None) -> int:
         d = r["tip_deflection"]
         r["tip_vs_fe_at_end"] = d[-1] / fe
         r["drift_last_chunk_vs_fe"] = (d[-1] - d[-2]) / fe if len(d) > 1 else None
-    print(json.dumps({"benchmark": "strip_relaxation", "version": pdnsm_rs.__version__, "steps": steps,
-                      "load_N": 1000.0, "runs": rows}, indent=2))
+    emit({"benchmark": "strip_relaxation", "version": pdnsm_rs.__version__, "steps": steps,
+          "load_N": 1000.0, "runs": rows})
     return 0
 
 

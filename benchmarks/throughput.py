@@ -14,7 +14,6 @@ the medians, min/max and the spread; ``--figure PNG`` draws throughput vs partic
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -22,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from case1_timing import machine, stats  # noqa: E402
+from _common import emit, interleaved, machine, stats  # noqa: E402
 
 import pdnsm_rs.bench as pbench  # noqa: E402
 
@@ -88,10 +87,7 @@ def main(argv=None) -> int:
     for n in grids:
         steps = steps_for(n, n, a.target_s)
         pbench.bench(n, n, 2, threads[0])  # warm-up (allocation, page faults)
-        runs: dict[int, list[dict]] = {t: [] for t in threads}
-        for _ in range(a.repeats):
-            for t in threads:
-                runs[t].append(pbench.bench(n, n, steps, t))
+        runs = interleaved(a.repeats, threads, lambda t: pbench.bench(n, n, steps, t))  # noqa: B023
         for t in threads:
             r0 = runs[t][0]
             med_rate = statistics.median(r["bond_updates_per_second"] for r in runs[t])
@@ -125,7 +121,7 @@ def main(argv=None) -> int:
     if a.figure is not None:
         figure(result, a.figure)
         result["figure"] = str(a.figure)
-    print(json.dumps(result, indent=2))
+    emit(result)
     return 0
 
 

@@ -10,22 +10,22 @@ agreement between the two, and a sensitivity study of case I. Prints JSON; write
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-import pdnsm_rs
-from pdnsm_rs.deck import parse_deck
-from pdnsm_rs.output import read_snapshots
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-ROOT = Path(__file__).resolve().parent.parent
-EXAMPLES = ROOT / "examples"
+import pdnsm_rs  # noqa: E402
+from pdnsm_rs.output import read_snapshots  # noqa: E402
+
+# EXAMPLES, apply, dump_toml are also imported from here by tests/test_quasistatic.py
+from _common import EXAMPLES, ROOT, apply, deck_dict, dump_toml, emit, make_deck, progress  # noqa: E402,F401
+
 
 # PHYSICS.md §8.4: (elastic limit, ultimate) in N, and the loads of the paper's damage figures.
 PAPER = {
@@ -60,48 +60,6 @@ SENSITIVITY_CASE2 = [
 ]
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(type(v))
-
-
-def dump_toml(d: dict) -> str:
-    """A minimal TOML writer for decks (scalars, arrays, tables, arrays of tables)."""
-    out = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list)) or (
-        isinstance(v, list) and not (v and isinstance(v[0], dict)))]
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.append(f"\n[{k}]")
-            out += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                out.append(f"\n[[{k}]]")
-                out += [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
-    return "\n".join(out) + "\n"
-
-
-def deck_dict(case: str) -> dict:
-    with open(EXAMPLES / f"{case}.toml", "rb") as f:
-        return tomllib.load(f)
-
-
-def apply(d: dict, changes: dict) -> dict:
-    d = copy.deepcopy(d)
-    for sec, kv in changes.items():
-        if isinstance(kv, dict):
-            d.setdefault(sec, {}).update(kv)
-        else:
-            d[sec] = kv
-    return d
-
-
 def run_one(d: dict, out: Path, *, method: str, smoke: bool, max_steps: int | None = None) -> dict:
     d = apply(d, {"analysis": {"method": method, "stop_at": "through_crack"}, "output": {"vtk": False, "plots": False}})
     if max_steps is not None:
@@ -109,7 +67,7 @@ def run_one(d: dict, out: Path, *, method: str, smoke: bool, max_steps: int | No
     if smoke:
         d = apply(d, {"analysis": {"max_steps": 300, "record_every": 100}})
         d["load"][0]["increment"] = 10.0
-    deck = parse_deck(dump_toml(d), source=f"{out.name}.toml", base_dir=EXAMPLES)
+    deck = make_deck(d, f"{out.name}.toml")
     t0 = time.perf_counter()
     res = pdnsm_rs.run(deck, out=out, progress=False)
     s = res.summary
@@ -266,7 +224,7 @@ def main(argv=None) -> int:
                     a.figures.mkdir(parents=True, exist_ok=True)
                     figure(case, {"nsm": runs[(case, "nsm")], "pdfem": runs[(case, "pdfem")]},
                            PAPER[case]["frames"], a.figures / f"paths_{case}.png")
-        print(json.dumps(merged, indent=2))
+        emit(merged)
         return 0
     cases = [c for c in a.cases.split(",") if c]
     methods = a.methods.split(",")
@@ -283,7 +241,7 @@ def main(argv=None) -> int:
                 r[key + "_error"] = None if r[key] is None else (r[key] - ref) / ref
             report["table"].append(r)
             runs[m] = out
-            print(json.dumps(r), file=sys.stderr)
+            progress(r)
         if len(runs) == 2:
             for L in PAPER[case]["frames"]:
                 d = path_disagreement(runs[methods[0]], runs[methods[1]], L)
@@ -299,18 +257,18 @@ def main(argv=None) -> int:
             r = run_one(apply(deck_dict("case1"), ch), out, method="nsm", smoke=a.smoke)
             r["variant"] = name
             report["sensitivity"].append(r)
-            print(json.dumps(r), file=sys.stderr)
+            progress(r)
     if a.sensitivity2:
         for name, ch in SENSITIVITY_CASE2:
             out = a.out / f"sens2_{len(report.setdefault('sensitivity_case2', [])):02d}"
             r = run_one(apply(deck_dict("case2"), ch), out, method="nsm", smoke=a.smoke)
             r["variant"] = name
             report["sensitivity_case2"].append(r)
-            print(json.dumps(r), file=sys.stderr)
+            progress(r)
     for group in ("table", "sensitivity", "sensitivity_case2"):
         for r in report.get(group, []):
             r["crack_at_region_boundary_load"] = crack_reaches_boundary(a.out / r["out"])
-    print(json.dumps(report, indent=2))
+    emit(report)
     return 0
 
 
