@@ -206,7 +206,7 @@ def run_child(cmd: list[str], cwd: Path = ROOT) -> dict[str, Any]:
     }
 
 
-#: The summary.json entries :func:`run_cli` keeps (DESIGN.md §4.3).
+#: The summary.json entries :func:`run_cli` keeps (docs/design.md §4.3).
 CLI_SUMMARY_KEYS = (
     "method",
     "steps",

@@ -283,7 +283,7 @@ class RunLoop:
             self.final_snapshot = self.snapshot(False, "end")
 
     def apply_policy(self) -> list[int]:
-        """The crack-detection policy on the master's state (PHYSICS.md §5.4 step 5): isolate the
+        """The crack-detection policy on the master's state (docs/physics.md §5.4 step 5): isolate the
         elements it selects into substructures; returns them."""
         model = self.model
         state = MasterState(

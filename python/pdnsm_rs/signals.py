@@ -1,4 +1,4 @@
-"""SIGINT/SIGTERM during a run: stop cleanly, between two chunks of steps (DESIGN.md §4.3).
+"""SIGINT/SIGTERM during a run: stop cleanly, between two chunks of steps (docs/design.md §4.3).
 
 :class:`SignalGuard` is installed by the run loop (:class:`pdnsm_rs.run.RunLoop`) for the duration
 of a run. While the core advances, a signal raises :class:`RunInterrupted` at once: the core's

@@ -1,7 +1,7 @@
-"""What a run reports: ``summary.json`` (DESIGN.md §4.3), and the run loop's one reading of the
+"""What a run reports: ``summary.json`` (docs/design.md §4.3), and the run loop's one reading of the
 core's failure events.
 
-The core detects the events of DESIGN.md §4.3 at the step (first bond failure, elastic limit,
+The core detects the events of docs/design.md §4.3 at the step (first bond failure, elastic limit,
 through-crack, collapse) and stops ``Model.advance`` at ``analysis.stop_at``. Python does not
 re-derive those events; it only *names* them: :class:`Failure` says which failure mode the events
 show (the summary's ``failure_mode`` and ``collapsed``), and the same two facts say whether the
@@ -86,7 +86,7 @@ def run_summary(
     resumed_from: Optional[int],
     checkpoint_name: Optional[str],
 ) -> dict[str, Any]:
-    """The summary.json dict of a run that ended (DESIGN.md §4.3), key order as written.
+    """The summary.json dict of a run that ended (docs/design.md §4.3), key order as written.
 
     After an instability (``error`` an :class:`InstabilityError`) the model's state is broken, so
     ``steps``, ``final_load``, ``final_displacement`` and ``broken_bonds`` come from the last good

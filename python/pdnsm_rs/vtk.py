@@ -1,4 +1,4 @@
-"""The ParaView files of a results directory (DESIGN.md §4.3): ``fields/*.vtu`` and ``fields.pvd``.
+"""The ParaView files of a results directory (docs/design.md §4.3): ``fields/*.vtu`` and ``fields.pvd``.
 
 Pure numpy: the VTK XML formats written directly (the tests read them back with meshio).
 :class:`pdnsm_rs.output.ResultWriter` decides what goes in them and when; this module only
