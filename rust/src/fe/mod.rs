@@ -3,14 +3,20 @@
 //! - [`q4`]: stateless bilinear Q4 plane-stress element math (shape functions, K_e with 2×2 Gauss,
 //!   lumped mass, strains, inverse isoparametric map).
 //! - [`mesh`]: a validated counter-clockwise quad mesh with the geometric queries of the coupling.
-//! - [`master`]: the master model: element-by-element K·D, lumped M, central difference with
-//!   mass-proportional damping (paper Eqs. 25–26), critical step and first frequency.
+//! - [`master`]: the master model: element-by-element K·D, lumped M, loads, supports, and the
+//!   central difference with mass-proportional damping (paper Eqs. 25–26).
+//! - [`eigen`]: the largest eigenvalue of M⁻¹(K + X) by Lanczos (critical time step, alone or
+//!   coupled, docs/physics.md §4.5, §5.6) and the first frequency (default damping, §5.2).
+//! - [`solve`]: Jacobi-preconditioned CG on the free DOFs with the element-by-element K (the
+//!   static solve of the collapse compliance, the inverse iteration of the first frequency).
 //!
 //! `fe` knows nothing of `pd` or `coupling` (DESIGN.md §1).
 
+pub mod eigen;
 pub mod master;
 pub mod mesh;
 pub mod q4;
+pub mod solve;
 
 pub use master::{LoadKind, Master, NodalLoad};
 pub use mesh::Mesh;
