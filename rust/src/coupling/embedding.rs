@@ -60,6 +60,32 @@ impl Embedding {
         }
         u
     }
+
+    /// Eqs. 12–13 (docs/physics.md §4.4): the consistent nodal forces of the embedded particles'
+    /// forces `f` (indexed by particle), F^b = Σ_i N(ξ_i)ᵀ f_i, added into `out` on the
+    /// substructure's local node slots (2 per slot), row by row in embedding order.
+    pub fn scatter_forces(&self, f: &[[f64; 2]], out: &mut [f64]) {
+        for r in 0..self.rows() {
+            let f = f[self.particle[r]];
+            for k in self.offsets[r]..self.offsets[r + 1] {
+                let (s, w) = (self.slot[k], self.weight[k]);
+                out[2 * s] += w * f[0];
+                out[2 * s + 1] += w * f[1];
+            }
+        }
+    }
+
+    /// Eq. 13 for one row on global master DOFs: out[2n..2n+2] += N_a(ξ_r) f for the nodes n of
+    /// row r (the transpose of [`Embedding::interpolate`]; used for the coupling stiffness of
+    /// docs/physics.md §5.6).
+    #[inline]
+    pub fn scatter_row_to_nodes(&self, r: usize, f: [f64; 2], out: &mut [f64]) {
+        for j in self.offsets[r]..self.offsets[r + 1] {
+            let (n, w) = (self.node[j], self.weight[j]);
+            out[2 * n] += w * f[0];
+            out[2 * n + 1] += w * f[1];
+        }
+    }
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ use crate::coupling::crack::{through_crack, BoundarySides, SurfaceLabels};
 use crate::coupling::embedding::Embedding;
 use crate::fe::master::Master;
 use crate::fe::q4::Quad;
-use crate::pd::{Host, ParticleSet, PdBody, PdParams, Precrack, Role};
+use crate::pd::{AdrStats, Host, ParticleSet, PdBody, PdParams, Precrack, Role};
 use crate::{Error, Result};
 
 /// How many ADR iterations a substructure does per master step (PHYSICS.md §5.4–5.5).
@@ -27,6 +27,21 @@ pub enum AdrMode {
         /// Iteration cap per step.
         max_iterations: usize,
     },
+}
+
+impl AdrMode {
+    /// Relax a PD body for one master step (docs/physics.md §3, §5.4 step 2.5, §5.5): the
+    /// single switch between the substructure solvers, used by every substructure's
+    /// [`Substructure::exchange`] and by the full-PD step.
+    pub fn relax(self, body: &mut PdBody) -> AdrStats {
+        match self {
+            AdrMode::Fixed(k) => body.iterate(k),
+            AdrMode::Tolerance {
+                tol,
+                max_iterations,
+            } => body.iterate_to_tolerance(tol, max_iterations),
+        }
+    }
 }
 
 /// Geometry shared by every substructure of a model: grid anchor and pre-cracks.
@@ -270,32 +285,28 @@ impl Substructure {
     /// PHYSICS.md §5.4 step 2: prescribe the embedded particles from the master displacements
     /// `d` (Eq. 11), advance the ADR, and form this substructure's corrector contribution
     /// Σ Nᵀ f_i (Eq. 13) plus K_s D_s when `with_ks` (NSM; not in PD-FEM), Eq. 15.
+    ///
+    /// This is the substructure's whole answer to one master step; the solver it runs is chosen
+    /// by `adr` ([`AdrMode::relax`]).
     pub fn exchange(&mut self, d: &[f64], master: &Master, with_ks: bool, adr: AdrMode) {
+        self.prescribe_embedded(d);
+        let stats = adr.relax(&mut self.body);
+        self.newly_broken = stats.newly_broken;
+        self.force.fill(0.0);
+        self.embedding
+            .scatter_forces(self.body.boundary_forces(), &mut self.force);
+        if with_ks {
+            self.add_linear_response(d, master);
+        }
+    }
+
+    /// Paper Eq. 11 (docs/physics.md §4.4, §5.3): every embedded particle follows the master,
+    /// u_i = N(ξ_i) D^b of its auxiliary element, from the master displacements `d`.
+    fn prescribe_embedded(&mut self, d: &[f64]) {
         let emb = &self.embedding;
         for r in 0..emb.rows() {
             let u = emb.interpolate(r, d);
             self.body.set_prescribed(emb.particle[r], u);
-        }
-        let stats = match adr {
-            AdrMode::Fixed(k) => self.body.iterate(k),
-            AdrMode::Tolerance {
-                tol,
-                max_iterations,
-            } => self.body.iterate_to_tolerance(tol, max_iterations),
-        };
-        self.newly_broken = stats.newly_broken;
-        self.force.fill(0.0);
-        let bf = self.body.boundary_forces();
-        for r in 0..emb.rows() {
-            let f = bf[emb.particle[r]];
-            for k in emb.offsets[r]..emb.offsets[r + 1] {
-                let (s, w) = (emb.slot[k], emb.weight[k]);
-                self.force[2 * s] += w * f[0];
-                self.force[2 * s + 1] += w * f[1];
-            }
-        }
-        if with_ks {
-            self.add_linear_response(d, master);
         }
     }
 
@@ -313,7 +324,13 @@ impl Substructure {
         }
     }
 
-    /// force += K_s D_s over the replaced elements.
+    /// The linear part of the force corrector, paper Eq. 15 (docs/physics.md §5.1):
+    /// force += K_s D_s over the replaced elements, with the master's own K_e and the same D^n
+    /// as the master's K D^n, so that the replaced elements' stiffness cancels exactly.
+    ///
+    /// Sign convention: F~_s = K_s D_s − R_s with R_s = −Σ_b F^b (Eq. 14), so the corrector is
+    /// K_s D_s + Σ Nᵀ f_i: the scattered embedded forces of [`Embedding::scatter_forces`] are
+    /// added, not subtracted, and this term is added on top of them.
     pub(crate) fn add_linear_response(&mut self, d: &[f64], master: &Master) {
         for (k, &e) in self.elements.iter().enumerate() {
             let ke = master.element_stiffness(e);
