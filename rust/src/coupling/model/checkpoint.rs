@@ -1,0 +1,236 @@
+//! Checkpoint and restart (issue 7): [`ModelState`], the complete mutable state of a coupled
+//! model, taken by [`Model::state`] and put back by [`Model::restore`] on a model built from the
+//! same deck, so that a resumed run continues bit for bit.
+
+use super::{Events, Method, Model};
+use crate::coupling::substructure::Substructure;
+use crate::pd::PdState;
+use crate::{Error, Result};
+
+/// State of one substructure in a [`ModelState`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubstructureState {
+    /// Replaced master elements (sorted): the substructure is rebuilt from them.
+    pub elements: Vec<usize>,
+    /// The PD body's mutable state (displacements, ADR velocities and forces, broken bonds).
+    pub body: PdState,
+    /// Pre-cut bond pairs (a consistency check: a rebuilt body must have the same ones).
+    pub precut: Vec<[usize; 2]>,
+}
+
+/// The complete mutable state of a coupled model: with the deck that built the model, enough to
+/// continue a run bit for bit (checkpoint/restart, issue 7).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelState {
+    /// Master step n of D^n.
+    pub step: u64,
+    /// Master displacements D^n (2 per node).
+    pub displacements: Vec<f64>,
+    /// Master velocities Ḋ^{n−1/2}.
+    pub velocities: Vec<f64>,
+    /// Time step in use (s).
+    pub time_step: f64,
+    /// Critical step of the coupled model at the last change of the substructures (s).
+    pub critical_time_step: f64,
+    /// Work of the external loads so far (J).
+    pub external_work: f64,
+    /// Simulated time so far (s).
+    pub time: f64,
+    /// Events so far.
+    pub events: Events,
+    /// Bonds broken so far (sum of per-step counts).
+    pub broken_total: usize,
+    /// A through-crack search is pending.
+    pub crack_check_pending: bool,
+    /// The substructures, in model order.
+    pub substructures: Vec<SubstructureState>,
+}
+
+impl Model {
+    /// The complete mutable state, for a checkpoint (see [`ModelState`]).
+    pub fn state(&self) -> ModelState {
+        ModelState {
+            step: self.master.step_count(),
+            displacements: self.master.d().to_vec(),
+            velocities: self.master.v().to_vec(),
+            time_step: self.dt,
+            critical_time_step: self.dt_critical,
+            external_work: self.external_work,
+            time: self.time,
+            events: self.events.clone(),
+            broken_total: self.broken_total,
+            crack_check_pending: self.crack_check_pending,
+            substructures: self
+                .subs
+                .iter()
+                .map(|s| SubstructureState {
+                    elements: s.elements().to_vec(),
+                    body: s.body().state_vectors(),
+                    precut: s.body().precut_pairs(),
+                })
+                .collect(),
+        }
+    }
+
+    /// Restore a state taken by [`Model::state`] from a model built from the same input: the
+    /// substructures are rebuilt from their element lists (in the same order) and their PD
+    /// states restored; the time step in use is the checkpoint's (not recomputed, since the
+    /// coupled critical step depends on the bonds alive when it was computed). Errors found
+    /// before any substructure is touched (sizes, non-finite values, element ids) leave the
+    /// model unchanged; a later one (a mismatching rebuilt body) may leave it half-restored:
+    /// rebuild the model then.
+    pub fn restore(&mut self, s: &ModelState) -> Result<()> {
+        let n_dofs = self.master.n_dofs();
+        let n_el = self.master.mesh().n_elements();
+        if s.displacements.len() != n_dofs || s.velocities.len() != n_dofs {
+            return Err(Error::InvalidInput(format!(
+                "checkpoint: the master has {n_dofs} DOFs, the state has {} displacements and {} velocities",
+                s.displacements.len(),
+                s.velocities.len()
+            )));
+        }
+        if let Some(i) = s
+            .displacements
+            .iter()
+            .chain(&s.velocities)
+            .position(|v| !v.is_finite())
+        {
+            return Err(Error::InvalidInput(format!(
+                "checkpoint: master state entry {i} is not finite"
+            )));
+        }
+        for (what, v) in [
+            ("time_step", s.time_step),
+            ("critical_time_step", s.critical_time_step),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(Error::InvalidInput(format!(
+                    "checkpoint: {what} must be a positive number, got {v}"
+                )));
+            }
+        }
+        if !(s.external_work.is_finite()) {
+            return Err(Error::InvalidInput(
+                "checkpoint: external_work is not finite".into(),
+            ));
+        }
+        // Σ Δt over `step` steps: zero exactly when no step was taken, positive otherwise.
+        if !(s.time.is_finite() && s.time >= 0.0 && (s.time > 0.0) == (s.step > 0)) {
+            return Err(Error::InvalidInput(format!(
+                "checkpoint: time {} s does not fit step {} (it must be 0 at step 0 and positive after)",
+                s.time, s.step
+            )));
+        }
+        // Rebuild (or reuse) the substructures.
+        let mut subs: Vec<Substructure> = Vec::with_capacity(s.substructures.len());
+        let mut replaced = vec![false; n_el];
+        let current: Vec<Vec<usize>> = self.subs.iter().map(|x| x.elements().to_vec()).collect();
+        match self.options.method {
+            Method::Fe if !s.substructures.is_empty() => {
+                return Err(Error::InvalidInput(
+                    "checkpoint: the state has PD substructures but the method is fe".into(),
+                ))
+            }
+            Method::PdFem | Method::FullPd => {
+                let given: Vec<&Vec<usize>> = s.substructures.iter().map(|x| &x.elements).collect();
+                if given.len() != current.len() || given.iter().zip(&current).any(|(a, b)| *a != b)
+                {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: method {} has fixed PD regions, and the state's differ",
+                        self.options.method.name()
+                    )));
+                }
+            }
+            _ => {}
+        }
+        let mut seen = vec![false; n_el];
+        for (k, st) in s.substructures.iter().enumerate() {
+            if st.elements.is_empty() {
+                return Err(Error::InvalidInput(format!(
+                    "checkpoint: substructure {k} has no elements"
+                )));
+            }
+            for &e in &st.elements {
+                if e >= n_el {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: substructure {k} names element {e} (the mesh has {n_el})"
+                    )));
+                }
+                if seen[e] {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: element {e} is in two substructures"
+                    )));
+                }
+                seen[e] = true;
+            }
+        }
+        let mut reuse: Vec<Option<Substructure>> = std::mem::take(&mut self.subs)
+            .into_iter()
+            .map(Some)
+            .collect();
+        let result = (|| -> Result<()> {
+            for (k, st) in s.substructures.iter().enumerate() {
+                let mut sub = match current.iter().position(|c| *c == st.elements) {
+                    Some(i) if reuse[i].is_some() => reuse[i].take().expect("checked"),
+                    _ => {
+                        if self.options.method != Method::Nsm {
+                            return Err(Error::InvalidInput(format!(
+                                "checkpoint: substructure {k} does not match the model"
+                            )));
+                        }
+                        if self.layout.is_none() {
+                            return Err(Error::InvalidInput(
+                                "checkpoint: the model has no PD layout".into(),
+                            ));
+                        }
+                        self.build_substructure(&st.elements)?
+                    }
+                };
+                if sub.elements() != st.elements.as_slice() {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: substructure {k}'s elements are not sorted and unique"
+                    )));
+                }
+                let mut precut = sub.body().precut_pairs();
+                let mut want = st.precut.clone();
+                precut.sort_unstable();
+                want.sort_unstable();
+                if precut != want {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: substructure {k} has {} pre-cut bonds, the state {}: the pre-cracks changed",
+                        precut.len(),
+                        want.len()
+                    )));
+                }
+                sub.body_mut().restore_state(&st.body)?;
+                for &e in sub.elements() {
+                    replaced[e] = true;
+                }
+                subs.push(sub);
+            }
+            Ok(())
+        })();
+        if let Err(e) = result {
+            // Keep every substructure we still have (the model stays usable but may mix old
+            // and restored states): the caller should rebuild it from the deck.
+            self.subs = subs;
+            self.subs.extend(reuse.into_iter().flatten());
+            self.subs.sort_by_key(|s| s.elements()[0]);
+            return Err(e);
+        }
+        self.subs = subs;
+        if self.options.method == Method::Nsm {
+            self.replaced = replaced;
+        }
+        self.master
+            .set_state(&s.displacements, &s.velocities, s.step)?;
+        self.dt = s.time_step;
+        self.dt_critical = s.critical_time_step;
+        self.external_work = s.external_work;
+        self.time = s.time;
+        self.events = s.events.clone();
+        self.broken_total = s.broken_total;
+        self.crack_check_pending = s.crack_check_pending;
+        Ok(())
+    }
+}

@@ -1,0 +1,246 @@
+//! Substructure isolation (docs/physics.md §5.4 step 5, docs/design.md §2): the PD regions known up front,
+//! the adaptive creation of new ones at run time, and their growth, with one merge rule for all
+//! three: element sets that share a master node become one substructure (two touching
+//! substructures would double-count the bonds across their common boundary).
+
+use std::collections::BTreeSet;
+
+use super::{Method, Model};
+use crate::coupling::substructure::Substructure;
+use crate::fe::mesh::Mesh;
+use crate::fe::q4;
+use crate::pd::PdParams;
+use crate::{Error, Result};
+
+/// Whether the element set `a` shares a master node with the elements `b`.
+fn touches(mesh: &Mesh, a: &BTreeSet<usize>, b: &[usize]) -> bool {
+    let nodes_a: BTreeSet<usize> = a.iter().flat_map(|&e| mesh.elements()[e]).collect();
+    b.iter()
+        .any(|&e| mesh.elements()[e].iter().any(|n| nodes_a.contains(n)))
+}
+
+/// The one merge routine of the substructures (docs/physics.md §5.4 step 5): move every item of
+/// `items` whose elements (`elements_of`) share a master node with `set` into it, searching
+/// again after each merge since a merged item can reach further ones. Returns the merged items
+/// in the order they were taken (the order their states are transferred in); `items` keeps the
+/// rest in its order.
+fn merge_touching<T>(
+    mesh: &Mesh,
+    set: &mut BTreeSet<usize>,
+    items: &mut Vec<T>,
+    elements_of: impl Fn(&T) -> &[usize],
+) -> Vec<T> {
+    let mut merged = Vec::new();
+    while let Some(k) = items
+        .iter()
+        .position(|h| touches(mesh, set, elements_of(h)))
+    {
+        let h = items.remove(k);
+        set.extend(elements_of(&h).iter().copied());
+        merged.push(h);
+    }
+    merged
+}
+
+/// A PD body without bonds (e.g. horizon = spacing with a kernel that vanishes at |ξ| = δ) has
+/// nothing to integrate and cannot be advanced: refuse it with the reason.
+fn check_has_bonds(sub: &Substructure, p: &PdParams) -> Result<()> {
+    if sub.body().n_bonds() == 0 {
+        return Err(Error::InvalidInput(format!(
+            "peridynamics: the PD region of elements {:?} has no bonds (spacing {} m, horizon {} m, kernel {:?}: no neighbour within the horizon has a nonzero micromodulus); use a horizon of at least 2 x the spacing",
+            sub.elements(),
+            p.spacing,
+            p.horizon,
+            p.kernel
+        )));
+    }
+    Ok(())
+}
+
+/// The master displacement field N·D at `x` (Eq. 11 in whatever element holds `x`; zero
+/// outside the mesh): the start of a new substructure's free particles (docs/physics.md §5.4
+/// step 5).
+fn master_field_at(mesh: &Mesh, d: &[f64], x: [f64; 2]) -> [f64; 2] {
+    match mesh.locate(x, 1e-9) {
+        Some((e, xi)) => {
+            let n = q4::shape(xi);
+            let en = mesh.elements()[e];
+            let mut u = [0.0; 2];
+            for a in 0..4 {
+                u[0] += n[a] * d[2 * en[a]];
+                u[1] += n[a] * d[2 * en[a] + 1];
+            }
+            u
+        }
+        None => [0.0; 2],
+    }
+}
+
+impl Model {
+    /// Group element sets so that sets sharing a master node form one substructure (two touching
+    /// substructures would double-count the bonds across their common boundary).
+    pub(super) fn merge_groups(&self, sets: Vec<Vec<usize>>) -> Result<Vec<Vec<usize>>> {
+        let n_el = self.master.mesh().n_elements();
+        let mut groups: Vec<Vec<usize>> = Vec::new();
+        for s in sets {
+            if s.is_empty() {
+                continue;
+            }
+            if let Some(&e) = s.iter().find(|&&e| e >= n_el) {
+                return Err(Error::InvalidInput(format!(
+                    "element {e} does not exist (the mesh has {n_el} elements)"
+                )));
+            }
+            let mut g: BTreeSet<usize> = s.into_iter().collect();
+            merge_touching(self.master.mesh(), &mut g, &mut groups, |h| h.as_slice());
+            groups.push(g.into_iter().collect());
+        }
+        groups.sort();
+        Ok(groups)
+    }
+
+    /// Build the substructure replacing `elements` (sorted, unique), refusing it before
+    /// allocating when the PD memory limit would be exceeded, and after building when its body
+    /// has no bonds. The model is not changed.
+    pub(super) fn build_substructure(&self, elements: &[usize]) -> Result<Substructure> {
+        self.check_pd_memory(elements, &[])?;
+        let layout = self.layout.as_ref().expect("PD layout");
+        let sub = Substructure::build(&self.master, elements, layout, &self.clamped, &self.sides)?;
+        check_has_bonds(&sub, &layout.params)?;
+        Ok(sub)
+    }
+
+    /// Add the substructure replacing `elements` and mark them replaced; returns its index.
+    pub(super) fn add_substructure(&mut self, elements: Vec<usize>) -> Result<usize> {
+        let sub = self.build_substructure(&elements)?;
+        for &e in sub.elements() {
+            self.replaced[e] = true;
+        }
+        self.subs.push(sub);
+        Ok(self.subs.len() - 1)
+    }
+
+    /// Master nodes with a nodal load (at step 0 or 1: constant or ramped loads).
+    fn loaded_nodes(&self) -> Vec<bool> {
+        let nd = self.master.n_dofs();
+        let (mut f0, mut f1) = (vec![0.0; nd], vec![0.0; nd]);
+        self.master.external_force(0, &mut f0);
+        self.master.external_force(1, &mut f1);
+        (0..nd / 2)
+            .map(|n| {
+                f0[2 * n] != 0.0 || f0[2 * n + 1] != 0.0 || f1[2 * n] != 0.0 || f1[2 * n + 1] != 0.0
+            })
+            .collect()
+    }
+
+    /// A load on a master node that no longer has a linear element would push an unsupported
+    /// node: refuse it (PHYSICS.md §5.1).
+    pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
+        if matches!(self.options.method, Method::Fe | Method::FullPd) {
+            return Ok(());
+        }
+        let mesh = self.master.mesh();
+        let mut f = vec![0.0; self.master.n_dofs()];
+        self.master.external_force(1, &mut f);
+        let mut g = vec![0.0; self.master.n_dofs()];
+        self.master.external_force(0, &mut g);
+        let mut has_linear = vec![false; mesh.n_nodes()];
+        for e in 0..mesh.n_elements() {
+            if !self.replaced[e] {
+                for &n in &mesh.elements()[e] {
+                    has_linear[n] = true;
+                }
+            }
+        }
+        for n in 0..mesh.n_nodes() {
+            let loaded =
+                f[2 * n] != 0.0 || f[2 * n + 1] != 0.0 || g[2 * n] != 0.0 || g[2 * n + 1] != 0.0;
+            if loaded && !has_linear[n] {
+                return Err(Error::Unsupported(format!(
+                    "the load on master node {n} at {:?} lies inside a PD substructure; load a node of a linear element",
+                    mesh.nodes()[n]
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Adaptive NSM: replace `elements` by PD at run time (PHYSICS.md §5.4 step 5). Elements
+    /// touching existing substructures merge with them; their particles keep their state and
+    /// broken bonds, new particles start from the interpolated master field at rest. The master
+    /// model itself never changes. Returns the number of newly replaced elements.
+    ///
+    /// Elements with a loaded node stay linear (they are skipped): a nodal load needs a linear
+    /// element under it (see `check_loads_outside_regions`), and the load point is not where a
+    /// crack is resolved.
+    pub fn isolate(&mut self, elements: &[usize]) -> Result<usize> {
+        if self.options.method != Method::Nsm {
+            return Err(Error::Unsupported(format!(
+                "substructures can be created at run time only with method nsm (this model is {})",
+                self.options.method.name()
+            )));
+        }
+        let n_el = self.master.mesh().n_elements();
+        let loaded = self.loaded_nodes();
+        let mut new: BTreeSet<usize> = BTreeSet::new();
+        for &e in elements {
+            if e >= n_el {
+                return Err(Error::InvalidInput(format!(
+                    "element {e} does not exist (the mesh has {n_el} elements)"
+                )));
+            }
+            let carries_load = self.master.mesh().elements()[e].iter().any(|&n| loaded[n]);
+            if !self.replaced[e] && !carries_load {
+                new.insert(e);
+            }
+        }
+        if new.is_empty() {
+            return Ok(0);
+        }
+        let added = new.len();
+        let mut set = new;
+        let olds = merge_touching(self.master.mesh(), &mut set, &mut self.subs, |s| {
+            s.elements()
+        });
+        let elements: Vec<usize> = set.into_iter().collect();
+        let mut sub = match self.build_substructure(&elements) {
+            Ok(s) => s,
+            Err(e) => {
+                // the merged substructures go back: the model stays as it was
+                self.subs.extend(olds);
+                self.subs.sort_by_key(|s| s.elements()[0]);
+                return Err(e);
+            }
+        };
+        {
+            let mesh = self.master.mesh();
+            let d = self.master.d();
+            let field = |x: [f64; 2]| -> [f64; 2] { master_field_at(mesh, d, x) };
+            sub.body_mut().initialize_free(&field);
+            for old in &olds {
+                sub.body_mut().transfer_state_from(old.body());
+            }
+        }
+        for &e in sub.elements() {
+            self.replaced[e] = true;
+        }
+        self.subs.push(sub);
+        self.subs.sort_by_key(|s| s.elements()[0]);
+        self.check_loads_outside_regions()?;
+        self.update_time_step()?;
+        Ok(added)
+    }
+
+    /// Elements proposed for growth: auxiliary elements reached by damage.
+    pub fn growth_candidates(&self) -> Vec<usize> {
+        let mut out: Vec<usize> = self
+            .subs
+            .iter()
+            .flat_map(|s| s.growth_candidates())
+            .filter(|&e| !self.replaced[e])
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+}

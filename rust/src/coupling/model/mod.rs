@@ -1,0 +1,284 @@
+//! The coupled model: the master plus its PD substructures (DESIGN.md §2, PHYSICS.md §5.4).
+//!
+//! [`Model`] holds the master, the substructures and the run's bookkeeping; its jobs live in one
+//! file each (docs/design.md §2):
+//!
+//! - `options.rs`: the method, the early stop and [`ModelOptions`] with its defaults;
+//! - `step.rs`: the master step of NSM and PD-FEM (the substructure phase, the fixed-order
+//!   assembly of the force correctors, the master update) and [`Model::advance`];
+//! - `stable_step.rs`: the coupled critical time step and the coupling stiffness K_add;
+//! - `isolation.rs`: substructures known up front, created at run time ([`Model::isolate`]) and
+//!   grown, with one merge routine;
+//! - `fullpd.rs`: the full-PD reference set-up and step;
+//! - `events.rs`: first failure, elastic limit, through-crack and collapse ([`Events`]);
+//! - `guards.rs`: non-finite values, the energy guard, the PD memory estimate and limit;
+//! - `checkpoint.rs`: [`ModelState`], [`Model::state`] and [`Model::restore`].
+
+use crate::coupling::crack::BoundarySides;
+use crate::coupling::substructure::{PdLayout, Substructure};
+use crate::fe::master::Master;
+use crate::{Error, Result};
+
+mod checkpoint;
+mod events;
+mod fullpd;
+mod guards;
+mod isolation;
+mod options;
+mod stable_step;
+mod step;
+
+pub use checkpoint::{ModelState, SubstructureState};
+pub use events::{Event, Events};
+pub use guards::{
+    pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
+};
+pub use options::{Method, ModelOptions, StopAt};
+
+use events::linear_compliance;
+use fullpd::FullPdLoads;
+use guards::memory_limit_from_env;
+
+/// The coupled model.
+pub struct Model {
+    master: Master,
+    options: ModelOptions,
+    layout: Option<PdLayout>,
+    subs: Vec<Substructure>,
+    sides: BoundarySides,
+    clamped: Vec<bool>,
+    replaced: Vec<bool>,
+    fullpd: Option<FullPdLoads>,
+    dt: f64,
+    dt_critical: f64,
+    dt_critical_fe: f64,
+    alpha: f64,
+    compliance: f64,
+    team: std::sync::Arc<crate::par::Team>,
+    /// Bonds broke since the last through-crack check.
+    crack_check_pending: bool,
+    fext: Vec<f64>,
+    rhs: Vec<f64>,
+    events: Events,
+    broken_total: usize,
+    /// Work of the external loads on the master so far, Σ Δt F^n·Ḋ^{n+1/2} (J): the energy guard.
+    external_work: f64,
+    /// Simulated time so far, Σ Δt over the steps taken (s). Not step × Δt: the step changes
+    /// when substructures are created or grow (PHYSICS.md §5.6).
+    time: f64,
+    /// Test-only escape hatch: a time step imposed without the stability check.
+    forced_dt: Option<f64>,
+    /// Refuse PD bodies whose memory estimate exceeds this (bytes).
+    memory_limit: u64,
+}
+
+impl Model {
+    /// Build the model. `substructures` lists the element sets known up front (NSM, PD-FEM);
+    /// touching sets are merged. Supports and loads are already on `master`.
+    pub fn new(
+        mut master: Master,
+        options: ModelOptions,
+        substructures: Vec<Vec<usize>>,
+    ) -> Result<Model> {
+        let team = std::sync::Arc::new(crate::par::Team::new(options.threads)?);
+        options.validate()?;
+        let mesh = master.mesh();
+        let n_nodes = mesh.n_nodes();
+        let clamped: Vec<bool> = (0..n_nodes)
+            .map(|a| master.is_fixed(2 * a) && master.is_fixed(2 * a + 1))
+            .collect();
+        let sides = BoundarySides::of(mesh);
+        let bb = mesh.bounding_box();
+        let layout = match (options.method, &options.pd) {
+            (Method::Fe, _) => None,
+            (_, None) => {
+                return Err(Error::InvalidInput(format!(
+                    "method {} needs [peridynamics] parameters",
+                    options.method.name()
+                )))
+            }
+            (_, Some(p)) => {
+                p.validate()?;
+                Some(PdLayout {
+                    params: p.clone(),
+                    origin: [bb[0], bb[1]],
+                    precracks: options.precracks.clone(),
+                })
+            }
+        };
+        // Linear compliance of the first load, for collapse detection (before any removal).
+        let compliance = linear_compliance(&mut master)?;
+        let dt_critical_fe = master.critical_time_step();
+        let alpha = match options.damping {
+            Some(a) if a >= 0.0 && a.is_finite() => a,
+            Some(a) => {
+                return Err(Error::InvalidInput(format!(
+                    "damping must be finite and >= 0, got {a}"
+                )))
+            }
+            None => master.default_damping(),
+        };
+        let n_dofs = master.n_dofs();
+        let n_el = master.mesh().n_elements();
+        let mut model = Model {
+            master,
+            options,
+            layout,
+            subs: Vec::new(),
+            sides,
+            clamped,
+            replaced: vec![false; n_el],
+            fullpd: None,
+            dt: 0.0,
+            dt_critical: dt_critical_fe,
+            dt_critical_fe,
+            alpha,
+            compliance,
+            team,
+            crack_check_pending: false,
+            fext: vec![0.0; n_dofs],
+            rhs: vec![0.0; n_dofs],
+            events: Events::default(),
+            broken_total: 0,
+            external_work: 0.0,
+            time: 0.0,
+            forced_dt: None,
+            memory_limit: memory_limit_from_env()?,
+        };
+        match model.options.method {
+            Method::Fe => {
+                if substructures.iter().any(|s| !s.is_empty()) {
+                    // The fe method ignores PD regions: it is the linear reference.
+                }
+            }
+            Method::Nsm | Method::PdFem => {
+                let groups = model.merge_groups(substructures)?;
+                for g in groups {
+                    model.add_substructure(g)?;
+                }
+                if model.options.method == Method::PdFem {
+                    let removed: Vec<usize> = (0..n_el).filter(|&e| model.replaced[e]).collect();
+                    model.master.remove_elements(&removed);
+                }
+            }
+            Method::FullPd => model.build_fullpd()?,
+        }
+        model.check_loads_outside_regions()?;
+        model.update_time_step()?;
+        Ok(model)
+    }
+
+    /// The master model.
+    pub fn master(&self) -> &Master {
+        &self.master
+    }
+    /// The substructures.
+    pub fn substructures(&self) -> &[Substructure] {
+        &self.subs
+    }
+    /// The method.
+    pub fn method(&self) -> Method {
+        self.options.method
+    }
+    /// Time step in use (s).
+    pub fn time_step(&self) -> f64 {
+        self.dt
+    }
+    /// Critical step of the coupled model (s).
+    pub fn critical_time_step(&self) -> f64 {
+        self.dt_critical
+    }
+    /// Critical step of the master alone (s).
+    pub fn critical_time_step_fe(&self) -> f64 {
+        self.dt_critical_fe
+    }
+    /// Mass-proportional damping α (1/s).
+    pub fn damping(&self) -> f64 {
+        self.alpha
+    }
+    /// Linear-elastic compliance of the first load (m/N).
+    pub fn compliance(&self) -> f64 {
+        self.compliance
+    }
+    /// Master steps done.
+    pub fn step_count(&self) -> u64 {
+        self.master.step_count()
+    }
+    /// Load applied in the last step (N).
+    pub fn load(&self) -> f64 {
+        let n = self.master.step_count();
+        if n == 0 {
+            self.master.load_magnitude(0)
+        } else {
+            self.master.load_magnitude(n - 1)
+        }
+    }
+    /// Mean displacement of the loaded nodes along the load (m).
+    pub fn loaded_displacement(&self) -> f64 {
+        self.master.loaded_displacement()
+    }
+    /// Events so far.
+    pub fn events(&self) -> &Events {
+        &self.events
+    }
+    /// Replaced-element flags.
+    pub fn replaced(&self) -> &[bool] {
+        &self.replaced
+    }
+    /// Total PD particles (all roles).
+    pub fn pd_nodes(&self) -> usize {
+        self.subs.iter().map(|s| s.body().n_particles()).sum()
+    }
+    /// Total bonds.
+    pub fn bonds(&self) -> usize {
+        self.subs.iter().map(|s| s.body().n_bonds()).sum()
+    }
+    /// Bonds broken in the run (not counting pre-cuts).
+    pub fn broken_bonds(&self) -> usize {
+        self.subs.iter().map(|s| s.body().broken_bonds()).sum()
+    }
+    /// Free particles of all substructures: positions, displacements, damage (Eq. 4).
+    pub fn pd_fields(&self) -> (Vec<[f64; 2]>, Vec<[f64; 2]>, Vec<f64>) {
+        let (mut x, mut u, mut dmg) = (Vec::new(), Vec::new(), Vec::new());
+        for s in &self.subs {
+            let b = s.body();
+            let d = b.damage();
+            for &i in &s.free {
+                x.push(b.positions()[i]);
+                u.push(b.displacements()[i]);
+                dmg.push(d[i]);
+            }
+        }
+        (x, u, dmg)
+    }
+    /// Largest damage (Eq. 4) over free particles.
+    pub fn max_damage(&self) -> f64 {
+        let mut m: f64 = 0.0;
+        for s in &self.subs {
+            let d = s.body().damage();
+            for &i in &s.free {
+                m = m.max(d[i]);
+            }
+        }
+        m
+    }
+    /// Max principal strain per master element (crack detection, PHYSICS.md §5.4 step 5).
+    pub fn element_strain(&self) -> Vec<f64> {
+        self.master.element_max_principal_strain()
+    }
+
+    /// Work of the external loads on the master so far (J).
+    pub fn external_work(&self) -> f64 {
+        self.external_work
+    }
+
+    /// Simulated time so far, Σ Δt (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Kinetic energy of the master (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        self.master.kinetic_energy()
+    }
+}
