@@ -292,6 +292,14 @@ impl Substructure {
         self.prescribe_embedded(d);
         let stats = adr.relax(&mut self.body);
         self.newly_broken = stats.newly_broken;
+        self.form_force_corrector(d, master, with_ks);
+    }
+
+    /// Paper Eq. 15 (docs/physics.md §5.1, §5.4 step 3): this substructure's force corrector on
+    /// its master nodes, F~_s = K_s D_s − R_s = K_s D_s + Σ_b Σ_i N(ξ_i)ᵀ f_i, from the relaxed
+    /// body's embedded-node forces f_i (Eqs. 12–13) and, when `with_ks` (NSM), the replaced
+    /// elements' linear response at the same D^n; PD-FEM leaves K_s D_s out (docs/physics.md §6).
+    fn form_force_corrector(&mut self, d: &[f64], master: &Master, with_ks: bool) {
         self.force.fill(0.0);
         self.embedding
             .scatter_forces(self.body.boundary_forces(), &mut self.force);

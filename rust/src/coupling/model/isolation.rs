@@ -1,7 +1,9 @@
-//! Substructure isolation (docs/physics.md §5.4 step 5, docs/design.md §2): the PD regions known up front,
-//! the adaptive creation of new ones at run time, and their growth, with one merge rule for all
-//! three: element sets that share a master node become one substructure (two touching
-//! substructures would double-count the bonds across their common boundary).
+//! Substructure isolation (docs/physics.md §5.4 step 5, docs/design.md §2): the PD regions
+//! known up front, the adaptive creation of new ones at run time ([`Model::isolate`]), and their
+//! growth into the auxiliary elements reached by damage ([`Model::growth_candidates`], then
+//! `isolate`), with one merge rule for all three: element sets that share a master node become
+//! one substructure (two touching substructures would double-count the bonds across their
+//! common boundary).
 
 use std::collections::BTreeSet;
 
