@@ -54,7 +54,7 @@ impl PlaneStress {
         Ok(())
     }
 
-    /// Plane-stress elasticity matrix D = E/(1−ν²)·[[1,ν,0],[ν,1,0],[0,0,(1−ν)/2]] (§4.2),
+    /// Plane-stress elasticity matrix D = E/(1−ν²)·`[[1,ν,0],[ν,1,0],[0,0,(1−ν)/2]]` (§4.2),
     /// acting on engineering strains (εxx, εyy, γxy).
     pub fn d_matrix(&self) -> [[f64; 3]; 3] {
         let nu = self.poissons_ratio;

@@ -2,7 +2,7 @@
 //! Jacobi-preconditioned conjugate gradients, never a global matrix.
 //!
 //! Two CG loops remain on purpose: [`static_solve`] (a static solution from zero, to 1e-13, for
-//! the collapse compliance of the coupled model) and [`Cg`] (reusable buffers, a warm start and
+//! the collapse compliance of the coupled model) and `Cg` (reusable buffers, a warm start and
 //! a caller's tolerance, for the inverse iteration of [`Master::first_frequency`]). They differ
 //! in their masks (a DOF with no stiffness on its diagonal), their stopping tests and the
 //! summation of the residual norm, so merging them would change results in the last bits.

@@ -41,8 +41,8 @@ pub(super) fn memory_limit_from_env() -> Result<u64> {
 /// Memory estimate of one PD body over a set of master quads (bytes), before anything is
 /// allocated: the body's lattice is the bounding box of the region grown by a horizon plus a
 /// spacing (collar and clamp layers, PHYSICS.md §5.3), padded by a horizon, in slots of
-/// `spacing`; each slot costs [`BYTES_PER_SLOT`] plus one bond slot per half-stencil offset
-/// (≈ π (δ/Δx)² / 2 of them) at [`BYTES_PER_BOND_SLOT`]. Saturates instead of overflowing.
+/// `spacing`; each slot costs `BYTES_PER_SLOT` plus one bond slot per half-stencil offset
+/// (≈ π (δ/Δx)² / 2 of them) at `BYTES_PER_BOND_SLOT`. Saturates instead of overflowing.
 pub fn pd_memory_estimate(quads: &[[[f64; 2]; 4]], spacing: f64, horizon: f64) -> u64 {
     if quads.is_empty() || !(spacing > 0.0 && horizon > 0.0) {
         return 0;

@@ -43,7 +43,7 @@ impl Method {
     }
 }
 
-/// When [`Model::advance`] stops early.
+/// When [`Model::advance`](super::Model::advance) stops early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StopAt {
     /// At the through-crack (the paper's ultimate load), or at collapse if that comes first.
