@@ -3,17 +3,37 @@
 //! - [`params`]: material, kernels (constant, conical, Huang), micromodulus in the areal
 //!   convention (Option A of §1.3), volume and surface corrections, failure (§1.4).
 //! - [`particles`]: cell-centred particles over master elements plus the embedded/fixed collar.
-//! - [`body`]: [`PdBody`], bonds, the energy-method surface correction, damage, ADR (§3).
+//! - [`body`]: [`PdBody`]: the struct, its lattice and construction, accessors and inputs.
+//!   Its jobs, one file each (docs/physics.md numbering):
+//!   - `bonds`: the half stencil, the chunk-major bond index, the bond list with its pre-crack
+//!     cuts (§1.3, §5.3, §8.2), finding and breaking single bonds;
+//!   - `corrections`: the energy-method surface correction and bond factors (§2.2–2.3);
+//!   - `forces`: the bond pass, chunked, parallel and deterministic (§1.1), and what is read
+//!     from it; `kernel`: its vectorised inner loop and the bond layout;
+//!   - `damage`: the break threshold, damage index, broken/pre-cut counts (§1.4–1.5);
+//!   - `adr`: adaptive dynamic relaxation, paper Eqs. 19–22 (§3): fictitious density,
+//!     damping estimate, velocity update, [`PdBody::iterate`];
+//!   - `linear`: the linearised bonds ([`LinearBonds`]) and the boundary stiffness (§5.6);
+//!   - `state`: [`PdState`], checkpoint and restore, adaptive start, transfer on growth.
 //! - [`bench`]: the bond-throughput benchmark of DESIGN.md §4.1.
 //!
 //! `pd` knows nothing about the coupling or the master state.
 
+mod adr;
 pub mod bench;
 pub mod body;
+mod bonds;
+mod corrections;
+mod damage;
+mod forces;
 mod geometry;
 mod kernel;
+mod linear;
 pub mod params;
 pub mod particles;
+mod state;
+#[cfg(test)]
+mod test_util;
 
 pub use body::{AdrStats, LinearBonds, PdBody, PdState};
 pub use geometry::{Precrack, Quad};

@@ -292,8 +292,6 @@ impl PdParams {
     /// ADR fictitious density λ = ¼ Δt² π δ² c0/dx · factor with Δt = 1 (PHYSICS.md §3 item 1;
     /// 9.0234e16 for the paper).
     pub fn adr_density(&self) -> f64 {
-        0.25 * std::f64::consts::PI * self.horizon * self.horizon * self.micromodulus_areal()
-            / self.spacing
-            * self.adr_mass_factor
+        super::adr::fictitious_density(self)
     }
 }

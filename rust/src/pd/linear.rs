@@ -1,0 +1,153 @@
+//! The linearisation of a body's bonds (docs/physics.md §1.1, §5.6): each bond as a linear
+//! spring along its reference direction, for a static reference solve ([`LinearBonds`]) and for
+//! the stiffness the substructure's bonds give its boundary particles (the coupled stable step).
+//! An equilibrium solver of the substructure (a linearised stiffness beside ADR) starts here.
+
+use super::body::PdBody;
+use super::kernel::{ALIVE, PRECUT};
+use crate::{Error, Result};
+
+/// The bonds of a body, linearised ([`PdBody::linear_bonds`]); one entry per bond.
+#[derive(Debug, Clone, Default)]
+pub struct LinearBonds {
+    /// Particle indices of the two ends.
+    pub i: Vec<usize>,
+    /// See `i`.
+    pub j: Vec<usize>,
+    /// k = V c0 g β G / |ξ| (N/m): the pair force on `i` is k (n·(u_j − u_i)) n (0 unless intact).
+    pub stiffness: Vec<f64>,
+    /// |ξ| (m).
+    pub length: Vec<f64>,
+    /// n = ξ/|ξ|, from `i` to `j`.
+    pub direction: Vec<[f64; 2]>,
+    /// The bond's weight in the damage of its ends (partial-volume area fraction).
+    pub weight: Vec<f64>,
+    /// 1 intact, 2 cut by a pre-crack, 3 broken during the run.
+    pub status: Vec<u8>,
+}
+
+impl PdBody {
+    /// Every bond of the body (pre-cut and broken ones included), linearised for a static
+    /// reference solve (PHYSICS.md §1.1): the pair force on `i` is k (n·(u_j − u_i)) n with
+    /// k = V c0 g β G / |ξ| (N/m), and the bond breaks when n·(u_j − u_i)/|ξ| ≥ s0. Refused for
+    /// the paper-literal bond factor, whose y component differs (`bond_factor = "paper"`).
+    pub fn linear_bonds(&self) -> Result<LinearBonds> {
+        if self.bcy.is_some() {
+            return Err(Error::Unsupported(
+                "linear_bonds: the paper-literal bond factor has no symmetric linearisation".into(),
+            ));
+        }
+        let mut out = LinearBonds::default();
+        let vol = self.vol;
+        self.for_each_bond(|kk, bi, si, sj, b| {
+            let (pi, pj) = (b.pslot[si], b.pslot[sj]);
+            if pi == u32::MAX || pj == u32::MAX {
+                return;
+            }
+            let st = b.status[bi];
+            out.i.push(pi as usize);
+            out.j.push(pj as usize);
+            out.length.push(1.0 / b.st.inv_len[kk]);
+            out.direction.push([
+                b.st.xi[kk][0] * b.st.inv_len[kk],
+                b.st.xi[kk][1] * b.st.inv_len[kk],
+            ]);
+            out.weight.push(b.st.ba[kk]);
+            out.status.push(match st {
+                ALIVE => 1,
+                PRECUT => 2,
+                _ => 3,
+            });
+            // 0 for a cut or broken bond (its coefficient is cleared when it breaks).
+            out.stiffness.push(vol * b.bc[bi] * b.st.inv_len[kk]);
+        });
+        Ok(out)
+    }
+
+    /// Linearised bond stiffness (k_xx, k_xy, k_yy) in N/m of each non-free particle over its alive
+    /// bonds to free particles, k_i = Σ (c0 g β G A V_i/|ξ|) n nᵀ (PHYSICS.md §5.6); 0 on free.
+    pub fn boundary_stiffness(&self) -> Vec<[f64; 3]> {
+        let mut k = vec![[0.0; 3]; self.x.len()];
+        let vol = self.vol;
+        self.for_each_bond(|kk, bi, si, sj, b| {
+            if b.status[bi] != ALIVE {
+                return;
+            }
+            let (fi, fj) = (b.free_mask[si] != 0.0, b.free_mask[sj] != 0.0);
+            if fi == fj {
+                return;
+            }
+            let cx = b.bc[bi];
+            let cy = b.bcy.as_ref().map_or(cx, |v| v[bi]);
+            let n = [
+                b.st.xi[kk][0] * b.st.inv_len[kk],
+                b.st.xi[kk][1] * b.st.inv_len[kk],
+            ];
+            let s = vol * b.st.inv_len[kk];
+            let e = [
+                cx * s * n[0] * n[0],
+                0.5 * (cx + cy) * s * n[0] * n[1],
+                cy * s * n[1] * n[1],
+            ];
+            let p = if fi { b.pslot[sj] } else { b.pslot[si] } as usize;
+            for d in 0..3 {
+                k[p][d] += e[d];
+            }
+        });
+        k
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_util::body;
+    use crate::pd::params::{Failure, PdParams};
+
+    #[test]
+    fn linear_bonds_reproduce_the_bond_pass_at_small_strain() {
+        // The linearised pair forces of `linear_bonds` against the kernel's nonlinear ones at
+        // strains of ~1e-4 (the linearisation error is O(strain)), with a few bonds broken.
+        let params = PdParams {
+            failure: Failure::CriticalStretch(7e-5),
+            ..PdParams::paper()
+        };
+        let mut b = body(30, 24, 3, &params);
+        b.iterate(3);
+        let lb = b.linear_bonds().unwrap();
+        assert!(lb.status.contains(&3), "the test must break bonds");
+        assert_eq!(lb.i.len(), b.n_bonds());
+        b.compute_forces();
+        let want = b.force_densities();
+        let u = b.displacements().to_vec();
+        let mut got = vec![[0.0; 2]; b.n_particles()];
+        for k in 0..lb.i.len() {
+            let (i, j, n) = (lb.i[k], lb.j[k], lb.direction[k]);
+            let e = n[0] * (u[j][0] - u[i][0]) + n[1] * (u[j][1] - u[i][1]);
+            for c in 0..2 {
+                got[i][c] += lb.stiffness[k] * e * n[c];
+                got[j][c] -= lb.stiffness[k] * e * n[c];
+            }
+            assert_eq!(lb.stiffness[k] == 0.0, lb.status[k] != 1);
+            let len = ((b.positions()[j][0] - b.positions()[i][0]).powi(2)
+                + (b.positions()[j][1] - b.positions()[i][1]).powi(2))
+            .sqrt();
+            assert!((lb.length[k] - len).abs() < 1e-12);
+        }
+        let vol = params.spacing * params.spacing * params.thickness;
+        let scale = want
+            .iter()
+            .map(|v| v[0].abs().max(v[1].abs()))
+            .fold(0.0, f64::max)
+            * vol;
+        for p in 0..b.n_particles() {
+            for c in 0..2 {
+                let w = want[p][c] * vol;
+                assert!(
+                    (got[p][c] - w).abs() <= 1e-3 * scale,
+                    "particle {p} comp {c}: {} vs {w}",
+                    got[p][c]
+                );
+            }
+        }
+    }
+}

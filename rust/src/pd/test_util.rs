@@ -1,0 +1,80 @@
+//! Test helpers shared by the unit tests of the body's files: a small displaced body and the
+//! force densities by a direct double loop over the bonds.
+
+use super::body::PdBody;
+use super::kernel::ALIVE;
+use super::params::{PdParams, Role};
+use super::particles::ParticleSet;
+
+/// Body of nx × ny particles with the outer `collar` columns non-free, prescribed (or free
+/// and displaced) by a smooth field with stretches around ±1e-4.
+pub(super) fn body(nx: usize, ny: usize, collar: usize, params: &PdParams) -> PdBody {
+    let mut set = ParticleSet::grid_block(nx, ny, params.spacing, [0.0; 2]);
+    for p in 0..set.x.len() {
+        if (set.key[p][0] as usize) < collar || set.key[p][0] as usize >= nx - collar {
+            set.role[p] = Role::Embedded;
+        }
+    }
+    let mut b = PdBody::new(set, params, &[]).unwrap();
+    let field = |x: [f64; 2]| {
+        [
+            1e-4 * x[0] + 3e-7 * (x[1] * 913.0).sin(),
+            -4e-5 * x[1] + 2e-7 * (x[0] * 577.0).cos(),
+        ]
+    };
+    b.initialize_free(&field);
+    for p in 0..b.n_particles() {
+        if b.roles()[p] != Role::Free {
+            b.set_prescribed(p, field(b.positions()[p]));
+        }
+    }
+    b
+}
+
+/// Force densities by a direct double loop over particle pairs (PHYSICS.md §1.1 with the
+/// body's own coefficients): f = c (1/L − 1/l) d on intact bonds.
+fn brute_forces(b: &PdBody) -> Vec<[f64; 2]> {
+    let mut f = vec![[0.0; 2]; b.n_particles()];
+    let u = b.displacements().to_vec();
+    b.for_each_bond(|k, bi, si, sj, b| {
+        if b.status[bi] != ALIVE {
+            return;
+        }
+        let (p, q) = (b.pslot[si] as usize, b.pslot[sj] as usize);
+        let d = [
+            b.st.xi[k][0] + u[q][0] - u[p][0],
+            b.st.xi[k][1] + u[q][1] - u[p][1],
+        ];
+        let l = d[0].hypot(d[1]);
+        let t = b.bc[bi] * (b.st.inv_len[k] - 1.0 / l);
+        // Paper-literal factor (§2.3): the y component carries k_y instead of k_x.
+        let ty = b.bcy.as_ref().map_or(t, |v| t * v[bi] / b.bc[bi]);
+        for (c, t) in [(0, t), (1, ty)] {
+            f[p][c] += t * d[c];
+            f[q][c] -= t * d[c];
+        }
+    });
+    f
+}
+
+/// Compute the forces and compare them with [`brute_forces`] (relative 1e-9 of the largest).
+pub(super) fn check_forces(b: &mut PdBody) {
+    b.compute_forces();
+    let got = b.force_densities();
+    let want = brute_forces(b);
+    let scale = want
+        .iter()
+        .map(|v| v[0].abs().max(v[1].abs()))
+        .fold(0.0, f64::max);
+    assert!(scale > 0.0);
+    for (p, (g, w)) in got.iter().zip(&want).enumerate() {
+        for c in 0..2 {
+            assert!(
+                (g[c] - w[c]).abs() <= 1e-9 * scale,
+                "particle {p} comp {c}: {} vs {}",
+                g[c],
+                w[c]
+            );
+        }
+    }
+}
