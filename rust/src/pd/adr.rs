@@ -53,6 +53,45 @@ fn damping_coefficient(num: f64, den: f64) -> f64 {
     c
 }
 
+/// The relaxation's state of a body (docs/physics.md §3): velocities and force history of
+/// every DOF (vector fields like the displacements: x block, then y block), the inverse
+/// fictitious density, the damping partials of the latest bond pass and the flags of the
+/// iteration. Everything ADR keeps between steps, and nothing else.
+#[derive(Debug, Clone)]
+pub(super) struct AdrState {
+    /// Velocities v^{n−1/2} (pseudo-time, Δt = 1).
+    pub(super) v: Vec<f64>,
+    /// Internal force densities of the previous update, F^{n−1}.
+    pub(super) fo: Vec<f64>,
+    /// 1/λ ([`fictitious_density`]).
+    pub(super) inv_lam: f64,
+    /// Per chunk of the bond pass: damping partials of its head rows (after the spill) and of
+    /// the rest.
+    pub(super) partials: Vec<[AdrPartial; 2]>,
+    /// Whether the first step has been taken since the last reset.
+    pub(super) started: bool,
+    /// Damping coefficient of the last update.
+    pub(super) damping: f64,
+    /// max |b| over free DOFs (N/m³) at the last force pass.
+    pub(super) residual: f64,
+}
+
+impl AdrState {
+    /// At rest, without history, for vector fields of stride `nf` and a bond pass of `nchunks`
+    /// chunks.
+    pub(super) fn new(params: &PdParams, nf: usize, nchunks: usize) -> AdrState {
+        AdrState {
+            v: vec![0.0; 2 * nf],
+            fo: vec![0.0; 2 * nf],
+            inv_lam: 1.0 / params.adr_density(),
+            partials: vec![[AdrPartial::default(); 2]; nchunks],
+            started: false,
+            damping: 0.0,
+            residual: 0.0,
+        }
+    }
+}
+
 /// Partial sums of the ADR damping estimate and residuals over a slot range (PHYSICS.md §3 item 2).
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct AdrPartial {
@@ -340,16 +379,16 @@ impl PdBody {
     pub fn iterate(&mut self, n: usize) -> AdrStats {
         let mut stats = AdrStats {
             iterations: 0,
-            residual: self.residual,
-            damping: self.damping,
+            residual: self.adr.residual,
+            damping: self.adr.damping,
             newly_broken: 0,
         };
         for _ in 0..n {
             stats.newly_broken += self.force_pass(true);
             let (c, rf, _) = self.adr_damping();
-            let c = if self.started { c } else { 0.0 };
+            let c = if self.adr.started { c } else { 0.0 };
             self.adr_step(c);
-            self.residual = rf;
+            self.adr.residual = rf;
             stats.iterations += 1;
             stats.residual = rf;
             stats.damping = c;
@@ -366,19 +405,19 @@ impl PdBody {
     pub fn iterate_to_tolerance(&mut self, tol: f64, max_iter: usize) -> AdrStats {
         let mut stats = AdrStats {
             iterations: 0,
-            residual: self.residual,
-            damping: self.damping,
+            residual: self.adr.residual,
+            damping: self.adr.damping,
             newly_broken: 0,
         };
         loop {
             stats.newly_broken += self.force_pass(true);
             let (c, rf, ra) = self.adr_damping();
-            self.residual = rf;
+            self.adr.residual = rf;
             stats.residual = rf;
             if rf <= tol * ra || ra == 0.0 || stats.iterations >= max_iter {
                 break;
             }
-            let c = if self.started { c } else { 0.0 };
+            let c = if self.adr.started { c } else { 0.0 };
             self.adr_step(c);
             stats.iterations += 1;
             stats.damping = c;
@@ -391,7 +430,7 @@ impl PdBody {
     /// order; returns (c, max|b_free|, max|b_all|).
     fn adr_damping(&self) -> (f64, f64, f64) {
         let mut t = AdrPartial::default();
-        for p in &self.partials {
+        for p in &self.adr.partials {
             t.add(&p[0]);
             t.add(&p[1]);
         }
@@ -404,16 +443,16 @@ impl PdBody {
     /// update cost 16 µs instead of 3 µs per case I step, from cross-core cache traffic).
     fn adr_step(&mut self, c: f64) {
         let (n, m) = (self.n, self.ny * self.w);
-        let first = !self.started;
-        let inv_lam = self.inv_lam;
+        let first = !self.adr.started;
+        let inv_lam = self.adr.inv_lam;
         let cl = if self.parallel() {
             self.cr * self.w
         } else {
             m.max(1)
         };
         let (ux, uy) = self.u.split_at_mut(n);
-        let (vx, vy) = self.v.split_at_mut(n);
-        let (ox, oy) = self.fo.split_at_mut(n);
+        let (vx, vy) = self.adr.v.split_at_mut(n);
+        let (ox, oy) = self.adr.fo.split_at_mut(n);
         let (fx, fy) = self.f.split_at(n);
         let (ex, ey) = match self.ext.as_deref() {
             Some(e) => {
@@ -453,7 +492,7 @@ impl PdBody {
             }
         };
         crate::par::for_each_mut(&mut parts, work);
-        self.started = true;
-        self.damping = c;
+        self.adr.started = true;
+        self.adr.damping = c;
     }
 }

@@ -10,7 +10,7 @@
 
 use std::sync::OnceLock;
 
-use super::adr::AdrPartial;
+use super::adr::AdrState;
 use super::bonds::{build_stencil, Stencil};
 use super::geometry::{Notch, Precrack};
 use super::kernel::{self, LANES};
@@ -37,7 +37,8 @@ const CHUNK_ROWS: usize = 10;
 ///
 /// Fields by kind: the parameters and derived constants; the particles (particle order); the
 /// lattice they sit on (slot order); the bonds (chunk-major, see `kernel`); the state (vector
-/// fields, x block then y block); the scratch of the passes; the ADR flags and the bond counts.
+/// fields, x block then y block, with the ADR state apart); the scratch of the passes; the bond
+/// counts.
 #[derive(Debug, Clone)]
 pub struct PdBody {
     // --- parameters and derived constants
@@ -49,8 +50,6 @@ pub struct PdBody {
     pub(super) c0: f64,
     /// Critical stretch s0.
     pub(super) s0: f64,
-    /// 1/λ, the inverse ADR fictitious density.
-    pub(super) inv_lam: f64,
     /// Particle volume dx² t (m³).
     pub(super) vol: f64,
     // --- particles (particle order)
@@ -108,22 +107,20 @@ pub struct PdBody {
     /// Damage per slot (paper Eq. 4), kept up to date when a bond changes status.
     pub(super) dmg: Vec<f64>,
     // --- state, vector fields (x block, y block)
+    /// Displacements (m).
     pub(super) u: Vec<f64>,
-    pub(super) v: Vec<f64>,
+    /// Internal force densities of the latest bond pass (N/m³).
     pub(super) f: Vec<f64>,
-    pub(super) fo: Vec<f64>,
+    /// Body force densities of the external loads (N/m³), if any.
     pub(super) ext: Option<Vec<f64>>,
+    /// The relaxation's own state: velocities, force history, flags (`adr`).
+    pub(super) adr: AdrState,
     // --- scratch of the passes
     /// Private per-chunk accumulators (rows + spill), 2·acc_half each.
     pub(super) acc: Vec<f64>,
     pub(super) acc_half: usize,
     pub(super) chunk_broken: Vec<Vec<usize>>,
-    /// Per chunk: damping partials of its head rows (after the spill) and of the rest.
-    pub(super) partials: Vec<[AdrPartial; 2]>,
-    // --- ADR flags and bond counts
-    pub(super) started: bool,
-    pub(super) damping: f64,
-    pub(super) residual: f64,
+    // --- bond counts
     pub(super) n_bonds: usize,
     pub(super) n_precut: usize,
     pub(super) n_broken: usize,
@@ -296,7 +293,6 @@ impl PdBody {
         let mut body = PdBody {
             c0: params.micromodulus_areal(),
             s0: params.critical_stretch(),
-            inv_lam: 1.0 / params.adr_density(),
             vol: dx * dx * params.thickness,
             params: params.clone(),
             x: particles.x,
@@ -330,17 +326,12 @@ impl PdBody {
             status: Vec::new(),
             dmg: Vec::new(),
             u: vec![0.0; 2 * nf],
-            v: vec![0.0; 2 * nf],
             f: vec![0.0; 2 * nf],
-            fo: vec![0.0; 2 * nf],
             ext: None,
+            adr: AdrState::new(params, nf, nchunks),
             acc: vec![0.0; nchunks * 2 * acc_half],
             acc_half,
             chunk_broken: vec![Vec::new(); nchunks],
-            partials: vec![[AdrPartial::default(); 2]; nchunks],
-            started: false,
-            damping: 0.0,
-            residual: 0.0,
             n_bonds: 0,
             n_precut: 0,
             n_broken: 0,
@@ -401,7 +392,7 @@ impl PdBody {
 
     /// ADR velocities per particle (pseudo-time units).
     pub fn velocities(&self) -> Vec<[f64; 2]> {
-        self.gather(&self.v)
+        self.gather(&self.adr.v)
     }
 
     /// A vector field (x block, y block) as one [x, y] per particle, in particle order.

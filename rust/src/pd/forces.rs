@@ -59,13 +59,13 @@ impl PdBody {
         };
         let fields = AdrFields {
             u: &self.u,
-            v: &self.v,
-            fo: &self.fo,
+            v: &self.adr.v,
+            fo: &self.adr.fo,
             ext: self.ext.as_deref(),
             free: &self.free_mask,
             present: &self.present_mask,
             n,
-            inv_lam: self.inv_lam,
+            inv_lam: self.adr.inv_lam,
         };
         let par = self.parallel();
         let owned = self.ny * w;
@@ -84,7 +84,7 @@ impl PdBody {
             .zip(self.status.chunks_mut(bl))
             .zip(self.chunk_broken.iter_mut())
             .zip(bcy_chunks.iter_mut())
-            .zip(self.partials.iter_mut())
+            .zip(self.adr.partials.iter_mut())
             .enumerate()
             .map(
                 |(index, (((((((fx, fy), acc), (bc, bcl)), status), broken), bcy), p))| {
@@ -126,7 +126,7 @@ impl PdBody {
         let mut heads: Vec<HeadRows> = fx[..owned]
             .chunks_mut(cl)
             .zip(fy[..owned].chunks_mut(cl))
-            .zip(self.partials.iter_mut())
+            .zip(self.adr.partials.iter_mut())
             .enumerate()
             .map(|(c, ((x, y), p))| (c, x, y, p))
             .collect();
@@ -155,7 +155,7 @@ impl PdBody {
             heads.iter_mut().for_each(spill);
         }
         drop(heads);
-        if let Some(p) = self.partials.first_mut() {
+        if let Some(p) = self.adr.partials.first_mut() {
             p[0] = AdrPartial::default();
         }
         // Book the broken bonds (damage of both ends), chunk by chunk in stream order.

@@ -39,11 +39,11 @@ impl PdBody {
                 let u = f(self.x[p]);
                 Self::put(&mut self.u, ij, u);
             }
-            Self::put(&mut self.v, ij, [0.0; 2]);
-            Self::put(&mut self.fo, ij, [0.0; 2]);
+            Self::put(&mut self.adr.v, ij, [0.0; 2]);
+            Self::put(&mut self.adr.fo, ij, [0.0; 2]);
         }
-        self.started = false;
-        self.damping = 0.0;
+        self.adr.started = false;
+        self.adr.damping = 0.0;
     }
 
     /// Growth/merge: copy u, ADR velocity and history of particles with equal keys from `old`, and
@@ -58,15 +58,15 @@ impl PdBody {
                 let (so, s) = (old.slot[po], self.slot[p]);
                 let ij = self.idx(s);
                 Self::put(&mut self.u, ij, old.get(&old.u, so));
-                Self::put(&mut self.v, ij, old.get(&old.v, so));
-                Self::put(&mut self.fo, ij, old.get(&old.fo, so));
+                Self::put(&mut self.adr.v, ij, old.get(&old.adr.v, so));
+                Self::put(&mut self.adr.fo, ij, old.get(&old.adr.fo, so));
                 Self::put(&mut self.f, ij, old.get(&old.f, so));
                 any = true;
             }
         }
         if any {
-            self.started = old.started;
-            self.damping = old.damping;
+            self.adr.started = old.adr.started;
+            self.adr.damping = old.adr.damping;
         }
         for (code, pairs) in [
             (BROKEN, old.pairs_with(BROKEN)),
@@ -86,11 +86,11 @@ impl PdBody {
     pub fn state_vectors(&self) -> PdState {
         PdState {
             displacements: self.gather(&self.u),
-            velocities: self.gather(&self.v),
-            previous_forces: self.gather(&self.fo),
+            velocities: self.gather(&self.adr.v),
+            previous_forces: self.gather(&self.adr.fo),
             forces: self.gather(&self.f),
-            started: self.started,
-            damping: self.damping,
+            started: self.adr.started,
+            damping: self.adr.damping,
             broken: self.pairs_with(BROKEN),
         }
     }
@@ -137,12 +137,12 @@ impl PdBody {
         for p in 0..np {
             let ij = self.pidx(p);
             Self::put(&mut self.u, ij, s.displacements[p]);
-            Self::put(&mut self.v, ij, s.velocities[p]);
-            Self::put(&mut self.fo, ij, s.previous_forces[p]);
+            Self::put(&mut self.adr.v, ij, s.velocities[p]);
+            Self::put(&mut self.adr.fo, ij, s.previous_forces[p]);
             Self::put(&mut self.f, ij, s.forces[p]);
         }
-        self.started = s.started;
-        self.damping = s.damping;
+        self.adr.started = s.started;
+        self.adr.damping = s.damping;
         self.refresh_damage_all();
         self.refresh_views();
         Ok(())
