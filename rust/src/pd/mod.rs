@@ -15,7 +15,7 @@
 //!     damping estimate, velocity update, [`PdBody::iterate`];
 //!   - `linear`: the linearised bonds ([`LinearBonds`]) and the boundary stiffness (§5.6);
 //!   - `state`: [`PdState`], checkpoint and restore, adaptive start, transfer on growth.
-//! - [`bench`]: the bond-throughput benchmark of DESIGN.md §4.1.
+//! - [`bench`](mod@bench): the bond-throughput benchmark of DESIGN.md §4.1.
 //!
 //! `pd` knows nothing about the coupling or the master state.
 
