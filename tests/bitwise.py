@@ -4,7 +4,8 @@ The hash of a run is made of its *results*, never of the files' bytes (a .npz ho
 stamps, summary.json its wall time):
 
 * ``summary``: SHA-256 of summary.json with the execution keys (``pdnsm_rs.run.EXECUTION_KEYS``:
-  wall time, threads, resume) removed, dumped as canonical JSON (sorted keys, ``repr`` floats);
+  wall time, threads, resume) removed and the ``deck`` path cut to its file name (the checkout's
+  place is not a result), dumped as canonical JSON (sorted keys, ``repr`` floats);
 * ``final_state``: for every array of final_state.npz, SHA-256 of its dtype, its shape and its
   C-order bytes.
 
@@ -41,6 +42,8 @@ def summary_hash(path: Path) -> str:
     s = json.loads(path.read_text())
     for k in EXECUTION_KEYS:
         s.pop(k, None)
+    if isinstance(s.get("deck"), str):  # the deck's path as given: only its name is a result
+        s["deck"] = Path(s["deck"]).name
     return hashlib.sha256(json.dumps(s, sort_keys=True).encode()).hexdigest()
 
 
