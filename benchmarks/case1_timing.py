@@ -144,8 +144,8 @@ def python_profile(deck: Path, out: Path, threads: int) -> dict[str, Any]:
 
 # perf symbol -> category (first match wins); shared objects outside _core go by name
 _CORE_RULES = [
-    ("adr", ("PdBody::adr", "PdBody::iterate", "pd::kernel::update")),  # the fused ADR update
-    ("bond_loop", ("pd::kernel::",)),
+    ("adr", ("PdBody::adr", "PdBody::iterate", "pd::adr::update", "pd::kernel::update")),  # the fused ADR update
+    ("bond_loop", ("pd::kernel::", "pd::adr::partial")),  # the damping partials ride in the bond chunk
     ("pd_other", ("pdnsm::pd::",)),
     ("coupling", ("pdnsm::coupling::",)),
     ("master", ("pdnsm::fe::",)),
