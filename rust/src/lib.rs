@@ -8,6 +8,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod coupling;
+pub mod deck_keys;
 pub mod error;
 pub mod fe;
 pub mod par;

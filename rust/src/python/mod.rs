@@ -1,11 +1,24 @@
-//! PyO3 bindings (feature `python`): the only place that touches pyo3. Each wrapper converts
-//! arguments, releases the GIL around long calls, and maps [`crate::Error`] to the Python
-//! exception tree rooted at `pdnsm_rs.PdnsmError`.
+//! PyO3 bindings (feature `python`): the only place that touches pyo3. The wrappers only convert:
+//! arguments in, results out, [`crate::Error`] to the Python exception tree rooted at
+//! `pdnsm_rs.PdnsmError`; the GIL is released around the long calls.
+//!
+//! - `config.rs`: the configuration dict -> the core's options (defaults from [`crate::deck_keys`]).
+//! - `model.rs`: `_core.Model`, the methods that build, advance, isolate and query.
+//! - `state.rs`: `Model.state()` / `Model.restore()` dicts (checkpoints) and the events dict.
+//! - `arrays.rs`: numpy conversions.
+//! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`.
+//! - `bench.rs`: `_core.bond_throughput()`.
+//! - `errors.rs`: the exception types.
 
 use pyo3::prelude::*;
 
+mod arrays;
+mod bench;
+mod config;
+mod deck_keys;
 mod errors;
 mod model;
+mod state;
 
 /// The extension module `pdnsm_rs._core`.
 #[pymodule]
@@ -13,6 +26,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     m.add_class::<model::PyModel>()?;
-    m.add_function(wrap_pyfunction!(model::bond_throughput, m)?)?;
+    m.add_function(wrap_pyfunction!(bench::bond_throughput, m)?)?;
+    m.add_function(wrap_pyfunction!(deck_keys::deck_keys, m)?)?;
+    m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
+    m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
     Ok(())
 }

@@ -1,0 +1,204 @@
+//! The model's state as a dict of numbers and numpy arrays, both ways (checkpoint/restart,
+//! `pdnsm_rs.checkpoint`; DESIGN.md §4.3), and the events as a dict.
+
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use super::arrays::{pairs_array, vec2_array};
+use super::errors::DeckError;
+use crate::coupling::model::{ModelState, SubstructureState};
+use crate::coupling::{Event, Events};
+use crate::pd::PdState;
+
+/// Events as a dict: name -> (step, load) or None.
+pub(crate) fn events_dict<'py>(py: Python<'py>, e: &Events) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, v) in [
+        ("first_failure", e.first_failure),
+        ("elastic_limit", e.elastic_limit),
+        ("through_crack", e.through_crack),
+        ("collapse", e.collapse),
+    ] {
+        match v {
+            Some(ev) => d.set_item(k, (ev.step, ev.load))?,
+            None => d.set_item(k, py.None())?,
+        }
+    }
+    Ok(d)
+}
+
+/// A [`ModelState`] as the dict of `Model.state()`.
+pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("step", s.step)?;
+    d.set_item("displacements", PyArray1::from_vec(py, s.displacements))?;
+    d.set_item("velocities", PyArray1::from_vec(py, s.velocities))?;
+    d.set_item("time_step", s.time_step)?;
+    d.set_item("critical_time_step", s.critical_time_step)?;
+    d.set_item("external_work", s.external_work)?;
+    d.set_item("time", s.time)?;
+    d.set_item("broken_total", s.broken_total)?;
+    d.set_item("crack_check_pending", s.crack_check_pending)?;
+    d.set_item("events", events_dict(py, &s.events)?)?;
+    let subs = PyList::empty(py);
+    for sub in &s.substructures {
+        let sd = PyDict::new(py);
+        let els: Vec<i64> = sub.elements.iter().map(|&e| e as i64).collect();
+        sd.set_item("elements", PyArray1::from_vec(py, els))?;
+        sd.set_item("u", vec2_array(py, &sub.body.displacements)?)?;
+        sd.set_item("v", vec2_array(py, &sub.body.velocities)?)?;
+        sd.set_item("f_prev", vec2_array(py, &sub.body.previous_forces)?)?;
+        sd.set_item("f", vec2_array(py, &sub.body.forces)?)?;
+        sd.set_item("started", sub.body.started)?;
+        sd.set_item("damping", sub.body.damping)?;
+        sd.set_item("broken", pairs_array(py, &sub.body.broken)?)?;
+        sd.set_item("precut", pairs_array(py, &sub.precut)?)?;
+        subs.append(sd)?;
+    }
+    d.set_item("substructures", subs)?;
+    Ok(d)
+}
+
+/// The dict of `Model.state()` as a [`ModelState`] (DeckError naming the key that does not fit).
+pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState> {
+    let evd: Bound<'_, PyDict> = get(state, "events")?
+        .cast_into::<PyDict>()
+        .map_err(|_| state_err("events", "expected a dict"))?;
+    let mut events = Events::default();
+    for (name, slot) in [
+        ("first_failure", &mut events.first_failure),
+        ("elastic_limit", &mut events.elastic_limit),
+        ("through_crack", &mut events.through_crack),
+        ("collapse", &mut events.collapse),
+    ] {
+        *slot = event_from(&get(&evd, name)?, name)?;
+    }
+    let list = get(state, "substructures")?;
+    let list = list
+        .cast_into::<PyList>()
+        .map_err(|_| state_err("substructures", "expected a list"))?;
+    let mut subs = Vec::with_capacity(list.len());
+    for item in list.iter() {
+        let sd = item
+            .cast_into::<PyDict>()
+            .map_err(|_| state_err("substructures", "expected a list of dicts"))?;
+        subs.push(SubstructureState {
+            elements: get_indices(&sd, "elements")?,
+            body: PdState {
+                displacements: get_vec2(&sd, "u")?,
+                velocities: get_vec2(&sd, "v")?,
+                previous_forces: get_vec2(&sd, "f_prev")?,
+                forces: get_vec2(&sd, "f")?,
+                started: get_bool(&sd, "started")?,
+                damping: get_f64(&sd, "damping")?,
+                broken: get_pairs(&sd, "broken")?,
+            },
+            precut: get_pairs(&sd, "precut")?,
+        });
+    }
+    Ok(ModelState {
+        step: get_u64(state, "step")?,
+        displacements: get_vec1(state, "displacements")?,
+        velocities: get_vec1(state, "velocities")?,
+        time_step: get_f64(state, "time_step")?,
+        critical_time_step: get_f64(state, "critical_time_step")?,
+        external_work: get_f64(state, "external_work")?,
+        time: get_f64(state, "time")?,
+        events,
+        broken_total: get_u64(state, "broken_total")? as usize,
+        crack_check_pending: get_bool(state, "crack_check_pending")?,
+        substructures: subs,
+    })
+}
+
+fn state_err(key: &str, e: impl std::fmt::Display) -> PyErr {
+    DeckError::new_err(format!("checkpoint state: key {key:?}: {e}"))
+}
+
+fn get<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+    match d.get_item(key)? {
+        Some(v) => Ok(v),
+        None => Err(state_err(key, "missing")),
+    }
+}
+
+fn get_f64(d: &Bound<'_, PyDict>, key: &str) -> PyResult<f64> {
+    get(d, key)?.extract::<f64>().map_err(|e| state_err(key, e))
+}
+
+fn get_u64(d: &Bound<'_, PyDict>, key: &str) -> PyResult<u64> {
+    get(d, key)?.extract::<u64>().map_err(|e| state_err(key, e))
+}
+
+fn get_bool(d: &Bound<'_, PyDict>, key: &str) -> PyResult<bool> {
+    get(d, key)?
+        .extract::<bool>()
+        .map_err(|e| state_err(key, e))
+}
+
+fn get_vec1(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<f64>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray1<'_, f64>>()
+        .map_err(|e| state_err(key, e))?;
+    Ok(a.as_array().iter().copied().collect())
+}
+
+fn get_vec2(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<[f64; 2]>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray2<'_, f64>>()
+        .map_err(|e| state_err(key, e))?;
+    let v = a.as_array();
+    if v.ncols() != 2 {
+        return Err(state_err(
+            key,
+            format!("expected shape (N, 2), got {:?}", v.shape()),
+        ));
+    }
+    Ok(v.rows().into_iter().map(|r| [r[0], r[1]]).collect())
+}
+
+fn get_pairs(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<[usize; 2]>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray2<'_, i64>>()
+        .map_err(|e| state_err(key, e))?;
+    let v = a.as_array();
+    if v.ncols() != 2 {
+        return Err(state_err(
+            key,
+            format!("expected shape (K, 2), got {:?}", v.shape()),
+        ));
+    }
+    let mut out = Vec::with_capacity(v.nrows());
+    for r in v.rows() {
+        if r[0] < 0 || r[1] < 0 {
+            return Err(state_err(key, "negative particle index"));
+        }
+        out.push([r[0] as usize, r[1] as usize]);
+    }
+    Ok(out)
+}
+
+fn get_indices(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<usize>> {
+    let a = get(d, key)?;
+    let a = a
+        .extract::<PyReadonlyArray1<'_, i64>>()
+        .map_err(|e| state_err(key, e))?;
+    a.as_array()
+        .iter()
+        .map(|&e| usize::try_from(e).map_err(|_| state_err(key, format!("negative index {e}"))))
+        .collect()
+}
+
+fn event_from(v: &Bound<'_, PyAny>, name: &str) -> PyResult<Option<Event>> {
+    if v.is_none() {
+        return Ok(None);
+    }
+    let (step, load): (u64, f64) = v
+        .extract()
+        .map_err(|e| state_err(&format!("events.{name}"), e))?;
+    Ok(Some(Event { step, load }))
+}
