@@ -15,7 +15,7 @@ from pdnsm_rs.mesh import (
     element_centroids,
     elements_in_box,
     grid_mesh,
-    master_mesh,
+    mesh_from,
     nodes_in_box,
     read_mesh_file,
 )
@@ -55,7 +55,7 @@ def test_grid_refuses_bad_lines():
 def test_paper_mesh(examples_dir: Path, name: str):
     # PHYSICS.md §8.1: 76 Q4 elements, 100 nodes, area L x H = 0.2 m^2, 4 elements in the PD region
     deck = load_deck(examples_dir / f"{name}.toml")
-    nodes, el = master_mesh(deck)
+    nodes, el = deck.master_mesh()
     assert nodes.shape == (100, 2) and el.shape == (76, 4)
     assert areas(nodes, el).sum() == pytest.approx(0.2)
     tol = box_tolerance(nodes)
@@ -130,7 +130,19 @@ def test_unreadable_files_are_deck_errors(decks_dir: Path, name: str, capsys):
 
 def test_master_mesh_of_file_deck(decks_dir: Path):
     deck = load_deck(decks_dir / "good" / "mesh_file.toml")
-    nodes, el = master_mesh(deck)
+    nodes, el = deck.master_mesh()
     assert el.shape == (8, 4)
     nodes[0] = 99.0  # a copy: the deck's cached mesh is not modified
-    assert master_mesh(deck)[0][0].tolist() == [0.0, 0.0]
+    assert deck.master_mesh()[0][0].tolist() == [0.0, 0.0]
+
+
+def test_mesh_from_plain_data(decks_dir: Path):
+    # the deck hands the mesh module plain data: grid lines, or a file relative to a folder
+    nodes, el = mesh_from(x=[0.0, 1.0, 2.0], y=[0.0, 1.0])
+    assert nodes.shape == (6, 2) and el.tolist() == [[0, 1, 4, 3], [1, 2, 5, 4]]
+    deck = load_deck(decks_dir / "good" / "mesh_file.toml")
+    n2, e2 = mesh_from(file=deck.mesh.file, base_dir=deck.base_dir)
+    n1, e1 = deck.master_mesh()
+    assert np.array_equal(n1, n2) and np.array_equal(e1, e2)
+    with pytest.raises(MeshError):
+        mesh_from(x=[0.0, 1.0])

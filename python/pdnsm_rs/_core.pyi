@@ -97,3 +97,19 @@ class Model:
     def max_damage(self) -> float: ...
 
 def bond_throughput(nx: int, ny: int, steps: int, threads: int = 0) -> dict[str, Any]: ...
+def deck_keys() -> list[dict[str, Any]]:
+    """Every deck key (rust/src/deck_keys.rs): ``path``, ``type``, ``required``, ``default``,
+    ``derived``, ``gt``/``ge``/``lt``/``le``, ``choices``, ``default_text``, ``range_text``,
+    ``meaning``. Builds no model."""
+def kernel_integrals(kernel: str) -> tuple[float, float]:
+    """(I2, I3) of a kernel, as the core uses them."""
+def critical_stretch(
+    kernel: str,
+    youngs_modulus: float,
+    poissons_ratio: float,
+    horizon: float,
+    micromodulus: Optional[float] = None,
+    critical_stretch: Optional[float] = None,
+    fracture_energy: Optional[float] = None,
+) -> float:
+    """s0 as the core computes it: ``critical_stretch``, or from ``fracture_energy`` (exactly one)."""

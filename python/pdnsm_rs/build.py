@@ -14,12 +14,12 @@ import numpy as np
 
 from pdnsm_rs import _core
 from pdnsm_rs.errors import DeckError, MeshError, TimeStepError, UnsupportedError
-from pdnsm_rs.mesh import box_tolerance, elements_in_box, master_mesh, nodes_in_box
+from pdnsm_rs.mesh import box_tolerance, elements_in_box, nodes_in_box
 
 
 def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """(nodes, elements, config) for ``_core.Model`` from a deck."""
-    nodes, elements = master_mesh(deck)
+    nodes, elements = deck.master_mesh()
     tol = box_tolerance(nodes)
     m = deck.material
     supports: list[tuple[int, int]] = []

@@ -1,9 +1,12 @@
 """Input decks: TOML (tomllib) validated with pydantic v2 (DESIGN.md §4.2, reference in docs/deck.md).
 
-A deck is pure data: it is read and checked here without the Rust core. Every problem of a deck is
-collected and reported at once in one :class:`~pdnsm_rs.errors.DeckError`, one line per problem, each
-line ``<file>: <key.path>: <what is wrong>``. Sections are validated one by one, so a type error in one
-section does not hide a cross-check failure in another.
+A deck is pure data: it is read and checked here without building a model. Every key's default and
+range come from the core's table of deck keys (``rust/src/deck_keys.rs``, through
+:mod:`pdnsm_rs.deck_schema`); this module loads the TOML and checks the rules between keys. Every
+problem of a deck is collected and reported at once in one :class:`~pdnsm_rs.errors.DeckError`, one
+line per problem, each line ``<file>: <key.path>: <what is wrong>``. Sections are validated one by one
+(:mod:`pdnsm_rs.deck_sections`), so a type error in one section does not hide a cross-check failure in
+another.
 
 Checks that need the core (the critical time step of the coupled model, PHYSICS.md §5.6) are done
 when the model is built and raise :class:`~pdnsm_rs.errors.TimeStepError` (also a DeckError).
@@ -11,29 +14,37 @@ when the model is built and raise :class:`~pdnsm_rs.errors.TimeStepError` (also 
 
 from __future__ import annotations
 
-import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional
+from typing import Any, Optional
 
 import numpy as np
-from pydantic import (
-    AfterValidator,
-    BaseModel,
-    ConfigDict,
-    Field,
-    PrivateAttr,
-    TypeAdapter,
-    ValidationError,
-    field_validator,
-)
+from pydantic import BaseModel, Field, PrivateAttr
 
+from pdnsm_rs import _core
+from pdnsm_rs.deck_schema import (
+    _CONFIG,
+    Analysis,
+    CrackDetection,
+    Load,
+    Material,
+    Mesh,
+    Output,
+    Peridynamics,
+    Precrack,
+    Substructure,
+    Support,
+    deck_key,
+    field,
+)
+from pdnsm_rs.deck_sections import _failed_item_keys, _failed_keys, _views
 from pdnsm_rs.errors import DeckError
 from pdnsm_rs.mesh import (
     bounding_box,
     box_tolerance,
     elements_in_box,
     grid_mesh,
+    mesh_from,
     nodes_in_box,
     read_mesh_file,
 )
@@ -56,190 +67,10 @@ __all__ = [
     "Output",
 ]
 
-METHODS = ("nsm", "pdfem", "fullpd", "fe")
+#: The analysis methods, in the table's order.
+METHODS = tuple(deck_key("analysis.method")["choices"])
 #: Methods with a PD body: they need [peridynamics] and nu = 1/3 (PHYSICS.md §1.2).
 PD_METHODS = ("nsm", "pdfem", "fullpd")
-Method = Literal["nsm", "pdfem", "fullpd", "fe"]
-
-_CONFIG = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, populate_by_name=True)
-
-
-def _check_box(v: list[float]) -> list[float]:
-    if v[0] > v[2]:
-        raise ValueError(f"xmin {v[0]} > xmax {v[2]} (a box is [xmin, ymin, xmax, ymax])")
-    if v[1] > v[3]:
-        raise ValueError(f"ymin {v[1]} > ymax {v[3]} (a box is [xmin, ymin, xmax, ymax])")
-    return v
-
-
-#: [xmin, ymin, xmax, ymax] in m, inclusive.
-Box = Annotated[list[float], Field(min_length=4, max_length=4), AfterValidator(_check_box)]
-#: [x, y] in m.
-Point = Annotated[list[float], Field(min_length=2, max_length=2)]
-Pos = Annotated[float, Field(gt=0)]
-
-
-class _Section(BaseModel):
-    model_config = _CONFIG
-
-
-class Material(_Section):
-    """[material]: linear-elastic constants of the master and the PD micromodulus (PHYSICS.md §1.2)."""
-
-    youngs_modulus: Pos
-    poissons_ratio: Annotated[float, Field(gt=-1.0, lt=0.5)] = 1.0 / 3.0
-    density: Pos = 2400.0
-    thickness: Pos
-
-
-class Mesh(_Section):
-    """[mesh]: rectilinear grid lines ``x``/``y`` (m), or ``file`` (relative to the deck)."""
-
-    x: Optional[list[float]] = None
-    y: Optional[list[float]] = None
-    file: Optional[Annotated[str, Field(min_length=1)]] = None
-
-    @field_validator("x", "y")
-    @classmethod
-    def _increasing(cls, v: Optional[list[float]]) -> Optional[list[float]]:
-        if v is None:
-            return v
-        if len(v) < 2:
-            raise ValueError("needs at least two grid lines")
-        d = np.diff(np.asarray(v))
-        if np.any(d <= 0):
-            k = int(np.flatnonzero(d <= 0)[0])
-            raise ValueError(
-                f"grid lines must be strictly increasing (element sizes > 0): "
-                f"entry {k + 1} = {v[k + 1]} after {v[k]}"
-            )
-        return v
-
-
-class Support(_Section):
-    """[[support]]: master nodes in ``box`` fixed along the directions in ``fix``."""
-
-    box: Box
-    fix: Annotated[list[Literal["x", "y"]], Field(min_length=1, max_length=2)]
-
-    @field_validator("fix")
-    @classmethod
-    def _unique(cls, v: list[str]) -> list[str]:
-        if len(set(v)) != len(v):
-            raise ValueError(f"repeated direction in {v}")
-        return v
-
-
-class Load(_Section):
-    """[[load]]: a total force over the master nodes in ``box`` along ``direction`` (normalised).
-
-    Exactly one of ``increment`` (N per step, linear ramp, PHYSICS.md §5.2) or ``value`` (N, constant).
-    """
-
-    box: Box
-    direction: Point
-    increment: Optional[Pos] = None
-    value: Optional[Pos] = None
-
-    @field_validator("direction")
-    @classmethod
-    def _nonzero(cls, v: list[float]) -> list[float]:
-        if math.hypot(v[0], v[1]) == 0.0:
-            raise ValueError("direction must be a non-zero vector")
-        return v
-
-    @property
-    def unit_direction(self) -> tuple[float, float]:
-        """The direction scaled to length 1."""
-        n = math.hypot(*self.direction)
-        return self.direction[0] / n, self.direction[1] / n
-
-
-class Peridynamics(_Section):
-    """[peridynamics]: the PD body (PHYSICS.md §1–3, §5.3, §8.2)."""
-
-    spacing: Pos
-    horizon: Optional[Pos] = None
-    kernel: Literal["constant", "conical", "huang"] = "huang"
-    micromodulus: Optional[Pos] = None
-    critical_stretch: Optional[Pos] = None
-    fracture_energy: Optional[Pos] = None
-    surface_correction: Literal["none", "energy"] = "energy"
-    adr_iterations: Annotated[int, Field(ge=1)] = 1
-    volume_correction: Literal["mo14", "none"] = "mo14"
-    surface_reference: Literal["bulk", "classical"] = "bulk"
-    bond_factor: Literal["mo14", "paper"] = "mo14"
-    notch: Literal["cut", "removal_only"] = "cut"
-    boundary_bonds_breakable: bool = True
-    adr_tolerance: Optional[Annotated[float, Field(gt=0.0, lt=1.0)]] = None
-    adr_max_iterations: Annotated[int, Field(ge=1)] = 1000
-    adr_mass_factor: Pos = 5.0
-
-    @property
-    def delta(self) -> float:
-        """The horizon in m (default 3 x spacing, the paper's delta = 3 dx)."""
-        return self.horizon if self.horizon is not None else 3.0 * self.spacing
-
-
-class Substructure(_Section):
-    """[[substructure]]: master elements whose centroid is in ``box`` become PD up front."""
-
-    box: Box
-
-
-class Precrack(_Section):
-    """[[precrack]]: a straight notch from ``from`` to ``to``; particles within width/2 removed."""
-
-    from_: Point = Field(alias="from")
-    to: Point
-    width: Annotated[float, Field(ge=0.0)] = 0.0
-
-
-class CrackDetection(_Section):
-    """[crack_detection]: adaptive NSM (PHYSICS.md §5.4 step 5)."""
-
-    enabled: bool = False
-    criterion: Literal["max_principal_strain"] = "max_principal_strain"
-    threshold: Annotated[float, Field(gt=0.0, le=1.0)] = 0.4
-    every: Annotated[int, Field(ge=1)] = 100
-    growth: bool = True
-    buffer: Annotated[int, Field(ge=0, le=5)] = 0
-    along_support: bool = True
-
-
-def _only_zero_delay(v: int) -> int:
-    if v != 0:
-        raise ValueError(
-            "only 0 is accepted: the paper's one-step lag of the boundary displacement is unstable "
-            "with the explicit master (the lagged PD collar acts as a delayed spring, stable only if "
-            "dt*k/m < alpha, i.e. at no practical step; PHYSICS.md §5.6)"
-        )
-    return v
-
-
-class Analysis(_Section):
-    """[analysis]: method, time stepping and stopping rules (PHYSICS.md §5.2, §5.6)."""
-
-    method: Method = "nsm"
-    time_step: Optional[Pos] = None
-    damping: Optional[Annotated[float, Field(ge=0.0)]] = None
-    delay: Annotated[int, AfterValidator(_only_zero_delay)] = 0
-    max_steps: Annotated[int, Field(ge=1)] = 80000
-    record_every: Annotated[int, Field(ge=1)] = 500
-    collapse_factor: Annotated[float, Field(gt=1.0)] = 10.0
-    crack_damage: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.35
-    stop_at: Literal["through_crack", "collapse", "max_steps"] = "collapse"
-    threads: Optional[Annotated[int, Field(ge=1)]] = None
-
-
-class Output(_Section):
-    """[output]: the results directory and what goes into it (DESIGN.md §4.3)."""
-
-    directory: Optional[Annotated[str, Field(min_length=1)]] = None
-    vtk: bool = True
-    plots: bool = True
-    checkpoint_every: Annotated[int, Field(ge=0)] = 0
-    snapshot_loads: list[Pos] = Field(default_factory=list)
 
 
 class Deck(BaseModel):
@@ -251,7 +82,7 @@ class Deck(BaseModel):
 
     model_config = _CONFIG
 
-    title: str = ""
+    title: str = field("title")
     material: Material
     mesh: Mesh
     support: list[Support]
@@ -302,23 +133,32 @@ class Deck(BaseModel):
     def critical_stretch(self) -> Optional[float]:
         """s0: ``critical_stretch``, or from ``fracture_energy`` G0 = c0 s0^2 delta^4 I3 (PHYSICS §1.4).
 
-        c0 is the areal micromodulus (``micromodulus``, or 2E/((1-nu) pi delta^3 I2) from E).
-        None when the deck has no [peridynamics].
+        c0 is the areal micromodulus (``micromodulus``, or 2E/((1-nu) pi delta^3 I2) from E). The
+        core computes it (``_core.critical_stretch``, the value its bonds break at), so the kernel
+        integrals I2, I3 have one owner. None when the deck has no [peridynamics] or gives neither.
         """
         pd = self.peridynamics
         if pd is None:
             return None
-        if pd.critical_stretch is not None:
-            return pd.critical_stretch
-        if pd.fracture_energy is None:
+        if pd.critical_stretch is None and pd.fracture_energy is None:
             return None
-        i2, i3 = {"constant": (1 / 3, 1 / 4), "conical": (1 / 12, 1 / 20), "huang": (8 / 105, 1 / 24)}[
-            pd.kernel
-        ]
-        d = pd.delta
-        e, nu = self.material.youngs_modulus, self.material.poissons_ratio
-        c0 = pd.micromodulus or 2.0 * e / ((1.0 - nu) * math.pi * d**3 * i2)
-        return math.sqrt(pd.fracture_energy / (c0 * d**4 * i3))
+        return _core.critical_stretch(
+            pd.kernel,
+            self.material.youngs_modulus,
+            self.material.poissons_ratio,
+            pd.delta,
+            micromodulus=pd.micromodulus,
+            critical_stretch=pd.critical_stretch,
+            fracture_energy=pd.fracture_energy,
+        )
+
+    def master_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """(nodes (M,2) float64, elements (E,4) int64) of the master mesh (copies; built once)."""
+        if self._mesh_cache is None:
+            m = self.mesh
+            self._mesh_cache = mesh_from(m.x, m.y, m.file, self.base_dir)
+        nodes, elements = self._mesh_cache
+        return nodes.copy(), elements.copy()
 
     def with_method(self, method: str) -> "Deck":
         """A re-validated copy with ``analysis.method`` replaced (the CLI's ``--method``)."""
@@ -326,11 +166,7 @@ class Deck(BaseModel):
 
     def summary(self) -> str:
         """A one-paragraph description of the model (what ``pdnsm validate`` prints)."""
-        if self._mesh_cache is None:
-            from pdnsm_rs.mesh import master_mesh
-
-            self._mesh_cache = master_mesh(self)
-        nodes, elements = self._mesh_cache
+        nodes, elements = self.master_mesh()
         xmin, ymin, xmax, ymax = bounding_box(nodes)
         parts = [
             f"{self.title or self.stem}: method {self.method}",
@@ -431,109 +267,6 @@ def _deepcopy(v: Any) -> Any:
     return v
 
 
-_SECTIONS: dict[str, tuple[Any, bool]] = {
-    # name: (type, required)
-    "title": (str, False),
-    "material": (Material, True),
-    "mesh": (Mesh, True),
-    "support": (Annotated[list[Support], Field(min_length=1)], True),
-    "load": (Annotated[list[Load], Field(min_length=1)], True),
-    "peridynamics": (Peridynamics, False),
-    "substructure": (list[Substructure], False),
-    "precrack": (list[Precrack], False),
-    "crack_detection": (CrackDetection, False),
-    "analysis": (Analysis, False),
-    "output": (Output, False),
-}
-_ADAPTERS = {
-    k: TypeAdapter(t) if isinstance(t, type) and issubclass(t, BaseModel) else TypeAdapter(t, config=_CONFIG)
-    for k, (t, _) in _SECTIONS.items()
-}
-_ITEM_MODELS: dict[str, type[BaseModel]] = {
-    "material": Material,
-    "mesh": Mesh,
-    "support": Support,
-    "load": Load,
-    "peridynamics": Peridynamics,
-    "substructure": Substructure,
-    "precrack": Precrack,
-    "crack_detection": CrackDetection,
-    "analysis": Analysis,
-    "output": Output,
-}
-_TYPE_NAMES = {
-    "float_type": "a number",
-    "int_type": "an integer",
-    "bool_type": "a boolean (true/false)",
-    "string_type": "a string",
-    "list_type": "an array",
-    "model_type": "a table",
-    "dict_type": "a table",
-    "model_attributes_type": "a table",
-}
-
-
-def _path(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out
-
-
-def _toml_kind(v: Any) -> str:
-    if isinstance(v, bool):
-        return "boolean"
-    if isinstance(v, int):
-        return "integer"
-    if isinstance(v, float):
-        return "float"
-    if isinstance(v, str):
-        return "string"
-    if isinstance(v, list):
-        return "array"
-    if isinstance(v, dict):
-        return "table"
-    return type(v).__name__
-
-
-def _short(v: Any) -> str:
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-def _allowed_keys(loc: tuple) -> list[str]:
-    model = _ITEM_MODELS.get(str(loc[0])) if loc else None
-    if model is None:
-        return sorted(_SECTIONS)
-    return [f.alias or n for n, f in model.model_fields.items()]
-
-
-def _pydantic_messages(prefix: tuple, err: ValidationError) -> list[tuple[str, str]]:
-    out = []
-    for e in err.errors(include_url=False):
-        loc = prefix + tuple(e["loc"])
-        kind = e["type"]
-        inp = e.get("input")
-        if kind == "missing":
-            msg = "required key is missing"
-        elif kind == "extra_forbidden":
-            parent = tuple(p for p in loc[:-1])
-            msg = f"unknown key (allowed: {', '.join(_allowed_keys(parent))})"
-        elif kind in _TYPE_NAMES:
-            msg = f"expected {_TYPE_NAMES[kind]}, got {_toml_kind(inp)} {_short(inp)}"
-        elif kind == "finite_number":
-            msg = f"must be a finite number, got {_short(inp)}"
-        elif kind == "value_error":
-            msg = e["msg"].removeprefix("Value error, ")
-        else:
-            msg = f"{e['msg'][:1].lower()}{e['msg'][1:]} (got {_short(inp)})"
-        out.append((_path(loc), msg))
-    return out
-
-
 def _segment_hits_elements(
     a: np.ndarray, b: np.ndarray, nodes: np.ndarray, elements: np.ndarray, tol: float
 ) -> bool:
@@ -548,57 +281,6 @@ def _segment_hits_elements(
     elen = np.linalg.norm(e, axis=-1)[None]
     inside = np.all(cross >= -tol * elen, axis=-1)  # (P, E)
     return bool(np.any(inside))
-
-
-def _partial(model: type[BaseModel], data: Any, failed: set[str]) -> Optional[BaseModel]:
-    """The fields of ``data`` that validated, unvalidated otherwise (for cross-checks only)."""
-    if not isinstance(data, dict):
-        return None
-    kw = {}
-    for name, f in model.model_fields.items():
-        key = f.alias or name
-        if key in data and key not in failed:
-            kw[name] = data[key]
-    return model.model_construct(**kw)
-
-
-def _views(raw: dict, errors: list[tuple[str, str]]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Validate section by section: (validated sections, best-effort views for cross-checks)."""
-    sec: dict[str, Any] = {}
-    view: dict[str, Any] = {}
-    for key in raw:
-        if key not in _SECTIONS:
-            errors.append((key, f"unknown key (allowed top-level keys: {', '.join(_SECTIONS)})"))
-    for name, (_, required) in _SECTIONS.items():
-        if name not in raw:
-            if required:
-                errors.append((name, f"required {'section' if name != 'title' else 'key'} is missing"))
-            else:
-                field = Deck.model_fields[name]
-                view[name] = field.get_default(call_default_factory=True)
-            continue
-        try:
-            sec[name] = view[name] = _ADAPTERS[name].validate_python(raw[name])
-            continue
-        except ValidationError as exc:
-            errs = exc.errors(include_url=False)
-            errors.extend(_pydantic_messages((name,), exc))
-        model = _ITEM_MODELS.get(name)
-        data = raw[name]
-        if model is None:
-            continue
-        if any(len(e["loc"]) == 0 for e in errs):
-            continue  # the section as a whole is of the wrong kind
-        if isinstance(data, list):
-            items = []
-            for i, item in enumerate(data):
-                failed = {str(e["loc"][1]) for e in errs if len(e["loc"]) > 1 and e["loc"][0] == i}
-                bad = any(e["loc"] == (i,) for e in errs)
-                items.append(None if bad else _partial(model, item, failed))
-            view[name] = items
-        else:
-            view[name] = _partial(model, data, {str(e["loc"][0]) for e in errs})
-    return sec, view
 
 
 class _Checks:
@@ -619,7 +301,7 @@ class _Checks:
 
 def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     errors: list[tuple[str, str]] = []
-    sec, view = _views(raw, errors)
+    sec, view = _views(raw, errors, Deck)
     chk = _Checks(errors)
 
     analysis = view.get("analysis")
@@ -794,28 +476,3 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     deck._mesh_cache = (nodes, elements)
     return deck
 
-
-def _failed_keys(raw: dict, name: str) -> list[str]:
-    """Keys of section ``name`` present in the deck but invalid (they count as given)."""
-    data = raw.get(name)
-    model = _ITEM_MODELS.get(name)
-    if not isinstance(data, dict) or model is None:
-        return []
-    try:
-        model.model_validate(data)
-    except ValidationError as exc:
-        return [str(e["loc"][0]) for e in exc.errors(include_url=False) if e["loc"]]
-    return []
-
-
-def _failed_item_keys(raw: dict, name: str, i: int) -> list[str]:
-    """As :func:`_failed_keys` for item ``i`` of an array of tables."""
-    data = raw.get(name)
-    model = _ITEM_MODELS.get(name)
-    if not isinstance(data, list) or i >= len(data) or not isinstance(data[i], dict) or model is None:
-        return []
-    try:
-        model.model_validate(data[i])
-    except ValidationError as exc:
-        return [str(e["loc"][0]) for e in exc.errors(include_url=False) if e["loc"]]
-    return []

@@ -11,7 +11,8 @@ Conventions (DESIGN.md §4.2, PHYSICS.md §4.1):
   coordinate is dropped, nodes used by no quad are removed (ids renumbered in file order), clockwise
   quads are reordered counter-clockwise, degenerate or non-convex quads are refused with their number.
 
-This module is pure numpy (+ meshio for files); it never imports the Rust core.
+This module is pure numpy (+ meshio for files); it never imports the Rust core, and it knows nothing
+of decks: a deck hands it plain data (``Deck.master_mesh()`` calls :func:`mesh_from`).
 """
 
 from __future__ import annotations
@@ -19,17 +20,14 @@ from __future__ import annotations
 import contextlib
 import io
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
 from pdnsm_rs.errors import MeshError
 
-if TYPE_CHECKING:  # pragma: no cover
-    from pdnsm_rs.deck import Deck
-
 __all__ = [
-    "master_mesh",
+    "mesh_from",
     "grid_mesh",
     "read_mesh_file",
     "nodes_in_box",
@@ -136,18 +134,20 @@ def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return nodes, elements
 
 
-def master_mesh(deck: "Deck") -> tuple[np.ndarray, np.ndarray]:
-    """(nodes (M,2) float64, elements (E,4) int64) of the deck's master mesh (copies)."""
-    cached = getattr(deck, "_mesh_cache", None)
-    if cached is not None:
-        return cached[0].copy(), cached[1].copy()
-    mesh = deck.mesh
-    if mesh.file is not None:
-        base = Path(deck.base_dir) if deck.base_dir is not None else Path.cwd()
-        return read_mesh_file(base / mesh.file)
-    if mesh.x is None or mesh.y is None:
+def mesh_from(
+    x: Optional[Sequence[float]] = None,
+    y: Optional[Sequence[float]] = None,
+    file: Optional[str | Path] = None,
+    base_dir: Optional[str | Path] = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(nodes (M,2) float64, elements (E,4) int64) from grid lines ``x``, ``y`` or a mesh ``file``
+    (relative to ``base_dir``, default the current directory): a deck's ``[mesh]`` as plain data."""
+    if file is not None:
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+        return read_mesh_file(base / file)
+    if x is None or y is None:
         raise MeshError("mesh: needs x and y grid lines, or file")
-    return grid_mesh(mesh.x, mesh.y)
+    return grid_mesh(x, y)
 
 
 def bounding_box(nodes: np.ndarray) -> tuple[float, float, float, float]:
