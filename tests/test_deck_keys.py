@@ -183,3 +183,24 @@ def test_no_import_cycles():
         if m not in state:
             visit(m, [m])
     assert "deck" not in graph["mesh"], "the mesh module must not know the deck"
+
+
+def test_binding_accepts_every_allowed_value_and_names_them_on_refusal():
+    # the binding's names of the core's enums cover the table's allowed values, and its message
+    # lists them as the table does
+    from pdnsm_rs.build import model_config
+    from pdnsm_rs.errors import DeckError
+
+    deck = parse_deck((ROOT / "tests" / "decks" / "good" / "small.toml").read_text())
+    nodes, elements, cfg = model_config(deck)
+    for name in ("kernel", "volume_correction", "surface_reference", "bond_factor", "surface_correction", "notch"):
+        allowed = DECK_KEYS[f"peridynamics.{name}"]["choices"]
+        for value in allowed:
+            _core.Model(nodes, elements, {**cfg, "pd": {**cfg["pd"], name: value}})
+        with pytest.raises(DeckError) as info:
+            _core.Model(nodes, elements, {**cfg, "pd": {**cfg["pd"], name: "zzz"}})
+        expected = ", ".join(allowed[:-1]) + " or " + allowed[-1]
+        assert f'peridynamics.{name} = "zzz": expected {expected}' in str(info.value)
+    model = _core.Model(nodes, elements, cfg)
+    for value in DECK_KEYS["analysis.stop_at"]["choices"]:
+        assert model.advance(0, stop_at=value) == 0

@@ -23,7 +23,7 @@ from pydantic import BaseModel, Field, PrivateAttr
 
 from pdnsm_rs import _core
 from pdnsm_rs.deck_schema import (
-    _CONFIG,
+    SECTION_CONFIG,
     Analysis,
     CrackDetection,
     Load,
@@ -37,7 +37,7 @@ from pdnsm_rs.deck_schema import (
     deck_key,
     field,
 )
-from pdnsm_rs.deck_sections import _failed_item_keys, _failed_keys, _views
+from pdnsm_rs.deck_sections import failed_item_keys, failed_keys, views
 from pdnsm_rs.errors import DeckError
 from pdnsm_rs.mesh import (
     bounding_box,
@@ -80,7 +80,7 @@ class Deck(BaseModel):
     mesh paths are resolved against.
     """
 
-    model_config = _CONFIG
+    model_config = SECTION_CONFIG
 
     title: str = field("title")
     material: Material
@@ -301,12 +301,12 @@ class _Checks:
 
 def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     errors: list[tuple[str, str]] = []
-    sec, view = _views(raw, errors, Deck)
+    sec, view = views(raw, errors, Deck)
     chk = _Checks(errors)
 
     analysis = view.get("analysis")
     method = getattr(analysis, "method", None) if analysis is not None else None
-    if "method" in _failed_keys(raw, "analysis"):
+    if "method" in failed_keys(raw, "analysis"):
         method = None  # unknown: no method-specific checks
     is_pd = method in PD_METHODS
 
@@ -334,7 +334,7 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
             except DeckError as exc:
                 chk.add("mesh.file", str(exc))
         elif x is None or y is None:
-            if not ({"x", "y"} & set(_failed_keys(raw, "mesh"))):
+            if not ({"x", "y"} & set(failed_keys(raw, "mesh"))):
                 chk.add(f"mesh.{'y' if x is not None else 'x'}", "required: grid lines x and y, or file")
         else:
             return grid_mesh(x, y)
@@ -351,10 +351,10 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
             chk.add(f"{name}[{i}].box", f"{item.box} selects no master node (tolerance {tol:.3g} m)")
 
     def check_load_value(i: int, item: Load) -> None:
-        has_inc = item.__dict__.get("increment") is not None or "increment" in _failed_item_keys(
+        has_inc = item.__dict__.get("increment") is not None or "increment" in failed_item_keys(
             raw, "load", i
         )
-        has_val = item.__dict__.get("value") is not None or "value" in _failed_item_keys(raw, "load", i)
+        has_val = item.__dict__.get("value") is not None or "value" in failed_item_keys(raw, "load", i)
         if has_inc and has_val:
             chk.add(f"load[{i}].value", "give exactly one of increment or value, not both")
         elif not has_inc and not has_val:
@@ -380,7 +380,7 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
                 f"{d['horizon']} m is smaller than the spacing {d['spacing']} m "
                 "(a particle would have no neighbours; the paper uses 3 x spacing)",
             )
-        failed = set(_failed_keys(raw, "peridynamics"))
+        failed = set(failed_keys(raw, "peridynamics"))
         has_s0 = d.get("critical_stretch") is not None or "critical_stretch" in failed
         has_g0 = d.get("fracture_energy") is not None or "fracture_energy" in failed
         if has_s0 and has_g0:
@@ -425,7 +425,7 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     if method in ("nsm", "pdfem") and "substructure" not in raw:
         if method == "pdfem":
             chk.add("substructure", "method pdfem needs at least one [[substructure]] (its PD region)")
-        elif cd is not None and "enabled" not in _failed_keys(raw, "crack_detection") and not detect:
+        elif cd is not None and "enabled" not in failed_keys(raw, "crack_detection") and not detect:
             chk.add(
                 "substructure",
                 "method nsm needs [[substructure]] boxes or crack_detection.enabled = true "

@@ -72,7 +72,7 @@ def choices(path: str) -> Any:
     return Literal.__getitem__(tuple(deck_key(path)["choices"]))
 
 
-_CONFIG = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, populate_by_name=True)
+SECTION_CONFIG = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, populate_by_name=True)
 
 
 def _check_box(v: list[float]) -> list[float]:
@@ -100,7 +100,7 @@ StopAt = choices("analysis.stop_at")
 
 
 class _Section(BaseModel):
-    model_config = _CONFIG
+    model_config = SECTION_CONFIG
 
 
 class Material(_Section):

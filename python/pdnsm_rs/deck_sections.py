@@ -1,6 +1,6 @@
 """A deck's sections validated one by one, and pydantic's errors read as deck lines.
 
-Each section is validated on its own (:func:`_views`), so that a type error in one section does not
+Each section is validated on its own (:func:`views`), so that a type error in one section does not
 hide a cross-check failure in another; the fields that did validate give a best-effort view of a
 section for the cross-checks of :mod:`pdnsm_rs.deck`. Every pydantic error becomes one
 ``(<key.path>, <what is wrong>)`` pair in TOML's words (:func:`_pydantic_messages`).
@@ -13,7 +13,7 @@ from typing import Annotated, Any, Optional
 from pydantic import BaseModel, Field, TypeAdapter, ValidationError
 
 from pdnsm_rs.deck_schema import (
-    _CONFIG,
+    SECTION_CONFIG,
     Analysis,
     CrackDetection,
     Load,
@@ -41,7 +41,7 @@ _SECTIONS: dict[str, tuple[Any, bool]] = {
     "output": (Output, False),
 }
 _ADAPTERS = {
-    k: TypeAdapter(t) if isinstance(t, type) and issubclass(t, BaseModel) else TypeAdapter(t, config=_CONFIG)
+    k: TypeAdapter(t) if isinstance(t, type) and issubclass(t, BaseModel) else TypeAdapter(t, config=SECTION_CONFIG)
     for k, (t, _) in _SECTIONS.items()
 }
 _ITEM_MODELS: dict[str, type[BaseModel]] = {
@@ -141,7 +141,7 @@ def _partial(model: type[BaseModel], data: Any, failed: set[str]) -> Optional[Ba
     return model.model_construct(**kw)
 
 
-def _views(
+def views(
     raw: dict, errors: list[tuple[str, str]], deck_model: type[BaseModel]
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Validate section by section: (validated sections, best-effort views for cross-checks).
@@ -185,7 +185,7 @@ def _views(
     return sec, view
 
 
-def _failed_keys(raw: dict, name: str) -> list[str]:
+def failed_keys(raw: dict, name: str) -> list[str]:
     """Keys of section ``name`` present in the deck but invalid (they count as given)."""
     data = raw.get(name)
     model = _ITEM_MODELS.get(name)
@@ -198,8 +198,8 @@ def _failed_keys(raw: dict, name: str) -> list[str]:
     return []
 
 
-def _failed_item_keys(raw: dict, name: str, i: int) -> list[str]:
-    """As :func:`_failed_keys` for item ``i`` of an array of tables."""
+def failed_item_keys(raw: dict, name: str, i: int) -> list[str]:
+    """As :func:`failed_keys` for item ``i`` of an array of tables."""
     data = raw.get(name)
     model = _ITEM_MODELS.get(name)
     if not isinstance(data, list) or i >= len(data) or not isinstance(data[i], dict) or model is None:

@@ -72,7 +72,7 @@ pub(crate) trait DeckChoice: Sized {
     fn from_name(name: &str) -> Option<Self>;
 
     /// The variant named `name`, or the DeckError listing the allowed values.
-    fn parse(name: &str) -> PyResult<Self> {
+    fn from_deck(name: &str) -> PyResult<Self> {
         Self::from_name(name).ok_or_else(|| bad(Self::PATH, name, &choices_text(Self::PATH)))
     }
 }
@@ -168,8 +168,8 @@ impl DeckChoice for StopAt {
 /// when absent.
 fn choice<T: DeckChoice>(d: &Bound<'_, PyDict>, key: &str) -> PyResult<T> {
     match opt::<String>(d, key)? {
-        Some(name) => T::parse(&name),
-        None => T::parse(default_str(T::PATH)),
+        Some(name) => T::from_deck(&name),
+        None => T::from_deck(default_str(T::PATH)),
     }
 }
 
@@ -210,7 +210,7 @@ fn failure(d: &Bound<'_, PyDict>) -> PyResult<Failure> {
 
 /// The `pd` dict of the configuration as [`PdParams`] (E, ν and t from the material).
 pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<PdParams> {
-    let kernel = Kernel::parse(&req::<String>(d, "kernel")?)?;
+    let kernel = Kernel::from_deck(&req::<String>(d, "kernel")?)?;
     let failure = failure(d)?;
     let volume_correction: VolumeCorrection = choice(d, "volume_correction")?;
     let reference: SurfaceReference = choice(d, "surface_reference")?;

@@ -72,7 +72,7 @@ pub fn deck_keys<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
 /// (I2, I3) of a kernel (docs/physics.md §1.2, §1.4), as the core uses them.
 #[pyfunction]
 pub fn kernel_integrals(kernel: &str) -> PyResult<(f64, f64)> {
-    let k = Kernel::parse(kernel)?;
+    let k = Kernel::from_deck(kernel)?;
     Ok((k.i2(), k.i3()))
 }
 
@@ -105,7 +105,7 @@ pub fn critical_stretch(
         youngs_modulus,
         poissons_ratio,
         horizon,
-        kernel: Kernel::parse(kernel)?,
+        kernel: Kernel::from_deck(kernel)?,
         micromodulus,
         failure,
         ..PdParams::paper()

@@ -87,7 +87,7 @@ impl PyModel {
     /// Returns the number of steps done.
     #[pyo3(signature = (n, stop_at = "max_steps", chunk = 500))]
     fn advance(&mut self, py: Python<'_>, n: u64, stop_at: &str, chunk: u64) -> PyResult<u64> {
-        let stop = StopAt::parse(stop_at)?;
+        let stop = StopAt::from_deck(stop_at)?;
         let chunk = chunk.max(1);
         let mut done = 0;
         while done < n {
