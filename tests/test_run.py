@@ -241,8 +241,9 @@ def _run_loop(tmp_path: Path, text: str, **kw):
     return run_mod.RunLoop(parse_deck(text), out=tmp_path / "loop", **kw)
 
 
-def test_failure_names_the_mode_and_ends_the_run_as_stop_at_says():
-    """The one Python reading of the core's events: the summary's failure mode and the stop rule."""
+def test_failure_names_the_mode():
+    """The one Python reading of the core's events: the summary's failure mode (the stop rule is the
+    core's, `Model.stop_reached`)."""
     from pdnsm_rs.summary import Failure
 
     def ev(tc=None, col=None):
@@ -259,9 +260,6 @@ def test_failure_names_the_mode_and_ends_the_run_as_stop_at_says():
     for (tc, col), (mode, collapsed) in cases.items():
         f = Failure.from_events(ev(tc, col))
         assert (f.mode, f.collapsed) == (mode, collapsed)
-        assert f.ends_run("through_crack") == (tc is not None or col is not None)
-        assert f.ends_run("collapse") == (col is not None)
-        assert not f.ends_run("max_steps")
 
 
 def test_run_loop_start_one_chunk_record_and_finish(tmp_path: Path):

@@ -60,7 +60,7 @@ from pdnsm_rs.errors import DeckError, InstabilityError, MeshError, PdnsmError, 
 from pdnsm_rs.output import ResultWriter
 from pdnsm_rs.policy import MasterState, policy_from_deck
 from pdnsm_rs.signals import RunInterrupted, SignalGuard
-from pdnsm_rs.summary import Failure, run_summary
+from pdnsm_rs.summary import run_summary
 
 __all__ = ["Result", "RunInterrupted", "RunLoop", "run"]
 
@@ -263,13 +263,12 @@ class RunLoop:
         return n, done
 
     def stop_reached(self, asked: int = 0, done: int = 0) -> bool:
-        """Whether the run has reached ``analysis.stop_at``, asking the core.
+        """Whether the run has reached ``analysis.stop_at``: the core's answer.
 
         The core stops ``Model.advance`` at the step of the stop, so fewer steps done than asked
-        is the core's answer. When the stop fell on the last step asked (or on a resumed state,
-        where nothing was asked) the step count cannot tell: then the core's events are read
-        through :meth:`pdnsm_rs.summary.Failure.ends_run`, the one Python reading of them."""
-        return done < asked or Failure.from_events(self.model.events()).ends_run(self.stop_at)
+        is its answer; when the stop fell on the last step asked (or on a resumed state, where
+        nothing was asked) ``Model.stop_reached`` applies the same test (``Events::reached``)."""
+        return done < asked or self.model.stop_reached(self.stop_at)
 
     def checkpoint_before_post(self) -> None:
         """Checkpoints due at this chunk end, taken before its post-chunk work: every

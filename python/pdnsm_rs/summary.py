@@ -4,9 +4,8 @@ core's failure events.
 The core detects the events of docs/design.md §4.3 at the step (first bond failure, elastic limit,
 through-crack, collapse) and stops ``Model.advance`` at ``analysis.stop_at``. Python does not
 re-derive those events; it only *names* them: :class:`Failure` says which failure mode the events
-show (the summary's ``failure_mode`` and ``collapsed``), and the same two facts say whether the
-run has ended at ``stop_at`` when the core's step count cannot tell (a stop on the last step of a
-chunk, or a resumed state; see :meth:`pdnsm_rs.run.RunLoop.stop_reached`).
+show (the summary's ``failure_mode`` and ``collapsed``). Whether the run has ended at ``stop_at``
+is the core's answer (``Model.stop_reached``; see :meth:`pdnsm_rs.run.RunLoop.stop_reached`).
 (:mod:`pdnsm_rs.quasistatic` keeps its own through-crack test on purpose: it is the independent
 reference the core is checked against.)
 """
@@ -41,16 +40,6 @@ class Failure:
         elif col is not None:
             mode = "collapse"
         return cls(mode=mode, collapsed=col is not None)
-
-    def ends_run(self, stop_at: str) -> bool:
-        """Whether a run with ``analysis.stop_at = stop_at`` is over: at ``"through_crack"`` any
-        failure ends it (a collapse implies the section is through), at ``"collapse"`` only a
-        collapse, at ``"max_steps"`` nothing. The same rule as the core's ``StopAt``."""
-        if stop_at == "through_crack":
-            return self.mode is not None
-        if stop_at == "collapse":
-            return self.collapsed
-        return False
 
 
 def event_load(ev: Any) -> Optional[float]:

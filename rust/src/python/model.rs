@@ -12,18 +12,9 @@ use super::arrays::{index_array, rows2, rows4, vec2_array};
 use super::config::{DeckChoice, ModelConfig};
 use super::errors::{to_pyerr, DeckError};
 use super::state::{events_dict, state_dict, state_from_dict};
-use crate::coupling::{Events, Model, StopAt};
+use crate::coupling::{Model, StopAt};
 use crate::fe::master::Master;
 use crate::fe::mesh::Mesh;
-
-/// Whether the event named by `stop` has happened (the same test as the core's advance loop).
-fn stop_reached(e: &Events, stop: StopAt) -> bool {
-    match stop {
-        StopAt::ThroughCrack => e.through_crack.is_some() || e.collapse.is_some(),
-        StopAt::Collapse => e.collapse.is_some(),
-        StopAt::MaxSteps => false,
-    }
-}
 
 /// The coupled model (`nsm`, `pdfem`, `fullpd`, `fe`), built from arrays and a configuration
 /// dict (see `pdnsm_rs.build`).
@@ -95,12 +86,18 @@ impl PyModel {
             let model = &mut self.inner;
             let did = py.detach(|| model.advance(k, stop)).map_err(to_pyerr)?;
             done += did;
-            if did < k || stop_reached(self.inner.events(), stop) {
+            if did < k || self.inner.events().reached(stop) {
                 break;
             }
             py.check_signals()?;
         }
         Ok(done)
+    }
+
+    /// Whether the event that `stop_at` names has happened: the core's stop test
+    /// (`Events::reached`), the one `advance` stops at.
+    fn stop_reached(&self, stop_at: &str) -> PyResult<bool> {
+        Ok(self.inner.events().reached(StopAt::from_deck(stop_at)?))
     }
 
     /// Replace `elements` by PD at run time (adaptive NSM); returns the number newly replaced.

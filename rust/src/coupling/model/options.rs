@@ -2,6 +2,7 @@
 //! with its defaults (docs/design.md §2, §4.2).
 
 use crate::coupling::substructure::AdrMode;
+use crate::deck_keys;
 use crate::pd::{PdParams, Precrack};
 use crate::{Error, Result};
 
@@ -86,12 +87,12 @@ impl Default for ModelOptions {
         ModelOptions {
             method: Method::Fe,
             pd: None,
-            adr: AdrMode::Fixed(1),
+            adr: AdrMode::Fixed(deck_keys::default_usize("peridynamics.adr_iterations")),
             precracks: Vec::new(),
             time_step: None,
             damping: None,
-            crack_damage: 0.35,
-            collapse_factor: 10.0,
+            crack_damage: deck_keys::default_f64("analysis.crack_damage"),
+            collapse_factor: deck_keys::default_f64("analysis.collapse_factor"),
             threads: 0,
             linear_substructures: false,
         }
