@@ -49,7 +49,7 @@ PERTURBATIONS = [0.0, 1e-12, -1e-12, 2e-12, -2e-12, 3e-12, 1e-11, -1e-11, 1e-10,
 ROOT_COLUMN = [{"box": [0.0, 0.0, 0.1, 0.2]}]
 #: Depths (m, y of the crack's lowest cracked particle) at which the crack growth is compared.
 DEPTHS = [0.15, 0.10, 0.05, 0.03]
-#: The summary entries kept per run (DESIGN.md §4.3).
+#: The summary entries kept per run (docs/design.md §4.3).
 SUMMARY_KEYS = ("first_failure_load", "elastic_limit_load", "ultimate_load", "collapse_load", "final_load",
                 "final_displacement", "pd_nodes")
 #: A crack beyond this x (m) is a second crack, away from the root's.

@@ -70,7 +70,7 @@ def per_step(text: str, source: str, threads: int, steps: int, warm: int) -> dic
 
 
 def converged_per_step(text: str, source: str, tol: float, steps: int, threads: int) -> dict[str, Any]:
-    """Seconds per load step when every step's ADR runs to ``tol`` (PHYSICS.md §5.5): the cost of
+    """Seconds per load step when every step's ADR runs to ``tol`` (docs/physics.md §5.5): the cost of
     a converged (quasi-static) answer. The first step (from rest) is excluded."""
     t = text.replace(
         "adr_iterations = 1",

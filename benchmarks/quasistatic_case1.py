@@ -26,7 +26,7 @@ import pdnsm_rs  # noqa: E402
 from pdnsm_rs.quasistatic import QuasiStatic  # noqa: E402
 from _common import apply, deck_dict, emit, make_deck, progress  # noqa: E402
 
-FRAMES = [1545.0, 1605.0, 1755.0, 1995.0]  # the paper's case I frames (PHYSICS.md §8.4)
+FRAMES = [1545.0, 1605.0, 1755.0, 1995.0]  # the paper's case I frames (docs/physics.md §8.4)
 
 
 def small_deck() -> dict:

@@ -1,7 +1,7 @@
 """PD bond-update throughput vs particle count (issue 6, Performance 1).
 
 ``pdnsm_rs.bench.bench(nx, ny, steps, threads)`` (the ``pdnsm bench`` kernel: horizon 3 dx,
-constant kernel, all bonds intact, DESIGN.md §4.1) on square grids from 1e4 to 1e6 particles, with
+constant kernel, all bonds intact, docs/design.md §4.1) on square grids from 1e4 to 1e6 particles, with
 1 and 2 threads. Every (grid, threads) point is measured ``--repeats`` times, interleaved (grid by
 grid, threads alternating) so that the other users of the machine hit all points alike; the
 number of steps per measurement is chosen for about ``--target-s`` seconds each. Prints JSON with

@@ -27,7 +27,7 @@ from pdnsm_rs.output import read_snapshots  # noqa: E402
 from _common import EXAMPLES, ROOT, apply, deck_dict, dump_toml, emit, make_deck, progress  # noqa: E402,F401
 
 
-# PHYSICS.md §8.4: (elastic limit, ultimate) in N, and the loads of the paper's damage figures.
+# docs/physics.md §8.4: (elastic limit, ultimate) in N, and the loads of the paper's damage figures.
 PAPER = {
     "case1": {"nsm": (1545.0, 1995.0), "pdfem": (1545.0, 1995.0), "frames": [1545.0, 1605.0, 1755.0, 1995.0]},
     "case2": {"nsm": (1020.0, 1740.0), "pdfem": (1020.0, 1785.0), "frames": [1020.0, 1125.0, 1305.0, 1740.0]},
@@ -51,7 +51,7 @@ SENSITIVITY = [
 ]
 
 
-# Case II variants: the notch model moves the elastic limit most (PHYSICS.md §6, §8.2).
+# Case II variants: the notch model moves the elastic limit most (docs/physics.md §6, §8.2).
 SENSITIVITY_CASE2 = [
     ("baseline", {}),
     ("notch=removal_only", {"peridynamics": {"notch": "removal_only"}}),

@@ -48,7 +48,7 @@ def test_throughput_smoke(tmp_path: Path) -> None:
         assert [r["particles"] for r in rows] == [400, 1600]
         for r in rows:
             n = int(r["grid"].split("x")[0])
-            assert r["bonds"] == pairs_within(n, 3.0)  # horizon 3 dx, |xi| <= delta (DESIGN.md §4.1)
+            assert r["bonds"] == pairs_within(n, 3.0)  # horizon 3 dx, |xi| <= delta (docs/design.md §4.1)
             s = r["seconds_per_step"]
             assert 0 < s["min"] <= s["median"] <= s["max"]
             rate = r["bond_updates_per_second"]["median"]
@@ -63,7 +63,7 @@ def test_case1_timing_smoke(tmp_path: Path) -> None:
     s = r["summary"]
     assert s["steps"] == 600 and s["method"] == "nsm"
     assert s["final_load"] == pytest.approx(0.03 * s["steps"], abs=0.031)  # 0.03 N per step
-    assert s["pd_nodes"] == 5600  # 50 x 100 free particles + the 3-layer collar (PHYSICS.md §5.3)
+    assert s["pd_nodes"] == 5600  # 50 x 100 free particles + the 3-layer collar (docs/physics.md §5.3)
     assert r["wall_s"]["median"] >= r["loop_s"]["median"] > 0
     assert r["max_rss_mb"]["median"] > 10
     py = d["profile_python"]

@@ -1,4 +1,4 @@
-"""The CLI (cli.py, DESIGN.md §4.1): exit codes, messages, no tracebacks, argument plumbing."""
+"""The CLI (cli.py, docs/design.md §4.1): exit codes, messages, no tracebacks, argument plumbing."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Decks (DESIGN.md §4.2, docs/deck.md): the malformed corpus, the refusals, defaults, fuzzing."""
+"""Decks (docs/design.md §4.2, docs/deck.md): the malformed corpus, the refusals, defaults, fuzzing."""
 
 from __future__ import annotations
 
@@ -177,7 +177,7 @@ enabled = true
 
 @pytest.mark.parametrize(
     "kernel,s0",
-    [("huang", 1.20e-3), ("constant", 1.03e-3), ("conical", 1.15e-3)],  # PHYSICS.md §1.4, G = 100 N/m
+    [("huang", 1.20e-3), ("constant", 1.03e-3), ("conical", 1.15e-3)],  # docs/physics.md §1.4, G = 100 N/m
 )
 def test_critical_stretch_from_fracture_energy(kernel: str, s0: float):
     text = GOOD_TEXT.replace("critical_stretch = 8e-5", "fracture_energy = 100.0").replace(
@@ -187,7 +187,7 @@ def test_critical_stretch_from_fracture_energy(kernel: str, s0: float):
 
 
 def test_paper_s0_implies_paper_fracture_energy():
-    # PHYSICS.md §1.4: s0 = 8e-5 with the Huang kernel implies G0 = 0.441 N/m
+    # docs/physics.md §1.4: s0 = 8e-5 with the Huang kernel implies G0 = 0.441 N/m
     text = GOOD_TEXT.replace("critical_stretch = 8e-5", "fracture_energy = 0.441")
     assert parse_deck(text).critical_stretch() == pytest.approx(8e-5, rel=2e-3)
 

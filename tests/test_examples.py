@@ -1,5 +1,5 @@
 """Every example deck runs through `pdnsm run` with a reduced number of steps (issue 5), and writes the
-full results directory of DESIGN.md §4.3."""
+full results directory of docs/design.md §4.3."""
 
 from __future__ import annotations
 

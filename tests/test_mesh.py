@@ -53,7 +53,7 @@ def test_grid_refuses_bad_lines():
 
 @pytest.mark.parametrize("name", ["case1", "case2", "case3"])
 def test_paper_mesh(examples_dir: Path, name: str):
-    # PHYSICS.md §8.1: 76 Q4 elements, 100 nodes, area L x H = 0.2 m^2, 4 elements in the PD region
+    # docs/physics.md §8.1: 76 Q4 elements, 100 nodes, area L x H = 0.2 m^2, 4 elements in the PD region
     deck = load_deck(examples_dir / f"{name}.toml")
     nodes, el = deck.master_mesh()
     assert nodes.shape == (100, 2) and el.shape == (76, 4)

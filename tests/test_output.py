@@ -1,6 +1,6 @@
-"""The results directory (DESIGN.md §4.3): write a synthetic run, read every file back.
+"""The results directory (docs/design.md §4.3): write a synthetic run, read every file back.
 
-The arrays are made up (no Rust core): the paper's 76-element master mesh (PHYSICS.md §8.1) and PD
+The arrays are made up (no Rust core): the paper's 76-element master mesh (docs/physics.md §8.1) and PD
 particle grids whose number changes between records, as in an adaptive NSM run.
 """
 
@@ -27,7 +27,7 @@ HEADER = "step,time,load,displacement,broken_bonds,max_damage,substructures"
 
 
 def paper_mesh() -> tuple[np.ndarray, np.ndarray]:
-    """The 76-element, 100-node cantilever mesh of PHYSICS.md §8.1."""
+    """The 76-element, 100-node cantilever mesh of docs/physics.md §8.1."""
     xs = np.concatenate([[0.0], np.round(np.arange(0.1, 1.0001, 0.05), 10)])
     ys = np.linspace(0.0, 0.2, 5)
     nodes = np.array([[x, y] for y in ys for x in xs])
@@ -44,7 +44,7 @@ def paper_mesh() -> tuple[np.ndarray, np.ndarray]:
 
 
 def particle_grid(x0: float, x1: float, dx: float = 0.004) -> np.ndarray:
-    """Cell-centred particles over [x0, x1] x [0, 0.2] (PHYSICS.md §8.1)."""
+    """Cell-centred particles over [x0, x1] x [0, 0.2] (docs/physics.md §8.1)."""
     xi = np.arange(x0 + dx / 2, x1, dx)
     yj = np.arange(dx / 2, 0.2, dx)
     gx, gy = np.meshgrid(xi, yj)
@@ -123,7 +123,7 @@ def run_dir(tmp_path: Path) -> tuple[Path, list[dict], ResultWriter]:
 
 def test_paper_mesh_counts() -> None:
     nodes, elems = paper_mesh()
-    assert nodes.shape == (100, 2) and elems.shape == (76, 4)  # PHYSICS.md §8.1
+    assert nodes.shape == (100, 2) and elems.shape == (76, 4)  # docs/physics.md §8.1
 
 
 def test_history_csv_exact_header_and_values(run_dir) -> None:

@@ -1,8 +1,8 @@
-"""Figures of a results directory (DESIGN.md §4.3): drawn from the files alone, non-trivial, robust.
+"""Figures of a results directory (docs/design.md §4.3): drawn from the files alone, non-trivial, robust.
 
-The run is synthetic (no Rust core): the paper's 76-element mesh (PHYSICS.md §8.1), a PD region that
+The run is synthetic (no Rust core): the paper's 76-element mesh (docs/physics.md §8.1), a PD region that
 appears after the first record and grows, a crack that runs down from the top, and the paper's case I
-loads (PHYSICS.md §8.4: elastic limit 1.545 kN, ultimate 1.995 kN).
+loads (docs/physics.md §8.4: elastic limit 1.545 kN, ultimate 1.995 kN).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import pytest
 from pdnsm_rs import plot
 from pdnsm_rs.output import ResultWriter
 
-ELASTIC, ULTIMATE = 1545.0, 1995.0  # N, PHYSICS.md §8.4 case I
+ELASTIC, ULTIMATE = 1545.0, 1995.0  # N, docs/physics.md §8.4 case I
 
 
 def paper_mesh() -> tuple[np.ndarray, np.ndarray]:

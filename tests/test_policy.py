@@ -1,4 +1,4 @@
-"""Crack-detection policy (policy.py, PHYSICS.md §5.4 step 5)."""
+"""Crack-detection policy (policy.py, docs/physics.md §5.4 step 5)."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def test_protocol_and_bad_arguments():
 
 
 def test_calibration_note_of_physics():
-    # PHYSICS.md §5.4: the root Gauss point of the 76-element mesh sees 2.552e-5 per kN. At the paper's
+    # docs/physics.md §5.4: the root Gauss point of the 76-element mesh sees 2.552e-5 per kN. At the paper's
     # elastic limit (1.545 kN) threshold 0.4 trips, threshold 1 does not.
     strain = [2.552e-5 * 1.545]
     assert MaxPrincipalStrain(0.4, 1).select(state(1, strain)) == [0]

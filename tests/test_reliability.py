@@ -210,7 +210,7 @@ def test_cli_exit_code_of_an_instability(tmp_path: Path, monkeypatch, capsys):
 def test_slightly_unstable_step_is_also_caught(tmp_path: Path):
     """1.1 x the (conservative, Lanczos-estimated) critical step: slower growth than at 1.5 x, the
     guard still stops it within 100 steps of the onset. (At 1.05 x this model is still stable: the
-    estimate of PHYSICS.md §5.6 is on the safe side by 5-10 %.)"""
+    estimate of docs/physics.md §5.6 is on the safe side by 5-10 %.)"""
     deck, nodes, elements, cfg, dt, crit = unstable_setup(1.1)
     onset, err_step = blow_up_step(nodes, elements, cfg, dt)
     assert err_step <= onset + 100, (onset, err_step)

@@ -119,7 +119,7 @@ def test_threads_give_bitwise_identical_results(tmp_path: Path):
 def test_time_step_above_the_coupled_critical_one_is_refused(tmp_path: Path):
     model = pdnsm_rs.build_model(parse_deck(deck_text(tail=COLUMN1)))
     crit = model.critical_time_step
-    assert crit < 0.7 * model.critical_time_step_fe  # the collar stiffens the master (PHYSICS §5.6)
+    assert crit < 0.7 * model.critical_time_step_fe  # the collar stiffens the master (docs/physics.md §5.6)
     deck = tmp_path / "dt.toml"
     deck.write_text(deck_text(extra_analysis=f"time_step = {1.1 * crit!r}", tail=COLUMN1))
     p = cli("run", deck, "--out", tmp_path / "o", "--quiet")
@@ -136,7 +136,7 @@ def test_fe_method_ignores_pd_and_nsm_reports_pd_counts():
     fe = pdnsm_rs.build_model(parse_deck(deck_text(method="fe", tail=COLUMN1)))
     assert fe.n_substructures == 0 and fe.pd_nodes == 0
     nsm = pdnsm_rs.build_model(parse_deck(deck_text(tail=COLUMN1)))
-    # PHYSICS.md §8.1: 5000 free + 300 embedded + 300 fixed particles.
+    # docs/physics.md §8.1: 5000 free + 300 embedded + 300 fixed particles.
     assert nsm.n_substructures == 1
     assert nsm.pd_nodes == 5600
     x, u, d = nsm.pd_fields()
@@ -169,7 +169,7 @@ def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path
 
 
 def test_history_time_sums_the_steps_when_isolation_shortens_the_step(tmp_path: Path):
-    """history.csv's time is Σ Δt: creating a substructure shrinks the step (PHYSICS.md §5.6), and
+    """history.csv's time is Σ Δt: creating a substructure shrinks the step (docs/physics.md §5.6), and
     the time of the records before it must not be rescaled to the new step."""
     text = deck_text(
         load="increment = 3.0",
@@ -189,7 +189,7 @@ def test_history_time_sums_the_steps_when_isolation_shortens_the_step(tmp_path: 
     before = h["substructures"] == 0
     assert before.sum() >= 2
     assert np.allclose(h["time"][before], h["step"][before] * dt_fe, rtol=1e-12, atol=0.0)
-    # After it, each step is at most the master's (the collar only stiffens, PHYSICS.md §5.6) ...
+    # After it, each step is at most the master's (the collar only stiffens, docs/physics.md §5.6) ...
     k = int(np.argmax(~before))
     assert h["time"][-1] - h["time"][k - 1] <= (h["step"][-1] - h["step"][k - 1]) * dt_fe * (1 + 1e-12)
     # ... and the past is not rescaled to the final step (the old step x time_step).

@@ -171,5 +171,5 @@ def test_strip_relaxation_smoke():
     for run in r["runs"]:
         assert run["steps"] == r["steps"]
         assert abs(run["time_s"] / (run["steps"] * run["time_step"]) - 1) < 1e-12
-    # The coupled step is below the master's (PHYSICS.md §5.6).
+    # The coupled step is below the master's (docs/physics.md §5.6).
     assert column["time_step"] < fe["time_step"]

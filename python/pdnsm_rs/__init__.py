@@ -1,6 +1,6 @@
 """pdnsm-rs: cracking in structures with peridynamics coupled to the numerical substructure method.
 
-Public API (DESIGN.md §4.4): :func:`load_deck`, :func:`run` (-> :class:`Result` with ``.summary``,
+Public API (docs/design.md §4.4): :func:`load_deck`, :func:`run` (-> :class:`Result` with ``.summary``,
 ``.history``, ``.out``), the exception types, and the core classes for scripting
 (:class:`Model`, :func:`build_model`).
 """

@@ -1,4 +1,4 @@
-"""`pdnsm bench`: PD bond-force throughput on a square particle grid (DESIGN.md §4.1)."""
+"""`pdnsm bench`: PD bond-force throughput on a square particle grid (docs/design.md §4.1)."""
 
 from __future__ import annotations
 

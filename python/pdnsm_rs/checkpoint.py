@@ -1,4 +1,4 @@
-"""Checkpoint and restart of a run (issue 7; DESIGN.md §4.3 results directory).
+"""Checkpoint and restart of a run (issue 7; docs/design.md §4.3 results directory).
 
 A checkpoint is the complete state of a run at one master step, in one ``.npz`` file
 (``<out>/checkpoint.npz``), written atomically (temporary file + :func:`os.replace`, so a SIGKILL

@@ -1,4 +1,4 @@
-"""The ``pdnsm`` command (also ``python -m pdnsm_rs``), DESIGN.md §4.1.
+"""The ``pdnsm`` command (also ``python -m pdnsm_rs``), docs/design.md §4.1.
 
 Exit codes: 0 success; 2 bad input (deck, mesh, time step, a checkpoint that does not fit the
 deck: a DeckError, message on stderr, no traceback); 1 failed run (instability, any other error);
@@ -181,7 +181,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # the module, not the pdnsm_rs.run function that __init__ may export under the same name
     run_mod = importlib.import_module("pdnsm_rs.run")
 
-    extra = {}  # only when given: keeps run() callers with the DESIGN.md §4.4 signature working
+    extra = {}  # only when given: keeps run() callers with the docs/design.md §4.4 signature working
     if getattr(args, "max_steps", None) is not None:
         extra["max_steps"] = args.max_steps
     if resume:

@@ -1,4 +1,4 @@
-"""Input decks: TOML (tomllib) validated with pydantic v2 (DESIGN.md §4.2, reference in docs/deck.md).
+"""Input decks: TOML (tomllib) validated with pydantic v2 (docs/design.md §4.2, reference in docs/deck.md).
 
 A deck is pure data: it is read and checked here without building a model. Every key's default and
 range come from the core's table of deck keys (``rust/src/deck_keys.rs``, through
@@ -8,7 +8,7 @@ line per problem, each line ``<file>: <key.path>: <what is wrong>``. Sections ar
 (:mod:`pdnsm_rs.deck_sections`), so a type error in one section does not hide a cross-check failure in
 another.
 
-Checks that need the core (the critical time step of the coupled model, PHYSICS.md §5.6) are done
+Checks that need the core (the critical time step of the coupled model, docs/physics.md §5.6) are done
 when the model is built and raise :class:`~pdnsm_rs.errors.TimeStepError` (also a DeckError).
 """
 
@@ -69,7 +69,7 @@ __all__ = [
 
 #: The analysis methods, in the table's order.
 METHODS = tuple(deck_key("analysis.method")["choices"])
-#: Methods with a PD body: they need [peridynamics] and nu = 1/3 (PHYSICS.md §1.2).
+#: Methods with a PD body: they need [peridynamics] and nu = 1/3 (docs/physics.md §1.2).
 PD_METHODS = ("nsm", "pdfem", "fullpd")
 
 
@@ -131,7 +131,7 @@ class Deck(BaseModel):
         return Path("results") / self.stem
 
     def critical_stretch(self) -> Optional[float]:
-        """s0: ``critical_stretch``, or from ``fracture_energy`` G0 = c0 s0^2 delta^4 I3 (PHYSICS §1.4).
+        """s0: ``critical_stretch``, or from ``fracture_energy`` G0 = c0 s0^2 delta^4 I3 (docs/physics.md §1.4).
 
         c0 is the areal micromodulus (``micromodulus``, or 2E/((1-nu) pi delta^3 I2) from E). The
         core computes it (``_core.critical_stretch``, the value its bonds break at), so the kernel
@@ -311,12 +311,12 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     is_pd = method in PD_METHODS
 
     def check_material(mat: Material) -> None:
-        # nu = 1/3 for the PD methods (PHYSICS.md §1.2)
+        # nu = 1/3 for the PD methods (docs/physics.md §1.2)
         if is_pd and abs(mat.poissons_ratio - 1.0 / 3.0) > 1e-6 / 3.0:
             chk.add(
                 "material.poissons_ratio",
                 f"{mat.poissons_ratio} is refused for method {method}: 2-D plane-stress bond-based "
-                "PD implies nu = 1/3 (PHYSICS.md §1.2); use 0.3333333333, or method fe",
+                "PD implies nu = 1/3 (docs/physics.md §1.2); use 0.3333333333, or method fe",
             )
 
     def build_mesh(mesh: Mesh) -> Optional[tuple[np.ndarray, np.ndarray]]:

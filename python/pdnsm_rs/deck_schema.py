@@ -104,7 +104,7 @@ class _Section(BaseModel):
 
 
 class Material(_Section):
-    """[material]: linear-elastic constants of the master and the PD micromodulus (PHYSICS.md §1.2)."""
+    """[material]: linear-elastic constants of the master and the PD micromodulus (docs/physics.md §1.2)."""
 
     youngs_modulus: float = field("material.youngs_modulus")
     poissons_ratio: float = field("material.poissons_ratio")
@@ -153,7 +153,7 @@ class Support(_Section):
 class Load(_Section):
     """[[load]]: a total force over the master nodes in ``box`` along ``direction`` (normalised).
 
-    Exactly one of ``increment`` (N per step, linear ramp, PHYSICS.md §5.2) or ``value`` (N, constant).
+    Exactly one of ``increment`` (N per step, linear ramp, docs/physics.md §5.2) or ``value`` (N, constant).
     """
 
     box: Box = field("load.box")
@@ -176,7 +176,7 @@ class Load(_Section):
 
 
 class Peridynamics(_Section):
-    """[peridynamics]: the PD body (PHYSICS.md §1–3, §5.3, §8.2)."""
+    """[peridynamics]: the PD body (docs/physics.md §1–3, §5.3, §8.2)."""
 
     spacing: float = field("peridynamics.spacing")
     horizon: Optional[float] = field("peridynamics.horizon")
@@ -216,7 +216,7 @@ class Precrack(_Section):
 
 
 class CrackDetection(_Section):
-    """[crack_detection]: adaptive NSM (PHYSICS.md §5.4 step 5)."""
+    """[crack_detection]: adaptive NSM (docs/physics.md §5.4 step 5)."""
 
     enabled: bool = field("crack_detection.enabled")
     criterion: Criterion = field("crack_detection.criterion")
@@ -233,13 +233,13 @@ def _only_allowed_delay(v: int) -> int:
         raise ValueError(
             f"only {allowed} is accepted: the paper's one-step lag of the boundary displacement is "
             "unstable with the explicit master (the lagged PD collar acts as a delayed spring, stable "
-            "only if dt*k/m < alpha, i.e. at no practical step; PHYSICS.md §5.6)"
+            "only if dt*k/m < alpha, i.e. at no practical step; docs/physics.md §5.6)"
         )
     return v
 
 
 class Analysis(_Section):
-    """[analysis]: method, time stepping and stopping rules (PHYSICS.md §5.2, §5.6)."""
+    """[analysis]: method, time stepping and stopping rules (docs/physics.md §5.2, §5.6)."""
 
     method: Method = field("analysis.method")
     time_step: Optional[float] = field("analysis.time_step")
@@ -254,7 +254,7 @@ class Analysis(_Section):
 
 
 class Output(_Section):
-    """[output]: the results directory and what goes into it (DESIGN.md §4.3)."""
+    """[output]: the results directory and what goes into it (docs/design.md §4.3)."""
 
     directory: Optional[Annotated[str, Field(min_length=1)]] = field("output.directory")
     vtk: bool = field("output.vtk")

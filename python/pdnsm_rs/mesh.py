@@ -1,6 +1,6 @@
 """The master FE mesh of a deck: rectilinear grid lines or a quad mesh file read with meshio.
 
-Conventions (DESIGN.md §4.2, PHYSICS.md §4.1):
+Conventions (docs/design.md §4.2, docs/physics.md §4.1):
 
 - nodes: float64 array (M, 2); elements: int64 array (E, 4) of node ids, counter-clockwise
   (natural coordinates (-1,-1), (1,-1), (1,1), (-1,1)).

@@ -1,4 +1,4 @@
-"""The results directory of a run (DESIGN.md §4.3), written from plain numpy arrays.
+"""The results directory of a run (docs/design.md §4.3), written from plain numpy arrays.
 
 Pure Python (numpy; the VTU files are written directly by :mod:`pdnsm_rs.vtk`, and the tests read
 them back with meshio).
@@ -14,7 +14,7 @@ still going (or after it was killed, even with SIGKILL) is kept valid at all tim
 Layout written by :class:`ResultWriter`::
 
     history.csv          step,time,load,displacement,broken_bonds,max_damage,substructures
-    summary.json         the run summary (DESIGN.md §4.3), JSON-safe (NaN -> null)
+    summary.json         the run summary (docs/design.md §4.3), JSON-safe (NaN -> null)
     final_state.npz      pd_x (N,2), pd_u (N,2), pd_damage (N,), fe_nodes (M,2), fe_u (M,2), fe_elements (E,4)
     snapshots.npz        per record k: x_<k> (N_k,2) float32, damage_<k> (N_k,) float32,
                          replaced_<k> (E,) uint8; and step, time, load, displacement (R,),
@@ -52,7 +52,7 @@ __all__ = [
     "read_summary",
 ]
 
-#: Columns of ``history.csv``, in order (DESIGN.md §4.3).
+#: Columns of ``history.csv``, in order (docs/design.md §4.3).
 HISTORY_COLUMNS: tuple[str, ...] = (
     "step",
     "time",
@@ -189,7 +189,7 @@ def _as_elements(a: Any, n_nodes: int) -> np.ndarray:
 
 
 class ResultWriter:
-    """Writes the results directory of one run, record by record (DESIGN.md §4.3).
+    """Writes the results directory of one run, record by record (docs/design.md §4.3).
 
     Parameters
     ----------

@@ -1,12 +1,12 @@
-"""The two figures of a results directory (DESIGN.md §4.3), redrawn from its files alone.
+"""The two figures of a results directory (docs/design.md §4.3), redrawn from its files alone.
 
 - ``load_displacement.png``: applied load (kN) against the mean displacement of the loaded nodes
   along the load direction (mm), with the paper's "ultimate elastic load" (``elastic_limit_load``),
   "ultimate plastic load" (``ultimate_load``) and, if any, the ``collapse_load`` of ``summary.json``
   marked.
-- ``damage.png``: a grid of PD damage snapshots like the paper's Figs. 7-14 (PHYSICS.md §8.4 lists the
+- ``damage.png``: a grid of PD damage snapshots like the paper's Figs. 7-14 (docs/physics.md §8.4 lists the
   paper's loads), one panel per chosen load, particles drawn as squares of the particle spacing
-  coloured by damage (PHYSICS.md §1.5, 0..1, one shared colour bar), the FE master mesh drawn lightly.
+  coloured by damage (docs/physics.md §1.5, 0..1, one shared colour bar), the FE master mesh drawn lightly.
 
 Inputs: ``history.csv`` (required), ``summary.json`` and ``snapshots.npz`` (optional: an interrupted
 run may have neither). Without any PD particle (method ``fe``, or no snapshots) ``damage.png`` is
@@ -164,7 +164,7 @@ def choose_snapshots(
 
 def _spacing(x: np.ndarray) -> float:
     """Particle spacing dx: the median nearest distance along each axis of the grid (the particles
-    of a substructure sit on a regular grid, PHYSICS.md §8.1)."""
+    of a substructure sit on a regular grid, docs/physics.md §8.1)."""
     best = math.inf
     for c in range(2):
         u = np.unique(np.round(x[:, c].astype(np.float64), 12))

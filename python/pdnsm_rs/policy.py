@@ -1,4 +1,4 @@
-"""Crack-detection policies for the adaptive NSM ([P] Step 4; PHYSICS.md §5.4 step 5).
+"""Crack-detection policies for the adaptive NSM ([P] Step 4; docs/physics.md §5.4 step 5).
 
 Between chunks of master steps the run loop hands a :class:`MasterState` to the policy, which returns
 the master elements to isolate into new PD substructures (or to absorb into existing ones when their
@@ -25,10 +25,10 @@ class MasterState:
 
     - ``step``: the master step just completed; ``load``: the applied load (N) at that step.
     - ``element_strain``: (E,) max principal strain per element, the max over its 4 Gauss points
-      (PHYSICS.md §4.2).
+      (docs/physics.md §4.2).
     - ``replaced``: (E,) bool, True for elements already inside a PD substructure.
     - ``growth_candidates``: element ids the core proposes because damage reached a substructure's
-      collar (growth, DESIGN.md §2).
+      collar (growth, docs/design.md §2).
     - ``critical_stretch``: s0 of the PD material.
     """
 
@@ -54,7 +54,7 @@ class CrackPolicy(Protocol):
 class MaxPrincipalStrain:
     """Isolate unreplaced elements with max principal strain >= ``threshold`` x s0.
 
-    PHYSICS.md §5.4 step 5: on the paper's coarse mesh the FE strain at the root reaches s0 only at
+    docs/physics.md §5.4 step 5: on the paper's coarse mesh the FE strain at the root reaches s0 only at
     3.13 kN, far above the PD elastic limit (1.545 kN), so ``threshold`` must be well below 1 (< 0.49;
     default 0.4). The strain check runs when at least ``every`` steps have passed since the last one
     (the run loop calls the policy between chunks, which need not be multiples of ``every``). With

@@ -2,7 +2,7 @@
 
 The explicit runs take one ADR iteration per master step, as the paper does. Whether their loads are
 converged is a question only an equilibrium solution can answer. This module gives it with sparse
-direct solves of the linearised bond-based PD (PHYSICS.md §1.1). The pair force on i is
+direct solves of the linearised bond-based PD (docs/physics.md §1.1). The pair force on i is
 k (n·(u_j − u_i)) n, exact to O(strain) ≈ 1e-4, using the core's own bond coefficients
 (`Model.pd_bonds`, which a Rust test checks against the bond pass).
 
@@ -12,7 +12,7 @@ k (n·(u_j − u_i)) n, exact to O(strain) ≈ 1e-4, using the core's own bond c
 - **Full PD** (`method = "fullpd"`): the unknowns are the free particles; the clamp layer is fixed,
   and the nodal loads are spread as the core spreads them (`Model.fullpd_load_particles`).
 - **NSM and PD-FEM at equilibrium** (`nsm`, `pdfem`): both solve the same static problem (their
-  difference is only where the replaced elements' mass sits, PHYSICS.md §5.4). The unknowns are
+  difference is only where the replaced elements' mass sits, docs/physics.md §5.4). The unknowns are
   the free particles and the master DOFs. Embedded particles follow u = N D (Eq. 11); the master
   keeps the stiffness of its non-replaced elements, since the corrector cancels K_s of the replaced
   ones (Eq. 15).

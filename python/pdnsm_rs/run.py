@@ -17,7 +17,7 @@ method per step of it, in the order a run takes them:
    (:func:`pdnsm_rs.summary.run_summary`), final_state.npz, snapshots.npz, the figures; the
    run's error or signal re-raised (:meth:`RunLoop.execute` catches them).
 
-The core detects the events of DESIGN.md §4.3 at the step (first bond failure, elastic limit,
+The core detects the events of docs/design.md §4.3 at the step (first bond failure, elastic limit,
 through-crack, collapse) and guards the integration (non-finite values, kinetic energy above 10 x
 the external work: :class:`InstabilityError` naming the step, the worst node or particle and the
 likely cause).

@@ -1,5 +1,5 @@
 //! Criterion benchmarks of the PD hot path (issue 3 item 7): the bond pass on square grids
-//! (DESIGN.md §4.1: δ = 3dx, constant kernel, all bonds intact) and one full ADR iteration on the
+//! (docs/design.md §4.1: δ = 3dx, constant kernel, all bonds intact) and one full ADR iteration on the
 //! paper's substructure size (56 × 100 particles). Run with RAYON_NUM_THREADS=1 and 2.
 //!
 //! `PDNSM_QUICK=1 cargo bench --bench bond_forces` instead runs a quick interleaved A/B probe on

@@ -1,6 +1,6 @@
-//! The coupled model in the elastic range, on the paper's 76-element cantilever (PHYSICS.md §8.1):
+//! The coupled model in the elastic range, on the paper's 76-element cantilever (docs/physics.md §8.1):
 //! corrector cancellation, elastic transparency of NSM and PD-FEM against the master alone, and
-//! the coupled critical time step (PHYSICS.md §5.6).
+//! the coupled critical time step (docs/physics.md §5.6).
 
 use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions};
 use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
@@ -134,7 +134,7 @@ fn coupled_critical_step_is_the_collar_limited_one_and_a_larger_step_is_refused(
     .unwrap();
     let fe_crit = nsm.critical_time_step_fe();
     let crit = nsm.critical_time_step();
-    // PHYSICS.md §4.5 / §5.6: 1.549e-5 s for the master alone, 8.73e-6 s with case I's collar.
+    // docs/physics.md §4.5 / §5.6: 1.549e-5 s for the master alone, 8.73e-6 s with case I's collar.
     assert!(
         (fe_crit / 1.549e-5 - 1.0).abs() < 0.01,
         "fe critical {fe_crit:e}"
@@ -189,7 +189,7 @@ fn settled_tip(method: Method, steps: u64) -> f64 {
 #[test]
 fn nsm_and_pdfem_are_elastically_transparent() {
     let fe = settled_tip(Method::Fe, 20000);
-    // PHYSICS.md §7: Q4 76-element mesh, load at mid-height node: 0.1107 mm per kN.
+    // docs/physics.md §7: Q4 76-element mesh, load at mid-height node: 0.1107 mm per kN.
     assert!((fe / 1.107e-4 - 1.0).abs() < 0.01, "fe tip {fe:e}");
     let nsm = settled_tip(Method::Nsm, 30000);
     let pdfem = settled_tip(Method::PdFem, 30000);
@@ -248,7 +248,7 @@ fn simulated_time_sums_the_steps_across_a_change_of_time_step() {
         m.step().unwrap();
     }
     assert_eq!(m.time(), (0..40).fold(0.0, |t, _| t + dt_fe));
-    // Isolating an element stiffens the auxiliary nodes: the step shrinks (PHYSICS.md §5.6).
+    // Isolating an element stiffens the auxiliary nodes: the step shrinks (docs/physics.md §5.6).
     m.isolate(&in_box([0.0, 0.15, 0.1, 0.2])).unwrap();
     let dt_pd = m.time_step();
     assert!(dt_pd < 0.9 * dt_fe, "{dt_pd:e} vs {dt_fe:e}");

@@ -1,6 +1,6 @@
-//! Integration tests of the FE master model (PHYSICS.md §4–5.2, §7, §8.1) against independent
+//! Integration tests of the FE master model (docs/physics.md §4–5.2, §7, §8.1) against independent
 //! numbers: a dense nalgebra static solve and eigen-solve, the patch test's exact linear field, the
-//! conserved energy of central difference, and the reference values of PHYSICS.md.
+//! conserved energy of central difference, and the reference values of docs/physics.md.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
@@ -25,14 +25,14 @@ fn lines(a: f64, b: f64, n: usize) -> Vec<f64> {
     (0..=n).map(|i| a + (b - a) * i as f64 / n as f64).collect()
 }
 
-/// The paper's 76-element mesh (PHYSICS.md §8.1): a 0.1 m first column, then 18 of 0.05 m.
+/// The paper's 76-element mesh (docs/physics.md §8.1): a 0.1 m first column, then 18 of 0.05 m.
 fn paper_mesh() -> Mesh {
     let mut x = vec![0.0];
     x.extend((0..=18).map(|k| 0.1 + 0.05 * k as f64));
     Mesh::grid(&x, &lines(0.0, 0.2, 4)).unwrap()
 }
 
-/// Master with every node at x = 0 fixed in x and y (PHYSICS.md §8.1).
+/// Master with every node at x = 0 fixed in x and y (docs/physics.md §8.1).
 fn clamped(mesh: Mesh) -> Master {
     let mut m = Master::new(mesh, concrete(), RHO).unwrap();
     for n in m.mesh().nodes_in_box([0.0, 0.0, 0.0, 0.2], 1e-9) {

@@ -1,4 +1,4 @@
-//! PD engine physics tests: every check compares with an independent number (PHYSICS.md values,
+//! PD engine physics tests: every check compares with an independent number (docs/physics.md values,
 //! closed forms, or a brute-force count).
 
 use pdnsm::pd::{
@@ -27,7 +27,7 @@ fn at(body: &PdBody, i: i64, j: i64) -> usize {
 
 #[test]
 fn micromodulus_matches_paper_and_table() {
-    // PHYSICS.md §1.3: 1.27656e18 N/m^5 (Huang, areal); constant 2.91784e17; conical 1.16714e18.
+    // docs/physics.md §1.3: 1.27656e18 N/m^5 (Huang, areal); constant 2.91784e17; conical 1.16714e18.
     let p = PdParams::paper();
     assert!(
         rel(p.micromodulus_areal(), 1.27656e18) < 1e-5,
@@ -60,7 +60,7 @@ fn micromodulus_matches_paper_and_table() {
 
 #[test]
 fn critical_stretch_from_fracture_energy() {
-    // PHYSICS.md §1.4: G_f = 100 N/m gives 1.20e-3 (Huang), 1.03e-3 (constant), 1.15e-3 (conical);
+    // docs/physics.md §1.4: G_f = 100 N/m gives 1.20e-3 (Huang), 1.03e-3 (constant), 1.15e-3 (conical);
     // and the closed forms sqrt(64πG0/(105Eδ)) etc.
     let e = 22e9;
     let d = 0.006;
@@ -136,7 +136,7 @@ fn validate_refuses_bad_parameters() {
 #[test]
 fn stencil_has_14_unique_bonds_per_bulk_particle() {
     // §1.3: 28 neighbours within 3dx, 4 at exactly δ have g = 0 with Huang (24 carry force);
-    // constant kernel keeps all 28 (DESIGN §4.1: 14 unique pairs per bulk particle).
+    // constant kernel keeps all 28 (docs/design.md §4.1: 14 unique pairs per bulk particle).
     let n = 40;
     let c = PdParams {
         kernel: Kernel::Constant,
@@ -167,7 +167,7 @@ fn stencil_has_14_unique_bonds_per_bulk_particle() {
 
 #[test]
 fn bulk_energy_density_under_uniaxial_strain() {
-    // PHYSICS.md §1.3/§2.2: W_PD ≈ 12,500 J/m³ at u = (1e-3 x, 0) (classical 12,375, ratio 1.0101).
+    // docs/physics.md §1.3/§2.2: W_PD ≈ 12,500 J/m³ at u = (1e-3 x, 0) (classical 12,375, ratio 1.0101).
     let mut body = PdBody::new(
         ParticleSet::grid_block(21, 21, 0.002, [0.0; 2]),
         &PdParams::paper(),
@@ -199,7 +199,7 @@ fn bulk_energy_density_under_uniaxial_strain() {
 
 #[test]
 fn surface_correction_factors_match_table() {
-    // PHYSICS.md §2.2 table (Huang, free surface parallel to x, w∞ = bulk PD).
+    // docs/physics.md §2.2 table (Huang, free surface parallel to x, w∞ = bulk PD).
     let (nx, ny) = (31, 20);
     let body = PdBody::new(
         ParticleSet::grid_block(nx, ny, 0.002, [0.0; 2]),
@@ -367,7 +367,7 @@ fn unbreakable_boundary_bonds_option() {
     }
 }
 
-/// The paper's case II substructure (PHYSICS.md §8.1–8.2): 4 region elements, clamp layer on the
+/// The paper's case II substructure (docs/physics.md §8.1–8.2): 4 region elements, clamp layer on the
 /// left, embedded layer on the right, notch 50 mm deep at x = 11 mm, 2 mm wide.
 fn case2(notch: NotchMode) -> (ParticleSet, PdBody) {
     let region: Vec<[[f64; 2]; 4]> = (0..4)

@@ -1,4 +1,4 @@
-//! Through-crack detection (DESIGN.md §4.3, the paper's "ultimate plastic load"): a connected zone
+//! Through-crack detection (docs/design.md §4.3, the paper's "ultimate plastic load"): a connected zone
 //! of cracked particles that joins two different free surfaces of the structure.
 //!
 //! Surfaces are labelled once per substructure: a free particle touches a surface when one of its

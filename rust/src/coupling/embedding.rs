@@ -1,4 +1,4 @@
-//! Embedded-node interpolation (paper Eqs. 11–13, PHYSICS.md §4.4), stored as CSR.
+//! Embedded-node interpolation (paper Eqs. 11–13, docs/physics.md §4.4), stored as CSR.
 //!
 //! Row r belongs to one embedded PD particle; its entries are the master nodes of the host
 //! (auxiliary) element with the shape-function values N_a(ξ_r). The same weights give the

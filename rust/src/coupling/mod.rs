@@ -1,6 +1,6 @@
 //! The coupling of the master and the PD substructures: embedded-node weights (Eqs. 11–13),
 //! the force corrector (Eq. 15), and the coupled model for the methods `nsm`, `pdfem`, `fullpd`
-//! and `fe` (PHYSICS.md §5–6).
+//! and `fe` (docs/physics.md §5–6).
 
 pub mod crack;
 pub mod embedding;

@@ -1,4 +1,4 @@
-//! One PD substructure of the coupled model (PHYSICS.md §5.3–5.4, DESIGN.md §2).
+//! One PD substructure of the coupled model (docs/physics.md §5.3–5.4, docs/design.md §2).
 //!
 //! It owns its replaced master elements, its PD body (free, embedded and fixed particles, bonds,
 //! ADR state) and the CSR embedding of its embedded particles into the auxiliary elements. Its
@@ -14,7 +14,7 @@ use crate::fe::q4::Quad;
 use crate::pd::{AdrStats, Host, ParticleSet, PdBody, PdParams, Precrack, Role};
 use crate::{Error, Result};
 
-/// How many ADR iterations a substructure does per master step (PHYSICS.md §5.4–5.5).
+/// How many ADR iterations a substructure does per master step (docs/physics.md §5.4–5.5).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AdrMode {
     /// A fixed number of iterations per step (the paper: 1).
@@ -84,7 +84,7 @@ pub struct Substructure {
 }
 
 /// Fictitious clamp quad beyond a fully fixed boundary edge a→b (ccw in its element): the fixed
-/// PD layer of PHYSICS.md §5.3 / §8.1 ("300 fixed PD nodes").
+/// PD layer of docs/physics.md §5.3 / §8.1 ("300 fixed PD nodes").
 ///
 /// `extend_a` / `extend_b` lengthen the quad by `width` beyond a / b along the edge: where the
 /// clamp continues past the substructure (a clamped boundary edge of a linear element), the
@@ -282,7 +282,7 @@ impl Substructure {
         (&self.nodes, &self.force)
     }
 
-    /// PHYSICS.md §5.4 step 2: prescribe the embedded particles from the master displacements
+    /// docs/physics.md §5.4 step 2: prescribe the embedded particles from the master displacements
     /// `d` (Eq. 11), advance the ADR, and form this substructure's corrector contribution
     /// Σ Nᵀ f_i (Eq. 13) plus K_s D_s when `with_ks` (NSM; not in PD-FEM), Eq. 15.
     ///
@@ -318,7 +318,7 @@ impl Substructure {
         }
     }
 
-    /// Verification exchange (PHYSICS.md §5.1): R_s is the replaced elements' own linear
+    /// Verification exchange (docs/physics.md §5.1): R_s is the replaced elements' own linear
     /// response, computed by the master's element routine, so F~ = K_s D_s − R_s must vanish.
     pub fn exchange_linear(&mut self, d: &[f64], master: &Master) {
         self.newly_broken = 0;

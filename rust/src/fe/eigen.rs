@@ -1,4 +1,4 @@
-//! The master's eigenvalue problems (PHYSICS.md §4.5, §5.2, §5.6): the largest eigenvalue of
+//! The master's eigenvalue problems (docs/physics.md §4.5, §5.2, §5.6): the largest eigenvalue of
 //! M⁻¹(K + X) by Lanczos (the critical time step, alone or with the coupling stiffness), and the
 //! first natural frequency by inverse iteration (the default damping α = 2ω1).
 
@@ -13,7 +13,7 @@ use super::solve::{dot, Cg};
 pub type Operator<'a> = &'a dyn Fn(&[f64], &mut [f64]);
 
 impl Master {
-    /// Largest eigenvalue λ_max of M⁻¹(K + X) on the free DOFs (ω_max², PHYSICS.md §4.5, §5.6).
+    /// Largest eigenvalue λ_max of M⁻¹(K + X) on the free DOFs (ω_max², docs/physics.md §4.5, §5.6).
     ///
     /// `extra(x, y)` must ADD X·x into y for a symmetric X (the coupling passes −K_s + K_add).
     /// Lanczos on the symmetric form M^{−1/2}(K + X)M^{−1/2} from a fixed pseudo-random start (the
@@ -87,7 +87,7 @@ impl Master {
         }
     }
 
-    /// Critical step 2/√λ_max of the master alone (PHYSICS.md §4.5); +∞ if λ_max ≤ 0.
+    /// Critical step 2/√λ_max of the master alone (docs/physics.md §4.5); +∞ if λ_max ≤ 0.
     pub fn critical_time_step(&self) -> f64 {
         let l = self.max_eigenvalue(None);
         if l > 0.0 {
@@ -97,7 +97,7 @@ impl Master {
         }
     }
 
-    /// First natural frequency ω1 (rad/s) on the free DOFs (PHYSICS.md §4.5, §5.2).
+    /// First natural frequency ω1 (rad/s) on the free DOFs (docs/physics.md §4.5, §5.2).
     ///
     /// Inverse iteration K y = M x with Jacobi-preconditioned CG (element-by-element K, ‖r‖ ≤
     /// 1e-8 ‖b‖, warm started from x/λ) and the exact Rayleigh quotient yᵀKy / yᵀMy (an upper
@@ -167,7 +167,7 @@ impl Master {
         }
     }
 
-    /// Default mass-proportional damping α = 2ω1 (critical damping of mode 1, PHYSICS.md §5.2).
+    /// Default mass-proportional damping α = 2ω1 (critical damping of mode 1, docs/physics.md §5.2).
     pub fn default_damping(&self) -> f64 {
         2.0 * self.first_frequency()
     }

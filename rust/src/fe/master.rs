@@ -1,4 +1,4 @@
-//! The linear-elastic master model and its explicit integrator (PHYSICS.md §4.3–4.5, §5.2).
+//! The linear-elastic master model and its explicit integrator (docs/physics.md §4.3–4.5, §5.2).
 //!
 //! Topology (mesh, K_e per element, active-element mask), parameters (material, density) and state
 //! (D^n, Ḋ^{n−1/2}, step) live in one struct; the hot paths ([`Master::internal_force`],
@@ -24,7 +24,7 @@ pub use super::eigen::Operator;
 pub enum LoadKind {
     /// A constant total force (N).
     Constant(f64),
-    /// A linear ramp: total = increment · n (N); the paper's 0.03 N per step (PHYSICS.md §5.2).
+    /// A linear ramp: total = increment · n (N); the paper's 0.03 N per step (docs/physics.md §5.2).
     Ramp {
         /// Force added per master step (N).
         increment: f64,
@@ -300,7 +300,7 @@ impl Master {
         s / l.nodes.len() as f64
     }
 
-    /// Removes elements from K and from the lumped mass (PD–FEM, DESIGN.md §2). DOFs left without
+    /// Removes elements from K and from the lumped mass (PD–FEM, docs/design.md §2). DOFs left without
     /// mass become fixed (inactive) with D = Ḋ = 0. Unknown element ids are ignored.
     pub fn remove_elements(&mut self, elems: &[usize]) {
         for &e in elems {
@@ -363,7 +363,7 @@ impl Master {
     }
 
     /// out += Σ_{e ∈ elems} K_e d_e, whether active or not (the K_s D_s term of the force
-    /// corrector, PHYSICS.md §5.1). Unknown element ids are skipped.
+    /// corrector, docs/physics.md §5.1). Unknown element ids are skipped.
     pub fn add_element_forces(&self, elems: &[usize], d: &[f64], out: &mut [f64]) {
         let n = self.n_dofs();
         assert!(

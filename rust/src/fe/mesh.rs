@@ -1,5 +1,5 @@
 //! Master Q4 mesh: node coordinates, counter-clockwise connectivity, and the geometric queries the
-//! coupling needs (boxes, point location, neighbours, boundary edges). DESIGN.md §4.2.
+//! coupling needs (boxes, point location, neighbours, boundary edges). docs/design.md §4.2.
 
 // Small dense element math reads best with explicit indices; `!(x > 0.0)` is used on purpose
 // so that NaN fails the check.
@@ -118,7 +118,7 @@ impl Mesh {
     /// Validates finiteness and node indices. Clockwise elements are reordered to counter-clockwise
     /// (n1, n4, n3, n2). Elements with repeated nodes, zero area, collinear corners or a non-convex
     /// (or self-intersecting) outline are refused with [`Error::Mesh`] naming the element number, so
-    /// that det J > 0 everywhere in every element (PHYSICS.md §4.2).
+    /// that det J > 0 everywhere in every element (docs/physics.md §4.2).
     pub fn new(nodes: Vec<[f64; 2]>, mut elements: Vec<[usize; 4]>) -> Result<Mesh> {
         if nodes.is_empty() || elements.is_empty() {
             return Err(Error::Mesh(format!(
@@ -217,7 +217,7 @@ impl Mesh {
     }
 
     /// Rectilinear mesh from grid lines x (length nx) and y (length ny), each strictly increasing,
-    /// finite, with at least 2 entries (deck `[mesh] x, y`, DESIGN.md §4.2).
+    /// finite, with at least 2 entries (deck `[mesh] x, y`, docs/design.md §4.2).
     ///
     /// Node id = j·nx + i; element id = j·(nx−1) + i with nodes (i,j), (i+1,j), (i+1,j+1), (i,j+1).
     pub fn grid(x: &[f64], y: &[f64]) -> Result<Mesh> {
@@ -301,7 +301,7 @@ impl Mesh {
     }
 
     /// Nodes with xmin − tol ≤ x ≤ xmax + tol and ymin − tol ≤ y ≤ ymax + tol, b = [xmin, ymin,
-    /// xmax, ymax] (inclusive boxes of supports and loads, DESIGN.md §4.2), in increasing order.
+    /// xmax, ymax] (inclusive boxes of supports and loads, docs/design.md §4.2), in increasing order.
     pub fn nodes_in_box(&self, b: [f64; 4], tol: f64) -> Vec<usize> {
         (0..self.nodes.len())
             .filter(|&i| in_box(self.nodes[i], b, tol))
@@ -316,7 +316,7 @@ impl Mesh {
     }
 
     /// The lowest-numbered element containing p (|ξ|, |η| ≤ 1 + tol) and p's natural coordinates
-    /// there (PHYSICS.md §4.4: on a shared edge all candidates interpolate alike).
+    /// there (docs/physics.md §4.4: on a shared edge all candidates interpolate alike).
     pub fn locate(&self, p: [f64; 2], tol: f64) -> Option<(usize, [f64; 2])> {
         if !(p[0].is_finite() && p[1].is_finite()) {
             return None;

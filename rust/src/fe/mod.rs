@@ -1,4 +1,4 @@
-//! The linear-elastic finite-element *master* model (PHYSICS.md §4–5.2).
+//! The linear-elastic finite-element *master* model (docs/physics.md §4–5.2).
 //!
 //! - [`q4`]: stateless bilinear Q4 plane-stress element math (shape functions, K_e with 2×2 Gauss,
 //!   lumped mass, strains, inverse isoparametric map).
@@ -10,7 +10,7 @@
 //! - [`solve`]: Jacobi-preconditioned CG on the free DOFs with the element-by-element K (the
 //!   static solve of the collapse compliance, the inverse iteration of the first frequency).
 //!
-//! `fe` knows nothing of `pd` or `coupling` (DESIGN.md §1).
+//! `fe` knows nothing of `pd` or `coupling` (docs/design.md §1).
 
 pub mod eigen;
 pub mod master;

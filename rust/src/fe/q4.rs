@@ -1,4 +1,4 @@
-//! Bilinear 4-node quadrilateral (Q4) in plane stress: element math without state (PHYSICS.md §4).
+//! Bilinear 4-node quadrilateral (Q4) in plane stress: element math without state (docs/physics.md §4).
 //!
 //! Node order is counter-clockwise with natural coordinates (−1,−1), (1,−1), (1,1), (−1,1) (§4.1).
 //! Element vectors use the DOF order (u1, v1, u2, v2, u3, v3, u4, v4).
@@ -15,7 +15,7 @@ pub type Quad = [[f64; 2]; 4];
 /// 1/√3 to the last bit (the 2×2 Gauss abscissa).
 const G: f64 = 0.577_350_269_189_625_8;
 
-/// The 2×2 Gauss points (±1/√3, ±1/√3), weight 1 each, in the node order (PHYSICS.md §4.2).
+/// The 2×2 Gauss points (±1/√3, ±1/√3), weight 1 each, in the node order (docs/physics.md §4.2).
 pub const GAUSS_POINTS: [[f64; 2]; 4] = [[-G, -G], [G, -G], [G, G], [-G, G]];
 
 /// Natural coordinates of the four nodes (§4.1).

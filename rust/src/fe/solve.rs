@@ -1,4 +1,4 @@
-//! Linear solves with the master's element-by-element K on its free DOFs (PHYSICS.md §4.2):
+//! Linear solves with the master's element-by-element K on its free DOFs (docs/physics.md §4.2):
 //! Jacobi-preconditioned conjugate gradients, never a global matrix.
 //!
 //! Two CG loops remain on purpose: [`static_solve`] (a static solution from zero, to 1e-13, for

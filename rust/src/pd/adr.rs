@@ -29,7 +29,7 @@ pub struct AdrStats {
     pub newly_broken: usize,
 }
 
-/// ADR fictitious density λ = ¼ Δt² π δ² c0/dx · factor with Δt = 1 (PHYSICS.md §3 item 1;
+/// ADR fictitious density λ = ¼ Δt² π δ² c0/dx · factor with Δt = 1 (docs/physics.md §3 item 1;
 /// 9.0234e16 for the paper): MO14's pattern (the bond stiffness c/|ξ| ≈ c/dx over the horizon,
 /// safety factor 5 by default), the same for every DOF, so that the explicit pseudo-time step
 /// Δt = 1 is stable.
@@ -92,7 +92,7 @@ impl AdrState {
     }
 }
 
-/// Partial sums of the ADR damping estimate and residuals over a slot range (PHYSICS.md §3 item 2).
+/// Partial sums of the ADR damping estimate and residuals over a slot range (docs/physics.md §3 item 2).
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct AdrPartial {
     /// Σ U² K_ii over free DOFs with v ≠ 0.
@@ -131,7 +131,7 @@ pub(crate) struct AdrFields<'a> {
     pub present: &'a [f64],
     /// Field stride.
     pub n: usize,
-    /// 1/λ (ADR mass, PHYSICS.md §3 item 1).
+    /// 1/λ (ADR mass, docs/physics.md §3 item 1).
     pub inv_lam: f64,
 }
 
@@ -144,7 +144,7 @@ fn stiffness_term(u: f64, f: f64, fo: f64, v: f64, inv_lam: f64) -> f64 {
 }
 
 /// Damping partial over slots [a, a + fx.len()) with the current forces `fx`, `fy` of those
-/// slots: K_ii = −(F^n − F^{n−1})/(λ v^{n−1/2}), skipped where v = 0 (PHYSICS.md §3 item 2).
+/// slots: K_ii = −(F^n − F^{n−1})/(λ v^{n−1/2}), skipped where v = 0 (docs/physics.md §3 item 2).
 /// Explicit 8-lane sums (x then y), lanes added in order: the same bits at every SIMD level.
 #[inline(always)]
 fn partial_impl(fl: &AdrFields, a: usize, fx: &[f64], fy: &[f64]) -> AdrPartial {
@@ -276,7 +276,7 @@ fn velocity_update(
     *fo = fi;
 }
 
-/// ADR update of one component block (paper Eqs. 19–20, PHYSICS.md §3 item 3) with Δt = 1:
+/// ADR update of one component block (paper Eqs. 19–20, docs/physics.md §3 item 3) with Δt = 1:
 /// [`velocity_update`] per DOF. Element-wise: no order dependence.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -375,7 +375,7 @@ struct AdrRows<'a> {
 }
 
 impl PdBody {
-    /// n × (force pass, then ADR update of the free DOFs) (PHYSICS.md §3, §5.4 steps 2.3–2.5).
+    /// n × (force pass, then ADR update of the free DOFs) (docs/physics.md §3, §5.4 steps 2.3–2.5).
     pub fn iterate(&mut self, n: usize) -> AdrStats {
         let mut stats = AdrStats {
             iterations: 0,
@@ -400,7 +400,7 @@ impl PdBody {
     }
 
     /// Iterate until max_free |b_i| ≤ tol · max_all |b_i| (infinity norms of the force densities
-    /// over free resp. all particles, internal + body force, PHYSICS.md §5.5), or `max_iter`
+    /// over free resp. all particles, internal + body force, docs/physics.md §5.5), or `max_iter`
     /// updates. When the test passes, that pass's forces are kept and no update is made.
     pub fn iterate_to_tolerance(&mut self, tol: f64, max_iter: usize) -> AdrStats {
         let mut stats = AdrStats {

@@ -1,4 +1,4 @@
-//! Bond-force throughput benchmark (DESIGN.md §4.1, `pdnsm bench`).
+//! Bond-force throughput benchmark (docs/design.md §4.1, `pdnsm bench`).
 
 use std::time::Instant;
 

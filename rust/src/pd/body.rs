@@ -1,5 +1,5 @@
 //! A PD body: particles on a row-major lattice (row padding only), chunk-major bond arrays per
-//! half-stencil offset, corrections, failure, ADR state (PHYSICS.md §1–3, §5.3).
+//! half-stencil offset, corrections, failure, ADR state (docs/physics.md §1–3, §5.3).
 //!
 //! This file holds the [`PdBody`] struct, its construction and its plain accessors and inputs.
 //! The jobs on it live beside, one file each (all `impl PdBody`):
@@ -33,7 +33,7 @@ pub const PARALLEL_MIN_SLOTS: usize = 4_096;
 /// on two threads, large enough that the sequential spill (pad rows per chunk) stays small.
 const CHUNK_ROWS: usize = 10;
 
-/// A bond-based PD body (areal convention, PHYSICS.md §1.3 Option A).
+/// A bond-based PD body (areal convention, docs/physics.md §1.3 Option A).
 ///
 /// Fields by kind: the parameters and derived constants; the particles (particle order); the
 /// lattice they sit on (slot order); the bonds (chunk-major, see `kernel`); the state (vector

@@ -8,7 +8,7 @@ use super::bonds::Stencil;
 use super::kernel::ALIVE;
 use super::params::{BondFactor, Role, SurfaceCorrection, SurfaceReference};
 
-/// Strain ε̄ of the energy-method loadings (PHYSICS.md §2.2).
+/// Strain ε̄ of the energy-method loadings (docs/physics.md §2.2).
 const SURFACE_STRAIN: f64 = 1e-3;
 
 /// Strain energy ¼ c0 g β A s² |ξ| one end of bond k receives under the uniaxial loading

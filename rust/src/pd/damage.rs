@@ -15,7 +15,7 @@ pub(super) fn critical_q(s0: f64) -> f64 {
 }
 
 impl PdBody {
-    /// Damage of the particle at slot s (paper Eq. 4, PHYSICS.md §1.5) from its own family, in a
+    /// Damage of the particle at slot s (paper Eq. 4, docs/physics.md §1.5) from its own family, in a
     /// fixed order (forward then backward bond of each offset): the value depends only on which
     /// bonds are intact, never on the order in which they broke.
     pub(super) fn slot_damage(&self, s: usize) -> f64 {
@@ -80,7 +80,7 @@ impl PdBody {
         broken
     }
 
-    /// Damage D_i = 1 − Σ μ β A / Σ β A over the initial family (paper Eq. 4, PHYSICS.md §1.5);
+    /// Damage D_i = 1 − Σ μ β A / Σ β A over the initial family (paper Eq. 4, docs/physics.md §1.5);
     /// pre-cut bonds count as broken.
     /// O(N): the per-particle values are kept up to date as bonds change status.
     pub fn damage(&self) -> Vec<f64> {

@@ -30,12 +30,12 @@ impl PdBody {
     }
 
     /// One bond pass: stretches, irreversible breakage at s ≥ s0, force densities b_i of all
-    /// particles (PHYSICS.md §1.1). Returns the number of bonds broken. Does not move particles.
+    /// particles (docs/physics.md §1.1). Returns the number of bonds broken. Does not move particles.
     pub fn compute_forces(&mut self) -> usize {
         self.force_pass(false)
     }
 
-    /// The bond pass fused with the ADR damping partial sums (PHYSICS.md §1.1, §3 item 2), in ONE
+    /// The bond pass fused with the ADR damping partial sums (docs/physics.md §1.1, §3 item 2), in ONE
     /// parallel region over the fixed chunks; then, sequentially in chunk order, each chunk's
     /// spill is added to the next chunk's head rows and their partials are taken, and the broken
     /// bonds are booked (damage of their ends). Returns the number of bonds broken. Without
@@ -174,7 +174,7 @@ impl PdBody {
     }
 
     /// Force (N) on each non-free particle from its bonds at the latest force pass (before that
-    /// pass's ADR update); 0 on free particles (PHYSICS.md §5.4 step 2.4).
+    /// pass's ADR update); 0 on free particles (docs/physics.md §5.4 step 2.4).
     pub fn boundary_forces(&self) -> &[[f64; 2]] {
         &self.fb_view
     }
@@ -207,7 +207,7 @@ impl PdBody {
     }
 
     /// Strain energy density W_i = Σ_j ¼ μ c0 g β G s² |ξ| A_j (J/m³) at the current displacements
-    /// (PHYSICS.md §2.2 step 2; for PaperLiteral the mean of the two factors is used).
+    /// (docs/physics.md §2.2 step 2; for PaperLiteral the mean of the two factors is used).
     pub fn strain_energy_density(&self) -> Vec<f64> {
         let mut wd = vec![0.0; self.pslot.len()];
         self.for_each_bond(|k, bi, si, sj, b| {

@@ -1,5 +1,5 @@
-//! Small geometry helpers of the PD engine: point-in-quad with natural coordinates (PHYSICS.md
-//! §4.4) and the thickened pre-crack (DESIGN.md §4.2, PHYSICS.md §8.2).
+//! Small geometry helpers of the PD engine: point-in-quad with natural coordinates (docs/physics.md
+//! §4.4) and the thickened pre-crack (docs/design.md §4.2, docs/physics.md §8.2).
 //!
 //! The point-in-quad code is private to `pd` so that `pd` builds independently of the FE module;
 //! it follows the same §4.4 rules as `fe::q4::locate` (Newton from ξ = 0, accept |ξ|,|η| ≤ 1 + tol).
@@ -83,7 +83,7 @@ pub(crate) fn locate(q: &Quad, p: [f64; 2], tol: f64) -> Option<[f64; 2]> {
     (xi[0].abs() <= lim && xi[1].abs() <= lim).then_some(xi)
 }
 
-/// A straight pre-crack (notch) segment with optional width (DESIGN.md §4.2).
+/// A straight pre-crack (notch) segment with optional width (docs/design.md §4.2).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Precrack {
     /// Start point (m).
@@ -135,7 +135,7 @@ impl Notch {
         l[0] > self.eps && l[0] < self.len - self.eps && l[1].abs() < self.half - self.eps
     }
 
-    /// Whether the bond segment p→q crosses the thickened notch (PHYSICS.md §8.2): for a width > 0
+    /// Whether the bond segment p→q crosses the thickened notch (docs/physics.md §8.2): for a width > 0
     /// the segment overlaps the rectangle's interior over a positive length (Liang–Barsky
     /// clipping); for a zero width it crosses the notch line strictly between its ends.
     pub(crate) fn cuts(&self, p: [f64; 2], q: [f64; 2]) -> bool {

@@ -1,5 +1,5 @@
 //! The hot loop of the bond pass over one chunk of rows: stretch, breakage, force accumulation
-//! (PHYSICS.md §1.1), vectorised; the lattice and bond layout it reads; the bond status codes; the
+//! (docs/physics.md §1.1), vectorised; the lattice and bond layout it reads; the bond status codes; the
 //! SIMD level detection shared with the ADR loops (`adr`). The pass around it is `forces`.
 //!
 //! Layout. Particles live on a row-major lattice of width `w`: slot s = r·w + col. A
@@ -98,7 +98,7 @@ pub(crate) const Q_SERIES5_MAX: f64 = 7e-4;
 /// φ(q) = 1 − (1 + q)^(−1/2) by its Taylor series to q⁶; the first omitted term,
 /// 429/2048 q⁷, is < 3e-20 for |q| ≤ 2e-3, i.e. below the last bit of φ (≥ 1e-3·|q|/2).
 /// With it the bond force f = c (1/L − 1/l) d = (c/L) φ(q) d needs no sqrt or division, and it
-/// avoids the cancellation of 1/L − 1/l (PHYSICS.md §1.1: s = (l − L)/L, e = d/l).
+/// avoids the cancellation of 1/L − 1/l (docs/physics.md §1.1: s = (l − L)/L, e = d/l).
 #[inline(always)]
 fn phi_series(q: f64) -> f64 {
     const C1: f64 = 0.5;
@@ -156,7 +156,7 @@ pub(crate) struct Chunk<'a> {
 type Override = ([bool; LANES], [f64; LANES], [f64; LANES]);
 
 /// Slow path of one block: lanes with c ≠ 0 that left the series range or reached q ≥ q_crit
-/// (they got zero force so far). Break them (irreversible, PHYSICS.md §1.1; booked in `broken`
+/// (they got zero force so far). Break them (irreversible, docs/physics.md §1.1; booked in `broken`
 /// and applied to the bond arrays after the chunk, as nothing reads them again in this pass) or
 /// give them the exact force (outside the series range, or unbreakable). Returns the
 /// replacement forces by value (the fast path's arrays stay in registers).

@@ -28,7 +28,7 @@ pub struct LinearBonds {
 
 impl PdBody {
     /// Every bond of the body (pre-cut and broken ones included), linearised for a static
-    /// reference solve (PHYSICS.md §1.1): the pair force on `i` is k (n·(u_j − u_i)) n with
+    /// reference solve (docs/physics.md §1.1): the pair force on `i` is k (n·(u_j − u_i)) n with
     /// k = V c0 g β G / |ξ| (N/m), and the bond breaks when n·(u_j − u_i)/|ξ| ≥ s0. Refused for
     /// the paper-literal bond factor, whose y component differs (`bond_factor = "paper"`).
     pub fn linear_bonds(&self) -> Result<LinearBonds> {
@@ -65,7 +65,7 @@ impl PdBody {
     }
 
     /// Linearised bond stiffness (k_xx, k_xy, k_yy) in N/m of each non-free particle over its alive
-    /// bonds to free particles, k_i = Σ (c0 g β G A V_i/|ξ|) n nᵀ (PHYSICS.md §5.6); 0 on free.
+    /// bonds to free particles, k_i = Σ (c0 g β G A V_i/|ξ|) n nᵀ (docs/physics.md §5.6); 0 on free.
     pub fn boundary_stiffness(&self) -> Vec<[f64; 3]> {
         let mut k = vec![[0.0; 3]; self.x.len()];
         let vol = self.vol;

@@ -1,4 +1,4 @@
-//! Bond-based peridynamic (PD) substructure engine (PHYSICS.md §1–3, §5.3).
+//! Bond-based peridynamic (PD) substructure engine (docs/physics.md §1–3, §5.3).
 //!
 //! - [`params`]: material, kernels (constant, conical, Huang), micromodulus in the areal
 //!   convention (Option A of §1.3), volume and surface corrections, failure (§1.4).
@@ -15,7 +15,7 @@
 //!     damping estimate, velocity update, [`PdBody::iterate`];
 //!   - `linear`: the linearised bonds ([`LinearBonds`]) and the boundary stiffness (§5.6);
 //!   - `state`: [`PdState`], checkpoint and restore, adaptive start, transfer on growth.
-//! - [`bench`](mod@bench): the bond-throughput benchmark of DESIGN.md §4.1.
+//! - [`bench`](mod@bench): the bond-throughput benchmark of docs/design.md §4.1.
 //!
 //! `pd` knows nothing about the coupling or the master state.
 

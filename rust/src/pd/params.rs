@@ -1,8 +1,8 @@
-//! PD material and model parameters: kernels, micromodulus, failure (PHYSICS.md §1.2–1.4, §2).
+//! PD material and model parameters: kernels, micromodulus, failure (docs/physics.md §1.2–1.4, §2).
 
 use crate::{Error, Result};
 
-/// Role of a PD particle in a substructure (PHYSICS.md §5.3).
+/// Role of a PD particle in a substructure (docs/physics.md §5.3).
 #[repr(u8)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Role {
@@ -14,7 +14,7 @@ pub enum Role {
     Fixed = 2,
 }
 
-/// Micromodulus kernel g(ξ, δ) for ξ ≤ δ (PHYSICS.md §1.3).
+/// Micromodulus kernel g(ξ, δ) for ξ ≤ δ (docs/physics.md §1.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {
     /// g = 1 (I2 = 1/3, I3 = 1/4).
@@ -60,7 +60,7 @@ impl Kernel {
     }
 }
 
-/// Partial-volume factor convention β(ξ) (PHYSICS.md §2.1).
+/// Partial-volume factor convention β(ξ) (docs/physics.md §2.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum VolumeCorrection {
     /// β = 1 for |ξ| ≤ δ.
@@ -69,7 +69,7 @@ pub enum VolumeCorrection {
     Mo14Linear,
 }
 
-/// Reference energy density w∞ of the energy-method correction (PHYSICS.md §2.2 step 4).
+/// Reference energy density w∞ of the energy-method correction (docs/physics.md §2.2 step 4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SurfaceReference {
     /// w∞ = W of a bulk PD node under the same load: interior factor exactly 1 (paper, default).
@@ -78,7 +78,7 @@ pub enum SurfaceReference {
     Classical,
 }
 
-/// How the two particle factors h(x_i), h(x_j) combine into a bond factor (PHYSICS.md §2.3).
+/// How the two particle factors h(x_i), h(x_j) combine into a bond factor (docs/physics.md §2.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BondFactor {
     /// MO14 direction-dependent scalar G_ij = [(n_x/ḡ_x)² + (n_y/ḡ_y)²]^(−1/2) (default; central).
@@ -87,7 +87,7 @@ pub enum BondFactor {
     PaperLiteral,
 }
 
-/// Surface correction (PHYSICS.md §2.2).
+/// Surface correction (docs/physics.md §2.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SurfaceCorrection {
     /// No correction (G = 1).
@@ -101,7 +101,7 @@ pub enum SurfaceCorrection {
     },
 }
 
-/// Bond failure criterion (PHYSICS.md §1.1, §1.4).
+/// Bond failure criterion (docs/physics.md §1.1, §1.4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Failure {
     /// Critical stretch s0 given directly (the paper: 8e-5).
@@ -110,7 +110,7 @@ pub enum Failure {
     FractureEnergy(f64),
 }
 
-/// Pre-crack treatment (PHYSICS.md §8.2).
+/// Pre-crack treatment (docs/physics.md §8.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NotchMode {
     /// Remove the notch particles and cut every bond crossing the thickened notch (default).
@@ -119,7 +119,7 @@ pub enum NotchMode {
     RemovalOnly,
 }
 
-/// Parameters of a PD body (areal convention, Option A of PHYSICS.md §1.3).
+/// Parameters of a PD body (areal convention, Option A of docs/physics.md §1.3).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PdParams {
     /// Young's modulus E (Pa).
@@ -154,7 +154,7 @@ pub struct PdParams {
 pub const MAX_HORIZON_RATIO: f64 = 20.0;
 
 impl PdParams {
-    /// The paper's parameters (PHYSICS.md §0, §4.1 of the paper): E = 22 GPa, ν = 1/3, t = 0.2 m,
+    /// The paper's parameters (docs/physics.md §0, §4.1 of the paper): E = 22 GPa, ν = 1/3, t = 0.2 m,
     /// dx = 2 mm, δ = 3dx, Huang kernel, s0 = 8e-5, MO14 volume, energy correction (bulk PD, MO14).
     pub fn paper() -> PdParams {
         PdParams {
@@ -234,7 +234,7 @@ impl PdParams {
         Ok(())
     }
 
-    /// Areal micromodulus c0 (N/m^5): given, or 2E/((1−ν) π δ³ I2) (PHYSICS.md §1.2, Option A of
+    /// Areal micromodulus c0 (N/m^5): given, or 2E/((1−ν) π δ³ I2) (docs/physics.md §1.2, Option A of
     /// §1.3; 1.27656e18 for the paper's E, δ and the Huang kernel).
     pub fn micromodulus_areal(&self) -> f64 {
         self.micromodulus.unwrap_or_else(|| {
@@ -289,7 +289,7 @@ impl PdParams {
         self.micromodulus_areal() * self.kernel.g(q)
     }
 
-    /// ADR fictitious density λ = ¼ Δt² π δ² c0/dx · factor with Δt = 1 (PHYSICS.md §3 item 1;
+    /// ADR fictitious density λ = ¼ Δt² π δ² c0/dx · factor with Δt = 1 (docs/physics.md §3 item 1;
     /// 9.0234e16 for the paper).
     pub fn adr_density(&self) -> f64 {
         super::adr::fictitious_density(self)

@@ -1,5 +1,5 @@
 //! Particle sets on the global cell-centred grid: free particles over a region of master elements,
-//! the embedded/fixed collar in the host elements around it (PHYSICS.md §5.3, §8.1).
+//! the embedded/fixed collar in the host elements around it (docs/physics.md §5.3, §8.1).
 
 use std::collections::HashSet;
 
@@ -70,7 +70,7 @@ impl ParticleSet {
         self.x.is_empty()
     }
 
-    /// Build the particles of a substructure (PHYSICS.md §5.3):
+    /// Build the particles of a substructure (docs/physics.md §5.3):
     /// free = cell centres inside any `region` quad, minus those inside a thickened pre-crack;
     /// collar = cell centres outside the region and the notches, inside some host quad (the first
     /// host wins), within horizon·(1 + 1e-9) of at least one free particle. Sorted by key (j, i).

@@ -30,7 +30,7 @@ pub struct PdState {
 }
 
 impl PdBody {
-    /// Adaptive NSM start: u = f(x) on free particles, at rest, ADR history reset (PHYSICS.md §5.4 step 5).
+    /// Adaptive NSM start: u = f(x) on free particles, at rest, ADR history reset (docs/physics.md §5.4 step 5).
     pub fn initialize_free(&mut self, f: &dyn Fn([f64; 2]) -> [f64; 2]) {
         self.u_view.take();
         for p in 0..self.x.len() {

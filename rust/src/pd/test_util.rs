@@ -31,7 +31,7 @@ pub(super) fn body(nx: usize, ny: usize, collar: usize, params: &PdParams) -> Pd
     b
 }
 
-/// Force densities by a direct double loop over particle pairs (PHYSICS.md §1.1 with the
+/// Force densities by a direct double loop over particle pairs (docs/physics.md §1.1 with the
 /// body's own coefficients): f = c (1/L − 1/l) d on intact bonds.
 fn brute_forces(b: &PdBody) -> Vec<[f64; 2]> {
     let mut f = vec![[0.0; 2]; b.n_particles()];

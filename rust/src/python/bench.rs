@@ -1,11 +1,11 @@
-//! `_core.bond_throughput`: the bond-force benchmark (DESIGN.md §4.1).
+//! `_core.bond_throughput`: the bond-force benchmark (docs/design.md §4.1).
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::errors::to_pyerr;
 
-/// PD bond-force throughput on a square grid (DESIGN.md §4.1), on a team of `threads` threads.
+/// PD bond-force throughput on a square grid (docs/design.md §4.1), on a team of `threads` threads.
 #[pyfunction]
 #[pyo3(signature = (nx, ny, steps, threads = 0))]
 pub fn bond_throughput<'py>(

@@ -1,5 +1,5 @@
 //! The model's state as a dict of numbers and numpy arrays, both ways (checkpoint/restart,
-//! `pdnsm_rs.checkpoint`; DESIGN.md §4.3), and the events as a dict.
+//! `pdnsm_rs.checkpoint`; docs/design.md §4.3), and the events as a dict.
 
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;

@@ -19,7 +19,7 @@ pub struct Event {
     pub load: f64,
 }
 
-/// The run's events (DESIGN.md §4.3).
+/// The run's events (docs/design.md §4.3).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Events {
     /// First bond failure beyond the pre-cracks.

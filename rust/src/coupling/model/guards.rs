@@ -10,7 +10,7 @@ pub const ENERGY_CHECK_EVERY: u64 = 16;
 
 /// The energy guard trips when the master's kinetic energy exceeds this multiple of the work
 /// done by the external loads so far. Energy balance of a passive, damped system
-/// (PHYSICS.md §5.2, Eqs. 25–26): T + U + dissipated = W_ext, so T ≤ W_ext whatever the
+/// (docs/physics.md §5.2, Eqs. 25–26): T + U + dissipated = W_ext, so T ≤ W_ext whatever the
 /// cracking; a stable run stays below 1. An integration above the critical step creates energy
 /// and grows geometrically (|λ| ≈ 7 per step at 1.5 × Δt_cr), so the factor only sets how many
 /// steps of growth are allowed, not whether it is caught.
@@ -40,7 +40,7 @@ pub(super) fn memory_limit_from_env() -> Result<u64> {
 
 /// Memory estimate of one PD body over a set of master quads (bytes), before anything is
 /// allocated: the body's lattice is the bounding box of the region grown by a horizon plus a
-/// spacing (collar and clamp layers, PHYSICS.md §5.3), padded by a horizon, in slots of
+/// spacing (collar and clamp layers, docs/physics.md §5.3), padded by a horizon, in slots of
 /// `spacing`; each slot costs `BYTES_PER_SLOT` plus one bond slot per half-stencil offset
 /// (≈ π (δ/Δx)² / 2 of them) at `BYTES_PER_BOND_SLOT`. Saturates instead of overflowing.
 pub fn pd_memory_estimate(quads: &[[[f64; 2]; 4]], spacing: f64, horizon: f64) -> u64 {
@@ -222,7 +222,7 @@ impl Model {
         let x = self.master.mesh().nodes()[worst.0];
         let cause = if self.dt > self.dt_critical {
             format!(
-                "the time step {:.4e} s is {:.2} x the critical step {:.4e} s (PHYSICS.md §5.6)",
+                "the time step {:.4e} s is {:.2} x the critical step {:.4e} s (docs/physics.md §5.6)",
                 self.dt,
                 self.dt / self.dt_critical,
                 self.dt_critical

@@ -136,7 +136,7 @@ impl Model {
     }
 
     /// A load on a master node that no longer has a linear element would push an unsupported
-    /// node: refuse it (PHYSICS.md §5.1).
+    /// node: refuse it (docs/physics.md §5.1).
     pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
         if matches!(self.options.method, Method::Fe | Method::FullPd) {
             return Ok(());
@@ -167,7 +167,7 @@ impl Model {
         Ok(())
     }
 
-    /// Adaptive NSM: replace `elements` by PD at run time (PHYSICS.md §5.4 step 5). Elements
+    /// Adaptive NSM: replace `elements` by PD at run time (docs/physics.md §5.4 step 5). Elements
     /// touching existing substructures merge with them; their particles keep their state and
     /// broken bonds, new particles start from the interpolated master field at rest. The master
     /// model itself never changes. Returns the number of newly replaced elements.

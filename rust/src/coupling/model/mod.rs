@@ -1,4 +1,4 @@
-//! The coupled model: the master plus its PD substructures (DESIGN.md §2, PHYSICS.md §5.4).
+//! The coupled model: the master plus its PD substructures (docs/design.md §2, docs/physics.md §5.4).
 //!
 //! [`Model`] holds the master, the substructures and the run's bookkeeping; its jobs live in one
 //! file each (docs/design.md §2):
@@ -64,7 +64,7 @@ pub struct Model {
     /// Work of the external loads on the master so far, Σ Δt F^n·Ḋ^{n+1/2} (J): the energy guard.
     external_work: f64,
     /// Simulated time so far, Σ Δt over the steps taken (s). Not step × Δt: the step changes
-    /// when substructures are created or grow (PHYSICS.md §5.6).
+    /// when substructures are created or grow (docs/physics.md §5.6).
     time: f64,
     /// Test-only escape hatch: a time step imposed without the stability check.
     forced_dt: Option<f64>,
@@ -262,7 +262,7 @@ impl Model {
         }
         m
     }
-    /// Max principal strain per master element (crack detection, PHYSICS.md §5.4 step 5).
+    /// Max principal strain per master element (crack detection, docs/physics.md §5.4 step 5).
     pub fn element_strain(&self) -> Vec<f64> {
         self.master.element_max_principal_strain()
     }

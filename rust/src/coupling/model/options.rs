@@ -6,7 +6,7 @@ use crate::deck_keys;
 use crate::pd::{PdParams, Precrack};
 use crate::{Error, Result};
 
-/// The analysis method (deck `analysis.method`, DESIGN.md §2).
+/// The analysis method (deck `analysis.method`, docs/design.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Method {
     /// PD-NSM: elastic master + force corrector F~ = K_s D_s − R_s.
@@ -70,13 +70,13 @@ pub struct ModelOptions {
     pub time_step: Option<f64>,
     /// Mass-proportional damping α (1/s); default 2·ω1.
     pub damping: Option<f64>,
-    /// Damage at which a particle counts as cracked (DESIGN.md §4.2).
+    /// Damage at which a particle counts as cracked (docs/design.md §4.2).
     pub crack_damage: f64,
     /// Collapse when the loaded displacement exceeds this × its linear-elastic value.
     pub collapse_factor: f64,
     /// Worker threads (0: one per available core).
     pub threads: usize,
-    /// Verification mode (PHYSICS.md §5.1): every substructure answers with its own elements'
+    /// Verification mode (docs/physics.md §5.1): every substructure answers with its own elements'
     /// linear response R_s = K_s D_s instead of PD, so the corrector must cancel exactly and the
     /// run must reproduce the `fe` one.
     pub linear_substructures: bool,

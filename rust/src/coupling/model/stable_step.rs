@@ -6,7 +6,7 @@ use super::{Method, Model};
 use crate::{Error, Result};
 
 impl Model {
-    /// Linearised stiffness the collars add to the master (PHYSICS.md §5.6), minus K_s for NSM:
+    /// Linearised stiffness the collars add to the master (docs/physics.md §5.6), minus K_s for NSM:
     /// y += (K_add − K_s)·x.
     fn add_coupling_stiffness(&self, x: &[f64], y: &mut [f64]) {
         for s in &self.subs {
@@ -63,7 +63,7 @@ impl Model {
                     critical: self.dt_critical,
                     what: match self.options.method {
                         Method::Fe => "the master model".into(),
-                        _ => "the coupled model: the PD collar stiffens the auxiliary nodes, PHYSICS.md §5.6".into(),
+                        _ => "the coupled model: the PD collar stiffens the auxiliary nodes, docs/physics.md §5.6".into(),
                     },
                 })
             }
@@ -79,7 +79,7 @@ impl Model {
     }
 
     /// TEST-ONLY escape hatch: impose the time step `dt` without the stability check of
-    /// PHYSICS.md §5.6 (so that the instability guards can be tested). Never use it for results.
+    /// docs/physics.md §5.6 (so that the instability guards can be tested). Never use it for results.
     pub fn force_time_step(&mut self, dt: f64) -> Result<()> {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(Error::InvalidInput(format!(

@@ -1,7 +1,7 @@
 //! The master step of NSM and PD-FEM (docs/design.md §2, docs/physics.md §5.4).
 //!
 //! One master step n → n+1: (1) every substructure, in parallel, receives D^n (no delay,
-//! PHYSICS.md §5.6) and returns Σ Nᵀ f (+ K_s D_s for NSM); (2) the contributions are summed in
+//! docs/physics.md §5.6) and returns Σ Nᵀ f (+ K_s D_s for NSM); (2) the contributions are summed in
 //! substructure order (fixed order: results do not depend on the thread count); (3) the master's
 //! central-difference update with F + F~ (Eqs. 25–26).
 //!
@@ -31,7 +31,7 @@ fn assemble_correctors(rhs: &mut [f64], subs: &[Substructure]) -> usize {
 }
 
 impl Model {
-    /// Advance one master step (PHYSICS.md §5.4).
+    /// Advance one master step (docs/physics.md §5.4).
     pub fn step(&mut self) -> Result<()> {
         let n = self.master.step_count();
         self.master.external_force(n, &mut self.fext);
