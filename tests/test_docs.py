@@ -25,12 +25,18 @@ def tracked_text_files() -> list[Path]:
 
 
 def sections(doc: Path) -> set[str]:
-    """Section numbers of a doc's headings: '## 5. Coupling' -> '5', '### 5.6 The stable step' -> '5.6'."""
-    out = set()
+    """Section numbers of a doc's headings: '## 5. Coupling' -> '5', '### 5.6 The stable step' -> '5.6';
+    the numbered items of a section count as its subsections ('14. ...' under '## 9.' -> '9.14')."""
+    out, current = set(), None
     for line in doc.read_text().splitlines():
         m = re.match(r"#+\s+§?(\d+(?:\.\d+)*)\.?\s", line)
         if m:
-            out.add(m.group(1))
+            current = m.group(1)
+            out.add(current)
+            continue
+        item = re.match(r"(\d+)\.\s", line)
+        if item and current:
+            out.add(f"{current}.{item.group(1)}")
     return out
 
 
@@ -57,8 +63,9 @@ def test_every_cited_section_exists(doc: str):
 
 def test_section_parser_reads_headings(tmp_path: Path):
     d = tmp_path / "x.md"
-    d.write_text("# T\n## 5. Coupling\n### 5.6 The stable step\n#### 5.6.1. Detail\ntext 7.1 here\n")
-    assert sections(d) == {"5", "5.6", "5.6.1"}
+    d.write_text("# T\n## 5. Coupling\n### 5.6 The stable step\n#### 5.6.1. Detail\ntext 7.1 here\n"
+                 "## 9. Ambiguities\n1. one\n   2. not an item (indented)\n14. fourteen\n")
+    assert sections(d) == {"5", "5.6", "5.6.1", "9", "9.1", "9.14"}
 
 
 def module_map() -> set[str]:
