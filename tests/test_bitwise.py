@@ -5,19 +5,40 @@ a change that moves a floating-point operation of that scheme fails here."""
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from bitwise import DECKS, HASHES, ROOT, THREADS, run_hashes
+from bitwise import DECKS, HASHES, ROOT, THREADS, array_hashes, run_hashes
 
 STORED = json.loads(HASHES.read_text())
 
 
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[tuple[str, int], dict]:
+    """Every deck on every thread count, run once for the module. The one-thread runs go two at a
+    time (one per core); a two-thread run goes alone, because the thread team's workers spin and a
+    second process on the same cores would only slow it down."""
+    tmp = tmp_path_factory.mktemp("bitwise")
+
+    def one(job: tuple[str, int]) -> dict:
+        deck, threads = job
+        return run_hashes(ROOT / "examples" / f"{deck}.toml", tmp / f"{deck}-{threads}", threads)
+
+    out: dict[tuple[str, int], dict] = {}
+    for threads in THREADS:
+        jobs = [(d, threads) for d in DECKS]
+        with ThreadPoolExecutor(max_workers=2 if threads == 1 else 1) as pool:
+            out.update(zip(jobs, pool.map(one, jobs)))
+    return out
+
+
 @pytest.mark.parametrize("threads", THREADS)
 @pytest.mark.parametrize("deck", DECKS)
-def test_example_results_are_bitwise_unchanged(tmp_path: Path, deck: str, threads: int):
-    got = run_hashes(ROOT / "examples" / f"{deck}.toml", tmp_path / "out", threads)
+def test_example_results_are_bitwise_unchanged(runs, deck: str, threads: int):
+    got = runs[(deck, threads)]
     want = STORED[deck]
     assert got["final_state"].keys() == want["final_state"].keys()
     changed = [k for k in want["final_state"] if got["final_state"][k] != want["final_state"][k]]
@@ -27,10 +48,6 @@ def test_example_results_are_bitwise_unchanged(tmp_path: Path, deck: str, thread
 
 def test_hashes_see_a_changed_result(tmp_path: Path):
     """The hash is of the results: one changed bit of one array changes it, the zip's time stamp does not."""
-    import numpy as np
-
-    from bitwise import array_hashes
-
     a = np.arange(6.0).reshape(3, 2)
     np.savez(tmp_path / "a.npz", pd_u=a)
     b = a.copy()
