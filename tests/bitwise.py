@@ -13,7 +13,8 @@ stamps, summary.json its wall time):
 and 2 threads, checks that both give the same hashes and writes them to
 ``tests/data/example_hashes.json``. The stored file was made on main at commit 3819697, before
 issue 12 moved any code; ``tests/test_bitwise.py`` re-runs the decks and compares. Every result
-in the file comes from the ``solver = "adr"`` scheme of the examples as they stood then.
+in the file comes from the paper's scheme as the examples ran it then (one ADR iteration per master
+step); it must go on holding for that scheme whatever else is added.
 """
 
 from __future__ import annotations

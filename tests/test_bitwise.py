@@ -1,5 +1,5 @@
 """The example decks give bitwise the results stored before issue 12 moved the code (tests/bitwise.py
-says how the hashes were made). With ``solver = "adr"``, the paper's scheme, this must go on holding:
+says how the hashes were made). For the paper's scheme (ADR substructures) this must go on holding:
 a change that moves a floating-point operation of that scheme fails here."""
 
 from __future__ import annotations

@@ -46,7 +46,7 @@ from typing import Any, Optional
 import numpy as np
 
 from pdnsm_rs.errors import DeckError
-from pdnsm_rs.output import HISTORY_COLUMNS, ResultWriter, atomic_write
+from pdnsm_rs.output import HISTORY_COLUMNS, INT_COLUMNS, ResultWriter, atomic_write
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -64,7 +64,6 @@ CHECKPOINT_NAME = "checkpoint.npz"
 #: Version of the checkpoint layout; a checkpoint of another version is refused.
 FORMAT_VERSION = 2  # 2: the model state carries the simulated time
 _FORMAT = "pdnsm-checkpoint"
-_INT_COLUMNS = frozenset({"step", "broken_bonds", "substructures"})
 #: Deck keys that do not change the results (left out of the hash): where they go, how many threads.
 _HASH_EXCLUDE = {"output": {"directory"}, "analysis": {"threads"}}
 
@@ -142,7 +141,7 @@ def save_checkpoint(
     if writer is not None:
         cols = writer["columns"]
         for c in HISTORY_COLUMNS:
-            arrays[f"hist.{c}"] = np.asarray(cols[c], dtype=np.int64 if c in _INT_COLUMNS else np.float64)
+            arrays[f"hist.{c}"] = np.asarray(cols[c], dtype=np.int64 if c in INT_COLUMNS else np.float64)
         for r, (x, d, rep) in enumerate(zip(writer["snap_x"], writer["snap_damage"], writer["snap_replaced"])):
             arrays[f"snap.x.{r}"] = np.asarray(x)
             arrays[f"snap.damage.{r}"] = np.asarray(d)

@@ -62,7 +62,8 @@ HISTORY_COLUMNS: tuple[str, ...] = (
     "max_damage",
     "substructures",
 )
-_INT_COLUMNS = frozenset({"step", "broken_bonds", "substructures"})
+#: history.csv columns written and read as integers.
+INT_COLUMNS = frozenset({"step", "broken_bonds", "substructures"})
 
 #: Files of a previous run in the same directory that a new writer removes (they would mislead).
 _STALE_FILES = (
@@ -257,7 +258,7 @@ class ResultWriter:
     def history(self) -> dict[str, np.ndarray]:
         """The columns of ``history.csv`` so far (int64 for counts, float64 otherwise)."""
         return {
-            c: np.asarray(v, dtype=np.int64 if c in _INT_COLUMNS else np.float64)
+            c: np.asarray(v, dtype=np.int64 if c in INT_COLUMNS else np.float64)
             for c, v in self._columns.items()
         }
 
@@ -285,10 +286,10 @@ class ResultWriter:
         cols = state.get("columns") or {c: [] for c in HISTORY_COLUMNS}
         assert self._history_file is not None
         for k in range(len(cols["step"])):
-            row = [_fmt(cols[c][k], c in _INT_COLUMNS) for c in HISTORY_COLUMNS]
+            row = [_fmt(cols[c][k], c in INT_COLUMNS) for c in HISTORY_COLUMNS]
             self._csv.writerow(row)
             for c, cell in zip(HISTORY_COLUMNS, row):
-                self._columns[c].append(int(cell) if c in _INT_COLUMNS else float(cell))
+                self._columns[c].append(int(cell) if c in INT_COLUMNS else float(cell))
         self._history_file.flush()
         self._snap_x = [np.asarray(a) for a in state.get("snap_x", [])]
         self._snap_damage = [np.asarray(a) for a in state.get("snap_damage", [])]
@@ -355,14 +356,14 @@ class ResultWriter:
             max_damage=max_damage,
             substructures=substructures,
         )
-        row = [_fmt(values[c], c in _INT_COLUMNS) for c in HISTORY_COLUMNS]
+        row = [_fmt(values[c], c in INT_COLUMNS) for c in HISTORY_COLUMNS]
 
         k = self.records
         assert self._history_file is not None
         self._csv.writerow(row)
         self._history_file.flush()
         for c, cell in zip(HISTORY_COLUMNS, row):
-            self._columns[c].append(int(cell) if c in _INT_COLUMNS else float(cell))
+            self._columns[c].append(int(cell) if c in INT_COLUMNS else float(cell))
         self._snap_x.append(x.astype(np.float32))
         self._snap_damage.append(d.astype(np.float32))
         self._snap_replaced.append(rep.astype(np.uint8))
@@ -527,7 +528,7 @@ def read_history(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for h, v in cols.items():
         a = np.asarray(v, dtype=np.float64)
-        if h in _INT_COLUMNS and np.all(np.isfinite(a)):
+        if h in INT_COLUMNS and np.all(np.isfinite(a)):
             a = a.astype(np.int64)
         out[h] = a
     return out

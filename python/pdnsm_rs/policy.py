@@ -9,7 +9,7 @@ policy (:class:`CrackPolicy` is a structural protocol). Pure numpy: no Rust core
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Optional, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Optional, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -71,12 +71,19 @@ class MaxPrincipalStrain:
 
     def __init__(
         self,
-        threshold: float = 0.4,
-        every: int = 100,
-        growth: bool = True,
-        buffer: int = 0,
-        along_support: bool = True,
+        threshold: Optional[float] = None,
+        every: Optional[int] = None,
+        growth: Optional[bool] = None,
+        buffer: Optional[int] = None,
+        along_support: Optional[bool] = None,
     ) -> None:
+        # An argument left out takes the deck's default ([crack_detection] in the core's key table).
+        d = _defaults()
+        threshold = d["threshold"] if threshold is None else threshold
+        every = d["every"] if every is None else every
+        growth = d["growth"] if growth is None else growth
+        buffer = d["buffer"] if buffer is None else buffer
+        along_support = d["along_support"] if along_support is None else along_support
         if not (isinstance(threshold, (int, float)) and np.isfinite(threshold) and threshold > 0):
             raise ValueError(f"threshold must be a positive number, got {threshold!r}")
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
@@ -169,6 +176,14 @@ def _along_support(elements: np.ndarray, supported: np.ndarray, seeds: np.ndarra
         if grown.sum() == sel.sum():
             return np.flatnonzero(sel)
         sel = grown
+
+
+def _defaults() -> dict[str, Any]:
+    """The defaults of ``[crack_detection]``: those of the deck's section, i.e. of the core's key table."""
+    from pdnsm_rs.deck_schema import CrackDetection
+
+    c = CrackDetection()
+    return {k: getattr(c, k) for k in ("threshold", "every", "growth", "buffer", "along_support")}
 
 
 def policy_from_deck(deck: "Deck") -> Optional[CrackPolicy]:

@@ -247,8 +247,8 @@ pub(crate) fn adr_partial(fl: &AdrFields, a: usize, fx: &[f64], fy: &[f64]) -> A
 }
 
 /// ADR update of one DOF (paper Eqs. 19–20, docs/physics.md §3 item 3) with Δt = 1 and the
-/// constants k = [1/λ, 2 − c, 2 + c, _]: the first step v^{1/2} = F^0/(2λ) (Eq. 19 with
-/// v^{−1/2} = 0 and c = 0), afterwards v^{n+1/2} = ((2 − c) v^{n−1/2} + 2F^n/λ)/(2 + c); then
+/// constants k = [1/λ, 2 − c, 2 + c, _]: the first step v^{1/2} = F^0/(2λ), MO14's half step
+/// (not Eq. 19 with v^{−1/2} = 0, which would give F^0/λ: docs/decisions.md), afterwards v^{n+1/2} = ((2 − c) v^{n−1/2} + 2F^n/λ)/(2 + c); then
 /// U ← U + v on a free DOF (`fr` ≠ 0; a prescribed one keeps U and v), and F^{n−1} ← F^n.
 /// F is the internal force `fi` plus the body force `e`; the history keeps the internal part.
 #[inline(always)]

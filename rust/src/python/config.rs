@@ -210,7 +210,7 @@ fn failure(d: &Bound<'_, PyDict>) -> PyResult<Failure> {
 
 /// The `pd` dict of the configuration as [`PdParams`] (E, ν and t from the material).
 pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<PdParams> {
-    let kernel = Kernel::from_deck(&req::<String>(d, "kernel")?)?;
+    let kernel: Kernel = choice(d, "kernel")?;
     let failure = failure(d)?;
     let volume_correction: VolumeCorrection = choice(d, "volume_correction")?;
     let reference: SurfaceReference = choice(d, "surface_reference")?;

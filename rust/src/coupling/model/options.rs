@@ -101,39 +101,98 @@ impl Default for ModelOptions {
 
 impl ModelOptions {
     /// Refuse options that no model can run with, before anything is built: the crack damage
-    /// threshold in (0, 1], a collapse factor above 1, at least one ADR iteration and a positive
-    /// finite ADR tolerance (docs/design.md §4.2). The damping is checked by [`Model::new`], whose
-    /// default depends on the master.
+    /// threshold, the collapse factor and the ADR iteration count and tolerance, each against its
+    /// range in the deck-key table ([`deck_keys`], the one owner of the ranges). The damping is
+    /// checked by [`Model::new`], whose default depends on the master.
     ///
     /// [`Model::new`]: super::Model::new
     pub(super) fn validate(&self) -> Result<()> {
-        let options = self;
-        if !(options.crack_damage > 0.0 && options.crack_damage <= 1.0) {
-            return Err(Error::InvalidInput(format!(
-                "crack_damage must be in (0, 1], got {}",
-                options.crack_damage
-            )));
-        }
-        if options.collapse_factor.is_nan() || options.collapse_factor <= 1.0 {
-            return Err(Error::InvalidInput(format!(
-                "collapse_factor must be > 1, got {}",
-                options.collapse_factor
-            )));
-        }
-        match options.adr {
-            AdrMode::Fixed(0) => {
-                return Err(Error::InvalidInput("adr_iterations must be >= 1".into()))
+        check_range("analysis.crack_damage", "crack_damage", self.crack_damage)?;
+        check_range(
+            "analysis.collapse_factor",
+            "collapse_factor",
+            self.collapse_factor,
+        )?;
+        match self.adr {
+            AdrMode::Fixed(n) => {
+                check_range("peridynamics.adr_iterations", "adr_iterations", n as f64)?
             }
             AdrMode::Tolerance {
                 tol,
                 max_iterations,
-            } if !(tol > 0.0 && tol.is_finite()) || max_iterations == 0 => {
-                return Err(Error::InvalidInput(
-                    "adr_tolerance must be > 0 and adr_max_iterations >= 1".into(),
-                ))
+            } => {
+                check_range("peridynamics.adr_tolerance", "adr_tolerance", tol)?;
+                check_range(
+                    "peridynamics.adr_max_iterations",
+                    "adr_max_iterations",
+                    max_iterations as f64,
+                )?;
             }
-            _ => {}
         }
         Ok(())
+    }
+}
+
+/// `Err(InvalidInput)` naming `name`, its range and `v` unless `v` lies in the range of the deck
+/// key `path` (a NaN lies in no range).
+fn check_range(path: &str, name: &str, v: f64) -> Result<()> {
+    let key = deck_keys::deck_key(path).expect("every option has a deck key");
+    if key.in_range(v) && !v.is_nan() {
+        return Ok(());
+    }
+    let range = key.range_text();
+    let verb = if range.starts_with(['(', '[']) {
+        "be in"
+    } else {
+        "be"
+    };
+    Err(Error::InvalidInput(format!(
+        "{name} must {verb} {range}, got {v}"
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn refused(o: ModelOptions) -> String {
+        match o.validate() {
+            Err(Error::InvalidInput(m)) => m,
+            r => panic!("expected InvalidInput, got {r:?}"),
+        }
+    }
+
+    #[test]
+    fn validate_takes_its_ranges_from_the_deck_key_table() {
+        assert!(ModelOptions::default().validate().is_ok());
+        let with = |f: fn(&mut ModelOptions)| {
+            let mut o = ModelOptions::default();
+            f(&mut o);
+            o
+        };
+        assert!(with(|o| o.crack_damage = 1.0).validate().is_ok()); // (0, 1]: 1 is allowed
+        assert_eq!(
+            refused(with(|o| o.crack_damage = 0.0)),
+            "crack_damage must be in (0, 1], got 0"
+        );
+        assert!(refused(with(|o| o.crack_damage = f64::NAN)).starts_with("crack_damage"));
+        assert_eq!(
+            refused(with(|o| o.collapse_factor = 1.0)),
+            "collapse_factor must be > 1, got 1"
+        );
+        assert!(refused(with(|o| o.adr = AdrMode::Fixed(0)))
+            .starts_with("adr_iterations must be in [1,"));
+        let tol = |t: f64| {
+            ModelOptions {
+                adr: AdrMode::Tolerance {
+                    tol: t,
+                    max_iterations: 10,
+                },
+                ..ModelOptions::default()
+            }
+            .validate()
+        };
+        assert!(tol(1e-3).is_ok());
+        assert!(tol(1.0).is_err() && tol(0.0).is_err() && tol(f64::INFINITY).is_err());
     }
 }
