@@ -21,7 +21,7 @@ def tracked_text_files() -> list[Path]:
         files = [ROOT / f for f in out.splitlines()]
     except (OSError, subprocess.CalledProcessError):  # not a git checkout (an sdist): walk the tree
         files = [p for p in ROOT.rglob("*") if p.is_file() and ".git" not in p.parts and "target" not in p.parts]
-    return [f for f in files if f.suffix in TEXT and f.exists() and f.name != Path(__file__).name]
+    return [f for f in files if f.suffix in TEXT and f.exists()]
 
 
 def sections(doc: Path) -> set[str]:
@@ -40,12 +40,18 @@ def sections(doc: Path) -> set[str]:
     return out
 
 
+#: What a reference outside the repository looks like: the first specification's file names, the
+#: folder beside the checkout, or this machine's absolute work path (assembled, so that this file
+#: does not hold the path it looks for).
+OUTSIDE = re.compile(r"\bPHYSICS(\.md)?\b|\bDESIGN(\.md)?\b|\.\./shared|" + re.escape("/" + "work" + "/"))
+
+
 def test_no_file_refers_to_a_document_outside_the_repository():
     bad = []
     for f in tracked_text_files():
         text = f.read_text(errors="replace")
         for n, line in enumerate(text.splitlines(), 1):
-            if re.search(r"\bPHYSICS(\.md)?\b|\bDESIGN(\.md)?\b|\.\./shared|/work/", line):
+            if OUTSIDE.search(line):
                 bad.append(f"{f.relative_to(ROOT)}:{n}: {line.strip()[:100]}")
     assert not bad, "references outside the repository:\n" + "\n".join(bad[:40])
 
