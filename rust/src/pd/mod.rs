@@ -14,6 +14,8 @@
 //!   - `adr`: adaptive dynamic relaxation, paper Eqs. 19–22 (§3): fictitious density,
 //!     damping estimate, velocity update, [`PdBody::iterate`];
 //!   - `linear`: the linearised bonds ([`LinearBonds`]) and the boundary stiffness (§5.6);
+//!   - [`equilibrium`]: the linearised bonds assembled and factorised, static equilibrium of the
+//!     free particles, the superelement G, S of §5.7 ([`EquilibriumSolver`]);
 //!   - `state`: [`PdState`], checkpoint and restore, adaptive start, transfer on growth.
 //! - [`bench`](mod@bench): the bond-throughput benchmark of docs/design.md §4.1.
 //!
@@ -25,6 +27,7 @@ pub mod body;
 mod bonds;
 mod corrections;
 mod damage;
+pub mod equilibrium;
 mod forces;
 mod geometry;
 mod kernel;
@@ -36,6 +39,7 @@ mod state;
 mod test_util;
 
 pub use body::{AdrStats, LinearBonds, PdBody, PdState};
+pub use equilibrium::{EquilibriumSolver, Residuals, Superelement};
 pub use geometry::{Precrack, Quad};
 pub use params::{
     BondFactor, Failure, Kernel, NotchMode, PdParams, Role, SurfaceCorrection, SurfaceReference,
