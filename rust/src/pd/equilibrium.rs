@@ -64,19 +64,19 @@ pub enum DofClass {
 }
 
 /// One intact bond, linearised: force on `i` is k (n·(u_j − u_i)) n.
-#[derive(Debug, Clone, Copy)]
-struct Spring {
-    i: usize,
-    j: usize,
-    k: f64,
-    n: [f64; 2],
-    len: f64,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Spring {
+    pub(super) i: usize,
+    pub(super) j: usize,
+    pub(super) k: f64,
+    pub(super) n: [f64; 2],
+    pub(super) len: f64,
 }
 
 impl Spring {
     /// The 2×2 block k n nᵀ.
     #[inline]
-    fn block(&self) -> [[f64; 2]; 2] {
+    pub(super) fn block(&self) -> [[f64; 2]; 2] {
         let (k, n) = (self.k, self.n);
         [
             [k * n[0] * n[0], k * n[0] * n[1]],
@@ -125,9 +125,9 @@ pub struct Residuals {
 #[derive(Debug, Clone)]
 pub struct Superelement {
     /// G = −K_ff⁻¹ K_fe N, n_free_dofs × n_cols.
-    g: Mat<f64>,
+    pub(super) g: Mat<f64>,
     /// S = Nᵀ (K_ee + K_ef G) N, n_cols × n_cols (not symmetrised).
-    s: Mat<f64>,
+    pub(super) s: Mat<f64>,
 }
 
 impl Superelement {
@@ -219,6 +219,38 @@ fn partition(roles: &[Role], springs: &[Spring]) -> (Vec<DofClass>, Vec<usize>, 
     (class, free, embedded)
 }
 
+/// Forces (N) of the linearised bonds on every particle at displacements `u`.
+fn linear_forces(springs: &[Spring], u: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut f = vec![[0.0; 2]; u.len()];
+    for s in springs {
+        let e = s.n[0] * (u[s.j][0] - u[s.i][0]) + s.n[1] * (u[s.j][1] - u[s.i][1]);
+        for c in 0..2 {
+            f[s.i][c] += s.k * e * s.n[c];
+            f[s.j][c] -= s.k * e * s.n[c];
+        }
+    }
+    f
+}
+
+/// Forces (N) of the full nonlinear pair force of the same bonds at displacements `u`:
+/// k (1 − |ξ|/|ξ + η|)(ξ + η) on `i`, the kernel's c (1/|ξ| − 1/|ξ + η|)(ξ + η) times V
+/// with k = V c/|ξ| (docs/physics.md §1.1). No bond breaks.
+fn nonlinear_forces(springs: &[Spring], u: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut f = vec![[0.0; 2]; u.len()];
+    for s in springs {
+        let d = [
+            s.n[0] * s.len + u[s.j][0] - u[s.i][0],
+            s.n[1] * s.len + u[s.j][1] - u[s.i][1],
+        ];
+        let t = s.k * (1.0 - s.len / d[0].hypot(d[1]));
+        for c in 0..2 {
+            f[s.i][c] += t * d[c];
+            f[s.j][c] -= t * d[c];
+        }
+    }
+    f
+}
+
 fn faer_error(what: &str, e: impl std::fmt::Debug) -> Error {
     Error::InvalidInput(format!("equilibrium solver: {what}: {e:?}"))
 }
@@ -228,14 +260,21 @@ impl EquilibriumSolver {
     /// K_ff. Refused for the paper-literal bond factor (no symmetric linearisation) and for a body
     /// without a free particle that has a bond; an error if K_ff is not positive definite.
     pub fn new(body: &PdBody) -> Result<EquilibriumSolver> {
-        let (springs, weak_p) = Self::read_bonds(body)?;
+        Self::with_revived(body, &[])
+    }
+
+    /// [`EquilibriumSolver::new`] with the bonds `revived` (broken in the body) counted as
+    /// intact with their given springs: the solver as it was before they broke, the start of a
+    /// replay of rank-1 updates on restart (`condensed`).
+    pub(super) fn with_revived(body: &PdBody, revived: &[Spring]) -> Result<EquilibriumSolver> {
+        let (springs, weak_p, all_pairs) = Self::read_bonds(body, revived)?;
         let (class, free, embedded) = partition(body.roles(), &springs);
         if free.is_empty() {
             return Err(Error::InvalidInput(
                 "equilibrium solver: the body has no free particle with an intact bond".into(),
             ));
         }
-        let pattern = Self::free_pairs(&class, &springs);
+        let pattern = Self::free_pairs(&class, &all_pairs);
         let t0 = Instant::now();
         let lower = Self::lower_pattern(free.len(), &pattern);
         let n = 2 * free.len();
@@ -277,7 +316,7 @@ impl EquilibriumSolver {
                 self.class.len()
             )));
         }
-        let (springs, weak_p) = Self::read_bonds(body)?;
+        let (springs, weak_p, all_pairs) = Self::read_bonds(body, &[])?;
         let (class, free, embedded) = partition(body.roles(), &springs);
         if free.is_empty() {
             return Err(Error::InvalidInput(
@@ -289,7 +328,7 @@ impl EquilibriumSolver {
             self.class = class;
             self.free = free;
             self.embedded = embedded;
-            self.pattern = Self::free_pairs(&self.class, &self.springs);
+            self.pattern = Self::free_pairs(&self.class, &all_pairs);
             let t0 = Instant::now();
             let lower = Self::lower_pattern(self.free.len(), &self.pattern);
             let n = 2 * self.free.len();
@@ -305,38 +344,52 @@ impl EquilibriumSolver {
         self.factor(&weak_p)
     }
 
-    /// The intact bonds of the body as springs, and per particle whether it lost a bond (broken
-    /// or pre-cut).
-    fn read_bonds(body: &PdBody) -> Result<(Vec<Spring>, Vec<bool>)> {
+    /// The intact bonds of the body as springs (with `revived` ones counted as intact), per
+    /// particle whether it lost a bond (broken or pre-cut), and the particle pairs of every
+    /// bond whatever its status.
+    pub(super) fn read_bonds(
+        body: &PdBody,
+        revived: &[Spring],
+    ) -> Result<(Vec<Spring>, Vec<bool>, Vec<(usize, usize)>)> {
         let lb = body.linear_bonds().map_err(|_| {
             Error::Unsupported(
                 "equilibrium solver: bond_factor = \"paper\" has no symmetric linearisation".into(),
             )
         })?;
+        let key = |i: usize, j: usize| (i.min(j), i.max(j));
+        let revived: std::collections::HashMap<(usize, usize), Spring> =
+            revived.iter().map(|s| (key(s.i, s.j), *s)).collect();
         let mut weak = vec![false; body.n_particles()];
         let mut springs = Vec::with_capacity(lb.i.len());
+        let mut all = Vec::with_capacity(lb.i.len());
         for b in 0..lb.i.len() {
+            let (i, j) = (lb.i[b], lb.j[b]);
+            all.push((i, j));
             if lb.status[b] == 1 && lb.stiffness[b] != 0.0 {
                 springs.push(Spring {
-                    i: lb.i[b],
-                    j: lb.j[b],
+                    i,
+                    j,
                     k: lb.stiffness[b],
                     n: lb.direction[b],
                     len: lb.length[b],
                 });
+            } else if let (3, Some(s)) = (lb.status[b], revived.get(&key(i, j))) {
+                springs.push(*s);
             } else {
-                weak[lb.i[b]] = true;
-                weak[lb.j[b]] = true;
+                weak[i] = true;
+                weak[j] = true;
             }
         }
-        Ok((springs, weak))
+        Ok((springs, weak, all))
     }
 
-    /// Free–free particle pairs (both free ranks) of the springs, sorted.
-    fn free_pairs(class: &[DofClass], springs: &[Spring]) -> Vec<(usize, usize)> {
-        let mut p: Vec<(usize, usize)> = springs
+    /// Free–free particle pairs (both free ranks) of the bonds `pairs`, sorted: the sparsity
+    /// pattern, a function of the partition alone (every bond, intact or not, is in it), so that
+    /// a solver rebuilt on restart from the same partition orders the factor the same way.
+    fn free_pairs(class: &[DofClass], pairs: &[(usize, usize)]) -> Vec<(usize, usize)> {
+        let mut p: Vec<(usize, usize)> = pairs
             .iter()
-            .filter_map(|s| match (class[s.i], class[s.j]) {
+            .filter_map(|&(i, j)| match (class[i], class[j]) {
                 (DofClass::Free(a), DofClass::Free(b)) => Some((a.min(b), a.max(b))),
                 _ => None,
             })
@@ -438,6 +491,25 @@ impl EquilibriumSolver {
             .filter(|c| **c == DofClass::Detached)
             .count();
         Ok(())
+    }
+
+    /// The springs of the latest factorisation (the body's intact bonds then).
+    pub(super) fn springs(&self) -> &[Spring] {
+        &self.springs
+    }
+
+    /// Solve K_ff x = rhs in place with the latest factor (rhs: n_free_dofs × m).
+    pub(super) fn solve_columns(&self, rhs: &mut Mat<f64>) {
+        self.solve_in_place(rhs);
+    }
+
+    /// Write displacements `u` (2 per free rank) into the body's free particles.
+    pub(super) fn write_free(&self, body: &mut PdBody, u: &[f64]) {
+        body.u_view.take();
+        for (r, &p) in self.free.iter().enumerate() {
+            let ij = body.pidx(p);
+            PdBody::put(&mut body.u, ij, [u[2 * r], u[2 * r + 1]]);
+        }
     }
 
     /// Sizes and timings of the latest factorisation.
@@ -591,44 +663,12 @@ impl EquilibriumSolver {
         })
     }
 
-    /// Forces (N) of the linearised bonds on every particle at displacements `u`.
-    fn linear_forces(&self, u: &[[f64; 2]]) -> Vec<[f64; 2]> {
-        let mut f = vec![[0.0; 2]; u.len()];
-        for s in &self.springs {
-            let e = s.n[0] * (u[s.j][0] - u[s.i][0]) + s.n[1] * (u[s.j][1] - u[s.i][1]);
-            for c in 0..2 {
-                f[s.i][c] += s.k * e * s.n[c];
-                f[s.j][c] -= s.k * e * s.n[c];
-            }
-        }
-        f
-    }
-
-    /// Forces (N) of the full nonlinear pair force of the same bonds at displacements `u`:
-    /// k (1 − |ξ|/|ξ + η|)(ξ + η) on `i`, the kernel's c (1/|ξ| − 1/|ξ + η|)(ξ + η) times V
-    /// with k = V c/|ξ| (docs/physics.md §1.1). No bond breaks.
-    fn nonlinear_forces(&self, u: &[[f64; 2]]) -> Vec<[f64; 2]> {
-        let mut f = vec![[0.0; 2]; u.len()];
-        for s in &self.springs {
-            let d = [
-                s.n[0] * s.len + u[s.j][0] - u[s.i][0],
-                s.n[1] * s.len + u[s.j][1] - u[s.i][1],
-            ];
-            let t = s.k * (1.0 - s.len / d[0].hypot(d[1]));
-            for c in 0..2 {
-                f[s.i][c] += t * d[c];
-                f[s.j][c] -= t * d[c];
-            }
-        }
-        f
-    }
-
     /// The bond forces (N) on each embedded particle (embedded order) of the linearised bonds at
     /// the body's displacements: the sign of [`PdBody::boundary_forces`], so that at the solution
     /// Σ Nᵀ f_e = −S D_b.
     pub fn reaction(&self, body: &PdBody) -> Result<Vec<[f64; 2]>> {
         self.check_body(body)?;
-        let f = self.linear_forces(body.displacements());
+        let f = linear_forces(&self.springs, body.displacements());
         Ok(self.embedded.iter().map(|&p| f[p]).collect())
     }
 
@@ -640,8 +680,11 @@ impl EquilibriumSolver {
     pub fn residuals(&self, body: &PdBody) -> Result<Residuals> {
         self.check_body(body)?;
         let u = body.displacements();
-        let mut lin = self.linear_forces(u);
-        let mut nl = self.nonlinear_forces(u);
+        // The body's bonds as they are now (bonds may have broken since the last factorisation,
+        // handled by rank-1 updates in `condensed`).
+        let (springs, ..) = Self::read_bonds(body, &[])?;
+        let mut lin = linear_forces(&springs, u);
+        let mut nl = nonlinear_forces(&springs, u);
         if let Some(ext) = Self::external_forces(body) {
             for p in 0..u.len() {
                 for c in 0..2 {
@@ -755,6 +798,7 @@ mod tests {
     use super::*;
     use crate::pd::params::{Failure, PdParams, SurfaceCorrection};
     use crate::pd::particles::ParticleSet;
+    use crate::pd::test_util::collared;
 
     /// Unbreakable bonds (the tests impose fields far above the paper's s0).
     fn unbreakable() -> PdParams {
@@ -762,22 +806,6 @@ mod tests {
             failure: Failure::CriticalStretch(1.0),
             ..PdParams::paper()
         }
-    }
-
-    /// nx × ny free particles inside a collar of `c` layers on all four sides: the left layers
-    /// fixed, the others embedded (corners included).
-    fn collared(nx: usize, ny: usize, c: usize, params: &PdParams) -> PdBody {
-        let mut set = ParticleSet::grid_block(nx + 2 * c, ny + 2 * c, params.spacing, [0.0; 2]);
-        for p in 0..set.x.len() {
-            let [i, j] = set.key[p];
-            let (i, j) = (i as usize, j as usize);
-            if i < c {
-                set.role[p] = Role::Fixed;
-            } else if i >= nx + c || j < c || j >= ny + c {
-                set.role[p] = Role::Embedded;
-            }
-        }
-        PdBody::new(set, params, &[]).unwrap()
     }
 
     /// Prescribe `field` on every non-free particle.

@@ -64,6 +64,25 @@ impl PdBody {
         Ok(out)
     }
 
+    /// The linearised spring of the bond between `p` and `q` as it was intact (its coefficient
+    /// recomputed as a restart revives it), oriented as [`PdBody::linear_bonds`] orients it; None
+    /// if there is no such bond or the bond factor is the paper's.
+    pub(super) fn intact_spring(&self, p: usize, q: usize) -> Option<super::equilibrium::Spring> {
+        if self.bcy.is_some() || p >= self.x.len() || q >= self.x.len() {
+            return None;
+        }
+        let (_, k, si, sj) = self.find_bond(p, q)?;
+        let (cx, _) = self.bond_coefficients(k, si, sj);
+        let il = self.st.inv_len[k];
+        Some(super::equilibrium::Spring {
+            i: self.pslot[si] as usize,
+            j: self.pslot[sj] as usize,
+            k: self.vol * cx * il,
+            n: [self.st.xi[k][0] * il, self.st.xi[k][1] * il],
+            len: 1.0 / il,
+        })
+    }
+
     /// Linearised bond stiffness (k_xx, k_xy, k_yy) in N/m of each non-free particle over its alive
     /// bonds to free particles, k_i = Σ (c0 g β G A V_i/|ξ|) n nᵀ (docs/physics.md §5.6); 0 on free.
     pub fn boundary_stiffness(&self) -> Vec<[f64; 3]> {

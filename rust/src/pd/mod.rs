@@ -16,6 +16,8 @@
 //!   - `linear`: the linearised bonds ([`LinearBonds`]) and the boundary stiffness (§5.6);
 //!   - [`equilibrium`]: the linearised bonds assembled and factorised, static equilibrium of the
 //!     free particles, the superelement G, S of §5.7 ([`EquilibriumSolver`]);
+//!   - [`condensed`]: a region kept at equilibrium while bonds break: the exact failure watch,
+//!     break and re-solve, rank-1 updates of G and S ([`CondensedRegion`]);
 //!   - `state`: [`PdState`], checkpoint and restore, adaptive start, transfer on growth.
 //! - [`bench`](mod@bench): the bond-throughput benchmark of docs/design.md §4.1.
 //!
@@ -25,6 +27,7 @@ mod adr;
 pub mod bench;
 pub mod body;
 mod bonds;
+pub mod condensed;
 mod corrections;
 mod damage;
 pub mod equilibrium;
@@ -39,6 +42,7 @@ mod state;
 mod test_util;
 
 pub use body::{AdrStats, LinearBonds, PdBody, PdState};
+pub use condensed::{CondensedRegion, CondensedStats};
 pub use equilibrium::{EquilibriumSolver, Residuals, Superelement};
 pub use geometry::{Precrack, Quad};
 pub use params::{

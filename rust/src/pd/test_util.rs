@@ -31,6 +31,22 @@ pub(super) fn body(nx: usize, ny: usize, collar: usize, params: &PdParams) -> Pd
     b
 }
 
+/// nx × ny free particles inside a collar of `c` layers on all four sides: the left layers
+/// fixed, the others embedded (corners included).
+pub(super) fn collared(nx: usize, ny: usize, c: usize, params: &PdParams) -> PdBody {
+    let mut set = ParticleSet::grid_block(nx + 2 * c, ny + 2 * c, params.spacing, [0.0; 2]);
+    for p in 0..set.x.len() {
+        let [i, j] = set.key[p];
+        let (i, j) = (i as usize, j as usize);
+        if i < c {
+            set.role[p] = Role::Fixed;
+        } else if i >= nx + c || j < c || j >= ny + c {
+            set.role[p] = Role::Embedded;
+        }
+    }
+    PdBody::new(set, params, &[]).unwrap()
+}
+
 /// Force densities by a direct double loop over particle pairs (docs/physics.md §1.1 with the
 /// body's own coefficients): f = c (1/L − 1/l) d on intact bonds.
 fn brute_forces(b: &PdBody) -> Vec<[f64; 2]> {

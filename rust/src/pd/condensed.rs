@@ -1,0 +1,754 @@
+//! A PD region kept at static equilibrium while its bonds break (docs/physics.md §5.7): the
+//! superelement of [`EquilibriumSolver::condense`] with an exact failure watch and rank-1
+//! updates.
+//!
+//! Between bond breaks the linearised region is linear in its boundary columns D (the master
+//! DOFs it touches): u_f = G D, and the bond forces on its embedded particles, summed by Nᵀ, are
+//! −S D. So are the bond stretches, s_b = a_b·D, with a_b the b-th row of the *stretch matrix* A
+//! (one row per breakable intact bond). [`CondensedRegion::equilibrate`] is the whole job of
+//! one master step:
+//!
+//! 1. **Watch** ([`CondensedRegion::can_skip`]). By Cauchy–Schwarz,
+//!    |s_b(D) − s_b(D_ref)| ≤ ‖a_b‖ ‖D − D_ref‖, so while ‖D − D_ref‖ stays below
+//!    ρ = min_b (s0 − s_b(D_ref))/‖a_b‖ (less a rounding margin) no bond can have reached s0
+//!    and nothing needs evaluating. The result is the same as evaluating every bond every step
+//!    (a test compares the two).
+//! 2. **Break and re-solve** at the same D until no bond exceeds s0: per round only the most
+//!    critical bonds break, those with s/s0 ≥ max(1, (1 − `break_fraction`) · max s/s0)
+//!    (breaking all over-threshold bonds at once shatters the region, §5.7).
+//! 3. **Rank-1 update per broken bond** ([`CondensedRegion::apply_break`]): the bond's spring
+//!    k c cᵀ leaves K (c: −n on i, +n on j). With w = K_ff⁻¹ c_f (one triangular solve plus the
+//!    updates since the last factorisation, Sherman–Morrison–Woodbury),
+//!    β = k / (1 − k c_fᵀ w) and ℓ = the bond's elongation per unit D (= |ξ| a_b):
+//!    G ← G + β w ℓ, S ← S − β ℓᵀ ℓ, A ← A + β (C w) ℓ (C w: the stretch of every bond under
+//!    w). A bond whose loss makes K_ff singular (1 − k c_fᵀ w ≈ 0: it held a particle or a
+//!    fragment) and every [`REFACTOR_AFTER`] updates, the region is factorised afresh from the
+//!    body's bonds (weak springs and detached particles as in [`EquilibriumSolver`]).
+//!
+//! **Restart.** A fresh factor differs in its last bits from one updated rank by rank, so the
+//! region's state for a checkpoint is the ordered list of the bonds broken since its last
+//! factorisation ([`CondensedRegion::update_log`]); [`CondensedRegion::restore`] factorises the
+//! body as it was then and replays them, bit for bit.
+
+use std::time::Instant;
+
+use faer::Mat;
+
+use super::body::PdBody;
+use super::equilibrium::{DofClass, EquilibriumSolver, Residuals, Spring};
+use super::params::Role;
+use crate::{Error, Result};
+
+/// Rank-1 updates after which the region is factorised afresh: each Woodbury term adds one pass
+/// over the free DOFs to every later solve, and 256 of them cost about what one solve of the
+/// case-I region does (docs/performance.md).
+pub const REFACTOR_AFTER: usize = 256;
+
+/// 1 − k c_fᵀ w below this: the broken bond held a mechanism; factorise afresh.
+const DEGENERATE: f64 = 1e-9;
+
+/// Counters and timings of a region's equilibrium solves.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CondensedStats {
+    /// Bonds broken.
+    pub breaks: usize,
+    /// Break-and-re-solve rounds (each breaks ≥ 1 bond).
+    pub rounds: usize,
+    /// Fresh factorisations (construction included).
+    pub factorisations: usize,
+    /// Rank-1 updates done.
+    pub updates: usize,
+    /// Steps at which every watched stretch was evaluated.
+    pub evaluations: usize,
+    /// Steps the watch let pass without evaluating.
+    pub skipped: usize,
+    /// Wall time of the rank-1 updates (s).
+    pub update_seconds: f64,
+    /// Wall time of the factorisations and condensations (s).
+    pub factor_seconds: f64,
+}
+
+/// A bond under watch: its spring and whether it is still intact.
+#[derive(Debug, Clone, Copy)]
+struct Watched {
+    spring: Spring,
+    alive: bool,
+}
+
+/// One Sherman–Morrison term of K_ff⁻¹: β w wᵀ.
+#[derive(Debug, Clone)]
+struct Update {
+    w: Vec<f64>,
+    beta: f64,
+}
+
+/// A PD region at equilibrium with boundary columns D (module docs).
+#[derive(Debug, Clone)]
+pub struct CondensedRegion {
+    solver: EquilibriumSolver,
+    /// Boundary columns (2 per node slot: x, y).
+    n_cols: usize,
+    /// The embedding: (particle, node slot, weight), the same weight for both components.
+    basis: Vec<(usize, usize, f64)>,
+    /// G, row-major: n_free_dofs × n_cols.
+    g: Vec<f64>,
+    /// S, row-major: n_cols × n_cols.
+    s: Vec<f64>,
+    /// Bonds under watch (breakable, intact at the last factorisation).
+    watched: Vec<Watched>,
+    /// Stretch rows, row-major: watched × n_cols.
+    a: Vec<f64>,
+    /// ‖a_b‖₂ of each row.
+    a_norm: Vec<f64>,
+    /// Woodbury terms since the last factorisation.
+    updates: Vec<Update>,
+    /// The springs broken since the last factorisation, in order (the restart log).
+    log: Vec<Spring>,
+    /// The watch: D at the last evaluation and the radius around it in which no bond can fail
+    /// (negative: evaluate at the next step).
+    d_ref: Vec<f64>,
+    radius: f64,
+    /// Use the watch (false: evaluate every bond every step; the test reference).
+    watch: bool,
+    s0: f64,
+    breakable_all: bool,
+    stats: CondensedStats,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl CondensedRegion {
+    /// Factorise and condense `body` on `2 · n_nodes` boundary columns: every embedded particle p
+    /// follows u_p = Σ w D_slot over its `basis` entries (p, slot, w) (paper Eq. 11); fixed
+    /// particles stay at rest. Refused for `bond_factor = "paper"` (no symmetric linearisation).
+    pub fn new(body: &PdBody, n_nodes: usize, basis: Vec<(usize, usize, f64)>) -> Result<Self> {
+        Self::build(body, n_nodes, basis, &[])
+    }
+
+    /// The region of a restored body: factorised as it was before the bonds of `log` broke
+    /// (their springs recomputed by the body as a restart revives them), then those bonds broken again by
+    /// the same rank-1 updates in the same order, so that G, S and A are bit for bit those of the
+    /// run that wrote the log.
+    pub fn restore(
+        body: &PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        log: &[[usize; 2]],
+    ) -> Result<Self> {
+        let revived = log
+            .iter()
+            .map(|&[i, j]| {
+                body.intact_spring(i, j)
+                    .filter(|s| (s.i, s.j) == (i, j) && !body.bond_alive(i, j))
+                    .ok_or_else(|| {
+                        Error::InvalidInput(format!(
+                            "equilibrium restart log: ({i}, {j}) is not a broken bond of the body"
+                        ))
+                    })
+            })
+            .collect::<Result<Vec<Spring>>>()?;
+        let mut me = Self::build(body, n_nodes, basis, &revived)?;
+        for sp in &revived {
+            let b = me
+                .watched
+                .iter()
+                .position(|w| w.alive && (w.spring.i, w.spring.j) == (sp.i, sp.j))
+                .ok_or_else(|| {
+                    Error::InvalidInput(format!(
+                        "equilibrium restart log: bond ({}, {}) is not a watched bond",
+                        sp.i, sp.j
+                    ))
+                })?;
+            me.apply_break(body, b)?;
+        }
+        Ok(me)
+    }
+
+    fn build(
+        body: &PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        revived: &[Spring],
+    ) -> Result<Self> {
+        let solver = EquilibriumSolver::with_revived(body, revived)?;
+        let p = body.params();
+        let mut me = CondensedRegion {
+            solver,
+            n_cols: 2 * n_nodes,
+            basis,
+            g: Vec::new(),
+            s: Vec::new(),
+            watched: Vec::new(),
+            a: Vec::new(),
+            a_norm: Vec::new(),
+            updates: Vec::new(),
+            log: Vec::new(),
+            d_ref: vec![0.0; 2 * n_nodes],
+            radius: -1.0,
+            watch: true,
+            s0: body.critical_stretch(),
+            breakable_all: p.boundary_bonds_breakable,
+            stats: CondensedStats::default(),
+        };
+        me.condense(body.roles())?;
+        Ok(me)
+    }
+
+    /// G, S and A from the current factor (after a fresh factorisation).
+    fn condense(&mut self, roles: &[Role]) -> Result<()> {
+        let t0 = Instant::now();
+        let rank: Vec<Option<usize>> = {
+            let mut r = vec![None; self.solver.classes().len()];
+            for (k, &p) in self.solver.embedded_particles().iter().enumerate() {
+                r[p] = Some(k);
+            }
+            r
+        };
+        let mut entries = Vec::with_capacity(2 * self.basis.len());
+        for &(p, slot, w) in &self.basis {
+            let Some(e) = rank.get(p).copied().flatten() else {
+                return Err(Error::InvalidInput(format!(
+                    "equilibrium region: basis particle {p} is not embedded"
+                )));
+            };
+            if 2 * slot + 1 >= self.n_cols {
+                return Err(Error::InvalidInput(format!(
+                    "equilibrium region: basis slot {slot} outside {} nodes",
+                    self.n_cols / 2
+                )));
+            }
+            entries.push((2 * e, 2 * slot, w));
+            entries.push((2 * e + 1, 2 * slot + 1, w));
+        }
+        let se = self.solver.condense(self.n_cols, &entries)?;
+        let (nf, nc) = (se.g.nrows(), self.n_cols);
+        self.g = vec![0.0; nf * nc];
+        for c in 0..nc {
+            for (r, &v) in se.g.col_as_slice(c).iter().enumerate() {
+                self.g[r * nc + c] = v;
+            }
+        }
+        self.s = vec![0.0; nc * nc];
+        for a in 0..nc {
+            for b in 0..nc {
+                self.s[a * nc + b] = se.s[(a, b)];
+            }
+        }
+        // The watched bonds and their stretch rows.
+        self.watched = self
+            .solver
+            .springs()
+            .iter()
+            .filter(|s| {
+                let fixed = |p: usize| roles[p] == Role::Fixed;
+                let free = |p: usize| roles[p] == Role::Free;
+                !(fixed(s.i) && fixed(s.j)) && (self.breakable_all || (free(s.i) && free(s.j)))
+            })
+            .map(|&spring| Watched {
+                spring,
+                alive: true,
+            })
+            .collect();
+        let mut emb_rows: Vec<Vec<(usize, f64)>> = vec![Vec::new(); roles.len()];
+        for &(p, slot, w) in &self.basis {
+            emb_rows[p].push((slot, w));
+        }
+        let mut a = vec![0.0; self.watched.len() * nc];
+        let classes = self.solver.classes();
+        for (b, wb) in self.watched.iter().enumerate() {
+            let s = wb.spring;
+            let row = &mut a[b * nc..(b + 1) * nc];
+            for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
+                for c in 0..2 {
+                    let f = sign * s.n[c] / s.len;
+                    match classes[p] {
+                        DofClass::Free(r) => {
+                            let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
+                            for (x, &y) in row.iter_mut().zip(gr) {
+                                *x += f * y;
+                            }
+                        }
+                        DofClass::Embedded(_) => {
+                            for &(slot, w) in &emb_rows[p] {
+                                row[2 * slot + c] += f * w;
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        self.a_norm = a.chunks(nc.max(1)).map(|r| dot(r, r).sqrt()).collect();
+        self.a = a;
+        self.updates.clear();
+        self.log.clear();
+        self.radius = -1.0;
+        self.stats.factorisations += 1;
+        self.stats.factor_seconds += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Factorise afresh from the body's bonds as they are now.
+    fn refactor(&mut self, body: &PdBody) -> Result<()> {
+        let t0 = Instant::now();
+        self.solver.refactor(body)?;
+        self.stats.factor_seconds += t0.elapsed().as_secs_f64();
+        self.condense(body.roles())
+    }
+
+    /// Evaluate every bond every step instead of watching (the reference of the watch's test).
+    pub fn set_watch(&mut self, on: bool) {
+        self.watch = on;
+        self.radius = -1.0;
+    }
+
+    /// Whether no watched bond can have reached s0 at `d` (module docs, step 1).
+    fn can_skip(&self, d: &[f64]) -> bool {
+        if !self.watch || self.radius <= 0.0 {
+            return false;
+        }
+        let dist: f64 = d
+            .iter()
+            .zip(&self.d_ref)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f64>()
+            .sqrt();
+        dist * (1.0 + 1e-12) < self.radius
+    }
+
+    /// Bring the region to equilibrium at boundary displacements `d` (2 per node slot): watch,
+    /// break and re-solve until no bond exceeds s0 (module docs). Bonds are broken in `body`
+    /// too (its damage follows); its displacements are not written ([`CondensedRegion::write`]).
+    /// Returns the bonds broken.
+    pub fn equilibrate(
+        &mut self,
+        body: &mut PdBody,
+        d: &[f64],
+        break_fraction: f64,
+    ) -> Result<usize> {
+        if self.can_skip(d) {
+            self.stats.skipped += 1;
+            return Ok(0);
+        }
+        self.stats.evaluations += 1;
+        let nc = self.n_cols;
+        let mut broken = 0;
+        loop {
+            let stretch: Vec<f64> = self
+                .watched
+                .iter()
+                .enumerate()
+                .map(|(b, w)| {
+                    if w.alive {
+                        dot(&self.a[b * nc..(b + 1) * nc], d)
+                    } else {
+                        f64::NEG_INFINITY
+                    }
+                })
+                .collect();
+            let rmax = stretch.iter().fold(f64::NEG_INFINITY, |m, &s| m.max(s)) / self.s0;
+            if !(rmax >= 1.0) {
+                if rmax.is_nan() {
+                    return Err(Error::Instability {
+                        step: 0,
+                        message: "equilibrium region: a non-finite bond stretch".into(),
+                    });
+                }
+                self.d_ref.copy_from_slice(d);
+                let margin = 1e-10 * self.s0;
+                self.radius = self
+                    .watched
+                    .iter()
+                    .zip(&stretch)
+                    .zip(&self.a_norm)
+                    .filter(|((w, _), &n)| w.alive && n > 0.0)
+                    .map(|((_, &s), &n)| (self.s0 - s - margin) / n)
+                    .fold(f64::INFINITY, f64::min);
+                return Ok(broken);
+            }
+            let cut = (1.0 - break_fraction) * rmax;
+            let hit: Vec<usize> = (0..self.watched.len())
+                .filter(|&b| {
+                    let r = stretch[b] / self.s0;
+                    r >= 1.0 && r >= cut
+                })
+                .collect();
+            self.stats.rounds += 1;
+            for b in hit {
+                let s = self.watched[b].spring;
+                if !body.break_bond(s.i, s.j) {
+                    return Err(Error::InvalidInput(format!(
+                        "equilibrium region: watched bond ({}, {}) is not intact in the body",
+                        s.i, s.j
+                    )));
+                }
+                // A refactor inside may rebuild the watch list: find the bond again.
+                let b = if self
+                    .watched
+                    .get(b)
+                    .is_some_and(|w| w.alive && w.spring == s)
+                {
+                    b
+                } else {
+                    match self.watched.iter().position(|w| w.alive && w.spring == s) {
+                        Some(b) => b,
+                        None => {
+                            broken += 1;
+                            continue;
+                        }
+                    }
+                };
+                self.apply_break(body, b)?;
+                broken += 1;
+            }
+        }
+    }
+
+    /// The rank-1 update for watched bond `b`, already broken in `body` (module docs, step 3).
+    fn apply_break(&mut self, body: &PdBody, b: usize) -> Result<()> {
+        let t0 = Instant::now();
+        let nc = self.n_cols;
+        let s = self.watched[b].spring;
+        self.watched[b].alive = false;
+        self.stats.breaks += 1;
+        let classes = self.solver.classes();
+        // c_f: −n on i, +n on j, on the free DOFs.
+        let mut cf: Vec<(usize, f64)> = Vec::with_capacity(4);
+        for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
+            if let DofClass::Free(r) = classes[p] {
+                cf.push((2 * r, sign * s.n[0]));
+                cf.push((2 * r + 1, sign * s.n[1]));
+            }
+        }
+        let ell: Vec<f64> = self.a[b * nc..(b + 1) * nc]
+            .iter()
+            .map(|v| v * s.len)
+            .collect();
+        if cf.is_empty() {
+            // Both ends prescribed: only S changes, by the spring itself.
+            for x in 0..nc {
+                for y in 0..nc {
+                    self.s[x * nc + y] -= s.k * ell[x] * ell[y];
+                }
+            }
+            self.log.push(s);
+            self.stats.updates += 1;
+            self.stats.update_seconds += t0.elapsed().as_secs_f64();
+            return Ok(());
+        }
+        let nf = self.g.len() / nc.max(1);
+        let mut rhs = Mat::<f64>::zeros(nf, 1);
+        for &(r, v) in &cf {
+            rhs[(r, 0)] += v;
+        }
+        self.solver.solve_columns(&mut rhs);
+        let mut w: Vec<f64> = rhs.col_as_slice(0).to_vec();
+        for u in &self.updates {
+            let f = u.beta * cf.iter().map(|&(r, v)| u.w[r] * v).sum::<f64>();
+            for (x, &y) in w.iter_mut().zip(&u.w) {
+                *x += f * y;
+            }
+        }
+        let cw: f64 = cf.iter().map(|&(r, v)| w[r] * v).sum();
+        let denom = 1.0 - s.k * cw;
+        if denom <= DEGENERATE || self.updates.len() + 1 > REFACTOR_AFTER {
+            self.stats.update_seconds += t0.elapsed().as_secs_f64();
+            return self.refactor(body);
+        }
+        let beta = s.k / denom;
+        // G ← G + β w ℓ.
+        for (r, &wr) in w.iter().enumerate() {
+            if wr != 0.0 {
+                let f = beta * wr;
+                for (x, &l) in self.g[r * nc..(r + 1) * nc].iter_mut().zip(&ell) {
+                    *x += f * l;
+                }
+            }
+        }
+        // S ← S − β ℓᵀ ℓ.
+        for x in 0..nc {
+            for y in 0..nc {
+                self.s[x * nc + y] -= beta * ell[x] * ell[y];
+            }
+        }
+        // A ← A + β (C w) ℓ over the bonds still intact.
+        for (m, wm) in self.watched.iter().enumerate() {
+            if !wm.alive {
+                continue;
+            }
+            let sp = wm.spring;
+            let mut e = 0.0;
+            for (p, sign) in [(sp.i, -1.0), (sp.j, 1.0)] {
+                if let DofClass::Free(r) = classes[p] {
+                    e += sign * (sp.n[0] * w[2 * r] + sp.n[1] * w[2 * r + 1]);
+                }
+            }
+            if e != 0.0 {
+                let f = beta * e / sp.len;
+                for (x, &l) in self.a[m * nc..(m + 1) * nc].iter_mut().zip(&ell) {
+                    *x += f * l;
+                }
+            }
+        }
+        for m in 0..self.watched.len() {
+            if self.watched[m].alive {
+                let r = &self.a[m * nc..(m + 1) * nc];
+                self.a_norm[m] = dot(r, r).sqrt();
+            }
+        }
+        self.updates.push(Update { w, beta });
+        self.log.push(s);
+        self.radius = -1.0;
+        self.stats.updates += 1;
+        self.stats.update_seconds += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// The region's force on its boundary columns at `d`: Σ Nᵀ f_e = −S d (the sign of the bond
+    /// forces on the embedded particles, paper Eq. 13), added to `out`.
+    pub fn add_boundary_forces(&self, d: &[f64], out: &mut [f64]) {
+        let nc = self.n_cols;
+        for (x, o) in out.iter_mut().enumerate().take(nc) {
+            *o -= dot(&self.s[x * nc..(x + 1) * nc], d);
+        }
+    }
+
+    /// y += S x on the boundary columns (the region's stiffness, for the coupled stable step).
+    pub fn add_stiffness(&self, x: &[f64], y: &mut [f64]) {
+        let nc = self.n_cols;
+        for (r, o) in y.iter_mut().enumerate().take(nc) {
+            *o += dot(&self.s[r * nc..(r + 1) * nc], x);
+        }
+    }
+
+    /// Write the equilibrium displacements of the free particles, u_f = G d, into `body`
+    /// (the embedded ones are the caller's, Eq. 11).
+    pub fn write(&self, body: &mut PdBody, d: &[f64]) {
+        let nc = self.n_cols;
+        let u: Vec<f64> = self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect();
+        self.solver.write_free(body, &u);
+    }
+
+    /// Residuals of the free particles' equations at the body's displacements
+    /// ([`EquilibriumSolver::residuals`]).
+    pub fn residuals(&self, body: &PdBody) -> Result<Residuals> {
+        self.solver.residuals(body)
+    }
+
+    /// The bonds broken since the last factorisation, in order, as particle pairs: the restart
+    /// log of [`CondensedRegion::restore`].
+    pub fn update_log(&self) -> Vec<[usize; 2]> {
+        self.log.iter().map(|s| [s.i, s.j]).collect()
+    }
+
+    /// Counters and timings so far.
+    pub fn stats(&self) -> CondensedStats {
+        self.stats
+    }
+
+    /// Boundary columns.
+    pub fn n_cols(&self) -> usize {
+        self.n_cols
+    }
+
+    /// Entry (a, b) of S.
+    pub fn s(&self, a: usize, b: usize) -> f64 {
+        self.s[a * self.n_cols + b]
+    }
+
+    /// Bytes held by the factor's companions: G, S, A and the Woodbury terms (the sparse factor
+    /// itself is in [`EquilibriumSolver::stats`]).
+    pub fn dense_bytes(&self) -> usize {
+        8 * (self.g.len()
+            + self.s.len()
+            + self.a.len()
+            + self.updates.iter().map(|u| u.w.len()).sum::<usize>())
+    }
+
+    /// The factorisation's sizes and timings.
+    pub fn solver(&self) -> &EquilibriumSolver {
+        &self.solver
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pd::params::{Failure, PdParams};
+    use crate::pd::test_util::collared;
+
+    /// A collared block with breakable bonds (s0 = 1e-4) and the bilinear basis of its bounding
+    /// box's four corners (8 columns).
+    fn region(nx: usize, ny: usize) -> (PdBody, Vec<(usize, usize, f64)>) {
+        let params = PdParams {
+            failure: Failure::CriticalStretch(1e-4),
+            ..PdParams::paper()
+        };
+        let body = collared(nx, ny, 3, &params);
+        let x = body.positions();
+        let (lo, hi) = x
+            .iter()
+            .fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| {
+                (
+                    [lo[0].min(p[0]), lo[1].min(p[1])],
+                    [hi[0].max(p[0]), hi[1].max(p[1])],
+                )
+            });
+        let mut basis = Vec::new();
+        for p in 0..body.n_particles() {
+            if body.roles()[p] == Role::Embedded {
+                let s = (x[p][0] - lo[0]) / (hi[0] - lo[0]);
+                let t = (x[p][1] - lo[1]) / (hi[1] - lo[1]);
+                for (slot, w) in [(1.0 - s) * (1.0 - t), s * (1.0 - t), s * t, (1.0 - s) * t]
+                    .into_iter()
+                    .enumerate()
+                {
+                    basis.push((p, slot, w));
+                }
+            }
+        }
+        (body, basis)
+    }
+
+    /// A bending-like boundary motion growing with `t`: the right corners move apart.
+    fn boundary(t: f64, h: f64) -> Vec<f64> {
+        vec![
+            0.0,
+            0.0,
+            3e-4 * t * h,
+            -1e-5 * t * h,
+            -2e-4 * t * h,
+            -1e-5 * t * h,
+            0.0,
+            0.0,
+        ]
+    }
+
+    fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+        let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        a.iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+            / scale
+    }
+
+    #[test]
+    fn rank_one_updates_match_a_fresh_factorisation() {
+        let (mut body, basis) = region(14, 10);
+        let mut reg = CondensedRegion::new(&body, 4, basis.clone()).unwrap();
+        // Break a dozen watched bonds spread over the list, a free–embedded one among them.
+        let n = reg.watched.len();
+        let mut picked = 0;
+        for b in (0..n).step_by(n / 12) {
+            let s = reg.watched[b].spring;
+            assert!(body.break_bond(s.i, s.j));
+            reg.apply_break(&body, b).unwrap();
+            picked += 1;
+        }
+        assert_eq!(reg.stats().updates, picked);
+        assert_eq!(reg.stats().factorisations, 1, "no refactor expected");
+        let fresh = CondensedRegion::new(&body, 4, basis).unwrap();
+        assert!(
+            rel_diff(&reg.g, &fresh.g) < 1e-9,
+            "G {}",
+            rel_diff(&reg.g, &fresh.g)
+        );
+        assert!(
+            rel_diff(&reg.s, &fresh.s) < 1e-9,
+            "S {}",
+            rel_diff(&reg.s, &fresh.s)
+        );
+        // The stretch rows of the bonds still intact.
+        let alive: Vec<f64> = reg
+            .watched
+            .iter()
+            .zip(reg.a.chunks(8))
+            .filter(|(w, _)| w.alive)
+            .flat_map(|(_, r)| r.to_vec())
+            .collect();
+        assert_eq!(alive.len(), fresh.a.len());
+        assert!(rel_diff(&alive, &fresh.a) < 1e-9);
+        // At the updated solution the residual of the body's actual bonds vanishes.
+        let d = boundary(1.0, 0.02);
+        for p in 0..body.n_particles() {
+            if body.roles()[p] == Role::Embedded {
+                let mut u = [0.0; 2];
+                for &(q, slot, w) in &reg.basis {
+                    if q == p {
+                        u[0] += w * d[2 * slot];
+                        u[1] += w * d[2 * slot + 1];
+                    }
+                }
+                body.set_prescribed(p, u);
+            }
+        }
+        reg.write(&mut body, &d);
+        let r = reg.residuals(&body).unwrap();
+        assert!(r.linear < 1e-10, "residual {}", r.linear);
+    }
+
+    #[test]
+    fn watch_breaks_exactly_what_evaluating_every_bond_breaks() {
+        let (body0, basis) = region(16, 12);
+        let mut runs = Vec::new();
+        for watch in [true, false] {
+            let mut body = body0.clone();
+            let mut reg = CondensedRegion::new(&body, 4, basis.clone()).unwrap();
+            reg.set_watch(watch);
+            let mut per_step = Vec::new();
+            for n in 0..600 {
+                let t = n as f64 / 600.0 * (1.0 + 0.05 * (n as f64 * 0.7).sin());
+                per_step.push(
+                    reg.equilibrate(&mut body, &boundary(t, 0.05), 0.05)
+                        .unwrap(),
+                );
+            }
+            runs.push((
+                per_step,
+                body.state_vectors().broken,
+                reg.g.clone(),
+                reg.stats(),
+            ));
+        }
+        let (a, b) = (&runs[0], &runs[1]);
+        assert!(a.0.iter().sum::<usize>() > 10, "the test must break bonds");
+        assert_eq!(a.0, b.0);
+        assert_eq!(a.1, b.1);
+        assert!(
+            a.2 == b.2,
+            "G differs between the watch and the full evaluation"
+        );
+        assert!(
+            a.3.skipped > 100,
+            "the watch skipped only {} steps",
+            a.3.skipped
+        );
+        assert_eq!(b.3.skipped, 0);
+    }
+
+    #[test]
+    fn restore_replays_the_log_bit_for_bit() {
+        let (mut body, basis) = region(14, 10);
+        let mut reg = CondensedRegion::new(&body, 4, basis.clone()).unwrap();
+        let mut t = 0.0;
+        while reg.stats().breaks < 5 {
+            t += 0.01;
+            reg.equilibrate(&mut body, &boundary(t, 0.05), 0.05)
+                .unwrap();
+        }
+        assert_eq!(reg.stats().factorisations, 1);
+        let log = reg.update_log();
+        assert!(!log.is_empty());
+        // A fresh body (as a restart builds it) with the run's state put back.
+        let (mut fresh, _) = region(14, 10);
+        fresh.restore_state(&body.state_vectors()).unwrap();
+        let back = CondensedRegion::restore(&fresh, 4, basis, &log).unwrap();
+        assert!(back.g == reg.g && back.s == reg.s && back.a == reg.a);
+        assert_eq!(back.update_log(), log);
+        // A log naming an intact bond is refused.
+        let w = back.watched.iter().find(|w| w.alive).unwrap().spring;
+        assert!(CondensedRegion::restore(&fresh, 4, reg.basis.clone(), &[[w.i, w.j]]).is_err());
+    }
+}
