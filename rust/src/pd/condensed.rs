@@ -349,13 +349,13 @@ impl CondensedRegion {
                 })
                 .collect();
             let rmax = stretch.iter().fold(f64::NEG_INFINITY, |m, &s| m.max(s)) / self.s0;
-            if !(rmax >= 1.0) {
-                if rmax.is_nan() {
-                    return Err(Error::Instability {
-                        step: 0,
-                        message: "equilibrium region: a non-finite bond stretch".into(),
-                    });
-                }
+            if rmax.is_nan() {
+                return Err(Error::Instability {
+                    step: 0,
+                    message: "equilibrium region: a non-finite bond stretch".into(),
+                });
+            }
+            if rmax < 1.0 {
                 self.d_ref.copy_from_slice(d);
                 let margin = 1e-10 * self.s0;
                 self.radius = self

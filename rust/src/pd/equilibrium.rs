@@ -85,6 +85,10 @@ impl Spring {
     }
 }
 
+/// [`EquilibriumSolver::read_bonds`]: the intact springs, whether each particle lost a bond, and
+/// the particle pairs of every bond.
+pub(super) type BondRead = (Vec<Spring>, Vec<bool>, Vec<(usize, usize)>);
+
 /// Sizes and cost of the latest factorisation.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FactorStats {
@@ -347,10 +351,7 @@ impl EquilibriumSolver {
     /// The intact bonds of the body as springs (with `revived` ones counted as intact), per
     /// particle whether it lost a bond (broken or pre-cut), and the particle pairs of every
     /// bond whatever its status.
-    pub(super) fn read_bonds(
-        body: &PdBody,
-        revived: &[Spring],
-    ) -> Result<(Vec<Spring>, Vec<bool>, Vec<(usize, usize)>)> {
+    pub(super) fn read_bonds(body: &PdBody, revived: &[Spring]) -> Result<BondRead> {
         let lb = body.linear_bonds().map_err(|_| {
             Error::Unsupported(
                 "equilibrium solver: bond_factor = \"paper\" has no symmetric linearisation".into(),
