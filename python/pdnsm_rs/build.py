@@ -73,6 +73,8 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
             "boundary_bonds_breakable": pd.boundary_bonds_breakable,
             "adr_mass_factor": pd.adr_mass_factor,
         }
+        cfg["solver"] = pd.solver
+        cfg["break_fraction"] = pd.break_fraction
         cfg["adr_iterations"] = pd.adr_iterations
         cfg["adr_tolerance"] = pd.adr_tolerance
         cfg["adr_max_iterations"] = pd.adr_max_iterations

@@ -28,6 +28,8 @@ The layout of the ``.npz`` (all arrays; ``meta`` is a 0-d JSON string)::
     model.displacements   (2M,) float64      model.velocities (2M,) float64
     sub.<k>.elements      (E_k,) int64       sub.<k>.u / v / f / f_prev (N_k, 2) float64
     sub.<k>.broken        (B_k, 2) int64     sub.<k>.precut (P_k, 2) int64
+    sub.<k>.eq_log        (L_k, 2) int64     bonds broken since the equilibrium region's last
+                                             factorisation, in order (empty under ADR)
     hist.<column>         (R,) history.csv columns (int64 counts, float64 otherwise)
     snap.x.<r>, snap.damage.<r>, snap.replaced.<r>   per-record snapshot arrays (snapshots.npz)
     last.<name>           the last record's pd_x, pd_u, pd_damage, fe_u
@@ -132,7 +134,7 @@ def save_checkpoint(
         arrays[f"sub.{k}.elements"] = np.asarray(s["elements"], dtype=np.int64)
         for key in ("u", "v", "f", "f_prev"):
             arrays[f"sub.{k}.{key}"] = np.asarray(s[key], dtype=np.float64).reshape(-1, 2)
-        for key in ("broken", "precut"):
+        for key in ("broken", "precut", "eq_log"):
             arrays[f"sub.{k}.{key}"] = np.asarray(s[key], dtype=np.int64).reshape(-1, 2)
         sub_meta.append({"started": bool(s["started"]), "damping": float(s["damping"])})
     ms["events"] = {k: (None if v is None else [int(v[0]), float(v[1])]) for k, v in ms["events"].items()}
@@ -199,6 +201,8 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             s = {"started": bool(sm["started"]), "damping": float(sm["damping"])}
             for key in ("elements", "u", "v", "f", "f_prev", "broken", "precut"):
                 s[key] = np.ascontiguousarray(data[f"sub.{k}.{key}"])
+            if f"sub.{k}.eq_log" in data.files:  # absent in checkpoints of ADR-only versions
+                s["eq_log"] = np.ascontiguousarray(data[f"sub.{k}.eq_log"])
             subs.append(s)
         ms["substructures"] = subs
         wm = meta.get("writer") or {}

@@ -156,7 +156,10 @@ def _err(msg: str) -> None:
 def _load(path: str, method: Optional[str]):
     from pdnsm_rs.deck import load_deck
 
-    return load_deck(path, method=method)
+    deck = load_deck(path, method=method)
+    for w in deck.warnings():
+        _err(f"pdnsm: warning: {w}")
+    return deck
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -124,6 +124,29 @@ class Deck(BaseModel):
         """True for the methods with a PD body (nsm, pdfem, fullpd)."""
         return self.analysis.method in PD_METHODS
 
+    @property
+    def solver(self) -> Optional[str]:
+        """The substructure solver that runs: ``peridynamics.solver`` for nsm and pdfem; full PD's
+        explicit scheme is ADR whatever the key says (docs/physics.md §5.7); None without PD."""
+        if not self.is_pd or self.peridynamics is None:
+            return None
+        return "adr" if self.method == "fullpd" else self.peridynamics.solver
+
+    def warnings(self) -> list[str]:
+        """Keys that are valid but have no effect in this deck, one line each
+        (``<file>: <key>: <why>``): the ``adr_*`` keys under the equilibrium solver, so that one
+        deck can switch solvers without an error."""
+        out: list[str] = []
+        pd_raw = self._raw.get("peridynamics")
+        if self.solver == "equilibrium" and isinstance(pd_raw, dict):
+            for k in ("adr_iterations", "adr_tolerance", "adr_max_iterations", "adr_mass_factor"):
+                if k in pd_raw:
+                    out.append(
+                        f"{self._source}: peridynamics.{k}: applies only to solver = \"adr\"; "
+                        "the equilibrium solver ignores it"
+                    )
+        return out
+
     def output_dir(self) -> Path:
         """``output.directory`` (relative to the current directory) or ``results/<deck stem>``."""
         if self.output.directory is not None:
@@ -183,11 +206,16 @@ class Deck(BaseModel):
             parts.append(f"load {mag} along {ld.direction} on {n} node(s)")
         if self.is_pd and self.peridynamics is not None:
             pd = self.peridynamics
+            if self.solver == "equilibrium":
+                how = f"substructures at equilibrium every step (break fraction {pd.break_fraction:g})"
+            else:
+                how = f"{pd.adr_iterations} ADR iteration(s)/step" + (
+                    f" (to tolerance {pd.adr_tolerance:g})" if pd.adr_tolerance else ""
+                )
             parts.append(
                 f"PD dx = {pd.spacing:g} m, delta = {pd.delta:g} m, kernel {pd.kernel}, "
                 f"s0 = {self.critical_stretch():.4g}, surface correction {pd.surface_correction}, "
-                f"{pd.adr_iterations} ADR iteration(s)/step"
-                + (f" (to tolerance {pd.adr_tolerance:g})" if pd.adr_tolerance else "")
+                + how
             )
             if self.method != "fullpd":
                 sel = set()
@@ -392,6 +420,12 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
             chk.add(
                 "peridynamics.critical_stretch",
                 f"required for method {method}: critical_stretch or fracture_energy",
+            )
+        if pd.bond_factor == "paper" and pd.solver == "equilibrium" and method in ("nsm", "pdfem"):
+            chk.add(
+                "peridynamics.bond_factor",
+                '"paper" has no symmetric linearisation, so the equilibrium solver cannot use it: '
+                'use bond_factor = "mo14", or solver = "adr"',
             )
         if d.get("adr_tolerance") is not None and pd.adr_max_iterations < pd.adr_iterations:
             chk.add(

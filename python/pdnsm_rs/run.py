@@ -155,6 +155,8 @@ class RunLoop:
         #: steps between two calls of the policy (``crack_detection.every``), None without one
         self.policy_every: Optional[int] = self.policy.every if self.policy is not None else None
         self.wall_before = 0.0  # wall time of the run before its checkpoint
+        #: the largest (linearised, nonlinear) substructure residual over the records so far
+        self.residual_max: Optional[list[float]] = None
         post_done = True
         if self.resumed is not None:
             post_done = self._restore(self.resumed)
@@ -205,6 +207,8 @@ class RunLoop:
             raise DeckError(f"{self.deck.source}: cannot resume from {chk.path}: {e}") from None
         if self.policy is not None and chk.run.get("policy"):
             vars(self.policy).update(chk.run["policy"])
+        if chk.run.get("residual_max") is not None:
+            self.residual_max = [float(v) for v in chk.run["residual_max"]]
         self.writer = ckpt.reopen_writer(
             self.out_dir,
             chk.writer,
@@ -302,8 +306,15 @@ class RunLoop:
         return chosen
 
     def record(self) -> None:
-        """One record of the model's state: a history.csv row, the snapshot, the .vtu files."""
+        """One record of the model's state: a history.csv row, the snapshot, the .vtu files; and
+        the substructures' equilibrium residuals (every free particle) into ``residual_max``."""
         model = self.model
+        r = model.substructure_residuals()
+        if r is not None:
+            if self.residual_max is None:
+                self.residual_max = [float(r[0]), float(r[1])]
+            else:
+                self.residual_max = [max(self.residual_max[0], r[0]), max(self.residual_max[1], r[1])]
         x, u, dmg = model.pd_fields()
         self.writer.record(
             step=model.step,
@@ -393,6 +404,7 @@ class RunLoop:
                 "wall_time_s": self.wall_time(),
                 "steps_limit": self.steps_limit,
                 "stopped": False,
+                "residual_max": self.residual_max,
             },
         }
 
@@ -474,6 +486,7 @@ class RunLoop:
             error=error,
             resumed_from=self.resumed_from,
             checkpoint_name=None if checkpoint_path is None else checkpoint_path.name,
+            residual_max=self.residual_max,
         )
         if unstable:
             final_state = None  # the writer falls back to the last record

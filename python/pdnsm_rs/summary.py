@@ -74,13 +74,15 @@ def run_summary(
     error: Optional[BaseException],
     resumed_from: Optional[int],
     checkpoint_name: Optional[str],
+    residual_max: Optional[list[float]] = None,
 ) -> dict[str, Any]:
     """The summary.json dict of a run that ended (docs/design.md §4.3), key order as written.
 
     After an instability (``error`` an :class:`InstabilityError`) the model's state is broken, so
     ``steps``, ``final_load``, ``final_displacement`` and ``broken_bonds`` come from the last good
     record (``history``); ``interrupted`` is the :class:`~pdnsm_rs.signals.RunInterrupted` of a
-    signal, if one stopped the run."""
+    signal, if one stopped the run. ``residual_max`` is the largest (linearised, nonlinear)
+    substructure residual over the records (docs/physics.md §5.7), None without substructures."""
     unstable = isinstance(error, InstabilityError)
     ev = model.events()
     tc, col = ev["through_crack"], ev["collapse"]
@@ -96,6 +98,8 @@ def run_summary(
     summary: dict[str, Any] = {
         "title": deck.title,
         "method": model.method,
+        "solver": model.solver if model.n_substructures else None,
+        "scheme": "explicit",
         "steps": steps,
         "time_step": model.time_step,
         "critical_time_step": model.critical_time_step,
@@ -116,6 +120,8 @@ def run_summary(
         "pd_nodes": pd_nodes,
         "bonds": model.bonds,
         "broken_bonds": broken,
+        "substructure_residual_max": None if residual_max is None else residual_max[0],
+        "substructure_nonlinear_residual_max": None if residual_max is None else residual_max[1],
         "events": {k: (None if v is None else {"step": int(v[0]), "load": float(v[1])}) for k, v in ev.items()},
         "interrupted": interrupted is not None,
         "error": None if error is None or interrupted is not None else f"{type(error).__name__}: {error}",

@@ -367,6 +367,20 @@ pub static DECK_KEYS: &[DeckKey] = &[
         Bool(true),
         "bonds with an embedded or fixed end may break (docs/physics.md §5.3)",
     ),
+    choice(
+        "peridynamics.solver",
+        "equilibrium",
+        &["equilibrium", "adr"],
+        "how every PD substructure answers a master step: at static equilibrium with its embedded nodes (docs/physics.md §5.7), or with the paper's ADR iterations (§3, §5.5)",
+    ),
+    num(
+        "peridynamics.break_fraction",
+        T::Float,
+        Float(0.05),
+        gt(0.0),
+        le(1.0),
+        "equilibrium solver: per re-solve only the bonds within this fraction of the largest s/s0 break (docs/physics.md §5.7)",
+    ),
     num(
         "peridynamics.adr_iterations",
         T::Int,

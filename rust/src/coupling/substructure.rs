@@ -11,7 +11,9 @@ use crate::coupling::crack::{through_crack, BoundarySides, SurfaceLabels};
 use crate::coupling::embedding::Embedding;
 use crate::fe::master::Master;
 use crate::fe::q4::Quad;
-use crate::pd::{AdrStats, Host, ParticleSet, PdBody, PdParams, Precrack, Role};
+use crate::pd::{
+    AdrStats, CondensedRegion, Host, ParticleSet, PdBody, PdParams, Precrack, Residuals, Role,
+};
 use crate::{Error, Result};
 
 /// How many ADR iterations a substructure does per master step (docs/physics.md §5.4–5.5).
@@ -42,6 +44,15 @@ impl AdrMode {
             } => body.iterate_to_tolerance(tol, max_iterations),
         }
     }
+}
+
+/// The substructure's boundary columns D_b: the master displacements `d` on its `nodes`, 2 per
+/// node in node order (the layout of its corrector contribution).
+fn boundary_displacements(nodes: &[usize], d: &[f64]) -> Vec<f64> {
+    nodes
+        .iter()
+        .flat_map(|&n| [d[2 * n], d[2 * n + 1]])
+        .collect()
 }
 
 /// Geometry shared by every substructure of a model: grid anchor and pre-cracks.
@@ -81,6 +92,14 @@ pub struct Substructure {
     pub(crate) free: Vec<usize>,
     /// PD horizon (m).
     horizon: f64,
+    /// The region at equilibrium (`solver = "equilibrium"`, docs/physics.md §5.7); None under
+    /// ADR.
+    pub(crate) region: Option<CondensedRegion>,
+    /// The body's free displacements lag the region's solution (written only when read:
+    /// [`Substructure::sync`]).
+    dirty: bool,
+    /// An error of the last exchange (exchanges run in parallel; the model reports it).
+    failure: Option<Error>,
 }
 
 /// Fictitious clamp quad beyond a fully fixed boundary edge a→b (ccw in its element): the fixed
@@ -254,6 +273,9 @@ impl Substructure {
             newly_broken: 0,
             free,
             horizon: p.horizon,
+            region: None,
+            dirty: false,
+            failure: None,
         })
     }
 
@@ -282,17 +304,97 @@ impl Substructure {
         (&self.nodes, &self.force)
     }
 
-    /// docs/physics.md §5.4 step 2: prescribe the embedded particles from the master displacements
-    /// `d` (Eq. 11), advance the ADR, and form this substructure's corrector contribution
-    /// Σ Nᵀ f_i (Eq. 13) plus K_s D_s when `with_ks` (NSM; not in PD-FEM), Eq. 15.
+    /// docs/physics.md §5.4 step 2: this substructure's whole answer to one master step, from the
+    /// master displacements `d`: its PD body brought to the state the solver defines, then its
+    /// corrector contribution Σ Nᵀ f_i (Eq. 13) plus K_s D_s when `with_ks` (NSM; not in
+    /// PD-FEM), Eq. 15.
     ///
-    /// This is the substructure's whole answer to one master step; the solver it runs is chosen
-    /// by `adr` ([`AdrMode::relax`]).
-    pub fn exchange(&mut self, d: &[f64], master: &Master, with_ks: bool, adr: AdrMode) {
+    /// This is the one switch between the substructure solvers: with a region
+    /// ([`Substructure::make_equilibrium`], `solver = "equilibrium"`) the body is at static
+    /// equilibrium with its embedded nodes, bonds broken and re-solved within the step
+    /// ([`CondensedRegion::equilibrate`], docs/physics.md §5.7); without one the embedded particles
+    /// are prescribed (Eq. 11) and the body relaxed by `adr` ([`AdrMode::relax`]). An error is kept
+    /// for [`Substructure::take_failure`].
+    pub fn exchange(
+        &mut self,
+        d: &[f64],
+        master: &Master,
+        with_ks: bool,
+        adr: AdrMode,
+        break_fraction: f64,
+    ) {
+        if let Some(region) = self.region.as_mut() {
+            let db = boundary_displacements(&self.nodes, d);
+            self.newly_broken = match region.equilibrate(&mut self.body, &db, break_fraction) {
+                Ok(n) => n,
+                Err(e) => {
+                    self.failure.get_or_insert(e);
+                    0
+                }
+            };
+            self.dirty = true;
+            self.force.fill(0.0);
+            region.add_boundary_forces(&db, &mut self.force);
+            if with_ks {
+                self.add_linear_response(d, master);
+            }
+            return;
+        }
         self.prescribe_embedded(d);
         let stats = adr.relax(&mut self.body);
         self.newly_broken = stats.newly_broken;
         self.form_force_corrector(d, master, with_ks);
+    }
+
+    /// Switch this substructure to the equilibrium solver: factorise and condense its body on
+    /// its master nodes (docs/physics.md §5.7). With `log` (a restart), the factor is the one the
+    /// run had before the logged bonds broke, and they are replayed ([`CondensedRegion::restore`]).
+    pub(crate) fn make_equilibrium(&mut self, log: Option<&[[usize; 2]]>) -> Result<()> {
+        let emb = &self.embedding;
+        let mut basis = Vec::with_capacity(emb.node.len());
+        for r in 0..emb.rows() {
+            for k in emb.offsets[r]..emb.offsets[r + 1] {
+                basis.push((emb.particle[r], emb.slot[k], emb.weight[k]));
+            }
+        }
+        let n = self.nodes.len();
+        self.region = Some(match log {
+            None => CondensedRegion::new(&self.body, n, basis)?,
+            Some(log) => CondensedRegion::restore(&self.body, n, basis, log)?,
+        });
+        self.dirty = false;
+        Ok(())
+    }
+
+    /// Write the region's equilibrium solution at `d` (the master displacements of the last
+    /// exchange) into the body, so that its displacements can be read (outputs, checkpoints,
+    /// state transfer). A no-op under ADR and when nothing changed.
+    pub(crate) fn sync(&mut self, d: &[f64]) {
+        if !self.dirty {
+            return;
+        }
+        self.prescribe_embedded(d);
+        if let Some(region) = &self.region {
+            region.write(&mut self.body, &boundary_displacements(&self.nodes, d));
+        }
+        self.dirty = false;
+    }
+
+    /// The error of the last exchange, if any (cleared).
+    pub(crate) fn take_failure(&mut self) -> Option<Error> {
+        self.failure.take()
+    }
+
+    /// Residuals of the free particles' equilibrium at the body's displacements (linearised and
+    /// full nonlinear bond forces, relative to the body-force scale; issue 13 item 1). Call after
+    /// [`Substructure::sync`].
+    pub fn residuals(&self) -> Result<Residuals> {
+        crate::pd::equilibrium::residuals(&self.body)
+    }
+
+    /// The region of the equilibrium solver, if this substructure uses it.
+    pub fn region(&self) -> Option<&CondensedRegion> {
+        self.region.as_ref()
     }
 
     /// Paper Eq. 15 (docs/physics.md §5.1, §5.4 step 3): this substructure's force corrector on

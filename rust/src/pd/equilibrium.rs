@@ -183,8 +183,6 @@ pub struct EquilibriumSolver {
     embedded: Vec<usize>,
     /// Intact bonds.
     springs: Vec<Spring>,
-    /// Particle volume dx² t (m³): forces (N) to densities (N/m³).
-    vol: f64,
     /// Weak spring (N/m) and the free ranks that carry it.
     eps: f64,
     weak: Vec<usize>,
@@ -255,6 +253,50 @@ fn nonlinear_forces(springs: &[Spring], u: &[[f64; 2]]) -> Vec<[f64; 2]> {
     f
 }
 
+/// Residuals of the free particles' equilibrium at the body's displacements (issue 13 item 1,
+/// docs/physics.md §5.7): the largest |b| (N/m³) of a free DOF, of the linearised bonds and of the
+/// full nonlinear pair force, relative to the largest |b| of the linearised bonds over every DOF
+/// of the body (the PD body-force scale of `iterate_to_tolerance`). External forces count; the
+/// bonds are the body's as they are now. The weak spring is not part of these equations. Any
+/// body, whatever its solver: under ADR it measures how far the body is from equilibrium.
+pub fn residuals(body: &PdBody) -> Result<Residuals> {
+    let u = body.displacements();
+    let (springs, ..) = EquilibriumSolver::read_bonds(body, &[])?;
+    let mut lin = linear_forces(&springs, u);
+    let mut nl = nonlinear_forces(&springs, u);
+    if let Some(ext) = EquilibriumSolver::external_forces(body) {
+        for p in 0..u.len() {
+            for c in 0..2 {
+                lin[p][c] += ext[p][c];
+                nl[p][c] += ext[p][c];
+            }
+        }
+    }
+    let amax = |v: &[f64; 2]| v[0].abs().max(v[1].abs());
+    let scale = lin.iter().map(amax).fold(0.0, f64::max);
+    let (mut rl, mut rn) = (0.0f64, 0.0f64);
+    for (p, role) in body.roles().iter().enumerate() {
+        if *role == Role::Free {
+            rl = rl.max(amax(&lin[p]));
+            rn = rn.max(amax(&nl[p]));
+        }
+    }
+    let rel = |r: f64| {
+        if scale > 0.0 {
+            r / scale
+        } else if r == 0.0 {
+            0.0
+        } else {
+            f64::INFINITY
+        }
+    };
+    Ok(Residuals {
+        linear: rel(rl),
+        nonlinear: rel(rn),
+        scale: scale / body.vol,
+    })
+}
+
 fn faer_error(what: &str, e: impl std::fmt::Debug) -> Error {
     Error::InvalidInput(format!("equilibrium solver: {what}: {e:?}"))
 }
@@ -292,7 +334,6 @@ impl EquilibriumSolver {
             free,
             embedded,
             springs,
-            vol: body.vol,
             eps: 0.0,
             weak: Vec::new(),
             pattern,
@@ -518,6 +559,26 @@ impl EquilibriumSolver {
         self.stats
     }
 
+    /// Non-zeros of the Cholesky factor L (its values: 8 bytes each, plus 4–8 bytes of row
+    /// index), from a symbolic analysis of the current pattern: for memory reports, not cheap.
+    pub fn factor_nnz(&self) -> usize {
+        let n = 2 * self.free.len();
+        let Ok(pattern) = SparseColMat::<usize, f64>::try_new_from_triplets(
+            n,
+            n,
+            &Self::lower_pattern(self.free.len(), &self.pattern),
+        ) else {
+            return 0;
+        };
+        faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
+            pattern.symbolic(),
+            Side::Lower,
+            Default::default(),
+            Default::default(),
+        )
+        .map_or(0, |l| l.len_val())
+    }
+
     /// The partition of every particle.
     pub fn classes(&self) -> &[DofClass] {
         &self.class
@@ -673,50 +734,10 @@ impl EquilibriumSolver {
         Ok(self.embedded.iter().map(|&p| f[p]).collect())
     }
 
-    /// Residuals of the free particles' equilibrium at the body's displacements (issue 13
-    /// item 1): the largest |b| (N/m³) of a free DOF, of the linearised bonds and of the full
-    /// nonlinear pair force, relative to the largest |b| of the linearised bonds over every DOF
-    /// of the body (the PD body-force scale of `iterate_to_tolerance`). External forces count.
-    /// The weak spring is not part of these equations. Detached particles count as free.
+    /// Residuals of the free particles' equilibrium at the body's displacements ([`residuals`]).
     pub fn residuals(&self, body: &PdBody) -> Result<Residuals> {
         self.check_body(body)?;
-        let u = body.displacements();
-        // The body's bonds as they are now (bonds may have broken since the last factorisation,
-        // handled by rank-1 updates in `condensed`).
-        let (springs, ..) = Self::read_bonds(body, &[])?;
-        let mut lin = linear_forces(&springs, u);
-        let mut nl = nonlinear_forces(&springs, u);
-        if let Some(ext) = Self::external_forces(body) {
-            for p in 0..u.len() {
-                for c in 0..2 {
-                    lin[p][c] += ext[p][c];
-                    nl[p][c] += ext[p][c];
-                }
-            }
-        }
-        let amax = |v: &[f64; 2]| v[0].abs().max(v[1].abs());
-        let scale = lin.iter().map(amax).fold(0.0, f64::max);
-        let (mut rl, mut rn) = (0.0f64, 0.0f64);
-        for (p, c) in self.class.iter().enumerate() {
-            if matches!(c, DofClass::Free(_) | DofClass::Detached) {
-                rl = rl.max(amax(&lin[p]));
-                rn = rn.max(amax(&nl[p]));
-            }
-        }
-        let rel = |r: f64| {
-            if scale > 0.0 {
-                r / scale
-            } else if r == 0.0 {
-                0.0
-            } else {
-                f64::INFINITY
-            }
-        };
-        Ok(Residuals {
-            linear: rel(rl),
-            nonlinear: rel(rn),
-            scale: scale / self.vol,
-        })
+        residuals(body)
     }
 
     /// Condense on `n_cols` boundary columns: the embedding N as entries (row, column, value)

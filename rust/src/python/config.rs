@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::errors::{to_pyerr, DeckError};
-use crate::coupling::{AdrMode, Method, ModelOptions, StopAt};
+use crate::coupling::{AdrMode, Method, ModelOptions, Solver, StopAt};
 use crate::deck_keys::{
     choices_text, default_bool, default_f64, default_str, default_usize, MAX_ADR_ITERATIONS,
     MAX_THREADS,
@@ -149,6 +149,13 @@ impl DeckChoice for NotchMode {
             "removal_only" => Some(NotchMode::RemovalOnly),
             _ => None,
         }
+    }
+}
+
+impl DeckChoice for Solver {
+    const PATH: &'static str = "peridynamics.solver";
+    fn from_name(name: &str) -> Option<Self> {
+        Solver::parse(name).ok()
     }
 }
 
@@ -337,6 +344,8 @@ impl ModelConfig {
         let options = ModelOptions {
             method,
             pd,
+            solver: choice(config, "solver")?,
+            break_fraction: f64_or_default(config, "peridynamics.break_fraction")?,
             adr,
             precracks: precracks
                 .iter()

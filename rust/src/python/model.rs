@@ -307,6 +307,41 @@ impl PyModel {
     fn critical_time_step(&self) -> f64 {
         self.inner.critical_time_step()
     }
+    /// The substructure solver in use ("equilibrium" or "adr"; full PD's explicit scheme is ADR).
+    #[getter]
+    fn solver(&self) -> &'static str {
+        self.inner.solver().name()
+    }
+    /// (linear, nonlinear) residual of the substructures' free particles, the largest over them,
+    /// relative to the PD body-force scale; None without substructures.
+    fn substructure_residuals(&self) -> PyResult<Option<(f64, f64)>> {
+        self.inner.substructure_residuals().map_err(to_pyerr)
+    }
+    /// Per substructure with an equilibrium region: its counters, factor sizes and memory.
+    fn equilibrium_stats<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyDict>>> {
+        let mut out = Vec::new();
+        for s in self.inner.substructures() {
+            let Some(r) = s.region() else { continue };
+            let (st, f) = (r.stats(), r.solver().stats());
+            let d = PyDict::new(py);
+            d.set_item("breaks", st.breaks)?;
+            d.set_item("rounds", st.rounds)?;
+            d.set_item("factorisations", st.factorisations)?;
+            d.set_item("updates", st.updates)?;
+            d.set_item("evaluations", st.evaluations)?;
+            d.set_item("skipped", st.skipped)?;
+            d.set_item("update_seconds", st.update_seconds)?;
+            d.set_item("factor_seconds", st.factor_seconds)?;
+            d.set_item("free_dofs", f.n_free_dofs)?;
+            d.set_item("columns", r.n_cols())?;
+            let nnz = r.solver().factor_nnz();
+            d.set_item("factor_nnz", nnz)?;
+            d.set_item("factor_bytes", 16 * nnz)?;
+            d.set_item("dense_bytes", r.dense_bytes())?;
+            out.push(d);
+        }
+        Ok(out)
+    }
     #[getter]
     fn critical_time_step_fe(&self) -> f64 {
         self.inner.critical_time_step_fe()

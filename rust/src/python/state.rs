@@ -54,6 +54,7 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
         sd.set_item("damping", sub.body.damping)?;
         sd.set_item("broken", pairs_array(py, &sub.body.broken)?)?;
         sd.set_item("precut", pairs_array(py, &sub.precut)?)?;
+        sd.set_item("eq_log", pairs_array(py, &sub.equilibrium_log)?)?;
         subs.append(sd)?;
     }
     d.set_item("substructures", subs)?;
@@ -95,6 +96,12 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
                 broken: get_pairs(&sd, "broken")?,
             },
             precut: get_pairs(&sd, "precut")?,
+            // Absent in checkpoints of the ADR-only versions: nothing to replay.
+            equilibrium_log: if sd.contains("eq_log")? {
+                get_pairs(&sd, "eq_log")?
+            } else {
+                Vec::new()
+            },
         });
     }
     Ok(ModelState {

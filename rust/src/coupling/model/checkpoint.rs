@@ -16,6 +16,10 @@ pub struct SubstructureState {
     pub body: PdState,
     /// Pre-cut bond pairs (a consistency check: a rebuilt body must have the same ones).
     pub precut: Vec<[usize; 2]>,
+    /// Equilibrium solver: the bonds broken since the region's last factorisation, in order
+    /// (replayed on restore so that the region is bit for bit the run's, docs/physics.md §5.7);
+    /// empty under ADR.
+    pub equilibrium_log: Vec<[usize; 2]>,
 }
 
 /// The complete mutable state of a coupled model: with the deck that built the model, enough to
@@ -67,6 +71,7 @@ impl Model {
                     elements: s.elements().to_vec(),
                     body: s.body().state_vectors(),
                     precut: s.body().precut_pairs(),
+                    equilibrium_log: s.region().map_or_else(Vec::new, |r| r.update_log()),
                 })
                 .collect(),
         }
@@ -203,6 +208,14 @@ impl Model {
                     )));
                 }
                 sub.body_mut().restore_state(&st.body)?;
+                sub.region = None;
+                self.equip(&mut sub, Some(&st.equilibrium_log))?;
+                if sub.region.is_none() && !st.equilibrium_log.is_empty() {
+                    return Err(Error::InvalidInput(format!(
+                        "checkpoint: substructure {k} has an equilibrium log but the model's solver is {}",
+                        self.options.solver.name()
+                    )));
+                }
                 for &e in sub.elements() {
                     replaced[e] = true;
                 }

@@ -7,7 +7,7 @@
 
 use std::collections::BTreeSet;
 
-use super::{Method, Model};
+use super::{Method, Model, Solver};
 use crate::coupling::substructure::Substructure;
 use crate::fe::mesh::Mesh;
 use crate::fe::q4;
@@ -112,9 +112,30 @@ impl Model {
         Ok(sub)
     }
 
+    /// Give `sub` the model's substructure solver: with `solver = "equilibrium"` (NSM and
+    /// PD-FEM) its body is factorised and condensed (docs/physics.md §5.7), from its current
+    /// bonds or, on restart, replaying `log`. Under ADR and in the verification mode nothing
+    /// changes.
+    pub(super) fn equip(&self, sub: &mut Substructure, log: Option<&[[usize; 2]]>) -> Result<()> {
+        let coupled = matches!(self.options.method, Method::Nsm | Method::PdFem);
+        if !coupled || self.options.solver != Solver::Equilibrium || self.options.linear_substructures
+        {
+            return Ok(());
+        }
+        sub.make_equilibrium(log).map_err(|e| match e {
+            Error::Unsupported(_) => Error::Unsupported(
+                "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
+                 equilibrium solver cannot use it: use bond_factor = \"mo14\" or solver = \"adr\""
+                    .into(),
+            ),
+            e => e,
+        })
+    }
+
     /// Add the substructure replacing `elements` and mark them replaced; returns its index.
     pub(super) fn add_substructure(&mut self, elements: Vec<usize>) -> Result<usize> {
-        let sub = self.build_substructure(&elements)?;
+        let mut sub = self.build_substructure(&elements)?;
+        self.equip(&mut sub, None)?;
         for &e in sub.elements() {
             self.replaced[e] = true;
         }
@@ -200,6 +221,8 @@ impl Model {
             return Ok(0);
         }
         let added = new.len();
+        // The merged substructures' states are read below: their bodies must be up to date.
+        self.sync_substructures();
         let mut set = new;
         let olds = merge_touching(self.master.mesh(), &mut set, &mut self.subs, |s| {
             s.elements()
@@ -222,6 +245,11 @@ impl Model {
             for old in &olds {
                 sub.body_mut().transfer_state_from(old.body());
             }
+        }
+        if let Err(e) = self.equip(&mut sub, None) {
+            self.subs.extend(olds);
+            self.subs.sort_by_key(|s| s.elements()[0]);
+            return Err(e);
         }
         for &e in sub.elements() {
             self.replaced[e] = true;

@@ -33,7 +33,7 @@ pub use events::{Event, Events};
 pub use guards::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
 };
-pub use options::{Method, ModelOptions, StopAt};
+pub use options::{Method, ModelOptions, Solver, StopAt};
 
 use events::linear_compliance;
 use fullpd::FullPdLoads;
@@ -179,6 +179,31 @@ impl Model {
     /// The method.
     pub fn method(&self) -> Method {
         self.options.method
+    }
+    /// The substructure solver in use: equilibrium regions for NSM and PD-FEM with
+    /// `solver = "equilibrium"`; ADR otherwise (full PD's explicit scheme is ADR whatever the
+    /// option says, docs/physics.md §5.7).
+    pub fn solver(&self) -> Solver {
+        if self.subs.iter().any(|s| s.region().is_some()) {
+            Solver::Equilibrium
+        } else if self.options.method == Method::FullPd || self.subs.is_empty() {
+            self.options.solver
+        } else {
+            Solver::Adr
+        }
+    }
+    /// Residuals of every substructure's free-particle equations at its current displacements,
+    /// the largest over the substructures: (linearised, full nonlinear), each relative to its
+    /// body-force scale (issue 13 item 1, docs/physics.md §5.7); None without substructures.
+    /// The bodies are up to date after [`Model::advance`] and [`Model::step`].
+    pub fn substructure_residuals(&self) -> Result<Option<(f64, f64)>> {
+        let mut out: Option<(f64, f64)> = None;
+        for s in &self.subs {
+            let r = s.residuals()?;
+            let (a, b) = out.unwrap_or((0.0, 0.0));
+            out = Some((a.max(r.linear), b.max(r.nonlinear)));
+        }
+        Ok(out)
     }
     /// Time step in use (s).
     pub fn time_step(&self) -> f64 {

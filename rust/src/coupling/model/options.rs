@@ -44,6 +44,40 @@ impl Method {
     }
 }
 
+/// How every PD substructure of NSM and PD-FEM answers a master step (deck
+/// `peridynamics.solver`, docs/physics.md §5.7). Full PD has no master: its explicit scheme is
+/// ADR whatever this says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Solver {
+    /// At static equilibrium with its embedded nodes, bonds broken and re-solved within the step
+    /// ([`CondensedRegion`](crate::pd::CondensedRegion)).
+    Equilibrium,
+    /// The paper's ADR iterations ([`AdrMode`]).
+    Adr,
+}
+
+impl Solver {
+    /// Parse a deck name.
+    pub fn parse(s: &str) -> Result<Solver> {
+        match s {
+            "equilibrium" => Ok(Solver::Equilibrium),
+            "adr" => Ok(Solver::Adr),
+            _ => Err(Error::InvalidInput(format!(
+                "unknown solver {s:?} (expected {})",
+                deck_keys::choices_text("peridynamics.solver")
+            ))),
+        }
+    }
+
+    /// The deck name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Solver::Equilibrium => "equilibrium",
+            Solver::Adr => "adr",
+        }
+    }
+}
+
 /// When [`Model::advance`](super::Model::advance) stops early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StopAt {
@@ -62,7 +96,11 @@ pub struct ModelOptions {
     pub method: Method,
     /// PD parameters (required unless `Fe`).
     pub pd: Option<PdParams>,
-    /// ADR iterations per master step.
+    /// The substructure solver.
+    pub solver: Solver,
+    /// Equilibrium solver: per re-solve only bonds within this fraction of the largest s/s0 break.
+    pub break_fraction: f64,
+    /// ADR iterations per master step (`Solver::Adr`, and full PD).
     pub adr: AdrMode,
     /// Pre-cracks.
     pub precracks: Vec<Precrack>,
@@ -87,6 +125,9 @@ impl Default for ModelOptions {
         ModelOptions {
             method: Method::Fe,
             pd: None,
+            solver: Solver::parse(deck_keys::default_str("peridynamics.solver"))
+                .expect("the table's default solver parses"),
+            break_fraction: deck_keys::default_f64("peridynamics.break_fraction"),
             adr: AdrMode::Fixed(deck_keys::default_usize("peridynamics.adr_iterations")),
             precracks: Vec::new(),
             time_step: None,
@@ -112,6 +153,11 @@ impl ModelOptions {
             "analysis.collapse_factor",
             "collapse_factor",
             self.collapse_factor,
+        )?;
+        check_range(
+            "peridynamics.break_fraction",
+            "break_fraction",
+            self.break_fraction,
         )?;
         match self.adr {
             AdrMode::Fixed(n) => {

@@ -1,8 +1,11 @@
-//! The coupled critical time step (docs/physics.md §5.6): the collars' bonds stiffen the auxiliary
-//! nodes, so the master's own Δt_cr is not enough; the coupled one is 2/√λ_max of
-//! M⁻¹(K + K_add − K_s), recomputed whenever substructures are created or grow.
+//! The coupled critical time step (docs/physics.md §5.6, §5.7): 2/√λ_max of M⁻¹(K + K_c − K_s),
+//! recomputed whenever substructures are created or grow. K_c is what the substructures add to
+//! the master: under ADR the collars' bonds, which stiffen the auxiliary nodes (K_add, so the
+//! master's own Δt_cr is not enough); at equilibrium each region's superelement S, whose
+//! stiffness replaces K_s and leaves the step close to the master's own.
 
 use super::{Method, Model};
+use crate::coupling::substructure::Substructure;
 use crate::{Error, Result};
 
 impl Model {
@@ -10,13 +13,18 @@ impl Model {
     /// y += (K_add − K_s)·x.
     fn add_coupling_stiffness(&self, x: &[f64], y: &mut [f64]) {
         for s in &self.subs {
-            let k = s.body().boundary_stiffness();
-            let emb = s.embedding();
-            for r in 0..emb.rows() {
-                let u = emb.interpolate(r, x);
-                let ki = k[emb.particle[r]];
-                let f = [ki[0] * u[0] + ki[1] * u[1], ki[1] * u[0] + ki[2] * u[1]];
-                emb.scatter_row_to_nodes(r, f, y);
+            if let Some(region) = s.region() {
+                // At equilibrium the region is its superelement: S on its master nodes (§5.7).
+                let (nodes, _) = s.contribution();
+                let xb: Vec<f64> = nodes.iter().flat_map(|&n| [x[2 * n], x[2 * n + 1]]).collect();
+                let mut yb = vec![0.0; xb.len()];
+                region.add_stiffness(&xb, &mut yb);
+                for (k, &n) in nodes.iter().enumerate() {
+                    y[2 * n] += yb[2 * k];
+                    y[2 * n + 1] += yb[2 * k + 1];
+                }
+            } else {
+                self.add_collar_stiffness(s, x, y);
             }
             if self.options.method == Method::Nsm {
                 for &e in s.elements() {
@@ -30,6 +38,21 @@ impl Model {
                         y[dofs[a]] -= v;
                     }
                 }
+            }
+        }
+    }
+
+    /// The dynamic collar's K_add (ADR substructures): the linearised bonds of the embedded
+    /// particles to free ones, on the master nodes (docs/physics.md §5.6).
+    fn add_collar_stiffness(&self, s: &Substructure, x: &[f64], y: &mut [f64]) {
+        {
+            let k = s.body().boundary_stiffness();
+            let emb = s.embedding();
+            for r in 0..emb.rows() {
+                let u = emb.interpolate(r, x);
+                let ki = k[emb.particle[r]];
+                let f = [ki[0] * u[0] + ki[1] * u[1], ki[1] * u[0] + ki[2] * u[1]];
+                emb.scatter_row_to_nodes(r, f, y);
             }
         }
     }

@@ -9,6 +9,7 @@
 //! substructure solver (today: ADR iterations, [`AdrMode`]) is chosen there and nowhere else.
 
 use super::{Method, Model, StopAt, ENERGY_CHECK_EVERY};
+use crate::Error;
 use crate::coupling::substructure::{AdrMode, Substructure};
 use crate::Result;
 
@@ -31,8 +32,16 @@ fn assemble_correctors(rhs: &mut [f64], subs: &[Substructure]) -> usize {
 }
 
 impl Model {
-    /// Advance one master step (docs/physics.md §5.4).
+    /// Advance one master step (docs/physics.md §5.4); the substructures' bodies are then up to
+    /// date ([`Model::sync_substructures`]).
     pub fn step(&mut self) -> Result<()> {
+        let r = self.step_inner();
+        self.sync_substructures();
+        r
+    }
+
+    /// One master step without writing the equilibrium solutions into the bodies.
+    fn step_inner(&mut self) -> Result<()> {
         let n = self.master.step_count();
         self.master.external_force(n, &mut self.fext);
         let newly = if self.options.method == Method::FullPd {
@@ -60,6 +69,12 @@ impl Model {
         let mut newly = 0;
         if !self.subs.is_empty() {
             self.substructure_phase();
+            if let Some(e) = self.subs.iter_mut().find_map(|s| s.take_failure()) {
+                return Err(match e {
+                    Error::Instability { message, .. } => Error::Instability { step: n, message },
+                    e => e,
+                });
+            }
             newly = assemble_correctors(&mut self.rhs, &self.subs);
             self.check_corrector_finite(n)?;
         }
@@ -69,12 +84,14 @@ impl Model {
     }
 
     /// docs/physics.md §5.4 step 2, every substructure in parallel: its embedded nodes receive
-    /// D^n, its PD body is relaxed by the options' [`AdrMode`], and it forms its corrector F~_s
-    /// (with K_s D_s for NSM, without for PD-FEM). In the verification mode
-    /// (`linear_substructures`) it answers with its own linear response instead.
+    /// D^n, its PD body is brought to equilibrium (`solver = "equilibrium"`) or relaxed by the
+    /// options' [`AdrMode`] ([`Substructure::exchange`]), and it forms its corrector F~_s (with
+    /// K_s D_s for NSM, without for PD-FEM). In the verification mode (`linear_substructures`) it
+    /// answers with its own linear response instead.
     fn substructure_phase(&mut self) {
         let with_ks = self.options.method == Method::Nsm;
         let adr: AdrMode = self.options.adr;
+        let bf = self.options.break_fraction;
         let linear = self.options.linear_substructures;
         let master = &self.master;
         let d = master.d();
@@ -84,7 +101,7 @@ impl Model {
                 if linear {
                     s.exchange_linear(d, master)
                 } else {
-                    s.exchange(d, master, with_ks, adr)
+                    s.exchange(d, master, with_ks, adr, bf)
                 }
             });
         });
@@ -103,14 +120,27 @@ impl Model {
     ///
     /// The whole chunk runs with the model's team current, so that the per-step parallel phase
     /// does not pay a cross-thread hand-off.
+    /// The substructures' bodies are up to date on return, also after an error.
     pub fn advance(&mut self, n: u64, stop: StopAt) -> Result<u64> {
         let team = std::sync::Arc::clone(&self.team);
-        team.install(|| self.advance_on_team(n, stop))
+        let r = team.install(|| self.advance_on_team(n, stop));
+        self.sync_substructures();
+        r
+    }
+
+    /// Write every equilibrium substructure's solution at the current D into its body (the
+    /// bodies lag between reads, docs/physics.md §5.7): after [`Model::advance`] and
+    /// [`Model::step`], and before a state transfer.
+    pub(super) fn sync_substructures(&mut self) {
+        let d = self.master.d();
+        for s in &mut self.subs {
+            s.sync(d);
+        }
     }
 
     fn advance_on_team(&mut self, n: u64, stop: StopAt) -> Result<u64> {
         for k in 0..n {
-            self.step()?;
+            self.step_inner()?;
             if self.events.reached(stop) {
                 return Ok(k + 1);
             }
