@@ -2,7 +2,7 @@
 //! corrector cancellation, elastic transparency of NSM and PD-FEM against the master alone, and
 //! the coupled critical time step (docs/physics.md §5.6).
 
-use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions};
+use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Solver};
 use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
@@ -59,7 +59,17 @@ fn middle_block() -> Vec<usize> {
     e
 }
 
+/// The paper's scheme (one ADR iteration per master step): the tests written for the dynamic
+/// collar.
 fn options(method: Method, elastic: bool) -> ModelOptions {
+    ModelOptions {
+        solver: Solver::Adr,
+        ..options_with(method, elastic)
+    }
+}
+
+/// The default solver (substructures at equilibrium every step, docs/physics.md §5.7).
+fn options_with(method: Method, elastic: bool) -> ModelOptions {
     let mut pd = PdParams::paper();
     if elastic {
         pd.failure = Failure::CriticalStretch(1.0);
@@ -160,6 +170,51 @@ fn coupled_critical_step_is_the_collar_limited_one_and_a_larger_step_is_refused(
         Err(e) => panic!("wrong error {e}"),
         Ok(_) => panic!("a step 10% above the coupled critical one was accepted"),
     }
+}
+
+#[test]
+fn equilibrium_substructures_keep_the_masters_critical_step() {
+    // docs/physics.md §5.7: at equilibrium the region is a superelement S in place of K_s, and an
+    // independent check found case I's coupled step equal to the master's own to 8 digits.
+    for method in [Method::Nsm, Method::PdFem] {
+        let m = Model::new(
+            case1_master(LoadKind::Ramp { increment: 0.03 }),
+            options_with(method, false),
+            vec![column1()],
+        )
+        .unwrap();
+        let (crit, fe) = (m.critical_time_step(), m.critical_time_step_fe());
+        // NSM keeps the replaced elements' mass on the master: the step is the master's.
+        // PD-FEM removes it (the superelement has none), so the step is somewhat shorter.
+        let ok = match method {
+            Method::Nsm => (crit / fe - 1.0).abs() < 1e-6,
+            _ => crit > 0.9 * fe && crit <= fe * (1.0 + 1e-6),
+        };
+        assert!(ok, "{method:?}: coupled {crit:e} vs master {fe:e}");
+        assert!(m.substructures()[0].region().is_some());
+    }
+}
+
+#[test]
+fn equilibrium_nsm_settles_to_the_adr_elastic_deflection_of_the_same_region() {
+    // The same region and load: the equilibrium solver's settled tip equals ADR's settled one
+    // (both are the static solution of the same linearised region, to O(strain)).
+    let run = |opts: ModelOptions, steps: u64| {
+        let mut m = Model::new(
+            case1_master(LoadKind::Constant(1000.0)),
+            opts,
+            vec![column1()],
+        )
+        .unwrap();
+        m.advance(steps, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        m.loaded_displacement()
+    };
+    let eq = run(options_with(Method::Nsm, true), 20000);
+    let adr = run(options(Method::Nsm, true), 40000);
+    assert!(
+        (eq / adr - 1.0).abs() < 2e-3,
+        "equilibrium {eq:e} vs adr {adr:e}"
+    );
 }
 
 fn settled_tip(method: Method, steps: u64) -> f64 {

@@ -9,7 +9,7 @@
 //! `tests/fuzz_corpus/`.
 
 use pdnsm::coupling::model::{pd_memory_estimate, ModelState};
-use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, StopAt};
+use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Solver, StopAt};
 use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
@@ -178,6 +178,8 @@ proptest! {
             (hostile_f64(), 0usize..20).prop_map(|(tol, m)| AdrMode::Tolerance { tol, max_iterations: m }),
         ],
         load in prop_oneof![hostile_f64().prop_map(|i| LoadKind::Ramp { increment: i }), hostile_f64().prop_map(LoadKind::Constant)],
+        solver in prop_oneof![Just(Solver::Equilibrium), Just(Solver::Adr)],
+        break_fraction in prop_oneof![Just(0.05), hostile_f64()],
     ) {
         let mesh = Mesh::grid(&[0.0, 0.05, 0.1, 0.15, 0.2], &[0.0, 0.05, 0.1]).unwrap();
         let mut master = Master::new(mesh, material(), 2400.0).unwrap();
@@ -197,6 +199,8 @@ proptest! {
         let options = ModelOptions {
             method,
             pd: Some(pd),
+            solver,
+            break_fraction,
             adr,
             precracks: cracks,
             time_step,

@@ -360,7 +360,7 @@ impl Substructure {
         let n = self.nodes.len();
         self.region = Some(match log {
             None => CondensedRegion::new(&self.body, n, basis)?,
-            Some(log) => CondensedRegion::restore(&self.body, n, basis, log)?,
+            Some(log) => CondensedRegion::restore(&mut self.body, n, basis, log)?,
         });
         self.dirty = false;
         Ok(())

@@ -44,8 +44,9 @@ use crate::{Error, Result};
 /// case-I region does (docs/performance.md).
 pub const REFACTOR_AFTER: usize = 256;
 
-/// 1 − k c_fᵀ w below this: the broken bond held a mechanism; factorise afresh.
-const DEGENERATE: f64 = 1e-9;
+/// 1 − k c_fᵀ w below this: the broken bond held (nearly) a mechanism, and the update would
+/// amplify rounding by 1/(1 − k c_fᵀ w); factorise afresh.
+const DEGENERATE: f64 = 1e-6;
 
 /// Counters and timings of a region's equilibrium solves.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -96,10 +97,13 @@ pub struct CondensedRegion {
     s: Vec<f64>,
     /// Bonds under watch (breakable, intact at the last factorisation).
     watched: Vec<Watched>,
-    /// Stretch rows, row-major: watched × n_cols.
-    a: Vec<f64>,
-    /// ‖a_b‖₂ of each row.
+    /// A bound on ‖a_b‖₂ of each watched bond's stretch row (exact at the last factorisation,
+    /// raised by every rank-1 update since).
     a_norm: Vec<f64>,
+    /// The embedding rows of each particle: (slot, weight).
+    emb_rows: Vec<Vec<(usize, f64)>>,
+    /// D of the step being solved (a refactor reads it to place the particles that detach).
+    d_now: Vec<f64>,
     /// Woodbury terms since the last factorisation.
     updates: Vec<Update>,
     /// The springs broken since the last factorisation, in order (the restart log).
@@ -132,7 +136,7 @@ impl CondensedRegion {
     /// the same rank-1 updates in the same order, so that G, S and A are bit for bit those of the
     /// run that wrote the log.
     pub fn restore(
-        body: &PdBody,
+        body: &mut PdBody,
         n_nodes: usize,
         basis: Vec<(usize, usize, f64)>,
         log: &[[usize; 2]],
@@ -181,8 +185,9 @@ impl CondensedRegion {
             g: Vec::new(),
             s: Vec::new(),
             watched: Vec::new(),
-            a: Vec::new(),
             a_norm: Vec::new(),
+            emb_rows: Vec::new(),
+            d_now: vec![0.0; 2 * n_nodes],
             updates: Vec::new(),
             log: Vec::new(),
             d_ref: vec![0.0; 2 * n_nodes],
@@ -255,6 +260,7 @@ impl CondensedRegion {
         for &(p, slot, w) in &self.basis {
             emb_rows[p].push((slot, w));
         }
+        // The stretch rows a_b (for their norms: the watch's bound).
         let mut a = vec![0.0; self.watched.len() * nc];
         let classes = self.solver.classes();
         for (b, wb) in self.watched.iter().enumerate() {
@@ -281,7 +287,7 @@ impl CondensedRegion {
             }
         }
         self.a_norm = a.chunks(nc.max(1)).map(|r| dot(r, r).sqrt()).collect();
-        self.a = a;
+        self.emb_rows = emb_rows;
         self.updates.clear();
         self.log.clear();
         self.radius = -1.0;
@@ -290,12 +296,135 @@ impl CondensedRegion {
         Ok(())
     }
 
-    /// Factorise afresh from the body's bonds as they are now.
-    fn refactor(&mut self, body: &PdBody) -> Result<()> {
+    /// Factorise afresh from the body's bonds as they are now. Particles that detach here (their
+    /// last path to a prescribed particle broke) leave the system with the displacement they
+    /// had in the solution just before, made a rigid motion per fragment (a floating fragment
+    /// carries no force; any rigid motion solves its equations), written into the body: it is
+    /// theirs from now on, whatever the region solves later.
+    fn refactor(&mut self, body: &mut PdBody) -> Result<()> {
         let t0 = Instant::now();
+        let old_class = self.solver.classes().to_vec();
+        let u_old = self.free_solution(&self.d_now.clone());
         self.solver.refactor(body)?;
         self.stats.factor_seconds += t0.elapsed().as_secs_f64();
+        let newly: Vec<usize> = self
+            .solver
+            .classes()
+            .iter()
+            .enumerate()
+            .filter(|&(p, c)| *c == DofClass::Detached && matches!(old_class[p], DofClass::Free(_)))
+            .map(|(p, _)| p)
+            .collect();
+        if !newly.is_empty() {
+            self.place_detached(body, &newly, &old_class, &u_old);
+        }
         self.condense(body.roles())
+    }
+
+    /// Give the particles `newly` (just detached) a rigid motion per fragment (connected by
+    /// intact bonds among them), fitted to their displacements `u_old` (by old free rank).
+    fn place_detached(
+        &self,
+        body: &mut PdBody,
+        newly: &[usize],
+        old_class: &[DofClass],
+        u_old: &[f64],
+    ) {
+        let x = body.positions().to_vec();
+        let index: std::collections::HashMap<usize, usize> =
+            newly.iter().enumerate().map(|(k, &p)| (p, k)).collect();
+        let mut parent: Vec<usize> = (0..newly.len()).collect();
+        fn root(parent: &mut [usize], mut a: usize) -> usize {
+            while parent[a] != a {
+                parent[a] = parent[parent[a]];
+                a = parent[a];
+            }
+            a
+        }
+        for sp in self.solver.springs() {
+            if let (Some(&a), Some(&b)) = (index.get(&sp.i), index.get(&sp.j)) {
+                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                if ra != rb {
+                    parent[ra.max(rb)] = ra.min(rb);
+                }
+            }
+        }
+        let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+        for k in 0..newly.len() {
+            let r = root(&mut parent, k);
+            groups.entry(r).or_default().push(newly[k]);
+        }
+        let u_of = |p: usize| match old_class[p] {
+            DofClass::Free(r) => [u_old[2 * r], u_old[2 * r + 1]],
+            _ => body.displacements()[p],
+        };
+        let mut out = Vec::new();
+        for members in groups.values() {
+            let m = members.len() as f64;
+            let (mut xc, mut t) = ([0.0; 2], [0.0; 2]);
+            for &p in members {
+                let u = u_of(p);
+                for c in 0..2 {
+                    xc[c] += x[p][c] / m;
+                    t[c] += u[c] / m;
+                }
+            }
+            // Linearised rotation θ minimising Σ |u − t − θ ẑ × r|².
+            let (mut num, mut den) = (0.0, 0.0);
+            for &p in members {
+                let (u, r) = (u_of(p), [x[p][0] - xc[0], x[p][1] - xc[1]]);
+                num += r[0] * (u[1] - t[1]) - r[1] * (u[0] - t[0]);
+                den += r[0] * r[0] + r[1] * r[1];
+            }
+            let th = if den > 0.0 { num / den } else { 0.0 };
+            for &p in members {
+                let r = [x[p][0] - xc[0], x[p][1] - xc[1]];
+                out.push((p, [t[0] - th * r[1], t[1] + th * r[0]]));
+            }
+        }
+        body.u_view.take();
+        for (p, u) in out {
+            let ij = body.pidx(p);
+            PdBody::put(&mut body.u, ij, u);
+        }
+    }
+
+    /// u_f = G d (2 per free rank).
+    fn free_solution(&self, d: &[f64]) -> Vec<f64> {
+        let nc = self.n_cols;
+        self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect()
+    }
+
+    /// The stretch of every watched bond at `d` (−∞ for the broken ones), from u_f = G d and the
+    /// embedded u = N d: exact for the current G, whatever updates it had.
+    fn stretches(&self, d: &[f64]) -> Vec<f64> {
+        let uf = self.free_solution(d);
+        let classes = self.solver.classes();
+        let u = |p: usize| -> [f64; 2] {
+            match classes[p] {
+                DofClass::Free(r) => [uf[2 * r], uf[2 * r + 1]],
+                DofClass::Embedded(_) => {
+                    let mut v = [0.0; 2];
+                    for &(slot, w) in &self.emb_rows[p] {
+                        v[0] += w * d[2 * slot];
+                        v[1] += w * d[2 * slot + 1];
+                    }
+                    v
+                }
+                _ => [0.0; 2],
+            }
+        };
+        self.watched
+            .iter()
+            .map(|w| {
+                if !w.alive {
+                    return f64::NEG_INFINITY;
+                }
+                let s = w.spring;
+                let (ui, uj) = (u(s.i), u(s.j));
+                (s.n[0] * (uj[0] - ui[0]) + s.n[1] * (uj[1] - ui[1])) / s.len
+            })
+            .collect()
     }
 
     /// Evaluate every bond every step instead of watching (the reference of the watch's test).
@@ -333,21 +462,10 @@ impl CondensedRegion {
             return Ok(0);
         }
         self.stats.evaluations += 1;
-        let nc = self.n_cols;
+        self.d_now.copy_from_slice(d);
         let mut broken = 0;
         loop {
-            let stretch: Vec<f64> = self
-                .watched
-                .iter()
-                .enumerate()
-                .map(|(b, w)| {
-                    if w.alive {
-                        dot(&self.a[b * nc..(b + 1) * nc], d)
-                    } else {
-                        f64::NEG_INFINITY
-                    }
-                })
-                .collect();
+            let stretch = self.stretches(d);
             let rmax = stretch.iter().fold(f64::NEG_INFINITY, |m, &s| m.max(s)) / self.s0;
             if rmax.is_nan() {
                 return Err(Error::Instability {
@@ -407,25 +525,36 @@ impl CondensedRegion {
     }
 
     /// The rank-1 update for watched bond `b`, already broken in `body` (module docs, step 3).
-    fn apply_break(&mut self, body: &PdBody, b: usize) -> Result<()> {
+    fn apply_break(&mut self, body: &mut PdBody, b: usize) -> Result<()> {
         let t0 = Instant::now();
         let nc = self.n_cols;
         let s = self.watched[b].spring;
         self.watched[b].alive = false;
         self.stats.breaks += 1;
         let classes = self.solver.classes();
-        // c_f: −n on i, +n on j, on the free DOFs.
+        // c_f: −n on i, +n on j, on the free DOFs; ℓ = c_fᵀ G + c_eᵀ N, the elongation per D.
         let mut cf: Vec<(usize, f64)> = Vec::with_capacity(4);
+        let mut ell = vec![0.0; nc];
         for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
-            if let DofClass::Free(r) = classes[p] {
-                cf.push((2 * r, sign * s.n[0]));
-                cf.push((2 * r + 1, sign * s.n[1]));
+            for c in 0..2 {
+                let f = sign * s.n[c];
+                match classes[p] {
+                    DofClass::Free(r) => {
+                        cf.push((2 * r + c, f));
+                        let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
+                        for (x, &y) in ell.iter_mut().zip(gr) {
+                            *x += f * y;
+                        }
+                    }
+                    DofClass::Embedded(_) => {
+                        for &(slot, w) in &self.emb_rows[p] {
+                            ell[2 * slot + c] += f * w;
+                        }
+                    }
+                    _ => {}
+                }
             }
         }
-        let ell: Vec<f64> = self.a[b * nc..(b + 1) * nc]
-            .iter()
-            .map(|v| v * s.len)
-            .collect();
         if cf.is_empty() {
             // Both ends prescribed: only S changes, by the spring itself.
             for x in 0..nc {
@@ -473,7 +602,8 @@ impl CondensedRegion {
                 self.s[x * nc + y] -= beta * ell[x] * ell[y];
             }
         }
-        // A ← A + β (C w) ℓ over the bonds still intact.
+        // The watch's bounds: a_m changes by β (c_mᵀ w / |ξ_m|) ℓ.
+        let ell_norm = dot(&ell, &ell).sqrt();
         for (m, wm) in self.watched.iter().enumerate() {
             if !wm.alive {
                 continue;
@@ -485,18 +615,7 @@ impl CondensedRegion {
                     e += sign * (sp.n[0] * w[2 * r] + sp.n[1] * w[2 * r + 1]);
                 }
             }
-            if e != 0.0 {
-                let f = beta * e / sp.len;
-                for (x, &l) in self.a[m * nc..(m + 1) * nc].iter_mut().zip(&ell) {
-                    *x += f * l;
-                }
-            }
-        }
-        for m in 0..self.watched.len() {
-            if self.watched[m].alive {
-                let r = &self.a[m * nc..(m + 1) * nc];
-                self.a_norm[m] = dot(r, r).sqrt();
-            }
+            self.a_norm[m] += (beta * e / sp.len).abs() * ell_norm;
         }
         self.updates.push(Update { w, beta });
         self.log.push(s);
@@ -558,12 +677,12 @@ impl CondensedRegion {
         self.s[a * self.n_cols + b]
     }
 
-    /// Bytes held by the factor's companions: G, S, A and the Woodbury terms (the sparse factor
+    /// Bytes held by the factor's companions: G, S, the watch's bounds and the Woodbury terms (the sparse factor
     /// itself is in [`EquilibriumSolver::stats`]).
     pub fn dense_bytes(&self) -> usize {
         8 * (self.g.len()
             + self.s.len()
-            + self.a.len()
+            + self.a_norm.len()
             + self.updates.iter().map(|u| u.w.len()).sum::<usize>())
     }
 
@@ -644,7 +763,7 @@ mod tests {
         for b in (0..n).step_by(n / 12) {
             let s = reg.watched[b].spring;
             assert!(body.break_bond(s.i, s.j));
-            reg.apply_break(&body, b).unwrap();
+            reg.apply_break(&mut body, b).unwrap();
             picked += 1;
         }
         assert_eq!(reg.stats().updates, picked);
@@ -660,18 +779,23 @@ mod tests {
             "S {}",
             rel_diff(&reg.s, &fresh.s)
         );
-        // The stretch rows of the bonds still intact.
-        let alive: Vec<f64> = reg
+        // The stretches of the bonds still intact, and the watch's bounds on their rows.
+        let d = boundary(1.0, 0.02);
+        let (got, want) = (reg.stretches(&d), fresh.stretches(&d));
+        let alive: Vec<f64> = got.iter().copied().filter(|v| v.is_finite()).collect();
+        assert_eq!(alive.len(), want.len());
+        assert!(rel_diff(&alive, &want) < 1e-9);
+        let bounds: Vec<f64> = reg
             .watched
             .iter()
-            .zip(reg.a.chunks(8))
+            .zip(&reg.a_norm)
             .filter(|(w, _)| w.alive)
-            .flat_map(|(_, r)| r.to_vec())
+            .map(|(_, &n)| n)
             .collect();
-        assert_eq!(alive.len(), fresh.a.len());
-        assert!(rel_diff(&alive, &fresh.a) < 1e-9);
+        for (b, n) in bounds.iter().zip(&fresh.a_norm) {
+            assert!(*b >= n * (1.0 - 1e-12), "bound {b} below the norm {n}");
+        }
         // At the updated solution the residual of the body's actual bonds vanishes.
-        let d = boundary(1.0, 0.02);
         for p in 0..body.n_particles() {
             if body.roles()[p] == Role::Embedded {
                 let mut u = [0.0; 2];
@@ -744,11 +868,11 @@ mod tests {
         // A fresh body (as a restart builds it) with the run's state put back.
         let (mut fresh, _) = region(14, 10);
         fresh.restore_state(&body.state_vectors()).unwrap();
-        let back = CondensedRegion::restore(&fresh, 4, basis, &log).unwrap();
-        assert!(back.g == reg.g && back.s == reg.s && back.a == reg.a);
+        let back = CondensedRegion::restore(&mut fresh, 4, basis, &log).unwrap();
+        assert!(back.g == reg.g && back.s == reg.s && back.a_norm == reg.a_norm);
         assert_eq!(back.update_log(), log);
         // A log naming an intact bond is refused.
         let w = back.watched.iter().find(|w| w.alive).unwrap().spring;
-        assert!(CondensedRegion::restore(&fresh, 4, reg.basis.clone(), &[[w.i, w.j]]).is_err());
+        assert!(CondensedRegion::restore(&mut fresh, 4, reg.basis.clone(), &[[w.i, w.j]]).is_err());
     }
 }

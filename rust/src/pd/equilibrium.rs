@@ -183,9 +183,9 @@ pub struct EquilibriumSolver {
     embedded: Vec<usize>,
     /// Intact bonds.
     springs: Vec<Spring>,
-    /// Weak spring (N/m) and the free ranks that carry it.
+    /// Weak spring (N/m) and the free ranks that carry it, with its direction (None: both).
     eps: f64,
-    weak: Vec<usize>,
+    weak: Vec<(usize, Option<[f64; 2]>)>,
     /// Free–free particle pairs of the sparsity pattern (the intact bonds at the last symbolic
     /// analysis).
     pattern: Vec<(usize, usize)>,
@@ -195,18 +195,43 @@ pub struct EquilibriumSolver {
     stats: FactorStats,
 }
 
-/// Free ranks of the free particles with an intact bond; embedded ranks; the rest.
+/// The partition (docs/physics.md §5.7): free ranks for the free particles that an intact path
+/// of bonds ties to a prescribed (embedded or fixed) particle; embedded ranks; the rest. A free
+/// particle without such a path (no bond left, or a fragment cut loose from every prescribed
+/// particle) is *detached*: its equations are singular (any rigid motion solves them) and it
+/// carries no force, so it leaves the system.
 fn partition(roles: &[Role], springs: &[Spring]) -> (Vec<DofClass>, Vec<usize>, Vec<usize>) {
     let np = roles.len();
-    let mut bonded = vec![false; np];
+    // Union–find over free particles joined by intact free–free bonds.
+    let mut parent: Vec<usize> = (0..np).collect();
+    fn root(parent: &mut [usize], mut a: usize) -> usize {
+        while parent[a] != a {
+            parent[a] = parent[parent[a]];
+            a = parent[a];
+        }
+        a
+    }
     for s in springs {
-        bonded[s.i] = true;
-        bonded[s.j] = true;
+        if roles[s.i] == Role::Free && roles[s.j] == Role::Free {
+            let (a, b) = (root(&mut parent, s.i), root(&mut parent, s.j));
+            if a != b {
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+    }
+    let mut anchored = vec![false; np];
+    for s in springs {
+        for (p, q) in [(s.i, s.j), (s.j, s.i)] {
+            if roles[p] == Role::Free && roles[q] != Role::Free {
+                let r = root(&mut parent, p);
+                anchored[r] = true;
+            }
+        }
     }
     let (mut free, mut embedded) = (Vec::new(), Vec::new());
     let class = (0..np)
         .map(|p| match roles[p] {
-            Role::Free if bonded[p] => {
+            Role::Free if anchored[root(&mut parent, p)] => {
                 free.push(p);
                 DofClass::Free(free.len() - 1)
             }
@@ -219,6 +244,40 @@ fn partition(roles: &[Role], springs: &[Spring]) -> (Vec<DofClass>, Vec<usize>, 
         })
         .collect();
     (class, free, embedded)
+}
+
+/// Particles `p` whose own bonds leave a direction without stiffness (one bond, or collinear
+/// ones: the 2×2 sum B = Σ k n nᵀ has λ_min ≤ 1e-8 λ_max): the unit null direction of each.
+fn hanging_directions(class: &[DofClass], springs: &[Spring]) -> Vec<(usize, [f64; 2])> {
+    let mut b = vec![[0.0f64; 3]; class.len()];
+    for s in springs {
+        let bl = s.block();
+        for p in [s.i, s.j] {
+            b[p][0] += bl[0][0];
+            b[p][1] += bl[0][1];
+            b[p][2] += bl[1][1];
+        }
+    }
+    let mut out = Vec::new();
+    for (p, c) in class.iter().enumerate() {
+        let DofClass::Free(r) = *c else { continue };
+        let [a, o, d] = b[p];
+        let (m, h) = (0.5 * (a + d), (0.25 * (a - d) * (a - d) + o * o).sqrt());
+        let (lmax, lmin) = (m + h, m - h);
+        if lmin <= 1e-8 * lmax {
+            // Eigenvector of λ_min.
+            let v = if o.abs() > 1e-300 {
+                [lmin - d, o]
+            } else if a <= d {
+                [1.0, 0.0]
+            } else {
+                [0.0, 1.0]
+            };
+            let n = v[0].hypot(v[1]);
+            out.push((r, [v[0] / n, v[1] / n]));
+        }
+    }
+    out
 }
 
 /// Forces (N) of the linearised bonds on every particle at displacements `u`.
@@ -493,40 +552,71 @@ impl EquilibriumSolver {
         sorted.sort_by(f64::total_cmp);
         let med = sorted[sorted.len() / 2];
         self.eps = WEAK_SPRING * med;
-        self.weak = self
+        // First only the directions in which a particle hangs on collinear bonds; if K_ff is still
+        // not positive definite (a mechanism spread over several particles), the rule of the
+        // quasi-static reference: both DOFs of every free particle that lost a bond.
+        let hanging: Vec<(usize, Option<[f64; 2]>)> =
+            hanging_directions(&self.class, &self.springs)
+                .into_iter()
+                .map(|(r, v)| (r, Some(v)))
+                .collect();
+        let lost: Vec<(usize, Option<[f64; 2]>)> = self
             .free
             .iter()
             .enumerate()
             .filter(|&(_, &p)| weak_p[p])
-            .map(|(r, _)| r)
+            .map(|(r, _)| (r, None))
             .collect();
-        for &r in &self.weak {
-            t.push(Triplet::new(2 * r, 2 * r, self.eps));
-            t.push(Triplet::new(2 * r + 1, 2 * r + 1, self.eps));
-        }
         let n = 2 * nfree;
-        let kff = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &t)
-            .map_err(|e| faer_error("assembly", e))?;
         let t0 = Instant::now();
-        self.llt = Some(
-            Llt::try_new_with_symbolic(self.symbolic.clone(), kff.as_ref(), Side::Lower).map_err(
-                |e| {
-                    // Outside a run: step 0 (the caller knows its master step).
-                    Error::Instability {
-                        step: 0,
-                        message: format!(
-                        "equilibrium solver: K_ff is not positive definite ({e:?}): a mechanism \
-                         the weak spring does not hold"
-                    ),
+        let mut last_err = None;
+        for weak in [hanging, lost] {
+            let mut tw = t.clone();
+            for &(r, dir) in &weak {
+                let e = self.eps;
+                match dir {
+                    Some(v) => {
+                        tw.push(Triplet::new(2 * r, 2 * r, e * v[0] * v[0]));
+                        tw.push(Triplet::new(2 * r + 1, 2 * r, e * v[1] * v[0]));
+                        tw.push(Triplet::new(2 * r + 1, 2 * r + 1, e * v[1] * v[1]));
                     }
-                },
-            )?,
-        );
+                    None => {
+                        tw.push(Triplet::new(2 * r, 2 * r, e));
+                        tw.push(Triplet::new(2 * r + 1, 2 * r + 1, e));
+                    }
+                }
+            }
+            let kff = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &tw)
+                .map_err(|e| faer_error("assembly", e))?;
+            match Llt::try_new_with_symbolic(self.symbolic.clone(), kff.as_ref(), Side::Lower) {
+                Ok(llt) => {
+                    self.llt = Some(llt);
+                    self.weak = weak;
+                    self.stats.nnz_lower = kff.compute_nnz();
+                    last_err = None;
+                    break;
+                }
+                Err(e) => last_err = Some(e),
+            }
+        }
+        if let Some(e) = last_err {
+            // Outside a run: step 0 (the caller knows its master step).
+            return Err(Error::Instability {
+                step: 0,
+                message: format!(
+                    "equilibrium solver: K_ff is not positive definite ({e:?}): a mechanism \
+                     the weak spring does not hold"
+                ),
+            });
+        }
         self.stats.numeric_seconds = t0.elapsed().as_secs_f64();
         self.stats.factorisations += 1;
         self.stats.n_free_dofs = n;
-        self.stats.nnz_lower = kff.compute_nnz();
-        self.stats.n_weak_dofs = 2 * self.weak.len();
+        self.stats.n_weak_dofs = self
+            .weak
+            .iter()
+            .map(|w| if w.1.is_some() { 1 } else { 2 })
+            .sum();
         self.stats.n_detached = self
             .class
             .iter()
@@ -594,8 +684,9 @@ impl EquilibriumSolver {
         &self.embedded
     }
 
-    /// The weak spring in use (N/m) and the free ranks that carry it.
-    pub fn weak_spring(&self) -> (f64, &[usize]) {
+    /// The weak spring in use (N/m) and the free ranks that carry it, each with its direction
+    /// (None: on both DOFs).
+    pub fn weak_spring(&self) -> (f64, &[(usize, Option<[f64; 2]>)]) {
         (self.eps, &self.weak)
     }
 
@@ -1079,14 +1170,13 @@ mod tests {
         eq.refactor(&b).unwrap();
         assert_eq!(eq.classes()[p], DofClass::Detached);
         assert_eq!(eq.stats().symbolic_analyses, 2);
-        assert!(eq.stats().n_weak_dofs > 0);
+        // The neighbours keep enough bonds: no weak spring anywhere.
+        assert_eq!(eq.stats().n_weak_dofs, 0);
         let before = b.displacements()[p];
         eq.solve(&mut b).unwrap();
         assert_eq!(b.displacements()[p], before);
         let r = eq.residuals(&b).unwrap();
-        eprintln!("with a detached particle: residual {:.2e}", r.linear);
-        // The weak spring (1e-10 of the diagonal) on the neighbours is the only imbalance.
-        assert!(r.linear <= 1e-8, "{r:?}");
+        assert!(r.linear <= 1e-12, "{r:?}");
         // A further break with the same unknowns reuses the symbolic analysis.
         let q = eq.free_particles()[10];
         let [i, j] = b
@@ -1101,6 +1191,50 @@ mod tests {
         assert_eq!(eq.stats().symbolic_analyses, 2);
         assert_eq!(eq.stats().factorisations, 3);
         assert!(eq.bond_vector(i, j).is_none());
+    }
+
+    #[test]
+    fn hanging_particle_gets_a_directional_spring_and_a_fragment_detaches() {
+        let params = unbreakable();
+        let mut b = collared(12, 12, 3, &params);
+        prescribe(&mut b, &|x| [1e-5 * x[0], -0.5e-5 * x[1]]);
+        let eq0 = EquilibriumSolver::new(&b).unwrap();
+        let keys = b.keys().to_vec();
+        let at = |i: i64, j: i64| (0..keys.len()).find(|&p| keys[p] == [i, j]).unwrap();
+        // Particle (8, 8) keeps only its bond to (9, 8): it hangs along x.
+        let p = at(8, 8);
+        let q = at(9, 8);
+        for [i, j] in b.bond_pairs() {
+            if (i == p || j == p) && i != q && j != q {
+                b.break_bond(i, j);
+            }
+        }
+        let mut eq = eq0.clone();
+        eq.refactor(&b).unwrap();
+        assert!(matches!(eq.classes()[p], DofClass::Free(_)));
+        let (_, weak) = eq.weak_spring();
+        assert_eq!(weak.len(), 1, "{weak:?}");
+        let v = weak[0].1.expect("a directional spring");
+        assert!(
+            v[0].abs() < 1e-9 && (v[1].abs() - 1.0).abs() < 1e-9,
+            "{v:?}"
+        );
+        eq.solve(&mut b).unwrap();
+        assert!(eq.residuals(&b).unwrap().linear <= 1e-12);
+        // Cut the 2 × 2 block at (4..6, 4..6) loose: it detaches as a whole.
+        let block: Vec<usize> = (4..6)
+            .flat_map(|i| (4..6).map(move |j| (i, j)))
+            .map(|(i, j)| at(i, j))
+            .collect();
+        for [i, j] in b.bond_pairs() {
+            if block.contains(&i) != block.contains(&j) {
+                b.break_bond(i, j);
+            }
+        }
+        eq.refactor(&b).unwrap();
+        for &m in &block {
+            assert_eq!(eq.classes()[m], DofClass::Detached);
+        }
     }
 
     #[test]

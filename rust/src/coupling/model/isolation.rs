@@ -118,7 +118,9 @@ impl Model {
     /// changes.
     pub(super) fn equip(&self, sub: &mut Substructure, log: Option<&[[usize; 2]]>) -> Result<()> {
         let coupled = matches!(self.options.method, Method::Nsm | Method::PdFem);
-        if !coupled || self.options.solver != Solver::Equilibrium || self.options.linear_substructures
+        if !coupled
+            || self.options.solver != Solver::Equilibrium
+            || self.options.linear_substructures
         {
             return Ok(());
         }

@@ -16,7 +16,10 @@ impl Model {
             if let Some(region) = s.region() {
                 // At equilibrium the region is its superelement: S on its master nodes (§5.7).
                 let (nodes, _) = s.contribution();
-                let xb: Vec<f64> = nodes.iter().flat_map(|&n| [x[2 * n], x[2 * n + 1]]).collect();
+                let xb: Vec<f64> = nodes
+                    .iter()
+                    .flat_map(|&n| [x[2 * n], x[2 * n + 1]])
+                    .collect();
                 let mut yb = vec![0.0; xb.len()];
                 region.add_stiffness(&xb, &mut yb);
                 for (k, &n) in nodes.iter().enumerate() {

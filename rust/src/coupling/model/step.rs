@@ -9,8 +9,8 @@
 //! substructure solver (today: ADR iterations, [`AdrMode`]) is chosen there and nowhere else.
 
 use super::{Method, Model, StopAt, ENERGY_CHECK_EVERY};
-use crate::Error;
 use crate::coupling::substructure::{AdrMode, Substructure};
+use crate::Error;
 use crate::Result;
 
 /// The master's assembly of all force correctors into its right-hand side (the F + F~ of paper
