@@ -9,6 +9,12 @@ stamps, summary.json its wall time):
 * ``final_state``: for every array of final_state.npz, SHA-256 of its dtype, its shape and its
   C-order bytes.
 
+Since issue 13 the examples use the default solver (substructures at equilibrium); the stored
+hashes are of the paper's scheme, so every deck is run with ``[peridynamics] solver = "adr"`` added
+(:func:`adr_deck`, the file keeps its name), and the summary keys that the hashes' version did not
+have (:data:`ADDED_KEYS`: the solver's name and residual diagnostics, tested on their own) are left
+out of the hash.
+
 ``python tests/bitwise.py --write`` runs every deck of :data:`DECKS` through ``pdnsm run`` with 1
 and 2 threads, checks that both give the same hashes and writes them to
 ``tests/data/example_hashes.json``. The stored file was made on main at commit 3819697, before
@@ -37,11 +43,26 @@ THREADS = (1, 2)
 #: summary.json keys that describe how a run was executed (kept here as well as in
 #: pdnsm_rs.run so that this file can hash results of any version of the package).
 EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from")
+#: summary.json keys added after the hashes were made (issue 13).
+ADDED_KEYS = ("solver", "scheme", "substructure_residual_max", "substructure_nonlinear_residual_max")
+
+
+def adr_deck(deck: Path, tmp: Path) -> Path:
+    """A copy of ``deck`` in ``tmp`` (same file name) with ``solver = "adr"`` in [peridynamics]."""
+    text = deck.read_text()
+    head = "[peridynamics]"
+    assert text.count(head) == 1, f"{deck}: one [peridynamics] section expected"
+    i = text.index(head)
+    j = text.index("\n", i) + 1
+    tmp.mkdir(parents=True, exist_ok=True)
+    out = tmp / deck.name
+    out.write_text(text[:j] + 'solver = "adr"                 # the stored hashes are of this scheme\n' + text[j:])
+    return out
 
 
 def summary_hash(path: Path) -> str:
     s = json.loads(path.read_text())
-    for k in EXECUTION_KEYS:
+    for k in EXECUTION_KEYS + ADDED_KEYS:
         s.pop(k, None)
     if isinstance(s.get("deck"), str):  # the deck's path as given: only its name is a result
         s["deck"] = Path(s["deck"]).name
@@ -81,7 +102,8 @@ def main() -> int:
         for name in a.decks.split(","):
             per = {}
             for t in THREADS:
-                per[t] = run_hashes(ROOT / "examples" / f"{name}.toml", Path(tmp) / f"{name}-{t}", t)
+                deck = adr_deck(ROOT / "examples" / f"{name}.toml", Path(tmp) / "decks")
+                per[t] = run_hashes(deck, Path(tmp) / f"{name}-{t}", t)
             if per[1] != per[2]:
                 print(f"{name}: 1 and 2 threads differ", file=sys.stderr)
                 return 1

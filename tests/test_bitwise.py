@@ -1,6 +1,6 @@
-"""The example decks give bitwise the results stored before issue 12 moved the code (tests/bitwise.py
-says how the hashes were made). For the paper's scheme (ADR substructures) this must go on holding:
-a change that moves a floating-point operation of that scheme fails here."""
+"""The example decks, run with the paper's scheme (`solver = "adr"`), give bitwise the results stored
+before issue 12 moved the code (tests/bitwise.py says how the hashes were made). This must go on
+holding: a change that moves a floating-point operation of that scheme fails here."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bitwise import DECKS, HASHES, ROOT, THREADS, array_hashes, run_hashes
+from bitwise import DECKS, HASHES, ROOT, THREADS, adr_deck, array_hashes, run_hashes
 
 STORED = json.loads(HASHES.read_text())
 
@@ -25,7 +25,8 @@ def runs(tmp_path_factory) -> dict[tuple[str, int], dict]:
 
     def one(job: tuple[str, int]) -> dict:
         deck, threads = job
-        return run_hashes(ROOT / "examples" / f"{deck}.toml", tmp / f"{deck}-{threads}", threads)
+        path = adr_deck(ROOT / "examples" / f"{deck}.toml", tmp / f"decks-{deck}-{threads}")
+        return run_hashes(path, tmp / f"{deck}-{threads}", threads)
 
     out: dict[tuple[str, int], dict] = {}
     for threads in THREADS:

@@ -38,9 +38,13 @@ def case1_text(
     stop_at: str = "through_crack",
     vtk: bool = True,
     adaptive: bool = False,
+    solver: str = "equilibrium",
 ) -> str:
-    """Case I reduced: load increment 3 N/step (bonds break within ~1,200 steps)."""
+    """Case I reduced: load increment 3 N/step (bonds break after ~470 steps at equilibrium, ~1,200
+    with ADR)."""
     t = CASE1.replace("increment = 0.03", f"increment = {increment!r}")
+    if solver != "equilibrium":
+        t = t.replace("[peridynamics]", f'[peridynamics]\nsolver = "{solver}"', 1)
     t, n = re.subn(r"(?m)^max_steps\s*=.*$", f"max_steps = {max_steps}", t)
     assert n == 1, "the example deck's max_steps line moved"
     t = t.replace("record_every = 500", f"record_every = {record}")
@@ -86,22 +90,31 @@ def same_results(a: Path, b: Path) -> None:
             assert (a / "fields" / name).read_bytes() == (b / "fields" / name).read_bytes(), name
 
 
-def test_case1_restart_is_bitwise_identical(tmp_path: Path):
-    """Issue 7's acceptance test: case I to the through-crack in one go, and to step 800 + restart."""
-    deck = parse_deck(case1_text())
+@pytest.mark.parametrize("solver", ["equilibrium", "adr"])
+def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str):
+    """Issue 7's acceptance test: case I to the through-crack in one go, and in two parts with a
+    restart while bonds are breaking. At equilibrium the restart replays the region's log of
+    rank-1 updates (docs/physics.md §5.7), so it must be non-empty at the restart."""
+    deck = parse_deck(case1_text(solver=solver))
     one = tmp_path / "one"
     res = run_mod.run(deck, out=one, progress=False, threads=1)
     s = res.summary
+    assert s["solver"] == solver
     assert s["broken_bonds"] > 100, "the comparison must cover bond breakage"
-    assert s["failure_mode"] == "through_crack" and s["steps"] > 1200
-
+    assert s["failure_mode"] == "through_crack"
+    first = s["events"]["first_failure"]["step"]
+    assert s["steps"] > first + 2
+    # a record step while bonds are breaking: between the first failure and the through-crack
+    cut = next(int(k) for k in res.history["step"] if first < k < s["steps"])
     two = tmp_path / "two"
-    part1 = run_mod.run(deck, out=two, progress=False, threads=2, max_steps=800)
-    assert part1.summary["steps"] == 800 and part1.summary["broken_bonds"] == 0
+    part1 = run_mod.run(deck, out=two, progress=False, threads=2, max_steps=cut)
+    assert part1.summary["steps"] == cut and 0 < part1.summary["broken_bonds"] < s["broken_bonds"]
     ck = load_checkpoint(two)
-    assert ck.step == 800 and ck.run["post_done"] is False  # taken before step 800's record
+    assert ck.step == cut and ck.run["post_done"] is False  # taken before the step's record
+    if solver == "equilibrium":
+        assert len(ck.model["substructures"][0]["eq_log"]) > 0, "the restart must replay updates"
     res2 = run_mod.run(deck, progress=False, threads=2, resume=two)
-    assert res2.summary["resumed_from"] == 800
+    assert res2.summary["resumed_from"] == cut
     same_results(one, two)
     assert res2.summary["broken_bonds"] == s["broken_bonds"]
 
@@ -228,6 +241,8 @@ def test_tampered_state_is_refused_not_a_panic(tmp_path: Path):
         "bad_bond": lambda z: z.__setitem__("sub.0.broken", np.array([[0, 10**6]], dtype=np.int64)),
         "bad_element": lambda z: z.__setitem__("sub.0.elements", np.array([0, 10**6], dtype=np.int64)),
         "float_elements": lambda z: z.__setitem__("sub.0.elements", np.array([0.5])),
+        "bad_eq_log": lambda z: z.__setitem__("sub.0.eq_log", np.array([[0, 10**6]], dtype=np.int64)),
+        "intact_eq_log": lambda z: z.__setitem__("sub.0.eq_log", np.array([[0, 1]], dtype=np.int64)),
     }
     for name, spoil in variants.items():
         zz = {k: np.array(v, copy=True) for k, v in z.items()}

@@ -193,6 +193,8 @@ def test_binding_accepts_every_allowed_value_and_names_them_on_refusal():
 
     deck = parse_deck((ROOT / "tests" / "decks" / "good" / "small.toml").read_text())
     nodes, elements, cfg = model_config(deck)
+    # bond_factor = "paper" needs the ADR solver (the equilibrium solver refuses it: tested below)
+    cfg = {**cfg, "solver": "adr"}
     for name in ("kernel", "volume_correction", "surface_reference", "bond_factor", "surface_correction", "notch"):
         allowed = DECK_KEYS[f"peridynamics.{name}"]["choices"]
         for value in allowed:
@@ -201,6 +203,14 @@ def test_binding_accepts_every_allowed_value_and_names_them_on_refusal():
             _core.Model(nodes, elements, {**cfg, "pd": {**cfg["pd"], name: "zzz"}})
         expected = ", ".join(allowed[:-1]) + " or " + allowed[-1]
         assert f'peridynamics.{name} = "zzz": expected {expected}' in str(info.value)
+    for value in DECK_KEYS["peridynamics.solver"]["choices"]:
+        assert _core.Model(nodes, elements, {**cfg, "solver": value}).solver == value
+    with pytest.raises(DeckError) as info:
+        _core.Model(nodes, elements, {**cfg, "solver": "zzz"})
+    assert 'peridynamics.solver = "zzz": expected equilibrium or adr' in str(info.value)
+    # the equilibrium solver refuses the paper-literal bond factor, naming the key
+    with pytest.raises(Exception, match="peridynamics.bond_factor"):
+        _core.Model(nodes, elements, {**cfg, "solver": "equilibrium", "pd": {**cfg["pd"], "bond_factor": "paper"}})
     model = _core.Model(nodes, elements, cfg)
     for value in DECK_KEYS["analysis.stop_at"]["choices"]:
         assert model.advance(0, stop_at=value) == 0

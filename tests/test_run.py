@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import pdnsm_rs
 from pdnsm_rs.deck import parse_deck
@@ -116,12 +117,23 @@ def test_threads_give_bitwise_identical_results(tmp_path: Path):
     )[1:]
 
 
-def test_time_step_above_the_coupled_critical_one_is_refused(tmp_path: Path):
+def test_equilibrium_substructures_keep_the_masters_critical_step():
+    """docs/physics.md §5.7: at equilibrium the region is a superelement in place of K_s; case I's
+    coupled step is the master's own (an independent check: 1.548605e-5 s, against 8.73e-6 s with
+    the ADR collar)."""
     model = pdnsm_rs.build_model(parse_deck(deck_text(tail=COLUMN1)))
+    assert model.solver == "equilibrium"
+    assert model.critical_time_step == pytest.approx(model.critical_time_step_fe, rel=1e-6)
+    assert model.critical_time_step == pytest.approx(1.548605e-5, rel=1e-5)
+
+
+def test_time_step_above_the_coupled_critical_one_is_refused(tmp_path: Path):
+    adr = 'solver = "adr"'
+    model = pdnsm_rs.build_model(parse_deck(deck_text(tail=COLUMN1, extra_pd=adr)))
     crit = model.critical_time_step
     assert crit < 0.7 * model.critical_time_step_fe  # the collar stiffens the master (docs/physics.md §5.6)
     deck = tmp_path / "dt.toml"
-    deck.write_text(deck_text(extra_analysis=f"time_step = {1.1 * crit!r}", tail=COLUMN1))
+    deck.write_text(deck_text(extra_analysis=f"time_step = {1.1 * crit!r}", tail=COLUMN1, extra_pd=adr))
     p = cli("run", deck, "--out", tmp_path / "o", "--quiet")
     assert p.returncode == 2, p.stderr
     assert "analysis.time_step" in p.stderr and "Traceback" not in p.stderr
@@ -169,12 +181,13 @@ def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path
 
 
 def test_history_time_sums_the_steps_when_isolation_shortens_the_step(tmp_path: Path):
-    """history.csv's time is Σ Δt: creating a substructure shrinks the step (docs/physics.md §5.6), and
-    the time of the records before it must not be rescaled to the new step."""
+    """history.csv's time is Σ Δt: creating a substructure shrinks the step (docs/physics.md §5.6:
+    the ADR collar), and the time of the records before it must not be rescaled to the new step."""
     text = deck_text(
         load="increment = 3.0",
         steps=1200,
         record=100,
+        extra_pd='solver = "adr"',
         tail="\n[crack_detection]\nenabled = true\nthreshold = 0.4\nevery = 20\n",
     )
     deck = parse_deck(text)

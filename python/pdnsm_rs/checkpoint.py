@@ -201,7 +201,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             s = {"started": bool(sm["started"]), "damping": float(sm["damping"])}
             for key in ("elements", "u", "v", "f", "f_prev", "broken", "precut"):
                 s[key] = np.ascontiguousarray(data[f"sub.{k}.{key}"])
-            if f"sub.{k}.eq_log" in data.files:  # absent in checkpoints of ADR-only versions
+            if f"sub.{k}.eq_log" in data:  # absent in checkpoints of ADR-only versions
                 s["eq_log"] = np.ascontiguousarray(data[f"sub.{k}.eq_log"])
             subs.append(s)
         ms["substructures"] = subs

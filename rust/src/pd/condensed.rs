@@ -487,22 +487,22 @@ impl CondensedRegion {
                 return Ok(broken);
             }
             let cut = (1.0 - break_fraction) * rmax;
-            let hit: Vec<usize> = (0..self.watched.len())
+            let hit: Vec<(usize, Spring)> = (0..self.watched.len())
                 .filter(|&b| {
                     let r = stretch[b] / self.s0;
                     r >= 1.0 && r >= cut
                 })
+                .map(|b| (b, self.watched[b].spring))
                 .collect();
             self.stats.rounds += 1;
-            for b in hit {
-                let s = self.watched[b].spring;
+            for (b, s) in hit {
                 if !body.break_bond(s.i, s.j) {
                     return Err(Error::InvalidInput(format!(
                         "equilibrium region: watched bond ({}, {}) is not intact in the body",
                         s.i, s.j
                     )));
                 }
-                // A refactor inside may rebuild the watch list: find the bond again.
+                // A refactor inside may have rebuilt the watch list: find the bond again.
                 let b = if self
                     .watched
                     .get(b)
@@ -513,7 +513,10 @@ impl CondensedRegion {
                     match self.watched.iter().position(|w| w.alive && w.spring == s) {
                         Some(b) => b,
                         None => {
+                            // Not under watch any more: factorise the body as it is.
+                            self.stats.breaks += 1;
                             broken += 1;
+                            self.refactor(body)?;
                             continue;
                         }
                     }
