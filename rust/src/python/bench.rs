@@ -1,4 +1,5 @@
-//! `_core.bond_throughput`: the bond-force benchmark (docs/design.md §4.1).
+//! `_core.bond_throughput`: the bond-force benchmark (docs/design.md §4.1); `_core.team_stats`: how
+//! the thread teams' phases ran (docs/design.md §7).
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -28,5 +29,19 @@ pub fn bond_throughput<'py>(
     d.set_item("seconds_per_step", r.seconds_per_step)?;
     d.set_item("bond_updates_per_second", r.bond_updates_per_second)?;
     d.set_item("threads", r.threads)?;
+    Ok(d)
+}
+
+/// How the phases of every thread team of this process ran so far (docs/design.md §7): parallel
+/// phases, phases run serially because the team was starved, starved windows, and parts the
+/// callers took over from late workers.
+#[pyfunction]
+pub fn team_stats<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    let (parallel, serial, starved, taken) = crate::par::process_stats();
+    let d = PyDict::new(py);
+    d.set_item("parallel_phases", parallel)?;
+    d.set_item("serial_phases", serial)?;
+    d.set_item("starved_windows", starved)?;
+    d.set_item("parts_taken_over", taken)?;
     Ok(d)
 }

@@ -7,7 +7,7 @@
 //! - `state.rs`: `Model.state()` / `Model.restore()` dicts (checkpoints) and the events dict.
 //! - `arrays.rs`: numpy conversions.
 //! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`.
-//! - `bench.rs`: `_core.bond_throughput()`.
+//! - `bench.rs`: `_core.bond_throughput()`, `_core.team_stats()`.
 //! - `errors.rs`: the exception types.
 
 use pyo3::prelude::*;
@@ -27,6 +27,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     m.add_class::<model::PyModel>()?;
     m.add_function(wrap_pyfunction!(bench::bond_throughput, m)?)?;
+    m.add_function(wrap_pyfunction!(bench::team_stats, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::deck_keys, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
