@@ -59,9 +59,9 @@ def case1_text(
     return t
 
 
-def same_results(a: Path, b: Path) -> None:
+def same_results(a: Path, b: Path, ignore: tuple[str, ...] = ()) -> None:
     """final_state.npz, history.csv, snapshots.npz, fields.pvd and every .vtu bitwise; summary.json
-    equal but for the timing keys."""
+    equal but for the timing keys (and the keys in ``ignore``, e.g. ``deck``: the deck's path)."""
     assert (a / "history.csv").read_bytes() == (b / "history.csv").read_bytes()
     with np.load(a / "final_state.npz") as za, np.load(b / "final_state.npz") as zb:
         assert sorted(za.files) == sorted(zb.files)
@@ -73,7 +73,7 @@ def same_results(a: Path, b: Path) -> None:
         for k in za.files:
             assert za[k].tobytes() == zb[k].tobytes(), k
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
-    for key in run_mod.EXECUTION_KEYS:
+    for key in (*run_mod.EXECUTION_KEYS, *ignore):
         sa.pop(key, None)
         sb.pop(key, None)
     assert sa == sb

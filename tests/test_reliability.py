@@ -7,6 +7,7 @@ checkpoint" means: it reproduces the uninterrupted results.
 
 from __future__ import annotations
 
+import errno
 import functools
 import importlib
 import json
@@ -250,3 +251,108 @@ def test_sigint_in_process_raises_run_interrupted(tmp_path: Path):
         timer.cancel()
     assert isinstance(e.value, run_mod.RunInterrupted) and e.value.exit_code == 130
     assert load_checkpoint(tmp_path / "o").run["reason"] == "interrupt"
+
+
+# ---- a full disk, an unwritable results directory (issue 16 item 5) --------------------------------
+
+FULL = dict(max_steps=1000, stop_at="max_steps", record=100, checkpoint_every=2, vtk=True)
+
+
+def _no_space(*_a, **_k):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def _full_setup(tmp_path: Path) -> tuple[Path, Path]:
+    deck = tmp_path / "d.toml"
+    deck.write_text(case1_text(**FULL))
+    return deck, tmp_path / "run"
+
+
+def _resume_equals_one_go(tmp_path: Path, deck: Path, out: Path, capsys) -> None:
+    from pdnsm_rs import cli
+
+    assert cli.main(["run", str(deck), "--resume", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    ref = tmp_path / "ref"
+    run_mod.run(parse_deck(deck.read_text(), source=str(deck)), out=ref, progress=False, threads=1)
+    same_results(ref, out)
+
+
+def test_a_full_disk_mid_run_names_the_file_and_the_step_and_resumes(tmp_path: Path, monkeypatch, capsys):
+    from pdnsm_rs import cli, output
+
+    deck, out = _full_setup(tmp_path)
+    real = output.write_vtu
+
+    def fills_at_record_5(path, *a, **k):
+        if Path(path).name == "pd_000005.vtu":  # the record of step 500
+            with open(path, "wb") as f:  # a partial file, as a full disk leaves it
+                f.write(b"<?xml")
+            _no_space()
+        return real(path, *a, **k)
+
+    monkeypatch.setattr(output, "write_vtu", fills_at_record_5)
+    code = cli.main(["run", str(deck), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert str(out / "fields" / "pd_000005.vtu") in err and "at step 500" in err and "No space left" in err
+    assert "Traceback" not in err and "unexpected error" not in err
+    assert f"--resume {out}" in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["error"].startswith("OutputError: cannot write") and "pd_000005.vtu" in s["error"]
+    assert s["steps"] == 500
+    assert not (out / "fields" / "pd_000005.vtu").exists(), "the partial file is removed"
+    assert read_history(out)["step"].tolist() == [0, 100, 200, 300, 400, 500]
+    assert load_checkpoint(out).step == 400  # the last good one (every 2nd record)
+    check_pvd(out)
+    monkeypatch.undo()
+    _resume_equals_one_go(tmp_path, deck, out, capsys)
+
+
+def test_a_failed_checkpoint_write_keeps_the_previous_checkpoint(tmp_path: Path, monkeypatch, capsys):
+    from pdnsm_rs import checkpoint as ckpt_mod
+    from pdnsm_rs import cli
+
+    deck, out = _full_setup(tmp_path)
+    real = ckpt_mod.atomic_write
+    calls = {"n": 0}
+
+    def second_fails(path, write, **kw):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the checkpoint of step 400: the disk fills while it is written
+            def partial(f):
+                f.write(b"PK\x03\x04")
+                _no_space()
+
+            return real(path, partial, **kw)
+        return real(path, write, **kw)
+
+    monkeypatch.setattr(ckpt_mod, "atomic_write", second_fails)
+    code = cli.main(["run", str(deck), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert str(out / CHECKPOINT_NAME) in err and "at step 400" in err and "Traceback" not in err
+    assert load_checkpoint(out).step == 200  # the previous one, intact
+    assert not list(out.glob(".checkpoint.npz.*")), "no temporary file left behind"
+    s = json.loads((out / "summary.json").read_text())
+    assert "checkpoint.npz" in s["error"] and s["steps"] == 400
+    monkeypatch.undo()
+    _resume_equals_one_go(tmp_path, deck, out, capsys)
+
+
+def test_an_output_directory_that_cannot_be_made_or_written_exits_2(tmp_path: Path, monkeypatch, capsys):
+    from pdnsm_rs import cli
+
+    deck, _ = _full_setup(tmp_path)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert cli.main(["run", str(deck), "--out", str(blocker / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(blocker / "out") in err and "cannot create the output directory" in err
+    # a full disk before the start: the probe write fails
+    monkeypatch.setattr(os, "fsync", _no_space)
+    out = tmp_path / "out"
+    assert cli.main(["run", str(deck), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: cannot write to the output directory: No space left on device" in err
+    assert "Traceback" not in err
+    assert list(out.iterdir()) == [], "nothing written, the probe removed"

@@ -47,6 +47,7 @@ __all__ = [
     "ResultWriter",
     "atomic_write",
     "json_safe",
+    "named_os_error",
     "read_history",
     "read_snapshots",
     "read_summary",
@@ -84,14 +85,28 @@ os.umask(_UMASK)
 # --------------------------------------------------------------------------------------------------
 
 
+def named_os_error(e: OSError, path: str | os.PathLike[str]) -> OSError:
+    """``e`` with ``path`` as its file name (a failed ``write`` on an open file names none; a
+    temporary file's name would mislead): the error a run reports (docs/design.md §4.5)."""
+    if e.filename is not None and Path(os.fsdecode(e.filename)) == Path(path):
+        return e
+    named = OSError(e.errno, e.strerror or str(e), os.fspath(path))
+    named.__cause__ = e
+    return named
+
+
 def atomic_write(
     path: str | os.PathLike[str], write: Callable[[IO[bytes]], None], *, fsync: bool = False
 ) -> Path:
     """Write ``path`` atomically: ``write(f)`` fills a temporary file in the same directory, which then
     replaces ``path`` with :func:`os.replace`, so readers see either the old or the new file, never a
-    partial one (also after SIGKILL)."""
+    partial one (also after SIGKILL). On a failure (a full disk) the old file is kept, the
+    temporary one removed, and the OSError names ``path``."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise named_os_error(e, path) from None
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
         with os.fdopen(fd, "wb") as f:
@@ -100,11 +115,13 @@ def atomic_write(
             if fsync:
                 os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(e, OSError):
+            raise named_os_error(e, path) from None
         raise
     return path
 
@@ -232,12 +249,16 @@ class ResultWriter:
         self._snap_replaced: list[np.ndarray] = []
         self._last: dict[str, np.ndarray] = {}
         self._finished = False
-        self._history_file: IO[str] | None = open(  # noqa: SIM115 - kept open across records
-            self.out_dir / "history.csv", "w", newline="", encoding="utf-8"
-        )
-        self._csv = csv.writer(self._history_file, lineterminator="\n")
-        self._csv.writerow(HISTORY_COLUMNS)
-        self._history_file.flush()
+        hist = self.out_dir / "history.csv"
+        try:
+            self._history_file: IO[str] | None = open(  # noqa: SIM115 - kept open across records
+                hist, "w", newline="", encoding="utf-8"
+            )
+            self._csv = csv.writer(self._history_file, lineterminator="\n")
+            self._csv.writerow(HISTORY_COLUMNS)
+            self._history_file.flush()
+        except OSError as exc:
+            raise named_os_error(exc, hist) from None
 
     # ---- bookkeeping -----------------------------------------------------------------------------
 
@@ -360,8 +381,11 @@ class ResultWriter:
 
         k = self.records
         assert self._history_file is not None
-        self._csv.writerow(row)
-        self._history_file.flush()
+        try:
+            self._csv.writerow(row)
+            self._history_file.flush()
+        except OSError as exc:
+            raise named_os_error(exc, self.out_dir / "history.csv") from None
         for c, cell in zip(HISTORY_COLUMNS, row):
             self._columns[c].append(int(cell) if c in INT_COLUMNS else float(cell))
         self._snap_x.append(x.astype(np.float32))
@@ -384,8 +408,8 @@ class ResultWriter:
     ) -> None:
         if x.shape[0]:
             name = f"fields/pd_{k:06d}.vtu"
-            write_vtu(
-                self.out_dir / name,
+            self._vtu(
+                name,
                 points3(x),
                 "vertex",
                 np.arange(x.shape[0], dtype=np.int64),
@@ -394,8 +418,8 @@ class ResultWriter:
             self._pvd_entries.append((load, 0, name))
         if self.fe_nodes.shape[0] and self.fe_elements.shape[0]:
             name = f"fields/fe_{k:06d}.vtu"
-            write_vtu(
-                self.out_dir / name,
+            self._vtu(
+                name,
                 points3(self.fe_nodes),
                 "quad",
                 self.fe_elements,
@@ -404,6 +428,16 @@ class ResultWriter:
             )
             self._pvd_entries.append((load, 1, name))
         self._write_pvd()
+
+    def _vtu(self, name: str, *args: Any) -> None:
+        """One .vtu file of a record; a failed write (a full disk) removes the partial file and
+        names the file."""
+        path = self.out_dir / name
+        try:
+            write_vtu(path, *args)
+        except OSError as exc:
+            path.unlink(missing_ok=True)
+            raise named_os_error(exc, path) from None
 
     def _write_pvd(self) -> None:
         """Rewrite the ParaView collection atomically (timestep = load, part 0 = PD, 1 = FE)."""

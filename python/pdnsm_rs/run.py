@@ -43,9 +43,11 @@ Reliability (issue 7):
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,13 +58,21 @@ import numpy as np
 from pdnsm_rs import _core
 from pdnsm_rs import checkpoint as ckpt
 from pdnsm_rs.build import build_model, model_config
-from pdnsm_rs.errors import DeckError, InstabilityError, MeshError, PdnsmError, TimeStepError, UnsupportedError
-from pdnsm_rs.output import ResultWriter
+from pdnsm_rs.errors import (
+    DeckError,
+    InstabilityError,
+    MeshError,
+    OutputError,
+    PdnsmError,
+    TimeStepError,
+    UnsupportedError,
+)
+from pdnsm_rs.output import ResultWriter, atomic_write, json_safe
 from pdnsm_rs.policy import MasterState, policy_from_deck
 from pdnsm_rs.signals import RunInterrupted, SignalGuard
 from pdnsm_rs.summary import run_summary
 
-__all__ = ["Result", "RunInterrupted", "RunLoop", "run"]
+__all__ = ["Result", "RunInterrupted", "RunLoop", "check_output_dir", "run"]
 
 #: summary.json keys that describe how the run was executed, not its results (they may differ
 #: between a run in one go and a resumed one).
@@ -71,6 +81,33 @@ EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from")
 #: Steps per call into the core at the start of a run, between two signal checks; adapted to
 #: ~0.5 s of stepping after every chunk (:meth:`RunLoop.advance_chunk`).
 FIRST_SIGNAL_CHUNK = 500
+
+
+#: Bytes the output-directory check writes (and removes): a disk without this much room fails it.
+PROBE_BYTES = 1 << 16
+
+
+def check_output_dir(path: str | os.PathLike[str]) -> Path:
+    """Create the results directory ``path`` (with its parents) and write, fsync and remove a
+    small probe file in it, so that a directory that cannot be created or written, or a full disk,
+    is found before a run starts: :class:`DeckError` naming the directory (CLI exit 2)."""
+    p = Path(path)
+    what = "create"
+    try:
+        if p.exists() and not p.is_dir():
+            raise DeckError(f"{p}: the output directory is a file")
+        p.mkdir(parents=True, exist_ok=True)
+        what = "write to"
+        fd, tmp = tempfile.mkstemp(prefix=".pdnsm-probe-", dir=p)
+        try:
+            os.write(fd, b"\0" * PROBE_BYTES)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+            os.unlink(tmp)
+    except OSError as e:
+        raise DeckError(f"{p}: cannot {what} the output directory: {e.strerror or e}") from None
+    return p
 
 
 @dataclass
@@ -148,6 +185,7 @@ class RunLoop:
             self.out_dir = self.resumed.path.parent
         else:
             self.out_dir = deck.output_dir()
+        check_output_dir(self.out_dir)
         self.model = _build_model(deck, threads, config_overrides)
         self.policy = policy_from_deck(deck)
         self.critical_stretch = deck.critical_stretch() or 0.0
@@ -432,6 +470,8 @@ class RunLoop:
             error = e
         except PdnsmError as e:
             error = e
+        except OSError as e:  # a results file could not be written (a full disk): stop cleanly
+            error = OutputError(e.filename, self.model.step, e)
         finally:
             if self.bar is not None:
                 self.bar.close()
@@ -444,37 +484,51 @@ class RunLoop:
 
     def finish(self, interrupted: Optional[RunInterrupted] = None, error: Optional[BaseException] = None) -> Result:
         """Write the checkpoint, summary.json, final_state.npz, snapshots.npz and the figures;
-        re-raise the run's error (``interrupted`` first)."""
+        re-raise the run's error (``interrupted`` first).
+
+        After a failed write (:class:`OutputError`, e.g. a full disk) no checkpoint is written
+        (the last good one stays: the state at the failed write is half recorded), the other files
+        are written when there is room, and at least summary.json with the error is tried; a
+        write that fails here turns the run's outcome into that :class:`OutputError`."""
         model, writer = self.model, self.writer
         wall = self.wall_time()
         post_done = self.post_done
-        unstable = isinstance(error, InstabilityError)
         checkpoint_path: Optional[Path] = None
-        if interrupted is not None:
-            # the model is consistent (the core stops between steps): resume from exactly here
-            snap = self.snapshot(post_done, "interrupt")
-            snap["run"]["signal"] = interrupted.signame
-            checkpoint_path = self.save(snap)
-            # a last record of the state at the interruption (a restart drops it: it is not in the
-            # checkpoint, and the run in one go has no record at this step)
-            if writer.records == 0 or int(writer.history["step"][-1]) != model.step:
-                self.record()
-        elif error is None and self.checkpoint_every > 0:
-            snap = self.final_snapshot if self.final_snapshot is not None else self.snapshot(post_done, "end")
-            snap["run"]["stopped"] = bool(self.stopped)
-            checkpoint_path = self.save(snap)
-        summary = run_summary(
-            deck=self.deck,
-            model=model,
-            history=writer.history,
-            records=writer.records,
-            threads=self.threads,
-            wall=wall,
-            interrupted=interrupted,
-            error=error,
-            resumed_from=self.resumed_from,
-            checkpoint_name=None if checkpoint_path is None else checkpoint_path.name,
-        )
+        try:
+            if isinstance(error, OutputError):
+                pass
+            elif interrupted is not None:
+                # the model is consistent (the core stops between steps): resume from exactly here
+                snap = self.snapshot(post_done, "interrupt")
+                snap["run"]["signal"] = interrupted.signame
+                checkpoint_path = self.save(snap)
+                # a last record of the state at the interruption (a restart drops it: it is not in
+                # the checkpoint, and the run in one go has no record at this step)
+                if writer.records == 0 or int(writer.history["step"][-1]) != model.step:
+                    self.record()
+            elif error is None and self.checkpoint_every > 0:
+                snap = self.final_snapshot if self.final_snapshot is not None else self.snapshot(post_done, "end")
+                snap["run"]["stopped"] = bool(self.stopped)
+                checkpoint_path = self.save(snap)
+        except OSError as e:
+            error, interrupted = OutputError(e.filename, model.step, e), None
+        unstable = isinstance(error, InstabilityError)
+
+        def summary_now() -> dict[str, Any]:
+            return run_summary(
+                deck=self.deck,
+                model=model,
+                history=writer.history,
+                records=writer.records,
+                threads=self.threads,
+                wall=wall,
+                interrupted=interrupted,
+                error=error,
+                resumed_from=self.resumed_from,
+                checkpoint_name=None if checkpoint_path is None else checkpoint_path.name,
+            )
+
+        summary = summary_now()
         if unstable:
             final_state = None  # the writer falls back to the last record
         else:
@@ -487,8 +541,15 @@ class RunLoop:
                 "fe_u": model.fe_u(),
                 "fe_elements": model.fe_elements(),
             }
-        writer.finish(summary, final_state)
-        if self.deck.output.plots:
+        try:
+            writer.finish(summary, final_state)
+        except OSError as e:
+            writer.close()
+            if not isinstance(error, OutputError):
+                error, interrupted = OutputError(e.filename, model.step, e), None
+                summary = summary_now()
+            self._write_summary_only(summary)
+        if self.deck.output.plots and not isinstance(error, OutputError):
             try:
                 from pdnsm_rs.plot import plot_results
 
@@ -501,6 +562,14 @@ class RunLoop:
         if error is not None:
             raise error
         return result
+
+    def _write_summary_only(self, summary: dict[str, Any]) -> None:
+        """summary.json alone (after a failed write at the end), if there is room for it."""
+        text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
+        try:
+            atomic_write(self.out_dir / "summary.json", lambda f: f.write(text.encode()), fsync=True)
+        except OSError as e:
+            print(f"pdnsm: warning: summary.json not written either: {e.strerror or e}", file=sys.stderr)
 
 
 def _build_model(deck, threads: Optional[int], overrides: Optional[dict[str, Any]]) -> "_core.Model":
