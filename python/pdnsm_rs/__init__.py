@@ -1,7 +1,7 @@
 """pdnsm-rs: cracking in structures with peridynamics coupled to the numerical substructure method.
 
 Public API (docs/design.md §4.4): :func:`load_deck`, :func:`run` (-> :class:`Result` with ``.summary``,
-``.history``, ``.out``), the exception types, and the core classes for scripting
+``.history``, ``.out``), :func:`sweep` (a parameter study, -> its table of runs), the exception types, and the core classes for scripting
 (:class:`Model`, :func:`build_model`).
 """
 
@@ -19,6 +19,7 @@ from pdnsm_rs.errors import (
     InstabilityError,
     InterruptedError,
     MeshError,
+    OutputError,
     PdnsmError,
     TimeStepError,
     UnsupportedError,
@@ -44,6 +45,19 @@ def run(deck, out=None, progress=True, threads=None, max_steps=None, **kwargs):
     return _run_module.run(deck, out=out, progress=progress, threads=threads, max_steps=max_steps, **kwargs)
 
 
+# The same for ``pdnsm_rs.sweep`` (the module; the function of that name follows).
+from pdnsm_rs import sweep as _sweep_module  # noqa: E402
+
+
+def sweep(deck, params, jobs=None, out=None, resume=False, max_steps=None, progress=True, executor=None):
+    """Run a deck over the product of ``params`` (``{"peridynamics.critical_stretch": [6e-5, 8e-5]}``),
+    each run in its own process with one thread, ``jobs`` at a time; returns the table of runs (a
+    pandas DataFrame when pandas is installed, else a list of dicts). See :mod:`pdnsm_rs.sweep`."""
+    return _sweep_module.sweep(
+        deck, params, jobs=jobs, out=out, resume=resume, max_steps=max_steps, progress=progress, executor=executor
+    )
+
+
 def build_model(deck, threads=None):
     """The core :class:`Model` of a deck, for scripting."""
     from pdnsm_rs.build import build_model as _build
@@ -55,6 +69,7 @@ __all__ = [
     "__version__",
     "load_deck",
     "run",
+    "sweep",
     "build_model",
     "Model",
     "PdnsmError",
@@ -64,4 +79,5 @@ __all__ = [
     "UnsupportedError",
     "InstabilityError",
     "InterruptedError",
+    "OutputError",
 ]

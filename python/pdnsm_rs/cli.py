@@ -1,7 +1,9 @@
 """The ``pdnsm`` command (also ``python -m pdnsm_rs``), docs/design.md §4.1.
 
 Exit codes: 0 success; 2 bad input (deck, mesh, time step, a checkpoint that does not fit the
-deck: a DeckError, message on stderr, no traceback); 1 failed run (instability, any other error);
+deck, an output directory that cannot be written: a DeckError, message on stderr, no traceback);
+1 failed run (instability, a results file that could not be written mid-run, any other error; for
+``pdnsm sweep``: any run failed, the last line says how many);
 130 interrupted by SIGINT (Ctrl-C), 143 by SIGTERM (128 + the signal number; results and a
 checkpoint are written, ``pdnsm run DECK --resume DIR`` continues). Set the environment variable
 PDNSM_DEBUG=1 to get full tracebacks of unexpected errors.
@@ -34,6 +36,8 @@ examples:
   pdnsm run examples/case1.toml --method fe   the linear-elastic master alone (a quick reference)
   pdnsm run examples/case1.toml --resume results/case1   continue from its checkpoint.npz
   pdnsm plot results/case1                    redraw the figures of a results directory
+  pdnsm sweep examples/case1.toml --set peridynamics.critical_stretch=6e-5,8e-5,1e-4 --jobs 2
+                                              three runs, 2 at a time, into results/case1_sweep/
   pdnsm bench --grid 200x200 --steps 50 --json
 
 exit codes: 0 ok, 2 bad deck, 1 failed run, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
@@ -135,6 +139,41 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pl.add_argument("dir", metavar="DIR", help="a results directory")
 
+    sw = sub.add_parser(
+        "sweep",
+        help="run a deck over the product of some keys' values (a parameter study)",
+        description="Run DECK once for every combination of the --set values, each run as its own "
+        "'pdnsm run --threads 1' process, N at a time. Every run's deck is validated first (a bad "
+        "key or value: exit 2, nothing runs). Writes one results directory per run (named by its "
+        "values), sweep.csv (one row per run: the values, the summary's loads, steps, wall time, "
+        "status) and sweep.png. A failing run does not stop the others; exit 1 if any failed. "
+        "Ctrl-C stops every run cleanly (each writes its checkpoint); --resume skips the finished "
+        "runs and continues the interrupted ones.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sw.add_argument("deck", metavar="DECK", help="the TOML deck")
+    sw.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a deck key (dotted, [i] for arrays of tables: load[0].increment) and its values, read "
+        "as TOML values (a bare word is a string): peridynamics.critical_stretch=6e-5,8e-5; "
+        "repeat for more keys (the product is run)",
+    )
+    sw.add_argument("--jobs", type=_positive_int, metavar="N", help="runs at a time (default: the cores)")
+    sw.add_argument("--out", metavar="DIR", help="sweep directory (default: results/<deck stem>_sweep)")
+    sw.add_argument("--resume", action="store_true", help="skip finished runs, continue interrupted ones")
+    sw.add_argument("--max-steps", type=_positive_int, metavar="N", help="override analysis.max_steps of every run")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar, no line per run")
+    sw.add_argument(
+        "--mpi",
+        action="store_true",
+        help="hand the runs to mpi4py.futures (under mpirun: mpirun -n K pdnsm sweep ... --mpi); "
+        "needs mpi4py",
+    )
+
     b = sub.add_parser(
         "bench",
         help="measure the PD bond-force throughput",
@@ -186,8 +225,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
         extra["max_steps"] = args.max_steps
     if resume:
         extra["resume"] = resume
+    from pdnsm_rs.errors import OutputError
+
     try:
         result = run_mod.run(deck, out=out, progress=not args.quiet, threads=threads, **extra)
+    except OutputError as exc:
+        where = Path(resume) if (resume and out is None) else out
+        ck = Path(where) / "checkpoint.npz" if where is not None else None
+        _err(f"pdnsm: {exc}")
+        if ck is not None and ck.exists():
+            _err(f"pdnsm: the results so far and the last checkpoint {ck} are kept; make room, then "
+                 f"continue with: pdnsm run {args.deck} --resume {where}")
+        return 1
     except KeyboardInterrupt as exc:
         where = Path(resume) if (resume and out is None) else out
         ck = Path(where) / "checkpoint.npz" if where is not None else None
@@ -200,6 +249,44 @@ def _cmd_run(args: argparse.Namespace) -> int:
         keys = ("steps", "final_load", "elastic_limit_load", "ultimate_load", "failure_mode")
         brief = ", ".join(f"{k} = {s[k]}" for k in keys if k in s)
         print(f"results in {where}" + (f" ({brief})" if brief else ""))
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import importlib
+
+    sweep_mod = importlib.import_module("pdnsm_rs.sweep")
+    from pdnsm_rs.deck import load_deck
+    from pdnsm_rs.errors import DeckError
+
+    if not args.sets:
+        raise DeckError("pdnsm sweep: give at least one --set KEY=V1,V2,...")
+    params = sweep_mod.parse_set(args.sets)
+    deck = load_deck(args.deck)
+    import contextlib
+
+    with sweep_mod.mpi_executor() if args.mpi else contextlib.nullcontext() as executor:
+        if args.mpi and executor is None:  # an MPI worker rank: it has served the runs
+            return 0
+        rows = sweep_mod.sweep(
+            deck,
+            params,
+            jobs=args.jobs,
+            out=args.out,
+            resume=args.resume,
+            max_steps=args.max_steps,
+            progress=not args.quiet,
+            executor=executor,
+            echo=None if args.quiet else print,
+        )
+    rows = rows.to_dict("records") if hasattr(rows, "to_dict") else rows
+    out = Path(args.out) if args.out else sweep_mod._default_out(deck)
+    failed = sum(1 for r in rows if r.get("status") != "ok")
+    if failed:
+        print(f"pdnsm sweep: {failed} of {len(rows)} runs failed (see {out / 'sweep.csv'})", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        print(f"pdnsm sweep: all {len(rows)} runs ok; {out / 'sweep.csv'}, {out / 'sweep.png'}")
     return 0
 
 
@@ -236,7 +323,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"run": _cmd_run, "validate": _cmd_validate, "plot": _cmd_plot, "bench": _cmd_bench}
+_COMMANDS = {
+    "run": _cmd_run,
+    "validate": _cmd_validate,
+    "sweep": _cmd_sweep,
+    "plot": _cmd_plot,
+    "bench": _cmd_bench,
+}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -269,6 +362,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if debug:
             traceback.print_exc()
         _err(f"pdnsm: {type(exc).__name__}: {exc}")
+        return 1
+    except OSError as exc:  # a file that could not be written outside a run's loop (a full disk)
+        if debug:
+            traceback.print_exc()
+        where = f"cannot write {exc.filename}: " if exc.filename else ""
+        _err(f"pdnsm: {where}{exc.strerror or exc}")
         return 1
     except Exception as exc:
         if debug:
