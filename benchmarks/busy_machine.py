@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -50,6 +51,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hogs", default="0,1,2", help="numbers of CPU-bound processes beside the run")
     ap.add_argument("--smoke", action="store_true", help="600 steps, 1 repeat, 0 and 1 hog (tests)")
     a = ap.parse_args(argv)
+    # SIGTERM unwinds (SystemExit), so that the processes started here are stopped, not orphaned
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     if a.smoke:
         a.steps, a.repeats, a.hogs = 600, 1, "0,1"
     levels = [int(x) for x in a.hogs.split(",") if x.strip()]

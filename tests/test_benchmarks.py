@@ -114,3 +114,20 @@ def test_parallel_substructures_smoke() -> None:
     assert d["substructures"] == 2
     assert d["seconds_per_step_1_thread"] > 0 and d["seconds_per_step_2_threads"] > 0
     assert len(d["all_runs"]["1"]) == len(d["all_runs"]["2"]) == 1
+
+
+def test_busy_machine_smoke():
+    d = run_script("busy_machine.py", "--smoke")
+    assert d["benchmark"] == "busy_machine" and d["steps"] == 600
+    assert set(d["by_hogs"]) == {"0", "1"}
+    for level in d["by_hogs"].values():
+        runs = level["runs"]["1"] + level["runs"]["default"]
+        assert all(r["steps"] == 600 for r in runs)
+        assert {r["threads_used"] for r in level["runs"]["1"]} == {1}
+        assert level["default_threads"] == d["cores"]
+        # the results do not depend on the thread count or the load beside the run
+        assert level["same_final_load"]
+        assert level["default_over_one"] == pytest.approx(
+            level["default_loop_s"]["median"] / level["one_thread_loop_s"]["median"]
+        )
+    assert d["checks"]["idle_speedup"] == pytest.approx(1 / d["by_hogs"]["0"]["default_over_one"])

@@ -356,3 +356,50 @@ def test_an_output_directory_that_cannot_be_made_or_written_exits_2(tmp_path: Pa
     assert f"{out}: cannot write to the output directory: No space left on device" in err
     assert "Traceback" not in err
     assert list(out.iterdir()) == [], "nothing written, the probe removed"
+
+
+@pytest.fixture()
+def small_tmpfs(tmp_path: Path):
+    """A 3 MiB tmpfs (needs root and mount(8)); skipped where it cannot be mounted."""
+    where = tmp_path / "small"
+    where.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(where)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def test_a_real_full_disk_stops_cleanly_and_the_checkpoint_resumes(tmp_path: Path, small_tmpfs: Path):
+    import shutil
+
+    deck = tmp_path / "d.toml"
+    deck.write_text(case1_text(**dict(FULL, checkpoint_every=1)))
+    out = small_tmpfs / "run"
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert p.returncode == 1, p.stderr
+    assert "Traceback" not in p.stderr and "unexpected error" not in p.stderr
+    assert f"cannot write {out}" in p.stderr and " at step " in p.stderr and "No space left" in p.stderr
+    step = int(p.stderr.split(" at step ")[1].split(":")[0])
+    hist = read_history(out)
+    assert 0 <= hist["step"][-1] <= step
+    ck = load_checkpoint(out)
+    assert ck.step <= step
+    # make room (here: move the directory to a disk with room), then resume from that checkpoint
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved)
+    r = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--resume", str(moved), "--quiet"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    ref = tmp_path / "ref"
+    run_mod.run(parse_deck(deck.read_text(), source=str(deck)), out=ref, progress=False, threads=1)
+    same_results(ref, moved)

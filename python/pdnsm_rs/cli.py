@@ -265,22 +265,30 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     deck = load_deck(args.deck)
     import contextlib
 
+    out = Path(args.out) if args.out else sweep_mod._default_out(deck)
     with sweep_mod.mpi_executor() if args.mpi else contextlib.nullcontext() as executor:
         if args.mpi and executor is None:  # an MPI worker rank: it has served the runs
             return 0
-        rows = sweep_mod.sweep(
-            deck,
-            params,
-            jobs=args.jobs,
-            out=args.out,
-            resume=args.resume,
-            max_steps=args.max_steps,
-            progress=not args.quiet,
-            executor=executor,
-            echo=None if args.quiet else print,
-        )
+        try:
+            rows = sweep_mod.sweep(
+                deck,
+                params,
+                jobs=args.jobs,
+                out=args.out,
+                resume=args.resume,
+                max_steps=args.max_steps,
+                progress=not args.quiet,
+                executor=executor,
+                echo=None if args.quiet else print,
+            )
+        except KeyboardInterrupt:
+            again = " ".join(
+                ["pdnsm sweep", args.deck, *(f"--set {x}" for x in args.sets), "--out", str(out)]
+                + ([f"--max-steps {args.max_steps}"] if args.max_steps else [])
+            )
+            _err(f"pdnsm sweep: stopped; the running runs wrote their checkpoints; continue with: {again} --resume")
+            raise
     rows = rows.to_dict("records") if hasattr(rows, "to_dict") else rows
-    out = Path(args.out) if args.out else sweep_mod._default_out(deck)
     failed = sum(1 for r in rows if r.get("status") != "ok")
     if failed:
         print(f"pdnsm sweep: {failed} of {len(rows)} runs failed (see {out / 'sweep.csv'})", file=sys.stderr)

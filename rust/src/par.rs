@@ -23,8 +23,8 @@
 //!   to its workers (parts it had to take over, and waiting for a worker beyond its own part's
 //!   length). When that loss exceeds [`STARVED_SHARE`] of the phases' time over a window, the
 //!   team runs every part on the caller, with the workers parked (they then take no CPU from
-//!   anyone), for a back-off that doubles while the machine stays busy ([`BACKOFF_MIN`] up to
-//!   [`BACKOFF_MAX`]); then it tries the workers again for one window.
+//!   anyone), for a back-off that doubles with every starved probe ([`BACKOFF_MIN`] up to
+//!   [`BACKOFF_MAX`]) and halves with every good window; then it tries the workers again.
 //!
 //! Usage mirrors rayon's: [`Team::install`] makes a team current on the calling thread and
 //! [`for_each_mut`] runs over a slice on the current team (serially when there is none, or when
@@ -174,18 +174,16 @@ impl Adapt {
         self.lost = Duration::ZERO;
         self.probing = false;
         if !starved {
-            self.backoff = BACKOFF_MIN;
+            // a good window: the back-off decays (a busy machine that stays busy keeps it long)
+            self.backoff = (self.backoff / 2).max(BACKOFF_MIN);
             return None;
         }
         self.starved_windows += 1;
-        let period = if probing {
+        if probing {
             self.backoff = (self.backoff * 2).min(BACKOFF_MAX);
-            self.backoff
-        } else {
-            BACKOFF_MIN
-        };
-        self.serial_until = Some(now + period);
-        Some(period)
+        }
+        self.serial_until = Some(now + self.backoff);
+        Some(self.backoff)
     }
 }
 
@@ -674,10 +672,22 @@ mod tests {
             assert!(n.unwrap() <= BACKOFF_MAX);
         }
         assert_eq!(a.backoff, BACKOFF_MAX);
-        // a healthy probe resets it
+        // a healthy probe halves it, and every further good window again, down to BACKOFF_MIN
         t += BACKOFF_MAX;
         assert!(!a.serial(t));
         for _ in 0..WINDOW {
+            assert_eq!(a.observe(t, us(30), us(15), Duration::ZERO, us(15)), None);
+        }
+        assert_eq!(a.backoff, BACKOFF_MAX / 2);
+        // a window starved right after a good one (no probe) serialises for the current back-off
+        let mut n = None;
+        while n.is_none() {
+            n = a.observe(t, us(60), us(30), us(30), Duration::ZERO);
+        }
+        assert_eq!(n, Some(BACKOFF_MAX / 2));
+        t += BACKOFF_MAX;
+        assert!(!a.serial(t));
+        for _ in 0..20 * WINDOW {
             assert_eq!(a.observe(t, us(30), us(15), Duration::ZERO, us(15)), None);
         }
         assert_eq!(a.backoff, BACKOFF_MIN);
