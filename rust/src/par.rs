@@ -585,7 +585,7 @@ mod tests {
         // Part 0 (the caller's) waits until part 1 has run: only a worker can have run it.
         let team = Team::new(2).unwrap();
         let ran = AtomicBool::new(false);
-        let mut ids = vec![None; 2];
+        let mut ids = [None; 2];
         team.install(|| {
             let cells: Vec<Mutex<&mut Option<std::thread::ThreadId>>> =
                 ids.iter_mut().map(Mutex::new).collect();
