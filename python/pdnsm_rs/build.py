@@ -46,6 +46,8 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
             "density": m.density,
         },
         "method": a.method,
+        "scheme": a.scheme,
+        "record_every": int(a.record_every),
         "supports": supports,
         "loads": loads,
         "time_step": a.time_step,

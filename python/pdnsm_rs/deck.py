@@ -127,9 +127,12 @@ class Deck(BaseModel):
     @property
     def solver(self) -> Optional[str]:
         """The substructure solver that runs: ``peridynamics.solver`` for nsm and pdfem; full PD's
-        explicit scheme is ADR whatever the key says (docs/physics.md §5.7); None without PD."""
+        explicit scheme is ADR whatever the key says, and the quasi-static scheme is equilibrium
+        (docs/physics.md §5.7, §5.8); None without PD."""
         if not self.is_pd or self.peridynamics is None:
             return None
+        if self.analysis.scheme == "quasistatic":
+            return "equilibrium"
         return "adr" if self.method == "fullpd" else self.peridynamics.solver
 
     def warnings(self) -> list[str]:
@@ -138,7 +141,7 @@ class Deck(BaseModel):
         deck can switch solvers without an error."""
         out: list[str] = []
         pd_raw = self._raw.get("peridynamics")
-        if self.solver == "equilibrium" and isinstance(pd_raw, dict):
+        if self.solver == "equilibrium" and self.method != "fullpd" and isinstance(pd_raw, dict):
             for k in ("adr_iterations", "adr_tolerance", "adr_max_iterations", "adr_mass_factor"):
                 if k in pd_raw:
                     out.append(
@@ -337,6 +340,12 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     if "method" in failed_keys(raw, "analysis"):
         method = None  # unknown: no method-specific checks
     is_pd = method in PD_METHODS
+    if method == "fe" and getattr(analysis, "scheme", None) == "quasistatic":
+        chk.add(
+            "analysis.scheme",
+            '"quasistatic" needs a PD method (nsm, pdfem or fullpd): the fe master alone is linear',
+        )
+    quasistatic = getattr(analysis, "scheme", None) == "quasistatic"
 
     def check_material(mat: Material) -> None:
         # nu = 1/3 for the PD methods (docs/physics.md §1.2)
@@ -421,7 +430,9 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
                 "peridynamics.critical_stretch",
                 f"required for method {method}: critical_stretch or fracture_energy",
             )
-        if pd.bond_factor == "paper" and pd.solver == "equilibrium" and method in ("nsm", "pdfem"):
+        if pd.bond_factor == "paper" and (
+            (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)
+        ):
             chk.add(
                 "peridynamics.bond_factor",
                 '"paper" has no symmetric linearisation, so the equilibrium solver cannot use it: '

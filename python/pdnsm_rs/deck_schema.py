@@ -98,6 +98,7 @@ Notch = choices("peridynamics.notch")
 Solver = choices("peridynamics.solver")
 Criterion = choices("crack_detection.criterion")
 StopAt = choices("analysis.stop_at")
+Scheme = choices("analysis.scheme")
 
 
 class _Section(BaseModel):
@@ -245,6 +246,7 @@ class Analysis(_Section):
     """[analysis]: method, time stepping and stopping rules (docs/physics.md §5.2, §5.6)."""
 
     method: Method = field("analysis.method")
+    scheme: Scheme = field("analysis.scheme")
     time_step: Optional[float] = field("analysis.time_step")
     damping: Optional[float] = field("analysis.damping")
     delay: Annotated[int, AfterValidator(_only_allowed_delay)] = field("analysis.delay", ranged=False)

@@ -99,7 +99,7 @@ def run_summary(
         "title": deck.title,
         "method": model.method,
         "solver": model.solver if model.n_substructures else None,
-        "scheme": "explicit",
+        "scheme": model.scheme,
         "steps": steps,
         "time_step": model.time_step,
         "critical_time_step": model.critical_time_step,

@@ -497,6 +497,12 @@ pub static DECK_KEYS: &[DeckKey] = &[
         &["nsm", "pdfem", "fullpd", "fe"],
         "the analysis method (docs/design.md §2)",
     ),
+    choice(
+        "analysis.scheme",
+        "explicit",
+        &["explicit", "quasistatic"],
+        "explicit: the master by central differences (docs/physics.md §5.2); quasistatic: equilibrium of the whole model at load levels record_every steps apart (docs/physics.md §5.8)",
+    ),
     num(
         "analysis.time_step",
         T::Float,

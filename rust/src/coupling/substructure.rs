@@ -380,6 +380,30 @@ impl Substructure {
         self.dirty = false;
     }
 
+    /// Quasi-static scheme: the largest s/s0 of this substructure's bonds at the master
+    /// displacements `d` (−∞ without a region).
+    pub(crate) fn level_ratio(&self, d: &[f64]) -> f64 {
+        self.region.as_ref().map_or(f64::NEG_INFINITY, |r| {
+            r.max_ratio(&boundary_displacements(&self.nodes, d))
+        })
+    }
+
+    /// Quasi-static scheme: break this substructure's bonds with s/s0 ≥ max(1, `cut`) at `d`.
+    pub(crate) fn level_break(&mut self, d: &[f64], cut: f64) -> Result<usize> {
+        let Some(region) = self.region.as_mut() else {
+            return Ok(0);
+        };
+        let n = region.break_above(&mut self.body, &boundary_displacements(&self.nodes, d), cut)?;
+        self.newly_broken = n;
+        self.dirty = true;
+        Ok(n)
+    }
+
+    /// The body and the region, borrowed together.
+    pub(crate) fn body_and_region(&mut self) -> (&mut PdBody, Option<&mut CondensedRegion>) {
+        (&mut self.body, self.region.as_mut())
+    }
+
     /// The error of the last exchange, if any (cleared).
     pub(crate) fn take_failure(&mut self) -> Option<Error> {
         self.failure.take()

@@ -282,6 +282,16 @@ impl Master {
         }
     }
 
+    /// Total magnitude (N) of every load at step n, in deck order.
+    pub fn load_magnitudes(&self, step: u64) -> Vec<f64> {
+        self.loads.iter().map(|l| l.magnitude(step)).collect()
+    }
+
+    /// Number of nodal loads.
+    pub fn n_loads(&self) -> usize {
+        self.loads.len()
+    }
+
     /// Total magnitude (N) of the first load at step n; 0 if there is none.
     pub fn load_magnitude(&self, step: u64) -> f64 {
         self.loads.first().map_or(0.0, |l| l.magnitude(step))

@@ -91,6 +91,9 @@ pub struct CondensedRegion {
     n_cols: usize,
     /// The embedding: (particle, node slot, weight), the same weight for both components.
     basis: Vec<(usize, usize, f64)>,
+    /// Load columns instead of an embedding (full PD, the quasi-static scheme): per column the
+    /// external force (N) on every particle for a unit magnitude; D is then the magnitudes.
+    forces: Option<Vec<Vec<[f64; 2]>>>,
     /// G, row-major: n_free_dofs × n_cols.
     g: Vec<f64>,
     /// S, row-major: n_cols × n_cols.
@@ -131,6 +134,81 @@ impl CondensedRegion {
         Self::build(body, n_nodes, basis, &[])
     }
 
+    /// A region loaded by external forces instead of an embedding (full PD in the quasi-static
+    /// scheme): column k is the force (N) on every particle per unit of the k-th magnitude
+    /// (`forces[k]`, one per particle), so that u_f = G λ for the magnitudes λ; the fixed
+    /// particles are at rest. `log` as in [`CondensedRegion::restore`] (empty: a fresh region).
+    pub fn with_forces(
+        body: &mut PdBody,
+        forces: Vec<Vec<[f64; 2]>>,
+        log: &[[usize; 2]],
+    ) -> Result<Self> {
+        if forces.iter().any(|f| f.len() != body.n_particles()) {
+            return Err(Error::InvalidInput(
+                "equilibrium region: a load column does not have one force per particle".into(),
+            ));
+        }
+        let revived = Self::revived(body, log)?;
+        let solver = EquilibriumSolver::with_revived(body, &revived)?;
+        let m = forces.len();
+        let mut me = CondensedRegion {
+            solver,
+            n_cols: m,
+            basis: Vec::new(),
+            forces: Some(forces),
+            g: Vec::new(),
+            s: Vec::new(),
+            watched: Vec::new(),
+            a_norm: Vec::new(),
+            emb_rows: Vec::new(),
+            d_now: vec![0.0; m],
+            updates: Vec::new(),
+            log: Vec::new(),
+            d_ref: vec![0.0; m],
+            radius: -1.0,
+            watch: true,
+            s0: body.critical_stretch(),
+            breakable_all: body.params().boundary_bonds_breakable,
+            stats: CondensedStats::default(),
+        };
+        me.condense(body.roles())?;
+        me.replay(body, &revived)?;
+        Ok(me)
+    }
+
+    /// The springs of the logged bonds, recomputed by the body (they must be broken in it).
+    fn revived(body: &PdBody, log: &[[usize; 2]]) -> Result<Vec<Spring>> {
+        log.iter()
+            .map(|&[i, j]| {
+                body.intact_spring(i, j)
+                    .filter(|s| (s.i, s.j) == (i, j) && !body.bond_alive(i, j))
+                    .ok_or_else(|| {
+                        Error::InvalidInput(format!(
+                            "equilibrium restart log: ({i}, {j}) is not a broken bond of the body"
+                        ))
+                    })
+            })
+            .collect()
+    }
+
+    /// Break the `revived` bonds again by the same rank-1 updates, in order.
+    fn replay(&mut self, body: &mut PdBody, revived: &[Spring]) -> Result<()> {
+        for sp in revived {
+            let b = self
+                .watched
+                .iter()
+                .position(|w| w.alive && (w.spring.i, w.spring.j) == (sp.i, sp.j))
+                .ok_or_else(|| {
+                    Error::InvalidInput(format!(
+                        "equilibrium restart log: bond ({}, {}) is not a watched bond",
+                        sp.i, sp.j
+                    ))
+                })?;
+            self.apply_break(body, b)?;
+        }
+        Ok(())
+    }
+
     /// The region of a restored body: factorised as it was before the bonds of `log` broke
     /// (their springs recomputed by the body as a restart revives them), then those bonds broken again by
     /// the same rank-1 updates in the same order, so that G, S and A are bit for bit those of the
@@ -141,32 +219,9 @@ impl CondensedRegion {
         basis: Vec<(usize, usize, f64)>,
         log: &[[usize; 2]],
     ) -> Result<Self> {
-        let revived = log
-            .iter()
-            .map(|&[i, j]| {
-                body.intact_spring(i, j)
-                    .filter(|s| (s.i, s.j) == (i, j) && !body.bond_alive(i, j))
-                    .ok_or_else(|| {
-                        Error::InvalidInput(format!(
-                            "equilibrium restart log: ({i}, {j}) is not a broken bond of the body"
-                        ))
-                    })
-            })
-            .collect::<Result<Vec<Spring>>>()?;
+        let revived = Self::revived(body, log)?;
         let mut me = Self::build(body, n_nodes, basis, &revived)?;
-        for sp in &revived {
-            let b = me
-                .watched
-                .iter()
-                .position(|w| w.alive && (w.spring.i, w.spring.j) == (sp.i, sp.j))
-                .ok_or_else(|| {
-                    Error::InvalidInput(format!(
-                        "equilibrium restart log: bond ({}, {}) is not a watched bond",
-                        sp.i, sp.j
-                    ))
-                })?;
-            me.apply_break(body, b)?;
-        }
+        me.replay(body, &revived)?;
         Ok(me)
     }
 
@@ -182,6 +237,7 @@ impl CondensedRegion {
             solver,
             n_cols: 2 * n_nodes,
             basis,
+            forces: None,
             g: Vec::new(),
             s: Vec::new(),
             watched: Vec::new(),
@@ -211,6 +267,31 @@ impl CondensedRegion {
             }
             r
         };
+        if let Some(forces) = &self.forces {
+            // G = K_ff⁻¹ F (the fixed particles at rest); S = Fᵀ G, the compliance of the columns.
+            let free = self.solver.free_particles();
+            let (nf, nc) = (2 * free.len(), self.n_cols);
+            let mut rhs = Mat::<f64>::zeros(nf, nc);
+            for (c, f) in forces.iter().enumerate() {
+                for (r, &p) in free.iter().enumerate() {
+                    rhs[(2 * r, c)] = f[p][0];
+                    rhs[(2 * r + 1, c)] = f[p][1];
+                }
+            }
+            let mut g = rhs.clone();
+            self.solver.solve_columns(&mut g);
+            self.g = vec![0.0; nf * nc];
+            self.s = vec![0.0; nc * nc];
+            for c in 0..nc {
+                for r in 0..nf {
+                    self.g[r * nc + c] = g[(r, c)];
+                }
+                for b in 0..nc {
+                    self.s[b * nc + c] = (0..nf).map(|r| rhs[(r, b)] * g[(r, c)]).sum();
+                }
+            }
+            return self.watch_rows(roles, t0);
+        }
         let mut entries = Vec::with_capacity(2 * self.basis.len());
         for &(p, slot, w) in &self.basis {
             let Some(e) = rank.get(p).copied().flatten() else {
@@ -241,7 +322,12 @@ impl CondensedRegion {
                 self.s[a * nc + b] = se.s[(a, b)];
             }
         }
-        // The watched bonds and their stretch rows.
+        self.watch_rows(roles, t0)
+    }
+
+    /// The watched bonds and the norms of their stretch rows, from G (after a factorisation).
+    fn watch_rows(&mut self, roles: &[Role], t0: Instant) -> Result<()> {
+        let nc = self.n_cols;
         self.watched = self
             .solver
             .springs()
@@ -487,44 +573,70 @@ impl CondensedRegion {
                 return Ok(broken);
             }
             let cut = (1.0 - break_fraction) * rmax;
-            let hit: Vec<(usize, Spring)> = (0..self.watched.len())
-                .filter(|&b| {
-                    let r = stretch[b] / self.s0;
-                    r >= 1.0 && r >= cut
-                })
-                .map(|b| (b, self.watched[b].spring))
-                .collect();
             self.stats.rounds += 1;
-            for (b, s) in hit {
-                if !body.break_bond(s.i, s.j) {
-                    return Err(Error::InvalidInput(format!(
-                        "equilibrium region: watched bond ({}, {}) is not intact in the body",
-                        s.i, s.j
-                    )));
-                }
-                // A refactor inside may have rebuilt the watch list: find the bond again.
-                let b = if self
-                    .watched
-                    .get(b)
-                    .is_some_and(|w| w.alive && w.spring == s)
-                {
-                    b
-                } else {
-                    match self.watched.iter().position(|w| w.alive && w.spring == s) {
-                        Some(b) => b,
-                        None => {
-                            // Not under watch any more: factorise the body as it is.
-                            self.stats.breaks += 1;
-                            broken += 1;
-                            self.refactor(body)?;
-                            continue;
-                        }
-                    }
-                };
-                self.apply_break(body, b)?;
-                broken += 1;
-            }
+            broken += self.break_hits(body, &stretch, cut)?;
         }
+    }
+
+    /// The largest s/s0 of the watched bonds at `d`, every bond evaluated (−∞ without one): the
+    /// quasi-static scheme's test across substructures.
+    pub fn max_ratio(&self, d: &[f64]) -> f64 {
+        self.stretches(d)
+            .iter()
+            .fold(f64::NEG_INFINITY, |m, &s| m.max(s))
+            / self.s0
+    }
+
+    /// One round of breaking at `d`: every watched bond with s/s0 ≥ max(1, `cut`) breaks (in
+    /// `body` and by a rank-1 update here). Returns the bonds broken.
+    pub fn break_above(&mut self, body: &mut PdBody, d: &[f64], cut: f64) -> Result<usize> {
+        self.d_now.copy_from_slice(d);
+        let stretch = self.stretches(d);
+        self.stats.rounds += 1;
+        self.break_hits(body, &stretch, cut)
+    }
+
+    /// Break the watched bonds whose `stretch` (at `d_now`) has s/s0 ≥ max(1, `cut`).
+    fn break_hits(&mut self, body: &mut PdBody, stretch: &[f64], cut: f64) -> Result<usize> {
+        let mut broken = 0;
+        let hit: Vec<(usize, Spring)> = (0..self.watched.len())
+            .filter(|&b| {
+                let r = stretch[b] / self.s0;
+                r >= 1.0 && r >= cut
+            })
+            .map(|b| (b, self.watched[b].spring))
+            .collect();
+        for (b, s) in hit {
+            if !body.break_bond(s.i, s.j) {
+                return Err(Error::InvalidInput(format!(
+                    "equilibrium region: watched bond ({}, {}) is not intact in the body",
+                    s.i, s.j
+                )));
+            }
+            // A refactor inside may have rebuilt the watch list: find the bond again.
+            let b = if self
+                .watched
+                .get(b)
+                .is_some_and(|w| w.alive && w.spring == s)
+            {
+                b
+            } else {
+                match self.watched.iter().position(|w| w.alive && w.spring == s) {
+                    Some(b) => b,
+                    None => {
+                        // Not under watch any more: factorise the body as it is.
+                        self.stats.breaks += 1;
+                        broken += 1;
+                        self.refactor(body)?;
+                        continue;
+                    }
+                }
+            };
+            self.apply_break(body, b)?;
+            broken += 1;
+        }
+        self.radius = -1.0;
+        Ok(broken)
     }
 
     /// The rank-1 update for watched bond `b`, already broken in `body` (module docs, step 3).

@@ -15,22 +15,20 @@
 //! G = −K_ff⁻¹ K_fe N (u_f = G D_b) and S = Nᵀ (K_ee + K_ef G) N (the stiffness the region adds to
 //! the master: the bond forces on the embedded particles sum to −S D_b), [`Superelement`].
 //!
-//! **Singular particles** (§5.7, "A particle that loses its last bond"): a free particle without
-//! an intact bond is *detached*: its DOFs leave the system and its displacement is left as it is
-//! (it carries no force). A free particle that has lost some of its bonds (broken in the run, or
-//! cut by a pre-crack) may hang on collinear bonds or belong to a fragment cut loose from every
-//! prescribed particle, a mechanism: its two DOFs get a weak spring to ground of
-//! [`WEAK_SPRING`] × the median diagonal of K_ff, the rule of the independent reference
-//! `pdnsm_rs.quasistatic` (which takes the median over its unknowns), so that both solve the same
-//! regularised system. [`EquilibriumSolver::residuals`] measures the residual of the equations
-//! *without* that spring, so its effect is visible, never hidden.
+//! **Singular particles** (docs/physics.md §5.7, "A particle that loses its last bond"): a free
+//! particle that no path of intact bonds ties to a prescribed particle (no bond left, or a
+//! fragment cut loose) is *detached*: its DOFs leave the system and its displacement is left as
+//! it is (it carries no force). A particle whose own bonds leave a direction without stiffness
+//! (one bond, or collinear ones) gets a weak spring of [`WEAK_SPRING`] × the median diagonal of
+//! K_ff in that direction only; if K_ff is still not positive definite, every free particle that
+//! lost a bond gets it on both DOFs, the rule of the independent reference
+//! `pdnsm_rs.quasistatic`. [`EquilibriumSolver::residuals`] measures the residual of the
+//! equations *without* that spring, so its effect is visible, never hidden.
 //!
 //! **Broken bonds.** The solver is built from the body's intact bonds. After bonds break,
 //! [`EquilibriumSolver::refactor`] re-reads them and refactors; it keeps the symbolic analysis
-//! when the set of unknowns has not changed (a broken bond stays in the sparsity pattern as an
-//! explicit zero). A rank-1 update of the factor or of G and S (Sherman–Morrison–Woodbury,
-//! issue 13 item 2) is the next step; [`EquilibriumSolver::bond_vector`] gives the vector a_b of
-//! such an update (K changes by −k_b a_b a_bᵀ).
+//! when the set of unknowns has not changed (the pattern holds every bond, intact or not). The
+//! rank-1 updates of G and S between factorisations are [`condensed`](super::condensed)'s.
 //!
 //! `pd` knows nothing of the coupling: the embedding enters as a generic column basis
 //! ([`EquilibriumSolver::condense`]).

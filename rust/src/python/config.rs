@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::errors::{to_pyerr, DeckError};
-use crate::coupling::{AdrMode, Method, ModelOptions, Solver, StopAt};
+use crate::coupling::{AdrMode, Method, ModelOptions, Scheme, Solver, StopAt};
 use crate::deck_keys::{
     choices_text, default_bool, default_f64, default_str, default_usize, MAX_ADR_ITERATIONS,
     MAX_THREADS,
@@ -156,6 +156,13 @@ impl DeckChoice for Solver {
     const PATH: &'static str = "peridynamics.solver";
     fn from_name(name: &str) -> Option<Self> {
         Solver::parse(name).ok()
+    }
+}
+
+impl DeckChoice for Scheme {
+    const PATH: &'static str = "analysis.scheme";
+    fn from_name(name: &str) -> Option<Self> {
+        Scheme::parse(name).ok()
     }
 }
 
@@ -346,6 +353,9 @@ impl ModelConfig {
             pd,
             solver: choice(config, "solver")?,
             break_fraction: f64_or_default(config, "peridynamics.break_fraction")?,
+            scheme: choice(config, "scheme")?,
+            level_steps: opt::<u64>(config, "record_every")?
+                .unwrap_or_else(|| default_usize("analysis.record_every") as u64),
             adr,
             precracks: precracks
                 .iter()

@@ -79,7 +79,13 @@ impl PyModel {
     #[pyo3(signature = (n, stop_at = "max_steps", chunk = 500))]
     fn advance(&mut self, py: Python<'_>, n: u64, stop_at: &str, chunk: u64) -> PyResult<u64> {
         let stop = StopAt::from_deck(stop_at)?;
-        let chunk = chunk.max(1);
+        // Quasi-static levels end at the chunk's end: one chunk, so that the levels depend on
+        // the deck alone (the caller asks up to the next record).
+        let chunk = if self.inner.is_quasistatic() {
+            n.max(1)
+        } else {
+            chunk.max(1)
+        };
         let mut done = 0;
         while done < n {
             let k = chunk.min(n - done);
@@ -311,6 +317,11 @@ impl PyModel {
     #[getter]
     fn solver(&self) -> &'static str {
         self.inner.solver().name()
+    }
+    /// The scheme ("explicit" or "quasistatic").
+    #[getter]
+    fn scheme(&self) -> &'static str {
+        self.inner.scheme().name()
     }
     /// (linear, nonlinear) residual of the substructures' free particles, the largest over them,
     /// relative to the PD body-force scale; None without substructures.

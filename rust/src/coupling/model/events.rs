@@ -33,7 +33,7 @@ pub struct Events {
 }
 
 /// Steps between through-crack searches while bonds keep breaking.
-const THROUGH_CRACK_EVERY: u64 = 8;
+pub(super) const THROUGH_CRACK_EVERY: u64 = 8;
 
 impl Events {
     /// The stop test of [`Model::advance`]: whether the event named by `stop` has happened.
@@ -72,8 +72,10 @@ pub(super) fn linear_compliance(master: &mut Master) -> Result<f64> {
 }
 
 impl Model {
-    /// Record the events of master step `n`, in which `newly` bonds broke (docs/design.md §4.3).
-    pub(super) fn detect_events(&mut self, n: u64, newly: usize) {
+    /// Record the events of master step `n`, in which `newly` bonds broke (docs/design.md §4.3);
+    /// while bonds keep breaking, the through-crack is searched every `check_every`-th step
+    /// (explicit: [`THROUGH_CRACK_EVERY`]; a quasi-static level: every level).
+    pub(super) fn detect_events(&mut self, n: u64, newly: usize, check_every: u64) {
         let load = self.master.load_magnitude(n);
         let ev = Event { step: n, load };
         if newly > 0 {
@@ -94,7 +96,7 @@ impl Model {
         if self.crack_check_pending
             && self.events.elastic_limit.is_some()
             && self.events.through_crack.is_none()
-            && (n % THROUGH_CRACK_EVERY == 0 || newly == 0)
+            && (n % check_every.max(1) == 0 || newly == 0)
         {
             self.crack_check_pending = false;
             let cd = self.options.crack_damage;

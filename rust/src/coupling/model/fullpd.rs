@@ -14,8 +14,8 @@ pub(super) struct FullPdLoads {
     spread: Vec<(usize, Vec<usize>)>,
     /// For every master node, particles around it (for the displayed master field).
     around: Vec<Vec<usize>>,
-    /// Scratch: per-particle external force.
-    force: Vec<[f64; 2]>,
+    /// Particles of the body.
+    n_particles: usize,
 }
 
 impl Model {
@@ -81,33 +81,58 @@ impl Model {
         self.fullpd = Some(FullPdLoads {
             spread,
             around,
-            force: vec![[0.0; 2]; np],
+            n_particles: np,
         });
-        Ok(())
+        self.equip_fullpd(None)
     }
 
     /// One full-PD step `n`: spread F^n over the loaded particles, relax the body (the ADR mode of
     /// the options), and set the displayed master field to the mean of the particles around each
     /// node. Returns the bonds broken.
     pub(super) fn step_fullpd(&mut self, n: u64) -> Result<usize> {
-        let loads = self.fullpd.as_mut().expect("full PD loads");
-        for f in loads.force.iter_mut() {
-            *f = [0.0; 2];
-        }
+        let force = self.spread_nodal_forces(&self.fext.clone());
+        let adr = self.options.adr;
+        let sub = &mut self.subs[0];
+        sub.body_mut().set_external_forces(&force)?;
+        let stats = self.team.install(|| adr.relax(sub.body_mut()));
+        sub.newly_broken = stats.newly_broken;
+        self.display_fullpd_field(n + 1)?;
+        Ok(stats.newly_broken)
+    }
+
+    /// The nodal forces `f` (2 per master node) spread over the loaded particles, in equal
+    /// shares per node.
+    fn spread_nodal_forces(&self, f: &[f64]) -> Vec<[f64; 2]> {
+        let loads = self.fullpd.as_ref().expect("full PD loads");
+        let mut force = vec![[0.0; 2]; loads.n_particles];
         for (node, list) in &loads.spread {
             let share = 1.0 / list.len() as f64;
             for &p in list {
-                loads.force[p][0] += self.fext[2 * node] * share;
-                loads.force[p][1] += self.fext[2 * node + 1] * share;
+                force[p][0] += f[2 * node] * share;
+                force[p][1] += f[2 * node + 1] * share;
             }
         }
-        let adr = self.options.adr;
-        let sub = &mut self.subs[0];
-        sub.body_mut().set_external_forces(&loads.force)?;
-        let stats = self.team.install(|| adr.relax(sub.body_mut()));
-        sub.newly_broken = stats.newly_broken;
-        // The displayed master field: mean displacement of the particles around each node.
-        let u = sub.body().displacements();
+        force
+    }
+
+    /// The particle forces of the deck's loads at magnitudes `lam` (one per load, deck order).
+    pub(super) fn fullpd_force_of(&self, lam: &[f64]) -> Vec<[f64; 2]> {
+        let mut f = vec![0.0; self.master.n_dofs()];
+        for (l, &m) in self.master.loads().iter().zip(lam) {
+            let per_node = m / l.nodes.len() as f64;
+            for &n in &l.nodes {
+                f[2 * n] += per_node * l.direction[0];
+                f[2 * n + 1] += per_node * l.direction[1];
+            }
+        }
+        self.spread_nodal_forces(&f)
+    }
+
+    /// The displayed master field of full PD at step `step`: the mean displacement of the
+    /// particles around each node.
+    pub(super) fn display_fullpd_field(&mut self, step: u64) -> Result<()> {
+        let loads = self.fullpd.as_ref().expect("full PD loads");
+        let u = self.subs[0].body().displacements();
         let nd = self.master.n_dofs();
         let mut d = vec![0.0; nd];
         for (node, list) in loads.around.iter().enumerate() {
@@ -121,8 +146,7 @@ impl Model {
             }
         }
         let v = vec![0.0; nd];
-        self.master.set_state(&d, &v, n + 1)?;
-        Ok(stats.newly_broken)
+        self.master.set_state(&d, &v, step)
     }
 
     /// Full PD: each loaded master node with the particles its force is spread over (equal

@@ -112,8 +112,8 @@ impl Model {
         Ok(sub)
     }
 
-    /// Give `sub` the model's substructure solver: with `solver = "equilibrium"` (NSM and
-    /// PD-FEM) its body is factorised and condensed (docs/physics.md §5.7), from its current
+    /// Give `sub` the model's substructure solver: with `solver = "equilibrium"` or the
+    /// quasi-static scheme (NSM and PD-FEM) its body is factorised and condensed (docs/physics.md §5.7), from its current
     /// bonds or, on restart, replaying `log`. Under ADR and in the verification mode nothing
     /// changes.
     pub(super) fn equip(&self, sub: &mut Substructure, log: Option<&[[usize; 2]]>) -> Result<()> {

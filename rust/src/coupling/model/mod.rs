@@ -25,6 +25,7 @@ mod fullpd;
 mod guards;
 mod isolation;
 mod options;
+mod quasistatic;
 mod stable_step;
 mod step;
 
@@ -33,7 +34,7 @@ pub use events::{Event, Events};
 pub use guards::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
 };
-pub use options::{Method, ModelOptions, Solver, StopAt};
+pub use options::{Method, ModelOptions, Scheme, Solver, StopAt};
 
 use events::linear_compliance;
 use fullpd::FullPdLoads;
@@ -184,13 +185,17 @@ impl Model {
     /// `solver = "equilibrium"`; ADR otherwise (full PD's explicit scheme is ADR whatever the
     /// option says, docs/physics.md §5.7).
     pub fn solver(&self) -> Solver {
-        if self.subs.iter().any(|s| s.region().is_some()) {
+        if self.is_quasistatic() || self.subs.iter().any(|s| s.region().is_some()) {
             Solver::Equilibrium
-        } else if self.options.method == Method::FullPd || self.subs.is_empty() {
+        } else if self.subs.is_empty() && self.options.method != Method::FullPd {
             self.options.solver
         } else {
             Solver::Adr
         }
+    }
+    /// The scheme in use.
+    pub fn scheme(&self) -> super::Scheme {
+        self.options.scheme
     }
     /// Residuals of every substructure's free-particle equations at its current displacements,
     /// the largest over the substructures: (linearised, full nonlinear), each relative to its

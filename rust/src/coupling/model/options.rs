@@ -78,6 +78,38 @@ impl Solver {
     }
 }
 
+/// How the model advances (deck `analysis.scheme`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// The master by central differences, one master step at a time (docs/physics.md §5.2, §5.4).
+    Explicit,
+    /// Static equilibrium of the whole model at load levels `level_steps` master steps apart,
+    /// bonds broken and re-solved at each level (docs/physics.md §5.8).
+    Quasistatic,
+}
+
+impl Scheme {
+    /// Parse a deck name.
+    pub fn parse(s: &str) -> Result<Scheme> {
+        match s {
+            "explicit" => Ok(Scheme::Explicit),
+            "quasistatic" => Ok(Scheme::Quasistatic),
+            _ => Err(Error::InvalidInput(format!(
+                "unknown scheme {s:?} (expected {})",
+                deck_keys::choices_text("analysis.scheme")
+            ))),
+        }
+    }
+
+    /// The deck name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Scheme::Explicit => "explicit",
+            Scheme::Quasistatic => "quasistatic",
+        }
+    }
+}
+
 /// When [`Model::advance`](super::Model::advance) stops early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StopAt {
@@ -98,6 +130,10 @@ pub struct ModelOptions {
     pub pd: Option<PdParams>,
     /// The substructure solver.
     pub solver: Solver,
+    /// Explicit or quasi-static.
+    pub scheme: Scheme,
+    /// Quasi-static scheme: master steps per load level (the deck's `record_every`).
+    pub level_steps: u64,
     /// Equilibrium solver: per re-solve only bonds within this fraction of the largest s/s0 break.
     pub break_fraction: f64,
     /// ADR iterations per master step (`Solver::Adr`, and full PD).
@@ -128,6 +164,8 @@ impl Default for ModelOptions {
             solver: Solver::parse(deck_keys::default_str("peridynamics.solver"))
                 .expect("the table's default solver parses"),
             break_fraction: deck_keys::default_f64("peridynamics.break_fraction"),
+            scheme: Scheme::Explicit,
+            level_steps: deck_keys::default_usize("analysis.record_every") as u64,
             adr: AdrMode::Fixed(deck_keys::default_usize("peridynamics.adr_iterations")),
             precracks: Vec::new(),
             time_step: None,
@@ -159,6 +197,19 @@ impl ModelOptions {
             "break_fraction",
             self.break_fraction,
         )?;
+        if self.scheme == Scheme::Quasistatic && self.method == Method::Fe {
+            return Err(Error::InvalidInput(
+                "analysis.scheme = \"quasistatic\" needs a PD method (nsm, pdfem or fullpd): the \
+                 fe master alone is linear, its static solution needs no scheme"
+                    .into(),
+            ));
+        }
+        if self.level_steps == 0 {
+            return Err(Error::InvalidInput(
+                "the quasi-static scheme needs at least one master step per level (record_every)"
+                    .into(),
+            ));
+        }
         match self.adr {
             AdrMode::Fixed(n) => {
                 check_range("peridynamics.adr_iterations", "adr_iterations", n as f64)?

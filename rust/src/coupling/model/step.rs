@@ -33,8 +33,11 @@ fn assemble_correctors(rhs: &mut [f64], subs: &[Substructure]) -> usize {
 
 impl Model {
     /// Advance one master step (docs/physics.md §5.4); the substructures' bodies are then up to
-    /// date ([`Model::sync_substructures`]).
+    /// date ([`Model::sync_substructures`]). In the quasi-static scheme: a level of one step.
     pub fn step(&mut self) -> Result<()> {
+        if self.is_quasistatic() {
+            return self.advance(1, StopAt::MaxSteps).map(|_| ());
+        }
         let r = self.step_inner();
         self.sync_substructures();
         r
@@ -51,7 +54,7 @@ impl Model {
         };
         self.time += self.dt;
         self.broken_total += newly;
-        self.detect_events(n, newly);
+        self.detect_events(n, newly, super::events::THROUGH_CRACK_EVERY);
         if n % 64 == 0 {
             self.check_finite(n)?;
         }
@@ -122,6 +125,11 @@ impl Model {
     /// does not pay a cross-thread hand-off.
     /// The substructures' bodies are up to date on return, also after an error.
     pub fn advance(&mut self, n: u64, stop: StopAt) -> Result<u64> {
+        if self.is_quasistatic() {
+            let r = self.advance_quasistatic(n, stop);
+            self.sync_substructures();
+            return r;
+        }
         let team = std::sync::Arc::clone(&self.team);
         let r = team.install(|| self.advance_on_team(n, stop));
         self.sync_substructures();

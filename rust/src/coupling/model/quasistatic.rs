@@ -1,0 +1,314 @@
+//! The quasi-static scheme (`analysis.scheme = "quasistatic"`, docs/physics.md §5.8): static
+//! equilibrium of the whole model at load levels, bonds broken and re-solved at each level.
+//!
+//! A level ends at every multiple of `level_steps` master steps (the deck's `record_every`) and at
+//! the end of the steps asked for, and carries the load the explicit run applies in its last step
+//! before it, so that records mean what they mean in explicit runs and the same `max_steps` covers
+//! the same load range. At a level:
+//!
+//! - **NSM and PD-FEM**: the master's non-replaced elements plus every substructure's
+//!   superelement S (docs/physics.md §5.7) are solved for D (K − K_s + Σ S) D = F on the free
+//!   DOFs (a sparse LLᵀ of the master, faer); every substructure's bonds are evaluated at its
+//!   D_b; the most critical ones, over all substructures, break (`break_fraction`); the master is
+//!   solved again at the same load, until no bond exceeds s0;
+//! - **full PD**: the body's region has one load column per deck load (u_f = G λ, λ the loads'
+//!   magnitudes); the same loop without a master.
+//!
+//! The loop stops within the level at the through-crack (checked every 5 rounds, as the
+//! independent reference `pdnsm_rs.quasistatic` does) and at collapse: the master or the body
+//! turns into a mechanism (no positive definite factor), or more than a quarter of the bonds of a
+//! level's substructures broke in the level.
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Mat, Side};
+
+use super::events::Event;
+use super::{Method, Model, StopAt};
+use crate::pd::CondensedRegion;
+use crate::{Error, Result};
+
+/// Rounds of breaking between two through-crack searches within a level.
+const THROUGH_CHECK_ROUNDS: usize = 5;
+
+/// Why a level's loop ended.
+enum LevelEnd {
+    /// No bond exceeds s0 at the level's equilibrium.
+    Converged,
+    /// The crack runs through the section (the state is the equilibrium with the damage so far).
+    ThroughCrack,
+    /// The model turned into a mechanism, or broke apart.
+    Collapse,
+}
+
+impl Model {
+    /// Whether the model runs the quasi-static scheme.
+    pub fn is_quasistatic(&self) -> bool {
+        self.options.scheme == super::Scheme::Quasistatic
+    }
+
+    /// Advance by `n` master steps in load levels (module docs); stop at `stop`. Returns the
+    /// steps done (up to the level at which `stop` was reached).
+    pub(super) fn advance_quasistatic(&mut self, n: u64, stop: StopAt) -> Result<u64> {
+        let start = self.master.step_count();
+        let end = start + n;
+        let every = self.options.level_steps.max(1);
+        let mut c = start;
+        while c < end {
+            let t = ((c / every + 1) * every).min(end);
+            self.quasistatic_level(c, t)?;
+            c = t;
+            if self.events.reached(stop) {
+                break;
+            }
+        }
+        Ok(c - start)
+    }
+
+    /// One level from step `from` to step `to`: the load of step `to − 1`.
+    fn quasistatic_level(&mut self, from: u64, to: u64) -> Result<()> {
+        let n = to - 1;
+        self.master.external_force(n, &mut self.fext);
+        let (newly, end) = if self.options.method == Method::FullPd {
+            self.level_fullpd(n, to)?
+        } else {
+            self.level_master(to)?
+        };
+        self.time += (to - from) as f64 * self.dt;
+        self.broken_total += newly;
+        let ev = Event {
+            step: n,
+            load: self.master.load_magnitude(n),
+        };
+        match end {
+            LevelEnd::Collapse => {
+                self.events.collapse.get_or_insert(ev);
+            }
+            LevelEnd::ThroughCrack => {
+                self.events.through_crack.get_or_insert(ev);
+            }
+            LevelEnd::Converged => {}
+        }
+        self.detect_events(n, newly, 1);
+        if let LevelEnd::ThroughCrack = end {
+            // detect_events sets the elastic limit first (a through-crack is cracked).
+            self.events.elastic_limit.get_or_insert(ev);
+        }
+        self.check_finite(n)?;
+        Ok(())
+    }
+
+    /// A level of NSM or PD-FEM (module docs). Returns the bonds broken and how it ended.
+    fn level_master(&mut self, to: u64) -> Result<(usize, LevelEnd)> {
+        let bf = self.options.break_fraction;
+        let total: usize = self.subs.iter().map(|s| s.body().n_bonds()).sum();
+        let zero = vec![0.0; self.master.n_dofs()];
+        let mut newly = 0;
+        let mut rounds = 0;
+        loop {
+            let Some(d) = self.master_equilibrium()? else {
+                return Ok((newly, LevelEnd::Collapse));
+            };
+            self.master.set_state(&d, &zero, to)?;
+            let rmax = self
+                .subs
+                .iter()
+                .map(|s| s.level_ratio(&d))
+                .fold(f64::NEG_INFINITY, f64::max);
+            if rmax.is_nan() {
+                return Err(Error::Instability {
+                    step: to - 1,
+                    message: "quasi-static level: a non-finite bond stretch".into(),
+                });
+            }
+            if rmax < 1.0 {
+                self.sync_substructures();
+                return Ok((newly, LevelEnd::Converged));
+            }
+            let cut = (1.0 - bf) * rmax;
+            for s in &mut self.subs {
+                newly += s.level_break(&d, cut)?;
+            }
+            rounds += 1;
+            if 4 * newly > total {
+                self.sync_substructures();
+                return Ok((newly, LevelEnd::Collapse));
+            }
+            if rounds % THROUGH_CHECK_ROUNDS == 0 && self.any_through_crack() {
+                // The state that goes with the damage: the equilibrium with the bonds broken so far.
+                let Some(d) = self.master_equilibrium()? else {
+                    return Ok((newly, LevelEnd::Collapse));
+                };
+                self.master.set_state(&d, &zero, to)?;
+                self.sync_substructures();
+                return Ok((newly, LevelEnd::ThroughCrack));
+            }
+        }
+    }
+
+    fn any_through_crack(&self) -> bool {
+        let cd = self.options.crack_damage;
+        self.subs.iter().any(|s| s.has_through_crack(cd))
+    }
+
+    /// D of (K − K_s + Σ S) D = F^n on the free DOFs (module docs), F^n in `fext`; None if the
+    /// system is not positive definite (a mechanism: the structure came apart). DOFs without
+    /// stiffness (nodes of replaced elements only, which no embedded particle follows) stay at 0.
+    fn master_equilibrium(&self) -> Result<Option<Vec<f64>>> {
+        let nd = self.master.n_dofs();
+        let mut entries: Vec<(usize, usize, f64)> = Vec::new();
+        let mesh = self.master.mesh();
+        for e in 0..mesh.n_elements() {
+            if !self.master.is_active(e) || self.replaced[e] {
+                continue;
+            }
+            let ke = self.master.element_stiffness(e);
+            let dofs = self.master.dofs_of(e);
+            for a in 0..8 {
+                for b in 0..8 {
+                    entries.push((dofs[a], dofs[b], ke[a][b]));
+                }
+            }
+        }
+        for s in &self.subs {
+            let Some(region) = s.region() else { continue };
+            let (nodes, _) = s.contribution();
+            let dof = |k: usize| 2 * nodes[k / 2] + k % 2;
+            let nc = region.n_cols();
+            for a in 0..nc {
+                for b in 0..nc {
+                    // S is symmetric to rounding: its symmetric part.
+                    let v = 0.5 * (region.s(a, b) + region.s(b, a));
+                    entries.push((dof(a), dof(b), v));
+                }
+            }
+        }
+        let mut diag = vec![0.0; nd];
+        for &(i, j, v) in &entries {
+            if i == j {
+                diag[i] += v;
+            }
+        }
+        let scale = diag.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut index = vec![usize::MAX; nd];
+        let mut free = Vec::new();
+        for i in 0..nd {
+            if !self.master.is_fixed(i) && diag[i] > 1e-14 * scale {
+                index[i] = free.len();
+                free.push(i);
+            }
+        }
+        let nf = free.len();
+        if nf == 0 {
+            return Ok(Some(vec![0.0; nd]));
+        }
+        let trip: Vec<Triplet<usize, usize, f64>> = entries
+            .iter()
+            .filter(|&&(i, j, _)| index[i] != usize::MAX && index[j] != usize::MAX)
+            .filter(|&&(i, j, _)| index[i] >= index[j])
+            .map(|&(i, j, v)| Triplet::new(index[i], index[j], v))
+            .collect();
+        let k = SparseColMat::<usize, f64>::try_new_from_triplets(nf, nf, &trip)
+            .map_err(|e| Error::InvalidInput(format!("quasi-static master: assembly: {e:?}")))?;
+        let Ok(symbolic) = SymbolicLlt::try_new(k.symbolic(), Side::Lower) else {
+            return Ok(None);
+        };
+        let Ok(llt) = Llt::try_new_with_symbolic(symbolic, k.as_ref(), Side::Lower) else {
+            return Ok(None);
+        };
+        let mut rhs = Mat::<f64>::zeros(nf, 1);
+        for (r, &i) in free.iter().enumerate() {
+            rhs[(r, 0)] = self.fext[i];
+        }
+        llt.solve_in_place(rhs.as_mut());
+        let mut d = vec![0.0; nd];
+        for (r, &i) in free.iter().enumerate() {
+            d[i] = rhs[(r, 0)];
+        }
+        if d.iter().any(|v| !v.is_finite()) {
+            return Ok(None);
+        }
+        Ok(Some(d))
+    }
+
+    /// A level of full PD (module docs): `n` the step whose load it carries, `to` the step it
+    /// ends at.
+    fn level_fullpd(&mut self, n: u64, to: u64) -> Result<(usize, LevelEnd)> {
+        let lam = self.master.load_magnitudes(n);
+        let bf = self.options.break_fraction;
+        let cd = self.options.crack_damage;
+        let force = self.fullpd_force_of(&lam);
+        let sub = &mut self.subs[0];
+        sub.body_mut().set_external_forces(&force)?;
+        let total = sub.body().n_bonds();
+        let mut newly = 0;
+        let mut rounds = 0;
+        let end = loop {
+            let (body, region) = sub.body_and_region();
+            let region: &mut CondensedRegion = region.expect("full PD quasi-static region");
+            let rmax = region.max_ratio(&lam);
+            if rmax.is_nan() {
+                return Err(Error::Instability {
+                    step: n,
+                    message: "quasi-static level: a non-finite bond stretch".into(),
+                });
+            }
+            if rmax < 1.0 {
+                region.write(body, &lam);
+                break LevelEnd::Converged;
+            }
+            match region.break_above(body, &lam, (1.0 - bf) * rmax) {
+                Ok(k) => newly += k,
+                // No free particle is tied to the clamp any more: the body came apart.
+                Err(Error::InvalidInput(m)) if m.contains("no free particle") => {
+                    break LevelEnd::Collapse
+                }
+                Err(e) => return Err(e),
+            }
+            rounds += 1;
+            if 4 * newly > total {
+                let (body, region) = sub.body_and_region();
+                region.expect("region").write(body, &lam);
+                break LevelEnd::Collapse;
+            }
+            if rounds % THROUGH_CHECK_ROUNDS == 0 && sub.has_through_crack(cd) {
+                let (body, region) = sub.body_and_region();
+                region.expect("region").write(body, &lam);
+                break LevelEnd::ThroughCrack;
+            }
+        };
+        sub.newly_broken = newly;
+        self.display_fullpd_field(to)?;
+        Ok((newly, end))
+    }
+
+    /// Full PD in the quasi-static scheme: the body's region with one load column per deck load
+    /// (the load's force at unit magnitude, spread as [`Model::step_fullpd`] spreads it); `log`
+    /// on restart.
+    pub(super) fn equip_fullpd(&mut self, log: Option<&[[usize; 2]]>) -> Result<()> {
+        if !self.is_quasistatic() || self.options.method != Method::FullPd {
+            return Ok(());
+        }
+        let m = self.master.n_loads();
+        let columns: Vec<Vec<[f64; 2]>> = (0..m)
+            .map(|k| {
+                let mut lam = vec![0.0; m];
+                lam[k] = 1.0;
+                self.fullpd_force_of(&lam)
+            })
+            .collect();
+        let sub = &mut self.subs[0];
+        let region = CondensedRegion::with_forces(sub.body_mut(), columns, log.unwrap_or(&[]))
+            .map_err(|e| match e {
+                Error::Unsupported(_) => Error::Unsupported(
+                    "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
+                     quasi-static scheme cannot use it: use bond_factor = \"mo14\""
+                        .into(),
+                ),
+                e => e,
+            })?;
+        sub.region = Some(region);
+        Ok(())
+    }
+}
