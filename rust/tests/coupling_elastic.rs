@@ -2,7 +2,7 @@
 //! corrector cancellation, elastic transparency of NSM and PD-FEM against the master alone, and
 //! the coupled critical time step (docs/physics.md §5.6).
 
-use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Solver};
+use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver};
 use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
@@ -338,4 +338,37 @@ fn clamp_layer_continues_past_a_substructure_but_not_past_a_free_corner() {
     assert!(fixed.iter().any(|p| p[1] < 0.15));
     // ... but not above the beam's free top face.
     assert!(fixed.iter().all(|p| p[1] < 0.2));
+}
+
+#[test]
+fn quasistatic_case1_follows_the_independent_equilibrium_path() {
+    // docs/physics.md §5.7: at equilibrium (an independent script), the first bond breaks at
+    // 1394.03 N at the clamped top corner, the crack forms at 1.538 kN and runs through at that
+    // load (1.545 kN on 15 N levels).
+    let mut m = Model::new(
+        case1_master(LoadKind::Ramp { increment: 0.03 }),
+        ModelOptions {
+            scheme: Scheme::Quasistatic,
+            level_steps: 500,
+            ..options_with(Method::Nsm, false)
+        },
+        vec![column1()],
+    )
+    .unwrap();
+    m.advance(52_000, pdnsm::coupling::StopAt::ThroughCrack)
+        .unwrap();
+    let ev = m.events().clone();
+    eprintln!("{ev:?}, broken {}", m.broken_bonds());
+    let first = ev.first_failure.expect("a first failure").load;
+    // The first level at or above 1394.03 N: 1394.97 N.
+    assert!(
+        first >= 1394.03 && first < 1394.03 + 15.0,
+        "first failure {first}"
+    );
+    let el = ev.elastic_limit.expect("an elastic limit").load;
+    assert!((el - 1544.97).abs() < 1e-6, "elastic limit {el}");
+    let tc = ev.through_crack.expect("a through-crack").load;
+    assert!((tc - 1544.97).abs() < 1e-6, "through-crack {tc}");
+    let (lin, _) = m.substructure_residuals().unwrap().unwrap();
+    assert!(lin < 1e-8, "residual {lin:e}");
 }

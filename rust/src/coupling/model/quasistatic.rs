@@ -100,17 +100,35 @@ impl Model {
     }
 
     /// A level of NSM or PD-FEM (module docs). Returns the bonds broken and how it ended.
+    ///
+    /// A run-away displacement (the explicit scheme's collapse test: the loaded displacement
+    /// above `collapse_factor` × its linear value) means the structure cannot carry the level's
+    /// load: the level goes on breaking, as the independent reference does, until the crack runs
+    /// through the section (or the system is no longer positive definite, or no bond exceeds s0),
+    /// and the state kept is the last equilibrium before the run-away, marked collapsed.
     fn level_master(&mut self, to: u64) -> Result<(usize, LevelEnd)> {
         let bf = self.options.break_fraction;
         let total: usize = self.subs.iter().map(|s| s.body().n_bonds()).sum();
         let zero = vec![0.0; self.master.n_dofs()];
+        let load = self.master.load_magnitude(to - 1).abs();
+        let limit = self.options.collapse_factor * self.compliance * load;
+        let mut last_good: Option<Vec<f64>> = None;
+        let mut ran_away = false;
         let mut newly = 0;
         let mut rounds = 0;
-        loop {
+        let end = loop {
             let Some(d) = self.master_equilibrium()? else {
-                return Ok((newly, LevelEnd::Collapse));
+                ran_away = true;
+                break self.separated_end();
             };
             self.master.set_state(&d, &zero, to)?;
+            if !ran_away && self.compliance > 0.0 && self.master.loaded_displacement().abs() > limit
+            {
+                ran_away = true;
+            }
+            if !ran_away {
+                last_good = Some(d.clone());
+            }
             let rmax = self
                 .subs
                 .iter()
@@ -123,8 +141,11 @@ impl Model {
                 });
             }
             if rmax < 1.0 {
-                self.sync_substructures();
-                return Ok((newly, LevelEnd::Converged));
+                break if ran_away {
+                    self.separated_end()
+                } else {
+                    LevelEnd::Converged
+                };
             }
             let cut = (1.0 - bf) * rmax;
             for s in &mut self.subs {
@@ -132,18 +153,45 @@ impl Model {
             }
             rounds += 1;
             if 4 * newly > total {
-                self.sync_substructures();
-                return Ok((newly, LevelEnd::Collapse));
+                ran_away = true;
+                break self.separated_end();
             }
             if rounds % THROUGH_CHECK_ROUNDS == 0 && self.any_through_crack() {
-                // The state that goes with the damage: the equilibrium with the bonds broken so far.
-                let Some(d) = self.master_equilibrium()? else {
-                    return Ok((newly, LevelEnd::Collapse));
-                };
-                self.master.set_state(&d, &zero, to)?;
-                self.sync_substructures();
-                return Ok((newly, LevelEnd::ThroughCrack));
+                if !ran_away {
+                    // The state that goes with the damage: the equilibrium with the bonds broken
+                    // so far.
+                    match self.master_equilibrium()? {
+                        Some(d) => {
+                            self.master.set_state(&d, &zero, to)?;
+                            last_good = Some(d);
+                        }
+                        None => ran_away = true,
+                    }
+                }
+                break LevelEnd::ThroughCrack;
             }
+        };
+        if ran_away {
+            if let Some(d) = &last_good {
+                self.master.set_state(d, &zero, to)?;
+            }
+            let ev = Event {
+                step: to - 1,
+                load: self.master.load_magnitude(to - 1),
+            };
+            self.events.collapse.get_or_insert(ev);
+        }
+        self.sync_substructures();
+        Ok((newly, end))
+    }
+
+    /// How a level ends when the structure came apart: at its through-crack if the crack runs
+    /// through the section, else a collapse.
+    fn separated_end(&self) -> LevelEnd {
+        if self.any_through_crack() {
+            LevelEnd::ThroughCrack
+        } else {
+            LevelEnd::Collapse
         }
     }
 
@@ -260,9 +308,13 @@ impl Model {
             }
             match region.break_above(body, &lam, (1.0 - bf) * rmax) {
                 Ok(k) => newly += k,
-                // No free particle is tied to the clamp any more: the body came apart.
+                // No free particle is tied to the clamp any more: the body came apart, through a
+                // crack through the section (its ultimate load) or else a collapse.
                 Err(Error::InvalidInput(m)) if m.contains("no free particle") => {
-                    break LevelEnd::Collapse
+                    if sub.has_through_crack(cd) {
+                        break LevelEnd::ThroughCrack;
+                    }
+                    break LevelEnd::Collapse;
                 }
                 Err(e) => return Err(e),
             }
