@@ -83,6 +83,9 @@ impl Spring {
     }
 }
 
+/// A weak spring to ground: the free rank it holds and its direction (None: both DOFs).
+pub type WeakSpring = (usize, Option<[f64; 2]>);
+
 /// [`EquilibriumSolver::read_bonds`]: the intact springs, whether each particle lost a bond, and
 /// the particle pairs of every bond.
 pub(super) type BondRead = (Vec<Spring>, Vec<bool>, Vec<(usize, usize)>);
@@ -183,7 +186,7 @@ pub struct EquilibriumSolver {
     springs: Vec<Spring>,
     /// Weak spring (N/m) and the free ranks that carry it, with its direction (None: both).
     eps: f64,
-    weak: Vec<(usize, Option<[f64; 2]>)>,
+    weak: Vec<WeakSpring>,
     /// Free–free particle pairs of the sparsity pattern (the intact bonds at the last symbolic
     /// analysis).
     pattern: Vec<(usize, usize)>,
@@ -553,12 +556,11 @@ impl EquilibriumSolver {
         // First only the directions in which a particle hangs on collinear bonds; if K_ff is still
         // not positive definite (a mechanism spread over several particles), the rule of the
         // quasi-static reference: both DOFs of every free particle that lost a bond.
-        let hanging: Vec<(usize, Option<[f64; 2]>)> =
-            hanging_directions(&self.class, &self.springs)
-                .into_iter()
-                .map(|(r, v)| (r, Some(v)))
-                .collect();
-        let lost: Vec<(usize, Option<[f64; 2]>)> = self
+        let hanging: Vec<WeakSpring> = hanging_directions(&self.class, &self.springs)
+            .into_iter()
+            .map(|(r, v)| (r, Some(v)))
+            .collect();
+        let lost: Vec<WeakSpring> = self
             .free
             .iter()
             .enumerate()
@@ -684,7 +686,7 @@ impl EquilibriumSolver {
 
     /// The weak spring in use (N/m) and the free ranks that carry it, each with its direction
     /// (None: on both DOFs).
-    pub fn weak_spring(&self) -> (f64, &[(usize, Option<[f64; 2]>)]) {
+    pub fn weak_spring(&self) -> (f64, &[WeakSpring]) {
         (self.eps, &self.weak)
     }
 
