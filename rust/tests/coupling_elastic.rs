@@ -362,7 +362,7 @@ fn quasistatic_case1_follows_the_independent_equilibrium_path() {
     let first = ev.first_failure.expect("a first failure").load;
     // The first level at or above 1394.03 N: 1394.97 N.
     assert!(
-        first >= 1394.03 && first < 1394.03 + 15.0,
+        (1394.03..1394.03 + 15.0).contains(&first),
         "first failure {first}"
     );
     let el = ev.elastic_limit.expect("an elastic limit").load;
