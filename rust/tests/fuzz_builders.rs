@@ -9,7 +9,7 @@
 //! `tests/fuzz_corpus/`.
 
 use pdnsm::coupling::model::{pd_memory_estimate, ModelState};
-use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Solver, StopAt};
+use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver, StopAt};
 use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
@@ -179,6 +179,8 @@ proptest! {
         ],
         load in prop_oneof![hostile_f64().prop_map(|i| LoadKind::Ramp { increment: i }), hostile_f64().prop_map(LoadKind::Constant)],
         solver in prop_oneof![Just(Solver::Equilibrium), Just(Solver::Adr)],
+        scheme in prop_oneof![3 => Just(Scheme::Explicit), 1 => Just(Scheme::Quasistatic)],
+        level_steps in prop_oneof![Just(1u64), Just(2u64), 0u64..4],
         break_fraction in prop_oneof![Just(0.05), hostile_f64()],
     ) {
         let mesh = Mesh::grid(&[0.0, 0.05, 0.1, 0.15, 0.2], &[0.0, 0.05, 0.1]).unwrap();
@@ -201,6 +203,8 @@ proptest! {
             pd: Some(pd),
             solver,
             break_fraction,
+            scheme,
+            level_steps,
             adr,
             precracks: cracks,
             time_step,
