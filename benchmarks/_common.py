@@ -221,6 +221,9 @@ CLI_SUMMARY_KEYS = (
     "final_load",
     "failure_mode",
     "time_step",
+    "solver",
+    "scheme",
+    "substructure_residual_max",
 )
 
 

@@ -11,9 +11,15 @@ child (``os.wait4``). Then profiles one run twice over:
 * ``perf``: ``perf record`` of the CLI, its samples grouped into bond loop, ADR, other PD,
   coupling, master, thread pool, Python and libraries, kernel.
 
+``--solvers equilibrium,adr`` times every thread count with each substructure solver
+(``peridynamics.solver``, docs/physics.md §5.7) in the same interleaved run and reports
+``speedup_vs_adr`` (median wall and loop time of ADR over each solver's, per thread count); the
+first solver listed is profiled and also reported as ``by_threads``. Issue 13's measurement is
+``--solvers equilibrium,adr --max-steps 51000`` (1.53 kN, just before the equilibrium through-crack).
+
 Prints one JSON object. ``--smoke`` runs a 600-step version (tests/test_benchmarks.py).
 
-    .venv/bin/python benchmarks/case1_timing.py [--repeats 3] [--threads 1,2] [--smoke]
+    .venv/bin/python benchmarks/case1_timing.py [--repeats 3] [--threads 1,2] [--solvers S,..] [--smoke]
 """
 
 from __future__ import annotations
@@ -279,6 +285,7 @@ def main(argv=None) -> int:
     ap.add_argument("--figure", type=Path, default=None, help="draw the profile's wall breakdown (PNG)")
     ap.add_argument("--max-steps", type=int, default=None, help="cap analysis.max_steps (a shorter run)")
     ap.add_argument("--smoke", action="store_true", help="600 steps, one repeat, one thread")
+    ap.add_argument("--solvers", default="equilibrium", help="comma-separated: equilibrium, adr")
     ap.add_argument("--_pyprofile", nargs=4, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a._pyprofile:
@@ -294,14 +301,28 @@ def main(argv=None) -> int:
     env = machine()
     with tempfile.TemporaryDirectory(prefix="pdnsm_case1_") as tmp:
         tmpd = Path(tmp)
-        deck = write_deck(a.deck.resolve(), tmpd, max_steps=max_steps)
-        count = {t: 0 for t in threads}
+        solvers = [x.strip() for x in a.solvers.split(",") if x.strip()]
+        if not solvers or any(x not in ("equilibrium", "adr") for x in solvers):
+            raise SystemExit("--solvers: a comma-separated list of equilibrium and adr")
+        base = write_deck(a.deck.resolve(), tmpd, max_steps=max_steps)
+        decks = {}
+        for sv in solvers:
+            text = base.read_text()
+            i = text.index("[peridynamics]")
+            j = text.index("\n", i) + 1
+            decks[sv] = tmpd / f"case1_{sv}.toml"
+            decks[sv].write_text(text[:j] + f'solver = "{sv}"\n' + text[j:])
+        deck = decks[solvers[0]]
+        configs = [(sv, t) for sv in solvers for t in threads]
+        count = {c: 0 for c in configs}
 
-        def one(t: int) -> dict[str, Any]:
-            count[t] += 1
-            return run_cli(deck, tmpd / f"run_t{t}_r{count[t] - 1}", t)
+        def one(c: tuple[str, int]) -> dict[str, Any]:
+            count[c] += 1
+            sv, t = c
+            return run_cli(decks[sv], tmpd / f"run_{sv}_t{t}_r{count[c] - 1}", t)
 
-        runs = interleaved(a.repeats, threads, one)
+        runs_by = interleaved(a.repeats, configs, one)
+        runs = {t: runs_by[(solvers[0], t)] for t in threads}
         result: dict[str, Any] = {
             "benchmark": "case1_timing",
             "deck": str(a.deck),
@@ -312,10 +333,9 @@ def main(argv=None) -> int:
             "command": "pdnsm run DECK --out TMP --quiet --threads N",
             "by_threads": {},
         }
-        for t in threads:
-            rs = runs[t]
+        def block(rs: list[dict[str, Any]]) -> dict[str, Any]:
             s0 = rs[0]["summary"]
-            result["by_threads"][str(t)] = {
+            return {
                 "wall_s": stats([r["wall_s"] for r in rs]),
                 "loop_s": stats([r["summary"]["wall_time_s"] for r in rs]),
                 "user_s": stats([r["user_s"] for r in rs]),
@@ -326,6 +346,22 @@ def main(argv=None) -> int:
                 ),
                 "summary": s0,
                 "all_wall_s": [r["wall_s"] for r in rs],
+            }
+
+        result["solvers"] = solvers
+        result["by_solver"] = {sv: {str(t): block(runs_by[(sv, t)]) for t in threads} for sv in solvers}
+        result["by_threads"] = result["by_solver"][solvers[0]]
+        if "adr" in solvers:
+            result["speedup_vs_adr"] = {
+                sv: {
+                    str(t): {
+                        k: result["by_solver"]["adr"][str(t)][k]["median"] / result["by_solver"][sv][str(t)][k]["median"]
+                        for k in ("wall_s", "loop_s")
+                    }
+                    for t in threads
+                }
+                for sv in solvers
+                if sv != "adr"
             }
         best = min(threads, key=lambda t: result["by_threads"][str(t)]["wall_s"]["median"])
         result["best_threads"] = best

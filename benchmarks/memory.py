@@ -6,6 +6,10 @@ Each measurement is a child process whose peak RSS comes from ``os.wait4`` (the 
 * ``interpreter_core``: Python importing pdnsm_rs and its deck reader (the floor of ``model_*``);
 * ``interpreter_all``: ... plus the run loop, meshio and matplotlib (the floor of ``run_*``);
 * ``model_<method>``: the core model alone, ``build_model`` + ``advance(--model-steps)``, no outputs;
+  ``model_nsm`` with the default solver (substructures at equilibrium: a sparse factor, G and S per
+  substructure, docs/physics.md §5.7), ``model_nsm_adr`` with ``solver = "adr"``; the
+  equilibrium substructures' own sizes (``Model.equilibrium_stats``: factor non-zeros and bytes,
+  G/S/bounds bytes) go into ``details``;
 * ``run_<method>``: ``pdnsm run DECK --method M --quiet`` end to end (records, VTK, snapshots,
   plots), to the deck's stop unless ``--max-steps`` caps it.
 
@@ -17,6 +21,7 @@ Prints one JSON object. ``--smoke``: 200-step runs (tests/test_benchmarks.py).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -34,8 +39,19 @@ import sys, pdnsm_rs
 from pdnsm_rs.deck import load_deck
 m = pdnsm_rs.build_model(load_deck(sys.argv[1], method=sys.argv[2]), threads=int(sys.argv[3]))
 m.advance(int(sys.argv[4]))
-print(m.pd_nodes, m.bonds)
+import json
+print(m.pd_nodes, m.bonds, json.dumps(m.equilibrium_stats()))
 """
+
+
+def adr_copy(deck: Path, where: Path) -> Path:
+    """A copy of ``deck`` with ``solver = "adr"`` in [peridynamics]."""
+    text = deck.read_text()
+    i = text.index("[peridynamics]")
+    j = text.index("\n", i) + 1
+    p = where / f"{deck.stem}_adr.toml"
+    p.write_text(text[:j] + 'solver = "adr"\n' + text[j:])
+    return p
 
 
 def main(argv=None) -> int:
@@ -68,11 +84,19 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="pdnsm_mem_") as tmp:
         tmpd = Path(tmp)
         deck = write_deck(a.deck.resolve(), tmpd, max_steps=a.max_steps)
-        for m in methods:
-            r = run_child([PYTHON, "-c", _MODEL, str(deck), m, str(a.threads), str(a.model_steps)])
-            nodes, bonds = (int(v) for v in r["stdout"].split())
-            res["peak_rss_mb"][f"model_{m}"] = r["max_rss_mb"]
-            res["details"][f"model_{m}"] = {"pd_nodes": nodes, "bonds": bonds, "wall_s": r["wall_s"]}
+        models = [(m, deck, m) for m in methods]
+        if "nsm" in methods:
+            models.append(("nsm_adr", adr_copy(deck, tmpd), "nsm"))
+        for name, d, m in models:
+            r = run_child([PYTHON, "-c", _MODEL, str(d), m, str(a.threads), str(a.model_steps)])
+            nodes, bonds, eq = r["stdout"].split(maxsplit=2)
+            res["peak_rss_mb"][f"model_{name}"] = r["max_rss_mb"]
+            res["details"][f"model_{name}"] = {
+                "pd_nodes": int(nodes),
+                "bonds": int(bonds),
+                "wall_s": r["wall_s"],
+                "equilibrium_substructures": json.loads(eq),
+            }
         for m in methods:
             r = run_cli(deck, tmpd / f"out_{m}", a.threads, method=m)
             res["peak_rss_mb"][f"run_{m}"] = r["max_rss_mb"]

@@ -11,7 +11,13 @@ the end, its drift over the last 1,000 steps (as a fraction of the FE deflection
 region covers it, the final top-fibre strain at x = 0.525 m against beam theory (as
 benchmarks/adaptive_ultimate.py measures it).
 
-    python benchmarks/strip_relaxation.py [--steps 20000]   # ~2 min here, two runs at a time
+With ``--solver equilibrium`` (issue 13) every region runs with its substructures at equilibrium at
+every master step (docs/physics.md §5.7; the runs that vary ADR settings are left out), and each
+row also gets the region's own equilibrium deflection: the same deck in the quasi-static scheme
+(``equilibrium_tip``), and ``settled_by_fe_step``: whether the run is within 0.5 % of it by the
+first 1,000-step sample at which the master alone is within 0.5 % of its settled value.
+
+    python benchmarks/strip_relaxation.py [--steps 20000] [--solver adr|equilibrium]
     python benchmarks/strip_relaxation.py --smoke           # tiny, for the tests
 """
 
@@ -53,11 +59,13 @@ RUNS: list[tuple[str, str, list[list[float]], Any]] = [
 ]
 
 
-def one(job: tuple[str, str, list[list[float]], int, int, int]) -> dict[str, Any]:
-    name, method, boxes, adr, steps, chunk = job  # adr: an iteration count or a dict of ADR keys
+def one(job: tuple[str, str, list[list[float]], int, int, int, str]) -> dict[str, Any]:
+    name, method, boxes, adr, steps, chunk, solver = job  # adr: an iteration count or ADR keys
     # examples/case1.toml with a constant tip load, no failure, and the region under test.
     adr_keys = adr if isinstance(adr, dict) else {"adr_iterations": adr}
-    d = apply(deck_dict("case1"), {"peridynamics": {"critical_stretch": 1.0, **adr_keys},
+    if solver == "equilibrium":
+        adr_keys = {}
+    d = apply(deck_dict("case1"), {"peridynamics": {"critical_stretch": 1.0, "solver": solver, **adr_keys},
                                    "analysis": {"method": method, "max_steps": steps, "stop_at": "max_steps"},
                                    "output": {"vtk": False, "plots": False}})
     d["load"][0] = {"box": d["load"][0]["box"], "direction": d["load"][0]["direction"], "value": 1000.0}
@@ -75,7 +83,15 @@ def one(job: tuple[str, str, list[list[float]], int, int, int]) -> dict[str, Any
     if boxes:
         x, u, _ = model.pd_fields()
         ratio = top_fibre_ratio(x, u, model.fe_nodes(), 1000.0, d)["0.525"]
-    return {"name": name, "method": method, "boxes": boxes, "adr_iterations": adr, "pd_nodes": model.pd_nodes,
+    eq_tip = None
+    if solver == "equilibrium" and boxes:
+        # The region's own equilibrium: the same deck, quasi-static (one level of a constant load).
+        qs = pdnsm_rs.build_model(make_deck(apply(d, {"analysis": {"scheme": "quasistatic"}}), f"{name}_qs.toml"),
+                                  threads=1)
+        qs.advance(1)
+        eq_tip = qs.loaded_displacement
+    return {"name": name, "method": method, "boxes": boxes, "adr_iterations": adr, "solver": solver,
+            "equilibrium_tip": eq_tip, "pd_nodes": model.pd_nodes,
             "steps": model.step, "time_step": model.time_step, "time_s": model.time, "wall_time_s": round(time.perf_counter() - t0, 1),
             "top_fibre_strain_vs_beam_theory_at_0.525": ratio, "tip_deflection": tip}
 
@@ -85,18 +101,28 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--solver", choices=("adr", "equilibrium"), default="adr")
     a = ap.parse_args(argv)
     steps, chunk = (400, 100) if a.smoke else (a.steps, 1000)
     runs = RUNS[:3] if a.smoke else RUNS
+    if a.solver == "equilibrium":  # the ADR-setting variants mean nothing here
+        runs = [r for r in runs if r[3] == 1]
     with ProcessPoolExecutor(max_workers=max(1, a.workers)) as ex:
-        rows = list(ex.map(one, [(n, m, b, k, steps, chunk) for n, m, b, k in runs]))
-    fe = rows[0]["tip_deflection"][-1]
+        rows = list(ex.map(one, [(n, m, b, k, steps, chunk, a.solver) for n, m, b, k in runs]))
+    fe_tips = rows[0]["tip_deflection"]
+    fe = fe_tips[-1]
+    # the first sample at which the master alone is within 0.5 % of its settled value
+    fe_settled = next((k for k, v in enumerate(fe_tips) if abs(v / fe - 1) <= 5e-3), None)
     for r in rows:
         d = r["tip_deflection"]
         r["tip_vs_fe_at_end"] = d[-1] / fe
         r["drift_last_chunk_vs_fe"] = (d[-1] - d[-2]) / fe if len(d) > 1 else None
+        if r["equilibrium_tip"] is not None and fe_settled is not None:
+            r["vs_equilibrium_at_fe_settled"] = d[fe_settled] / r["equilibrium_tip"] - 1
+            r["settled_by_fe_step"] = abs(d[fe_settled] / r["equilibrium_tip"] - 1) <= 5e-3
     emit({"benchmark": "strip_relaxation", "version": pdnsm_rs.__version__, "steps": steps,
-          "load_N": 1000.0, "runs": rows})
+          "solver": a.solver, "load_N": 1000.0,
+          "fe_settled_step": None if fe_settled is None else (fe_settled + 1) * chunk, "runs": rows})
     return 0
 
 

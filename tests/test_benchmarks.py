@@ -58,8 +58,13 @@ def test_throughput_smoke(tmp_path: Path) -> None:
 
 
 def test_case1_timing_smoke(tmp_path: Path) -> None:
-    d = run_script("case1_timing.py", "--smoke", "--figure", str(tmp_path / "p.png"))
-    r = d["by_threads"]["1"]
+    d = run_script("case1_timing.py", "--smoke", "--solvers", "adr,equilibrium", "--figure", str(tmp_path / "p.png"))
+    assert d["solvers"] == ["adr", "equilibrium"]
+    eq = d["by_solver"]["equilibrium"]["1"]["summary"]
+    assert eq["steps"] == 600 and eq["final_load"] == pytest.approx(18.0, abs=0.031)
+    assert d["by_solver"]["adr"]["1"]["summary"]["steps"] == 600
+    assert d["speedup_vs_adr"]["equilibrium"]["1"]["loop_s"] > 0
+    r = d["by_threads"]["1"]  # the first solver listed (adr) is profiled
     s = r["summary"]
     assert s["steps"] == 600 and s["method"] == "nsm"
     assert s["final_load"] == pytest.approx(0.03 * s["steps"], abs=0.031)  # 0.03 N per step
@@ -103,10 +108,15 @@ def test_fullpd_vs_nsm_smoke(tmp_path: Path) -> None:
 def test_memory_smoke() -> None:
     d = run_script("memory.py", "--smoke")
     p = d["peak_rss_mb"]
-    assert p["model_fullpd"] > p["model_nsm"] > p["interpreter_core"] > 0
-    assert p["run_fullpd"] > p["run_nsm"]
+    # same solver (ADR): full PD holds ~10x the bonds
+    assert p["model_fullpd"] > p["model_nsm_adr"] >= p["interpreter_core"] > 0
+    assert p["model_nsm"] > p["interpreter_core"]
     assert d["details"]["run_nsm"]["steps"] == 200
     assert d["details"]["model_fullpd"]["bonds"] > 9 * d["details"]["model_nsm"]["bonds"]
+    # the equilibrium substructure reports its factor and dense blocks; the ADR one has none
+    (eq,) = d["details"]["model_nsm"]["equilibrium_substructures"]
+    assert eq["factor_nnz"] > eq["free_dofs"] > 0 and eq["dense_bytes"] >= 8 * eq["free_dofs"] * eq["columns"]
+    assert d["details"]["model_nsm_adr"]["equilibrium_substructures"] == []
 
 
 def test_parallel_substructures_smoke() -> None:

@@ -171,5 +171,15 @@ def test_strip_relaxation_smoke():
     for run in r["runs"]:
         assert run["steps"] == r["steps"]
         assert abs(run["time_s"] / (run["steps"] * run["time_step"]) - 1) < 1e-12
-    # The coupled step is below the master's (docs/physics.md §5.6).
-    assert column["time_step"] < fe["time_step"]
+    # The coupled step is below the master's with the ADR collar (docs/physics.md §5.6).
+    assert r["solver"] == "adr" and column["time_step"] < fe["time_step"]
+
+
+def test_strip_relaxation_smoke_equilibrium():
+    r = script_json("strip_relaxation.py", "--smoke", "--solver", "equilibrium")
+    fe, column = r["runs"][0], r["runs"][1]
+    # at equilibrium the region is a superelement: the master's own step (docs/physics.md §5.7)
+    assert column["solver"] == "equilibrium" and abs(column["time_step"] / fe["time_step"] - 1) < 1e-6
+    # the quasi-static deflection of the same region is the reference, and the run is near it
+    assert column["equilibrium_tip"] > fe["tip_deflection"][-1] > 0
+    assert abs(column["tip_deflection"][-1] / column["equilibrium_tip"] - 1) < 0.2

@@ -210,7 +210,8 @@ impl Model {
                 sub.body_mut().restore_state(&st.body)?;
                 sub.region = None;
                 self.equip(&mut sub, Some(&st.equilibrium_log))?;
-                if sub.region.is_none() && !st.equilibrium_log.is_empty() {
+                let fullpd_qs = self.options.method == Method::FullPd && self.is_quasistatic();
+                if sub.region.is_none() && !fullpd_qs && !st.equilibrium_log.is_empty() {
                     return Err(Error::InvalidInput(format!(
                         "checkpoint: substructure {k} has an equilibrium log but the model's solver is {}",
                         self.options.solver.name()
@@ -232,6 +233,10 @@ impl Model {
             return Err(e);
         }
         self.subs = subs;
+        if self.options.method == Method::FullPd {
+            let log = s.substructures.first().map(|x| x.equilibrium_log.as_slice());
+            self.equip_fullpd(log)?;
+        }
         if self.options.method == Method::Nsm {
             self.replaced = replaced;
         }

@@ -119,7 +119,7 @@ impl Model {
         let end = loop {
             let Some(d) = self.master_equilibrium()? else {
                 ran_away = true;
-                break self.separated_end();
+                break self.separated_end(true);
             };
             self.master.set_state(&d, &zero, to)?;
             if !ran_away && self.compliance > 0.0 && self.master.loaded_displacement().abs() > limit
@@ -142,7 +142,7 @@ impl Model {
             }
             if rmax < 1.0 {
                 break if ran_away {
-                    self.separated_end()
+                    self.separated_end(false)
                 } else {
                     LevelEnd::Converged
                 };
@@ -154,7 +154,7 @@ impl Model {
             rounds += 1;
             if 4 * newly > total {
                 ran_away = true;
-                break self.separated_end();
+                break self.separated_end(false);
             }
             if rounds % THROUGH_CHECK_ROUNDS == 0 && self.any_through_crack() {
                 if !ran_away {
@@ -186,9 +186,14 @@ impl Model {
     }
 
     /// How a level ends when the structure came apart: at its through-crack if the crack runs
-    /// through the section, else a collapse.
-    fn separated_end(&self) -> LevelEnd {
-        if self.any_through_crack() {
+    /// through the section (the flood fill of the explicit scheme), or if the master lost its
+    /// last load path (`singular`: no positive definite system) while cracked particles exist:
+    /// then the cracks are what separated it, e.g. a block debonded all along a clamped face,
+    /// whose first particles keep a damage just below `crack_damage`. Else a collapse.
+    fn separated_end(&self, singular: bool) -> LevelEnd {
+        let cd = self.options.crack_damage;
+        let cracked = self.subs.iter().any(|s| s.max_run_damage() >= cd);
+        if self.any_through_crack() || (singular && cracked) {
             LevelEnd::ThroughCrack
         } else {
             LevelEnd::Collapse
