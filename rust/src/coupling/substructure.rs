@@ -362,7 +362,9 @@ impl Substructure {
             None => CondensedRegion::new(&self.body, n, basis)?,
             Some(log) => CondensedRegion::restore(&mut self.body, n, basis, log)?,
         });
-        self.dirty = false;
+        // A fresh region's body holds its starting field (e.g. the master's, adaptive NSM), not
+        // the equilibrium: the next sync writes it. A restored body holds the run's solution.
+        self.dirty = log.is_none();
         Ok(())
     }
 

@@ -258,6 +258,8 @@ impl Model {
         }
         self.subs.push(sub);
         self.subs.sort_by_key(|s| s.elements()[0]);
+        // The new region's body at its equilibrium with the current master (read by records).
+        self.sync_substructures();
         self.check_loads_outside_regions()?;
         self.update_time_step()?;
         Ok(added)
