@@ -88,6 +88,24 @@ def run(text: str, tmp: Path, name: str) -> dict[str, Any]:
     return row
 
 
+def reference(text: str, tmp: Path, case: str) -> dict[str, Any]:
+    """The independent quasi-static reference (`pdnsm_rs.quasistatic`, scipy) on the deck's NSM
+    model, 15 N levels, to the through-crack."""
+    from pdnsm_rs import build_model
+    from pdnsm_rs.deck import parse_deck
+    from pdnsm_rs.quasistatic import QuasiStatic
+
+    deck = parse_deck(text, source=str(tmp / f"{case}_reference.toml"))
+    model = build_model(deck, threads=1)
+    pd = deck.peridynamics
+    qs = QuasiStatic(model, s0=deck.critical_stretch(), crack_damage=deck.analysis.crack_damage,
+                     breakable_boundary=pd.boundary_bonds_breakable)
+    t0 = time.perf_counter()
+    r = qs.run(15.0, 0.03 * deck.analysis.max_steps)
+    row = {"run": f"{case}_reference", "wall_s": time.perf_counter() - t0, **r.summary()}
+    return row
+
+
 def path_agreement(a: dict[str, Any], ref: dict[str, Any], horizon: float, cd: float) -> Optional[float]:
     """Share of a's cracked particles within one horizon of a cracked particle of ref."""
     if "_x" not in a or "_x" not in ref:
@@ -121,6 +139,8 @@ def main() -> int:
     ap.add_argument("--fullpd", action="store_true", help="case I in full PD, quasi-static")
     ap.add_argument("--no-adr", action="store_true")
     ap.add_argument("--smoke", action="store_true", help="case I to 2,000 steps only (tests)")
+    ap.add_argument("--reference", action="store_true",
+                    help="also run the independent scipy reference pdnsm_rs.quasistatic (minutes per case)")
     a = ap.parse_args()
     report: dict[str, Any] = {"machine": machine(), "cases": {}}
     horizon, cd, level = 0.006, 0.35, 15.0
@@ -145,9 +165,13 @@ def main() -> int:
             for name, text in variants.items():
                 rows[name] = run(text, tmp, f"{case}_{name}")
                 progress({k: v for k, v in rows[name].items() if not k.startswith("_")})
+            if a.reference and case != "case1_adaptive":
+                rows["reference"] = reference(base, tmp, case)
+                progress({k: v for k, v in rows["reference"].items() if not k.startswith("_")})
+                rows["quasistatic"]["vs_reference"] = compare(rows["quasistatic"], rows["reference"], level)
             ref = rows["quasistatic"]
             for name, row in rows.items():
-                if name == "quasistatic":
+                if name in ("quasistatic", "reference"):
                     continue
                 r = ref
                 if name == "explicit_unbreakable_boundary":

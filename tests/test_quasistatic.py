@@ -83,3 +83,32 @@ def test_first_failure_load_matches_the_settled_explicit_stretches():
     explicit = 8e-5 / np.max(s[b["status"] == 1]) * 1000.0
     assert r.first_failure_load == pytest.approx(explicit, rel=1e-3)
     assert r.broken_bonds[0] >= 1  # that bond breaks at the first level
+
+
+@pytest.mark.parametrize("method", ["nsm", "fullpd"])
+def test_the_cores_quasistatic_scheme_follows_the_reference_path(method: str):
+    """`analysis.scheme = "quasistatic"` (docs/physics.md §5.8) against the independent scipy
+    reference on the same model: first failure, elastic limit and ultimate load within one 15 N
+    level (the core's levels carry the load of every 500th step, 14.97 N, 29.97 N, ...; the
+    reference's are multiples of 15 N after its exact first failure), and the static deflection
+    before any failure to round-off."""
+    ref = QuasiStatic(build(method), s0=8e-5).run(15.0, 3000.0)
+    assert ref.ultimate_load is not None, "the reference must reach its through-crack"
+    # the reference has no collapse test: a deep crack makes this small cantilever ~10x as
+    # compliant before it runs through, which the default collapse_factor would call a collapse
+    m = build(method, scheme="quasistatic", record_every=500, max_steps=100_000, stop_at="through_crack",
+              collapse_factor=1000.0)
+    assert m.scheme == "quasistatic" and m.solver == "equilibrium"
+    m.advance(500)  # one level: 14.97 N, every bond intact
+    static = QuasiStatic(build(method), s0=8e-5).elastic_displacement(m.load)
+    assert m.loaded_displacement == pytest.approx(static, rel=1e-6)
+    m.advance(100_000, stop_at="through_crack")
+    ev = m.events()
+    got = {k: (None if ev[k] is None else ev[k][1]) for k in ("first_failure", "elastic_limit", "through_crack")}
+    want = {"first_failure": ref.first_failure_load, "elastic_limit": ref.elastic_limit_load,
+            "through_crack": ref.ultimate_load}
+    for k in got:
+        assert got[k] is not None and abs(got[k] - want[k]) <= 15.0 + 1e-6, (k, got, want)
+    if method == "nsm":
+        lin, _ = m.substructure_residuals()
+        assert lin <= 1e-8

@@ -589,12 +589,19 @@ impl EquilibriumSolver {
             let kff = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &tw)
                 .map_err(|e| faer_error("assembly", e))?;
             match Llt::try_new_with_symbolic(self.symbolic.clone(), kff.as_ref(), Side::Lower) {
-                Ok(llt) => {
+                Ok(llt) if Self::holds(&llt, n, self.eps) => {
                     self.llt = Some(llt);
                     self.weak = weak;
                     self.stats.nnz_lower = kff.compute_nnz();
                     last_err = None;
                     break;
+                }
+                Ok(_) => {
+                    last_err = Some(faer::sparse::linalg::LltError::Numeric(
+                        faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot {
+                            index: 0,
+                        },
+                    ))
                 }
                 Err(e) => last_err = Some(e),
             }
@@ -623,6 +630,30 @@ impl EquilibriumSolver {
             .filter(|c| **c == DofClass::Detached)
             .count();
         Ok(())
+    }
+
+    /// Whether a factor of K_ff holds every mode: a mechanism that rounding left with a tiny
+    /// positive pivot (a fragment hinged on one particle, say) passes the factorisation but not
+    /// this test. One step of inverse iteration from a fixed, generic vector b: x = K⁻¹ b is then
+    /// dominated by the softest mode, and its Rayleigh quotient xᵀb / xᵀx bounds λ_min from
+    /// above. Below a tenth of the weak spring, some mode is held by rounding alone.
+    fn holds(llt: &Llt<usize, f64>, n: usize, eps: f64) -> bool {
+        let mut x = Mat::<f64>::zeros(n, 1);
+        for i in 0..n {
+            x[(i, 0)] = 1.0 + 0.5 * (1.7 * i as f64).sin();
+        }
+        let b: Vec<f64> = (0..n).map(|i| x[(i, 0)]).collect();
+        llt.solve_in_place(x.as_mut());
+        let (mut xb, mut xx) = (0.0, 0.0);
+        for (i, bi) in b.iter().enumerate() {
+            let v = x[(i, 0)];
+            if !v.is_finite() {
+                return false;
+            }
+            xb += v * bi;
+            xx += v * v;
+        }
+        xx > 0.0 && xb / xx > 0.1 * eps
     }
 
     /// The springs of the latest factorisation (the body's intact bonds then).

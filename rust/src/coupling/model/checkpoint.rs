@@ -234,7 +234,10 @@ impl Model {
         }
         self.subs = subs;
         if self.options.method == Method::FullPd {
-            let log = s.substructures.first().map(|x| x.equilibrium_log.as_slice());
+            let log = s
+                .substructures
+                .first()
+                .map(|x| x.equilibrium_log.as_slice());
             self.equip_fullpd(log)?;
         }
         if self.options.method == Method::Nsm {

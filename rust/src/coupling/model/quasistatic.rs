@@ -32,6 +32,12 @@ use crate::{Error, Result};
 /// Rounds of breaking between two through-crack searches within a level.
 const THROUGH_CHECK_ROUNDS: usize = 5;
 
+/// A loaded displacement above this × its linear value within a level: the structure hangs on
+/// the weak springs alone (1e-10 of the bond stiffness, docs/physics.md §5.7), a mechanism. A
+/// cracked but intact structure stays orders of magnitude below; the deck's `collapse_factor`
+/// is applied after the level, as in the explicit scheme.
+const MECHANISM_FACTOR: f64 = 1e4;
+
 /// Why a level's loop ended.
 enum LevelEnd {
     /// No bond exceeds s0 at the level's equilibrium.
@@ -101,17 +107,17 @@ impl Model {
 
     /// A level of NSM or PD-FEM (module docs). Returns the bonds broken and how it ended.
     ///
-    /// A run-away displacement (the explicit scheme's collapse test: the loaded displacement
-    /// above `collapse_factor` × its linear value) means the structure cannot carry the level's
-    /// load: the level goes on breaking, as the independent reference does, until the crack runs
-    /// through the section (or the system is no longer positive definite, or no bond exceeds s0),
-    /// and the state kept is the last equilibrium before the run-away, marked collapsed.
+    /// A run-away displacement (above [`MECHANISM_FACTOR`] × its linear value: a mechanism) means
+    /// the structure cannot carry the level's load: the level goes on breaking, as the
+    /// independent reference does, until the crack runs through the section (or the system is no
+    /// longer positive definite, or no bond exceeds s0), and the state kept is the last
+    /// equilibrium before the run-away, marked collapsed.
     fn level_master(&mut self, to: u64) -> Result<(usize, LevelEnd)> {
         let bf = self.options.break_fraction;
         let total: usize = self.subs.iter().map(|s| s.body().n_bonds()).sum();
         let zero = vec![0.0; self.master.n_dofs()];
         let load = self.master.load_magnitude(to - 1).abs();
-        let limit = self.options.collapse_factor * self.compliance * load;
+        let limit = MECHANISM_FACTOR * self.compliance * load;
         let mut last_good: Option<Vec<f64>> = None;
         let mut ran_away = false;
         let mut newly = 0;
