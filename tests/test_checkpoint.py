@@ -39,12 +39,15 @@ def case1_text(
     vtk: bool = True,
     adaptive: bool = False,
     solver: str = "equilibrium",
+    scheme: str = "explicit",
 ) -> str:
     """Case I reduced: load increment 3 N/step (bonds break after ~470 steps at equilibrium, ~1,200
     with ADR)."""
     t = CASE1.replace("increment = 0.03", f"increment = {increment!r}")
     if solver != "equilibrium":
         t = t.replace("[peridynamics]", f'[peridynamics]\nsolver = "{solver}"', 1)
+    if scheme != "explicit":
+        t = t.replace("[analysis]", f'[analysis]\nscheme = "{scheme}"', 1)
     t, n = re.subn(r"(?m)^max_steps\s*=.*$", f"max_steps = {max_steps}", t)
     assert n == 1, "the example deck's max_steps line moved"
     t = t.replace("record_every = 500", f"record_every = {record}")
@@ -90,16 +93,18 @@ def same_results(a: Path, b: Path, ignore: tuple[str, ...] = ()) -> None:
             assert (a / "fields" / name).read_bytes() == (b / "fields" / name).read_bytes(), name
 
 
-@pytest.mark.parametrize("solver", ["equilibrium", "adr"])
-def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str):
+@pytest.mark.parametrize("solver,scheme", [("equilibrium", "explicit"), ("adr", "explicit"),
+                                           ("equilibrium", "quasistatic")])
+def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str, scheme: str):
     """Issue 7's acceptance test: case I to the through-crack in one go, and in two parts with a
     restart while bonds are breaking. At equilibrium the restart replays the region's log of
     rank-1 updates (docs/physics.md §5.7), so it must be non-empty at the restart."""
-    deck = parse_deck(case1_text(solver=solver))
+    # quasi-static: levels of 30 N (10 steps of 3 N), so that bonds break over several levels
+    deck = parse_deck(case1_text(solver=solver, scheme=scheme, record=10 if scheme == "quasistatic" else 100))
     one = tmp_path / "one"
     res = run_mod.run(deck, out=one, progress=False, threads=1)
     s = res.summary
-    assert s["solver"] == solver
+    assert s["solver"] == solver and s["scheme"] == scheme
     assert s["broken_bonds"] > 100, "the comparison must cover bond breakage"
     assert s["failure_mode"] == "through_crack"
     first = s["events"]["first_failure"]["step"]

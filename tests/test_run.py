@@ -127,6 +127,26 @@ def test_equilibrium_substructures_keep_the_masters_critical_step():
     assert model.critical_time_step == pytest.approx(1.548605e-5, rel=1e-5)
 
 
+def test_quasistatic_fe_and_bad_solver_keys_are_refused_naming_the_key(tmp_path: Path):
+    for text, key in (
+        (deck_text(method="fe", extra_analysis='scheme = "quasistatic"'), "analysis.scheme"),
+        (deck_text(extra_pd='solver = "newton"', tail=COLUMN1), "peridynamics.solver"),
+        (deck_text(extra_pd="break_fraction = 0.0", tail=COLUMN1), "peridynamics.break_fraction"),
+        (deck_text(extra_pd="break_fraction = 1.5", tail=COLUMN1), "peridynamics.break_fraction"),
+        (deck_text(extra_analysis='scheme = "implicit"', tail=COLUMN1), "analysis.scheme"),
+        (deck_text(extra_pd='bond_factor = "paper"', tail=COLUMN1), "peridynamics.bond_factor"),
+    ):
+        deck = tmp_path / "bad.toml"
+        deck.write_text(text)
+        p = cli("validate", deck)
+        assert p.returncode == 2, (key, p.stdout, p.stderr)
+        assert key in p.stderr and "Traceback" not in p.stderr, (key, p.stderr)
+    # an adr_* key under the equilibrium solver is a warning, not an error
+    deck.write_text(deck_text(extra_pd="adr_iterations = 3", tail=COLUMN1))
+    p = cli("validate", deck)
+    assert p.returncode == 0 and "warning" in p.stderr and "peridynamics.adr_iterations" in p.stderr
+
+
 def test_time_step_above_the_coupled_critical_one_is_refused(tmp_path: Path):
     adr = 'solver = "adr"'
     model = pdnsm_rs.build_model(parse_deck(deck_text(tail=COLUMN1, extra_pd=adr)))
