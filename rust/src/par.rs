@@ -21,10 +21,10 @@
 //!   thread that does it, so the results stay bitwise the same.
 //! - *A starved team runs serially for a while.* The caller measures, per phase, the time it lost
 //!   to its workers (parts it had to take over, and waiting for a worker beyond its own part's
-//!   length). When that loss exceeds [`STARVED_SHARE`] of the phases' time over a window, the
+//!   length). When that loss exceeds `STARVED_SHARE` of the phases' time over a window, the
 //!   team runs every part on the caller, with the workers parked (they then take no CPU from
-//!   anyone), for a back-off that doubles with every starved probe ([`BACKOFF_MIN`] up to
-//!   [`BACKOFF_MAX`]) and halves with every good window; then it tries the workers again.
+//!   anyone), for a back-off that doubles with every starved probe (`BACKOFF_MIN` up to
+//!   `BACKOFF_MAX`) and halves with every good window; then it tries the workers again.
 //!
 //! Usage mirrors rayon's: [`Team::install`] makes a team current on the calling thread and
 //! [`for_each_mut`] runs over a slice on the current team (serially when there is none, or when

@@ -310,11 +310,11 @@ impl Substructure {
     /// PD-FEM), Eq. 15.
     ///
     /// This is the one switch between the substructure solvers: with a region
-    /// ([`Substructure::make_equilibrium`], `solver = "equilibrium"`) the body is at static
+    /// (`Substructure::make_equilibrium`, `solver = "equilibrium"`) the body is at static
     /// equilibrium with its embedded nodes, bonds broken and re-solved within the step
     /// ([`CondensedRegion::equilibrate`], docs/physics.md §5.7); without one the embedded particles
     /// are prescribed (Eq. 11) and the body relaxed by `adr` ([`AdrMode::relax`]). An error is kept
-    /// for [`Substructure::take_failure`].
+    /// for `Substructure::take_failure`.
     pub fn exchange(
         &mut self,
         d: &[f64],
@@ -413,7 +413,7 @@ impl Substructure {
 
     /// Residuals of the free particles' equilibrium at the body's displacements (linearised and
     /// full nonlinear bond forces, relative to the body-force scale; issue 13 item 1). Call after
-    /// [`Substructure::sync`].
+    /// `Substructure::sync`.
     pub fn residuals(&self) -> Result<Residuals> {
         crate::pd::equilibrium::residuals(&self.body)
     }

@@ -8,7 +8,7 @@
 //! (one row per breakable intact bond). [`CondensedRegion::equilibrate`] is the whole job of
 //! one master step:
 //!
-//! 1. **Watch** ([`CondensedRegion::can_skip`]). By Cauchy–Schwarz,
+//! 1. **Watch** (`CondensedRegion::can_skip`). By Cauchy–Schwarz,
 //!    |s_b(D) − s_b(D_ref)| ≤ ‖a_b‖ ‖D − D_ref‖, so while ‖D − D_ref‖ stays below
 //!    ρ = min_b (s0 − s_b(D_ref))/‖a_b‖ (less a rounding margin) no bond can have reached s0
 //!    and nothing needs evaluating. The result is the same as evaluating every bond every step
@@ -16,7 +16,7 @@
 //! 2. **Break and re-solve** at the same D until no bond exceeds s0: per round only the most
 //!    critical bonds break, those with s/s0 ≥ max(1, (1 − `break_fraction`) · max s/s0)
 //!    (breaking all over-threshold bonds at once shatters the region, §5.7).
-//! 3. **Rank-1 update per broken bond** ([`CondensedRegion::apply_break`]): the bond's spring
+//! 3. **Rank-1 update per broken bond** (`CondensedRegion::apply_break`): the bond's spring
 //!    k c cᵀ leaves K (c: −n on i, +n on j). With w = K_ff⁻¹ c_f (one triangular solve plus the
 //!    updates since the last factorisation, Sherman–Morrison–Woodbury),
 //!    β = k / (1 − k c_fᵀ w) and ℓ = the bond's elongation per unit D (= |ξ| a_b):

@@ -570,7 +570,7 @@ impl EquilibriumSolver {
         let n = 2 * nfree;
         let t0 = Instant::now();
         let mut last_err = None;
-        for weak in [hanging, lost] {
+        for (attempt, weak) in [hanging, lost].into_iter().enumerate() {
             let mut tw = t.clone();
             for &(r, dir) in &weak {
                 let e = self.eps;
@@ -589,7 +589,9 @@ impl EquilibriumSolver {
             let kff = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &tw)
                 .map_err(|e| faer_error("assembly", e))?;
             match Llt::try_new_with_symbolic(self.symbolic.clone(), kff.as_ref(), Side::Lower) {
-                Ok(llt) if Self::holds(&llt, n, self.eps) => {
+                // The reference's rule is taken as it factorises (it holds every particle that
+                // lost a bond; a fragment hinged on such particles is held by their springs).
+                Ok(llt) if attempt == 1 || Self::holds(&llt, n, self.eps) => {
                     self.llt = Some(llt);
                     self.weak = weak;
                     self.stats.nnz_lower = kff.compute_nnz();

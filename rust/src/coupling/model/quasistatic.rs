@@ -48,6 +48,16 @@ enum LevelEnd {
     Collapse,
 }
 
+/// Whether `e` says that a PD region came apart: no free particle tied to a prescribed one, or a
+/// stiffness that no weak spring keeps positive definite.
+fn is_mechanism(e: &Error) -> bool {
+    match e {
+        Error::InvalidInput(m) => m.contains("no free particle"),
+        Error::Instability { message, .. } => message.contains("not positive definite"),
+        _ => false,
+    }
+}
+
 impl Model {
     /// Whether the model runs the quasi-static scheme.
     pub fn is_quasistatic(&self) -> bool {
@@ -154,8 +164,18 @@ impl Model {
                 };
             }
             let cut = (1.0 - bf) * rmax;
+            let mut apart = false;
             for s in &mut self.subs {
-                newly += s.level_break(&d, cut)?;
+                match s.level_break(&d, cut) {
+                    Ok(k) => newly += k,
+                    // A region that no weak spring holds together any more: it came apart.
+                    Err(e) if is_mechanism(&e) => apart = true,
+                    Err(e) => return Err(e),
+                }
+            }
+            if apart {
+                ran_away = true;
+                break self.separated_end(true);
             }
             rounds += 1;
             if 4 * newly > total {
@@ -319,9 +339,10 @@ impl Model {
             }
             match region.break_above(body, &lam, (1.0 - bf) * rmax) {
                 Ok(k) => newly += k,
-                // No free particle is tied to the clamp any more: the body came apart, through a
-                // crack through the section (its ultimate load) or else a collapse.
-                Err(Error::InvalidInput(m)) if m.contains("no free particle") => {
+                // No free particle is tied to the clamp any more, or no weak spring holds the body
+                // together: it came apart, through a crack through the section (its ultimate
+                // load) or else a collapse.
+                Err(e) if is_mechanism(&e) => {
                     if sub.has_through_crack(cd) {
                         break LevelEnd::ThroughCrack;
                     }

@@ -33,7 +33,7 @@ fn assemble_correctors(rhs: &mut [f64], subs: &[Substructure]) -> usize {
 
 impl Model {
     /// Advance one master step (docs/physics.md §5.4); the substructures' bodies are then up to
-    /// date ([`Model::sync_substructures`]). In the quasi-static scheme: a level of one step.
+    /// date (`Model::sync_substructures`). In the quasi-static scheme: a level of one step.
     pub fn step(&mut self) -> Result<()> {
         if self.is_quasistatic() {
             return self.advance(1, StopAt::MaxSteps).map(|_| ());
