@@ -177,6 +177,9 @@ def one_run(job: dict[str, Any]) -> dict[str, Any]:
 def build_deck(base: str, rel: float, steps: int, record_every: int, extra: dict[str, Any],
                smoke: bool) -> dict[str, Any]:
     d = apply(deck_dict(base), extra)
+    # the study of issue 4 is of the paper's scheme (one ADR iteration per step); the equilibrium
+    # solver's adaptive result is benchmarks/equilibrium_validation.py's (docs/validation.md §7)
+    d = apply(d, {"peridynamics": {"solver": "adr"}})
     d = apply(d, {"analysis": {"max_steps": steps, "stop_at": "through_crack", "record_every": record_every},
                   "output": {"vtk": False, "plots": False}})
     d["load"][0]["increment"] = d["load"][0]["increment"] * (1.0 + rel)
