@@ -284,6 +284,22 @@ pub static DECK_KEYS: &[DeckKey] = &[
         None,
         "constant force (N)",
     ),
+    num(
+        "load.displacement_increment",
+        T::Float,
+        Unset,
+        gt(0.0),
+        None,
+        "displacement control, a ramp: u at step n = n × this (m) along direction (x or y)",
+    ),
+    num(
+        "load.displacement",
+        T::Float,
+        Unset,
+        gt(0.0),
+        None,
+        "displacement control, constant (m) along direction (x or y)",
+    ),
     // [peridynamics] (docs/physics.md §1–3, §5.3, §8.2)
     num(
         "peridynamics.spacing",
@@ -562,8 +578,16 @@ pub static DECK_KEYS: &[DeckKey] = &[
     choice(
         "analysis.stop_at",
         "collapse",
-        &["through_crack", "collapse", "max_steps"],
+        &["through_crack", "collapse", "load_drop", "max_steps"],
         "when the run stops early",
+    ),
+    num(
+        "analysis.stop_fraction",
+        T::Float,
+        Float(0.1),
+        gt(0.0),
+        lt(1.0),
+        "load_drop: the reaction after its peak below this × the peak",
     ),
     num(
         "analysis.threads",

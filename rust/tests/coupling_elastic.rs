@@ -3,13 +3,18 @@
 //! the coupled critical time step (docs/physics.md §5.6).
 
 use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver};
-use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
+use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
 use pdnsm::pd::{Failure, PdParams};
 use pdnsm::Error;
 
 fn case1_master(load: LoadKind) -> Master {
+    case1_master_with(load, Control::Force)
+}
+
+/// Case I's master with its tip load under force or displacement control.
+fn case1_master_with(load: LoadKind, control: Control) -> Master {
     let mut x = vec![0.0, 0.1];
     for k in 3..=20 {
         x.push(0.05 * k as f64);
@@ -34,6 +39,7 @@ fn case1_master(load: LoadKind) -> Master {
         nodes: vec![tip],
         direction: [0.0, -1.0],
         kind: load,
+        control,
     })
     .unwrap();
     m
@@ -371,4 +377,75 @@ fn quasistatic_case1_follows_the_independent_equilibrium_path() {
     assert!((tc - 1544.97).abs() < 1e-6, "through-crack {tc}");
     let (lin, _) = m.substructure_residuals().unwrap().unwrap();
     assert!(lin < 1e-8, "residual {lin:e}");
+}
+
+/// Displacement control (docs/physics.md §5.9), static solves: the reaction under a prescribed
+/// tip displacement equals the force that gives that displacement under force control, for NSM
+/// and PD-FEM at equilibrium (the quasi-static scheme, elastic bonds).
+#[test]
+fn reaction_under_prescribed_displacement_equals_the_force_that_gives_it() {
+    for method in [Method::Nsm, Method::PdFem] {
+        let opts = || ModelOptions {
+            scheme: Scheme::Quasistatic,
+            level_steps: 1,
+            ..options_with(method, true)
+        };
+        let mut forced = Model::new(
+            case1_master(LoadKind::Constant(1000.0)),
+            opts(),
+            vec![column1(), middle_block()],
+        )
+        .unwrap();
+        forced.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        let u = forced.loaded_displacement();
+        assert!(u > 1e-4, "{method:?}: tip displacement {u}");
+        let mut driven = Model::new(
+            case1_master_with(LoadKind::Constant(u), Control::Displacement),
+            opts(),
+            vec![column1(), middle_block()],
+        )
+        .unwrap();
+        driven.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        let r = driven.load();
+        assert!(
+            (r - 1000.0).abs() < 1e-6 * 1000.0,
+            "{method:?}: reaction {r} for the displacement of 1000 N"
+        );
+        assert_eq!(driven.loaded_displacement(), u);
+        assert_eq!(driven.prescribed_displacement(0), Some(u));
+    }
+}
+
+/// Case I under displacement control at equilibrium: the peak reaction is the force-controlled
+/// through-crack load (1544.97 N on the same 500-step levels, the test above), and past it the
+/// reaction drops: the run stops at the load drop.
+#[test]
+fn case1_displacement_control_peaks_at_the_through_crack_load() {
+    // 1.10718573e-4 m per 1000 N: 51,500 steps reach 1545 N's displacement.
+    let inc = 1.545 * 1.10718573e-4 / 51_500.0;
+    let mut m = Model::new(
+        case1_master_with(LoadKind::Ramp { increment: inc }, Control::Displacement),
+        ModelOptions {
+            scheme: Scheme::Quasistatic,
+            level_steps: 100,
+            ..options_with(Method::Nsm, false)
+        },
+        vec![column1()],
+    )
+    .unwrap();
+    m.advance(80_000, pdnsm::coupling::StopAt::LoadDrop).unwrap();
+    let ev = m.events().clone();
+    eprintln!("{ev:?}");
+    let peak = ev.peak.expect("a peak").load;
+    assert!(
+        (peak - 1544.97).abs() < 0.01 * 1544.97,
+        "peak {peak} against the force-controlled 1544.97 N"
+    );
+    // The events found in a level carry the reaction before it: the load carried when the
+    // crack formed, never above the peak.
+    let el = ev.elastic_limit.expect("an elastic limit").load;
+    assert!(el <= peak && el > 0.98 * peak, "elastic limit {el}, peak {peak}");
+    let drop = ev.load_drop.expect("the load drops after the peak");
+    assert!(drop.step > ev.peak.unwrap().step);
+    assert!(drop.load.abs() < 0.1 * peak);
 }

@@ -3,7 +3,7 @@
 //! conserved energy of central difference, and the reference values of docs/physics.md.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
-use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
+use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::{self, PlaneStress};
 use pdnsm::Error;
@@ -99,6 +99,7 @@ fn tip_load(m: &mut Master, kind: LoadKind) {
         nodes,
         direction: [0.0, -1.0],
         kind,
+        control: Control::Force,
     })
     .unwrap();
 }
@@ -348,6 +349,7 @@ fn loads_state_and_input_errors() {
         nodes: tip.clone(),
         direction: [0.0, -2.0],
         kind: LoadKind::Ramp { increment: 0.03 },
+        control: Control::Force,
     })
     .unwrap();
     assert!((m.load_magnitude(51_500) - 1545.0).abs() < 1e-9);
@@ -360,6 +362,7 @@ fn loads_state_and_input_errors() {
         nodes,
         direction,
         kind,
+        control: Control::Force,
     };
     assert!(matches!(
         m.add_load(bad(vec![], [0.0, 1.0], LoadKind::Constant(1.0))),
@@ -420,4 +423,85 @@ fn lumped_mass_of_paper_mesh() {
     // a node between two 0.05 elements in the interior gets 4 quarter-masses of 0.05² elements
     let k = m.mesh().nodes_in_box([0.5, 0.1, 0.5, 0.1], 1e-9)[0];
     assert!((m.mass()[2 * k] - RHO * T * 0.05 * 0.05).abs() < 1e-12);
+}
+
+/// Displacement control (docs/physics.md §5.9): a constant tip displacement on the paper's mesh
+/// settles, under the default damping, to the reaction of the static solve; 1000 N gives
+/// 1.10718573e-4 m in OpenSees on this mesh.
+#[test]
+fn prescribed_tip_displacement_settles_to_the_static_reaction() {
+    let mut m = clamped(paper_mesh());
+    let tip = m.mesh().nodes_in_box([1.0, 0.1, 1.0, 0.1], 1e-9);
+    assert_eq!(tip.len(), 1);
+    let dof = 2 * tip[0] + 1;
+    let n = m.n_dofs();
+    let mut f = vec![0.0; n];
+    f[dof] = -1000.0;
+    let u = static_solve(&m, &f);
+    let u_tip = -u[dof];
+    assert!(
+        (u_tip - 1.10718573e-4).abs() < 1e-3 * 1.10718573e-4,
+        "{u_tip}"
+    );
+    m.add_load(NodalLoad {
+        nodes: tip.clone(),
+        direction: [0.0, -1.0],
+        kind: LoadKind::Constant(u_tip),
+        control: Control::Displacement,
+    })
+    .unwrap();
+    assert!(m.is_displacement_controlled() && m.is_prescribed(dof));
+    assert_eq!(m.d()[dof], -u_tip);
+    let mut fext = vec![0.0; n];
+    m.external_force(0, &mut fext);
+    assert!(fext.iter().all(|&x| x == 0.0), "a displacement is no force");
+    let dt = 0.9 * m.critical_time_step();
+    let alpha = m.default_damping();
+    for _ in 0..8000 {
+        m.step(dt, alpha, &fext);
+    }
+    let r = m.reactions()[0];
+    assert!((r - 1000.0).abs() < 1e-4 * 1000.0, "reaction {r}");
+    assert_eq!(m.d()[dof], -u_tip, "the prescribed DOF moves exactly");
+    // The rest of the field is the static one.
+    let worst = (0..n)
+        .map(|i| (m.d()[i] - u[i]).abs())
+        .fold(0.0f64, f64::max);
+    assert!(worst < 1e-4 * u_tip, "field off by {worst:e}");
+}
+
+/// A ramp of prescribed displacement moves the DOF by exactly n × increment, and a
+/// displacement control that cannot be honoured is refused.
+#[test]
+fn prescribed_displacement_ramp_and_refusals() {
+    let mut m = clamped(paper_mesh());
+    let tip = m.mesh().nodes_in_box([1.0, 0.1, 1.0, 0.1], 1e-9);
+    let load = |nodes: Vec<usize>, direction: [f64; 2]| NodalLoad {
+        nodes,
+        direction,
+        kind: LoadKind::Ramp { increment: 1e-8 },
+        control: Control::Displacement,
+    };
+    assert!(matches!(
+        m.add_load(load(tip.clone(), [1.0, -1.0])),
+        Err(Error::InvalidInput(msg)) if msg.contains("along x or y")
+    ));
+    let root = m.mesh().nodes_in_box([0.0, 0.0, 0.0, 0.0], 1e-9);
+    assert!(matches!(
+        m.add_load(load(root, [0.0, 1.0])),
+        Err(Error::InvalidInput(msg)) if msg.contains("fixed by a support")
+    ));
+    assert!(matches!(
+        m.add_load(load(vec![tip[0], tip[0]], [0.0, 1.0])),
+        Err(Error::InvalidInput(msg)) if msg.contains("prescribed twice")
+    ));
+    m.add_load(load(tip.clone(), [2.0, 0.0])).unwrap();
+    assert!(m.try_fix(tip[0], 0).is_err(), "a prescribed DOF cannot be fixed");
+    let f = vec![0.0; m.n_dofs()];
+    let dt = 0.9 * m.critical_time_step();
+    for _ in 0..7 {
+        m.step(dt, 0.0, &f);
+    }
+    assert_eq!(m.d()[2 * tip[0]], 7.0 * 1e-8);
+    assert!(m.reactions()[0] > 0.0, "pulling the tip needs a pull");
 }

@@ -10,7 +10,7 @@
 
 use pdnsm::coupling::model::{pd_memory_estimate, ModelState};
 use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver, StopAt};
-use pdnsm::fe::master::{LoadKind, Master, NodalLoad};
+use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
 use pdnsm::pd::{Failure, Host, Kernel, ParticleSet, PdBody, PdParams, Precrack, Role};
@@ -182,6 +182,8 @@ proptest! {
         scheme in prop_oneof![3 => Just(Scheme::Explicit), 1 => Just(Scheme::Quasistatic)],
         level_steps in prop_oneof![Just(1u64), Just(2u64), 0u64..4],
         break_fraction in prop_oneof![Just(0.05), hostile_f64()],
+        control in prop_oneof![Just(Control::Force), Just(Control::Displacement)],
+        stop_fraction in prop_oneof![Just(0.1), hostile_f64()],
     ) {
         let mesh = Mesh::grid(&[0.0, 0.05, 0.1, 0.15, 0.2], &[0.0, 0.05, 0.1]).unwrap();
         let mut master = Master::new(mesh, material(), 2400.0).unwrap();
@@ -189,7 +191,7 @@ proptest! {
             master.fix(5 * j, 0);
             master.fix(5 * j, 1);
         }
-        if master.add_load(NodalLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load }).is_err() {
+        if master.add_load(NodalLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load, control }).is_err() {
             return Ok(());
         }
         let pd = PdParams {
@@ -211,6 +213,7 @@ proptest! {
             damping,
             crack_damage,
             collapse_factor,
+            stop_fraction,
             threads: 1,
             linear_substructures: false,
         };
@@ -240,6 +243,7 @@ fn small_model() -> Model {
             nodes: vec![9],
             direction: [0.0, -1.0],
             kind: LoadKind::Ramp { increment: 400.0 },
+            control: Control::Force,
         })
         .unwrap();
     let pd = PdParams {

@@ -31,25 +31,52 @@ pub enum LoadKind {
     },
 }
 
-/// A total force along a direction, split equally over a set of nodes (deck `[[load]]`).
+/// What a load prescribes (docs/physics.md §5.9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Control {
+    /// A total force split equally over the nodes (N).
+    #[default]
+    Force,
+    /// The displacement of every node along the direction (m); the load reported is the
+    /// reaction, the force the loader exerts (docs/physics.md §5.9).
+    Displacement,
+}
+
+/// A total force along a direction, split equally over a set of nodes, or a displacement
+/// prescribed on each of them (deck `[[load]]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodalLoad {
     /// Loaded node ids (at least one).
     pub nodes: Vec<usize>,
     /// Direction; normalised to unit length by [`Master::add_load`].
     pub direction: [f64; 2],
-    /// Magnitude law.
+    /// Magnitude law (N for a force, m for a displacement).
     pub kind: LoadKind,
+    /// Force or displacement control.
+    pub control: Control,
 }
 
 impl NodalLoad {
-    /// Total magnitude (N) at step n.
+    /// Total magnitude at step n: N (force control) or m (displacement control).
     pub fn magnitude(&self, step: u64) -> f64 {
         match self.kind {
             LoadKind::Constant(v) => v,
             LoadKind::Ramp { increment } => increment * step as f64,
         }
     }
+
+    /// Whether the load prescribes a displacement.
+    pub fn is_displacement(&self) -> bool {
+        self.control == Control::Displacement
+    }
+}
+
+/// One DOF whose displacement a load prescribes: D_dof = sign · magnitude(n) of load `load`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Prescribed {
+    dof: usize,
+    load: usize,
+    sign: f64,
 }
 
 /// The master Q4 model: lumped mass, element-by-element stiffness, central-difference state.
@@ -74,6 +101,14 @@ pub struct Master {
     /// user_fixed ∪ massless DOFs.
     pub(super) fixed: Vec<bool>,
     loads: Vec<NodalLoad>,
+    /// DOFs prescribed by displacement-controlled loads, in load then node order.
+    prescribed: Vec<Prescribed>,
+    /// Per DOF: whether a load prescribes it.
+    constrained: Vec<bool>,
+    /// Per load: the reaction of the last step (N); 0 for force-controlled loads.
+    reactions: Vec<f64>,
+    /// Power of the reactions at the last step, Σ_p (K D^n − F_m^n)_p Ḋ_p^{n+1/2} (W).
+    prescribed_power: f64,
     d: Vec<f64>,
     v: Vec<f64>,
     step: u64,
@@ -139,6 +174,10 @@ impl Master {
             user_fixed: vec![false; n],
             fixed: vec![false; n],
             loads: Vec::new(),
+            prescribed: Vec::new(),
+            constrained: vec![false; n],
+            reactions: Vec::new(),
+            prescribed_power: 0.0,
             d: vec![0.0; n],
             v: vec![0.0; n],
             step: 0,
@@ -208,6 +247,12 @@ impl Master {
             )));
         }
         let i = 2 * node + dir;
+        if self.constrained[i] {
+            return Err(Error::InvalidInput(format!(
+                "node {node}: its {} displacement is prescribed by a load and cannot also be fixed",
+                ["x", "y"][dir]
+            )));
+        }
         self.user_fixed[i] = true;
         self.fixed[i] = true;
         self.inv_mass[i] = 0.0;
@@ -256,8 +301,124 @@ impl Master {
                 "load magnitude must be finite, got {value}"
             )));
         }
+        if load.is_displacement() {
+            self.add_prescribed(&load)?;
+        }
         self.loads.push(load);
+        self.reactions.push(0.0);
         Ok(())
+    }
+
+    /// The DOFs a displacement-controlled load prescribes (docs/physics.md §5.9): the component
+    /// along its direction, which must be x or y, of every node; refuses a DOF a support fixes
+    /// or another load prescribes. Sets D there to the value at step 0.
+    fn add_prescribed(&mut self, load: &NodalLoad) -> Result<()> {
+        let [ux, uy] = load.direction;
+        let axis = if uy == 0.0 {
+            0
+        } else if ux == 0.0 {
+            1
+        } else {
+            return Err(Error::InvalidInput(format!(
+                "a prescribed displacement needs a direction along x or y, got {:?}",
+                load.direction
+            )));
+        };
+        let sign = load.direction[axis].signum();
+        let index = self.loads.len();
+        let mut added = Vec::with_capacity(load.nodes.len());
+        for &n in &load.nodes {
+            let dof = 2 * n + axis;
+            let name = ["x", "y"][axis];
+            if self.user_fixed[dof] {
+                return Err(Error::InvalidInput(format!(
+                    "node {n}: its {name} displacement is fixed by a support and cannot be prescribed by a load"
+                )));
+            }
+            if self.constrained[dof] || added.iter().any(|p: &Prescribed| p.dof == dof) {
+                return Err(Error::InvalidInput(format!(
+                    "node {n}: its {name} displacement is prescribed twice"
+                )));
+            }
+            if !(self.mass[dof] > 0.0) {
+                return Err(Error::InvalidInput(format!(
+                    "node {n} belongs to no element and cannot carry a prescribed displacement"
+                )));
+            }
+            added.push(Prescribed {
+                dof,
+                load: index,
+                sign,
+            });
+        }
+        let v0 = load.magnitude(0);
+        for p in &added {
+            self.constrained[p.dof] = true;
+            self.d[p.dof] = p.sign * v0;
+            self.v[p.dof] = 0.0;
+        }
+        self.prescribed.extend(added);
+        Ok(())
+    }
+
+    /// Whether DOF `dof` is prescribed by a displacement-controlled load.
+    pub fn is_prescribed(&self, dof: usize) -> bool {
+        self.constrained.get(dof).copied().unwrap_or(false)
+    }
+
+    /// Whether the first load is displacement-controlled (its reported load is a reaction).
+    pub fn is_displacement_controlled(&self) -> bool {
+        self.loads.first().is_some_and(|l| l.is_displacement())
+    }
+
+    /// The prescribed DOFs with their values at step n: (dof, D_dof).
+    pub fn prescribed_values(&self, step: u64) -> Vec<(usize, f64)> {
+        self.prescribed
+            .iter()
+            .map(|p| (p.dof, p.sign * self.loads[p.load].magnitude(step)))
+            .collect()
+    }
+
+    /// Sets D on the prescribed DOFs to their values at step n (Ḋ untouched).
+    pub fn impose_prescribed(&mut self, step: u64) {
+        for (dof, v) in self.prescribed_values(step) {
+            self.d[dof] = v;
+        }
+    }
+
+    /// The reaction of every load, in deck order, at the last step (N; 0 for force loads):
+    /// the force the loader exerts along the load's direction, R = Σ_p sign·(K D − F_m)_p
+    /// (docs/physics.md §5.9).
+    pub fn reactions(&self) -> &[f64] {
+        &self.reactions
+    }
+
+    /// Replace the reactions (a restart, or a static solve of the quasi-static scheme).
+    pub fn set_reactions(&mut self, r: &[f64]) -> Result<()> {
+        if r.len() != self.reactions.len() || r.iter().any(|x| !x.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "reactions: expected {} finite values, got {:?}",
+                self.reactions.len(),
+                r
+            )));
+        }
+        self.reactions.copy_from_slice(r);
+        Ok(())
+    }
+
+    /// The reactions of R = Σ_p sign·(K D − F_m)_p for `residual` = K D − F_m (docs/physics.md
+    /// §5.9), in deck order; 0 for force loads.
+    pub fn reactions_of(&self, residual: &[f64]) -> Vec<f64> {
+        let mut r = vec![0.0; self.loads.len()];
+        for p in &self.prescribed {
+            r[p.load] += p.sign * residual[p.dof];
+        }
+        r
+    }
+
+    /// Power of the reactions in the last step (W): the external work rate of the loader.
+    pub fn prescribed_power(&self) -> f64 {
+        self.prescribed_power
     }
 
     /// The loads, in the order added.
@@ -273,7 +434,7 @@ impl Master {
             "external_force: out has wrong length"
         );
         out.iter_mut().for_each(|f| *f = 0.0);
-        for load in &self.loads {
+        for load in self.loads.iter().filter(|l| !l.is_displacement()) {
             let per_node = load.magnitude(step) / load.nodes.len() as f64;
             for &n in &load.nodes {
                 out[2 * n] += per_node * load.direction[0];
@@ -282,7 +443,7 @@ impl Master {
         }
     }
 
-    /// Total magnitude (N) of every load at step n, in deck order.
+    /// Total magnitude of every load at step n, in deck order: N, or m for a displacement.
     pub fn load_magnitudes(&self, step: u64) -> Vec<f64> {
         self.loads.iter().map(|l| l.magnitude(step)).collect()
     }
@@ -292,7 +453,8 @@ impl Master {
         self.loads.len()
     }
 
-    /// Total magnitude (N) of the first load at step n; 0 if there is none.
+    /// Total magnitude of the first load at step n (N, or m for a displacement); 0 if there is
+    /// none.
     pub fn load_magnitude(&self, step: u64) -> f64 {
         self.loads.first().map_or(0.0, |l| l.magnitude(step))
     }
@@ -442,8 +604,30 @@ impl Master {
         let mut kd = std::mem::take(&mut self.scratch);
         self.internal_force(&self.d, &mut kd);
         self.central_difference_update(dt, alpha, rhs, &kd);
+        if !self.prescribed.is_empty() {
+            self.advance_prescribed(dt, rhs, &kd);
+        }
         self.scratch = kd;
         self.step += 1;
+    }
+
+    /// The prescribed DOFs of a step n → n+1 (docs/physics.md §5.9): the reactions at D^n,
+    /// R = Σ_p sign·(K D^n − F_m^n)_p (the static part: the force that holds the loaded nodes
+    /// where they are, without their own inertia), then D^{n+1} = the prescribed values at
+    /// n+1 and Ḋ^{n+1/2} = their change over Δt; the power R·Ḋ for the energy guard.
+    fn advance_prescribed(&mut self, dt: f64, rhs: &[f64], kd: &[f64]) {
+        self.reactions.iter_mut().for_each(|r| *r = 0.0);
+        let mut power = 0.0;
+        for p in &self.prescribed {
+            let residual = kd[p.dof] - rhs[p.dof];
+            self.reactions[p.load] += p.sign * residual;
+            let next = p.sign * self.loads[p.load].magnitude(self.step + 1);
+            let v = (next - self.d[p.dof]) / dt;
+            self.v[p.dof] = v;
+            self.d[p.dof] = next;
+            power += residual * v;
+        }
+        self.prescribed_power = power;
     }
 
     /// The central-difference update of paper Eqs. 25–26 (docs/physics.md §5.2), with the
@@ -457,7 +641,7 @@ impl Master {
         let c1 = (2.0 - alpha * dt) / den;
         let c2 = 2.0 * dt / den;
         for i in 0..n {
-            if self.fixed[i] {
+            if self.fixed[i] || self.constrained[i] {
                 continue;
             }
             let vi = c1 * self.v[i] + c2 * self.inv_mass[i] * (rhs[i] - kd[i]);
@@ -466,7 +650,8 @@ impl Master {
         }
     }
 
-    /// Free DOFs (not fixed, positive mass), increasing.
+    /// Free DOFs (not fixed, positive mass), increasing. Prescribed DOFs count as free here (the
+    /// critical step of docs/physics.md §5.6 is then a bound for the constrained system too).
     pub fn free_dofs(&self) -> Vec<usize> {
         (0..self.n_dofs()).filter(|&i| !self.fixed[i]).collect()
     }

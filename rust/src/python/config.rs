@@ -15,7 +15,7 @@ use crate::deck_keys::{
     choices_text, default_bool, default_f64, default_str, default_usize, MAX_ADR_ITERATIONS,
     MAX_THREADS,
 };
-use crate::fe::master::{LoadKind, NodalLoad};
+use crate::fe::master::{Control, LoadKind, NodalLoad};
 use crate::fe::q4::PlaneStress;
 use crate::pd::{
     BondFactor, Failure, Kernel, NotchMode, PdParams, Precrack, SurfaceCorrection,
@@ -172,6 +172,7 @@ impl DeckChoice for StopAt {
         match name {
             "through_crack" => Some(StopAt::ThroughCrack),
             "collapse" => Some(StopAt::Collapse),
+            "load_drop" => Some(StopAt::LoadDrop),
             "max_steps" => Some(StopAt::MaxSteps),
             _ => None,
         }
@@ -265,23 +266,31 @@ fn adr_mode(config: &Bound<'_, PyDict>) -> PyResult<AdrMode> {
     })
 }
 
-/// One entry of `loads`: nodes, unit direction, and exactly one of increment and value.
+/// One entry of `loads`: nodes, unit direction, and exactly one of increment and value (a
+/// force) or of displacement_increment and displacement (a prescribed displacement).
 fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
     let nodes: Vec<usize> = req(l, "nodes")?;
     let direction: (f64, f64) = req(l, "direction")?;
-    let kind = match (opt::<f64>(l, "increment")?, opt::<f64>(l, "value")?) {
-        (Some(i), None) => LoadKind::Ramp { increment: i },
-        (None, Some(v)) => LoadKind::Constant(v),
-        _ => {
-            return Err(DeckError::new_err(
-                "load: give exactly one of increment and value",
-            ))
-        }
+    let given = [
+        opt::<f64>(l, "increment")?,
+        opt::<f64>(l, "value")?,
+        opt::<f64>(l, "displacement_increment")?,
+        opt::<f64>(l, "displacement")?,
+    ];
+    let (kind, control) = match given {
+        [Some(i), None, None, None] => (LoadKind::Ramp { increment: i }, Control::Force),
+        [None, Some(v), None, None] => (LoadKind::Constant(v), Control::Force),
+        [None, None, Some(i), None] => (LoadKind::Ramp { increment: i }, Control::Displacement),
+        [None, None, None, Some(v)] => (LoadKind::Constant(v), Control::Displacement),
+        _ => return Err(DeckError::new_err(
+            "load: give exactly one of increment, value, displacement_increment and displacement",
+        )),
     };
     Ok(NodalLoad {
         nodes,
         direction: [direction.0, direction.1],
         kind,
+        control,
     })
 }
 
@@ -369,6 +378,7 @@ impl ModelConfig {
             damping: opt(config, "damping")?,
             crack_damage: f64_or_default(config, "analysis.crack_damage")?,
             collapse_factor: f64_or_default(config, "analysis.collapse_factor")?,
+            stop_fraction: f64_or_default(config, "analysis.stop_fraction")?,
             threads,
             linear_substructures: false,
         };

@@ -19,6 +19,8 @@ pub(crate) fn events_dict<'py>(py: Python<'py>, e: &Events) -> PyResult<Bound<'p
         ("elastic_limit", e.elastic_limit),
         ("through_crack", e.through_crack),
         ("collapse", e.collapse),
+        ("peak", e.peak),
+        ("load_drop", e.load_drop),
     ] {
         match v {
             Some(ev) => d.set_item(k, (ev.step, ev.load))?,
@@ -41,6 +43,7 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
     d.set_item("broken_total", s.broken_total)?;
     d.set_item("crack_check_pending", s.crack_check_pending)?;
     d.set_item("events", events_dict(py, &s.events)?)?;
+    d.set_item("reactions", s.reactions.clone())?;
     let subs = PyList::empty(py);
     for sub in &s.substructures {
         let sd = PyDict::new(py);
@@ -74,6 +77,15 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         ("collapse", &mut events.collapse),
     ] {
         *slot = event_from(&get(&evd, name)?, name)?;
+    }
+    // Absent in checkpoints of the force-control-only versions.
+    for (name, slot) in [
+        ("peak", &mut events.peak),
+        ("load_drop", &mut events.load_drop),
+    ] {
+        if let Some(v) = evd.get_item(name)? {
+            *slot = event_from(&v, name)?;
+        }
     }
     let list = get(state, "substructures")?;
     let list = list
@@ -113,6 +125,10 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         external_work: get_f64(state, "external_work")?,
         time: get_f64(state, "time")?,
         events,
+        reactions: match state.get_item("reactions")? {
+            Some(v) => v.extract().map_err(|e| state_err("reactions", e))?,
+            None => Vec::new(),
+        },
         broken_total: get_u64(state, "broken_total")? as usize,
         crack_check_pending: get_bool(state, "crack_check_pending")?,
         substructures: subs,

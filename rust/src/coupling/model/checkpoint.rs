@@ -42,6 +42,8 @@ pub struct ModelState {
     pub time: f64,
     /// Events so far.
     pub events: Events,
+    /// The loads' reactions of the last step (N; 0 for force loads), deck order.
+    pub reactions: Vec<f64>,
     /// Bonds broken so far (sum of per-step counts).
     pub broken_total: usize,
     /// A through-crack search is pending.
@@ -62,6 +64,7 @@ impl Model {
             external_work: self.external_work,
             time: self.time,
             events: self.events.clone(),
+            reactions: self.master.reactions().to_vec(),
             broken_total: self.broken_total,
             crack_check_pending: self.crack_check_pending,
             substructures: self
@@ -245,6 +248,9 @@ impl Model {
         }
         self.master
             .set_state(&s.displacements, &s.velocities, s.step)?;
+        if !s.reactions.is_empty() {
+            self.master.set_reactions(&s.reactions)?;
+        }
         self.dt = s.time_step;
         self.dt_critical = s.critical_time_step;
         self.external_work = s.external_work;

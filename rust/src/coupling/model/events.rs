@@ -30,6 +30,11 @@ pub struct Events {
     pub through_crack: Option<Event>,
     /// Run-away displacement.
     pub collapse: Option<Event>,
+    /// Displacement control: the largest reaction so far (the peak load).
+    pub peak: Option<Event>,
+    /// Displacement control: the first step after the peak, once bonds broke, whose reaction is
+    /// below `stop_fraction` × the peak (docs/physics.md §5.9).
+    pub load_drop: Option<Event>,
 }
 
 /// Steps between through-crack searches while bonds keep breaking.
@@ -42,6 +47,7 @@ impl Events {
         match stop {
             StopAt::ThroughCrack => self.through_crack.is_some() || self.collapse.is_some(),
             StopAt::Collapse => self.collapse.is_some(),
+            StopAt::LoadDrop => self.load_drop.is_some(),
             StopAt::MaxSteps => false,
         }
     }
@@ -49,8 +55,12 @@ impl Events {
 
 /// Linear compliance of the first load, for collapse detection (before any removal): the static
 /// solution K d = F of the load at step 0 (or at step 1 for a ramp from zero), |u_loaded / F|
-/// (m/N); 0 without a load. The master's state is reset to rest afterwards.
+/// (m/N); 0 without a load, and 0 when the first load prescribes a displacement (no run-away
+/// can happen). The master's state is reset to rest afterwards.
 pub(super) fn linear_compliance(master: &mut Master) -> Result<f64> {
+    if master.is_displacement_controlled() {
+        return Ok(0.0);
+    }
     let n = master.n_dofs();
     let mut f = vec![0.0; n];
     let (step, mag) = if master.load_magnitude(0) != 0.0 {
@@ -72,12 +82,51 @@ pub(super) fn linear_compliance(master: &mut Master) -> Result<f64> {
 }
 
 impl Model {
+    /// The load of step `n` as the run reports it (docs/physics.md §5.9): the first load's
+    /// magnitude under force control, its reaction under displacement control (the reaction
+    /// of the last step, or of the last quasi-static level).
+    pub(super) fn load_of_step(&self, n: u64) -> f64 {
+        if self.master.is_displacement_controlled() {
+            self.master.reactions()[0]
+        } else {
+            self.master.load_magnitude(n)
+        }
+    }
+
+    /// The peak of a displacement-controlled run: the largest reaction in magnitude so far.
+    fn detect_peak(&mut self, ev: Event) {
+        if self
+            .events
+            .peak
+            .is_none_or(|p| ev.load.abs() > p.load.abs())
+        {
+            self.events.peak = Some(ev);
+        }
+    }
+
     /// Record the events of master step `n`, in which `newly` bonds broke (docs/design.md §4.3);
     /// while bonds keep breaking, the through-crack is searched every `check_every`-th step
     /// (explicit: [`THROUGH_CRACK_EVERY`]; a quasi-static level: every level).
-    pub(super) fn detect_events(&mut self, n: u64, newly: usize, check_every: u64) {
-        let load = self.master.load_magnitude(n);
-        let ev = Event { step: n, load };
+    ///
+    /// `event_load`, when given, is the load the events of this step carry instead of the
+    /// step's own (a quasi-static level under displacement control: the reaction of the last
+    /// equilibrium before the level, docs/physics.md §5.9); the peak and the load drop always
+    /// use the step's own load.
+    pub(super) fn detect_events(
+        &mut self,
+        n: u64,
+        newly: usize,
+        check_every: u64,
+        event_load: Option<f64>,
+    ) {
+        let load = self.load_of_step(n);
+        if self.master.is_displacement_controlled() {
+            self.detect_peak(Event { step: n, load });
+        }
+        let ev = Event {
+            step: n,
+            load: event_load.unwrap_or(load),
+        };
         if newly > 0 {
             if self.events.first_failure.is_none() {
                 self.events.first_failure = Some(ev);
@@ -103,6 +152,14 @@ impl Model {
             if self.subs.iter().any(|s| s.has_through_crack(cd)) {
                 self.events.through_crack = Some(ev);
             }
+        }
+        if self.events.load_drop.is_none()
+            && self.events.first_failure.is_some()
+            && self.events.peak.is_some_and(|p| {
+                p.step < n && load.abs() < self.options.stop_fraction * p.load.abs()
+            })
+        {
+            self.events.load_drop = Some(Event { step: n, load });
         }
         if self.events.collapse.is_none() && self.compliance > 0.0 && load != 0.0 {
             let u = self.master.loaded_displacement().abs();

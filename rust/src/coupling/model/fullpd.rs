@@ -23,6 +23,14 @@ impl Model {
     /// spread in equal shares over the free particles within a horizon of it, and the particles
     /// within 1.5 spacings of every node for the displayed master field.
     pub(super) fn build_fullpd(&mut self) -> Result<()> {
+        if self.master.loads().iter().any(|l| l.is_displacement()) {
+            return Err(Error::Unsupported(
+                "a prescribed displacement (load.displacement_increment or load.displacement) \
+                 with method fullpd: the particles of a load box cannot carry one yet; use \
+                 method nsm or pdfem with the load on a node of a linear element"
+                    .into(),
+            ));
+        }
         let n_el = self.master.mesh().n_elements();
         let all: Vec<usize> = (0..n_el).collect();
         self.add_substructure(all)?;

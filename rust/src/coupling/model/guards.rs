@@ -193,7 +193,7 @@ impl Model {
                 w += f * vi;
             }
         }
-        self.external_work += self.dt * w;
+        self.external_work += self.dt * (w + self.master.prescribed_power());
     }
 
     /// Energy guard: kinetic energy above [`ENERGY_GUARD_FACTOR`] × the external work means the

@@ -153,7 +153,12 @@ impl Model {
         self.master.external_force(1, &mut f1);
         (0..nd / 2)
             .map(|n| {
-                f0[2 * n] != 0.0 || f0[2 * n + 1] != 0.0 || f1[2 * n] != 0.0 || f1[2 * n + 1] != 0.0
+                f0[2 * n] != 0.0
+                    || f0[2 * n + 1] != 0.0
+                    || f1[2 * n] != 0.0
+                    || f1[2 * n + 1] != 0.0
+                    || self.master.is_prescribed(2 * n)
+                    || self.master.is_prescribed(2 * n + 1)
             })
             .collect()
     }
@@ -165,10 +170,7 @@ impl Model {
             return Ok(());
         }
         let mesh = self.master.mesh();
-        let mut f = vec![0.0; self.master.n_dofs()];
-        self.master.external_force(1, &mut f);
-        let mut g = vec![0.0; self.master.n_dofs()];
-        self.master.external_force(0, &mut g);
+        let loaded_nodes = self.loaded_nodes();
         let mut has_linear = vec![false; mesh.n_nodes()];
         for e in 0..mesh.n_elements() {
             if !self.replaced[e] {
@@ -178,9 +180,7 @@ impl Model {
             }
         }
         for n in 0..mesh.n_nodes() {
-            let loaded =
-                f[2 * n] != 0.0 || f[2 * n + 1] != 0.0 || g[2 * n] != 0.0 || g[2 * n + 1] != 0.0;
-            if loaded && !has_linear[n] {
+            if loaded_nodes[n] && !has_linear[n] {
                 return Err(Error::Unsupported(format!(
                     "the load on master node {n} at {:?} lies inside a PD substructure; load a node of a linear element",
                     mesh.nodes()[n]

@@ -24,6 +24,7 @@ mod events;
 mod fullpd;
 mod guards;
 mod isolation;
+mod observe;
 mod options;
 mod quasistatic;
 mod stable_step;
@@ -109,6 +110,7 @@ impl Model {
         };
         // Linear compliance of the first load, for collapse detection (before any removal).
         let compliance = linear_compliance(&mut master)?;
+        master.impose_prescribed(0);
         let dt_critical_fe = master.critical_time_step();
         let alpha = match options.damping {
             Some(a) if a >= 0.0 && a.is_finite() => a,
@@ -234,14 +236,18 @@ impl Model {
     pub fn step_count(&self) -> u64 {
         self.master.step_count()
     }
-    /// Load applied in the last step (N).
+    /// Load applied in the last step (N): under displacement control, the reaction of the last
+    /// step (docs/physics.md §5.9).
     pub fn load(&self) -> f64 {
         let n = self.master.step_count();
-        if n == 0 {
-            self.master.load_magnitude(0)
-        } else {
-            self.master.load_magnitude(n - 1)
-        }
+        self.load_of_step(n.saturating_sub(1))
+    }
+    /// Under displacement control, the first load's prescribed displacement at step `n` (m);
+    /// None under force control.
+    pub fn prescribed_displacement(&self, n: u64) -> Option<f64> {
+        self.master
+            .is_displacement_controlled()
+            .then(|| self.master.load_magnitude(n))
     }
     /// Mean displacement of the loaded nodes along the load (m).
     pub fn loaded_displacement(&self) -> f64 {

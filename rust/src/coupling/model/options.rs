@@ -117,6 +117,8 @@ pub enum StopAt {
     ThroughCrack,
     /// At collapse (run-away displacement).
     Collapse,
+    /// At the drop of the reaction below `stop_fraction` × its peak (displacement control).
+    LoadDrop,
     /// Never early.
     MaxSteps,
 }
@@ -148,6 +150,9 @@ pub struct ModelOptions {
     pub crack_damage: f64,
     /// Collapse when the loaded displacement exceeds this × its linear-elastic value.
     pub collapse_factor: f64,
+    /// Displacement control: the load has dropped when the reaction falls below this × its
+    /// peak (docs/physics.md §5.9).
+    pub stop_fraction: f64,
     /// Worker threads (0: one per available core).
     pub threads: usize,
     /// Verification mode (docs/physics.md §5.1): every substructure answers with its own elements'
@@ -172,6 +177,7 @@ impl Default for ModelOptions {
             damping: None,
             crack_damage: deck_keys::default_f64("analysis.crack_damage"),
             collapse_factor: deck_keys::default_f64("analysis.collapse_factor"),
+            stop_fraction: deck_keys::default_f64("analysis.stop_fraction"),
             threads: 0,
             linear_substructures: false,
         }
@@ -191,6 +197,11 @@ impl ModelOptions {
             "analysis.collapse_factor",
             "collapse_factor",
             self.collapse_factor,
+        )?;
+        check_range(
+            "analysis.stop_fraction",
+            "stop_fraction",
+            self.stop_fraction,
         )?;
         check_range(
             "peridynamics.break_fraction",

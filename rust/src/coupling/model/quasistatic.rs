@@ -83,19 +83,27 @@ impl Model {
     }
 
     /// One level from step `from` to step `to`: the load of step `to − 1`.
+    ///
+    /// Under displacement control the events found in the level carry the reaction of the last
+    /// equilibrium before it (docs/physics.md §5.9), the load the structure carried when they
+    /// happened: its own reaction is the one after the level's breaks.
     fn quasistatic_level(&mut self, from: u64, to: u64) -> Result<()> {
         let n = to - 1;
+        let before = self
+            .master
+            .is_displacement_controlled()
+            .then(|| self.load_of_step(n));
         self.master.external_force(n, &mut self.fext);
         let (newly, end) = if self.options.method == Method::FullPd {
             self.level_fullpd(n, to)?
         } else {
-            self.level_master(to)?
+            self.level_master(to, before)?
         };
         self.time += (to - from) as f64 * self.dt;
         self.broken_total += newly;
         let ev = Event {
             step: n,
-            load: self.master.load_magnitude(n),
+            load: before.unwrap_or_else(|| self.load_of_step(n)),
         };
         match end {
             LevelEnd::Collapse => {
@@ -106,7 +114,7 @@ impl Model {
             }
             LevelEnd::Converged => {}
         }
-        self.detect_events(n, newly, 1);
+        self.detect_events(n, newly, 1, before);
         if let LevelEnd::ThroughCrack = end {
             // detect_events sets the elastic limit first (a through-crack is cracked).
             self.events.elastic_limit.get_or_insert(ev);
@@ -122,28 +130,31 @@ impl Model {
     /// independent reference does, until the crack runs through the section (or the system is no
     /// longer positive definite, or no bond exceeds s0), and the state kept is the last
     /// equilibrium before the run-away, marked collapsed.
-    fn level_master(&mut self, to: u64) -> Result<(usize, LevelEnd)> {
+    /// `before`: the load the level's events carry under displacement control
+    /// ([`Model::quasistatic_level`]).
+    fn level_master(&mut self, to: u64, before: Option<f64>) -> Result<(usize, LevelEnd)> {
         let bf = self.options.break_fraction;
         let total: usize = self.subs.iter().map(|s| s.body().n_bonds()).sum();
         let zero = vec![0.0; self.master.n_dofs()];
         let load = self.master.load_magnitude(to - 1).abs();
         let limit = MECHANISM_FACTOR * self.compliance * load;
-        let mut last_good: Option<Vec<f64>> = None;
+        let mut last_good: Option<(Vec<f64>, Vec<f64>)> = None;
         let mut ran_away = false;
         let mut newly = 0;
         let mut rounds = 0;
         let end = loop {
-            let Some(d) = self.master_equilibrium()? else {
+            let Some((d, reactions)) = self.master_equilibrium(to - 1)? else {
                 ran_away = true;
                 break self.separated_end(true);
             };
             self.master.set_state(&d, &zero, to)?;
+            self.master.set_reactions(&reactions)?;
             if !ran_away && self.compliance > 0.0 && self.master.loaded_displacement().abs() > limit
             {
                 ran_away = true;
             }
             if !ran_away {
-                last_good = Some(d.clone());
+                last_good = Some((d.clone(), reactions));
             }
             let rmax = self
                 .subs
@@ -186,10 +197,11 @@ impl Model {
                 if !ran_away {
                     // The state that goes with the damage: the equilibrium with the bonds broken
                     // so far.
-                    match self.master_equilibrium()? {
-                        Some(d) => {
+                    match self.master_equilibrium(to - 1)? {
+                        Some((d, r)) => {
                             self.master.set_state(&d, &zero, to)?;
-                            last_good = Some(d);
+                            self.master.set_reactions(&r)?;
+                            last_good = Some((d, r));
                         }
                         None => ran_away = true,
                     }
@@ -198,12 +210,13 @@ impl Model {
             }
         };
         if ran_away {
-            if let Some(d) = &last_good {
+            if let Some((d, r)) = &last_good {
                 self.master.set_state(d, &zero, to)?;
+                self.master.set_reactions(r)?;
             }
             let ev = Event {
                 step: to - 1,
-                load: self.master.load_magnitude(to - 1),
+                load: before.unwrap_or_else(|| self.load_of_step(to - 1)),
             };
             self.events.collapse.get_or_insert(ev);
         }
@@ -231,10 +244,12 @@ impl Model {
         self.subs.iter().any(|s| s.has_through_crack(cd))
     }
 
-    /// D of (K − K_s + Σ S) D = F^n on the free DOFs (module docs), F^n in `fext`; None if the
+    /// D of (K − K_s + Σ S) D = F^n on the free DOFs (module docs), F^n in `fext`, with the
+    /// prescribed DOFs at their values of step `n` moved to the right-hand side
+    /// (docs/physics.md §5.9), and the loads' reactions R = Σ_p sign·(K D − F^n)_p; None if the
     /// system is not positive definite (a mechanism: the structure came apart). DOFs without
     /// stiffness (nodes of replaced elements only, which no embedded particle follows) stay at 0.
-    fn master_equilibrium(&self) -> Result<Option<Vec<f64>>> {
+    fn master_equilibrium(&self, n: u64) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
         let nd = self.master.n_dofs();
         let mut entries: Vec<(usize, usize, f64)> = Vec::new();
         let mesh = self.master.mesh();
@@ -270,45 +285,66 @@ impl Model {
             }
         }
         let scale = diag.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut d = vec![0.0; nd];
+        for (dof, v) in self.master.prescribed_values(n) {
+            d[dof] = v;
+        }
         let mut index = vec![usize::MAX; nd];
         let mut free = Vec::new();
         for i in 0..nd {
-            if !self.master.is_fixed(i) && diag[i] > 1e-14 * scale {
+            if !self.master.is_fixed(i) && !self.master.is_prescribed(i) && diag[i] > 1e-14 * scale
+            {
                 index[i] = free.len();
                 free.push(i);
             }
         }
         let nf = free.len();
-        if nf == 0 {
-            return Ok(Some(vec![0.0; nd]));
+        if nf > 0 {
+            let trip: Vec<Triplet<usize, usize, f64>> = entries
+                .iter()
+                .filter(|&&(i, j, _)| index[i] != usize::MAX && index[j] != usize::MAX)
+                .filter(|&&(i, j, _)| index[i] >= index[j])
+                .map(|&(i, j, v)| Triplet::new(index[i], index[j], v))
+                .collect();
+            let k =
+                SparseColMat::<usize, f64>::try_new_from_triplets(nf, nf, &trip).map_err(|e| {
+                    Error::InvalidInput(format!("quasi-static master: assembly: {e:?}"))
+                })?;
+            let Ok(symbolic) = SymbolicLlt::try_new(k.symbolic(), Side::Lower) else {
+                return Ok(None);
+            };
+            let Ok(llt) = Llt::try_new_with_symbolic(symbolic, k.as_ref(), Side::Lower) else {
+                return Ok(None);
+            };
+            let mut rhs = Mat::<f64>::zeros(nf, 1);
+            for (r, &i) in free.iter().enumerate() {
+                rhs[(r, 0)] = self.fext[i];
+            }
+            // − K_fp D_p: the prescribed displacements as loads on the free DOFs.
+            for &(i, j, v) in &entries {
+                if index[i] != usize::MAX && self.master.is_prescribed(j) {
+                    rhs[(index[i], 0)] -= v * d[j];
+                }
+            }
+            llt.solve_in_place(rhs.as_mut());
+            for (r, &i) in free.iter().enumerate() {
+                d[i] = rhs[(r, 0)];
+            }
+            if d.iter().any(|v| !v.is_finite()) {
+                return Ok(None);
+            }
         }
-        let trip: Vec<Triplet<usize, usize, f64>> = entries
-            .iter()
-            .filter(|&&(i, j, _)| index[i] != usize::MAX && index[j] != usize::MAX)
-            .filter(|&&(i, j, _)| index[i] >= index[j])
-            .map(|&(i, j, v)| Triplet::new(index[i], index[j], v))
-            .collect();
-        let k = SparseColMat::<usize, f64>::try_new_from_triplets(nf, nf, &trip)
-            .map_err(|e| Error::InvalidInput(format!("quasi-static master: assembly: {e:?}")))?;
-        let Ok(symbolic) = SymbolicLlt::try_new(k.symbolic(), Side::Lower) else {
-            return Ok(None);
-        };
-        let Ok(llt) = Llt::try_new_with_symbolic(symbolic, k.as_ref(), Side::Lower) else {
-            return Ok(None);
-        };
-        let mut rhs = Mat::<f64>::zeros(nf, 1);
-        for (r, &i) in free.iter().enumerate() {
-            rhs[(r, 0)] = self.fext[i];
+        let mut residual = vec![0.0; nd];
+        for &(i, j, v) in &entries {
+            if self.master.is_prescribed(i) {
+                residual[i] += v * d[j];
+            }
         }
-        llt.solve_in_place(rhs.as_mut());
-        let mut d = vec![0.0; nd];
-        for (r, &i) in free.iter().enumerate() {
-            d[i] = rhs[(r, 0)];
+        for (r, f) in residual.iter_mut().zip(&self.fext) {
+            *r -= f;
         }
-        if d.iter().any(|v| !v.is_finite()) {
-            return Ok(None);
-        }
-        Ok(Some(d))
+        let reactions = self.master.reactions_of(&residual);
+        Ok(Some((d, reactions)))
     }
 
     /// A level of full PD (module docs): `n` the step whose load it carries, `to` the step it

@@ -54,7 +54,7 @@ impl Model {
         };
         self.time += self.dt;
         self.broken_total += newly;
-        self.detect_events(n, newly, super::events::THROUGH_CRACK_EVERY);
+        self.detect_events(n, newly, super::events::THROUGH_CRACK_EVERY, None);
         if n % 64 == 0 {
             self.check_finite(n)?;
         }
