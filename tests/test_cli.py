@@ -134,7 +134,7 @@ def test_debug_traceback(monkeypatch, capsys):
 
 def test_plot_and_bench(monkeypatch, tmp_path, capsys):
     plot = types.ModuleType("pdnsm_rs.plot")
-    plot.plot_results = lambda d: [Path(d) / "load_displacement.png"]
+    plot.plot_results = lambda d, x=None: [Path(d) / "load_displacement.png"]
     monkeypatch.setitem(sys.modules, "pdnsm_rs.plot", plot)
     assert cli.main(["plot", str(tmp_path)]) == 0
     assert "load_displacement.png" in capsys.readouterr().out

@@ -93,3 +93,22 @@ def test_adaptive_example_creates_no_region_before_its_threshold(tmp_path: Path)
     s = run_cli(deck, out)
     assert s["substructures"] == 0 and s["pd_nodes"] == 0
     assert abs(s["final_load"] - 0.03 * 999) < 1e-9
+
+
+def test_displacement_example_runs_and_draws_its_observations(tmp_path: Path):
+    """examples/case1_displacement.toml, reduced: the reaction is the load, the observations are
+    history columns with a figure each."""
+    deck = reduced(EXAMPLES / "case1_displacement.toml", tmp_path)
+    out = tmp_path / "out"
+    s = run_cli(deck, out)
+    assert s["control"] == "displacement" and s["steps"] == 1000
+    # quasi-static levels carry the displacement of the step before the record (docs/physics.md §5.8)
+    assert s["final_displacement"] == pytest.approx(999 * 3.3e-9, rel=1e-12)
+    # elastic so far: the reaction is near the displacement over the master's compliance (1.107e-4
+    # m/kN); the PD root region makes the beam 2.1 % softer (the exact equality of the reaction and
+    # the force that gives the displacement is rust/tests/coupling_elastic.rs)
+    assert s["final_load"] == pytest.approx(999 * 3.3e-9 / 1.10718573e-7 * 0.979, rel=0.005)
+    hist = (out / "history.csv").read_text().splitlines()
+    assert hist[0].endswith(",substructures,tip_deflection,root_opening")
+    for png in ("load_displacement.png", "load_tip_deflection.png", "load_root_opening.png", "damage.png"):
+        assert (out / png).stat().st_size > 10_000

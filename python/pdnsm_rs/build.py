@@ -35,6 +35,8 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
                 "direction": tuple(float(c) for c in ld.unit_direction),
                 "increment": ld.increment,
                 "value": ld.value,
+                "displacement_increment": ld.displacement_increment,
+                "displacement": ld.displacement,
             }
         )
     a = deck.analysis
@@ -54,6 +56,7 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
         "damping": a.damping,
         "crack_damage": a.crack_damage,
         "collapse_factor": a.collapse_factor,
+        "stop_fraction": a.stop_fraction,
         "threads": int(threads if threads is not None else (a.threads or 0)),
         "substructures": [],
         "precracks": [],

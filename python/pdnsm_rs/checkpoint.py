@@ -142,7 +142,7 @@ def save_checkpoint(
     wmeta: dict[str, Any] = {}
     if writer is not None:
         cols = writer["columns"]
-        for c in HISTORY_COLUMNS:
+        for c in cols:
             arrays[f"hist.{c}"] = np.asarray(cols[c], dtype=np.int64 if c in INT_COLUMNS else np.float64)
         for r, (x, d, rep) in enumerate(zip(writer["snap_x"], writer["snap_damage"], writer["snap_replaced"])):
             arrays[f"snap.x.{r}"] = np.asarray(x)
@@ -152,6 +152,7 @@ def save_checkpoint(
             arrays[f"last.{name}"] = np.asarray(a)
         wmeta = {
             "records": len(cols["step"]),
+            "columns": list(cols),
             "pvd_entries": [[float(a), int(b), str(c)] for a, b, c in writer["pvd_entries"]],
             "last": sorted(writer["last"]),
         }
@@ -210,7 +211,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
         if wm:
             r = int(wm["records"])
             writer = {
-                "columns": {c: data[f"hist.{c}"].tolist() for c in HISTORY_COLUMNS},
+                "columns": {c: data[f"hist.{c}"].tolist() for c in wm.get("columns", HISTORY_COLUMNS)},
                 "pvd_entries": [(float(a), int(b), str(c)) for a, b, c in wm["pvd_entries"]],
                 "snap_x": [data[f"snap.x.{k}"] for k in range(r)],
                 "snap_damage": [data[f"snap.damage.{k}"] for k in range(r)],
@@ -240,6 +241,7 @@ def reopen_writer(
     fe_nodes: Any,
     fe_elements: Any,
     title: str,
+    extra_columns: tuple[str, ...] = (),
 ) -> ResultWriter:
     """A :class:`ResultWriter` on ``out_dir`` continuing after the checkpoint's last record.
 
@@ -258,7 +260,9 @@ def reopen_writer(
         for f in fields.iterdir():
             if f.name in keep and not (keep_dir / f.name).exists():
                 os.replace(f, keep_dir / f.name)
-    w = ResultWriter(out, vtk=vtk, fe_nodes=fe_nodes, fe_elements=fe_elements, title=title)
+    w = ResultWriter(
+        out, vtk=vtk, fe_nodes=fe_nodes, fe_elements=fe_elements, title=title, extra_columns=extra_columns
+    )
     if keep_dir.is_dir():
         if vtk:
             w.fields_dir.mkdir(exist_ok=True)

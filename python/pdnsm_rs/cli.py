@@ -138,6 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
         "directory written by 'pdnsm run'.",
     )
     pl.add_argument("dir", metavar="DIR", help="a results directory")
+    pl.add_argument(
+        "--x",
+        action="append",
+        metavar="COLUMN",
+        help="draw the load against this history column (displacement, or an [[observe]] name such "
+        "as cmod) into load_COLUMN.png; repeatable; default: every one",
+    )
 
     sw = sub.add_parser(
         "sweep",
@@ -310,7 +317,12 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     import importlib
 
     plot = importlib.import_module("pdnsm_rs.plot")
-    written = plot.plot_results(d)
+    try:
+        written = plot.plot_results(d, x=args.x)
+    except ValueError as e:
+        from pdnsm_rs.errors import DeckError
+
+        raise DeckError(str(e)) from None
     for f in written or []:
         print(f)
     return 0

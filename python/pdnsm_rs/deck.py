@@ -29,6 +29,7 @@ from pdnsm_rs.deck_schema import (
     Load,
     Material,
     Mesh,
+    Observe,
     Output,
     Peridynamics,
     Precrack,
@@ -39,6 +40,7 @@ from pdnsm_rs.deck_schema import (
 )
 from pdnsm_rs.deck_sections import failed_item_keys, failed_keys, views
 from pdnsm_rs.errors import DeckError
+from pdnsm_rs.output import HISTORY_COLUMNS
 from pdnsm_rs.mesh import (
     bounding_box,
     box_tolerance,
@@ -90,6 +92,7 @@ class Deck(BaseModel):
     peridynamics: Optional[Peridynamics] = None
     substructure: list[Substructure] = Field(default_factory=list)
     precrack: list[Precrack] = Field(default_factory=list)
+    observe: list[Observe] = Field(default_factory=list)
     crack_detection: CrackDetection = Field(default_factory=CrackDetection)
     analysis: Analysis = Field(default_factory=Analysis)
     output: Output = Field(default_factory=Output)
@@ -205,7 +208,12 @@ class Deck(BaseModel):
         tol = box_tolerance(nodes)
         for ld in self.load:
             n = len(nodes_in_box(nodes, ld.box, tol))
-            mag = f"{ld.increment:g} N/step" if ld.increment is not None else f"{ld.value:g} N"
+            if ld.displacement_increment is not None:
+                mag = f"prescribed displacement {ld.displacement_increment:g} m/step"
+            elif ld.displacement is not None:
+                mag = f"prescribed displacement {ld.displacement:g} m"
+            else:
+                mag = f"{ld.increment:g} N/step" if ld.increment is not None else f"{ld.value:g} N"
             parts.append(f"load {mag} along {ld.direction} on {n} node(s)")
         if self.is_pd and self.peridynamics is not None:
             pd = self.peridynamics
@@ -330,6 +338,18 @@ class _Checks:
             return None
 
 
+def point_in_mesh(nodes: np.ndarray, elements: np.ndarray, p: Any, tol: float) -> bool:
+    """Whether point ``p`` lies in an element (convex, counter-clockwise quads), on its edges
+    within ``tol`` (m) included."""
+    q = nodes[elements]  # (E, 4, 2)
+    a, b = q, np.roll(q, -1, axis=1)
+    edge = b - a
+    rel = np.asarray(p, dtype=np.float64)[None, None, :] - a
+    cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
+    length = np.hypot(edge[..., 0], edge[..., 1])
+    return bool(np.any(np.all(cross >= -tol * length, axis=1)))
+
+
 def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     errors: list[tuple[str, str]] = []
     sec, view = views(raw, errors, Deck)
@@ -387,15 +407,35 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
         if nodes is not None and nodes_in_box(nodes, item.box, tol).size == 0:
             chk.add(f"{name}[{i}].box", f"{item.box} selects no master node (tolerance {tol:.3g} m)")
 
+    magnitudes = ("increment", "value", "displacement_increment", "displacement")
+
     def check_load_value(i: int, item: Load) -> None:
-        has_inc = item.__dict__.get("increment") is not None or "increment" in failed_item_keys(
-            raw, "load", i
-        )
-        has_val = item.__dict__.get("value") is not None or "value" in failed_item_keys(raw, "load", i)
-        if has_inc and has_val:
-            chk.add(f"load[{i}].value", "give exactly one of increment or value, not both")
-        elif not has_inc and not has_val:
-            chk.add(f"load[{i}].increment", "required: increment (N/step) or value (N)")
+        failed = failed_item_keys(raw, "load", i)
+        given = [k for k in magnitudes if item.__dict__.get(k) is not None or k in failed]
+        if len(given) > 1:
+            chk.add(
+                f"load[{i}].{given[1]}",
+                f"give exactly one of {', '.join(magnitudes)}; {' and '.join(given)} are both given",
+            )
+        elif not given:
+            chk.add(
+                f"load[{i}].increment",
+                "required: increment (N/step), value (N), displacement_increment (m/step) or "
+                "displacement (m)",
+            )
+        elif given[0].startswith("displacement"):
+            d = item.__dict__.get("direction")
+            if d is not None and d[0] != 0.0 and d[1] != 0.0:
+                chk.add(
+                    f"load[{i}].direction",
+                    f"{d}: a prescribed displacement acts along x or y (e.g. [0, -1])",
+                )
+            if method == "fullpd":
+                chk.add(
+                    f"load[{i}].{given[0]}",
+                    "a prescribed displacement is not available with method fullpd yet (its load "
+                    "boxes act on PD particles); use method nsm or pdfem",
+                )
 
     for name in ("support", "load"):
         for i, item in enumerate(view.get(name) or []):
@@ -404,6 +444,45 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
             chk.run(check_boxed, name, i, item)
             if name == "load":
                 chk.run(check_load_value, i, item)
+
+    loads = [ld for ld in (view.get("load") or []) if ld is not None]
+    first_is_displacement = bool(loads) and any(
+        loads[0].__dict__.get(k) is not None for k in ("displacement_increment", "displacement")
+    )
+    if getattr(analysis, "stop_at", None) == "load_drop" and loads and not first_is_displacement:
+        chk.add(
+            "analysis.stop_at",
+            '"load_drop" needs a displacement-controlled first [[load]] (displacement_increment '
+            "or displacement): under force control the load never drops",
+        )
+
+    # ---- observations
+    names: set[str] = set()
+
+    def check_observe(i: int, ob: Observe) -> None:
+        d = ob.__dict__
+        name = d.get("name")
+        if name is not None:
+            if name in names:
+                chk.add(f"observe[{i}].name", f"{name!r} is used by an earlier [[observe]]")
+            elif name in HISTORY_COLUMNS:
+                chk.add(f"observe[{i}].name", f"{name!r} is a history.csv column of its own")
+            names.add(name)
+        has_to, has_dir = d.get("to") is not None, d.get("direction") is not None
+        if has_to == has_dir:
+            chk.add(
+                f"observe[{i}].to",
+                "give exactly one of to (a gauge between two points) or direction (a displacement)",
+            )
+        if nodes is not None and elements is not None:
+            for key in ("from", "to"):
+                pt = d.get("from_" if key == "from" else key)
+                if pt is not None and not point_in_mesh(nodes, elements, pt, tol):
+                    chk.add(f"observe[{i}].{key}", f"{pt} lies outside the mesh")
+
+    for i, ob in enumerate(view.get("observe") or []):
+        if ob is not None:
+            chk.run(check_observe, i, ob)
 
     # ---- peridynamics
     if is_pd and "peridynamics" not in raw:

@@ -24,6 +24,7 @@ __all__ = [
     "Mesh",
     "Support",
     "Load",
+    "Observe",
     "Peridynamics",
     "Substructure",
     "Precrack",
@@ -153,15 +154,24 @@ class Support(_Section):
 
 
 class Load(_Section):
-    """[[load]]: a total force over the master nodes in ``box`` along ``direction`` (normalised).
+    """[[load]]: a total force over the master nodes in ``box`` along ``direction`` (normalised), or a
+    displacement prescribed on each of them (docs/physics.md §5.9).
 
-    Exactly one of ``increment`` (N per step, linear ramp, docs/physics.md §5.2) or ``value`` (N, constant).
+    Exactly one of ``increment`` (N per step, linear ramp, docs/physics.md §5.2), ``value`` (N,
+    constant), ``displacement_increment`` (m per step) or ``displacement`` (m, constant).
     """
 
     box: Box = field("load.box")
     direction: Point = field("load.direction")
     increment: Optional[float] = field("load.increment")
     value: Optional[float] = field("load.value")
+    displacement_increment: Optional[float] = field("load.displacement_increment")
+    displacement: Optional[float] = field("load.displacement")
+
+    @property
+    def is_displacement(self) -> bool:
+        """Whether the load prescribes a displacement (its load is then the reaction)."""
+        return self.displacement_increment is not None or self.displacement is not None
 
     @field_validator("direction")
     @classmethod
@@ -175,6 +185,23 @@ class Load(_Section):
         """The direction scaled to length 1."""
         n = math.hypot(*self.direction)
         return self.direction[0] / n, self.direction[1] / n
+
+
+class Observe(_Section):
+    """[[observe]]: a gauge's change of length between ``from`` and ``to`` (a CMOD), or the
+    displacement of ``from`` along ``direction`` (a deflection); docs/physics.md §5.9."""
+
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = field("observe.name")
+    from_: Point = field("observe.from", alias="from")
+    to: Optional[Point] = field("observe.to")
+    direction: Optional[Point] = field("observe.direction")
+
+    @field_validator("direction")
+    @classmethod
+    def _nonzero(cls, v: Optional[list[float]]) -> Optional[list[float]]:
+        if v is not None and math.hypot(v[0], v[1]) == 0.0:
+            raise ValueError("direction must be a non-zero vector")
+        return v
 
 
 class Peridynamics(_Section):
@@ -253,6 +280,7 @@ class Analysis(_Section):
     max_steps: int = field("analysis.max_steps")
     record_every: int = field("analysis.record_every")
     collapse_factor: float = field("analysis.collapse_factor")
+    stop_fraction: float = field("analysis.stop_fraction")
     crack_damage: float = field("analysis.crack_damage")
     stop_at: StopAt = field("analysis.stop_at")
     threads: Optional[int] = field("analysis.threads")

@@ -34,9 +34,9 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Optional
 
 import numpy as np
 
@@ -231,8 +231,15 @@ class ResultWriter:
         fe_nodes: Any = None,
         fe_elements: Any = None,
         title: str = "",
+        extra_columns: Sequence[str] = (),
     ) -> None:
         self.out_dir = Path(out_dir)
+        extra = tuple(str(c) for c in extra_columns)
+        clash = sorted(set(extra) & set(HISTORY_COLUMNS)) or sorted({c for c in extra if extra.count(c) > 1})
+        if clash:
+            raise ValueError(f"history columns named twice: {', '.join(clash)}")
+        #: The columns of ``history.csv``: :data:`HISTORY_COLUMNS`, then the deck's observations.
+        self.columns: tuple[str, ...] = HISTORY_COLUMNS + extra
         self.vtk = bool(vtk)
         self.title = str(title)
         self.fe_nodes = _as_2col("fe_nodes", fe_nodes)
@@ -242,7 +249,7 @@ class ResultWriter:
         self._remove_stale()
         if self.vtk:
             self.fields_dir.mkdir(exist_ok=True)
-        self._columns: dict[str, list[Any]] = {c: [] for c in HISTORY_COLUMNS}
+        self._columns: dict[str, list[Any]] = {c: [] for c in self.columns}
         self._pvd_entries: list[tuple[float, int, str]] = []
         self._snap_x: list[np.ndarray] = []
         self._snap_damage: list[np.ndarray] = []
@@ -255,7 +262,7 @@ class ResultWriter:
                 hist, "w", newline="", encoding="utf-8"
             )
             self._csv = csv.writer(self._history_file, lineterminator="\n")
-            self._csv.writerow(HISTORY_COLUMNS)
+            self._csv.writerow(self.columns)
             self._history_file.flush()
         except OSError as exc:
             raise named_os_error(exc, hist) from None
@@ -304,12 +311,15 @@ class ResultWriter:
         fresh writer, before any :meth:`record`."""
         if self.records:
             raise RuntimeError("ResultWriter.continue_from() called after record()")
-        cols = state.get("columns") or {c: [] for c in HISTORY_COLUMNS}
+        cols = state.get("columns") or {c: [] for c in self.columns}
+        missing = [c for c in self.columns if c not in cols]
+        if missing:
+            raise ValueError(f"the records to continue lack the history columns {', '.join(missing)}")
         assert self._history_file is not None
         for k in range(len(cols["step"])):
-            row = [_fmt(cols[c][k], c in INT_COLUMNS) for c in HISTORY_COLUMNS]
+            row = [_fmt(cols[c][k], c in INT_COLUMNS) for c in self.columns]
             self._csv.writerow(row)
-            for c, cell in zip(HISTORY_COLUMNS, row):
+            for c, cell in zip(self.columns, row):
                 self._columns[c].append(int(cell) if c in INT_COLUMNS else float(cell))
         self._history_file.flush()
         self._snap_x = [np.asarray(a) for a in state.get("snap_x", [])]
@@ -340,6 +350,7 @@ class ResultWriter:
         pd_damage: Any = None,
         fe_u: Any = None,
         replaced: Any = None,
+        extra: Optional[Mapping[str, float]] = None,
     ) -> None:
         """Append one record: a row of ``history.csv`` (flushed), the record's ``.vtu`` files and the
         rewritten ``fields.pvd``.
@@ -347,7 +358,8 @@ class ResultWriter:
         ``pd_x`` (N,2) reference positions, ``pd_u`` (N,2) displacements and ``pd_damage`` (N,) of the
         PD particles (N may change between records; ``None`` = no particles); ``fe_u`` (M,2) master
         displacements (required when the writer has a mesh) and ``replaced`` (E,) bool, the elements
-        isolated into substructures (``None`` = none). Raises ``ValueError`` on inconsistent shapes and
+        isolated into substructures (``None`` = none); ``extra`` the values of the writer's
+        ``extra_columns`` (every one of them). Raises ``ValueError`` on inconsistent shapes and
         ``RuntimeError`` after :meth:`finish`.
         """
         if self._finished:
@@ -377,7 +389,12 @@ class ResultWriter:
             max_damage=max_damage,
             substructures=substructures,
         )
-        row = [_fmt(values[c], c in INT_COLUMNS) for c in HISTORY_COLUMNS]
+        given = dict(extra or {})
+        wanted = self.columns[len(HISTORY_COLUMNS) :]
+        if sorted(given) != sorted(wanted):
+            raise ValueError(f"extra: expected values of {list(wanted)}, got {sorted(given)}")
+        values.update({k: float(v) for k, v in given.items()})
+        row = [_fmt(values[c], c in INT_COLUMNS) for c in self.columns]
 
         k = self.records
         assert self._history_file is not None
@@ -386,7 +403,7 @@ class ResultWriter:
             self._history_file.flush()
         except OSError as exc:
             raise named_os_error(exc, self.out_dir / "history.csv") from None
-        for c, cell in zip(HISTORY_COLUMNS, row):
+        for c, cell in zip(self.columns, row):
             self._columns[c].append(int(cell) if c in INT_COLUMNS else float(cell))
         self._snap_x.append(x.astype(np.float32))
         self._snap_damage.append(d.astype(np.float32))

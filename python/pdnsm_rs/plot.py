@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 
-from pdnsm_rs.output import read_history, read_snapshots, read_summary  # noqa: E402
+from pdnsm_rs.output import HISTORY_COLUMNS, read_history, read_snapshots, read_summary  # noqa: E402
 
 __all__ = ["choose_snapshots", "plot_damage", "plot_load_displacement", "plot_results"]
 
@@ -76,11 +76,13 @@ def plot_load_displacement(
     summary: dict[str, Any] | None,
     path: str | os.PathLike[str],
     title: str = "",
+    x: str = "displacement",
 ) -> Path:
-    """Draw load (kN) vs loaded-node displacement (mm) with the summary's characteristic loads."""
+    """Draw load (kN) vs loaded-node displacement (mm) with the summary's characteristic loads;
+    ``x`` another history column for the abscissa (an observation, e.g. a CMOD, in mm)."""
     summary = summary or {}
     load = np.asarray(history.get("load", np.zeros(0)), dtype=np.float64)
-    disp = np.asarray(history.get("displacement", np.zeros(0)), dtype=np.float64)
+    disp = np.asarray(history.get(x, np.zeros(0)), dtype=np.float64)
     fig, ax = plt.subplots(figsize=(7.0, 5.0), dpi=_DPI)
     if load.size:
         ax.plot(
@@ -95,9 +97,10 @@ def plot_load_displacement(
         )
     else:
         ax.text(0.5, 0.5, "no records", transform=ax.transAxes, ha="center", va="center")
+    controlled = summary.get("control") == "displacement"
     marks = [
         ("elastic_limit_load", "elastic limit", "tab:blue", "o"),
-        ("ultimate_load", "ultimate (through crack)", "tab:red", "s"),
+        ("ultimate_load", "peak" if controlled else "ultimate (through crack)", "tab:red", "s"),
         ("collapse_load", "collapse", "tab:purple", "^"),
     ]
     for key, label, color, marker in marks:
@@ -108,8 +111,11 @@ def plot_load_displacement(
         d = _displacement_at(load, disp, value)
         if d is not None:
             ax.plot([d * 1e3], [value / 1e3], marker=marker, color=color, ms=8, mfc="none", mew=1.8)
-    ax.set_xlabel("displacement of the loaded node along the load (mm)")
-    ax.set_ylabel("load (kN)")
+    if x == "displacement":
+        ax.set_xlabel("displacement of the loaded node along the load (mm)")
+    else:
+        ax.set_xlabel(f"{x} (mm)")
+    ax.set_ylabel("reaction (kN)" if controlled else "load (kN)")
     ax.set_title(title or str(summary.get("title") or "load-displacement"))
     ax.grid(True, alpha=0.3)
     ax.set_xlim(left=min(0.0, ax.get_xlim()[0]))
@@ -315,10 +321,14 @@ def plot_damage(
 
 
 def plot_results(
-    out_dir: str | os.PathLike[str], snapshot_loads: Sequence[float] | None = None
+    out_dir: str | os.PathLike[str],
+    snapshot_loads: Sequence[float] | None = None,
+    x: Sequence[str] | None = None,
 ) -> list[Path]:
-    """(Re)draw ``load_displacement.png`` and ``damage.png`` in ``out_dir`` from its files; return
-    the paths written.
+    """(Re)draw ``load_displacement.png``, ``load_<name>.png`` for every observation of the
+    history (docs/physics.md §5.9, e.g. ``load_cmod.png``) and ``damage.png`` in ``out_dir`` from
+    its files; return the paths written. ``x`` lists the history columns to draw the load
+    against instead (``displacement`` or observation names; ValueError naming an unknown one).
 
     ``snapshot_loads`` (N, like ``summary.json``) overrides the default damage panels (elastic limit,
     two intermediate loads, ultimate or last load); each maps to the nearest record. ``damage.png`` is
@@ -333,7 +343,15 @@ def plot_results(
     summary = read_summary(out)
     snaps = read_snapshots(out)
     title = str((summary or {}).get("title") or (snaps or {}).get("title") or out.name)
-    written = [plot_load_displacement(history, summary, out / "load_displacement.png", title)]
+    observed = [c for c in history if c not in HISTORY_COLUMNS]
+    axes = list(x) if x else ["displacement", *observed]
+    unknown = [c for c in axes if c not in ("displacement", *observed)]
+    if unknown:
+        raise ValueError(
+            f"{out}: no history column {', '.join(map(repr, unknown))} to plot against "
+            f"(columns: {', '.join(['displacement', *observed])})"
+        )
+    written = [plot_load_displacement(history, summary, out / f"load_{c}.png", title, x=c) for c in axes]
     if snaps is not None:
         has = np.array([x.shape[0] > 0 for x in snaps["x"]], dtype=bool)
         picks = choose_snapshots(snaps["load"], has, summary, snapshot_loads)

@@ -67,6 +67,7 @@ from pdnsm_rs.errors import (
     TimeStepError,
     UnsupportedError,
 )
+from pdnsm_rs.observe import Observer
 from pdnsm_rs.output import ResultWriter, atomic_write, json_safe
 from pdnsm_rs.policy import MasterState, policy_from_deck
 from pdnsm_rs.signals import RunInterrupted, SignalGuard
@@ -195,6 +196,8 @@ class RunLoop:
         self.wall_before = 0.0  # wall time of the run before its checkpoint
         #: the largest (linearised, nonlinear) substructure residual over the records so far
         self.residual_max: Optional[list[float]] = None
+        #: the deck's ``[[observe]]`` entries (history columns of their own)
+        self.observer = Observer(deck.observe)
         post_done = True
         if self.resumed is not None:
             post_done = self._restore(self.resumed)
@@ -205,6 +208,7 @@ class RunLoop:
                 fe_nodes=self.model.fe_nodes(),
                 fe_elements=self.model.fe_elements(),
                 title=deck.title,
+                extra_columns=self.observer.names,
             )
         self.resumed_from: Optional[int] = None if self.resumed is None else self.resumed.step
         self.fe_elements = self.model.fe_elements()
@@ -254,6 +258,7 @@ class RunLoop:
             fe_nodes=self.model.fe_nodes(),
             fe_elements=self.model.fe_elements(),
             title=self.deck.title,
+            extra_columns=self.observer.names,
         )
         self.wall_before = float(chk.run.get("wall_time_s", 0.0))
         return bool(chk.run.get("post_done", True))
@@ -367,6 +372,7 @@ class RunLoop:
             pd_damage=dmg,
             fe_u=model.fe_u(),
             replaced=np.asarray(model.replaced(), dtype=bool),
+            extra=self.observer.values(model),
         )
 
     def post_chunk(self) -> None:

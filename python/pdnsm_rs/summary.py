@@ -18,7 +18,7 @@ from typing import Any, Optional
 from pdnsm_rs import _core
 from pdnsm_rs.errors import InstabilityError
 
-__all__ = ["Failure", "event_load", "instability_step", "run_summary"]
+__all__ = ["Failure", "event_load", "instability_step", "peak_summary", "run_summary"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,28 @@ def instability_step(error: BaseException) -> Optional[int]:
     return int(digits) if digits else None
 
 
+def peak_summary(model, peak: Any, history: dict[str, Any], names: list[str]) -> Optional[dict[str, Any]]:
+    """The peak of a displacement-controlled run (docs/physics.md §5.9): its reaction (N), step,
+    prescribed displacement (m), and the observations of the record that holds it (the record
+    written right after the peak's step, else the nearest one; ``record_step`` says which)."""
+    if peak is None:
+        return None
+    step, load = int(peak[0]), float(peak[1])
+    out: dict[str, Any] = {
+        "load": load,
+        "step": step,
+        "displacement": model.prescribed_displacement(step),
+        "record_step": None,
+        "observations": {},
+    }
+    steps = history.get("step")
+    if steps is not None and len(steps):
+        k = int(abs(steps.astype("int64") - (step + 1)).argmin())
+        out["record_step"] = int(steps[k])
+        out["observations"] = {n: float(history[n][k]) for n in names if n in history}
+    return out
+
+
 def run_summary(
     *,
     deck,
@@ -95,6 +117,8 @@ def run_summary(
     else:
         steps, final_load, final_disp = model.step, model.load, model.loaded_displacement
         pd_nodes, broken = model.pd_nodes, model.broken_bonds
+    controlled = bool(model.displacement_controlled)
+    peak = peak_summary(model, ev.get("peak"), history, [ob.name for ob in deck.observe]) if controlled else None
     summary: dict[str, Any] = {
         "title": deck.title,
         "method": model.method,
@@ -110,7 +134,14 @@ def run_summary(
         "version": _core.__version__,
         "first_failure_load": event_load(ev["first_failure"]),
         "elastic_limit_load": event_load(ev["elastic_limit"]),
-        "ultimate_load": event_load(tc),
+        "control": "displacement" if controlled else "force",
+        # under displacement control the peak reaction (docs/deck.md, [[load]])
+        "ultimate_load": peak["load"] if peak is not None else event_load(tc),
+        "through_crack_load": event_load(tc),
+        "peak_load": None if peak is None else peak["load"],
+        "peak_displacement": None if peak is None else peak["displacement"],
+        "peak": peak,
+        "load_drop_load": event_load(ev.get("load_drop")),
         "collapse_load": event_load(col),
         "collapsed": failure.collapsed,
         "failure_mode": failure.mode,

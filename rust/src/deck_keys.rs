@@ -260,7 +260,7 @@ pub static DECK_KEYS: &[DeckKey] = &[
         "load.box",
         T::Box,
         Required,
-        "master nodes sharing the total force",
+        "master nodes sharing the total force, or each prescribed the displacement",
     ),
     key(
         "load.direction",
@@ -456,6 +456,31 @@ pub static DECK_KEYS: &[DeckKey] = &[
         ge(0.0),
         None,
         "particles within width/2 of the segment are removed (m)",
+    ),
+    // [[observe]] (docs/physics.md §5.9)
+    key(
+        "observe.name",
+        T::Str,
+        Required,
+        "the history.csv column and summary name of the observation",
+    ),
+    key(
+        "observe.from",
+        T::Point,
+        Required,
+        "the observed point (m); a gauge's first point",
+    ),
+    key(
+        "observe.to",
+        T::Point,
+        Unset,
+        "a gauge's second point (m): the change of the distance from `from` (a CMOD, a clip gauge)",
+    ),
+    key(
+        "observe.direction",
+        T::Point,
+        Unset,
+        "the displacement of `from` along this direction (normalised): a deflection",
     ),
     // [crack_detection] (docs/physics.md §5.4 step 5)
     key(

@@ -396,7 +396,9 @@ fn reaction_under_prescribed_displacement_equals_the_force_that_gives_it() {
             vec![column1(), middle_block()],
         )
         .unwrap();
-        forced.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        forced
+            .advance(1, pdnsm::coupling::StopAt::MaxSteps)
+            .unwrap();
         let u = forced.loaded_displacement();
         assert!(u > 1e-4, "{method:?}: tip displacement {u}");
         let mut driven = Model::new(
@@ -405,7 +407,9 @@ fn reaction_under_prescribed_displacement_equals_the_force_that_gives_it() {
             vec![column1(), middle_block()],
         )
         .unwrap();
-        driven.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        driven
+            .advance(1, pdnsm::coupling::StopAt::MaxSteps)
+            .unwrap();
         let r = driven.load();
         assert!(
             (r - 1000.0).abs() < 1e-6 * 1000.0,
@@ -433,7 +437,8 @@ fn case1_displacement_control_peaks_at_the_through_crack_load() {
         vec![column1()],
     )
     .unwrap();
-    m.advance(80_000, pdnsm::coupling::StopAt::LoadDrop).unwrap();
+    m.advance(80_000, pdnsm::coupling::StopAt::LoadDrop)
+        .unwrap();
     let ev = m.events().clone();
     eprintln!("{ev:?}");
     let peak = ev.peak.expect("a peak").load;
@@ -444,7 +449,10 @@ fn case1_displacement_control_peaks_at_the_through_crack_load() {
     // The events found in a level carry the reaction before it: the load carried when the
     // crack formed, never above the peak.
     let el = ev.elastic_limit.expect("an elastic limit").load;
-    assert!(el <= peak && el > 0.98 * peak, "elastic limit {el}, peak {peak}");
+    assert!(
+        el <= peak && el > 0.98 * peak,
+        "elastic limit {el}, peak {peak}"
+    );
     let drop = ev.load_drop.expect("the load drops after the peak");
     assert!(drop.step > ev.peak.unwrap().step);
     assert!(drop.load.abs() < 0.1 * peak);

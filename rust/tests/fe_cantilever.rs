@@ -496,7 +496,10 @@ fn prescribed_displacement_ramp_and_refusals() {
         Err(Error::InvalidInput(msg)) if msg.contains("prescribed twice")
     ));
     m.add_load(load(tip.clone(), [2.0, 0.0])).unwrap();
-    assert!(m.try_fix(tip[0], 0).is_err(), "a prescribed DOF cannot be fixed");
+    assert!(
+        m.try_fix(tip[0], 0).is_err(),
+        "a prescribed DOF cannot be fixed"
+    );
     let f = vec![0.0; m.n_dofs()];
     let dt = 0.9 * m.critical_time_step();
     for _ in 0..7 {

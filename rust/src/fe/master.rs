@@ -681,13 +681,16 @@ impl Master {
     }
 
     /// ½ Σ m v² with the stored half-step velocities Ḋ^{n−1/2} (J).
+    ///
+    /// Prescribed DOFs are left out: the loader moves them, and their kinetic energy is not
+    /// the integration's (docs/physics.md §5.9).
     pub fn kinetic_energy(&self) -> f64 {
         0.5 * self
             .mass
             .iter()
             .zip(&self.v)
-            .zip(&self.fixed)
-            .filter(|(_, f)| !**f)
+            .zip(self.fixed.iter().zip(&self.constrained))
+            .filter(|(_, (f, c))| !**f && !**c)
             .map(|((m, v), _)| m * v * v)
             .sum::<f64>()
     }

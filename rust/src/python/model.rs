@@ -154,6 +154,34 @@ impl PyModel {
             .into_any())
     }
 
+    /// Displacements (m) at the points `points` (K, 2) of the undeformed structure, (K, 2): the
+    /// PD field where a region holds a point, else the master's (docs/physics.md §5.9).
+    /// ValueError naming the first point outside the mesh.
+    fn displacements_at<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let pts = rows2(&points)?;
+        let mut out = Vec::with_capacity(pts.len());
+        for p in pts {
+            out.push(self.inner.displacement_at(p).map_err(to_pyerr)?);
+        }
+        vec2_array(py, &out)
+    }
+
+    /// Under displacement control, the first load's prescribed displacement at step `step` (m);
+    /// None under force control.
+    fn prescribed_displacement(&self, step: u64) -> Option<f64> {
+        self.inner.prescribed_displacement(step)
+    }
+
+    /// Whether the first load prescribes a displacement (its load is then the reaction).
+    #[getter]
+    fn displacement_controlled(&self) -> bool {
+        self.inner.master().is_displacement_controlled()
+    }
+
     /// Master displacements (M, 2).
     fn fe_u<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let d = self.inner.master().d();

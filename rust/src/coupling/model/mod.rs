@@ -168,6 +168,9 @@ impl Model {
         }
         model.check_loads_outside_regions()?;
         model.update_time_step()?;
+        // A displacement prescribed from step 0 puts the strain energy of D^0 in at once: the
+        // loader's work so far (docs/physics.md §5.9), for the energy guard.
+        model.external_work = model.master.strain_energy();
         Ok(model)
     }
 

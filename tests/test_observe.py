@@ -1,0 +1,136 @@
+"""Displacement control and observations (docs/physics.md §5.9, docs/deck.md [[load]], [[observe]])
+through the deck, the run loop and the CLI; the core's consistency checks are in
+rust/tests/coupling_elastic.rs and rust/tests/fe_cantilever.rs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_run import COLUMN1, cli, deck_text
+
+TIP_DEFLECTION = """
+[[observe]]
+name = "tip"
+from = [1.0, 0.1]
+direction = [0.0, -1.0]
+"""
+GAUGES = """
+[[observe]]
+name = "top_master"
+from = [0.5, 0.2]
+to = [0.6, 0.2]
+[[observe]]
+name = "root_pd"
+from = [0.0, 0.2]
+to = [0.02, 0.2]
+"""
+
+
+def run(tmp_path: Path, text: str, name: str = "deck") -> tuple[dict, Path]:
+    deck = tmp_path / f"{name}.toml"
+    deck.write_text(text)
+    out = tmp_path / name
+    p = cli("run", deck, "--out", out, "--quiet", "--threads", "1")
+    assert p.returncode == 0, p.stderr
+    return json.loads((out / "summary.json").read_text()), out
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        (deck_text(load="increment = 0.03\ndisplacement_increment = 1e-9"), "load[0].displacement_increment"),
+        (deck_text(load="value = 1.0\ndisplacement = 1e-6"), "load[0].displacement"),
+        (deck_text(load="displacement = 1e-6").replace("direction = [0.0, -1.0]", "direction = [1.0, -1.0]"),
+         "load[0].direction"),
+        (deck_text(load="displacement = 1e-6", method="fullpd"), "load[0].displacement"),
+        (deck_text(extra_analysis="").replace('stop_at = "max_steps"', 'stop_at = "load_drop"'), "analysis.stop_at"),
+        (deck_text(load="displacement = 1e-6", extra_analysis="stop_fraction = 1.5"), "analysis.stop_fraction"),
+        (deck_text(tail='[[observe]]\nname = "a"\nfrom = [1.5, 0.1]\ndirection = [0.0, 1.0]\n'), "observe[0].from"),
+        (deck_text(tail='[[observe]]\nname = "a"\nfrom = [0.5, 0.1]\ndirection = [0.0, 0.0]\n'), "observe[0].direction"),
+        (deck_text(tail='[[observe]]\nname = "a"\nfrom = [0.5, 0.1]\n'), "observe[0].to"),
+        (deck_text(tail='[[observe]]\nname = "a"\nfrom = [0.5, 0.1]\nto = [0.6, 0.1]\ndirection = [0.0, 1.0]\n'),
+         "observe[0].to"),
+        (deck_text(tail='[[observe]]\nname = "a"\nfrom = [0.5, 0.1]\nto = [0.6, 0.3]\n'), "observe[0].to"),
+        (deck_text(tail='[[observe]]\nname = "load"\nfrom = [0.5, 0.1]\ndirection = [0.0, 1.0]\n'), "observe[0].name"),
+        (deck_text(tail=TIP_DEFLECTION + TIP_DEFLECTION), "observe[1].name"),
+    ],
+)
+def test_bad_displacement_control_and_observations_exit_2_naming_the_key(tmp_path: Path, text: str, key: str):
+    deck = tmp_path / "bad.toml"
+    deck.write_text(text)
+    p = cli("validate", deck)
+    assert p.returncode == 2, (key, p.stdout, p.stderr)
+    assert key in p.stderr and "Traceback" not in p.stderr, (key, p.stderr)
+
+
+def test_observations_read_the_master_field_and_the_pd_field(tmp_path: Path):
+    """An elastic NSM run: a deflection at the loaded node is its displacement (the history's own
+    column); a gauge between two master nodes is their change of distance; a gauge in the PD region
+    reads the nearest free particles of final_state.npz (independent arithmetic)."""
+    s, out = run(tmp_path, deck_text(s0="1.0", steps=300, tail=COLUMN1 + TIP_DEFLECTION + GAUGES))
+    h = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
+    assert list(h.dtype.names[-3:]) == ["tip", "top_master", "root_pd"]
+    assert np.array_equal(h["tip"], h["displacement"]) and h["tip"][-1] > 0
+    z = np.load(out / "final_state.npz")
+    nodes, u = z["fe_nodes"], z["fe_u"]
+
+    def node(x, y):
+        return int(np.flatnonzero((abs(nodes[:, 0] - x) < 1e-12) & (abs(nodes[:, 1] - y) < 1e-12))[0])
+
+    a, b = node(0.5, 0.2), node(0.6, 0.2)
+    want = np.hypot(*(nodes[b] + u[b] - nodes[a] - u[a])) - np.hypot(*(nodes[b] - nodes[a]))
+    assert h["top_master"][-1] == pytest.approx(want, rel=1e-9, abs=1e-18)
+    assert h["top_master"][-1] > 0  # the top fibre of a cantilever under a downward tip load stretches
+    x, up = z["pd_x"], z["pd_u"]
+
+    def nearest(p):
+        return int(np.argmin(np.hypot(x[:, 0] - p[0], x[:, 1] - p[1])))
+
+    i, j = nearest((0.0, 0.2)), nearest((0.02, 0.2))
+    pa, pb = np.array([0.0, 0.2]), np.array([0.02, 0.2])
+    want = np.hypot(*(pb + up[j] - pa - up[i])) - np.hypot(*(pb - pa))
+    assert h["root_pd"][-1] == pytest.approx(want, rel=1e-9, abs=1e-18)
+    assert s["control"] == "force" and s["peak_load"] is None
+    for png in ("load_displacement.png", "load_tip.png", "load_top_master.png", "load_root_pd.png"):
+        assert not (out / png).exists()  # plots = false
+    p = cli("plot", out, "--x", "root_pd")
+    assert p.returncode == 0 and (out / "load_root_pd.png").stat().st_size > 5_000, p.stderr
+    p = cli("plot", out, "--x", "cmod")
+    assert p.returncode == 2 and "cmod" in p.stderr and "root_pd" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_reaction_under_displacement_control_equals_the_force_that_gives_it(tmp_path: Path):
+    """Quasi-static NSM, elastic bonds, one level: the force 1000 N gives the tip displacement u;
+    prescribing u gives back a reaction of 1000 N (1e-6), reported as the load and the peak."""
+    qs = 'scheme = "quasistatic"'
+    s1, _ = run(tmp_path, deck_text(load="value = 1000.0", s0="1.0", steps=1, record=1,
+                                    extra_analysis=qs, tail=COLUMN1), "force")
+    u = s1["final_displacement"]
+    assert u > 1e-4
+    s2, out = run(tmp_path, deck_text(load=f"displacement = {u!r}", s0="1.0", steps=1, record=1,
+                                      extra_analysis=qs, tail=COLUMN1), "driven")
+    assert s2["control"] == "displacement"
+    assert s2["final_load"] == pytest.approx(1000.0, rel=1e-6)
+    assert s2["final_displacement"] == u
+    assert s2["peak_load"] == s2["ultimate_load"] == s2["final_load"]
+    assert s2["peak_displacement"] == u
+    h = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
+    assert h["load"][-1] == pytest.approx(1000.0, rel=1e-6)
+
+
+def test_explicit_displacement_control_settles_to_the_static_reaction(tmp_path: Path):
+    """fe, explicit: a constant tip displacement of 1.10718573e-4 m, which 1000 N gives on this mesh
+    in OpenSees (and in the master's static solve, rust/tests/fe_cantilever.rs), settles under the
+    default damping to a reaction of 1000 N (1e-4); a ramp moves the tip by exactly n x increment."""
+    s, out = run(tmp_path, deck_text(load="displacement = 1.10718573e-4", method="fe", steps=8000, record=4000))
+    assert s["control"] == "displacement" and s["collapse_load"] is None
+    assert s["final_load"] == pytest.approx(1000.0, rel=1e-4)
+    assert s["final_displacement"] == 1.10718573e-4
+    s, out = run(tmp_path, deck_text(load="displacement_increment = 3.3e-9", method="fe", steps=300, record=100), "ramp")
+    h = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
+    assert np.array_equal(h["displacement"], h["step"] * 3.3e-9)
+    # the start of a ramp is dynamic (the reaction overshoots): the peak is the largest of them
+    assert s["peak_load"] >= s["final_load"] > 0 and s["load_drop_load"] is None
