@@ -43,8 +43,22 @@ THREADS = (1, 2)
 #: summary.json keys that describe how a run was executed (kept here as well as in
 #: pdnsm_rs.run so that this file can hash results of any version of the package).
 EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from")
-#: summary.json keys added after the hashes were made (issue 13).
-ADDED_KEYS = ("solver", "scheme", "substructure_residual_max", "substructure_nonlinear_residual_max")
+#: summary.json keys added after the hashes were made (issues 13 and 14).
+ADDED_KEYS = (
+    "solver",
+    "scheme",
+    "substructure_residual_max",
+    "substructure_nonlinear_residual_max",
+    "control",
+    "through_crack_load",
+    "peak_load",
+    "peak_displacement",
+    "peak",
+    "load_drop_load",
+)
+#: summary.json events added after the hashes were made (issue 14: displacement control); they are
+#: null under force control, the only control of the hashed decks.
+ADDED_EVENTS = ("peak", "load_drop")
 
 
 def adr_deck(deck: Path, tmp: Path) -> Path:
@@ -64,6 +78,9 @@ def summary_hash(path: Path) -> str:
     s = json.loads(path.read_text())
     for k in EXECUTION_KEYS + ADDED_KEYS:
         s.pop(k, None)
+    for k in ADDED_EVENTS:
+        if isinstance(s.get("events"), dict) and s["events"].get(k, 0) is None:
+            s["events"].pop(k)
     if isinstance(s.get("deck"), str):  # the deck's path as given: only its name is a result
         s["deck"] = Path(s["deck"]).name
     return hashlib.sha256(json.dumps(s, sort_keys=True).encode()).hexdigest()

@@ -112,3 +112,23 @@ def test_displacement_example_runs_and_draws_its_observations(tmp_path: Path):
     assert hist[0].endswith(",substructures,tip_deflection,root_opening")
     for png in ("load_displacement.png", "load_tip_deflection.png", "load_root_opening.png", "damage.png"):
         assert (out / png).stat().st_size > 10_000
+
+
+def test_mixed_mode_beam_example_nsm_equals_pdfem_at_equilibrium(tmp_path: Path):
+    """examples/mixed_mode_beam.toml, its first 12 levels: NSM and the conventional PD-FE coupling
+    solve the same statics (they differ only in where the replaced elements' mass sits, docs/physics.md
+    §5.8), so their reactions and CMODs agree; the notch opens (CMOD > 0) as the load point goes down."""
+    deck = reduced(EXAMPLES / "mixed_mode_beam.toml", tmp_path, steps=12, record=1)
+    s = run_cli(deck, tmp_path / "nsm")
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(tmp_path / "pdfem"), "--quiet",
+         "--method", "pdfem"],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    a = np.genfromtxt(tmp_path / "nsm" / "history.csv", delimiter=",", names=True)
+    b = np.genfromtxt(tmp_path / "pdfem" / "history.csv", delimiter=",", names=True)
+    assert np.allclose(a["load"], b["load"], rtol=1e-9, atol=1e-9)
+    assert np.allclose(a["cmod"], b["cmod"], rtol=1e-9, atol=1e-15)
+    assert s["control"] == "displacement" and np.all(a["cmod"][1:] > 0) and np.all(np.diff(a["load"]) > 0)
+    assert (tmp_path / "nsm" / "load_cmod.png").stat().st_size > 10_000

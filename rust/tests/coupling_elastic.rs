@@ -417,6 +417,20 @@ fn reaction_under_prescribed_displacement_equals_the_force_that_gives_it() {
         );
         assert_eq!(driven.loaded_displacement(), u);
         assert_eq!(driven.prescribed_displacement(0), Some(u));
+        // The bodies are written at the level's equilibrium, although no bond broke in it: a
+        // point of the root region reads its particles, at rest no more, and in equilibrium.
+        let root = driven.displacement_at([0.1, 0.2]).unwrap();
+        let master_corner = {
+            let m = driven.master();
+            let n = m.mesh().nodes_in_box([0.1, 0.2, 0.1, 0.2], 1e-9)[0];
+            [m.d()[2 * n], m.d()[2 * n + 1]]
+        };
+        assert!(
+            (root[0] - master_corner[0]).abs() < 0.1 * master_corner[0].abs(),
+            "{method:?}: particle {root:?} against the master's corner {master_corner:?}"
+        );
+        let (lin, _) = driven.substructure_residuals().unwrap().unwrap();
+        assert!(lin < 1e-8, "{method:?}: residual {lin:e}");
     }
 }
 

@@ -382,6 +382,12 @@ impl Substructure {
         self.dirty = false;
     }
 
+    /// The body no longer matches the master displacements (a quasi-static level moved them):
+    /// the next [`Substructure::sync`] writes it.
+    pub(crate) fn mark_dirty(&mut self) {
+        self.dirty = true;
+    }
+
     /// Quasi-static scheme: the largest s/s0 of this substructure's bonds at the master
     /// displacements `d` (−∞ without a region).
     pub(crate) fn level_ratio(&self, d: &[f64]) -> f64 {

@@ -220,6 +220,11 @@ impl Model {
             };
             self.events.collapse.get_or_insert(ev);
         }
+        // Every level moves D: the bodies are written at the level's equilibrium (a level
+        // without breaks would otherwise leave them at the last level that broke a bond).
+        for s in &mut self.subs {
+            s.mark_dirty();
+        }
         self.sync_substructures();
         Ok((newly, end))
     }

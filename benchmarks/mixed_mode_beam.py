@@ -1,0 +1,202 @@
+"""The mixed-mode beam (examples/mixed_mode_beam.toml; issue 14 item 5, docs/validation.md §9): the
+variants of one deck, their peak loads against the tests' band, their crack paths against each
+other, and the load-CMOD figure with the band drawn.
+
+    python benchmarks/mixed_mode_beam.py [--figure docs/figures/mixed_mode_beam.png]   # ~5-10 min
+    python benchmarks/mixed_mode_beam.py --smoke                                        # ~20 s
+
+Variants (each a `pdnsm run` of the example with some keys changed, in a child process):
+
+- ``nsm``: the example (NSM, PD region given up front, quasi-static levels of load-point
+  displacement, the default equilibrium solver);
+- ``nsm_fine``: the same at half the spacing (0.625 mm, horizon 3 dx): the convergence check;
+- ``pdfem``: the conventional PD-FE coupling on the same region;
+- ``nsm_adaptive``: only the elements the notch crosses are PD at the start (only PD can hold a
+  notch); the master's strain criterion isolates the rest as the crack comes (adaptive NSM);
+- ``*_bilinear``: the same with softening bonds (``bond_law = "bilinear"``, ft = 3.5 MPa), when the
+  core has them;
+- ``fullpd``: full PD over the beam, when the core can put the load and the supports on PD
+  particles (it says why not otherwise; the report keeps the reason).
+
+The tests' band of peak loads, 4.89-5.41 kN, is the envelope of the experimental load-CMOD curves of
+Garcia-Alvarez, Gettu & Carol (2012, Sadhana 37(1) 187-205), typed in here from the paper.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import CLI, apply, deck_dict, dump_toml, emit, machine, progress, run_child  # noqa: E402
+
+from pdnsm_rs.output import read_history, read_snapshots  # noqa: E402
+from pdnsm_rs.deck_schema import DECK_KEYS  # noqa: E402
+
+#: The tests' band of peak loads (N): Garcia-Alvarez, Gettu & Carol (2012), Sadhana 37(1) 187-205.
+BAND = (4890.0, 5410.0)
+
+HAS_BILINEAR = "peridynamics.bond_law" in DECK_KEYS
+
+
+def variants(smoke: bool) -> dict[str, dict]:
+    """Deck changes of every variant, by name."""
+    notch_only = [{"box": [0.0625, 0.0, 0.0875, 0.02]}]
+    v: dict[str, dict] = {
+        "nsm": {},
+        "pdfem": {"analysis": {"method": "pdfem"}},
+        "nsm_adaptive": {
+            "substructure": notch_only,
+            "crack_detection": {"enabled": True, "growth": True},
+        },
+        "nsm_fine": {"peridynamics": {"spacing": 0.000625, "horizon": 0.001875}},
+        "fullpd": {"analysis": {"method": "fullpd"}},
+    }
+    if HAS_BILINEAR:
+        soft = {"bond_law": "bilinear", "tensile_strength": 3.5e6}
+        for name in ("nsm", "pdfem", "nsm_adaptive"):
+            ch = json.loads(json.dumps(v[name]))
+            ch.setdefault("peridynamics", {}).update(soft)
+            v[f"{name}_bilinear"] = ch
+    if smoke:
+        v = {"nsm": {"analysis": {"max_steps": 40}}}
+    return v
+
+
+def run_variant(name: str, changes: dict, where: Path) -> dict[str, Any]:
+    """One variant: its deck written into ``where``, run with ``pdnsm run``; its summary, timings,
+    history and the damage of the records at its peak and at its end."""
+    d = apply(deck_dict("mixed_mode_beam"), changes)
+    d.setdefault("output", {})["directory"] = str(where / name)
+    deck = where / f"{name}.toml"
+    deck.write_text(dump_toml(d), encoding="utf-8")
+    out = where / name
+    try:
+        r = run_child(CLI + ["run", str(deck), "--out", str(out), "--quiet", "--threads", "1"])
+    except SystemExit as e:  # refused or failed: keep the reason
+        lines = [ln for ln in str(e).splitlines() if ln.strip()]
+        return {"variant": name, "refused": lines[-1] if lines else "?"}
+    row: dict[str, Any] = {"variant": name, "wall_s": r["wall_s"], "max_rss_mb": r.get("max_rss_mb")}
+    s = json.loads((out / "summary.json").read_text())
+    h = read_history(out)
+    row.update(
+        peak_load=s["peak_load"],
+        peak_displacement=s["peak_displacement"],
+        peak_cmod=(s["peak"] or {}).get("observations", {}).get("cmod"),
+        first_failure_load=s["first_failure_load"],
+        final_load=s["final_load"],
+        steps=s["steps"],
+        pd_nodes=s["pd_nodes"],
+        substructures=s["substructures"],
+        in_band=bool(s["peak_load"] is not None and BAND[0] <= s["peak_load"] <= BAND[1]),
+        off_band=None if s["peak_load"] is None else band_distance(s["peak_load"]),
+    )
+    snaps = read_snapshots(out)
+    row["_curve"] = {"cmod": h["cmod"].tolist(), "load": h["load"].tolist()}
+    if snaps is not None and s["peak"] is not None:
+        k_peak = int(np.argmin(abs(snaps["step"] - s["peak"]["record_step"])))
+        row["_cracked"] = {
+            "peak": cracked(snaps, k_peak),
+            "end": cracked(snaps, len(snaps["step"]) - 1),
+        }
+    return row
+
+
+def band_distance(p: float) -> float:
+    """Relative distance of a peak load from the band: 0 inside, else to its nearest edge."""
+    lo, hi = BAND
+    return 0.0 if lo <= p <= hi else (lo - p) / lo if p < lo else (p - hi) / hi
+
+
+def cracked(snaps: dict, k: int, threshold: float = 0.35) -> list[list[float]]:
+    """Positions of the particles of record ``k`` with damage >= ``threshold``."""
+    x, dmg = np.asarray(snaps["x"][k], np.float64), np.asarray(snaps["damage"][k], np.float64)
+    return x[dmg >= threshold].tolist()
+
+
+def near_fraction(a: list, b: list, radius: float) -> Optional[float]:
+    """Fraction of the points of ``a`` within ``radius`` of a point of ``b`` (None if ``a`` is empty)."""
+    if not a:
+        return None
+    if not b:
+        return 0.0
+    pa, pb = np.asarray(a), np.asarray(b)
+    d = np.min(np.hypot(pa[:, None, 0] - pb[None, :, 0], pa[:, None, 1] - pb[None, :, 1]), axis=1)
+    return float(np.mean(d <= radius * (1 + 1e-9)))
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.0), dpi=150)
+    ax.axhspan(BAND[0] / 1e3, BAND[1] / 1e3, color="0.85", label="tests' peak loads, 4.89-5.41 kN [GGC12]")
+    for r in rows:
+        c = r.get("_curve")
+        if c:
+            ax.plot(np.asarray(c["cmod"]) * 1e3, np.asarray(c["load"]) / 1e3, lw=1.2, label=r["variant"])
+    ax.set_xlabel("CMOD (mm)")
+    ax.set_ylabel("load (kN)")
+    ax.set_title("Mixed-mode beam: load against CMOD")
+    ax.set_xlim(left=0.0)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--smoke", action="store_true", help="one short run (for the test suite)")
+    ap.add_argument("--only", help="comma-separated variant names")
+    ap.add_argument("--figure", type=Path, help="write the load-CMOD figure here")
+    args = ap.parse_args()
+    vs = variants(args.smoke)
+    if args.only:
+        vs = {k: v for k, v in vs.items() if k in args.only.split(",")}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, ch in vs.items():
+            row = run_variant(name, ch, Path(tmp))
+            progress({k: v for k, v in row.items() if not k.startswith("_")})
+            rows.append(row)
+    # crack paths against the reference of each bond law (full PD when it ran, else predefined NSM)
+    delta = 0.00375
+    for r in rows:
+        law = "_bilinear" if r["variant"].endswith("_bilinear") else ""
+        ref = next((q for q in rows if q["variant"] == f"fullpd{law}" and "_cracked" in q), None) or next(
+            (q for q in rows if q["variant"] == f"nsm{law}" and "_cracked" in q), None
+        )
+        if ref is not None and "_cracked" in r and ref is not r:
+            r["crack_path_vs"] = ref["variant"]
+            for when in ("peak", "end"):
+                r[f"crack_within_horizon_{when}"] = near_fraction(
+                    r["_cracked"][when], ref["_cracked"][when], delta
+                )
+    if args.figure:
+        figure(rows, args.figure)
+    emit(
+        {
+            "benchmark": "mixed_mode_beam",
+            "machine": machine(),
+            "band_N": list(BAND),
+            "source": "Garcia-Alvarez, Gettu & Carol (2012), Sadhana 37(1) 187-205",
+            "rows": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows],
+        }
+    )
+
+
+if __name__ == "__main__":
+    main()
