@@ -162,3 +162,33 @@ def test_plot_and_bench(monkeypatch, tmp_path, capsys):
     assert set(data) >= {"particles", "bonds", "seconds_per_step", "bond_updates_per_second", "threads"}
     assert cli.main(["bench"]) == 0
     assert "bond updates/s" in capsys.readouterr().out
+
+
+def test_group_deck_runs_as_its_box_deck(tmp_path: Path, capsys):
+    # a cantilever from a Gmsh 4.1 file whose support and load are named sets: validate, then a short
+    # run, bitwise the same summary and history as the deck that selects the same nodes by boxes
+    from meshfiles import msh41
+
+    msh41(tmp_path / "cantilever.msh")
+    base = (DECKS / "good" / "small.toml").read_text().split("[peridynamics]")[0]
+    base = re.sub(r"\[mesh\]\nx = .*\ny = .*\n", '[mesh]\nfile = "cantilever.msh"\n', base)
+    assert 'file = "cantilever.msh"' in base
+    tail = '[analysis]\nmethod = "fe"\nmax_steps = 300\nrecord_every = 50\nstop_at = "max_steps"\n'
+    tail += "[output]\nvtk = false\nplots = false\n"
+    boxes = base.replace("box = [0.3, 0.1, 0.3, 0.1]", "box = [1.0, 0.1, 1.0, 0.1]") + tail
+    groups = base.replace("box = [0.0, 0.0, 0.0, 0.2]", 'group = "fixed"').replace(
+        "box = [0.3, 0.1, 0.3, 0.1]", 'group = "tip"'
+    ) + tail
+    out = {}
+    for name, text in (("boxes", boxes), ("groups", groups)):
+        (tmp_path / f"{name}.toml").write_text(text)
+        assert cli.main(["validate", str(tmp_path / f"{name}.toml")]) == 0
+        assert "15 nodes / 8 Q4 elements" in capsys.readouterr().out
+        o = tmp_path / f"out_{name}"
+        assert cli.main(["run", str(tmp_path / f"{name}.toml"), "--out", str(o), "--quiet"]) == 0
+        out[name] = (json.loads((o / "summary.json").read_text()), (o / "history.csv").read_text())
+    (sb, hb), (sg, hg) = out["boxes"], out["groups"]
+    loads = [k for k in sb if k.endswith("_load")] + ["steps", "final_displacement"]
+    assert sb["steps"] == 300 and sb["final_load"] > 0
+    assert {k: sg[k] for k in loads} == {k: sb[k] for k in loads}
+    assert hg == hb

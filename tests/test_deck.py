@@ -386,3 +386,75 @@ def test_random_text_only_raises_deck_error(text):
         parse_deck(GOOD_TEXT[: len(GOOD_TEXT) // 2] + text)
     except DeckError:
         pass
+
+
+# ---- named sets of a mesh file: `group` instead of `box` on [[support]] and [[load]]
+
+GROUP_DECK = """
+title = "cantilever from a mesh file"
+[material]
+youngs_modulus = 22e9
+poissons_ratio = 0.3333333333
+density = 2400.0
+thickness = 0.2
+[mesh]
+file = "{file}"
+[[support]]
+{support}
+fix = ["x", "y"]
+[[load]]
+{load}
+direction = [0.0, -1.0]
+increment = 0.5
+[analysis]
+method = "fe"
+max_steps = 300
+record_every = 50
+stop_at = "max_steps"
+[output]
+vtk = false
+plots = false
+"""
+BOX_SUPPORT, BOX_LOAD = "box = [0.0, 0.0, 0.0, 0.2]", "box = [1.0, 0.1, 1.0, 0.1]"
+
+
+def group_deck(tmp_path: Path, kind: str = "msh41", support: str = 'group = "fixed"', load: str = 'group = "tip"'):
+    from meshfiles import inp, msh22, msh41
+
+    name = "cantilever.inp" if kind == "inp" else "cantilever.msh"
+    {"msh41": msh41, "msh22": msh22, "inp": inp}[kind](tmp_path / name)
+    return GROUP_DECK.format(file=name, support=support, load=load)
+
+
+@pytest.mark.parametrize("kind,names", [("msh41", ("fixed", "tip")), ("msh22", ("fixed", "tip")), ("inp", ("FIXED", "TIP"))])
+def test_group_selects_the_nodes_of_the_box(tmp_path: Path, kind: str, names):
+    text = group_deck(tmp_path, kind, f'group = "{names[0]}"', f'group = "{names[1]}"')
+    deck = parse_deck(text, base_dir=tmp_path)
+    boxed = parse_deck(group_deck(tmp_path, kind, BOX_SUPPORT, BOX_LOAD), base_dir=tmp_path)
+    for a, b in ((deck.support[0], boxed.support[0]), (deck.load[0], boxed.load[0])):
+        assert deck.select_nodes(a).tolist() == boxed.select_nodes(b).tolist()
+    assert deck.select_nodes(deck.support[0]).size == 3 and deck.select_nodes(deck.load[0]).size == 1
+    assert deck.select_nodes({"group": names[1]}).tolist() == deck.select_nodes(deck.load[0]).tolist()
+    assert deck.mesh_file is not None and boxed.summary() == deck.summary()
+
+
+def test_group_refusals(tmp_path: Path):
+    base = dict(base_dir=tmp_path)
+    e = errors_of(group_deck(tmp_path, load='group = "tap"'), **base)
+    assert 't.toml: load[0].group: "tap" is not a named set of' in e
+    assert 'the file has: "body", "fixed", "tip", "top"' in e
+    e = errors_of(group_deck(tmp_path, load=f'group = "tip"\n{BOX_LOAD}'), **base)
+    assert "load[0].group: give exactly one of box or group, not both" in e
+    e = errors_of(group_deck(tmp_path, support=""), **base)
+    assert "support[0].box: required: box, or group" in e
+    e = errors_of(group_deck(tmp_path, load='group = ""'), **base)
+    assert "load[0].group:" in e
+    # a grid mesh has no named sets
+    grid = GOOD_TEXT.replace('box = [0.3, 0.1, 0.3, 0.1]', 'group = "tip"')
+    assert "load[0].group: \"tip\" needs a mesh file ([mesh] file)" in errors_of(grid)
+    # a set whose nodes belong to no quad selects nothing
+    f = tmp_path / "cantilever.inp"
+    text = group_deck(tmp_path, "inp", 'group = "FIXED"', 'group = "LOOSE"')
+    f.write_text(f.read_text().replace("*NODE\n", "*NODE\n999, 5.0, 5.0, 0.0\n") + "*NSET, NSET=LOOSE\n999\n")
+    assert 'load[0].group: "LOOSE" (of ' in errors_of(text, **base)
+    assert "selects no node of a quad" in errors_of(text, **base)

@@ -10,6 +10,7 @@ import pytest
 
 from pdnsm_rs.deck import load_deck
 from pdnsm_rs.errors import DeckError, MeshError
+from meshfiles import ELEMENT_TAG0, NODE_TAG0, TIP, X, Y, inp, msh22, msh41, quads
 from pdnsm_rs.mesh import (
     box_tolerance,
     element_centroids,
@@ -17,7 +18,10 @@ from pdnsm_rs.mesh import (
     grid_mesh,
     mesh_from,
     nodes_in_box,
+    read_mesh,
     read_mesh_file,
+    select_nodes,
+    tag_list,
 )
 
 
@@ -115,7 +119,8 @@ def test_bad_quads_refused_with_number(tmp_path: Path, pts, msg):
     good = [[10, 10, 0], [11, 10, 0], [11, 11, 0], [10, 11, 0]]
     cells = np.array([[0, 1, 2, 3], [4, 5, 6, 7]])
     meshio.write(f, meshio.Mesh(np.array(good + pts, float), [("quad", cells)]), file_format="gmsh22")
-    with pytest.raises(MeshError, match=f"element 1 .*{msg}"):
+    # meshio writes element tags 1, 2: the bad quad is named by its Gmsh tag, not its position
+    with pytest.raises(MeshError, match=f"Gmsh element 2 .*{msg}"):
         read_mesh_file(f)
 
 
@@ -146,3 +151,109 @@ def test_mesh_from_plain_data(decks_dir: Path):
     assert np.array_equal(n1, n2) and np.array_equal(e1, e2)
     with pytest.raises(MeshError):
         mesh_from(x=[0.0, 1.0])
+
+
+# ---- the file's own numbering and named sets (tests/meshfiles.py: tags differ from positions)
+
+WRITERS = {"msh41": (msh41, "cantilever.msh"), "msh22": (msh22, "cantilever.msh"), "inp": (inp, "cantilever.inp")}
+
+
+def grid_id(p) -> int:
+    """The grid id j*5 + i of a node of the meshfiles cantilever, from its coordinates."""
+    return int(np.argmin(np.abs(np.asarray(Y) - p[1]))) * 5 + int(np.argmin(np.abs(np.asarray(X) - p[0])))
+
+
+def write(kind: str, tmp_path: Path, **kw) -> Path:
+    fn, name = WRITERS[kind]
+    return fn(tmp_path / name, **kw)
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_read_mesh_keeps_the_files_tags(tmp_path: Path, kind: str):
+    mf = read_mesh(write(kind, tmp_path))
+    assert mf.tagged and mf.kind == ("Abaqus" if kind == "inp" else "Gmsh")
+    assert mf.nodes.shape == (15, 2) and mf.elements.shape == (8, 4)
+    # every node's tag is the tag written for its coordinates (the file lists them in reverse order)
+    assert [int(t) for t in mf.node_tags] == [NODE_TAG0 + grid_id(p) for p in mf.nodes]
+    # every quad's tag is the tag written for its corners
+    by_corners = {frozenset(q): ELEMENT_TAG0 + e for e, q in enumerate(quads())}
+    got = [by_corners[frozenset(grid_id(mf.nodes[n]) for n in el)] for el in mf.elements]
+    assert mf.element_tags.tolist() == got
+    assert read_mesh_file(tmp_path / WRITERS[kind][1])[1].tolist() == mf.elements.tolist()
+
+
+def test_named_groups_gmsh(tmp_path: Path):
+    for kind in ("msh41", "msh22"):
+        mf = read_mesh(write(kind, tmp_path))
+        # the unnamed physical curve (the bottom edge) is not offered; lines and the vertex are groups
+        assert sorted(mf.groups) == ["body", "fixed", "tip", "top"], kind
+        g = {k: sorted(grid_id(mf.nodes[n]) for n in v) for k, v in mf.groups.items()}
+        assert g["fixed"] == [0, 5, 10] and g["tip"] == [TIP] and g["top"] == [10, 11, 12, 13, 14]
+        assert g["body"] == list(range(15))
+
+
+def test_named_groups_abaqus(tmp_path: Path):
+    mf = read_mesh(write("inp", tmp_path))
+    assert sorted(mf.groups) == ["BODY", "FIXED", "TIP"]
+    g = {k: sorted(grid_id(mf.nodes[n]) for n in v) for k, v in mf.groups.items()}
+    assert g == {"FIXED": [0, 5, 10], "TIP": [TIP], "BODY": list(range(15))}  # an *ELSET: its quads' nodes
+
+
+def test_group_selects_the_nodes_of_the_equivalent_box(tmp_path: Path):
+    mf = read_mesh(write("msh41", tmp_path))
+    tol = box_tolerance(mf.nodes)
+    for group, box in (("fixed", [0, 0, 0, 0.2]), ("tip", [1, 0.1, 1, 0.1]), ("top", [0, 0.2, 1, 0.2])):
+        by_group = select_nodes(mf.nodes, group=group, mesh_file=mf)
+        assert by_group.tolist() == select_nodes(mf.nodes, box=box, tol=tol).tolist()
+    with pytest.raises(MeshError, match='"tap" is not a named set .*"body", "fixed", "tip", "top"'):
+        select_nodes(mf.nodes, group="tap", mesh_file=mf)
+    with pytest.raises(MeshError, match="needs a mesh file"):
+        select_nodes(mf.nodes, group="tip")
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_every_bad_quad_is_listed_by_its_tag(tmp_path: Path, kind: str):
+    rows = quads()
+    rows[1] = [0, 1, 2, 3]  # four collinear corners: zero area
+    rows[6] = [10, 11, 12, 13]  # again
+    rows[3] = [3, 4, 4, 8]  # a repeated corner: a triangle, not a convex quad
+    with pytest.raises(MeshError) as info:
+        read_mesh(write(kind, tmp_path, quad_rows=rows))
+    what = "Abaqus" if kind == "inp" else "Gmsh"
+    t = [ELEMENT_TAG0 + e for e in (1, 3, 6)]
+    msg = str(info.value)
+    assert f"{what} elements {t[0]}, {t[2]} are degenerate" in msg, msg
+    assert f"{what} element {t[1]} is not a convex quadrilateral" in msg, msg
+
+
+def test_unsupported_cells_listed_by_tag(tmp_path: Path):
+    extra = [f"{k} 2 2 3 1 {NODE_TAG0} {NODE_TAG0 + 1} {NODE_TAG0 + 6}" for k in (40, 41, 43)]
+    with pytest.raises(MeshError, match=r"the file also has triangle: Gmsh elements 40-41, 43$"):
+        read_mesh(msh22(tmp_path / "tri.msh", extra=extra))
+
+
+def test_binary_gmsh_falls_back_to_positions(tmp_path: Path):
+    # meshio keeps no tags and a binary file is not parsed here: positions (from 1) are named instead
+    f = tmp_path / "bin.msh"
+    pts = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0], [0, 1, 0], [1, 1, 0.0]])
+    cells = [("quad", np.array([[0, 1, 5, 4], [0, 1, 2, 3]]))]
+    meshio.write(f, meshio.Mesh(pts, cells), file_format="gmsh22", binary=True)
+    with pytest.raises(MeshError, match=r"element 2 \(positions in the file, from 1\) is degenerate"):
+        read_mesh(f)
+
+
+def test_core_messages_are_translated_to_file_tags(tmp_path: Path):
+    mf = read_mesh(write("inp", tmp_path))
+    k = int(np.flatnonzero(mf.node_tags == NODE_TAG0 + TIP)[0])
+    e = int(np.flatnonzero(mf.element_tags == ELEMENT_TAG0 + 5)[0])
+    msg = f"the load on master node {k} at [1.0, 0.1] lies inside a PD substructure; element {e}: bad; 15 nodes"
+    assert mf.translate(msg) == (
+        f"the load on master Abaqus node {NODE_TAG0 + TIP} at [1.0, 0.1] lies inside a PD substructure; "
+        f"Abaqus element {ELEMENT_TAG0 + 5}: bad; 15 nodes"
+    )
+    assert mf.translate("element 99 of nothing") == "element 99 of nothing"  # not a master id: kept
+
+
+def test_tag_list():
+    assert tag_list([12, 3, 9, 7, 8, 8]) == "3, 7-9, 12"
+    assert tag_list([5]) == "5" and tag_list([]) == ""

@@ -1,9 +1,11 @@
 """Deck -> core model: turns a validated :class:`~pdnsm_rs.deck.Deck` into ``_core.Model``.
 
-Boxes are resolved to node and element ids here (inclusive, with the deck tolerance of
-``mesh.box_tolerance``); everything else is passed through unchanged. Errors raised by the core
-while building (a time step above the critical one, a bad mesh) are re-raised as
-:class:`DeckError` naming the deck file and the key.
+Boxes and named sets of a mesh file are resolved to node and element ids here (boxes inclusive,
+with the deck tolerance of ``mesh.box_tolerance``; nodes through :meth:`Deck.select_nodes`);
+everything else is passed through unchanged. Errors raised by the core while building (a time step
+above the critical one, a bad mesh) are re-raised as :class:`DeckError` naming the deck file and
+the key, with master node and element ids rewritten as the mesh file's own tags
+(:meth:`MeshFile.translate`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 
 from pdnsm_rs import _core
 from pdnsm_rs.errors import DeckError, MeshError, TimeStepError, UnsupportedError
-from pdnsm_rs.mesh import box_tolerance, elements_in_box, nodes_in_box
+from pdnsm_rs.mesh import box_tolerance, elements_in_box
 
 
 def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -24,14 +26,14 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
     m = deck.material
     supports: list[tuple[int, int]] = []
     for s in deck.support:
-        for n in nodes_in_box(nodes, s.box, tol).tolist():
+        for n in deck.select_nodes(s).tolist():
             for d in s.fix:
                 supports.append((int(n), 0 if d == "x" else 1))
     loads = []
     for ld in deck.load:
         loads.append(
             {
-                "nodes": [int(n) for n in nodes_in_box(nodes, ld.box, tol)],
+                "nodes": [int(n) for n in deck.select_nodes(ld)],
                 "direction": tuple(float(c) for c in ld.unit_direction),
                 "increment": ld.increment,
                 "value": ld.value,
@@ -93,6 +95,8 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
 def build_model(deck, threads: Optional[int] = None) -> "_core.Model":
     """Build the core model of a deck; core input errors become DeckErrors naming the key."""
     nodes, elements, cfg = model_config(deck, threads)
+    mf = deck.mesh_file
+    tr = mf.translate if mf is not None else (lambda m: m)
     try:
         return _core.Model(
             np.ascontiguousarray(nodes, dtype=np.float64),
@@ -102,8 +106,8 @@ def build_model(deck, threads: Optional[int] = None) -> "_core.Model":
     except TimeStepError as e:
         raise TimeStepError(f"{deck.source}: analysis.time_step: {e}") from None
     except MeshError as e:
-        raise MeshError(f"{deck.source}: mesh: {e}") from None
+        raise MeshError(f"{deck.source}: mesh: {tr(str(e))}") from None
     except UnsupportedError as e:
-        raise UnsupportedError(f"{deck.source}: {e}") from None
+        raise UnsupportedError(f"{deck.source}: {tr(str(e))}") from None
     except DeckError as e:
-        raise DeckError(f"{deck.source}: {e}") from None
+        raise DeckError(f"{deck.source}: {tr(str(e))}") from None

@@ -40,13 +40,14 @@ from pdnsm_rs.deck_schema import (
 from pdnsm_rs.deck_sections import failed_item_keys, failed_keys, views
 from pdnsm_rs.errors import DeckError
 from pdnsm_rs.mesh import (
+    MeshFile,
     bounding_box,
     box_tolerance,
     elements_in_box,
     grid_mesh,
     mesh_from,
-    nodes_in_box,
-    read_mesh_file,
+    read_mesh,
+    select_nodes,
 )
 
 __all__ = [
@@ -98,6 +99,7 @@ class Deck(BaseModel):
     _base_dir: Optional[Path] = PrivateAttr(default=None)
     _raw: dict = PrivateAttr(default_factory=dict)
     _mesh_cache: Any = PrivateAttr(default=None)
+    _mesh_file: Optional[MeshFile] = PrivateAttr(default=None)
 
     @property
     def source(self) -> str:
@@ -182,9 +184,27 @@ class Deck(BaseModel):
         """(nodes (M,2) float64, elements (E,4) int64) of the master mesh (copies; built once)."""
         if self._mesh_cache is None:
             m = self.mesh
-            self._mesh_cache = mesh_from(m.x, m.y, m.file, self.base_dir)
+            if m.file is not None:
+                self._mesh_file = read_mesh((self.base_dir or Path.cwd()) / m.file)
+                self._mesh_cache = (self._mesh_file.nodes, self._mesh_file.elements)
+            else:
+                self._mesh_cache = mesh_from(m.x, m.y, m.file, self.base_dir)
         nodes, elements = self._mesh_cache
         return nodes.copy(), elements.copy()
+
+    @property
+    def mesh_file(self) -> Optional[MeshFile]:
+        """The mesh file as read (its own node/element tags and named sets); None for grid lines."""
+        return self._mesh_file
+
+    def select_nodes(self, entry: Any) -> np.ndarray:
+        """Ids (int64, ascending) of the master nodes a deck entry selects by its ``box`` (inclusive,
+        with the deck tolerance ``mesh.box_tolerance``) or its ``group`` (a named set of the mesh
+        file): one rule for every entry that selects nodes ([[support]], [[load]], ...). ``entry``
+        is a section model or a plain table. Raises MeshError for an unknown group."""
+        get = entry.get if isinstance(entry, dict) else lambda k: getattr(entry, k, None)
+        nodes = self.master_mesh()[0] if self._mesh_cache is None else self._mesh_cache[0]
+        return select_nodes(nodes, get("box"), get("group"), self._mesh_file, box_tolerance(nodes))
 
     def with_method(self, method: str) -> "Deck":
         """A re-validated copy with ``analysis.method`` replaced (the CLI's ``--method``)."""
@@ -204,7 +224,7 @@ class Deck(BaseModel):
         ]
         tol = box_tolerance(nodes)
         for ld in self.load:
-            n = len(nodes_in_box(nodes, ld.box, tol))
+            n = len(self.select_nodes(ld))
             mag = f"{ld.increment:g} N/step" if ld.increment is not None else f"{ld.value:g} N"
             parts.append(f"load {mag} along {ld.direction} on {n} node(s)")
         if self.is_pd and self.peridynamics is not None:
@@ -367,7 +387,8 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
             if not path.is_absolute():
                 path = (base_dir or Path.cwd()) / path
             try:
-                return read_mesh_file(path)
+                mesh_files.append(read_mesh(path))
+                return mesh_files[-1].nodes, mesh_files[-1].elements
             except DeckError as exc:
                 chk.add("mesh.file", str(exc))
         elif x is None or y is None:
@@ -378,14 +399,46 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
         return None
 
     chk.run(check_material, view.get("material"))
+    mesh_files: list[MeshFile] = []
     m = chk.run(build_mesh, view.get("mesh")) if view.get("mesh") is not None else None
     nodes, elements = m if m is not None else (None, None)
     tol = box_tolerance(nodes) if nodes is not None else 0.0
 
-    # ---- supports and loads select at least one master node
-    def check_boxed(name: str, i: int, item: Any) -> None:
-        if nodes is not None and nodes_in_box(nodes, item.box, tol).size == 0:
-            chk.add(f"{name}[{i}].box", f"{item.box} selects no master node (tolerance {tol:.3g} m)")
+    mesh_file = mesh_files[0] if mesh_files else None
+    has_file = isinstance(view.get("mesh"), Mesh) and view["mesh"].__dict__.get("file") is not None
+
+    # ---- supports and loads: exactly one of box or group, selecting at least one master node
+    def check_selection(name: str, i: int, item: Any) -> None:
+        failed = set(failed_item_keys(raw, name, i))
+        box, group = item.__dict__.get("box"), item.__dict__.get("group")
+        has_box = box is not None or "box" in failed
+        has_group = group is not None or "group" in failed
+        if has_box and has_group:
+            chk.add(f"{name}[{i}].group", "give exactly one of box or group, not both")
+            return
+        if not has_box and not has_group:
+            chk.add(f"{name}[{i}].box", "required: box, or group (a named set of the mesh file)")
+            return
+        if group is not None and not has_file:
+            chk.add(
+                f"{name}[{i}].group",
+                f'"{group}" needs a mesh file ([mesh] file): grid lines have no named sets; use box',
+            )
+            return
+        if nodes is None or (box is None and group is None):
+            return  # the mesh or the key itself failed: reported already
+        if group is not None and mesh_file is None:
+            return
+        key = "group" if group is not None else "box"
+        try:
+            ids = select_nodes(nodes, box, group, mesh_file, tol)
+        except DeckError as exc:
+            chk.add(f"{name}[{i}].group", str(exc))
+            return
+        if ids.size == 0:
+            what = f'"{group}" (of {mesh_file.path})' if group is not None and mesh_file else f"{box}"
+            why = "no node of a quad" if group is not None else f"no master node (tolerance {tol:.3g} m)"
+            chk.add(f"{name}[{i}].{key}", f"{what} selects {why}")
 
     def check_load_value(i: int, item: Load) -> None:
         has_inc = item.__dict__.get("increment") is not None or "increment" in failed_item_keys(
@@ -401,7 +454,7 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
         for i, item in enumerate(view.get(name) or []):
             if item is None:
                 continue
-            chk.run(check_boxed, name, i, item)
+            chk.run(check_selection, name, i, item)
             if name == "load":
                 chk.run(check_load_value, i, item)
 
@@ -519,5 +572,6 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
     deck._base_dir = base_dir
     deck._raw = _deepcopy(raw)
     deck._mesh_cache = (nodes, elements)
+    deck._mesh_file = mesh_file
     return deck
 

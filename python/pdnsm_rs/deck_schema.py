@@ -138,10 +138,15 @@ class Mesh(_Section):
         return v
 
 
-class Support(_Section):
-    """[[support]]: master nodes in ``box`` fixed along the directions in ``fix``."""
+#: The name of a node set of the mesh file (a Gmsh physical group, an Abaqus *NSET / *ELSET).
+GroupName = Annotated[str, Field(min_length=1)]
 
-    box: Box = field("support.box")
+
+class Support(_Section):
+    """[[support]]: master nodes in ``box`` (or the mesh file's set ``group``) fixed along ``fix``."""
+
+    box: Optional[Box] = field("support.box")
+    group: Optional[GroupName] = field("support.group")
     fix: Annotated[list[Literal["x", "y"]], Field(min_length=1, max_length=2)] = field("support.fix")
 
     @field_validator("fix")
@@ -153,12 +158,14 @@ class Support(_Section):
 
 
 class Load(_Section):
-    """[[load]]: a total force over the master nodes in ``box`` along ``direction`` (normalised).
+    """[[load]]: a total force over the master nodes in ``box`` (or the mesh file's set ``group``)
+    along ``direction`` (normalised).
 
     Exactly one of ``increment`` (N per step, linear ramp, docs/physics.md §5.2) or ``value`` (N, constant).
     """
 
-    box: Box = field("load.box")
+    box: Optional[Box] = field("load.box")
+    group: Optional[GroupName] = field("load.group")
     direction: Point = field("load.direction")
     increment: Optional[float] = field("load.increment")
     value: Optional[float] = field("load.value")

@@ -481,7 +481,7 @@ class RunLoop:
             interrupted = RunInterrupted(signal.SIGINT)
             error = e
         except PdnsmError as e:
-            error = e
+            error = _in_file_tags(e, self.deck)
         except OSError as e:  # a results file could not be written (a full disk): stop cleanly
             error = OutputError(e.filename, self.model.step, e)
         finally:
@@ -598,6 +598,16 @@ def _build_model(deck, threads: Optional[int], overrides: Optional[dict[str, Any
         )
     except (TimeStepError, MeshError, UnsupportedError, DeckError) as e:
         raise type(e)(f"{deck.source}: {e}") from None
+
+
+def _in_file_tags(e: PdnsmError, deck: Any) -> PdnsmError:
+    """A core error of a run with master node/element ids rewritten as the mesh file's own tags
+    (:meth:`MeshFile.translate`); the error itself without a mesh file or for the Python layer's own."""
+    mf = deck.mesh_file
+    if mf is None or type(e) not in (DeckError, MeshError, UnsupportedError, InstabilityError):
+        return e
+    text = mf.translate(str(e))
+    return e if text == str(e) else type(e)(text)
 
 
 def _policy_state(policy: Any) -> Optional[dict[str, Any]]:

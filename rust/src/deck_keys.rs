@@ -246,8 +246,14 @@ pub static DECK_KEYS: &[DeckKey] = &[
     key(
         "support.box",
         T::Box,
-        Required,
-        "master nodes in the box are fixed",
+        Unset,
+        "master nodes in the box are fixed (exactly one of box or group)",
+    ),
+    key(
+        "support.group",
+        T::Str,
+        Unset,
+        "the nodes of a named set of the mesh file are fixed (a Gmsh physical group, an Abaqus set)",
     ),
     key(
         "support.fix",
@@ -259,8 +265,14 @@ pub static DECK_KEYS: &[DeckKey] = &[
     key(
         "load.box",
         T::Box,
-        Required,
-        "master nodes sharing the total force",
+        Unset,
+        "master nodes sharing the total force (exactly one of box or group)",
+    ),
+    key(
+        "load.group",
+        T::Str,
+        Unset,
+        "the nodes of a named set of the mesh file share the total force",
     ),
     key(
         "load.direction",
