@@ -118,7 +118,7 @@ def test_bad_quads_refused_with_number(tmp_path: Path, pts, msg):
     f = tmp_path / "bad.msh"
     good = [[10, 10, 0], [11, 10, 0], [11, 11, 0], [10, 11, 0]]
     cells = np.array([[0, 1, 2, 3], [4, 5, 6, 7]])
-    meshio.write(f, meshio.Mesh(np.array(good + pts, float), [("quad", cells)]), file_format="gmsh22")
+    meshio.write(f, meshio.Mesh(np.array(good + pts, float), [("quad", cells)]), file_format="gmsh22", binary=False)
     # meshio writes element tags 1, 2: the bad quad is named by its Gmsh tag, not its position
     with pytest.raises(MeshError, match=f"Gmsh element 2 .*{msg}"):
         read_mesh_file(f)

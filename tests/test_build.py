@@ -1,0 +1,57 @@
+"""Deck -> core model (build.py): named sets become node ids; core messages name the mesh file's tags."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from meshfiles import NODE_TAG0, TIP, msh41
+from pdnsm_rs.build import build_model, model_config
+from pdnsm_rs.deck import parse_deck
+from pdnsm_rs.errors import UnsupportedError
+
+DECK = """
+[material]
+youngs_modulus = 22e9
+poissons_ratio = 0.3333333333
+density = 2400.0
+thickness = 0.2
+[mesh]
+file = "cantilever.msh"
+[[support]]
+group = "fixed"
+fix = ["x", "y"]
+[[load]]
+group = "tip"
+direction = [0.0, -1.0]
+increment = 0.5
+[peridynamics]
+spacing = 0.01
+critical_stretch = 8e-5
+[[substructure]]
+box = [{x0}, 0.0, 1.0, 0.2]
+[analysis]
+method = "nsm"
+"""
+
+
+def test_groups_become_the_nodes_of_the_file(tmp_path: Path):
+    msh41(tmp_path / "cantilever.msh")
+    deck = parse_deck(DECK.format(x0=0.5), source="d.toml", base_dir=tmp_path)
+    nodes, _, cfg = model_config(deck)
+    assert sorted(tuple(nodes[n]) for n, _ in cfg["supports"]) == [(0.0, y) for y in (0.0, 0.0, 0.1, 0.1, 0.2, 0.2)]
+    assert [tuple(nodes[n]) for n in cfg["loads"][0]["nodes"]] == [(1.0, 0.1)]
+
+
+def test_core_message_names_the_files_node_tag(tmp_path: Path):
+    # the tip node lies in the predefined substructure: the core refuses it by its 0-based master id,
+    # the message reaching the user names the node by its Gmsh tag
+    msh41(tmp_path / "cantilever.msh")
+    deck = parse_deck(DECK.format(x0=0.75), source="d.toml", base_dir=tmp_path)
+    k = int(deck.select_nodes(deck.load[0])[0])
+    assert k != NODE_TAG0 + TIP
+    with pytest.raises(UnsupportedError) as info:
+        build_model(deck)
+    msg = str(info.value)
+    assert msg.startswith("d.toml: ") and f"Gmsh node {NODE_TAG0 + TIP} at [1.0, 0.1] lies inside a PD" in msg, msg
