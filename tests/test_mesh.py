@@ -257,3 +257,12 @@ def test_core_messages_are_translated_to_file_tags(tmp_path: Path):
 def test_tag_list():
     assert tag_list([12, 3, 9, 7, 8, 8]) == "3, 7-9, 12"
     assert tag_list([5]) == "5" and tag_list([]) == ""
+
+
+def test_repeated_quads_refused_by_tag(tmp_path: Path):
+    # Gmsh 2.2 writes a surface's quads once per physical group: the repeats would double the stiffness
+    q = quads()
+    extra = [f"{60 + k} 3 2 7 1 " + " ".join(str(NODE_TAG0 + g) for g in q[k]) for k in (2, 5)]
+    with pytest.raises(MeshError, match=f"Gmsh elements 62, 65 repeat the corners of Gmsh elements {ELEMENT_TAG0 + 2}, "
+                       f"{ELEMENT_TAG0 + 5} "):
+        read_mesh(msh22(tmp_path / "twice.msh", extra=extra))

@@ -175,6 +175,19 @@ def _orient(
     return elements
 
 
+def _refuse_repeated(elements: np.ndarray, name: str, label: Callable[[np.ndarray], str]) -> None:
+    """Refuse quads written twice (the same four corners), every repeat named: a Gmsh 2.2 file writes
+    the elements of a surface once per physical group it belongs to, which would double its stiffness."""
+    _, first, inverse = np.unique(np.sort(elements, axis=1), axis=0, return_index=True, return_inverse=True)
+    repeat = np.flatnonzero(first[inverse.ravel()] != np.arange(len(elements)))
+    if repeat.size:
+        raise MeshError(
+            f"{name}: {label(repeat)} {'repeats' if repeat.size == 1 else 'repeat'} the corners of {label(np.unique(first[inverse.ravel()][repeat]))} "
+            "(each quad must be written once; Gmsh 2.2 writes a surface once per physical group: "
+            "use one physical surface, or the 4.1 format)"
+        )
+
+
 def _ints(line: str) -> list[int]:
     return [int(float(v)) for v in line.split()]
 
@@ -378,6 +391,7 @@ def read_mesh(path: str | Path) -> MeshFile:
     nodes = xy[used].copy()
     elements = renumber[elements]
     elements = _orient(nodes, elements, name, lambda ids: _label(kind, "element", element_tags[ids], tagged))
+    _refuse_repeated(elements, name, lambda ids: _label(kind, "element", element_tags[ids], tagged))
     groups = {}
     for gname, ids in _named_groups(m).items():
         ids = ids[(ids >= 0) & (ids < len(xy))]
