@@ -130,5 +130,6 @@ def test_mixed_mode_beam_example_nsm_equals_pdfem_at_equilibrium(tmp_path: Path)
     b = np.genfromtxt(tmp_path / "pdfem" / "history.csv", delimiter=",", names=True)
     assert np.allclose(a["load"], b["load"], rtol=1e-9, atol=1e-9)
     assert np.allclose(a["cmod"], b["cmod"], rtol=1e-9, atol=1e-15)
-    assert s["control"] == "displacement" and np.all(a["cmod"][1:] > 0) and np.all(np.diff(a["load"]) > 0)
+    # a level carries the displacement of the step before its record: records 0 and 1 are at rest
+    assert s["control"] == "displacement" and np.all(a["cmod"][2:] > 0) and np.all(np.diff(a["load"][1:]) > 0)
     assert (tmp_path / "nsm" / "load_cmod.png").stat().st_size > 10_000
