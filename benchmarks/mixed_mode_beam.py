@@ -82,7 +82,8 @@ def run_variant(name: str, changes: dict, where: Path) -> dict[str, Any]:
         r = run_child(CLI + ["run", str(deck), "--out", str(out), "--quiet", "--threads", "1"])
     except SystemExit as e:  # refused or failed: keep the reason
         lines = [ln for ln in str(e).splitlines() if ln.strip()]
-        return {"variant": name, "refused": lines[-1] if lines else "?"}
+        why = lines[-1] if lines else "?"
+        return {"variant": name, "refused": why.replace(f"{where}/", "")}
     row: dict[str, Any] = {"variant": name, "wall_s": r["wall_s"], "max_rss_mb": r.get("max_rss_mb")}
     s = json.loads((out / "summary.json").read_text())
     h = read_history(out)
