@@ -134,3 +134,45 @@ def test_explicit_displacement_control_settles_to_the_static_reaction(tmp_path: 
     assert np.array_equal(h["displacement"], h["step"] * 3.3e-9)
     # the start of a ramp is dynamic (the reaction overshoots): the peak is the largest of them
     assert s["peak_load"] >= s["final_load"] > 0 and s["load_drop_load"] is None
+
+
+QS = 'scheme = "quasistatic"'
+CONTROL = 'displacement = 1e-4\ncontrol = "tip"'
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        (deck_text(load='value = 1.0\ncontrol = "tip"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
+        (deck_text(load='displacement = 1e-4\ncontrol = "cmod"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION),
+         "load[0].control"),
+        (deck_text(load=CONTROL, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
+        (deck_text(load=CONTROL, method="fullpd", extra_analysis=QS, tail=TIP_DEFLECTION), "load[0].control"),
+        (deck_text(extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION
+                   + '[[load]]\nbox = [1.0, 0.2, 1.0, 0.2]\ndirection = [0.0, -1.0]\ndisplacement = 1e-4\ncontrol = "tip"\n'),
+         "load[1].control"),
+    ],
+)
+def test_bad_observation_control_exits_2_naming_the_key(tmp_path: Path, text: str, key: str):
+    deck = tmp_path / "bad.toml"
+    deck.write_text(text)
+    p = cli("validate", deck)
+    assert p.returncode == 2, (key, p.stdout, p.stderr)
+    assert key in p.stderr and "Traceback" not in p.stderr, (key, p.stderr)
+
+
+def test_observation_control_finds_the_force_that_gives_the_observation(tmp_path: Path):
+    """Quasi-static NSM, elastic bonds: 1000 N gives the gauge across the root (in the PD region) an
+    opening g; controlling the load by that gauge at g gives back 1000 N (1e-6), the gauge at g."""
+    gauge = '\n[[observe]]\nname = "root"\nfrom = [0.0, 0.2]\nto = [0.02, 0.2]\n'
+    s1, out1 = run(tmp_path, deck_text(load="value = 1000.0", s0="1.0", steps=1, record=1,
+                                       extra_analysis=QS, tail=COLUMN1 + gauge), "force")
+    g = float(np.genfromtxt(out1 / "history.csv", delimiter=",", names=True)["root"][-1])
+    assert g > 0
+    s2, out2 = run(tmp_path, deck_text(load=f'displacement = {g!r}\ncontrol = "root"', s0="1.0", steps=1, record=1,
+                                       extra_analysis=QS, tail=COLUMN1 + gauge), "driven")
+    assert s2["control"] == "observation" and s2["control_observation"] == "root"
+    assert s2["final_load"] == pytest.approx(1000.0, rel=1e-6)
+    h = np.genfromtxt(out2 / "history.csv", delimiter=",", names=True)
+    assert h["root"][-1] == pytest.approx(g, rel=1e-9)
+    assert s2["final_displacement"] == pytest.approx(s1["final_displacement"], rel=1e-6)

@@ -39,9 +39,18 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
                 "value": ld.value,
                 "displacement_increment": ld.displacement_increment,
                 "displacement": ld.displacement,
+                "control": ld.control,
             }
         )
     a = deck.analysis
+    observation = None
+    if deck.load and deck.load[0].control is not None:
+        ob = next(o for o in deck.observe if o.name == deck.load[0].control)
+        observation = {
+            "from": tuple(float(c) for c in ob.from_),
+            "to": None if ob.to is None else tuple(float(c) for c in ob.to),
+            "direction": None if ob.direction is None else tuple(float(c) for c in ob.direction),
+        }
     cfg: dict[str, Any] = {
         "material": {
             "youngs_modulus": m.youngs_modulus,
@@ -59,6 +68,7 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
         "crack_damage": a.crack_damage,
         "collapse_factor": a.collapse_factor,
         "stop_fraction": a.stop_fraction,
+        "observation": observation,
         "threads": int(threads if threads is not None else (a.threads or 0)),
         "substructures": [],
         "precracks": [],

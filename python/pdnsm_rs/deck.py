@@ -228,7 +228,11 @@ class Deck(BaseModel):
         tol = box_tolerance(nodes)
         for ld in self.load:
             n = len(self.select_nodes(ld))
-            if ld.displacement_increment is not None:
+            if ld.control is not None:
+                ramp = ld.displacement_increment if ld.displacement_increment is not None else ld.displacement
+                unit = "m/step" if ld.displacement_increment is not None else "m"
+                mag = f"the force that holds observation {ld.control!r} at {ramp:g} {unit}"
+            elif ld.displacement_increment is not None:
                 mag = f"prescribed displacement {ld.displacement_increment:g} m/step"
             elif ld.displacement is not None:
                 mag = f"prescribed displacement {ld.displacement:g} m"
@@ -461,6 +465,28 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
             chk.add(f"{name}[{i}].{key}", f"{what} selects {why}")
 
     magnitudes = ("increment", "value", "displacement_increment", "displacement")
+    observe_names = [getattr(o, "name", None) for o in (view.get("observe") or []) if o is not None]
+
+    def check_control(i: int, item: Load, given: str) -> None:
+        name = item.control
+        if i != 0:
+            chk.add(f"load[{i}].control", "only the first [[load]] can be controlled by an observation")
+        elif not given.startswith("displacement"):
+            chk.add(
+                f"load[{i}].control",
+                f"the observation's ramp is displacement_increment (m/step) or displacement (m), not {given}",
+            )
+        elif name not in observe_names:
+            known = ", ".join(repr(n) for n in observe_names if n) or "none"
+            chk.add(f"load[{i}].control", f"{name!r} is not an [[observe]] name (the deck has {known})")
+        elif getattr(analysis, "scheme", None) != "quasistatic":
+            chk.add(
+                f"load[{i}].control",
+                'control by an observation needs analysis.scheme = "quasistatic" (its explicit '
+                "feedback is not available yet)",
+            )
+        elif method in ("fullpd", "fe"):
+            chk.add(f"load[{i}].control", f"control by an observation is for methods nsm and pdfem, not {method}")
 
     def check_load_value(i: int, item: Load) -> None:
         failed = failed_item_keys(raw, "load", i)
@@ -476,6 +502,8 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
                 "required: increment (N/step), value (N), displacement_increment (m/step) or "
                 "displacement (m)",
             )
+        elif item.__dict__.get("control") is not None:
+            check_control(i, item, given[0])
         elif given[0].startswith("displacement"):
             d = item.__dict__.get("direction")
             if d is not None and d[0] != 0.0 and d[1] != 0.0:
@@ -500,7 +528,7 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
 
     loads = [ld for ld in (view.get("load") or []) if ld is not None]
     first_is_displacement = bool(loads) and any(
-        loads[0].__dict__.get(k) is not None for k in ("displacement_increment", "displacement")
+        loads[0].__dict__.get(k) is not None for k in ("displacement_increment", "displacement", "control")
     )
     if getattr(analysis, "stop_at", None) == "load_drop" and loads and not first_is_displacement:
         chk.add(

@@ -174,6 +174,7 @@ class Load(_Section):
     value: Optional[float] = field("load.value")
     displacement_increment: Optional[float] = field("load.displacement_increment")
     displacement: Optional[float] = field("load.displacement")
+    control: Optional[Annotated[str, Field(min_length=1)]] = field("load.control")
 
     @property
     def is_displacement(self) -> bool:

@@ -117,7 +117,8 @@ def run_summary(
     else:
         steps, final_load, final_disp = model.step, model.load, model.loaded_displacement
         pd_nodes, broken = model.pd_nodes, model.broken_bonds
-    controlled = bool(model.displacement_controlled)
+    control = str(model.control)
+    controlled = control != "force"
     peak = peak_summary(model, ev.get("peak"), history, [ob.name for ob in deck.observe]) if controlled else None
     summary: dict[str, Any] = {
         "title": deck.title,
@@ -134,8 +135,9 @@ def run_summary(
         "version": _core.__version__,
         "first_failure_load": event_load(ev["first_failure"]),
         "elastic_limit_load": event_load(ev["elastic_limit"]),
-        "control": "displacement" if controlled else "force",
-        # under displacement control the peak reaction (docs/deck.md, [[load]])
+        "control": control,
+        "control_observation": deck.load[0].control if control == "observation" else None,
+        # under displacement or observation control the peak load (docs/deck.md, [[load]])
         "ultimate_load": peak["load"] if peak is not None else event_load(tc),
         "through_crack_load": event_load(tc),
         "peak_load": None if peak is None else peak["load"],

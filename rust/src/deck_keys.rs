@@ -312,6 +312,12 @@ pub static DECK_KEYS: &[DeckKey] = &[
         None,
         "displacement control, constant (m) along direction (x or y)",
     ),
+    key(
+        "load.control",
+        T::Str,
+        Unset,
+        "control by an observation: the [[observe]] name whose value follows displacement_increment or displacement; the load is the force that gives it",
+    ),
     // [peridynamics] (docs/physics.md §1–3, §5.3, §8.2)
     num(
         "peridynamics.spacing",

@@ -471,3 +471,59 @@ fn case1_displacement_control_peaks_at_the_through_crack_load() {
     assert!(drop.step > ev.peak.unwrap().step);
     assert!(drop.load.abs() < 0.1 * peak);
 }
+
+/// Control by an observation (docs/physics.md §5.10), static solves: prescribing the value that
+/// 1000 N gives to an observation (the tip deflection; a gauge across the root, in the PD
+/// region) makes the controlled force 1000 N again.
+#[test]
+fn observation_control_finds_the_force_that_gives_the_observation() {
+    use pdnsm::coupling::Observation;
+    let opts = |observation| ModelOptions {
+        scheme: Scheme::Quasistatic,
+        level_steps: 1,
+        observation,
+        ..options_with(Method::Nsm, true)
+    };
+    let gauges = [
+        Observation::Deflection {
+            at: [1.0, 0.2],
+            direction: [0.0, -1.0],
+        },
+        Observation::Gauge {
+            from: [0.0, 0.2],
+            to: [0.02, 0.2],
+        },
+    ];
+    for obs in gauges {
+        let mut forced = Model::new(
+            case1_master(LoadKind::Constant(1000.0)),
+            opts(None),
+            vec![column1()],
+        )
+        .unwrap();
+        forced.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        let target = forced.observe(&obs).unwrap();
+        assert!(target > 0.0, "{obs:?}: {target}");
+        let mut driven = Model::new(
+            case1_master_with(LoadKind::Constant(target), Control::Observation),
+            opts(Some(obs)),
+            vec![column1()],
+        )
+        .unwrap();
+        driven.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        let f = driven.load();
+        assert!((f - 1000.0).abs() < 1e-6 * 1000.0, "{obs:?}: force {f}");
+        let o = driven.observe(&obs).unwrap();
+        assert!((o - target).abs() <= 1e-9 * target, "{obs:?}: {o} against {target}");
+    }
+    // The explicit scheme refuses it (its feedback is not available yet), naming the key.
+    let refused = Model::new(
+        case1_master_with(LoadKind::Constant(1e-5), Control::Observation),
+        ModelOptions {
+            observation: Some(gauges[0]),
+            ..options_with(Method::Nsm, true)
+        },
+        vec![column1()],
+    );
+    assert!(matches!(refused, Err(Error::Unsupported(m)) if m.contains("load.control")));
+}

@@ -182,7 +182,7 @@ proptest! {
         scheme in prop_oneof![3 => Just(Scheme::Explicit), 1 => Just(Scheme::Quasistatic)],
         level_steps in prop_oneof![Just(1u64), Just(2u64), 0u64..4],
         break_fraction in prop_oneof![Just(0.05), hostile_f64()],
-        control in prop_oneof![Just(Control::Force), Just(Control::Displacement)],
+        control in prop_oneof![Just(Control::Force), Just(Control::Displacement), Just(Control::Observation)],
         stop_fraction in prop_oneof![Just(0.1), hostile_f64()],
     ) {
         let mesh = Mesh::grid(&[0.0, 0.05, 0.1, 0.15, 0.2], &[0.0, 0.05, 0.1]).unwrap();
@@ -214,6 +214,7 @@ proptest! {
             crack_damage,
             collapse_factor,
             stop_fraction,
+            observation: None,
             threads: 1,
             linear_substructures: false,
         };

@@ -8,5 +8,5 @@ pub mod model;
 pub mod substructure;
 
 pub use embedding::Embedding;
-pub use model::{Event, Events, Method, Model, ModelOptions, Scheme, Solver, StopAt};
+pub use model::{Event, Events, Method, Model, ModelOptions, Observation, Scheme, Solver, StopAt};
 pub use substructure::{AdrMode, PdLayout, Substructure};

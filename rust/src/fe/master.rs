@@ -40,6 +40,9 @@ pub enum Control {
     /// The displacement of every node along the direction (m); the load reported is the
     /// reaction, the force the loader exerts (docs/physics.md §5.9).
     Displacement,
+    /// A force whose magnitude the model sets so that an observation (a gauge) follows the
+    /// load's ramp (m): control by an observation, e.g. the CMOD (docs/physics.md §5.10).
+    Observation,
 }
 
 /// A total force along a direction, split equally over a set of nodes, or a displacement
@@ -68,6 +71,11 @@ impl NodalLoad {
     /// Whether the load prescribes a displacement.
     pub fn is_displacement(&self) -> bool {
         self.control == Control::Displacement
+    }
+
+    /// Whether an observation controls the load's force.
+    pub fn is_observation(&self) -> bool {
+        self.control == Control::Observation
     }
 }
 
@@ -109,6 +117,8 @@ pub struct Master {
     reactions: Vec<f64>,
     /// Power of the reactions at the last step, Σ_p (K D^n − F_m^n)_p Ḋ_p^{n+1/2} (W).
     prescribed_power: f64,
+    /// The force (N) of the observation-controlled load, set by the model.
+    controlled_force: f64,
     d: Vec<f64>,
     v: Vec<f64>,
     step: u64,
@@ -178,6 +188,7 @@ impl Master {
             constrained: vec![false; n],
             reactions: Vec::new(),
             prescribed_power: 0.0,
+            controlled_force: 0.0,
             d: vec![0.0; n],
             v: vec![0.0; n],
             step: 0,
@@ -304,6 +315,11 @@ impl Master {
         if load.is_displacement() {
             self.add_prescribed(&load)?;
         }
+        if load.is_observation() && !self.loads.is_empty() {
+            return Err(Error::InvalidInput(
+                "only the first load can be controlled by an observation".into(),
+            ));
+        }
         self.loads.push(load);
         self.reactions.push(0.0);
         Ok(())
@@ -371,6 +387,42 @@ impl Master {
         self.loads.first().is_some_and(|l| l.is_displacement())
     }
 
+    /// Whether an observation controls the first load (its reported load is the force the
+    /// model sets, docs/physics.md §5.10).
+    pub fn is_observation_controlled(&self) -> bool {
+        self.loads.first().is_some_and(|l| l.is_observation())
+    }
+
+    /// The force (N) of the observation-controlled load.
+    pub fn controlled_force(&self) -> f64 {
+        self.controlled_force
+    }
+
+    /// Set the force (N) of the observation-controlled load (a restart, or the model's solve).
+    pub fn set_controlled_force(&mut self, f: f64) -> Result<()> {
+        if !f.is_finite() {
+            return Err(Error::InvalidInput(format!(
+                "the controlled load's force must be finite, got {f}"
+            )));
+        }
+        self.controlled_force = f;
+        Ok(())
+    }
+
+    /// The force pattern (2 per master node) of load `k` at unit magnitude, split equally over
+    /// its nodes.
+    pub fn unit_force(&self, k: usize) -> Vec<f64> {
+        let mut out = vec![0.0; self.n_dofs()];
+        if let Some(load) = self.loads.get(k) {
+            let per_node = 1.0 / load.nodes.len() as f64;
+            for &n in &load.nodes {
+                out[2 * n] += per_node * load.direction[0];
+                out[2 * n + 1] += per_node * load.direction[1];
+            }
+        }
+        out
+    }
+
     /// The prescribed DOFs with their values at step n: (dof, D_dof).
     pub fn prescribed_values(&self, step: u64) -> Vec<(usize, f64)> {
         self.prescribed
@@ -435,7 +487,12 @@ impl Master {
         );
         out.iter_mut().for_each(|f| *f = 0.0);
         for load in self.loads.iter().filter(|l| !l.is_displacement()) {
-            let per_node = load.magnitude(step) / load.nodes.len() as f64;
+            let total = if load.is_observation() {
+                self.controlled_force
+            } else {
+                load.magnitude(step)
+            };
+            let per_node = total / load.nodes.len() as f64;
             for &n in &load.nodes {
                 out[2 * n] += per_node * load.direction[0];
                 out[2 * n + 1] += per_node * load.direction[1];

@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::errors::{to_pyerr, DeckError};
-use crate::coupling::{AdrMode, Method, ModelOptions, Scheme, Solver, StopAt};
+use crate::coupling::{AdrMode, Method, ModelOptions, Observation, Scheme, Solver, StopAt};
 use crate::deck_keys::{
     choices_text, default_bool, default_f64, default_str, default_usize, MAX_ADR_ITERATIONS,
     MAX_THREADS,
@@ -266,11 +266,38 @@ fn adr_mode(config: &Bound<'_, PyDict>) -> PyResult<AdrMode> {
     })
 }
 
+/// The observation that controls the first load, `observation = {from, to | direction}`
+/// (docs/physics.md §5.10); None when absent.
+fn observation(config: &Bound<'_, PyDict>) -> PyResult<Option<Observation>> {
+    let Some(o) = opt::<Bound<'_, PyDict>>(config, "observation")? else {
+        return Ok(None);
+    };
+    let from: (f64, f64) = req(&o, "from")?;
+    let to: Option<(f64, f64)> = opt(&o, "to")?;
+    let direction: Option<(f64, f64)> = opt(&o, "direction")?;
+    Ok(Some(match (to, direction) {
+        (Some(t), None) => Observation::Gauge {
+            from: [from.0, from.1],
+            to: [t.0, t.1],
+        },
+        (None, Some(d)) => Observation::Deflection {
+            at: [from.0, from.1],
+            direction: [d.0, d.1],
+        },
+        _ => {
+            return Err(DeckError::new_err(
+                "observation: give exactly one of to and direction",
+            ))
+        }
+    }))
+}
+
 /// One entry of `loads`: nodes, unit direction, and exactly one of increment and value (a
 /// force) or of displacement_increment and displacement (a prescribed displacement).
 fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
     let nodes: Vec<usize> = req(l, "nodes")?;
     let direction: (f64, f64) = req(l, "direction")?;
+    let controlled = opt::<String>(l, "control")?.is_some();
     let given = [
         opt::<f64>(l, "increment")?,
         opt::<f64>(l, "value")?,
@@ -285,6 +312,17 @@ fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
         _ => return Err(DeckError::new_err(
             "load: give exactly one of increment, value, displacement_increment and displacement",
         )),
+    };
+    let control = match (controlled, control) {
+        (false, c) => c,
+        (true, Control::Displacement) => Control::Observation,
+        (true, Control::Force) => {
+            return Err(DeckError::new_err(
+                "load.control: the ramp of the observation is displacement_increment or \
+                 displacement (m), not a force",
+            ))
+        }
+        (true, Control::Observation) => Control::Observation,
     };
     Ok(NodalLoad {
         nodes,
@@ -379,6 +417,7 @@ impl ModelConfig {
             crack_damage: f64_or_default(config, "analysis.crack_damage")?,
             collapse_factor: f64_or_default(config, "analysis.collapse_factor")?,
             stop_fraction: f64_or_default(config, "analysis.stop_fraction")?,
+            observation: observation(config)?,
             threads,
             linear_substructures: false,
         };

@@ -182,6 +182,20 @@ impl PyModel {
         self.inner.master().is_displacement_controlled()
     }
 
+    /// How the first load is given: "force", "displacement" or "observation" (docs/physics.md
+    /// §5.9–5.10).
+    #[getter]
+    fn control(&self) -> &'static str {
+        let m = self.inner.master();
+        if m.is_displacement_controlled() {
+            "displacement"
+        } else if m.is_observation_controlled() {
+            "observation"
+        } else {
+            "force"
+        }
+    }
+
     /// Master displacements (M, 2).
     fn fe_u<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let d = self.inner.master().d();

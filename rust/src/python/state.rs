@@ -44,6 +44,7 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
     d.set_item("crack_check_pending", s.crack_check_pending)?;
     d.set_item("events", events_dict(py, &s.events)?)?;
     d.set_item("reactions", s.reactions.clone())?;
+    d.set_item("controlled_force", s.controlled_force)?;
     let subs = PyList::empty(py);
     for sub in &s.substructures {
         let sd = PyDict::new(py);
@@ -128,6 +129,10 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         reactions: match state.get_item("reactions")? {
             Some(v) => v.extract().map_err(|e| state_err("reactions", e))?,
             None => Vec::new(),
+        },
+        controlled_force: match state.get_item("controlled_force")? {
+            Some(v) => v.extract().map_err(|e| state_err("controlled_force", e))?,
+            None => 0.0,
         },
         broken_total: get_u64(state, "broken_total")? as usize,
         crack_check_pending: get_bool(state, "crack_check_pending")?,

@@ -44,6 +44,8 @@ pub struct ModelState {
     pub events: Events,
     /// The loads' reactions of the last step (N; 0 for force loads), deck order.
     pub reactions: Vec<f64>,
+    /// The force of an observation-controlled first load (N; 0 otherwise).
+    pub controlled_force: f64,
     /// Bonds broken so far (sum of per-step counts).
     pub broken_total: usize,
     /// A through-crack search is pending.
@@ -65,6 +67,7 @@ impl Model {
             time: self.time,
             events: self.events.clone(),
             reactions: self.master.reactions().to_vec(),
+            controlled_force: self.master.controlled_force(),
             broken_total: self.broken_total,
             crack_check_pending: self.crack_check_pending,
             substructures: self
@@ -251,6 +254,7 @@ impl Model {
         if !s.reactions.is_empty() {
             self.master.set_reactions(&s.reactions)?;
         }
+        self.master.set_controlled_force(s.controlled_force)?;
         self.dt = s.time_step;
         self.dt_critical = s.critical_time_step;
         self.external_work = s.external_work;

@@ -58,7 +58,7 @@ impl Events {
 /// (m/N); 0 without a load, and 0 when the first load prescribes a displacement (no run-away
 /// can happen). The master's state is reset to rest afterwards.
 pub(super) fn linear_compliance(master: &mut Master) -> Result<f64> {
-    if master.is_displacement_controlled() {
+    if master.is_displacement_controlled() || master.is_observation_controlled() {
         return Ok(0.0);
     }
     let n = master.n_dofs();
@@ -88,9 +88,17 @@ impl Model {
     pub(super) fn load_of_step(&self, n: u64) -> f64 {
         if self.master.is_displacement_controlled() {
             self.master.reactions()[0]
+        } else if self.master.is_observation_controlled() {
+            self.master.controlled_force()
         } else {
             self.master.load_magnitude(n)
         }
+    }
+
+    /// Whether the run follows a path past its peak (displacement or observation control):
+    /// it has a peak and a load drop.
+    pub(super) fn has_peak(&self) -> bool {
+        self.master.is_displacement_controlled() || self.master.is_observation_controlled()
     }
 
     /// The peak of a displacement-controlled run: the largest reaction in magnitude so far.
@@ -120,7 +128,7 @@ impl Model {
         event_load: Option<f64>,
     ) {
         let load = self.load_of_step(n);
-        if self.master.is_displacement_controlled() {
+        if self.has_peak() {
             self.detect_peak(Event { step: n, load });
         }
         let ev = Event {

@@ -35,6 +35,7 @@ pub use events::{Event, Events};
 pub use guards::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
 };
+pub use observe::Observation;
 pub use options::{Method, ModelOptions, Scheme, Solver, StopAt};
 
 use events::linear_compliance;
@@ -167,6 +168,7 @@ impl Model {
             Method::FullPd => model.build_fullpd()?,
         }
         model.check_loads_outside_regions()?;
+        model.check_observation_control()?;
         model.update_time_step()?;
         // A displacement prescribed from step 0 puts the strain energy of D^0 in at once: the
         // loader's work so far (docs/physics.md §5.9), for the energy guard.

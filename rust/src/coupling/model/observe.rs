@@ -11,6 +11,26 @@ use super::Model;
 use crate::fe::q4;
 use crate::{Error, Result};
 
+/// An observation that can control the first load (docs/physics.md §5.10): a gauge's change of
+/// length, or a point's displacement along a direction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Observation {
+    /// |to + u_to − from − u_from| − |to − from| (m): a CMOD, a clip gauge.
+    Gauge {
+        /// First point (m).
+        from: [f64; 2],
+        /// Second point (m).
+        to: [f64; 2],
+    },
+    /// u(at) · direction (m), the direction normalised: a deflection.
+    Deflection {
+        /// The point (m).
+        at: [f64; 2],
+        /// The direction (non-zero).
+        direction: [f64; 2],
+    },
+}
+
 /// Tolerance in natural coordinates of "the element holds the point" (a point on a face or a
 /// corner belongs to every element that shares it).
 const LOCATE_TOL: f64 = 1e-9;
@@ -51,5 +71,58 @@ impl Model {
             u[1] += n[a] * d[2 * node + 1];
         }
         Ok(u)
+    }
+
+    /// The value of `obs` at the current state (m): docs/physics.md §5.9.
+    pub fn observe(&self, obs: &Observation) -> Result<f64> {
+        Ok(match *obs {
+            Observation::Gauge { from, to } => {
+                let (ua, ub) = (self.displacement_at(from)?, self.displacement_at(to)?);
+                let now = [
+                    to[0] + ub[0] - from[0] - ua[0],
+                    to[1] + ub[1] - from[1] - ua[1],
+                ];
+                now[0].hypot(now[1]) - (to[0] - from[0]).hypot(to[1] - from[1])
+            }
+            Observation::Deflection { at, direction } => {
+                let len = direction[0].hypot(direction[1]);
+                if !(len > 0.0 && len.is_finite()) {
+                    return Err(Error::InvalidInput(format!(
+                        "an observed direction must be finite and non-zero, got {direction:?}"
+                    )));
+                }
+                let u = self.displacement_at(at)?;
+                (u[0] * direction[0] + u[1] * direction[1]) / len
+            }
+        })
+    }
+
+    /// An observation-controlled first load needs its observation, the quasi-static scheme
+    /// (the explicit feedback is not available yet) and a master (not full PD); its points must
+    /// lie in the mesh.
+    pub(super) fn check_observation_control(&self) -> Result<()> {
+        if !self.master.is_observation_controlled() {
+            return Ok(());
+        }
+        let Some(obs) = self.options.observation else {
+            return Err(Error::InvalidInput(
+                "the first load is controlled by an observation, but none is given".into(),
+            ));
+        };
+        if !self.is_quasistatic() {
+            return Err(Error::Unsupported(
+                "load.control (control by an observation) needs analysis.scheme = \"quasistatic\": \
+                 the explicit feedback is not available yet"
+                    .into(),
+            ));
+        }
+        if self.options.method == super::Method::FullPd {
+            return Err(Error::Unsupported(
+                "load.control (control by an observation) with method fullpd: its load boxes act \
+                 on PD particles, not available yet; use method nsm or pdfem"
+                    .into(),
+            ));
+        }
+        self.observe(&obs).map(|_| ())
     }
 }

@@ -89,10 +89,7 @@ impl Model {
     /// happened: its own reaction is the one after the level's breaks.
     fn quasistatic_level(&mut self, from: u64, to: u64) -> Result<()> {
         let n = to - 1;
-        let before = self
-            .master
-            .is_displacement_controlled()
-            .then(|| self.load_of_step(n));
+        let before = self.has_peak().then(|| self.load_of_step(n));
         self.master.external_force(n, &mut self.fext);
         let (newly, end) = if self.options.method == Method::FullPd {
             self.level_fullpd(n, to)?
@@ -143,7 +140,7 @@ impl Model {
         let mut newly = 0;
         let mut rounds = 0;
         let end = loop {
-            let Some((d, reactions)) = self.master_equilibrium(to - 1)? else {
+            let Some((d, reactions)) = self.level_equilibrium(to - 1)? else {
                 ran_away = true;
                 break self.separated_end(true);
             };
@@ -197,7 +194,7 @@ impl Model {
                 if !ran_away {
                     // The state that goes with the damage: the equilibrium with the bonds broken
                     // so far.
-                    match self.master_equilibrium(to - 1)? {
+                    match self.level_equilibrium(to - 1)? {
                         Some((d, r)) => {
                             self.master.set_state(&d, &zero, to)?;
                             self.master.set_reactions(&r)?;
@@ -255,6 +252,87 @@ impl Model {
     /// system is not positive definite (a mechanism: the structure came apart). DOFs without
     /// stiffness (nodes of replaced elements only, which no embedded particle follows) stay at 0.
     fn master_equilibrium(&self, n: u64) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
+        self.master_solve(n, true)
+    }
+
+    /// The equilibrium of a level at the load of step `n`: [`Model::master_equilibrium`], or
+    /// under observation control [`Model::controlled_equilibrium`].
+    fn level_equilibrium(&mut self, n: u64) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
+        if self.master.is_observation_controlled() {
+            self.controlled_equilibrium(n)
+        } else {
+            self.master_equilibrium(n)
+        }
+    }
+
+    /// Control by an observation (docs/physics.md §5.10), an arc-length-type solve: the force λ
+    /// of the first load is the unknown, and the constraint is that the observation equals the
+    /// load's ramp at step `n`. With one factor, D0 solves every other load (and the prescribed
+    /// displacements) with λ = 0 and D1 the first load at unit force; the observation of
+    /// D0 + λ D1 is affine in λ to second order in the displacements, so λ follows from the
+    /// slope, corrected until the constraint holds to 1e-12. Returns D = D0 + λ D1 and the
+    /// reactions, with the master's controlled force set to λ; None for a mechanism.
+    fn controlled_equilibrium(&mut self, n: u64) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
+        let Some(obs) = self.options.observation else {
+            return Err(Error::InvalidInput(
+                "an observation-controlled load without its observation".into(),
+            ));
+        };
+        let target = self.master.load_magnitude(n);
+        self.master.set_controlled_force(0.0)?;
+        self.master.external_force(n, &mut self.fext);
+        let Some((d0, r0)) = self.master_solve(n, true)? else {
+            return Ok(None);
+        };
+        let unit = self.master.unit_force(0);
+        let others = std::mem::replace(&mut self.fext, unit);
+        let one = self.master_solve(n, false);
+        self.fext = others;
+        let Some((d1, r1)) = one? else {
+            return Ok(None);
+        };
+        let combine =
+            |lam: f64| -> Vec<f64> { d0.iter().zip(&d1).map(|(a, b)| a + lam * b).collect() };
+        let o0 = self.observe_state(&d0, &obs)?;
+        let slope = self.observe_state(&combine(1.0), &obs)? - o0;
+        if !(slope.is_finite() && slope != 0.0) {
+            return Err(Error::Instability {
+                step: n,
+                message: format!(
+                    "observation control: the observation does not respond to the controlled \
+                     load (slope {slope:e} m/N)"
+                ),
+            });
+        }
+        let (mut lam, mut o) = (0.0, o0);
+        for _ in 0..4 {
+            lam += (target - o) / slope;
+            o = self.observe_state(&combine(lam), &obs)?;
+            if (o - target).abs() <= 1e-12 * target.abs().max(f64::MIN_POSITIVE) {
+                break;
+            }
+        }
+        self.master.set_controlled_force(lam)?;
+        self.master.external_force(n, &mut self.fext);
+        let r: Vec<f64> = r0.iter().zip(&r1).map(|(a, b)| a + lam * b).collect();
+        Ok(Some((combine(lam), r)))
+    }
+
+    /// The observation `obs` with the master at `d` and the bodies written at it.
+    fn observe_state(&mut self, d: &[f64], obs: &super::Observation) -> Result<f64> {
+        let zero = vec![0.0; d.len()];
+        let step = self.master.step_count();
+        self.master.set_state(d, &zero, step)?;
+        for s in &mut self.subs {
+            s.mark_dirty();
+        }
+        self.sync_substructures();
+        self.observe(obs)
+    }
+
+    /// [`Model::master_equilibrium`] with the prescribed displacements of step `n` or, if not
+    /// `prescribed`, with them at zero (the response to the loads in `fext` alone).
+    fn master_solve(&self, n: u64, prescribed: bool) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
         let nd = self.master.n_dofs();
         let mut entries: Vec<(usize, usize, f64)> = Vec::new();
         let mesh = self.master.mesh();
@@ -291,8 +369,10 @@ impl Model {
         }
         let scale = diag.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut d = vec![0.0; nd];
-        for (dof, v) in self.master.prescribed_values(n) {
-            d[dof] = v;
+        if prescribed {
+            for (dof, v) in self.master.prescribed_values(n) {
+                d[dof] = v;
+            }
         }
         let mut index = vec![usize::MAX; nd];
         let mut free = Vec::new();
