@@ -29,6 +29,10 @@ to = [0.02, 0.2]
 """
 
 
+QS = 'scheme = "quasistatic"'
+CONTROL = 'displacement = 1e-4\ncontrol = "tip"'
+
+
 def run(tmp_path: Path, text: str, name: str = "deck") -> tuple[dict, Path]:
     deck = tmp_path / f"{name}.toml"
     deck.write_text(text)
@@ -56,6 +60,14 @@ def run(tmp_path: Path, text: str, name: str = "deck") -> tuple[dict, Path]:
         (deck_text(tail='[[observe]]\nname = "a"\nfrom = [0.5, 0.1]\nto = [0.6, 0.3]\n'), "observe[0].to"),
         (deck_text(tail='[[observe]]\nname = "load"\nfrom = [0.5, 0.1]\ndirection = [0.0, 1.0]\n'), "observe[0].name"),
         (deck_text(tail=TIP_DEFLECTION + TIP_DEFLECTION), "observe[1].name"),
+        (deck_text(load='value = 1.0\ncontrol = "tip"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
+        (deck_text(load='displacement = 1e-4\ncontrol = "cmod"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION),
+         "load[0].control"),
+        (deck_text(load=CONTROL, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
+        (deck_text(load=CONTROL, method="fullpd", extra_analysis=QS, tail=TIP_DEFLECTION), "load[0].control"),
+        (deck_text(extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION
+                   + '[[load]]\nbox = [1.0, 0.2, 1.0, 0.2]\ndirection = [0.0, -1.0]\ndisplacement = 1e-4\ncontrol = "tip"\n'),
+         "load[1].control"),
     ],
 )
 def test_bad_displacement_control_and_observations_exit_2_naming_the_key(tmp_path: Path, text: str, key: str):
@@ -134,31 +146,6 @@ def test_explicit_displacement_control_settles_to_the_static_reaction(tmp_path: 
     assert np.array_equal(h["displacement"], h["step"] * 3.3e-9)
     # the start of a ramp is dynamic (the reaction overshoots): the peak is the largest of them
     assert s["peak_load"] >= s["final_load"] > 0 and s["load_drop_load"] is None
-
-
-QS = 'scheme = "quasistatic"'
-CONTROL = 'displacement = 1e-4\ncontrol = "tip"'
-
-
-@pytest.mark.parametrize(
-    "text, key",
-    [
-        (deck_text(load='value = 1.0\ncontrol = "tip"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
-        (deck_text(load='displacement = 1e-4\ncontrol = "cmod"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION),
-         "load[0].control"),
-        (deck_text(load=CONTROL, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
-        (deck_text(load=CONTROL, method="fullpd", extra_analysis=QS, tail=TIP_DEFLECTION), "load[0].control"),
-        (deck_text(extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION
-                   + '[[load]]\nbox = [1.0, 0.2, 1.0, 0.2]\ndirection = [0.0, -1.0]\ndisplacement = 1e-4\ncontrol = "tip"\n'),
-         "load[1].control"),
-    ],
-)
-def test_bad_observation_control_exits_2_naming_the_key(tmp_path: Path, text: str, key: str):
-    deck = tmp_path / "bad.toml"
-    deck.write_text(text)
-    p = cli("validate", deck)
-    assert p.returncode == 2, (key, p.stdout, p.stderr)
-    assert key in p.stderr and "Traceback" not in p.stderr, (key, p.stderr)
 
 
 def test_observation_control_finds_the_force_that_gives_the_observation(tmp_path: Path):

@@ -501,7 +501,9 @@ fn observation_control_finds_the_force_that_gives_the_observation() {
             vec![column1()],
         )
         .unwrap();
-        forced.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        forced
+            .advance(1, pdnsm::coupling::StopAt::MaxSteps)
+            .unwrap();
         let target = forced.observe(&obs).unwrap();
         assert!(target > 0.0, "{obs:?}: {target}");
         let mut driven = Model::new(
@@ -510,11 +512,16 @@ fn observation_control_finds_the_force_that_gives_the_observation() {
             vec![column1()],
         )
         .unwrap();
-        driven.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+        driven
+            .advance(1, pdnsm::coupling::StopAt::MaxSteps)
+            .unwrap();
         let f = driven.load();
         assert!((f - 1000.0).abs() < 1e-6 * 1000.0, "{obs:?}: force {f}");
         let o = driven.observe(&obs).unwrap();
-        assert!((o - target).abs() <= 1e-9 * target, "{obs:?}: {o} against {target}");
+        assert!(
+            (o - target).abs() <= 1e-9 * target,
+            "{obs:?}: {o} against {target}"
+        );
     }
     // The explicit scheme refuses it (its feedback is not available yet), naming the key.
     let refused = Model::new(
