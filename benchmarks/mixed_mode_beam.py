@@ -9,6 +9,7 @@ Variants (each a `pdnsm run` of the example with some keys changed, in a child p
 
 - ``nsm``: the example (NSM, PD region given up front, quasi-static levels of load-point
   displacement, the default equilibrium solver);
+- ``nsm_cmod``: the same controlled by its CMOD (1e-7 m per level) instead of the load point;
 - ``nsm_fine``: the same at half the spacing (0.625 mm, horizon 3 dx): the convergence check;
 - ``pdfem``: the conventional PD-FE coupling on the same region;
 - ``nsm_adaptive``: only the elements the notch crosses are PD at the start (only PD can hold a
@@ -45,6 +46,10 @@ BAND = (4890.0, 5410.0)
 
 HAS_BILINEAR = "peridynamics.bond_law" in DECK_KEYS
 
+#: The example's load, controlled by its CMOD gauge instead of the load point (docs/physics.md §5.10).
+CMOD_LOAD = {"box": [0.125, 0.08, 0.125, 0.08], "direction": [0.0, -1.0], "displacement_increment": 1e-7,
+             "control": "cmod"}
+
 
 def variants(smoke: bool) -> dict[str, dict]:
     """Deck changes of every variant, by name."""
@@ -57,11 +62,13 @@ def variants(smoke: bool) -> dict[str, dict]:
             "crack_detection": {"enabled": True, "growth": True},
         },
         "nsm_fine": {"peridynamics": {"spacing": 0.000625, "horizon": 0.001875}},
+        # the lab's control: the CMOD follows a ramp of 1e-7 m per level, the load is the unknown
+        "nsm_cmod": {"load": [dict(CMOD_LOAD)], "analysis": {"max_steps": 3000}},
         "fullpd": {"analysis": {"method": "fullpd"}},
     }
     if HAS_BILINEAR:
         soft = {"bond_law": "bilinear", "tensile_strength": 3.5e6}
-        for name in ("nsm", "pdfem", "nsm_adaptive"):
+        for name in ("nsm", "pdfem", "nsm_adaptive", "nsm_cmod"):
             ch = json.loads(json.dumps(v[name]))
             ch.setdefault("peridynamics", {}).update(soft)
             v[f"{name}_bilinear"] = ch
