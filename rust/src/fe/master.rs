@@ -377,6 +377,11 @@ impl Master {
         Ok(())
     }
 
+    /// Whether a support fixes DOF `dof` (not counting the massless DOFs of removed elements).
+    pub fn is_supported(&self, dof: usize) -> bool {
+        self.user_fixed.get(dof).copied().unwrap_or(false)
+    }
+
     /// Whether DOF `dof` is prescribed by a displacement-controlled load.
     pub fn is_prescribed(&self, dof: usize) -> bool {
         self.constrained.get(dof).copied().unwrap_or(false)

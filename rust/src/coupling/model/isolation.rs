@@ -147,30 +147,46 @@ impl Model {
 
     /// Master nodes with a nodal load (at step 0 or 1: constant or ramped loads).
     fn loaded_nodes(&self) -> Vec<bool> {
-        let nd = self.master.n_dofs();
-        let (mut f0, mut f1) = (vec![0.0; nd], vec![0.0; nd]);
-        self.master.external_force(0, &mut f0);
-        self.master.external_force(1, &mut f1);
-        (0..nd / 2)
+        let mut out = vec![false; self.master.mesh().n_nodes()];
+        for l in self.master.loads() {
+            for &n in &l.nodes {
+                out[n] = true;
+            }
+        }
+        out
+    }
+
+    /// Per master node: whether a support fixes it other than as part of a fully clamped
+    /// boundary edge (the supports a PD body cannot hold yet; docs/decisions.md, "Displacement
+    /// control").
+    fn point_supported_nodes(&self) -> Vec<bool> {
+        let mesh = self.master.mesh();
+        let mut on_clamped_edge = vec![false; mesh.n_nodes()];
+        for (_, [a, b]) in mesh.boundary_edges() {
+            if self.clamped[a] && self.clamped[b] {
+                on_clamped_edge[a] = true;
+                on_clamped_edge[b] = true;
+            }
+        }
+        (0..mesh.n_nodes())
             .map(|n| {
-                f0[2 * n] != 0.0
-                    || f0[2 * n + 1] != 0.0
-                    || f1[2 * n] != 0.0
-                    || f1[2 * n + 1] != 0.0
-                    || self.master.is_prescribed(2 * n)
-                    || self.master.is_prescribed(2 * n + 1)
+                (self.master.is_supported(2 * n) || self.master.is_supported(2 * n + 1))
+                    && !on_clamped_edge[n]
             })
             .collect()
     }
 
     /// A load on a master node that no longer has a linear element would push an unsupported
-    /// node: refuse it (docs/physics.md §5.1).
+    /// node: refuse it (docs/physics.md §5.1). So is a support there, unless it is part of a
+    /// fully clamped boundary edge, which the PD body holds by its fictitious clamp layer: a
+    /// point or roller support inside a PD region (or anywhere with `fullpd`) would otherwise
+    /// hold nothing.
     pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
-        if matches!(self.options.method, Method::Fe | Method::FullPd) {
+        if self.options.method == Method::Fe {
             return Ok(());
         }
         let mesh = self.master.mesh();
-        let loaded_nodes = self.loaded_nodes();
+        let supported = self.point_supported_nodes();
         let mut has_linear = vec![false; mesh.n_nodes()];
         for e in 0..mesh.n_elements() {
             if !self.replaced[e] {
@@ -179,6 +195,19 @@ impl Model {
                 }
             }
         }
+        for n in 0..mesh.n_nodes() {
+            if supported[n] && !has_linear[n] {
+                return Err(Error::Unsupported(format!(
+                    "the support on master node {n} at {:?} lies inside a PD region and is not part of a clamped edge: PD particles cannot be supported there yet; support a node of a linear element, or clamp a whole boundary edge (fix = [\"x\", \"y\"])",
+                    mesh.nodes()[n]
+                )));
+            }
+        }
+        if self.options.method == Method::FullPd {
+            // Full PD spreads its loads over the particles near the loaded nodes.
+            return Ok(());
+        }
+        let loaded_nodes = self.loaded_nodes();
         for n in 0..mesh.n_nodes() {
             if loaded_nodes[n] && !has_linear[n] {
                 return Err(Error::Unsupported(format!(
@@ -195,9 +224,9 @@ impl Model {
     /// broken bonds, new particles start from the interpolated master field at rest. The master
     /// model itself never changes. Returns the number of newly replaced elements.
     ///
-    /// Elements with a loaded node stay linear (they are skipped): a nodal load needs a linear
-    /// element under it (see `check_loads_outside_regions`), and the load point is not where a
-    /// crack is resolved.
+    /// Elements with a loaded node, or with a point or roller support, stay linear (they are
+    /// skipped): a nodal load or such a support needs a linear element under it (see
+    /// `check_loads_outside_regions`), and the load point is not where a crack is resolved.
     pub fn isolate(&mut self, elements: &[usize]) -> Result<usize> {
         if self.options.method != Method::Nsm {
             return Err(Error::Unsupported(format!(
@@ -206,7 +235,10 @@ impl Model {
             )));
         }
         let n_el = self.master.mesh().n_elements();
-        let loaded = self.loaded_nodes();
+        let mut loaded = self.loaded_nodes();
+        for (l, s) in loaded.iter_mut().zip(self.point_supported_nodes()) {
+            *l |= s;
+        }
         let mut new: BTreeSet<usize> = BTreeSet::new();
         for &e in elements {
             if e >= n_el {
