@@ -30,6 +30,8 @@ The layout of the ``.npz`` (all arrays; ``meta`` is a 0-d JSON string)::
     sub.<k>.broken        (B_k, 2) int64     sub.<k>.precut (P_k, 2) int64
     sub.<k>.eq_log        (L_k, 2) int64     bonds broken since the equilibrium region's last
                                              factorisation, in order (empty under ADR)
+    sub.<k>.softened      (S_k, 2) int64     softening bonds stretched past s0 (bilinear law;
+    sub.<k>.max_stretch   (S_k,) float64     empty for brittle bonds) and their largest stretch
     hist.<column>         (R,) history.csv columns (int64 counts, float64 otherwise)
     snap.x.<r>, snap.damage.<r>, snap.replaced.<r>   per-record snapshot arrays (snapshots.npz)
     last.<name>           the last record's pd_x, pd_u, pd_damage, fe_u
@@ -134,8 +136,9 @@ def save_checkpoint(
         arrays[f"sub.{k}.elements"] = np.asarray(s["elements"], dtype=np.int64)
         for key in ("u", "v", "f", "f_prev"):
             arrays[f"sub.{k}.{key}"] = np.asarray(s[key], dtype=np.float64).reshape(-1, 2)
-        for key in ("broken", "precut", "eq_log"):
+        for key in ("broken", "precut", "eq_log", "softened"):
             arrays[f"sub.{k}.{key}"] = np.asarray(s[key], dtype=np.int64).reshape(-1, 2)
+        arrays[f"sub.{k}.max_stretch"] = np.asarray(s["max_stretch"], dtype=np.float64)
         sub_meta.append({"started": bool(s["started"]), "damping": float(s["damping"])})
     ms["events"] = {k: (None if v is None else [int(v[0]), float(v[1])]) for k, v in ms["events"].items()}
     ms["substructures"] = sub_meta
@@ -201,8 +204,10 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             s = {"started": bool(sm["started"]), "damping": float(sm["damping"])}
             for key in ("elements", "u", "v", "f", "f_prev", "broken", "precut"):
                 s[key] = np.ascontiguousarray(data[f"sub.{k}.{key}"])
-            if f"sub.{k}.eq_log" in data:  # absent in checkpoints of ADR-only versions
-                s["eq_log"] = np.ascontiguousarray(data[f"sub.{k}.eq_log"])
+            # absent in checkpoints of ADR-only and brittle-only versions
+            for key in ("eq_log", "softened", "max_stretch"):
+                if f"sub.{k}.{key}" in data:
+                    s[key] = np.ascontiguousarray(data[f"sub.{k}.{key}"])
             subs.append(s)
         ms["substructures"] = subs
         wm = meta.get("writer") or {}

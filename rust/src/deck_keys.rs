@@ -332,6 +332,20 @@ pub static DECK_KEYS: &[DeckKey] = &[
         "fracture energy G0 (N/m)",
     ),
     choice(
+        "peridynamics.bond_law",
+        "brittle",
+        &["brittle", "bilinear"],
+        "bond force–stretch law: brittle, or bilinear softening (docs/physics.md §1.7)",
+    ),
+    num(
+        "peridynamics.tensile_strength",
+        T::Float,
+        Unset,
+        gt(0.0),
+        None,
+        "tensile strength f_t (Pa) of the bilinear law: s0 = f_t/E",
+    ),
+    choice(
         "peridynamics.surface_correction",
         "energy",
         &["none", "energy"],

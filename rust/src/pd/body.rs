@@ -48,8 +48,10 @@ pub struct PdBody {
     pub(super) params: PdParams,
     /// Areal micromodulus c0 (N/m^5).
     pub(super) c0: f64,
-    /// Critical stretch s0.
+    /// Critical stretch s0 (the elastic limit of softening bonds).
     pub(super) s0: f64,
+    /// Softening bonds (docs/physics.md §1.7): [s0, s1]; `None` for brittle ones.
+    pub(super) soft: Option<[f64; 2]>,
     /// Particle volume dx² t (m³).
     pub(super) vol: f64,
     // --- particles (particle order)
@@ -104,6 +106,9 @@ pub struct PdBody {
     pub(super) bcy: Option<Vec<f64>>,
     /// Status code per bond slot (`kernel::NONE`, `ALIVE`, `PRECUT`, `BROKEN`).
     pub(super) status: Vec<u8>,
+    /// Softening bodies: the largest stretch of each bond once past s0 (0 while elastic),
+    /// chunk-major like `bc` (docs/physics.md §1.7).
+    pub(super) smax: Option<Vec<f64>>,
     /// Damage per slot (paper Eq. 4), kept up to date when a bond changes status.
     pub(super) dmg: Vec<f64>,
     // --- state, vector fields (x block, y block)
@@ -293,6 +298,9 @@ impl PdBody {
         let mut body = PdBody {
             c0: params.micromodulus_areal(),
             s0: params.critical_stretch(),
+            soft: params
+                .softening()
+                .then(|| [params.critical_stretch(), params.final_stretch()]),
             vol: dx * dx * params.thickness,
             params: params.clone(),
             x: particles.x,
@@ -324,6 +332,7 @@ impl PdBody {
             bcl: Vec::new(),
             bcy: None,
             status: Vec::new(),
+            smax: None,
             dmg: Vec::new(),
             u: vec![0.0; 2 * nf],
             f: vec![0.0; 2 * nf],
@@ -338,6 +347,9 @@ impl PdBody {
             serial: false,
         };
         body.build_bonds(&notches, cut);
+        if body.soft.is_some() {
+            body.smax = Some(vec![0.0; body.bc.len()]);
+        }
         body.non_free = (0..np).filter(|&p| body.role[p] != Role::Free).collect();
         body.apply_surface_correction();
         body.refresh_bcl();

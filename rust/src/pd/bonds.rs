@@ -154,15 +154,62 @@ impl PdBody {
         }
     }
 
-    /// c/|ξ| of every intact bond (after bulk coefficient changes).
+    /// c/|ξ| of every intact bond (after bulk coefficient changes); softened bonds carry the
+    /// slow path's marker (`kernel::SOFTENED`, docs/physics.md §1.7).
     pub(super) fn refresh_bcl(&mut self) {
         let mut bcl = vec![0.0; self.bc.len()];
         self.for_each_bond(|k, bi, _, _, b| {
             if b.status[bi] == ALIVE {
-                bcl[bi] = b.bc[bi] * b.st.inv_len[k];
+                let softened = b.smax.as_ref().is_some_and(|v| v[bi] > 0.0);
+                bcl[bi] = if softened {
+                    kernel::SOFTENED
+                } else {
+                    b.bc[bi] * b.st.inv_len[k]
+                };
             }
         });
         self.bcl = bcl;
+    }
+
+    /// The secant factor 1 − d of bond `bi` in tension (docs/physics.md §1.7): 1 for brittle
+    /// bodies and elastic bonds.
+    pub(super) fn secant(&self, bi: usize) -> f64 {
+        match (self.soft, self.smax.as_ref()) {
+            (Some(law), Some(v)) => kernel::secant_factor(v[bi], law),
+            _ => 1.0,
+        }
+    }
+
+    /// Particle index pairs and largest stretches of the softened intact bonds (§1.7).
+    pub(super) fn softened_bonds(&self) -> Vec<([usize; 2], f64)> {
+        let mut out = Vec::new();
+        if let Some(v) = self.smax.as_ref() {
+            self.for_each_bond(|_, bi, si, sj, b| {
+                if b.status[bi] == ALIVE && v[bi] > 0.0 {
+                    out.push(([b.pslot[si] as usize, b.pslot[sj] as usize], v[bi]));
+                }
+            });
+        }
+        out
+    }
+
+    /// Set the largest stretch of the intact bond between p and q (a softening body's state,
+    /// §1.7); false if there is no such bond or the body does not soften. Call
+    /// [`PdBody::refresh_bcl`] after a batch.
+    pub(super) fn set_max_stretch(&mut self, p: usize, q: usize, sm: f64) -> bool {
+        if p >= self.x.len() || q >= self.x.len() {
+            return false;
+        }
+        let Some((bi, ..)) = self.find_bond(p, q) else {
+            return false;
+        };
+        match self.smax.as_mut() {
+            Some(v) if self.status[bi] == ALIVE => {
+                v[bi] = sm;
+                true
+            }
+            _ => false,
+        }
     }
 
     /// Number of bonds (unique pairs, including the pre-cut ones).
@@ -239,6 +286,9 @@ impl PdBody {
             return false;
         }
         self.status[bi] = code;
+        if let Some(v) = self.smax.as_mut() {
+            v[bi] = 0.0;
+        }
         self.bc[bi] = 0.0;
         self.bcl[bi] = 0.0;
         if let Some(v) = self.bcy.as_mut() {

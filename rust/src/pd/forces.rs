@@ -56,6 +56,7 @@ impl PdBody {
             qcrit: critical_q(self.s0),
             short_series: critical_q(self.s0) <= kernel::Q_SERIES5_MAX,
             breakable_all: self.params.boundary_bonds_breakable,
+            soft: self.soft,
         };
         let fields = AdrFields {
             u: &self.u,
@@ -76,6 +77,10 @@ impl PdBody {
             Some(v) => v.chunks_mut(bl).map(Some).collect(),
             None => (0..self.nchunks).map(|_| None).collect(),
         };
+        let mut smax_chunks: Vec<Option<&mut [f64]>> = match self.smax.as_mut() {
+            Some(v) => v.chunks_mut(bl).map(Some).collect(),
+            None => (0..self.nchunks).map(|_| None).collect(),
+        };
         let mut jobs: Vec<(Chunk, &mut [AdrPartial; 2])> = fx[..owned]
             .chunks_mut(cl)
             .zip(fy[..owned].chunks_mut(cl))
@@ -83,11 +88,11 @@ impl PdBody {
             .zip(self.bc.chunks_mut(bl).zip(self.bcl.chunks_mut(bl)))
             .zip(self.status.chunks_mut(bl))
             .zip(self.chunk_broken.iter_mut())
-            .zip(bcy_chunks.iter_mut())
+            .zip(bcy_chunks.iter_mut().zip(smax_chunks.iter_mut()))
             .zip(self.adr.partials.iter_mut())
             .enumerate()
             .map(
-                |(index, (((((((fx, fy), acc), (bc, bcl)), status), broken), bcy), p))| {
+                |(index, (((((((fx, fy), acc), (bc, bcl)), status), broken), (bcy, smax)), p))| {
                     let ch = Chunk {
                         index,
                         fx,
@@ -98,6 +103,7 @@ impl PdBody {
                         bcy: bcy.take(),
                         status,
                         broken,
+                        smax: smax.take(),
                     };
                     (ch, p)
                 },
@@ -207,7 +213,8 @@ impl PdBody {
     }
 
     /// Strain energy density W_i = Σ_j ¼ μ c0 g β G s² |ξ| A_j (J/m³) at the current displacements
-    /// (docs/physics.md §2.2 step 2; for PaperLiteral the mean of the two factors is used).
+    /// (docs/physics.md §2.2 step 2; for PaperLiteral the mean of the two factors is used;
+    /// softened bonds in tension with their secant c (1 − d), §1.7: the recoverable energy).
     pub fn strain_energy_density(&self) -> Vec<f64> {
         let mut wd = vec![0.0; self.pslot.len()];
         self.for_each_bond(|k, bi, si, sj, b| {
@@ -221,6 +228,8 @@ impl PdBody {
                 .bcy
                 .as_ref()
                 .map_or(b.bc[bi], |v| 0.5 * (v[bi] + b.bc[bi]));
+            // Softened bonds store energy on their secant in tension (docs/physics.md §1.7).
+            let c = if s > 0.0 { c * b.secant(bi) } else { c };
             let e = 0.25 * c * s * s * b.st.len[k];
             wd[si] += e;
             wd[sj] += e;
@@ -234,8 +243,9 @@ mod tests {
     use super::super::test_util::{body, check_forces};
     use super::*;
     use crate::pd::params::{
-        BondFactor, Failure, Kernel, PdParams, SurfaceCorrection, SurfaceReference,
+        BondFactor, BondLaw, Failure, Kernel, PdParams, Role, SurfaceCorrection, SurfaceReference,
     };
+    use crate::pd::particles::ParticleSet;
 
     #[test]
     fn stream_kernel_matches_direct_pair_sum_on_odd_shapes() {
@@ -276,6 +286,184 @@ mod tests {
                 continue;
             }
             check_forces(&mut b);
+        }
+    }
+
+    /// Concrete-like bilinear parameters without surface correction (c = c0 g β A exactly).
+    fn bilinear() -> PdParams {
+        PdParams {
+            youngs_modulus: 30e9,
+            failure: Failure::FractureEnergy(100.0),
+            bond_law: BondLaw::Bilinear {
+                tensile_strength: 3e6,
+            },
+            surface_correction: SurfaceCorrection::None,
+            ..PdParams::paper()
+        }
+    }
+
+    /// The bilinear law of docs/physics.md §1.7 written out: force per c at stretch s with the
+    /// largest stretch so far `sm` (envelope, secant unloading, compression undamaged).
+    fn law(s: f64, sm: f64, s0: f64, s1: f64) -> f64 {
+        let env = |s: f64| {
+            if s <= s0 {
+                s
+            } else {
+                s0 * (s1 - s) / (s1 - s0)
+            }
+        };
+        if sm >= s1 {
+            0.0
+        } else if s <= 0.0 || sm <= s0 {
+            s
+        } else {
+            env(sm) / sm * s
+        }
+    }
+
+    #[test]
+    fn a_single_bond_follows_the_bilinear_law_and_unloads_on_the_secant() {
+        let p = bilinear();
+        let (s0, s1) = (p.critical_stretch(), p.final_stretch());
+        assert_eq!(s0, 1e-4);
+        // s1 from G_F = c0 s0 s1 δ⁴ I3 (§1.7) written out for the Huang kernel, ν = 1/3.
+        let c0 = 2.0 * p.youngs_modulus
+            / ((2.0 / 3.0) * std::f64::consts::PI * p.horizon.powi(3) * 8.0 / 105.0);
+        let want_s1 = 100.0 / (c0 * p.horizon.powi(4) / 24.0 * s0);
+        assert!((s1 / want_s1 - 1.0).abs() < 1e-12, "{s1} vs {want_s1}");
+        assert!(s1 > 5.0 * s0);
+        // Particle 0 fixed, particle 1 free one spacing to its right: one bond.
+        let dx = p.spacing;
+        let mut set = ParticleSet::grid_block(2, 1, dx, [0.0; 2]);
+        set.role[0] = Role::Fixed;
+        let mut b = PdBody::new(set, &p, &[]).unwrap();
+        assert_eq!(b.n_bonds(), 1);
+        let c = p.micromodulus_at(dx) * p.beta(dx) * dx * dx;
+        let path = [
+            0.5,
+            1.0,
+            2.0,
+            3.5,
+            1.0,
+            -1.0,
+            -3.0,
+            0.5,
+            3.5,
+            0.5 * (s1 / s0 + 3.5),
+            0.0,
+            0.9 * s1 / s0,
+            0.2,
+            1.001 * s1 / s0,
+            -1.0,
+            0.5,
+        ];
+        let mut sm: f64 = 0.0;
+        for r in path {
+            let s = r * s0;
+            b.initialize_free(&|_| [s * dx, 0.0]);
+            b.compute_forces();
+            sm = sm.max(s);
+            // Force density on particle 1: −c·(law)·e_x (the bond pulls it back).
+            let got = -b.force_densities()[1][0] / c;
+            let want = law(s, sm, s0, s1);
+            assert!(
+                (got - want).abs() <= 1e-9 * s0,
+                "s/s0 = {r}: {got:e} vs {want:e}"
+            );
+            assert_eq!(b.broken_bonds(), usize::from(sm >= s1), "s/s0 = {r}");
+        }
+        // The damage index counts the broken bond only (§1.7).
+        assert_eq!(b.damage(), vec![1.0, 1.0]);
+    }
+
+    /// Pull the free right half of an nx × ny strip (left half fixed) rigidly apart in x until
+    /// every bond across the cut is broken: the work (J, trapezoids over 3000 openings) and the
+    /// energy Σ ½ c s0 s1 |ξ| V the crossing bonds need to break (J; s1 = s0 for brittle bonds).
+    fn separation_work(p: &PdParams, ny: usize) -> (f64, f64) {
+        let m = (p.horizon / p.spacing).round() as usize;
+        let nx = 2 * m + 2;
+        let mut set = ParticleSet::grid_block(nx, ny, p.spacing, [0.0; 2]);
+        for q in 0..set.x.len() {
+            if (set.key[q][0] as usize) < nx / 2 {
+                set.role[q] = Role::Fixed;
+            }
+        }
+        let mut b = PdBody::new(set, p, &[]).unwrap();
+        let vol = p.spacing * p.spacing * p.thickness;
+        let (s0, s1) = (p.critical_stretch(), p.final_stretch());
+        let crossing: Vec<_> = b
+            .bond_pairs()
+            .into_iter()
+            .filter(|&[i, j]| (b.roles()[i] == Role::Fixed) != (b.roles()[j] == Role::Fixed))
+            .collect();
+        let need: f64 = crossing
+            .iter()
+            .map(|&[i, j]| {
+                let (xi, xj) = (b.positions()[i], b.positions()[j]);
+                let len = (xj[0] - xi[0]).hypot(xj[1] - xi[1]);
+                let c = p.micromodulus_at(len) * p.beta(len) * p.spacing * p.spacing;
+                0.5 * c * s0 * s1 * len * vol
+            })
+            .sum();
+        // The longest crossing bond breaks by w ≈ (|ξ|²/(a dx)) s1 ≤ δ²/dx · s1.
+        let w_end = 1.05 * p.horizon * p.horizon / p.spacing * s1;
+        let steps = 3000;
+        let (mut work, mut f_prev) = (0.0, 0.0);
+        for i in 1..=steps {
+            let w = w_end * i as f64 / steps as f64;
+            b.initialize_free(&|_| [w, 0.0]);
+            b.compute_forces();
+            let fd = b.force_densities();
+            let f = -(0..b.n_particles())
+                .filter(|&q| b.roles()[q] == Role::Free)
+                .map(|q| fd[q][0] * vol)
+                .sum::<f64>();
+            work += 0.5 * (f + f_prev) * (w_end / steps as f64);
+            f_prev = f;
+        }
+        assert_eq!(
+            b.broken_bonds(),
+            crossing.len(),
+            "every crossing bond must break"
+        );
+        assert_eq!(f_prev, 0.0);
+        (work, need)
+    }
+
+    #[test]
+    fn separating_a_crack_dissipates_the_fracture_energy() {
+        // An independent check of s1 (and of the brittle s0 from G_F): the work of a full
+        // separation per unit crack area, the strip's edge effects cancelled by two heights.
+        // At δ = 3 dx the grid's crossing bonds hold 0.960 of the continuum G_F (the lattice
+        // quadrature of the integral of §1.4, docs/physics.md §1.7), at δ = 5 dx 0.989.
+        let p = bilinear();
+        let brittle = PdParams {
+            bond_law: BondLaw::Brittle,
+            ..p.clone()
+        };
+        for params in [&p, &brittle] {
+            let (h1, h2) = (20, 60);
+            let (w1, n1) = separation_work(params, h1);
+            let (w2, n2) = separation_work(params, h2);
+            // The work done is the energy the bond law says the bonds need.
+            for (w, n) in [(w1, n1), (w2, n2)] {
+                assert!(
+                    (w / n - 1.0).abs() < 1e-3,
+                    "{:?}: {w} vs {n}",
+                    params.bond_law
+                );
+            }
+            let wide = PdParams {
+                horizon: 5.0 * params.spacing,
+                ..params.clone()
+            };
+            let g = (separation_work(&wide, h2).0 - separation_work(&wide, h1).0)
+                / ((h2 - h1) as f64 * wide.spacing * wide.thickness);
+            assert!(
+                (g / 100.0 - 1.0).abs() < 0.02,
+                "{:?}: dissipated {g} J/m² for G_F = 100",
+                params.bond_law
+            );
         }
     }
 

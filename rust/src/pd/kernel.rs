@@ -76,6 +76,9 @@ pub(crate) struct Ctx<'a> {
     pub short_series: bool,
     /// Whether bonds with a non-free end may break.
     pub breakable_all: bool,
+    /// Bilinear softening law (docs/physics.md §1.7): the elastic limit s0 and the final stretch
+    /// s1; `None` for brittle bonds (then `qcrit` is the break threshold).
+    pub soft: Option<[f64; 2]>,
 }
 
 /// Bond status codes.
@@ -150,7 +153,28 @@ pub(crate) struct Chunk<'a> {
     pub status: &'a mut [u8],
     /// Local bond indices (k·lp + j) broken in this pass, in stream order.
     pub broken: &'a mut Vec<usize>,
+    /// Softening bodies: the largest stretch each bond has reached beyond s0 (0 while elastic),
+    /// nk·lp (docs/physics.md §1.7).
+    pub smax: Option<&'a mut [f64]>,
 }
+
+/// Secant factor 1 − d of a softening bond whose largest stretch is `sm` (docs/physics.md §1.7):
+/// 1 up to s0, then s0 (s1 − sm) / (sm (s1 − s0)), so that the force c (1 − d) s lies on the
+/// softening line at s = sm and unloads along the secant to the origin.
+#[inline]
+pub(crate) fn secant_factor(sm: f64, [s0, s1]: [f64; 2]) -> f64 {
+    if sm <= s0 {
+        1.0
+    } else if sm >= s1 {
+        0.0
+    } else {
+        s0 * (s1 - sm) / (sm * (s1 - s0))
+    }
+}
+
+/// The marker of a softened bond in the c/|ξ| stream (negative: the fast path leaves it to
+/// the slow one, which reads c and the bond's largest stretch).
+pub(crate) const SOFTENED: f64 = -1.0;
 
 /// Forces that replace the fast path's ones in some lanes of a block.
 type Override = ([bool; LANES], [f64; LANES], [f64; LANES]);
@@ -158,14 +182,21 @@ type Override = ([bool; LANES], [f64; LANES], [f64; LANES]);
 /// Slow path of one block: lanes with c ≠ 0 that left the series range or reached q ≥ q_crit
 /// (they got zero force so far). Break them (irreversible, docs/physics.md §1.1; booked in `broken`
 /// and applied to the bond arrays after the chunk, as nothing reads them again in this pass) or
-/// give them the exact force (outside the series range, or unbreakable). Returns the
-/// replacement forces by value (the fast path's arrays stay in registers).
+/// give them the exact force (outside the series range, or unbreakable). Softening bodies
+/// (§1.7): a bond past s0 raises its largest stretch (`smax`; newly softened bonds are booked in
+/// `soft` and marked in the c/|ξ| stream after the chunk), breaks at s1, and carries the secant
+/// force c (1 − d) s in tension, c s in compression. Returns the replacement forces by value
+/// (the fast path's arrays stay in registers).
 #[cold]
 #[inline(never)]
+#[allow(clippy::too_many_arguments)]
 fn cold_block(
     ctx: &Ctx,
     bc: &[f64],
     broken: &mut Vec<usize>,
+    mut smax: Option<&mut [f64]>,
+    soft: &mut Vec<usize>,
+    cls: &[f64; LANES],
     k: usize,
     b0: usize,
     s: usize,
@@ -188,11 +219,30 @@ fn cold_block(
         let ex = ctx.u[sj] - ctx.u[si];
         let ey = ctx.u[n + sj] - ctx.u[n + si];
         let q = (2.0 * (xk[0] * ex + xk[1] * ey) + (ex * ex + ey * ey)) * (il * il);
-        if q < ctx.qcrit && q.abs() <= qmax {
+        if q < ctx.qcrit && q.abs() <= qmax && cls[l] >= 0.0 {
             continue;
         }
         out.0[l] = true;
-        if q >= ctx.qcrit && (ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0)) {
+        let breakable = ctx.breakable_all || (ctx.free[si] != 0.0 && ctx.free[sj] != 0.0);
+        let mut c = c;
+        if let (Some(law), Some(sm)) = (ctx.soft, smax.as_deref_mut()) {
+            let b = b0 + l;
+            // s = √(1 + q) − 1 without cancellation.
+            let st = q / (1.0 + (1.0 + q).sqrt());
+            if breakable && st > law[0] && st > sm[b] {
+                if st >= law[1] {
+                    broken.push(b);
+                    continue;
+                }
+                if sm[b] == 0.0 {
+                    soft.push(b);
+                }
+                sm[b] = st;
+            }
+            if st > 0.0 {
+                c *= secant_factor(sm[b], law);
+            }
+        } else if q >= ctx.qcrit && breakable {
             broken.push(b0 + l);
             continue;
         }
@@ -206,7 +256,7 @@ fn cold_block(
 /// One chunk of the bond pass into its private accumulator, then its rows copied to `fx`/`fy`.
 /// Returns the number of bonds broken in this pass.
 #[inline(always)]
-fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
+fn chunk_impl<const SHORT: bool, const SOFT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
     let (w, nk, tl, n) = (ctx.w, ctx.nk, ctx.tl, ctx.n);
     let Chunk {
         index,
@@ -218,7 +268,9 @@ fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
         bcy,
         status,
         broken,
+        smax,
     } = ch;
+    let mut soft = Vec::new();
     let s0 = *index * ctx.cr * w;
     let len = out_x.len();
     let ln = len.div_ceil(LANES) * LANES;
@@ -269,6 +321,8 @@ fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
                     let q = (2.0 * (xi[0] * ex + xi[1] * ey) + (ex * ex + ey * ey)) * il2;
                     // Non-short-circuit `&`/`|`: branch-free, so one block is one vector.
                     let ok = (q < qcrit) & (q.abs() <= qmax);
+                    // Softened bonds (negative marker) take the slow path.
+                    let ok = if SOFT { ok & (cc[l] >= 0.0) } else { ok };
                     let t = cc[l] * if SHORT { phi_series5(q) } else { phi_series(q) };
                     let t = if ok { t } else { 0.0 };
                     fx[l] = t * (xi[0] + ex);
@@ -278,7 +332,17 @@ fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
                 let j = t0 + bk * LANES;
                 let b0 = tb + bk * LANES;
                 if bad.iter().fold(false, |a, &b| a | b) {
-                    let (mk, x, y) = cold_block(ctx, bc, broken, k, b0, s0 + j);
+                    let (mk, x, y) = cold_block(
+                        ctx,
+                        bc,
+                        broken,
+                        smax.as_deref_mut(),
+                        &mut soft,
+                        cc,
+                        k,
+                        b0,
+                        s0 + j,
+                    );
                     for l in 0..LANES {
                         fx[l] = if mk[l] { x[l] } else { fx[l] };
                         fy[l] = if mk[l] { y[l] } else { fy[l] };
@@ -315,6 +379,10 @@ fn chunk_impl<const SHORT: bool>(ctx: &Ctx, ch: &mut Chunk) -> usize {
         }
         t0 = t1;
     }
+    // Bonds that softened in this pass: the slow path from the next pass on.
+    for &bi in &soft {
+        bcl[bi] = SOFTENED;
+    }
     // Breaks of this pass: irreversible from the next pass on.
     for &bi in broken.iter() {
         bc[bi] = 0.0;
@@ -335,10 +403,11 @@ macro_rules! chunk_variant {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $feat)]
         fn $name(ctx: &Ctx, ch: &mut Chunk) -> usize {
-            if ctx.short_series {
-                chunk_impl::<true>(ctx, ch)
-            } else {
-                chunk_impl::<false>(ctx, ch)
+            match (ctx.short_series, ctx.soft.is_some()) {
+                (true, false) => chunk_impl::<true, false>(ctx, ch),
+                (false, false) => chunk_impl::<false, false>(ctx, ch),
+                (true, true) => chunk_impl::<true, true>(ctx, ch),
+                (false, true) => chunk_impl::<false, true>(ctx, ch),
             }
         }
     };
@@ -405,9 +474,10 @@ pub(crate) fn force_chunk(ctx: &Ctx, ch: &mut Chunk) -> usize {
             _ => {}
         }
     }
-    if ctx.short_series {
-        chunk_impl::<true>(ctx, ch)
-    } else {
-        chunk_impl::<false>(ctx, ch)
+    match (ctx.short_series, ctx.soft.is_some()) {
+        (true, false) => chunk_impl::<true, false>(ctx, ch),
+        (false, false) => chunk_impl::<false, false>(ctx, ch),
+        (true, true) => chunk_impl::<true, true>(ctx, ch),
+        (false, true) => chunk_impl::<false, true>(ctx, ch),
     }
 }

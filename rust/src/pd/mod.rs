@@ -46,7 +46,7 @@ pub use condensed::{CondensedRegion, CondensedStats};
 pub use equilibrium::{EquilibriumSolver, Residuals, Superelement};
 pub use geometry::{Precrack, Quad};
 pub use params::{
-    BondFactor, Failure, Kernel, NotchMode, PdParams, Role, SurfaceCorrection, SurfaceReference,
-    VolumeCorrection,
+    BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Role, SurfaceCorrection,
+    SurfaceReference, VolumeCorrection,
 };
 pub use particles::{Host, ParticleSet};

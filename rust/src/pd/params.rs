@@ -110,6 +110,19 @@ pub enum Failure {
     FractureEnergy(f64),
 }
 
+/// The force–stretch law of a bond (docs/physics.md §1.7).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BondLaw {
+    /// Linear up to s0, then broken at once (paper Eq. 3; the default).
+    Brittle,
+    /// Linear up to s0 = f_t/E, then linear softening to zero force at s1 (from the fracture
+    /// energy, §1.7); irreversible damage per bond, unloading along the secant to the origin.
+    Bilinear {
+        /// Tensile strength f_t (Pa): the elastic limit stretch s0 = f_t/E.
+        tensile_strength: f64,
+    },
+}
+
 /// Pre-crack treatment (docs/physics.md §8.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NotchMode {
@@ -136,8 +149,10 @@ pub struct PdParams {
     pub kernel: Kernel,
     /// Areal micromodulus c0 (N/m^5); `None` = from E, ν, δ (§1.2–1.3).
     pub micromodulus: Option<f64>,
-    /// Failure criterion.
+    /// Failure criterion (the brittle s0, or the fracture energy of either law).
     pub failure: Failure,
+    /// Bond law (brittle, or bilinear softening, §1.7).
+    pub bond_law: BondLaw,
     /// Partial-volume convention.
     pub volume_correction: VolumeCorrection,
     /// Surface correction.
@@ -166,6 +181,7 @@ impl PdParams {
             kernel: Kernel::Huang,
             micromodulus: None,
             failure: Failure::CriticalStretch(8e-5),
+            bond_law: BondLaw::Brittle,
             volume_correction: VolumeCorrection::Mo14Linear,
             surface_correction: SurfaceCorrection::Energy {
                 reference: SurfaceReference::BulkPd,
@@ -213,6 +229,27 @@ impl PdParams {
             Failure::CriticalStretch(s) => pos(s, "critical_stretch")?,
             Failure::FractureEnergy(g) => pos(g, "fracture_energy")?,
         }
+        if let BondLaw::Bilinear { tensile_strength } = self.bond_law {
+            pos(tensile_strength, "tensile_strength")?;
+            if let Failure::CriticalStretch(_) = self.failure {
+                return Err(Error::InvalidInput(
+                    "peridynamics: bond_law = \"bilinear\" takes tensile_strength and \
+                     fracture_energy, not critical_stretch"
+                        .into(),
+                ));
+            }
+            let (s0, s1) = (self.critical_stretch(), self.final_stretch());
+            if !(s1 > s0) {
+                return Err(Error::InvalidInput(format!(
+                    "peridynamics: bond_law = \"bilinear\": fracture_energy {} N/m is too small \
+                     for tensile_strength {tensile_strength} Pa: the final stretch s1 = {s1:.4e} \
+                     must exceed the elastic limit s0 = tensile_strength/E = {s0:.4e} (raise \
+                     fracture_energy above {:.4e} N/m or lower tensile_strength)",
+                    self.fracture_energy_value().unwrap_or(f64::NAN),
+                    self.brittle_energy(s0),
+                )));
+            }
+        }
         // At least one grid offset inside the horizon must carry force (with g(δ) = 0, a horizon
         // of exactly one spacing leaves no bond: refuse it rather than build a body without bonds).
         let h = ratio.ceil() as i64;
@@ -249,15 +286,57 @@ impl PdParams {
         })
     }
 
-    /// Critical stretch s0: given, or from the fracture energy, G0 = c0 s0² δ⁴ I3 (§1.4).
+    /// Critical stretch s0 (brittle: the break stretch, given or from the fracture energy,
+    /// G0 = c0 s0² δ⁴ I3, §1.4; bilinear: the elastic limit f_t/E, §1.7).
     pub fn critical_stretch(&self) -> f64 {
-        match self.failure {
-            Failure::CriticalStretch(s) => s,
-            Failure::FractureEnergy(g0) => {
-                let d = self.horizon;
-                (g0 / (self.micromodulus_areal() * d * d * d * d * self.kernel.i3())).sqrt()
-            }
+        match (self.bond_law, self.failure) {
+            (BondLaw::Bilinear { tensile_strength }, _) => tensile_strength / self.youngs_modulus,
+            (BondLaw::Brittle, Failure::CriticalStretch(s)) => s,
+            (BondLaw::Brittle, Failure::FractureEnergy(g0)) => self.brittle_stretch(g0),
         }
+    }
+
+    /// The brittle critical stretch of a fracture energy G: s_c = sqrt(G / (c0 δ⁴ I3)) (§1.4).
+    pub fn brittle_stretch(&self, g: f64) -> f64 {
+        (g / self.energy_scale()).sqrt()
+    }
+
+    /// c0 δ⁴ I3 (N/m): the fracture energy of a brittle body per squared critical stretch (§1.4).
+    fn energy_scale(&self) -> f64 {
+        let d = self.horizon;
+        self.micromodulus_areal() * d * d * d * d * self.kernel.i3()
+    }
+
+    /// The fracture energy of brittle bonds breaking at `s0`: c0 s0² δ⁴ I3 (§1.4), the least
+    /// G_F a bilinear law with elastic limit s0 accepts (then s1 = s0).
+    pub fn brittle_energy(&self, s0: f64) -> f64 {
+        self.energy_scale() * s0 * s0
+    }
+
+    /// The `fracture_energy` given, if any.
+    pub fn fracture_energy_value(&self) -> Option<f64> {
+        match self.failure {
+            Failure::FractureEnergy(g) => Some(g),
+            Failure::CriticalStretch(_) => None,
+        }
+    }
+
+    /// Final stretch s1 at which a bond carries no force and is broken: the bilinear law's
+    /// s1 = s_c(G_F)²/s0 (G_F = c0 s0 s1 δ⁴ I3, §1.7); the brittle law's s0.
+    pub fn final_stretch(&self) -> f64 {
+        let s0 = self.critical_stretch();
+        match (self.bond_law, self.failure) {
+            (BondLaw::Bilinear { .. }, Failure::FractureEnergy(g)) => {
+                let sc = self.brittle_stretch(g);
+                sc * sc / s0
+            }
+            _ => s0,
+        }
+    }
+
+    /// Whether bonds soften (the bilinear law, §1.7).
+    pub fn softening(&self) -> bool {
+        matches!(self.bond_law, BondLaw::Bilinear { .. })
     }
 
     /// Partial-volume factor β(ξ) (§2.1), r = dx/2; 0 outside the family |ξ| ≤ δ(1 + 1e-9).

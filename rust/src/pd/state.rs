@@ -27,6 +27,11 @@ pub struct PdState {
     pub damping: f64,
     /// Particle index pairs of the bonds broken in the run (not the pre-cuts).
     pub broken: Vec<[usize; 2]>,
+    /// Softening bodies: particle index pairs of the intact bonds stretched past s0
+    /// (docs/physics.md §1.7); empty for brittle ones.
+    pub softened: Vec<[usize; 2]>,
+    /// The largest stretch of each bond of `softened`, in the same order.
+    pub max_stretch: Vec<f64>,
 }
 
 impl PdBody {
@@ -78,13 +83,23 @@ impl PdBody {
                 }
             }
         }
+        // The softening bonds' damage moves with them (docs/physics.md §1.7).
+        for ([a, b], sm) in old.softened_bonds() {
+            if let (Some(&p), Some(&q)) = (map.get(&old.key[a]), map.get(&old.key[b])) {
+                self.set_max_stretch(p, q, sm);
+            }
+        }
+        self.refresh_bcl();
         self.u_view.take();
         self.refresh_damage_all();
     }
 
     /// Full state for checkpoints.
     pub fn state_vectors(&self) -> PdState {
+        let (softened, max_stretch) = self.softened_bonds().into_iter().unzip();
         PdState {
+            softened,
+            max_stretch,
             displacements: self.gather(&self.u),
             velocities: self.gather(&self.adr.v),
             previous_forces: self.gather(&self.adr.fo),
@@ -107,8 +122,19 @@ impl PdBody {
                 "PdBody: state has wrong lengths for {np} particles"
             )));
         }
+        if s.softened.len() != s.max_stretch.len()
+            || (self.smax.is_none() && !s.softened.is_empty())
+            || s.max_stretch.iter().any(|v| !(v.is_finite() && *v > 0.0))
+        {
+            return Err(Error::InvalidInput(
+                "PdBody: state's softened bonds do not fit this body (brittle, or lengths or \
+                 stretches invalid)"
+                    .into(),
+            ));
+        }
         if s.broken
             .iter()
+            .chain(&s.softened)
             .any(|&[a, b]| a >= np || b >= np || self.find_bond(a, b).is_none())
         {
             return Err(Error::InvalidInput(
@@ -131,9 +157,16 @@ impl PdBody {
         }
         self.refresh_bcl();
         self.n_broken = 0;
+        if let Some(v) = self.smax.as_mut() {
+            v.fill(0.0);
+        }
         for &[a, b] in &s.broken {
             self.set_bond_status(a, b, BROKEN);
         }
+        for (&[a, b], &sm) in s.softened.iter().zip(&s.max_stretch) {
+            self.set_max_stretch(a, b, sm);
+        }
+        self.refresh_bcl();
         for p in 0..np {
             let ij = self.pidx(p);
             Self::put(&mut self.u, ij, s.displacements[p]);

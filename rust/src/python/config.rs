@@ -18,7 +18,7 @@ use crate::deck_keys::{
 use crate::fe::master::{LoadKind, NodalLoad};
 use crate::fe::q4::PlaneStress;
 use crate::pd::{
-    BondFactor, Failure, Kernel, NotchMode, PdParams, Precrack, SurfaceCorrection,
+    BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Precrack, SurfaceCorrection,
     SurfaceReference, VolumeCorrection,
 };
 
@@ -84,6 +84,24 @@ impl DeckChoice for Kernel {
             "constant" => Some(Kernel::Constant),
             "conical" => Some(Kernel::Conical),
             "huang" => Some(Kernel::Huang),
+            _ => None,
+        }
+    }
+}
+
+/// The name of a bond law (its strength is a key of its own).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BondLawKind {
+    Brittle,
+    Bilinear,
+}
+
+impl DeckChoice for BondLawKind {
+    const PATH: &'static str = "peridynamics.bond_law";
+    fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "brittle" => Some(BondLawKind::Brittle),
+            "bilinear" => Some(BondLawKind::Bilinear),
             _ => None,
         }
     }
@@ -208,24 +226,51 @@ fn bool_or_default(d: &Bound<'_, PyDict>, path: &str) -> PyResult<bool> {
     Ok(opt(d, leaf(path))?.unwrap_or_else(|| default_bool(path)))
 }
 
-/// The failure criterion: exactly one of s0 and G0 (docs/physics.md §1.4).
-fn failure(d: &Bound<'_, PyDict>) -> PyResult<Failure> {
-    match (
+/// The failure criterion and bond law (docs/physics.md §1.4, §1.7): brittle bonds take exactly
+/// one of s0 and G0; bilinear ones `tensile_strength` and `fracture_energy`.
+fn failure(d: &Bound<'_, PyDict>) -> PyResult<(Failure, BondLaw)> {
+    let (s0, g0, ft) = (
         opt::<f64>(d, "critical_stretch")?,
         opt::<f64>(d, "fracture_energy")?,
-    ) {
-        (Some(s), None) => Ok(Failure::CriticalStretch(s)),
-        (None, Some(g)) => Ok(Failure::FractureEnergy(g)),
-        _ => Err(DeckError::new_err(
-            "peridynamics: give exactly one of critical_stretch and fracture_energy",
-        )),
+        opt::<f64>(d, "tensile_strength")?,
+    );
+    match choice::<BondLawKind>(d, "bond_law")? {
+        BondLawKind::Brittle => {
+            if ft.is_some() {
+                return Err(DeckError::new_err(
+                    "peridynamics.tensile_strength: only for bond_law = \"bilinear\" (brittle \
+                     bonds break at critical_stretch, or at the s0 of fracture_energy)",
+                ));
+            }
+            match (s0, g0) {
+                (Some(s), None) => Ok((Failure::CriticalStretch(s), BondLaw::Brittle)),
+                (None, Some(g)) => Ok((Failure::FractureEnergy(g), BondLaw::Brittle)),
+                _ => Err(DeckError::new_err(
+                    "peridynamics: give exactly one of critical_stretch and fracture_energy",
+                )),
+            }
+        }
+        BondLawKind::Bilinear => match (s0, g0, ft) {
+            (None, Some(g), Some(tensile_strength)) => Ok((
+                Failure::FractureEnergy(g),
+                BondLaw::Bilinear { tensile_strength },
+            )),
+            (Some(_), ..) => Err(DeckError::new_err(
+                "peridynamics.critical_stretch: not with bond_law = \"bilinear\", which takes \
+                 tensile_strength (s0 = f_t/E) and fracture_energy (s1)",
+            )),
+            _ => Err(DeckError::new_err(
+                "peridynamics: bond_law = \"bilinear\" needs both tensile_strength and \
+                 fracture_energy",
+            )),
+        },
     }
 }
 
 /// The `pd` dict of the configuration as [`PdParams`] (E, ν and t from the material).
 pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<PdParams> {
     let kernel: Kernel = choice(d, "kernel")?;
-    let failure = failure(d)?;
+    let (failure, bond_law) = failure(d)?;
     let volume_correction: VolumeCorrection = choice(d, "volume_correction")?;
     let reference: SurfaceReference = choice(d, "surface_reference")?;
     let combination: BondFactor = choice(d, "bond_factor")?;
@@ -246,6 +291,7 @@ pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<Pd
         kernel,
         micromodulus: opt(d, "micromodulus")?,
         failure,
+        bond_law,
         volume_correction,
         surface_correction,
         notch,

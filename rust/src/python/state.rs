@@ -53,6 +53,11 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
         sd.set_item("started", sub.body.started)?;
         sd.set_item("damping", sub.body.damping)?;
         sd.set_item("broken", pairs_array(py, &sub.body.broken)?)?;
+        sd.set_item("softened", pairs_array(py, &sub.body.softened)?)?;
+        sd.set_item(
+            "max_stretch",
+            PyArray1::from_vec(py, sub.body.max_stretch.clone()),
+        )?;
         sd.set_item("precut", pairs_array(py, &sub.precut)?)?;
         sd.set_item("eq_log", pairs_array(py, &sub.equilibrium_log)?)?;
         subs.append(sd)?;
@@ -94,6 +99,17 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
                 started: get_bool(&sd, "started")?,
                 damping: get_f64(&sd, "damping")?,
                 broken: get_pairs(&sd, "broken")?,
+                // Absent in checkpoints of the brittle-only versions: no softened bond.
+                softened: if sd.contains("softened")? {
+                    get_pairs(&sd, "softened")?
+                } else {
+                    Vec::new()
+                },
+                max_stretch: if sd.contains("max_stretch")? {
+                    get_vec1(&sd, "max_stretch")?
+                } else {
+                    Vec::new()
+                },
             },
             precut: get_pairs(&sd, "precut")?,
             // Absent in checkpoints of the ADR-only versions: nothing to replay.
