@@ -121,3 +121,13 @@ def critical_stretch(
     fracture_energy: Optional[float] = None,
 ) -> float:
     """s0 as the core computes it: ``critical_stretch``, or from ``fracture_energy`` (exactly one)."""
+def bilinear_stretches(
+    kernel: str,
+    youngs_modulus: float,
+    poissons_ratio: float,
+    horizon: float,
+    tensile_strength: float,
+    fracture_energy: float,
+    micromodulus: Optional[float] = None,
+) -> tuple[float, float]:
+    """(s0, s1) of the bilinear bond law: s0 = f_t/E, s1 from G_F (DeckError when s1 <= s0)."""

@@ -67,6 +67,8 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
             "micromodulus": pd.micromodulus,
             "critical_stretch": pd.critical_stretch,
             "fracture_energy": pd.fracture_energy,
+            "bond_law": pd.bond_law,
+            "tensile_strength": pd.tensile_strength,
             "surface_correction": pd.surface_correction,
             "volume_correction": pd.volume_correction,
             "surface_reference": pd.surface_reference,

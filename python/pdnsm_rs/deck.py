@@ -166,6 +166,10 @@ class Deck(BaseModel):
         pd = self.peridynamics
         if pd is None:
             return None
+        if pd.bond_law == "bilinear":
+            if pd.tensile_strength is None or pd.fracture_energy is None:
+                return None
+            return self.bilinear_stretches()[0]
         if pd.critical_stretch is None and pd.fracture_energy is None:
             return None
         return _core.critical_stretch(
@@ -176,6 +180,22 @@ class Deck(BaseModel):
             micromodulus=pd.micromodulus,
             critical_stretch=pd.critical_stretch,
             fracture_energy=pd.fracture_energy,
+        )
+
+    def bilinear_stretches(self) -> tuple[float, float]:
+        """(s0, s1) of ``bond_law = "bilinear"`` as the core computes them: s0 = f_t/E (the elastic
+        limit, also the stretch the crack-detection criterion watches), s1 from ``fracture_energy``
+        (docs/physics.md §1.7). DeckError naming the keys when s1 <= s0."""
+        pd = self.peridynamics
+        assert pd is not None and pd.tensile_strength is not None and pd.fracture_energy is not None
+        return _core.bilinear_stretches(
+            pd.kernel,
+            self.material.youngs_modulus,
+            self.material.poissons_ratio,
+            pd.delta,
+            pd.tensile_strength,
+            pd.fracture_energy,
+            micromodulus=pd.micromodulus,
         )
 
     def master_mesh(self) -> tuple[np.ndarray, np.ndarray]:
@@ -420,16 +440,51 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
         failed = set(failed_keys(raw, "peridynamics"))
         has_s0 = d.get("critical_stretch") is not None or "critical_stretch" in failed
         has_g0 = d.get("fracture_energy") is not None or "fracture_energy" in failed
-        if has_s0 and has_g0:
-            chk.add(
-                "peridynamics.fracture_energy",
-                "give exactly one of critical_stretch or fracture_energy, not both",
-            )
-        elif is_pd and not has_s0 and not has_g0:
-            chk.add(
-                "peridynamics.critical_stretch",
-                f"required for method {method}: critical_stretch or fracture_energy",
-            )
+        has_ft = d.get("tensile_strength") is not None or "tensile_strength" in failed
+        if pd.bond_law == "bilinear":
+            if has_s0:
+                chk.add(
+                    "peridynamics.critical_stretch",
+                    'not with bond_law = "bilinear", which takes tensile_strength (s0 = f_t/E) '
+                    "and fracture_energy (the final stretch s1)",
+                )
+            if not has_ft or not has_g0:
+                chk.add(
+                    "peridynamics.tensile_strength" if not has_ft else "peridynamics.fracture_energy",
+                    'bond_law = "bilinear" needs both tensile_strength and fracture_energy',
+                )
+            elif d.get("tensile_strength") is not None and d.get("fracture_energy") is not None:
+                mat = view.get("material")
+                if mat is not None and abs(mat.poissons_ratio - 1.0 / 3.0) <= 1e-6:
+                    try:
+                        _core.bilinear_stretches(
+                            pd.kernel,
+                            mat.youngs_modulus,
+                            mat.poissons_ratio,
+                            pd.horizon if pd.horizon is not None else 3.0 * pd.spacing,
+                            pd.tensile_strength,
+                            pd.fracture_energy,
+                            micromodulus=pd.micromodulus,
+                        )
+                    except DeckError as e:
+                        chk.add("peridynamics.fracture_energy", str(e).removeprefix("peridynamics: "))
+        else:
+            if has_ft:
+                chk.add(
+                    "peridynamics.tensile_strength",
+                    'only for bond_law = "bilinear" (brittle bonds break at critical_stretch, '
+                    "or at the s0 of fracture_energy)",
+                )
+            if has_s0 and has_g0:
+                chk.add(
+                    "peridynamics.fracture_energy",
+                    "give exactly one of critical_stretch or fracture_energy, not both",
+                )
+            elif is_pd and not has_s0 and not has_g0:
+                chk.add(
+                    "peridynamics.critical_stretch",
+                    f"required for method {method}: critical_stretch or fracture_energy",
+                )
         if pd.bond_factor == "paper" and (
             (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)
         ):

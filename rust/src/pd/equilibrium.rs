@@ -111,6 +111,21 @@ pub struct FactorStats {
     pub symbolic_analyses: usize,
 }
 
+/// What one secant solve of a softening body did ([`EquilibriumSolver::solve_secant`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SecantStats {
+    /// Linear solves (one per iteration).
+    pub iterations: usize,
+    /// Refactorisations (one per iteration that changed a bond).
+    pub refactorisations: usize,
+    /// Bond raises of the largest stretch, summed over the iterations.
+    pub raised: usize,
+    /// Bonds broken (s ≥ s1).
+    pub broken: usize,
+    /// Whether the last iteration's largest raise was within the tolerance.
+    pub converged: bool,
+}
+
 /// Residuals of the free particles' equations at a displacement field (relative to the PD
 /// body-force scale, issue 13 item 1).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -828,6 +843,41 @@ impl EquilibriumSolver {
         Ok(())
     }
 
+    /// Static equilibrium of a softening body by secant iteration (docs/physics.md §1.7,
+    /// decisions.md "Softening bonds at equilibrium"): solve with every bond's secant stiffness
+    /// c (1 − d), raise the largest stretch of the bonds past it (irreversible; break at s1),
+    /// refactor, and again, until no bond's largest stretch rises by more than `tol` (s1 − s0)
+    /// or `max_iter` solves. A brittle body is one plain [`EquilibriumSolver::solve`].
+    pub fn solve_secant(
+        &mut self,
+        body: &mut PdBody,
+        tol: f64,
+        max_iter: usize,
+    ) -> Result<SecantStats> {
+        let mut st = SecantStats::default();
+        loop {
+            self.solve(body)?;
+            st.iterations += 1;
+            let (raised, broken, largest) = body.update_softening();
+            st.raised += raised;
+            st.broken += broken;
+            if raised + broken == 0 || largest <= tol {
+                st.converged = true;
+                // The accepted state's secants (and compression) in the factor.
+                if raised + broken > 0 {
+                    self.refactor(body)?;
+                    st.refactorisations += 1;
+                }
+                return Ok(st);
+            }
+            if st.iterations >= max_iter {
+                return Ok(st);
+            }
+            self.refactor(body)?;
+            st.refactorisations += 1;
+        }
+    }
+
     fn check_body(&self, body: &PdBody) -> Result<()> {
         if body.n_particles() != self.class.len() {
             return Err(Error::InvalidInput(format!(
@@ -1072,6 +1122,115 @@ mod tests {
             .fold(0.0, f64::max);
         eprintln!("ADR − equilibrium without the linearisation term: {rest:.2e} (of max |u|)");
         assert!(rest < 1e-8, "{rest}");
+    }
+
+    #[test]
+    fn secant_equilibrium_agrees_with_adr_on_a_softening_notched_strip() {
+        // A strip with a notch from the bottom to mid-height, the left collar fixed and the right
+        // one pulled in x in four increments, bilinear bonds: the bonds ahead of the notch tip
+        // soften. ADR relaxes the nonlinear bond pass at each increment, the secant iteration the
+        // linearised one: displacements and largest stretches agree to the linearisation's size.
+        use crate::pd::params::{BondLaw, Failure};
+        use crate::pd::Precrack;
+        let params = PdParams {
+            youngs_modulus: 30e9,
+            failure: Failure::FractureEnergy(100.0),
+            bond_law: BondLaw::Bilinear {
+                tensile_strength: 3e6,
+            },
+            ..PdParams::paper()
+        };
+        let (nx, ny) = (30, 16);
+        let dx = params.spacing;
+        let notch = Precrack {
+            from: [15.0 * dx, 0.0],
+            to: [15.0 * dx, 8.0 * dx],
+            width: 0.0,
+        };
+        let build = || {
+            let mut set = ParticleSet::grid_block(nx, ny, dx, [0.0; 2]);
+            for p in 0..set.x.len() {
+                if set.key[p][0] < 3 {
+                    set.role[p] = Role::Fixed;
+                } else if set.key[p][0] >= nx as i64 - 3 {
+                    set.role[p] = Role::Embedded;
+                }
+            }
+            PdBody::new(set, &params, &[notch]).unwrap()
+        };
+        const NINC: usize = 10;
+        let (mut adr, mut lin) = (build(), build());
+        let mut eq = EquilibriumSolver::new(&lin).unwrap();
+        let u_end = 0.5 * params.critical_stretch() * (nx as f64 * dx);
+        let pull = |b: &mut PdBody, u: f64| {
+            for p in 0..b.n_particles() {
+                if b.roles()[p] == Role::Embedded {
+                    b.set_prescribed(p, [u, 0.0]);
+                }
+            }
+        };
+        for inc in 1..=NINC {
+            let u = u_end * inc as f64 / NINC as f64;
+            pull(&mut adr, u);
+            // The free particles start from the previous state plus the increment's uniform
+            // strain (a jump of the collar alone would overstretch, and so soften, its bonds).
+            let (prev, pos) = (adr.displacements().to_vec(), adr.positions().to_vec());
+            let (x0, x1) = (2.5 * dx, (nx as f64 - 3.5) * dx);
+            adr.initialize_free(&|x| {
+                let p = pos.iter().position(|q| *q == x).unwrap();
+                [
+                    prev[p][0] + u_end / NINC as f64 * (x[0] - x0) / (x1 - x0),
+                    prev[p][1],
+                ]
+            });
+            let st = adr.iterate_to_tolerance(1e-11, 200_000);
+            assert!(st.iterations < 200_000, "ADR did not converge");
+            pull(&mut lin, u);
+            let sec = eq.solve_secant(&mut lin, 1e-6, 100).unwrap();
+            assert!(sec.converged);
+            let d = adr
+                .displacements()
+                .iter()
+                .zip(lin.displacements())
+                .map(|(a, l)| (a[0] - l[0]).abs().max((a[1] - l[1]).abs()))
+                .fold(0.0, f64::max)
+                / amax(lin.displacements());
+            eprintln!(
+                "increment {inc}: ADR {} iterations, {} softened; secant {} solves, {} raises, {} \
+                 softened; diff {d:.2e}",
+                st.iterations,
+                adr.softened_bonds().len(),
+                sec.iterations,
+                sec.raised,
+                lin.softened_bonds().len()
+            );
+        }
+        let (sa, sl) = (adr.softened_bonds(), lin.softened_bonds());
+        assert!(sl.len() > 10, "the test must soften bonds: {}", sl.len());
+        assert_eq!(adr.broken_bonds() + lin.broken_bonds(), 0);
+        let (ua, ul) = (adr.displacements(), lin.displacements());
+        let diff = ua
+            .iter()
+            .zip(ul)
+            .map(|(a, l)| (a[0] - l[0]).abs().max((a[1] - l[1]).abs()))
+            .fold(0.0, f64::max)
+            / amax(ul);
+        let sm_l: std::collections::HashMap<[usize; 2], f64> = sl.iter().copied().collect();
+        let s0 = params.critical_stretch();
+        // Bonds just past s0 in one solution may be just below it in the other.
+        let mut worst: f64 = 0.0;
+        for (pq, sm) in &sa {
+            let other = sm_l.get(pq).copied().unwrap_or(s0);
+            worst = worst.max((sm - other).abs() / s0);
+        }
+        eprintln!(
+            "softened bonds: ADR {}, secant {}; max |u_ADR − u_eq| / max |u| = {diff:.2e}; \
+             max |Δ s_max| / s0 = {worst:.2e}",
+            sa.len(),
+            sl.len()
+        );
+        assert!(diff < 5e-4, "{diff}");
+        assert!(worst < 5e-4, "{worst}");
     }
 
     #[test]

@@ -39,6 +39,7 @@ impl PdBody {
         }
         let mut out = LinearBonds::default();
         let vol = self.vol;
+        let soft = self.soft.is_some();
         self.for_each_bond(|kk, bi, si, sj, b| {
             let (pi, pj) = (b.pslot[si], b.pslot[sj]);
             if pi == u32::MAX || pj == u32::MAX {
@@ -58,10 +59,62 @@ impl PdBody {
                 PRECUT => 2,
                 _ => 3,
             });
-            // 0 for a cut or broken bond (its coefficient is cleared when it breaks).
-            out.stiffness.push(vol * b.bc[bi] * b.st.inv_len[kk]);
+            // 0 for a cut or broken bond (its coefficient is cleared when it breaks); a softened
+            // bond's secant c (1 − d) while its linearised stretch is not negative (§1.7).
+            let secant = if soft && b.status[bi] == ALIVE && b.linear_stretch(kk, si, sj) >= 0.0 {
+                b.secant(bi)
+            } else {
+                1.0
+            };
+            out.stiffness
+                .push(vol * b.bc[bi] * secant * b.st.inv_len[kk]);
         });
         Ok(out)
+    }
+
+    /// The linearised stretch n·(u_j − u_i)/|ξ| of the bond of offset k from slot si to sj.
+    pub(super) fn linear_stretch(&self, k: usize, si: usize, sj: usize) -> f64 {
+        let (ui, uj) = (self.get(&self.u, si), self.get(&self.u, sj));
+        let il = self.st.inv_len[k];
+        let xi = self.st.xi[k];
+        (xi[0] * (uj[0] - ui[0]) + xi[1] * (uj[1] - ui[1])) * il * il
+    }
+
+    /// One secant update of the softening bonds at the current displacements (docs/physics.md
+    /// §1.7, decisions.md "Softening bonds at equilibrium"): every intact breakable bond whose
+    /// linearised stretch exceeds both s0 and its largest stretch so far raises it (irreversible),
+    /// and breaks at s ≥ s1. Returns (bonds raised, bonds broken, the largest raise over s1 − s0).
+    /// Nothing for a brittle body.
+    pub fn update_softening(&mut self) -> (usize, usize, f64) {
+        let Some([s0, s1]) = self.soft else {
+            return (0, 0, 0.0);
+        };
+        let all = self.params.boundary_bonds_breakable;
+        let mut raise = Vec::new();
+        self.for_each_bond(|k, bi, si, sj, b| {
+            if b.status[bi] != ALIVE || !(all || (b.free_mask[si] != 0.0 && b.free_mask[sj] != 0.0))
+            {
+                return;
+            }
+            let s = b.linear_stretch(k, si, sj);
+            let sm = b.smax.as_ref().map_or(0.0, |v| v[bi]);
+            if s > s0 && s > sm {
+                raise.push((bi, b.pslot[si] as usize, b.pslot[sj] as usize, s, sm));
+            }
+        });
+        let (mut raised, mut broken, mut largest) = (0, 0, 0.0f64);
+        for (bi, p, q, s, sm) in raise {
+            largest = largest.max((s - sm.max(s0)) / (s1 - s0));
+            if s >= s1 {
+                self.set_bond_status(p, q, super::kernel::BROKEN);
+                broken += 1;
+            } else if let Some(v) = self.smax.as_mut() {
+                v[bi] = s;
+                raised += 1;
+            }
+        }
+        self.refresh_bcl();
+        (raised, broken, largest)
     }
 
     /// The linearised spring of the bond between `p` and `q` as it was intact (its coefficient

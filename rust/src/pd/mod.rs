@@ -43,7 +43,7 @@ mod test_util;
 
 pub use body::{AdrStats, LinearBonds, PdBody, PdState};
 pub use condensed::{CondensedRegion, CondensedStats};
-pub use equilibrium::{EquilibriumSolver, Residuals, Superelement};
+pub use equilibrium::{EquilibriumSolver, Residuals, SecantStats, Superelement};
 pub use geometry::{Precrack, Quad};
 pub use params::{
     BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Role, SurfaceCorrection,

@@ -6,7 +6,7 @@ use pyo3::types::{PyDict, PyList};
 
 use super::config::DeckChoice;
 use crate::deck_keys::{DeckKey, KeyDefault, KeyType, DECK_KEYS};
-use crate::pd::{Failure, Kernel, PdParams};
+use crate::pd::{BondLaw, Failure, Kernel, PdParams};
 
 /// A number of deck key `k` as Python sees it: an int for integer keys, else a float.
 fn number<'py>(py: Python<'py>, k: &DeckKey, v: f64) -> PyResult<Bound<'py, PyAny>> {
@@ -111,4 +111,38 @@ pub fn critical_stretch(
         ..PdParams::paper()
     };
     Ok(p.critical_stretch())
+}
+
+/// The bilinear law's stretches (s0, s1) as the core computes them (docs/physics.md §1.7):
+/// s0 = f_t/E, s1 = s_c(G_F)²/s0; a `DeckError` naming the keys when s1 ≤ s0.
+#[pyfunction]
+#[pyo3(signature = (kernel, youngs_modulus, poissons_ratio, horizon, tensile_strength, fracture_energy, micromodulus = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn bilinear_stretches(
+    kernel: &str,
+    youngs_modulus: f64,
+    poissons_ratio: f64,
+    horizon: f64,
+    tensile_strength: f64,
+    fracture_energy: f64,
+    micromodulus: Option<f64>,
+) -> PyResult<(f64, f64)> {
+    let p = PdParams {
+        youngs_modulus,
+        poissons_ratio,
+        horizon,
+        spacing: horizon / 3.0,
+        kernel: Kernel::from_deck(kernel)?,
+        micromodulus,
+        failure: Failure::FractureEnergy(fracture_energy),
+        bond_law: BondLaw::Bilinear { tensile_strength },
+        ..PdParams::paper()
+    };
+    p.validate().map_err(|e| {
+        super::errors::DeckError::new_err(match e {
+            crate::Error::InvalidInput(m) => m,
+            e => e.to_string(),
+        })
+    })?;
+    Ok((p.critical_stretch(), p.final_stretch()))
 }

@@ -6,7 +6,8 @@
 //! - `model.rs`: `_core.Model`, the methods that build, advance, isolate and query.
 //! - `state.rs`: `Model.state()` / `Model.restore()` dicts (checkpoints) and the events dict.
 //! - `arrays.rs`: numpy conversions.
-//! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`.
+//! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`,
+//!   `_core.bilinear_stretches()`.
 //! - `bench.rs`: `_core.bond_throughput()`, `_core.team_stats()`.
 //! - `errors.rs`: the exception types.
 
@@ -31,5 +32,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(deck_keys::deck_keys, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
+    m.add_function(wrap_pyfunction!(deck_keys::bilinear_stretches, m)?)?;
     Ok(())
 }
