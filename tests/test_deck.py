@@ -386,3 +386,56 @@ def test_random_text_only_raises_deck_error(text):
         parse_deck(GOOD_TEXT[: len(GOOD_TEXT) // 2] + text)
     except DeckError:
         pass
+
+
+BILINEAR = """
+[material]
+youngs_modulus = 30e9
+poissons_ratio = 0.3333333333333333
+thickness = 0.05
+[mesh]
+x = [0.0, 0.05, 0.1]
+y = [0.0, 0.05]
+[[support]]
+box = [0.0, 0.0, 0.0, 0.05]
+fix = ["x", "y"]
+[[load]]
+box = [0.1, 0.0, 0.1, 0.05]
+direction = [1.0, 0.0]
+increment = 1.0
+[peridynamics]
+spacing = 0.005
+solver = "adr"
+{pd}
+[[substructure]]
+box = [0.0, 0.0, 0.05, 0.05]
+[analysis]
+method = "nsm"
+max_steps = 10
+"""
+
+
+def test_bilinear_bond_law_keys():
+    """bond_law = "bilinear" takes tensile_strength and fracture_energy (docs/deck.md); s0 = f_t/E
+    and s1 from G_F as the core computes them (docs/physics.md §1.7)."""
+    d = parse_deck(BILINEAR.format(pd='bond_law = "bilinear"\ntensile_strength = 3e6\nfracture_energy = 100.0'))
+    s0, s1 = d.bilinear_stretches()
+    assert d.critical_stretch() == s0 == pytest.approx(1e-4, rel=1e-15)
+    # s1 = s_c(G_F)^2 / s0 with the brittle s_c of the same G_F (§1.4)
+    sc = parse_deck(BILINEAR.format(pd="fracture_energy = 100.0")).critical_stretch()
+    assert s1 == pytest.approx(sc * sc / s0, rel=1e-12)
+    for pd, key, words in [
+        ('bond_law = "bilinear"\ncritical_stretch = 1e-4\nfracture_energy = 100.0\ntensile_strength = 3e6',
+         "peridynamics.critical_stretch", "not with"),
+        ('bond_law = "bilinear"\nfracture_energy = 100.0', "peridynamics.tensile_strength", "needs both"),
+        ("critical_stretch = 1e-4\ntensile_strength = 3e6", "peridynamics.tensile_strength", "only for"),
+        ('bond_law = "bilinear"\ntensile_strength = 3e7\nfracture_energy = 1.0', "peridynamics.fracture_energy",
+         "too small"),
+        ('bond_law = "bilinear"\ntensile_strength = 3e6\nfracture_energy = 100.0\nsolver = "equilibrium"',
+         "peridynamics.bond_law", "does not handle softening"),
+    ]:
+        text = BILINEAR.format(pd=pd)
+        if 'solver = "equilibrium"' in pd:
+            text = text.replace('solver = "adr"\n', "")
+        err = errors_of(text)
+        assert key in err and words in err, err

@@ -485,6 +485,15 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
                     "peridynamics.critical_stretch",
                     f"required for method {method}: critical_stretch or fracture_energy",
                 )
+        if pd.bond_law == "bilinear" and (
+            (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)
+        ):
+            chk.add(
+                "peridynamics.bond_law",
+                '"bilinear": the condensed equilibrium region (solver = "equilibrium" with nsm/pdfem, '
+                'or scheme = "quasistatic") does not handle softening bonds yet: use solver = "adr" '
+                "with the explicit scheme",
+            )
         if pd.bond_factor == "paper" and (
             (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)
         ):

@@ -122,6 +122,12 @@ pub struct CondensedRegion {
     stats: CondensedStats,
 }
 
+/// Why a condensed region refuses softening bonds (docs/decisions.md "Softening bonds at
+/// equilibrium"): its rank-1 updates are full breaks only.
+pub const SOFTENING_UNSUPPORTED: &str = "peridynamics.bond_law = \"bilinear\": the condensed \
+     equilibrium region (solver = \"equilibrium\" with nsm/pdfem, or scheme = \"quasistatic\") \
+     does not handle softening bonds yet: use solver = \"adr\" with the explicit scheme";
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -231,6 +237,9 @@ impl CondensedRegion {
         basis: Vec<(usize, usize, f64)>,
         revived: &[Spring],
     ) -> Result<Self> {
+        if body.params().softening() {
+            return Err(Error::InvalidInput(SOFTENING_UNSUPPORTED.into()));
+        }
         let solver = EquilibriumSolver::with_revived(body, revived)?;
         let p = body.params();
         let mut me = CondensedRegion {

@@ -383,6 +383,11 @@ impl Model {
             })
             .collect();
         let sub = &mut self.subs[0];
+        if sub.body().params().softening() {
+            return Err(Error::InvalidInput(
+                crate::pd::condensed::SOFTENING_UNSUPPORTED.into(),
+            ));
+        }
         let region = CondensedRegion::with_forces(sub.body_mut(), columns, log.unwrap_or(&[]))
             .map_err(|e| match e {
                 Error::Unsupported(_) => Error::Unsupported(
