@@ -256,3 +256,30 @@ def test_tampered_state_is_refused_not_a_panic(tmp_path: Path):
             np.savez(f, **zz)
         with pytest.raises(DeckError):
             run_mod.run(deck, progress=False, resume=out)
+
+
+def test_softening_bonds_restart_is_bitwise_identical(tmp_path: Path):
+    """bond_law = "bilinear" (docs/physics.md §1.7): the bonds' largest stretches are state, so a
+    restart while bonds soften and break continues bit for bit (checkpoint keys sub.<k>.softened,
+    sub.<k>.max_stretch). Case I reduced, ADR, 1600 steps of 3 N: softening from ~1000, breaks
+    from step ~1540."""
+    t = case1_text(solver="adr", max_steps=1600, record=50, vtk=False)
+    t, n = re.subn(
+        r"(?m)^critical_stretch\s*=.*$",
+        'bond_law = "bilinear"\ntensile_strength = 1.76e6\nfracture_energy = 2.0',
+        t,
+    )
+    assert n == 1
+    deck = parse_deck(t)
+    one = tmp_path / "one"
+    s = run_mod.run(deck, out=one, progress=False, threads=1).summary
+    assert s["broken_bonds"] > 0 and s["events"]["first_failure"]["step"] < 1575
+    two = tmp_path / "two"
+    run_mod.run(deck, out=two, progress=False, threads=2, max_steps=1575)
+    ck = load_checkpoint(two)
+    sub = ck.model["substructures"][0]
+    assert len(sub["softened"]) > 0 and len(sub["softened"]) == len(sub["max_stretch"])
+    assert np.all(sub["max_stretch"] > 1.76e6 / 22e9)
+    res2 = run_mod.run(deck, progress=False, threads=2, resume=two)
+    same_results(one, two)
+    assert res2.summary["broken_bonds"] == s["broken_bonds"]
