@@ -239,7 +239,7 @@ impl PdParams {
                 ));
             }
             let (s0, s1) = (self.critical_stretch(), self.final_stretch());
-            if !(s1 > s0) {
+            if s1.partial_cmp(&s0) != Some(std::cmp::Ordering::Greater) {
                 return Err(Error::InvalidInput(format!(
                     "peridynamics: bond_law = \"bilinear\": fracture_energy {} N/m is too small \
                      for tensile_strength {tensile_strength} Pa: the final stretch s1 = {s1:.4e} \
