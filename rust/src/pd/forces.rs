@@ -469,15 +469,29 @@ mod tests {
 
     #[test]
     fn simd_levels_and_threads_give_the_same_bits() {
-        let params = PdParams {
+        let brittle = PdParams {
             failure: Failure::CriticalStretch(6e-5),
             ..PdParams::paper()
         };
+        // Softening bonds too (s0 = 6e-5 of E = 22 GPa, s1 ≈ 2.6 s0): softened and broken bonds.
+        let soft = PdParams {
+            failure: Failure::FractureEnergy(0.6),
+            bond_law: BondLaw::Bilinear {
+                tensile_strength: 6e-5 * 22e9,
+            },
+            ..PdParams::paper()
+        };
+        for params in [brittle, soft] {
+            same_bits_on_every_level(&params);
+        }
+    }
+
+    fn same_bits_on_every_level(params: &PdParams) {
         let run = |level: u8, threads: usize| {
             kernel::SIMD_TEST_CAP.store(level, std::sync::atomic::Ordering::Relaxed);
             let team = crate::par::Team::new(threads).unwrap();
             let out = team.install(|| {
-                let mut b = body(64, 90, 3, &params);
+                let mut b = body(64, 90, 3, params);
                 let st = b.iterate(25);
                 (b.state_vectors(), st.damping.to_bits(), b.damage())
             });
@@ -486,6 +500,11 @@ mod tests {
         };
         let reference = run(255, 1);
         assert!(!reference.0.broken.is_empty(), "the test must break bonds");
+        assert_eq!(
+            reference.0.softened.is_empty(),
+            !params.softening(),
+            "a softening body must soften bonds"
+        );
         for (level, threads) in [(0, 1), (1, 2), (255, 2), (0, 2)] {
             assert!(
                 run(level, threads) == reference,
