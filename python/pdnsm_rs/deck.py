@@ -645,14 +645,12 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
                     "peridynamics.critical_stretch",
                     f"required for method {method}: critical_stretch or fracture_energy",
                 )
-        if pd.bond_law == "bilinear" and (
-            (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)
-        ):
+        if pd.bond_law == "bilinear" and quasistatic and method == "fullpd":
             chk.add(
                 "peridynamics.bond_law",
-                '"bilinear": the condensed equilibrium region (solver = "equilibrium" with nsm/pdfem, '
-                'or scheme = "quasistatic") does not handle softening bonds yet: use solver = "adr" '
-                "with the explicit scheme",
+                '"bilinear" with method fullpd in the quasi-static scheme: full PD\'s equilibrium '
+                "region does not iterate softening bonds yet; use method nsm or pdfem, or the "
+                "explicit scheme",
             )
         if pd.bond_factor == "paper" and (
             (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)

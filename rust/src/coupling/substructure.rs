@@ -407,6 +407,18 @@ impl Substructure {
         Ok(n)
     }
 
+    /// Quasi-static scheme with softening bonds: one secant round of this substructure at `d`
+    /// ([`CondensedRegion::soften`]): (bonds raised, bonds broken, the largest rise).
+    pub(crate) fn level_soften(&mut self, d: &[f64]) -> Result<(usize, usize, f64)> {
+        let Some(region) = self.region.as_mut() else {
+            return Ok((0, 0, 0.0));
+        };
+        let out = region.soften(&mut self.body, &boundary_displacements(&self.nodes, d))?;
+        self.newly_broken = out.1;
+        self.dirty = true;
+        Ok(out)
+    }
+
     /// The body and the region, borrowed together.
     pub(crate) fn body_and_region(&mut self) -> (&mut PdBody, Option<&mut CondensedRegion>) {
         (&mut self.body, self.region.as_mut())

@@ -122,11 +122,17 @@ pub struct CondensedRegion {
     stats: CondensedStats,
 }
 
-/// Why a condensed region refuses softening bonds (docs/decisions.md "Softening bonds at
-/// equilibrium"): its rank-1 updates are full breaks only.
-pub const SOFTENING_UNSUPPORTED: &str = "peridynamics.bond_law = \"bilinear\": the condensed \
-     equilibrium region (solver = \"equilibrium\" with nsm/pdfem, or scheme = \"quasistatic\") \
-     does not handle softening bonds yet: use solver = \"adr\" with the explicit scheme";
+/// Why full PD's load-column region refuses softening bonds (docs/decisions.md "Softening
+/// bonds at equilibrium"): only the embedded regions of NSM and PD-FEM iterate their secants.
+pub const SOFTENING_UNSUPPORTED: &str = "peridynamics.bond_law = \"bilinear\" with method \
+     fullpd in the quasi-static scheme: full PD's equilibrium region does not iterate softening \
+     bonds yet; use method nsm or pdfem, or the explicit scheme";
+
+/// Secant iteration of softening bonds (docs/physics.md §1.7): converged when no bond's largest
+/// stretch rises by more than this × (s1 − s0).
+pub const SECANT_TOL: f64 = 1e-6;
+/// Secant iteration: at most this many rounds per solve.
+pub const SECANT_MAX_ROUNDS: usize = 200;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -237,9 +243,6 @@ impl CondensedRegion {
         basis: Vec<(usize, usize, f64)>,
         revived: &[Spring],
     ) -> Result<Self> {
-        if body.params().softening() {
-            return Err(Error::InvalidInput(SOFTENING_UNSUPPORTED.into()));
-        }
         let solver = EquilibriumSolver::with_revived(body, revived)?;
         let p = body.params();
         let mut me = CondensedRegion {
@@ -552,6 +555,9 @@ impl CondensedRegion {
         d: &[f64],
         break_fraction: f64,
     ) -> Result<usize> {
+        if body.params().softening() {
+            return self.equilibrate_secant(body, d);
+        }
         if self.can_skip(d) {
             self.stats.skipped += 1;
             return Ok(0);
@@ -585,6 +591,60 @@ impl CondensedRegion {
             self.stats.rounds += 1;
             broken += self.break_hits(body, &stretch, cut)?;
         }
+    }
+
+    /// Softening bonds (docs/physics.md §1.7, docs/decisions.md "Softening bonds at
+    /// equilibrium"): the secant iteration at `d`, [`CondensedRegion::soften`] until no largest
+    /// stretch rises by more than [`SECANT_TOL`] × (s1 − s0). No watch: every bond is evaluated
+    /// at every solve. Returns the bonds broken (at s1).
+    fn equilibrate_secant(&mut self, body: &mut PdBody, d: &[f64]) -> Result<usize> {
+        self.stats.evaluations += 1;
+        let mut broken = 0;
+        for _ in 0..SECANT_MAX_ROUNDS {
+            let (raised, b, largest) = self.soften(body, d)?;
+            broken += b;
+            if raised + b == 0 || largest <= SECANT_TOL {
+                return Ok(broken);
+            }
+        }
+        Err(Error::Instability {
+            step: 0,
+            message: format!(
+                "equilibrium region: the secant iteration of softening bonds did not converge in \
+                 {SECANT_MAX_ROUNDS} rounds"
+            ),
+        })
+    }
+
+    /// One secant round at boundary displacements `d`: the body written at the region's
+    /// solution, every bond's largest stretch raised where it grew (bonds at s1 break), and
+    /// when any did, a fresh factorisation and condensation with the new secant stiffnesses
+    /// (so that G and S are always those of the body's state: a restart refactorises the
+    /// restored body to the same bits). Returns (bonds raised, bonds broken, the largest rise
+    /// relative to s1 − s0).
+    pub fn soften(&mut self, body: &mut PdBody, d: &[f64]) -> Result<(usize, usize, f64)> {
+        self.d_now.copy_from_slice(d);
+        self.write(body, d);
+        if self.forces.is_none() {
+            // The embedded particles at N D too: the stretches are read from the body.
+            for (p, rows) in self.emb_rows.iter().enumerate() {
+                if !rows.is_empty() {
+                    let mut u = [0.0; 2];
+                    for &(slot, w) in rows {
+                        u[0] += w * d[2 * slot];
+                        u[1] += w * d[2 * slot + 1];
+                    }
+                    body.set_prescribed(p, u);
+                }
+            }
+        }
+        let (raised, broken, largest) = body.update_softening();
+        if raised + broken > 0 {
+            self.stats.rounds += 1;
+            self.stats.breaks += broken;
+            self.refactor(body)?;
+        }
+        Ok((raised, broken, largest))
     }
 
     /// The largest s/s0 of the watched bonds at `d`, every bond evaluated (−∞ without one): the
@@ -875,6 +935,59 @@ mod tests {
             .zip(b)
             .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
             / scale
+    }
+
+    /// Softening bonds: the region's secant iteration (a fresh condensation per round) reaches
+    /// the state that the PD body's own secant solve reaches with the same embedded
+    /// displacements (docs/physics.md §1.7): another method of the project.
+    #[test]
+    fn secant_equilibrium_matches_the_bodys_own_secant_solve() {
+        let params = PdParams {
+            failure: Failure::FractureEnergy(2.0),
+            bond_law: crate::pd::params::BondLaw::Bilinear {
+                tensile_strength: 2.2e6,
+            },
+            ..PdParams::paper()
+        };
+        let mk = || collared(14, 10, 3, &params);
+        let (_, basis) = region(14, 10);
+        let d = boundary(1.5, 0.02);
+        let mut a = mk();
+        let mut reg = CondensedRegion::new(&a, 4, basis.clone()).unwrap();
+        reg.equilibrate(&mut a, &d, 0.05).unwrap();
+        reg.write(&mut a, &d);
+        let mut b = mk();
+        for p in 0..b.n_particles() {
+            if b.roles()[p] == Role::Embedded {
+                let mut u = [0.0; 2];
+                for &(q, slot, w) in &basis {
+                    if q == p {
+                        u[0] += w * d[2 * slot];
+                        u[1] += w * d[2 * slot + 1];
+                    }
+                }
+                b.set_prescribed(p, u);
+            }
+        }
+        let mut solver = EquilibriumSolver::new(&b).unwrap();
+        let st = solver.solve_secant(&mut b, SECANT_TOL, 200).unwrap();
+        assert!(st.converged && st.raised > 0, "{st:?}");
+        let (ua, ub): (Vec<f64>, Vec<f64>) = (0..a.n_particles())
+            .filter(|&p| a.roles()[p] == Role::Free)
+            .flat_map(|p| {
+                let (x, y) = (a.displacements()[p], b.displacements()[p]);
+                [(x[0], y[0]), (x[1], y[1])]
+            })
+            .unzip();
+        let diff = rel_diff(&ua, &ub);
+        assert!(
+            diff < 1e-5,
+            "free displacements differ by {diff:e} of the largest"
+        );
+        assert!(
+            reg.stats().factorisations > 1,
+            "the secant rounds refactorise"
+        );
     }
 
     #[test]

@@ -26,6 +26,7 @@ use faer::{Mat, Side};
 
 use super::events::Event;
 use super::{Method, Model, StopAt};
+use crate::pd::condensed::{SECANT_MAX_ROUNDS, SECANT_TOL};
 use crate::pd::CondensedRegion;
 use crate::{Error, Result};
 
@@ -139,6 +140,7 @@ impl Model {
         let mut ran_away = false;
         let mut newly = 0;
         let mut rounds = 0;
+        let softening = self.subs.iter().any(|s| s.body().params().softening());
         let end = loop {
             let Some((d, reactions)) = self.level_equilibrium(to - 1)? else {
                 ran_away = true;
@@ -152,6 +154,47 @@ impl Model {
             }
             if !ran_away {
                 last_good = Some((d.clone(), reactions));
+            }
+            if softening {
+                // Softening bonds: one secant round of every substructure at this D, then the
+                // master again, until no largest stretch rises (docs/physics.md §1.7).
+                let (mut changed, mut largest, mut apart) = (false, 0.0f64, false);
+                for s in &mut self.subs {
+                    match s.level_soften(&d) {
+                        Ok((r, b, l)) => {
+                            newly += b;
+                            changed |= r + b > 0;
+                            largest = largest.max(l);
+                        }
+                        Err(e) if is_mechanism(&e) => apart = true,
+                        Err(e) => return Err(e),
+                    }
+                }
+                if apart {
+                    ran_away = true;
+                    break self.separated_end(true);
+                }
+                if !changed || largest <= SECANT_TOL {
+                    break if ran_away {
+                        self.separated_end(false)
+                    } else {
+                        LevelEnd::Converged
+                    };
+                }
+                rounds += 1;
+                if rounds > SECANT_MAX_ROUNDS {
+                    return Err(Error::Instability {
+                        step: to - 1,
+                        message: format!(
+                            "quasi-static level: the secant iteration of softening bonds did not \
+                             converge in {SECANT_MAX_ROUNDS} rounds"
+                        ),
+                    });
+                }
+                if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && self.any_through_crack() {
+                    break LevelEnd::ThroughCrack;
+                }
+                continue;
             }
             let rmax = self
                 .subs
