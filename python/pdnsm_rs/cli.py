@@ -189,7 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _err(msg: str) -> None:
-    print(msg, file=sys.stderr)
+    """A message on stderr (under MPI from rank 0 only: the ranks run the same loop)."""
+    from pdnsm_rs import mpi
+
+    if mpi.is_root():
+        print(msg, file=sys.stderr)
 
 
 def _load(path: str, method: Optional[str]):
@@ -209,6 +213,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from pdnsm_rs import mpi
+
+    world = mpi.init()  # under mpirun/srun: MPI_Init once, before anything prints
     deck = _load(args.deck, args.method)
     resume = getattr(args, "resume", None)
     if args.out:
@@ -231,7 +238,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from pdnsm_rs.errors import OutputError
 
     try:
-        result = run_mod.run(deck, out=out, progress=not args.quiet, threads=threads, **extra)
+        progress = not args.quiet and mpi.is_root()
+        result = run_mod.run(deck, out=out, progress=progress, threads=threads, **extra)
     except OutputError as exc:
         where = Path(resume) if (resume and out is None) else out
         ck = Path(where) / "checkpoint.npz" if where is not None else None
@@ -246,7 +254,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if ck is not None and ck.exists():
             _err(f"pdnsm: checkpoint written to {ck}; continue with: pdnsm run {args.deck} --resume {where}")
         raise exc
-    if not args.quiet:
+    if not args.quiet and (world is None or world.root):
         s = getattr(result, "summary", None) or {}
         where = getattr(result, "out", out)
         keys = ("steps", "final_load", "elastic_limit_load", "ultimate_load", "failure_mode")
@@ -344,48 +352,65 @@ _COMMANDS = {
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run the CLI with ``argv`` (default sys.argv[1:]); returns the exit code."""
+    """Run the CLI with ``argv`` (default sys.argv[1:]); returns the exit code.
+
+    Under MPI (issue 15) the ranks of a run meet the same errors at the same step (the core
+    exchanges them), and rank 0 reports them with the usual exit code; the other ranks then exit
+    0 quietly. An error of one rank alone (a file it could not write, an unexpected one) keeps its
+    exit code, so that the launcher ends the whole job at once instead of leaving the others
+    waiting in an exchange."""
+    code, local = _main(argv)
+    from pdnsm_rs import mpi
+
+    w = mpi.world()
+    if w is not None and not w.root and code != 0 and not local:
+        return 0
+    return code
+
+
+def _main(argv: Optional[Sequence[str]]) -> tuple[int, bool]:
+    """:func:`main`'s work: (exit code, whether the error was this process's alone)."""
     parser = build_parser()
     try:
         args = parser.parse_args(None if argv is None else list(argv))
     except SystemExit as exc:  # --help (0) or a usage error (argparse's 2)
-        return int(exc.code) if isinstance(exc.code, int) else 2
+        return (int(exc.code) if isinstance(exc.code, int) else 2), False
     debug = os.environ.get("PDNSM_DEBUG", "") not in ("", "0")
     try:
         from pdnsm_rs.errors import DeckError, InterruptedError, PdnsmError
     except Exception as exc:  # pragma: no cover - broken install
         _err(f"pdnsm: cannot import the pdnsm_rs core: {exc}")
-        return 1
+        return 1, True
     try:
-        return _COMMANDS[args.command](args)
+        return _COMMANDS[args.command](args), False
     except DeckError as exc:
         _err(str(exc))
-        return 2
+        return 2, False
     except InterruptedError as exc:
         _err(f"pdnsm: interrupted{': ' + str(exc) if str(exc) else ''}")
-        return 130
+        return 130, False
     except KeyboardInterrupt as exc:
         code = getattr(exc, "exit_code", 130)
         name = getattr(exc, "signame", "SIGINT")
         _err(f"pdnsm: interrupted by {name}")
-        return int(code)
+        return int(code), False
     except PdnsmError as exc:
         if debug:
             traceback.print_exc()
         _err(f"pdnsm: {type(exc).__name__}: {exc}")
-        return 1
+        return 1, False
     except OSError as exc:  # a file that could not be written outside a run's loop (a full disk)
         if debug:
             traceback.print_exc()
         where = f"cannot write {exc.filename}: " if exc.filename else ""
         _err(f"pdnsm: {where}{exc.strerror or exc}")
-        return 1
+        return 1, True
     except Exception as exc:
         if debug:
             traceback.print_exc()
         msg = str(exc).splitlines()[0] if str(exc) else ""
         _err(f"pdnsm: unexpected error: {type(exc).__name__}: {msg} (PDNSM_DEBUG=1 for a traceback)")
-        return 1
+        return 1, True
 
 
 def entry() -> None:

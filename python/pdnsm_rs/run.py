@@ -57,6 +57,7 @@ import numpy as np
 
 from pdnsm_rs import _core
 from pdnsm_rs import checkpoint as ckpt
+from pdnsm_rs import mpi
 from pdnsm_rs.build import build_model, model_config
 from pdnsm_rs.errors import (
     DeckError,
@@ -76,7 +77,7 @@ __all__ = ["Result", "RunInterrupted", "RunLoop", "check_output_dir", "run"]
 
 #: summary.json keys that describe how the run was executed, not its results (they may differ
 #: between a run in one go and a resumed one).
-EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from")
+EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from", "ranks")
 
 #: Steps per call into the core at the start of a run, between two signal checks; adapted to
 #: ~0.5 s of stepping after every chunk (:meth:`RunLoop.advance_chunk`).
@@ -186,7 +187,19 @@ class RunLoop:
         else:
             self.out_dir = deck.output_dir()
         check_output_dir(self.out_dir)
+        # MPI (issue 15): every rank runs this loop; rank 0 writes into out_dir, the others into a
+        # scratch directory removed by finish(); each rank defaults to one thread.
+        self.world = mpi.init()
+        self.root = self.world is None or self.world.root
+        self.scratch: Optional[Path] = None
+        if not self.root:
+            self.scratch = Path(tempfile.mkdtemp(prefix=f"pdnsm-rank{self.world.rank}-"))
+            self.out_dir = self.scratch
+        if self.world is not None and threads is None and not a.threads:
+            threads = 1
         self.model = _build_model(deck, threads, config_overrides)
+        if self.world is not None and self.world.size > 1:
+            self.model.distribute()
         self.policy = policy_from_deck(deck)
         self.critical_stretch = deck.critical_stretch() or 0.0
         self.threads = int(threads or a.threads or os.cpu_count() or 1)
@@ -201,7 +214,7 @@ class RunLoop:
         else:
             self.writer = ResultWriter(
                 self.out_dir,
-                vtk=deck.output.vtk,
+                vtk=deck.output.vtk and self.root,
                 fe_nodes=self.model.fe_nodes(),
                 fe_elements=self.model.fe_elements(),
                 title=deck.title,
@@ -250,7 +263,7 @@ class RunLoop:
         self.writer = ckpt.reopen_writer(
             self.out_dir,
             chk.writer,
-            vtk=self.deck.output.vtk,
+            vtk=self.deck.output.vtk and self.root,
             fe_nodes=self.model.fe_nodes(),
             fe_elements=self.model.fe_elements(),
             title=self.deck.title,
@@ -294,15 +307,41 @@ class RunLoop:
         ``analysis.stop_at``. Returns (steps asked, steps done)."""
         n = self.next_target() - self.model.step
         t_adv = time.perf_counter()
-        self.signals.in_advance = True
-        try:
-            done = self.model.advance(n, stop_at=self.stop_at, chunk=self.chunk)
-        finally:
-            self.signals.in_advance = False
+        if self.world is not None and self.world.size > 1:
+            done = self._advance_ranks(n)
+        else:
+            self.signals.in_advance = True
+            try:
+                done = self.model.advance(n, stop_at=self.stop_at, chunk=self.chunk)
+            finally:
+                self.signals.in_advance = False
         dt_adv = time.perf_counter() - t_adv
         if done > 0 and dt_adv > 0:  # ~0.5 s between signal checks, whatever the model size
             self.chunk = int(min(500, max(1, 0.5 * done / dt_adv)))
+            if self.world is not None and self.world.size > 1:
+                self.chunk = int(self.world.from_root(self.chunk))  # the same checks on every rank
         return n, done
+
+    def _advance_ranks(self, n: int) -> int:
+        """:meth:`advance_chunk` over MPI ranks: the core advances ``chunk`` steps at a time with
+        signals only noted, then the ranks agree whether any of them got one (so that every rank
+        stops after the same step: the exchange of each step needs all of them) and stop together,
+        raising :class:`RunInterrupted` for it. Returns the steps done."""
+        assert self.world is not None
+        done = 0
+        while done < n:
+            k = min(self.chunk, n - done)
+            did = int(self.model.advance(k, stop_at=self.stop_at, chunk=k))
+            done += did
+            if did < k:
+                break
+            pending = [p for p in self.world.all_gather(self.signals.pending) if p is not None]
+            if pending:
+                self.signals.pending = None
+                raise RunInterrupted(pending[0])
+            if self.model.stop_reached(self.stop_at):
+                break
+        return done
 
     def stop_reached(self, asked: int = 0, done: int = 0) -> bool:
         """Whether the run has reached ``analysis.stop_at``: the core's answer.
@@ -402,12 +441,21 @@ class RunLoop:
         self.stopped = self.stop_reached(asked, done)
         self.end_chunk()
         self.show_progress()
+        self.raise_pending()
+
+    def raise_pending(self) -> None:
+        """Raise :class:`RunInterrupted` for a signal noted outside the core's advance; over MPI
+        ranks when any rank noted one, so that all of them stop after the same step."""
+        if self.world is not None and self.world.size > 1:
+            pending = [p for p in self.world.all_gather(self.signals.pending) if p is not None]
+            if pending:
+                self.signals.pending = pending[0]
         self.signals.raise_pending()
 
     def run_chunks(self) -> None:
         """:meth:`start`, then chunks until ``max_steps`` or the stop."""
         self.start()
-        self.signals.raise_pending()
+        self.raise_pending()
         while self.model.step < self.steps_limit and not self.stopped:
             self.run_chunk()
 
@@ -447,7 +495,10 @@ class RunLoop:
         }
 
     def save(self, snap: dict[str, Any]) -> Path:
-        """Write ``snap`` (from :meth:`snapshot`) to ``<out>/checkpoint.npz``."""
+        """Write ``snap`` (from :meth:`snapshot`) to ``<out>/checkpoint.npz`` (rank 0 only: every
+        rank holds the whole state between two advances)."""
+        if not self.root:
+            return self.out_dir / "checkpoint.npz"
         return ckpt.save_checkpoint(
             self.out_dir,
             deck_hash_=self.deck_hash,
@@ -527,7 +578,7 @@ class RunLoop:
         unstable = isinstance(error, InstabilityError)
 
         def summary_now() -> dict[str, Any]:
-            return run_summary(
+            s = run_summary(
                 deck=self.deck,
                 model=model,
                 history=writer.history,
@@ -540,6 +591,9 @@ class RunLoop:
                 checkpoint_name=None if checkpoint_path is None else checkpoint_path.name,
                 residual_max=self.residual_max,
             )
+            if self.world is not None:
+                s["ranks"] = self.world.size
+            return s
 
         summary = summary_now()
         if unstable:
@@ -562,7 +616,11 @@ class RunLoop:
                 error, interrupted = OutputError(e.filename, model.step, e), None
                 summary = summary_now()
             self._write_summary_only(summary)
-        if self.deck.output.plots and not isinstance(error, OutputError):
+        if self.scratch is not None:
+            import shutil
+
+            shutil.rmtree(self.scratch, ignore_errors=True)
+        elif self.deck.output.plots and not isinstance(error, OutputError):
             try:
                 from pdnsm_rs.plot import plot_results
 

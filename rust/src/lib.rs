@@ -11,6 +11,8 @@ pub mod coupling;
 pub mod deck_keys;
 pub mod error;
 pub mod fe;
+#[cfg(feature = "mpi")]
+pub mod mpi;
 pub mod par;
 pub mod pd;
 

@@ -8,5 +8,8 @@ pub mod model;
 pub mod substructure;
 
 pub use embedding::Embedding;
-pub use model::{Event, Events, Method, Model, ModelOptions, Scheme, Solver, StopAt};
+pub use model::{
+    assign_owners, Collective, Event, Events, ExchangeStats, Method, Model, ModelOptions, Scheme,
+    Solver, StopAt,
+};
 pub use substructure::{AdrMode, PdLayout, Substructure};

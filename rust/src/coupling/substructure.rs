@@ -99,7 +99,7 @@ pub struct Substructure {
     /// [`Substructure::sync`]).
     dirty: bool,
     /// An error of the last exchange (exchanges run in parallel; the model reports it).
-    failure: Option<Error>,
+    pub(crate) failure: Option<Error>,
 }
 
 /// Fictitious clamp quad beyond a fully fixed boundary edge a→b (ccw in its element): the fixed

@@ -9,6 +9,7 @@
 //! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`.
 //! - `bench.rs`: `_core.bond_throughput()`, `_core.team_stats()`.
 //! - `errors.rs`: the exception types.
+//! - `mpi.rs`: `_core.mpi_*` (MPI set-up and the collectives the run loop needs; feature `mpi`).
 
 use pyo3::prelude::*;
 
@@ -18,6 +19,7 @@ mod config;
 mod deck_keys;
 mod errors;
 mod model;
+mod mpi;
 mod state;
 
 /// The extension module `pdnsm_rs._core`.
@@ -31,5 +33,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(deck_keys::deck_keys, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
+    mpi::register(m)?;
     Ok(())
 }

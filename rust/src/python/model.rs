@@ -262,6 +262,46 @@ impl PyModel {
         )
     }
 
+    /// Spread the substructures over the ranks of MPI_COMM_WORLD (every rank calls this on the
+    /// model it built from the same deck; `pdnsm_rs.mpi`, issue 15). Returns the number of ranks.
+    fn distribute(&mut self) -> PyResult<usize> {
+        #[cfg(feature = "mpi")]
+        {
+            let world = crate::mpi::World::new().map_err(to_pyerr)?;
+            let size = crate::coupling::Collective::size(&world);
+            self.inner.distribute(std::sync::Arc::new(world));
+            Ok(size)
+        }
+        #[cfg(not(feature = "mpi"))]
+        {
+            Err(super::errors::UnsupportedError::new_err(
+                "this pdnsm_rs was built without MPI: install it with `bash scripts/install-mpi.sh`",
+            ))
+        }
+    }
+
+    /// (rank, ranks) of the distribution: (0, 1) in one process.
+    fn ranks(&self) -> (usize, usize) {
+        self.inner.ranks()
+    }
+
+    /// Owner rank of each substructure (model order).
+    fn substructure_owners(&self) -> Vec<usize> {
+        self.inner.substructure_owners()
+    }
+
+    /// Messages and bytes this rank sent to the exchanges so far (dict of ints).
+    fn exchange_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.exchange_stats();
+        let d = PyDict::new(py);
+        d.set_item("step_exchanges", s.step_exchanges)?;
+        d.set_item("step_bytes", s.step_bytes)?;
+        d.set_item("event_exchanges", s.event_exchanges)?;
+        d.set_item("state_exchanges", s.state_exchanges)?;
+        d.set_item("state_bytes", s.state_bytes)?;
+        Ok(d)
+    }
+
     /// The complete mutable state (checkpoint/restart): a dict of numbers and numpy arrays,
     /// `substructures` a list of dicts (see `pdnsm_rs.checkpoint`).
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {

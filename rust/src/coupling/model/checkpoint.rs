@@ -71,7 +71,10 @@ impl Model {
                     elements: s.elements().to_vec(),
                     body: s.body().state_vectors(),
                     precut: s.body().precut_pairs(),
-                    equilibrium_log: s.region().map_or_else(Vec::new, |r| r.update_log()),
+                    equilibrium_log: match self.dist.stale_log(s.elements()) {
+                        Some(log) => log.to_vec(),
+                        None => s.region().map_or_else(Vec::new, |r| r.update_log()),
+                    },
                 })
                 .collect(),
         }
@@ -252,6 +255,7 @@ impl Model {
         self.events = s.events.clone();
         self.broken_total = s.broken_total;
         self.crack_check_pending = s.crack_check_pending;
+        self.dist.forget();
         Ok(())
     }
 }

@@ -85,7 +85,7 @@ impl Model {
             let cd = self.options.crack_damage;
             // The elastic limit is detected at the step (damage only grows when bonds break).
             if self.events.elastic_limit.is_none()
-                && self.subs.iter().any(|s| s.max_run_damage() >= cd)
+                && self.any_substructure(|s| s.max_run_damage() >= cd)
             {
                 self.events.elastic_limit = Some(ev);
             }
@@ -100,7 +100,7 @@ impl Model {
         {
             self.crack_check_pending = false;
             let cd = self.options.crack_damage;
-            if self.subs.iter().any(|s| s.has_through_crack(cd)) {
+            if self.any_substructure(|s| s.has_through_crack(cd)) {
                 self.events.through_crack = Some(ev);
             }
         }

@@ -166,12 +166,7 @@ impl Model {
             });
         }
         for (k, s) in self.subs.iter().enumerate() {
-            if let Some(p) = s
-                .body()
-                .displacements()
-                .iter()
-                .position(|u| !(u[0].is_finite() && u[1].is_finite()))
-            {
+            if let Some(p) = self.substructure_nonfinite(k) {
                 return Err(Error::Instability {
                     step: n,
                     message: format!(

@@ -12,7 +12,8 @@
 //! - `fullpd.rs`: the full-PD reference set-up and step;
 //! - `events.rs`: first failure, elastic limit, through-crack and collapse ([`Events`]);
 //! - `guards.rs`: non-finite values, the energy guard, the PD memory estimate and limit;
-//! - `checkpoint.rs`: [`ModelState`], [`Model::state`] and [`Model::restore`].
+//! - `checkpoint.rs`: [`ModelState`], [`Model::state`] and [`Model::restore`];
+//! - `distributed.rs`: the substructures spread over MPI ranks ([`Model::distribute`], issue 15).
 
 use crate::coupling::crack::BoundarySides;
 use crate::coupling::substructure::{PdLayout, Substructure};
@@ -20,6 +21,7 @@ use crate::fe::master::Master;
 use crate::{Error, Result};
 
 mod checkpoint;
+mod distributed;
 mod events;
 mod fullpd;
 mod guards;
@@ -30,6 +32,7 @@ mod stable_step;
 mod step;
 
 pub use checkpoint::{ModelState, SubstructureState};
+pub use distributed::{assign_owners, Collective, ExchangeStats};
 pub use events::{Event, Events};
 pub use guards::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
@@ -71,6 +74,8 @@ pub struct Model {
     forced_dt: Option<f64>,
     /// Refuse PD bodies whose memory estimate exceeds this (bytes).
     memory_limit: u64,
+    /// Which substructures this process steps (all of them unless [`Model::distribute`]d).
+    dist: distributed::Distribution,
 }
 
 impl Model {
@@ -145,6 +150,7 @@ impl Model {
             time: 0.0,
             forced_dt: None,
             memory_limit: memory_limit_from_env()?,
+            dist: distributed::Distribution::single(),
         };
         match model.options.method {
             Method::Fe => {

@@ -38,9 +38,11 @@ impl Model {
         if self.is_quasistatic() {
             return self.advance(1, StopAt::MaxSteps).map(|_| ());
         }
+        self.refresh_owners()?;
         let r = self.step_inner();
         self.sync_substructures();
-        r
+        let g = self.gather_substructures();
+        r.and(g)
     }
 
     /// One master step without writing the equilibrium solutions into the bodies.
@@ -72,6 +74,7 @@ impl Model {
         let mut newly = 0;
         if !self.subs.is_empty() {
             self.substructure_phase();
+            self.exchange_step(n);
             if let Some(e) = self.subs.iter_mut().find_map(|s| s.take_failure()) {
                 return Err(match e {
                     Error::Instability { message, .. } => Error::Instability { step: n, message },
@@ -98,16 +101,25 @@ impl Model {
         let linear = self.options.linear_substructures;
         let master = &self.master;
         let d = master.d();
-        let subs = &mut self.subs;
-        self.team.install(|| {
-            crate::par::for_each_mut(subs, |s| {
-                if linear {
-                    s.exchange_linear(d, master)
-                } else {
-                    s.exchange(d, master, with_ks, adr, bf)
-                }
-            });
-        });
+        let answer = |s: &mut Substructure| {
+            if linear {
+                s.exchange_linear(d, master)
+            } else {
+                s.exchange(d, master, with_ks, adr, bf)
+            }
+        };
+        if !self.dist.active() {
+            let subs = &mut self.subs;
+            self.team.install(|| crate::par::for_each_mut(subs, answer));
+            return;
+        }
+        // Distributed (issue 15): this rank's substructures only.
+        let dist = &self.dist;
+        let mut mine: Vec<&mut Substructure> = (self.subs.iter_mut().enumerate())
+            .filter_map(|(k, s)| dist.owns(k).then_some(s))
+            .collect();
+        self.team
+            .install(|| crate::par::for_each_mut(&mut mine, |s| answer(s)));
     }
 
     /// With at least as many substructures as threads, the parallel phase already keeps every
@@ -130,10 +142,12 @@ impl Model {
             self.sync_substructures();
             return r;
         }
+        self.refresh_owners()?;
         let team = std::sync::Arc::clone(&self.team);
         let r = team.install(|| self.advance_on_team(n, stop));
         self.sync_substructures();
-        r
+        let g = self.gather_substructures();
+        r.and_then(|done| g.map(|_| done))
     }
 
     /// Write every equilibrium substructure's solution at the current D into its body (the

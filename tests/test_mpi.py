@@ -1,0 +1,119 @@
+"""`mpirun -n K pdnsm run DECK` gives bitwise the one-process results (issue 15, python/pdnsm_rs/mpi.py,
+rust/src/coupling/model/distributed.rs).
+
+Each deck is run once in one process and under ``mpirun -n K`` for K = 1, 2, 3 (3 ranks on 2 cores:
+oversubscribed), and the hashes of tests/bitwise.py (every final_state.npz array; summary.json
+without the execution keys, which include ``ranks``) must be equal. The decks are case I, case I
+with a second substructure at x = 0.45–0.55 m and adaptive case I, with a load increment 20 x
+the deck's so that bonds break, the adaptive region is isolated and grows within a few thousand
+steps (the cheap form of the run; the exchange is the same at every step).
+
+The tests need the build with the ``mpi`` feature and ``mpirun`` (scripts/install-mpi.sh). Without
+them they are skipped, unless ``PDNSM_REQUIRE_MPI=1`` (set by .ci/run), where they fail.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bitwise import ROOT, array_hashes
+
+from pdnsm_rs import _core
+from pdnsm_rs.run import EXECUTION_KEYS
+
+REQUIRED = os.environ.get("PDNSM_REQUIRE_MPI", "") not in ("", "0")
+MPIRUN = shutil.which("mpirun")
+
+
+def _need_mpi() -> None:
+    missing = []
+    if MPIRUN is None:
+        missing.append("mpirun")
+    if not _core.mpi_available():
+        missing.append("a pdnsm_rs built with the mpi feature")
+    if missing:
+        msg = f"MPI tests need {' and '.join(missing)} (bash scripts/install-mpi.sh)"
+        if REQUIRED:
+            pytest.fail(msg + "; PDNSM_REQUIRE_MPI is set")
+        pytest.skip(msg)
+
+
+def mpi_env() -> dict[str, str]:
+    """The environment of an mpirun: allowed as root (a container, CI), no thread team per rank."""
+    env = dict(os.environ)
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+    return env
+
+
+def deck_variant(name: str, solver: str, tmp: Path, steps: int) -> Path:
+    """Case I (``case1``), case I with a second substructure (``two``) or adaptive case I
+    (``adaptive``): load increment 0.6 N/step, ``steps`` steps, a record every 500, ``solver``."""
+    src = ROOT / "examples" / ("case1_adaptive.toml" if name == "adaptive" else "case1.toml")
+    text = src.read_text()
+    text = re.sub(r"(?m)^increment\s*=.*$", "increment = 0.6", text)
+    text = re.sub(r"(?m)^max_steps\s*=.*$", f"max_steps = {steps}", text)
+    text = re.sub(r"(?m)^record_every\s*=.*$", "record_every = 500", text)
+    text = re.sub(r"(?m)^vtk\s*=.*$", "vtk = false", text)
+    text = re.sub(r"(?m)^plots\s*=.*$", "plots = false", text)
+    text = text.replace("[peridynamics]\n", f'[peridynamics]\nsolver = "{solver}"\n', 1)
+    if name == "two":
+        text = text.replace(
+            "[crack_detection]", "[[substructure]]\nbox = [0.45, 0.0, 0.55, 0.2]\n\n[crack_detection]", 1
+        )
+    out = tmp / f"{name}-{solver}.toml"
+    out.write_text(text)
+    return out
+
+
+def hashes(out: Path) -> dict:
+    s = json.loads((out / "summary.json").read_text())
+    for k in EXECUTION_KEYS:
+        s.pop(k, None)
+    s.pop("deck", None)
+    return {"summary": s, "final_state": array_hashes(out / "final_state.npz")}
+
+
+def run(deck: Path, out: Path, ranks: int = 0) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"]
+    if ranks:
+        cmd = [MPIRUN, "-n", str(ranks), "--oversubscribe", *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=mpi_env())
+
+
+#: (deck, solver, steps): bonds break in all, the adaptive region is created (and grows) in both.
+CASES = [
+    ("case1", "equilibrium", 3500),
+    ("two", "equilibrium", 3500),
+    ("adaptive", "equilibrium", 3500),
+    ("two", "adr", 2500),
+    ("adaptive", "adr", 2500),
+]
+
+
+@pytest.mark.parametrize(("name", "solver", "steps"), CASES)
+def test_mpirun_results_are_bitwise_the_one_process_ones(tmp_path: Path, name: str, solver: str, steps: int):
+    _need_mpi()
+    deck = deck_variant(name, solver, tmp_path, steps)
+    p = run(deck, tmp_path / "one")
+    assert p.returncode == 0, p.stderr
+    want = hashes(tmp_path / "one")
+    assert want["summary"]["broken_bonds"] > 0  # the exchange of broken bonds is exercised
+    if name == "adaptive":
+        assert want["summary"]["substructures"] >= 1
+    for k in (1, 2, 3):
+        out = tmp_path / f"mpi{k}"
+        p = run(deck, out, ranks=k)
+        assert p.returncode == 0, f"mpirun -n {k}: {p.stderr}"
+        got = hashes(out)
+        assert got["final_state"] == want["final_state"], f"mpirun -n {k}: final_state.npz differs"
+        assert got["summary"] == want["summary"], f"mpirun -n {k}: summary.json differs"
+        s = json.loads((out / "summary.json").read_text())
+        assert s["ranks"] == k and s["threads"] == 1
