@@ -103,7 +103,12 @@ impl Collective for World {
         self.size
     }
     fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>> {
-        let n = Count::try_from(mine.len()).expect("an exchange below 2 GiB");
+        // Every rank sends at least one byte (a leading marker): Open MPI refuses an all-gather
+        // whose buffers are all empty (MPI_ERR_ARG).
+        let mut send = Vec::with_capacity(mine.len() + 1);
+        send.push(1u8);
+        send.extend_from_slice(mine);
+        let n = Count::try_from(send.len()).expect("an exchange below 2 GiB");
         let mut counts: Vec<Count> = vec![0; self.size];
         self.comm.all_gather_into(&n, &mut counts[..]);
         let mut displs: Vec<Count> = Vec::with_capacity(self.size);
@@ -115,12 +120,12 @@ impl Collective for World {
         let mut buf = vec![0u8; total as usize];
         {
             let mut part = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
-            self.comm.all_gather_varcount_into(mine, &mut part);
+            self.comm.all_gather_varcount_into(&send[..], &mut part);
         }
         counts
             .iter()
             .zip(&displs)
-            .map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec())
+            .map(|(&c, &d)| buf[d as usize + 1..(d + c) as usize].to_vec())
             .collect()
     }
 }

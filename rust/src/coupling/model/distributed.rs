@@ -433,7 +433,7 @@ impl Model {
     /// Every owner's substructure states (PD state vectors; the equilibrium update log) to every
     /// rank, after the bodies are synced: between two advances every rank holds the whole model.
     pub(super) fn gather_substructures(&mut self) -> Result<()> {
-        if !self.dist.active() {
+        if !self.dist.active() || self.subs.is_empty() {
             return Ok(());
         }
         let mut out = Out::default();
