@@ -9,10 +9,11 @@ increment so that it stays elastic (every step costs the same). For each solver,
 * ``mpirun -n K`` for K = 1, 2 (each rank one thread),
 
 with the bytes and messages per master step each rank sent (``Model.exchange_stats``). A cost model
-t(K) = c_master + (C_subs / K) * imbalance(K) + m * (alpha + beta * b(K)) per step, with the
-substructure cost and the master's measured here and a latency alpha and inverse bandwidth beta of
-a cluster interconnect (``--latency``, ``--bandwidth``), predicts K = 8..1024 (an all-gather of K
-ranks costs log2(K) latencies plus the gathered bytes over the bandwidth).
+t(K) = t_master + c_sub * ceil(S / K) + a * ceil(log2 K) + bytes(S) / bandwidth per step (S
+substructures; t_master the replicated master step, measured with the fe method on the same mesh;
+c_sub one substructure's step; bytes(S) what each rank receives per step, measured) predicts
+K = 8..1024 for this deck and for one of 1024 such substructures, with the latency a and
+bandwidth of a cluster interconnect (``--latency``, ``--bandwidth``).
 
     python benchmarks/mpi_scaling.py [--subs 16] [--steps 400] [--repeats 3]
 
@@ -135,44 +136,59 @@ def main(argv=None) -> int:
     tmp.mkdir(parents=True, exist_ok=True)
     report = {"benchmark": "mpi_scaling", "machine": machine(), "substructures": a.subs, "steps": a.steps,
               "repeats": a.repeats, "latency_s": a.latency, "bandwidth_bytes_per_s": a.bandwidth, "solvers": {}}
-    configs = [("threads", 1), ("threads", 2), ("ranks", 1), ("ranks", 2)]
+    configs = [("fe", 1), ("threads", 1), ("threads", 2), ("ranks", 1), ("ranks", 2)]
     for solver in a.solvers.split(","):
         path = deck(a.subs, solver, tmp / f"many-{solver}.toml")
+        fe_path = tmp / f"many-{solver}-fe.toml"
+        fe_path.write_text(path.read_text().replace('method = "nsm"', 'method = "fe"'))
 
-        def one(c, path=path):
+        def one(c, path=path, fe_path=fe_path):
             kind, n = c
-            r = measure(path, a.steps, ranks=n if kind == "ranks" else 0, threads=n if kind == "threads" else 1)
+            if kind == "fe":
+                r = measure(fe_path, a.steps, ranks=0, threads=1)
+            else:
+                r = measure(path, a.steps, ranks=n if kind == "ranks" else 0, threads=n if kind == "threads" else 1)
             progress({"solver": solver, "config": f"{kind}={n}", "s_per_step": r["seconds_per_step"]})
             return r
 
         runs = interleaved(a.repeats, configs, one)
         med = {f"{k}={n}": statistics.median(r["seconds_per_step"] for r in runs[(k, n)]) for k, n in configs}
         two = runs[("ranks", 2)][0]
-        # cost model: c_master (replicated, every rank) + subs / K; fitted on threads=1 (all subs,
-        # no exchange) and the exchange bytes measured at K = 2
-        t1 = med["ranks=1"]
-        exch_bytes = two["step_bytes_per_step"]  # all ranks' contributions per step
-        per_sub = t1 / a.subs  # upper bound: the master's share is folded in (small: see c_master)
-        c_master = max(0.0, 2 * med["ranks=2"] - t1 - 2 * allgather_seconds(2, exch_bytes, 0.0, a.bandwidth)) / 1.0
-        c_master = min(c_master, t1)
-        c_subs = max(t1 - c_master, 0.0)
+        # The cost model of one master step at K ranks (docs/performance.md "MPI"):
+        #   t(K) = t_master + c_sub * ceil(S / K) + t_exchange(K),
+        # t_master the replicated master step (the fe method on the same mesh), c_sub one
+        # substructure's step (from one rank), t_exchange(K) = a * ceil(log2 K) + b * bytes(K)
+        # (recursive-doubling all-gather: latency a, inverse bandwidth b; bytes(K) = the bytes
+        # every rank receives per step = all substructures' answers).
+        t_master = med["fe=1"]
+        c_sub = (med["ranks=1"] - t_master) / a.subs
+        bytes_step = two["step_bytes_per_step"]
+        per_sub_bytes = bytes_step / a.subs
+        exchange_here = med["ranks=2"] - t_master - c_sub * math.ceil(a.subs / 2)
         predict = {}
-        for k in (8, 16, 32, 64, 128, 256, 512, 1024):
-            imbalance = math.ceil(a.subs / k) / (a.subs / k) if k <= a.subs else a.subs / k * 0 + k / a.subs
-            compute = c_subs / k * imbalance if k <= a.subs else c_subs / a.subs
-            comm = allgather_seconds(k, exch_bytes, a.latency, a.bandwidth)
-            t = c_master + compute + comm
-            predict[str(k)] = {"seconds_per_step": t, "speedup": t1 / t, "comm_share": comm / t}
+        for subs in sorted({a.subs, 1024}):
+            t_one = t_master + c_sub * subs
+            rows = {}
+            for k in (1, 2, 8, 16, 32, 64, 128, 256, 512, 1024):
+                comm = allgather_seconds(k, per_sub_bytes * subs, a.latency, a.bandwidth)
+                t = t_master + c_sub * math.ceil(subs / k) + comm
+                rows[str(k)] = {"seconds_per_step": t, "speedup": t_one / t, "exchange_share": comm / t}
+            predict[f"{subs}_substructures"] = rows
         report["solvers"][solver] = {
             "median_seconds_per_step": med,
             "speedup_ranks2_over_ranks1": med["ranks=1"] / med["ranks=2"],
-            "ranks2_over_threads2": med["ranks=2"] / med["threads=2"],
-            "exchange_bytes_per_step": exch_bytes,
+            "ranks2_time_over_threads2": med["ranks=2"] / med["threads=2"],
+            "exchange_bytes_per_step": bytes_step,
             "exchange_messages_per_step": two["step_messages_per_step"],
             "state_exchange_bytes_per_advance": two["state_bytes"] / max(1, two["state_exchanges"]),
             "owners_k2": two["owners"],
-            "model": {"c_master_s": c_master, "c_subs_s": c_subs, "per_substructure_s": per_sub,
-                      "predicted": predict},
+            "model": {
+                "t_master_s": t_master,
+                "c_sub_s": c_sub,
+                "exchange_at_k2_here_s": exchange_here,
+                "bytes_per_substructure_per_step": per_sub_bytes,
+                "predicted": predict,
+            },
             "all_runs": {f"{k}={n}": [r["seconds_per_step"] for r in runs[(k, n)]] for k, n in configs},
         }
     shutil.rmtree(tmp, ignore_errors=True)

@@ -86,29 +86,29 @@ def hashes(out: Path) -> dict:
     return {"summary": s, "final_state": array_hashes(out / "final_state.npz")}
 
 
-def run(deck: Path, out: Path, ranks: int = 0) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"]
+def run(deck: Path, out: Path, ranks: int = 0, extra: Optional[list[str]] = None) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet", *(extra or [])]
     if ranks:
         cmd = [MPIRUN, "-n", str(ranks), "--oversubscribe", *cmd]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=mpi_env())
 
 
-#: (deck, solver, steps): bonds break in all, the adaptive region is created (and grows) in both.
-#: (deck, solver, steps, critical stretch or None for the deck's, whether bonds break): the
-#: adaptive region is created in both adaptive runs; the paper's scheme (one ADR iteration per
-#: step) lags the fast load, so its runs take a lower critical stretch.
+#: (deck, solver, steps, critical stretch or None for the deck's, whether bonds break, rank
+#: counts): the adaptive region is created in both adaptive runs; the paper's scheme (one ADR
+#: iteration per step) lags the fast load, so its runs take a lower critical stretch. The default
+#: solver's runs take K = 1, 2, 3; the ADR ones one K each (the CI budget).
 CASES = [
-    ("case1", "equilibrium", 2800, None, True),
-    ("two", "equilibrium", 2800, None, True),
-    ("adaptive", "equilibrium", 2800, None, True),
-    ("two", "adr", 1500, 2e-5, False),
-    ("adaptive", "adr", 1500, 2e-5, True),
+    ("case1", "equilibrium", 2800, None, True, (1, 2, 3)),
+    ("two", "equilibrium", 2800, None, True, (1, 2, 3)),
+    ("adaptive", "equilibrium", 2800, None, True, (1, 2, 3)),
+    ("two", "adr", 1500, 2e-5, False, (2,)),
+    ("adaptive", "adr", 1500, 2e-5, True, (3,)),
 ]
 
 
-@pytest.mark.parametrize(("name", "solver", "steps", "s0", "breaks"), CASES)
+@pytest.mark.parametrize(("name", "solver", "steps", "s0", "breaks", "ks"), CASES)
 def test_mpirun_results_are_bitwise_the_one_process_ones(
-    tmp_path: Path, name: str, solver: str, steps: int, s0: Optional[float], breaks: bool
+    tmp_path: Path, name: str, solver: str, steps: int, s0: Optional[float], breaks: bool, ks: tuple[int, ...]
 ):
     _need_mpi()
     deck = deck_variant(name, solver, tmp_path, steps, s0)
@@ -118,12 +118,42 @@ def test_mpirun_results_are_bitwise_the_one_process_ones(
     assert (want["summary"]["broken_bonds"] > 0) == breaks  # the exchange of broken bonds
     if name == "adaptive":
         assert want["summary"]["substructures"] >= 1
-    for k in (1, 2, 3):
+    for k in ks:
         out = tmp_path / f"mpi{k}"
         p = run(deck, out, ranks=k)
         assert p.returncode == 0, f"mpirun -n {k}: {p.stderr}"
+        assert p.stdout == "" and p.stderr == "", "--quiet silences every rank"
         got = hashes(out)
         assert got["final_state"] == want["final_state"], f"mpirun -n {k}: final_state.npz differs"
         assert got["summary"] == want["summary"], f"mpirun -n {k}: summary.json differs"
         s = json.loads((out / "summary.json").read_text())
         assert s["ranks"] == k and s["threads"] == 1
+    if name == "adaptive" and solver == "equilibrium":
+        # checkpoint with 2 ranks before the region exists, resume with 3 to the end: the same bits
+        text = deck.read_text().replace("[output]\n", "[output]\ncheckpoint_every = 1\n", 1)
+        deck.write_text(text)
+        out = tmp_path / "resumed"
+        p = run(deck, out, ranks=2, extra=["--max-steps", "2200"])
+        assert p.returncode == 0, p.stderr
+        assert json.loads((out / "summary.json").read_text())["substructures"] == 0
+        p = run(deck, out, ranks=3, extra=["--resume", str(out)])
+        assert p.returncode == 0, p.stderr
+        got = hashes(out)
+        assert got["final_state"] == want["final_state"], "resumed with another K: final_state.npz differs"
+        got["summary"].pop("checkpoint", None)
+        assert got["summary"] == {k: v for k, v in want["summary"].items() if k != "checkpoint"}
+
+
+def test_a_launch_of_several_ranks_without_the_mpi_build_says_how_to_get_it(tmp_path: Path):
+    """The default build under a launcher of 2 ranks refuses to run the job twice (exit 2)."""
+    if _core.mpi_available():
+        pytest.skip("this build has MPI")
+    deck = deck_variant("case1", "equilibrium", tmp_path, 10)
+    env = dict(os.environ, OMPI_COMM_WORLD_SIZE="2", OMPI_COMM_WORLD_RANK="0")
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(tmp_path / "o"), "--quiet"],
+        capture_output=True, text=True, timeout=120, env=env,
+    )
+    assert p.returncode == 2, p.stderr
+    assert "scripts/install-mpi.sh" in p.stderr and "2 ranks" in p.stderr
+    assert not (tmp_path / "o" / "summary.json").exists()

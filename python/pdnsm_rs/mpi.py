@@ -91,6 +91,11 @@ def init() -> Optional[World]:
                 "without MPI: install it with `bash scripts/install-mpi.sh`"
             )
         return None
+    # A rank waiting in an exchange yields its core instead of spinning (Open MPI busy-polls by
+    # default): on a machine with other work, a spinning rank takes the core the rank it waits
+    # for needs (docs/performance.md "MPI"; the thread team's stepping aside, issue 16). The
+    # user's own setting wins.
+    os.environ.setdefault("OMPI_MCA_mpi_yield_when_idle", "1")
     rank, size = _core.mpi_init()
     atexit.register(_core.mpi_finalize)
     _WORLD = World(rank=int(rank), size=int(size))
