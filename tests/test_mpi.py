@@ -18,8 +18,10 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -157,3 +159,82 @@ def test_a_launch_of_several_ranks_without_the_mpi_build_says_how_to_get_it(tmp_
     assert p.returncode == 2, p.stderr
     assert "scripts/install-mpi.sh" in p.stderr and "2 ranks" in p.stderr
     assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def _long_deck(tmp: Path, steps: int) -> Path:
+    """Two ADR substructures, a slow ramp, a checkpoint at every record (500 steps): a run that
+    lasts ~1 ms per step, long enough to be stopped in the middle."""
+    deck = deck_variant("two", "adr", tmp, steps)
+    text = re.sub(r"(?m)^increment\s*=.*$", "increment = 0.03", deck.read_text())
+    deck.write_text(text.replace("[output]\n", "[output]\ncheckpoint_every = 1\n", 1))
+    return deck
+
+
+def _start(deck: Path, out: Path, ranks: int) -> subprocess.Popen:
+    cmd = [MPIRUN, "-n", str(ranks), "--oversubscribe", sys.executable, "-m", "pdnsm_rs", "run", str(deck),
+           "--out", str(out), "--quiet"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=mpi_env())
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None, f"the run ended before {path.name} appeared: {proc.communicate()}"
+        assert time.monotonic() - t0 < timeout, f"no {path} after {timeout} s"
+        time.sleep(0.05)
+
+
+def _rank_pids(mpirun_pid: int) -> list[int]:
+    """The ranks: the children of mpirun (Linux /proc)."""
+    out = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                fields = (p / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == mpirun_pid:
+                out.append(int(p.name))
+    return sorted(out)
+
+
+def test_a_rank_killed_mid_run_ends_the_job_within_10_s_naming_the_rank(tmp_path: Path):
+    _need_mpi()
+    deck = _long_deck(tmp_path, 200000)
+    proc = _start(deck, tmp_path / "out", 2)
+    try:
+        _wait_for(tmp_path / "out" / "checkpoint.npz", proc)
+        ranks = _rank_pids(proc.pid)
+        assert len(ranks) == 2, ranks
+        os.kill(ranks[-1], signal.SIGKILL)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=10)
+        assert time.monotonic() - t0 < 10
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert re.search(r"rank \d+ .*(signal 9|Killed)", err), err
+
+
+@pytest.mark.slow
+def test_sigterm_stops_every_rank_and_a_resume_with_another_k_gives_the_same_bits(tmp_path: Path):
+    """SIGTERM to mpirun: rank 0 writes the checkpoint and an interrupted summary; the resume with
+    3 ranks ends with the bits of the one-process run in one go (~30 s: slow)."""
+    _need_mpi()
+    deck = _long_deck(tmp_path, 6000)
+    p = run(deck, tmp_path / "one")
+    assert p.returncode == 0, p.stderr
+    want = hashes(tmp_path / "one")
+    out = tmp_path / "out"
+    proc = _start(deck, out, 2)
+    _wait_for(out / "checkpoint.npz", proc)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=60)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] and s["signal"] == "SIGTERM" and s["steps"] < 6000
+    p = run(deck, out, ranks=3, extra=["--resume", str(out)])
+    assert p.returncode == 0, p.stderr
+    got = hashes(out)
+    assert got["final_state"] == want["final_state"]
+    assert got["summary"] == want["summary"]
