@@ -238,3 +238,17 @@ def test_sigterm_stops_every_rank_and_a_resume_with_another_k_gives_the_same_bit
     got = hashes(out)
     assert got["final_state"] == want["final_state"]
     assert got["summary"] == want["summary"]
+
+
+def test_mpi_scaling_benchmark_smoke():
+    """benchmarks/mpi_scaling.py runs (tiny sizes), so that it does not rot."""
+    _need_mpi()
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "mpi_scaling.py"), "--subs", "2", "--steps", "20",
+         "--repeats", "1", "--solvers", "adr"],
+        capture_output=True, text=True, timeout=300, env=mpi_env(),
+    )
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)["solvers"]["adr"]
+    assert r["owners_k2"] == [0, 1] and r["exchange_messages_per_step"] == 2.0
+    assert set(r["median_seconds_per_step"]) == {"fe=1", "threads=1", "threads=2", "ranks=1", "ranks=2"}
