@@ -102,15 +102,30 @@ impl Collective for World {
     fn size(&self) -> usize {
         self.size
     }
+    fn all_gather_sized(&self, mine: &[u8], sizes: &[usize]) -> Vec<Vec<u8>> {
+        let counts: Vec<Count> = sizes
+            .iter()
+            .map(|&n| Count::try_from(n + 1).expect("an exchange below 2 GiB"))
+            .collect();
+        self.gather_counted(mine, counts)
+    }
+
     fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>> {
+        let n = Count::try_from(mine.len() + 1).expect("an exchange below 2 GiB");
+        let mut counts: Vec<Count> = vec![0; self.size];
+        self.comm.all_gather_into(&n, &mut counts[..]);
+        self.gather_counted(mine, counts)
+    }
+}
+
+impl World {
+    /// The all-gather of `mine` with every rank's count known (`counts`, each with the marker).
+    fn gather_counted(&self, mine: &[u8], counts: Vec<Count>) -> Vec<Vec<u8>> {
         // Every rank sends at least one byte (a leading marker): Open MPI refuses an all-gather
         // whose buffers are all empty (MPI_ERR_ARG).
         let mut send = Vec::with_capacity(mine.len() + 1);
         send.push(1u8);
         send.extend_from_slice(mine);
-        let n = Count::try_from(send.len()).expect("an exchange below 2 GiB");
-        let mut counts: Vec<Count> = vec![0; self.size];
-        self.comm.all_gather_into(&n, &mut counts[..]);
         let mut displs: Vec<Count> = Vec::with_capacity(self.size);
         let mut total: Count = 0;
         for &c in &counts {

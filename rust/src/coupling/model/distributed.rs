@@ -36,6 +36,12 @@ pub trait Collective: Send + Sync {
     fn size(&self) -> usize;
     /// Every rank's `mine`, in rank order, on every rank (an all-gather of byte buffers).
     fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>>;
+    /// [`Collective::all_gather`] when every rank knows every rank's size (`sizes`, in rank
+    /// order): a transport can then skip the exchange of the sizes (one collective, not two).
+    fn all_gather_sized(&self, mine: &[u8], sizes: &[usize]) -> Vec<Vec<u8>> {
+        debug_assert_eq!(sizes.get(self.rank()), Some(&mine.len()));
+        self.all_gather(mine)
+    }
 }
 
 /// Messages and bytes sent by this rank (its contributions to the all-gathers).
@@ -362,26 +368,35 @@ impl Model {
             return;
         }
         let guarded = n % 64 == 0;
+        let comm = Arc::clone(self.dist.comm.as_ref().expect("active"));
+        // Every rank's packet size is known to all (its substructures' node counts): one
+        // collective. An error travels as a flag here and its message in a second round, taken
+        // only when a flag is set (all ranks see the flags).
+        let per_sub = |s: &Substructure| 8 * (4 + s.force.len()) + if guarded { 8 } else { 0 };
+        let mut sizes = vec![0usize; comm.size()];
+        for (k, s) in self.subs.iter().enumerate() {
+            sizes[self.dist.owner.get(k).copied().unwrap_or(0)] += per_sub(s);
+        }
         let mut out = Out::default();
-        for (k, s) in self.subs.iter_mut().enumerate() {
+        let mut failed = false;
+        for (k, s) in self.subs.iter().enumerate() {
             if !self.dist.owns(k) {
                 continue;
             }
             out.u64(k as u64);
             out.u64(s.newly_broken as u64);
             out.f64s(&s.force);
-            let failure = s.failure.take();
-            out.error(failure.as_ref());
-            s.failure = failure;
+            out.u64(u64::from(s.failure.is_some()));
+            failed |= s.failure.is_some();
             if guarded {
                 let p = first_nonfinite(s);
                 out.u64(p.map_or(u64::MAX, |p| p as u64));
             }
         }
-        let comm = Arc::clone(self.dist.comm.as_ref().expect("active"));
-        let all = comm.all_gather(&out.0);
+        let all = comm.all_gather_sized(&out.0, &sizes);
         self.dist.stats.step_exchanges += 1;
         self.dist.stats.step_bytes += out.0.len() as u64;
+        let mut any_failure = failed;
         for (r, buf) in all.iter().enumerate() {
             if r == comm.rank() {
                 continue;
@@ -392,11 +407,33 @@ impl Model {
                 let s = &mut self.subs[k];
                 s.newly_broken = inp.u64() as usize;
                 inp.f64s_into(&mut s.force);
-                s.failure = inp.error();
+                any_failure |= inp.u64() != 0;
                 if guarded {
                     let p = inp.u64();
                     self.dist.nonfinite[k] = (p != u64::MAX).then_some(p as usize);
                 }
+            }
+        }
+        if !any_failure {
+            return;
+        }
+        let mut out = Out::default();
+        for (k, s) in self.subs.iter_mut().enumerate() {
+            if self.dist.owns(k) && s.failure.is_some() {
+                out.u64(k as u64);
+                let e = s.failure.take();
+                out.error(e.as_ref());
+                s.failure = e;
+            }
+        }
+        for (r, buf) in comm.all_gather(&out.0).iter().enumerate() {
+            if r == comm.rank() {
+                continue;
+            }
+            let mut inp = In(buf);
+            while !inp.0.is_empty() {
+                let k = inp.u64() as usize;
+                self.subs[k].failure = inp.error();
             }
         }
     }
