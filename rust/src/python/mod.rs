@@ -10,6 +10,7 @@
 //!   `_core.bilinear_stretches()`.
 //! - `bench.rs`: `_core.bond_throughput()`, `_core.team_stats()`.
 //! - `errors.rs`: the exception types.
+//! - `mpi.rs`: `_core.mpi_*` (MPI set-up and the collectives the run loop needs; feature `mpi`).
 
 use pyo3::prelude::*;
 
@@ -19,6 +20,7 @@ mod config;
 mod deck_keys;
 mod errors;
 mod model;
+mod mpi;
 mod state;
 
 /// The extension module `pdnsm_rs._core`.
@@ -33,5 +35,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::bilinear_stretches, m)?)?;
+    mpi::register(m)?;
     Ok(())
 }
