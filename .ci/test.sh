@@ -2,8 +2,10 @@
 # The project's test command (README "Quick start"): lint, Rust tests, build + install the wheel
 # into a fresh virtual environment, pytest. Run from the repository root.
 #
-# The wheel is built while the Rust tests build and run: each release build ends in a long
-# single-threaded link (fat LTO, one codegen unit), so the two builds overlap on a 2-core machine.
+# The wheel is built while the Rust tests build and run: the wheel's release build ends in a long
+# single-threaded link (fat LTO, one codegen unit), so the two builds overlap on a 2-core machine;
+# the tests use the lighter profile `ci` (release without fat LTO, Cargo.toml), so that each test
+# binary does not pay that link.
 # The wheel builds in its own target directory (target/wheel) so that neither waits for the
 # other's lock.
 set -euo pipefail
@@ -22,7 +24,7 @@ log=target/wheel-install.log
 ( CARGO_TARGET_DIR="$PWD/target/wheel" "$VENV/bin/python" -m pip install -q ".[test]" >"$log" 2>&1 ) &
 pip_pid=$!
 set +e
-cargo test --workspace --release
+cargo test --workspace --profile ci
 test_rc=$?
 wait "$pip_pid"
 pip_rc=$?

@@ -8,7 +8,7 @@
 #    the binding's build) when `mpicc` or libclang is missing (apt-get, with sudo when not root);
 # 2. the wheel built with `--features python,mpi` (maturin; `--auditwheel skip`: the wheel links
 #    the system's libmpi instead of bundling it), installed with its dependencies as
-#    `pip install .` does. PROFILE is a cargo profile: `release` (default) or `mpi-test` (the
+#    `pip install .` does. PROFILE is a cargo profile: `release` (default) or `ci` (the
 #    lighter build of CI, no fat LTO).
 #
 # Python: $VIRTUAL_ENV's when one is active, else $PYTHON or python3. After it:

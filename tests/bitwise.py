@@ -42,7 +42,7 @@ DECKS = ("case1", "case2", "case3", "case1_adaptive")
 THREADS = (1, 2)
 #: summary.json keys that describe how a run was executed (kept here as well as in
 #: pdnsm_rs.run so that this file can hash results of any version of the package).
-EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from")
+EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from", "ranks")
 #: summary.json keys added after the hashes were made (issues 13 and 14).
 ADDED_KEYS = (
     "solver",
@@ -50,6 +50,7 @@ ADDED_KEYS = (
     "substructure_residual_max",
     "substructure_nonlinear_residual_max",
     "control",
+    "control_observation",
     "through_crack_load",
     "peak_load",
     "peak_displacement",

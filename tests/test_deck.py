@@ -503,11 +503,13 @@ def test_bilinear_bond_law_keys():
         ("critical_stretch = 1e-4\ntensile_strength = 3e6", "peridynamics.tensile_strength", "only for"),
         ('bond_law = "bilinear"\ntensile_strength = 3e7\nfracture_energy = 1.0', "peridynamics.fracture_energy",
          "too small"),
-        ('bond_law = "bilinear"\ntensile_strength = 3e6\nfracture_energy = 100.0\nsolver = "equilibrium"',
-         "peridynamics.bond_law", "does not handle softening"),
     ]:
-        text = BILINEAR.format(pd=pd)
-        if 'solver = "equilibrium"' in pd:
-            text = text.replace('solver = "adr"\n', "")
-        err = errors_of(text)
+        err = errors_of(BILINEAR.format(pd=pd))
         assert key in err and words in err, err
+    # the equilibrium solver iterates softening bonds (docs/decisions.md "Softening bonds"); full PD's
+    # quasi-static region does not yet
+    soft = 'bond_law = "bilinear"\ntensile_strength = 3e6\nfracture_energy = 100.0'
+    parse_deck(BILINEAR.format(pd=soft + '\nsolver = "equilibrium"').replace('solver = "adr"\n', ""))
+    fullpd_qs = BILINEAR.format(pd=soft).replace('method = "nsm"', 'method = "fullpd"\nscheme = "quasistatic"')
+    err = errors_of(fullpd_qs)
+    assert "peridynamics.bond_law" in err and "does not iterate softening" in err, err
