@@ -125,7 +125,7 @@ pub(crate) struct AdrFields<'a> {
     pub fo: &'a [f64],
     /// Body force (None = zero).
     pub ext: Option<&'a [f64]>,
-    /// Free mask (length n).
+    /// Free mask per DOF (x block, y block: length 2n; held DOFs are not free).
     pub free: &'a [f64],
     /// Present mask (length n).
     pub present: &'a [f64],
@@ -184,7 +184,7 @@ fn partial_impl(fl: &AdrFields, a: usize, fx: &[f64], fy: &[f64]) -> AdrPartial 
             &fl.v[base..base + m],
             &fl.fo[base..base + m],
         );
-        let (free, pres) = (&fl.free[a..a + m], &fl.present[a..a + m]);
+        let (free, pres) = (&fl.free[base..base + m], &fl.present[a..a + m]);
         let ext = fl.ext.map(|e| &e[base..base + m]);
         let full = m / LANES * LANES;
         let arr = |x: &[f64], i: usize| -> B { x[i..i + LANES].try_into().unwrap() };
@@ -461,7 +461,7 @@ impl PdBody {
             }
             None => (None, None),
         };
-        let free = &self.free_mask[..m];
+        let (free_x, free_y) = (&self.dof_free[..m], &self.dof_free[n..n + m]);
         let mut parts: Vec<AdrRows> = ux[..m]
             .chunks_mut(cl)
             .zip(uy[..m].chunks_mut(cl))
@@ -477,7 +477,10 @@ impl PdBody {
             .collect();
         let work = |p: &mut AdrRows| {
             let r = p.a..p.a + p.u[0].len();
-            for (comp, (f, e)) in [(fx, ex), (fy, ey)].into_iter().enumerate() {
+            for (comp, (f, e, free)) in [(fx, ex, free_x), (fy, ey, free_y)]
+                .into_iter()
+                .enumerate()
+            {
                 adr_update(
                     p.u[comp],
                     p.v[comp],

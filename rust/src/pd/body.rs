@@ -94,6 +94,11 @@ pub struct PdBody {
     pub(super) pslot: Vec<u32>,
     pub(super) free_mask: Vec<f64>,
     pub(super) present_mask: Vec<f64>,
+    /// Held DOFs of free particles (`held`, docs/physics.md §5.11): per particle, bit 0 for x,
+    /// bit 1 for y.
+    pub(super) held: Vec<u8>,
+    /// The ADR's mask per DOF (x block, y block, 2n): the free mask with the held DOFs zeroed.
+    pub(super) dof_free: Vec<f64>,
     pub(super) st: Stencil,
     /// Number of half-stencil offsets.
     pub(super) nk: usize,
@@ -326,6 +331,8 @@ impl PdBody {
             pslot,
             free_mask,
             present_mask,
+            held: vec![0; np],
+            dof_free: Vec::new(),
             st,
             nk,
             bc: Vec::new(),
@@ -351,6 +358,7 @@ impl PdBody {
             body.smax = Some(vec![0.0; body.bc.len()]);
         }
         body.non_free = (0..np).filter(|&p| body.role[p] != Role::Free).collect();
+        body.dof_free = [body.free_mask.as_slice(), body.free_mask.as_slice()].concat();
         body.apply_surface_correction();
         body.refresh_bcl();
         body.refresh_damage_all();

@@ -94,6 +94,9 @@ pub struct CondensedRegion {
     /// Load columns instead of an embedding (full PD, the quasi-static scheme): per column the
     /// external force (N) on every particle for a unit magnitude; D is then the magnitudes.
     forces: Option<Vec<Vec<[f64; 2]>>>,
+    /// Held components moved by the columns (full PD's displacement-controlled loads, docs/
+    /// physics.md §5.11): (particle, component, column, value per unit of the column).
+    held_cols: Vec<(usize, usize, usize, f64)>,
     /// G, row-major: n_free_dofs × n_cols.
     g: Vec<f64>,
     /// S, row-major: n_cols × n_cols.
@@ -149,10 +152,14 @@ impl CondensedRegion {
     /// A region loaded by external forces instead of an embedding (full PD in the quasi-static
     /// scheme): column k is the force (N) on every particle per unit of the k-th magnitude
     /// (`forces[k]`, one per particle), so that u_f = G λ for the magnitudes λ; the fixed
-    /// particles are at rest. `log` as in [`CondensedRegion::restore`] (empty: a fresh region).
+    /// particles are at rest. A held component moves by `held_cols` (particle, component,
+    /// column, value per unit magnitude): the column of a displacement-controlled load; held
+    /// components without an entry stay at rest (supports). `log` as in
+    /// [`CondensedRegion::restore`] (empty: a fresh region).
     pub fn with_forces(
         body: &mut PdBody,
         forces: Vec<Vec<[f64; 2]>>,
+        held_cols: Vec<(usize, usize, usize, f64)>,
         log: &[[usize; 2]],
     ) -> Result<Self> {
         if forces.iter().any(|f| f.len() != body.n_particles()) {
@@ -168,6 +175,7 @@ impl CondensedRegion {
             n_cols: m,
             basis: Vec::new(),
             forces: Some(forces),
+            held_cols,
             g: Vec::new(),
             s: Vec::new(),
             watched: Vec::new(),
@@ -250,6 +258,7 @@ impl CondensedRegion {
             n_cols: 2 * n_nodes,
             basis,
             forces: None,
+            held_cols: Vec::new(),
             g: Vec::new(),
             s: Vec::new(),
             watched: Vec::new(),
@@ -281,13 +290,18 @@ impl CondensedRegion {
         };
         if let Some(forces) = &self.forces {
             // G = K_ff⁻¹ F (the fixed particles at rest); S = Fᵀ G, the compliance of the columns.
+            // A held component's row carries its value per column instead (§5.11): a force on
+            // it goes to its support.
             let free = self.solver.free_particles();
             let (nf, nc) = (2 * free.len(), self.n_cols);
-            let mut rhs = Mat::<f64>::zeros(nf, nc);
+            let mut rhs = self.solver.held_columns(nc, &self.held_cols)?;
             for (c, f) in forces.iter().enumerate() {
                 for (r, &p) in free.iter().enumerate() {
-                    rhs[(2 * r, c)] = f[p][0];
-                    rhs[(2 * r + 1, c)] = f[p][1];
+                    for k in 0..2 {
+                        if !self.solver.is_held(p, k) {
+                            rhs[(2 * r + k, c)] += f[p][k];
+                        }
+                    }
                 }
             }
             let mut g = rhs.clone();
@@ -724,7 +738,10 @@ impl CondensedRegion {
                 let f = sign * s.n[c];
                 match classes[p] {
                     DofClass::Free(r) => {
-                        cf.push((2 * r + c, f));
+                        // A held component is no unknown (its G row is its value per D).
+                        if !self.solver.is_held(p, c) {
+                            cf.push((2 * r + c, f));
+                        }
                         let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
                         for (x, &y) in ell.iter_mut().zip(gr) {
                             *x += f * y;

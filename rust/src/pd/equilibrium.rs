@@ -41,6 +41,7 @@ use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
 
 use super::body::PdBody;
+use super::held::{HOLD_X, HOLD_Y};
 use super::params::Role;
 use crate::{Error, Result};
 
@@ -193,6 +194,9 @@ impl Superelement {
 pub struct EquilibriumSolver {
     /// Partition per particle.
     class: Vec<DofClass>,
+    /// Held components per particle (the body's, at the last factorisation): identity rows of
+    /// K_ff (docs/physics.md §5.11).
+    held: Vec<u8>,
     /// Particle of each free rank.
     free: Vec<usize>,
     /// Particle of each embedded rank.
@@ -216,7 +220,11 @@ pub struct EquilibriumSolver {
 /// particle without such a path (no bond left, or a fragment cut loose from every prescribed
 /// particle) is *detached*: its equations are singular (any rigid motion solves them) and it
 /// carries no force, so it leaves the system.
-fn partition(roles: &[Role], springs: &[Spring]) -> (Vec<DofClass>, Vec<usize>, Vec<usize>) {
+fn partition(
+    roles: &[Role],
+    held: &[u8],
+    springs: &[Spring],
+) -> (Vec<DofClass>, Vec<usize>, Vec<usize>) {
     let np = roles.len();
     // Union–find over free particles joined by intact free–free bonds.
     let mut parent: Vec<usize> = (0..np).collect();
@@ -236,6 +244,13 @@ fn partition(roles: &[Role], springs: &[Spring]) -> (Vec<DofClass>, Vec<usize>, 
         }
     }
     let mut anchored = vec![false; np];
+    // A particle with a held DOF is prescribed in that DOF: it anchors its fragment (§5.11).
+    for p in 0..np {
+        if roles[p] == Role::Free && held[p] != 0 {
+            let r = root(&mut parent, p);
+            anchored[r] = true;
+        }
+    }
     for s in springs {
         for (p, q) in [(s.i, s.j), (s.j, s.i)] {
             if roles[p] == Role::Free && roles[q] != Role::Free {
@@ -264,7 +279,14 @@ fn partition(roles: &[Role], springs: &[Spring]) -> (Vec<DofClass>, Vec<usize>, 
 
 /// Particles `p` whose own bonds leave a direction without stiffness (one bond, or collinear
 /// ones: the 2×2 sum B = Σ k n nᵀ has λ_min ≤ 1e-8 λ_max): the unit null direction of each.
-fn hanging_directions(class: &[DofClass], springs: &[Spring]) -> Vec<(usize, [f64; 2])> {
+///
+/// A particle with one held component hangs in the other if its bonds give that one no
+/// stiffness; one with both held never hangs (docs/physics.md §5.11).
+fn hanging_directions(
+    class: &[DofClass],
+    held: &[u8],
+    springs: &[Spring],
+) -> Vec<(usize, [f64; 2])> {
     let mut b = vec![[0.0f64; 3]; class.len()];
     for s in springs {
         let bl = s.block();
@@ -278,6 +300,22 @@ fn hanging_directions(class: &[DofClass], springs: &[Spring]) -> Vec<(usize, [f6
     for (p, c) in class.iter().enumerate() {
         let DofClass::Free(r) = *c else { continue };
         let [a, o, d] = b[p];
+        match held[p] {
+            0 => {}
+            HOLD_X | HOLD_Y => {
+                // The unheld component's own stiffness.
+                let (kf, dir) = if held[p] == HOLD_X {
+                    (d, [0.0, 1.0])
+                } else {
+                    (a, [1.0, 0.0])
+                };
+                if kf <= 1e-8 * (a + d) {
+                    out.push((r, dir));
+                }
+                continue;
+            }
+            _ => continue,
+        }
         let (m, h) = (0.5 * (a + d), (0.25 * (a - d) * (a - d) + o * o).sqrt());
         let (lmax, lmin) = (m + h, m - h);
         if lmin <= 1e-8 * lmax {
@@ -350,10 +388,17 @@ pub fn residuals(body: &PdBody) -> Result<Residuals> {
     let amax = |v: &[f64; 2]| v[0].abs().max(v[1].abs());
     let scale = lin.iter().map(amax).fold(0.0, f64::max);
     let (mut rl, mut rn) = (0.0f64, 0.0f64);
+    // A held component's force is its reaction, not a residual (docs/physics.md §5.11).
+    let unheld = |v: &[f64; 2], m: u8| -> f64 {
+        let x = if m & HOLD_X == 0 { v[0].abs() } else { 0.0 };
+        let y = if m & HOLD_Y == 0 { v[1].abs() } else { 0.0 };
+        x.max(y)
+    };
+    let held = body.held();
     for (p, role) in body.roles().iter().enumerate() {
         if *role == Role::Free {
-            rl = rl.max(amax(&lin[p]));
-            rn = rn.max(amax(&nl[p]));
+            rl = rl.max(unheld(&lin[p], held[p]));
+            rn = rn.max(unheld(&nl[p], held[p]));
         }
     }
     let rel = |r: f64| {
@@ -370,6 +415,30 @@ pub fn residuals(body: &PdBody) -> Result<Residuals> {
         nonlinear: rel(rn),
         scale: scale / body.vol,
     })
+}
+
+/// The force (N) that holds each particle's held components at the body's displacements, of
+/// its linearised intact bonds: −(bond force + external force) on a held component, 0
+/// elsewhere (docs/physics.md §5.11). At the solution of the equilibrium solver these are the
+/// supports' and load points' reactions (the relaxation's own are
+/// [`PdBody::held_reactions`], from its latest force pass).
+pub fn held_reactions(body: &PdBody) -> Result<Vec<[f64; 2]>> {
+    let (springs, ..) = EquilibriumSolver::read_bonds(body, &[])?;
+    let mut f = linear_forces(&springs, body.displacements());
+    if let Some(ext) = EquilibriumSolver::external_forces(body) {
+        for (fp, e) in f.iter_mut().zip(&ext) {
+            fp[0] += e[0];
+            fp[1] += e[1];
+        }
+    }
+    let held = body.held();
+    Ok(f.iter()
+        .zip(held)
+        .map(|(fp, &m)| {
+            let r = |c: usize| if m & (1 << c) != 0 { -fp[c] } else { 0.0 };
+            [r(0), r(1)]
+        })
+        .collect())
 }
 
 fn faer_error(what: &str, e: impl std::fmt::Debug) -> Error {
@@ -389,7 +458,7 @@ impl EquilibriumSolver {
     /// replay of rank-1 updates on restart (`condensed`).
     pub(super) fn with_revived(body: &PdBody, revived: &[Spring]) -> Result<EquilibriumSolver> {
         let (springs, weak_p, all_pairs) = Self::read_bonds(body, revived)?;
-        let (class, free, embedded) = partition(body.roles(), &springs);
+        let (class, free, embedded) = partition(body.roles(), body.held(), &springs);
         if free.is_empty() {
             return Err(Error::InvalidInput(
                 "equilibrium solver: the body has no free particle with an intact bond".into(),
@@ -406,6 +475,7 @@ impl EquilibriumSolver {
         let symbolic_seconds = t0.elapsed().as_secs_f64();
         let mut me = EquilibriumSolver {
             class,
+            held: body.held().to_vec(),
             free,
             embedded,
             springs,
@@ -437,13 +507,14 @@ impl EquilibriumSolver {
             )));
         }
         let (springs, weak_p, all_pairs) = Self::read_bonds(body, &[])?;
-        let (class, free, embedded) = partition(body.roles(), &springs);
+        let (class, free, embedded) = partition(body.roles(), body.held(), &springs);
         if free.is_empty() {
             return Err(Error::InvalidInput(
                 "equilibrium solver: the body has no free particle with an intact bond".into(),
             ));
         }
         self.springs = springs;
+        self.held = body.held().to_vec();
         if class != self.class {
             self.class = class;
             self.free = free;
@@ -542,6 +613,9 @@ impl EquilibriumSolver {
         let nfree = self.free.len();
         let mut t = Self::lower_pattern(nfree, &self.pattern);
         let mut diag = vec![0.0; 2 * nfree];
+        // A held DOF's row and column are the identity (docs/physics.md §5.11): its coupling
+        // moves to the right-hand side, and its solution is its value to the bit.
+        let held = self.held_dofs();
         for s in &self.springs {
             let bl = s.block();
             let (ci, cj) = (self.class[s.i], self.class[s.j]);
@@ -549,7 +623,9 @@ impl EquilibriumSolver {
                 let DofClass::Free(a) = p else { continue };
                 for r in 0..2 {
                     for c in 0..=r {
-                        t.push(Triplet::new(2 * a + r, 2 * a + c, bl[r][c]));
+                        if !held[2 * a + r] && !held[2 * a + c] {
+                            t.push(Triplet::new(2 * a + r, 2 * a + c, bl[r][c]));
+                        }
                     }
                     diag[2 * a + r] += bl[r][r];
                 }
@@ -557,21 +633,34 @@ impl EquilibriumSolver {
                     if b < a {
                         for r in 0..2 {
                             for c in 0..2 {
-                                t.push(Triplet::new(2 * a + r, 2 * b + c, -bl[r][c]));
+                                if !held[2 * a + r] && !held[2 * b + c] {
+                                    t.push(Triplet::new(2 * a + r, 2 * b + c, -bl[r][c]));
+                                }
                             }
                         }
                     }
                 }
             }
         }
-        let mut sorted = diag.clone();
+        for (i, _) in held.iter().enumerate().filter(|(_, h)| **h) {
+            t.push(Triplet::new(i, i, 1.0));
+        }
+        let mut sorted: Vec<f64> = diag
+            .iter()
+            .zip(&held)
+            .filter(|(_, h)| !**h)
+            .map(|(d, _)| *d)
+            .collect();
+        if sorted.is_empty() {
+            sorted.push(0.0);
+        }
         sorted.sort_by(f64::total_cmp);
         let med = sorted[sorted.len() / 2];
         self.eps = WEAK_SPRING * med;
         // First only the directions in which a particle hangs on collinear bonds; if K_ff is still
         // not positive definite (a mechanism spread over several particles), the rule of the
         // quasi-static reference: both DOFs of every free particle that lost a bond.
-        let hanging: Vec<WeakSpring> = hanging_directions(&self.class, &self.springs)
+        let hanging: Vec<WeakSpring> = hanging_directions(&self.class, &self.held, &self.springs)
             .into_iter()
             .map(|(r, v)| (r, Some(v)))
             .collect();
@@ -596,8 +685,11 @@ impl EquilibriumSolver {
                         tw.push(Triplet::new(2 * r + 1, 2 * r + 1, e * v[1] * v[1]));
                     }
                     None => {
-                        tw.push(Triplet::new(2 * r, 2 * r, e));
-                        tw.push(Triplet::new(2 * r + 1, 2 * r + 1, e));
+                        for i in [2 * r, 2 * r + 1] {
+                            if !held[i] {
+                                tw.push(Triplet::new(i, i, e));
+                            }
+                        }
                     }
                 }
             }
@@ -647,6 +739,22 @@ impl EquilibriumSolver {
             .filter(|c| **c == DofClass::Detached)
             .count();
         Ok(())
+    }
+
+    /// Per unknown (2·free rank + component): whether it is a held DOF (an identity row).
+    fn held_dofs(&self) -> Vec<bool> {
+        let mut h = vec![false; 2 * self.free.len()];
+        for (r, &p) in self.free.iter().enumerate() {
+            h[2 * r] = self.held[p] & HOLD_X != 0;
+            h[2 * r + 1] = self.held[p] & HOLD_Y != 0;
+        }
+        h
+    }
+
+    /// Whether component `c` of particle `p` is held.
+    #[inline]
+    pub(super) fn is_held(&self, p: usize, c: usize) -> bool {
+        self.held[p] & (1 << c) != 0
     }
 
     /// Whether a factor of K_ff holds every mode: a mechanism that rounding left with a tiny
@@ -750,8 +858,12 @@ impl EquilibriumSolver {
         let mut a = Vec::new();
         for (end, sign) in [(s.i, 1.0), (s.j, -1.0)] {
             if let DofClass::Free(r) = self.class[end] {
-                a.push((2 * r, sign * s.n[0]));
-                a.push((2 * r + 1, sign * s.n[1]));
+                // A held component is not an unknown (its row of K_ff is the identity).
+                for c in 0..2 {
+                    if !self.is_held(end, c) {
+                        a.push((2 * r + c, sign * s.n[c]));
+                    }
+                }
             }
         }
         Some((s.k, a))
@@ -766,6 +878,9 @@ impl EquilibriumSolver {
 
     /// Right-hand side f_ext − K_fp u_p (one column) for prescribed displacements per particle
     /// (only non-free entries are read) and external forces per particle (N).
+    ///
+    /// A held component's row is the identity: its entry is its value u; the other rows move
+    /// the held components' coupling to the right (docs/physics.md §5.11).
     fn rhs(&self, u: &[[f64; 2]], ext: Option<&[[f64; 2]]>) -> Mat<f64> {
         let mut b = Mat::<f64>::zeros(2 * self.free.len(), 1);
         if let Some(f) = ext {
@@ -785,6 +900,36 @@ impl EquilibriumSolver {
                     for c in 0..2 {
                         b[(2 * r + c, 0)] += bl[c][0] * u[q][0] + bl[c][1] * u[q][1];
                     }
+                } else if self.held[q] != 0 || self.held[a] != 0 {
+                    // −K_aq u_q on q's held components (q free), −K_aa u_a on a's own.
+                    for c in 0..2 {
+                        for k in 0..2 {
+                            if self.is_held(q, k) {
+                                b[(2 * r + c, 0)] += bl[c][k] * u[q][k];
+                            }
+                            if self.is_held(a, k) {
+                                b[(2 * r + c, 0)] -= bl[c][k] * u[a][k];
+                            }
+                        }
+                    }
+                }
+                if matches!(self.class[q], DofClass::Embedded(_) | DofClass::Fixed)
+                    && self.held[a] != 0
+                {
+                    for c in 0..2 {
+                        for k in 0..2 {
+                            if self.is_held(a, k) {
+                                b[(2 * r + c, 0)] -= bl[c][k] * u[a][k];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        for (r, &p) in self.free.iter().enumerate() {
+            for c in 0..2 {
+                if self.is_held(p, c) {
+                    b[(2 * r + c, 0)] = u[p][c];
                 }
             }
         }
@@ -908,6 +1053,58 @@ impl EquilibriumSolver {
         Ok(self.embedded.iter().map(|&p| f[p]).collect())
     }
 
+    /// The right-hand sides of held values given per column (docs/physics.md §5.11): `entries`
+    /// (particle, component, column, weight) say that held component (p, c) moves by w per unit
+    /// of the column. Rows of unknowns: −K_fh P_h; rows of held DOFs: P_h (their identity rows),
+    /// so that K_ff⁻¹ of it is the response to the columns (n_free_dofs × n_cols).
+    pub(super) fn held_columns(
+        &self,
+        n_cols: usize,
+        entries: &[(usize, usize, usize, f64)],
+    ) -> Result<Mat<f64>> {
+        let np = self.class.len();
+        let mut v = vec![Vec::<(usize, usize, f64)>::new(); np];
+        for &(p, c, col, w) in entries {
+            if p >= np || c > 1 || col >= n_cols || !w.is_finite() {
+                return Err(Error::InvalidInput(format!(
+                    "equilibrium solver: held entry ({p}, {c}, {col}, {w}) outside {np} particles x {n_cols} columns or not finite"
+                )));
+            }
+            if !self.is_held(p, c) || !matches!(self.class[p], DofClass::Free(_)) {
+                return Err(Error::InvalidInput(format!(
+                    "equilibrium solver: component {c} of particle {p} is not held"
+                )));
+            }
+            v[p].push((c, col, w));
+        }
+        let mut b = Mat::<f64>::zeros(2 * self.free.len(), n_cols);
+        for s in &self.springs {
+            let bl = s.block();
+            for (a, q) in [(s.i, s.j), (s.j, s.i)] {
+                let DofClass::Free(r) = self.class[a] else {
+                    continue;
+                };
+                for c in (0..2).filter(|&c| !self.is_held(a, c)) {
+                    // −K_aq v_q (K_aq = −B) and −K_aa v_a (K_aa ∋ +B).
+                    for &(k, col, w) in &v[q] {
+                        b[(2 * r + c, col)] += bl[c][k] * w;
+                    }
+                    for &(k, col, w) in &v[a] {
+                        b[(2 * r + c, col)] -= bl[c][k] * w;
+                    }
+                }
+            }
+        }
+        for (p, list) in v.iter().enumerate() {
+            if let DofClass::Free(r) = self.class[p] {
+                for &(c, col, w) in list {
+                    b[(2 * r + c, col)] += w;
+                }
+            }
+        }
+        Ok(b)
+    }
+
     /// Residuals of the free particles' equilibrium at the body's displacements ([`residuals`]).
     pub fn residuals(&self, body: &PdBody) -> Result<Residuals> {
         self.check_body(body)?;
@@ -941,7 +1138,8 @@ impl EquilibriumSolver {
                 // Row block of a: K_aq = −B on the embedded end q; K_qq += B (once, from q's side).
                 match self.class[a] {
                     DofClass::Free(r) => {
-                        for rc in 0..2 {
+                        // A held component (at rest here) keeps its identity row.
+                        for rc in (0..2).filter(|&rc| !self.is_held(a, rc)) {
                             for cc in 0..2 {
                                 for &(col, w) in &rows[2 * eq + cc] {
                                     kfen[(2 * r + rc, col)] -= bl[rc][cc] * w;

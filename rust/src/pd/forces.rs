@@ -63,7 +63,7 @@ impl PdBody {
             v: &self.adr.v,
             fo: &self.adr.fo,
             ext: self.ext.as_deref(),
-            free: &self.free_mask,
+            free: &self.dof_free,
             present: &self.present_mask,
             n,
             inv_lam: self.adr.inv_lam,

@@ -13,6 +13,7 @@
 //!   - `damage`: the break threshold, damage index, broken/pre-cut counts (§1.4–1.5);
 //!   - `adr`: adaptive dynamic relaxation, paper Eqs. 19–22 (§3): fictitious density,
 //!     damping estimate, velocity update, [`PdBody::iterate`];
+//!   - `held`: held DOFs of free particles (supports and load points in PD, §5.11);
 //!   - `linear`: the linearised bonds ([`LinearBonds`]) and the boundary stiffness (§5.6);
 //!   - [`equilibrium`]: the linearised bonds assembled and factorised, static equilibrium of the
 //!     free particles, the superelement G, S of §5.7 ([`EquilibriumSolver`]);
@@ -33,6 +34,7 @@ mod damage;
 pub mod equilibrium;
 mod forces;
 mod geometry;
+mod held;
 mod kernel;
 mod linear;
 pub mod params;
@@ -45,6 +47,7 @@ pub use body::{AdrStats, LinearBonds, PdBody, PdState};
 pub use condensed::{CondensedRegion, CondensedStats};
 pub use equilibrium::{EquilibriumSolver, Residuals, SecantStats, Superelement};
 pub use geometry::{Precrack, Quad};
+pub use held::{HOLD_X, HOLD_Y};
 pub use params::{
     BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Role, SurfaceCorrection,
     SurfaceReference, VolumeCorrection,

@@ -1,17 +1,35 @@
 //! The full-PD reference (method `fullpd`, docs/design.md §2): one PD body over the whole domain,
 //! loaded through the particles around each loaded master node, with the master kept only as the
 //! displayed field (the mean displacement of the particles around each node).
+//!
+//! Supports and prescribed displacements act on the same particles (docs/physics.md §5.11):
+//! the free particles within a horizon of each node of a support (other than a fully clamped
+//! edge, which the fictitious clamp layer holds) have the support's fixed components held at
+//! 0; those of a displacement-controlled load's nodes have the load's component held at its
+//! displacement (they move together, a rigid punch of the horizon's size), and the load's
+//! reaction is the sum of the forces that hold them.
 
 use std::collections::HashMap;
 
 use super::Model;
-use crate::pd::Role;
+use crate::pd::{Role, HOLD_X, HOLD_Y};
 use crate::{Error, Result};
+
+/// The particles a displacement-controlled load holds: the load (deck order), the held
+/// component (0: x, 1: y), its sign (the load's direction along that axis) and the particles.
+pub(super) struct HeldLoad {
+    pub(super) load: usize,
+    pub(super) comp: usize,
+    pub(super) sign: f64,
+    pub(super) particles: Vec<usize>,
+}
 
 /// Full-PD loading: each loaded master node's force spread over nearby free particles.
 pub(super) struct FullPdLoads {
     /// (master node, particles within a horizon of it).
     spread: Vec<(usize, Vec<usize>)>,
+    /// The displacement-controlled loads' held particles.
+    pub(super) held_loads: Vec<HeldLoad>,
     /// For every master node, particles around it (for the displayed master field).
     around: Vec<Vec<usize>>,
     /// Particles of the body.
@@ -23,14 +41,6 @@ impl Model {
     /// spread in equal shares over the free particles within a horizon of it, and the particles
     /// within 1.5 spacings of every node for the displayed master field.
     pub(super) fn build_fullpd(&mut self) -> Result<()> {
-        if self.master.loads().iter().any(|l| l.is_displacement()) {
-            return Err(Error::Unsupported(
-                "a prescribed displacement (load.displacement_increment or load.displacement) \
-                 with method fullpd: the particles of a load box cannot carry one yet; use \
-                 method nsm or pdfem with the load on a node of a linear element"
-                    .into(),
-            ));
-        }
         let n_el = self.master.mesh().n_elements();
         let all: Vec<usize> = (0..n_el).collect();
         self.add_substructure(all)?;
@@ -69,6 +79,71 @@ impl Model {
         self.master.external_force(1, &mut f1);
         let mut f0 = vec![0.0; self.master.n_dofs()];
         self.master.external_force(0, &mut f0);
+        // Supports (docs/physics.md §5.11): the particles near a supported node, its fixed
+        // components held at 0; a fully clamped edge is the clamp layer's.
+        let supported = self.point_supported_nodes();
+        let mut holds: Vec<(usize, u8)> = Vec::new();
+        let mut owner: HashMap<(usize, usize), String> = HashMap::new();
+        let mut claim = |p: usize, c: usize, who: String| -> Result<()> {
+            if let Some(first) = owner.get(&(p, c)) {
+                return Err(Error::InvalidInput(format!(
+                    "{who} and {first} both act on component {} of the PD particle at {:?} \
+                     (within a horizon of both): move one of them",
+                    ["x", "y"][c],
+                    body.positions()[p]
+                )));
+            }
+            owner.insert((p, c), who);
+            Ok(())
+        };
+        for n in (0..mesh.n_nodes()).filter(|&n| supported[n]) {
+            let mask = (self.master.is_supported(2 * n) as u8) * HOLD_X
+                | (self.master.is_supported(2 * n + 1) as u8) * HOLD_Y;
+            let list = near(mesh.nodes()[n], delta);
+            if list.is_empty() {
+                return Err(Error::InvalidInput(format!(
+                    "no PD particle within a horizon of supported node {n}"
+                )));
+            }
+            for p in list {
+                for c in 0..2 {
+                    if mask & (1 << c) != 0 {
+                        claim(p, c, format!("the support on node {n}"))?;
+                    }
+                }
+                holds.push((p, mask));
+            }
+        }
+        let mut held_loads = Vec::new();
+        for (k, l) in self.master.loads().iter().enumerate() {
+            if !l.is_displacement() {
+                continue;
+            }
+            // The master refuses a skew prescribed direction: it is ±x or ±y.
+            let comp = if l.direction[0] != 0.0 { 0 } else { 1 };
+            let mut particles: Vec<usize> = Vec::new();
+            for &n in &l.nodes {
+                let list = near(mesh.nodes()[n], delta);
+                if list.is_empty() {
+                    return Err(Error::InvalidInput(format!(
+                        "no PD particle within a horizon of node {n} of load[{k}]"
+                    )));
+                }
+                particles.extend(list);
+            }
+            particles.sort_unstable();
+            particles.dedup();
+            for &p in &particles {
+                claim(p, comp, format!("load[{k}]"))?;
+                holds.push((p, 1 << comp));
+            }
+            held_loads.push(HeldLoad {
+                load: k,
+                comp,
+                sign: l.direction[comp].signum(),
+                particles,
+            });
+        }
         let mut spread = Vec::new();
         for n in 0..mesh.n_nodes() {
             if f1[2 * n] != 0.0 || f1[2 * n + 1] != 0.0 || f0[2 * n] != 0.0 || f0[2 * n + 1] != 0.0
@@ -79,6 +154,21 @@ impl Model {
                         "no PD particle within a horizon of loaded node {n}"
                     )));
                 }
+                for &p in &list {
+                    for c in 0..2 {
+                        if (f1[2 * n + c] != 0.0 || f0[2 * n + c] != 0.0)
+                            && owner.contains_key(&(p, c))
+                        {
+                            return Err(Error::InvalidInput(format!(
+                                "the force on node {n} would act on the PD particle at {:?}, \
+                                 whose {} component {} holds: move the load or the support",
+                                body.positions()[p],
+                                ["x", "y"][c],
+                                owner[&(p, c)]
+                            )));
+                        }
+                    }
+                }
                 spread.push((n, list));
             }
         }
@@ -86,12 +176,46 @@ impl Model {
             .map(|n| near(mesh.nodes()[n], 1.5 * dx))
             .collect();
         let np = body.n_particles();
+        let body = self.subs[0].body_mut();
+        for (p, mask) in holds {
+            body.hold(p, mask, [0.0; 2])?;
+        }
         self.fullpd = Some(FullPdLoads {
             spread,
+            held_loads,
             around,
             n_particles: np,
         });
+        self.impose_fullpd_displacements(0)?;
         self.equip_fullpd(None)
+    }
+
+    /// Set the held particles of the displacement-controlled loads to their values at step
+    /// `n` (docs/physics.md §5.11).
+    pub(super) fn impose_fullpd_displacements(&mut self, n: u64) -> Result<()> {
+        let lam = self.master.load_magnitudes(n);
+        let loads = self.fullpd.as_ref().expect("full PD loads");
+        let body = self.subs[0].body_mut();
+        for h in &loads.held_loads {
+            let mut u = [0.0; 2];
+            u[h.comp] = h.sign * lam[h.load];
+            for &p in &h.particles {
+                body.set_held(p, u)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The reactions of the deck's loads from the forces that hold the particles (`held`: per
+    /// particle, [`crate::pd::PdBody::held_reactions`]): R = Σ sign · holding force along the
+    /// load's axis (docs/physics.md §5.9, §5.11), 0 for force loads; set as the master's.
+    pub(super) fn set_fullpd_reactions(&mut self, held: &[[f64; 2]]) -> Result<()> {
+        let loads = self.fullpd.as_ref().expect("full PD loads");
+        let mut r = vec![0.0; self.master.n_loads()];
+        for h in &loads.held_loads {
+            r[h.load] = h.sign * h.particles.iter().map(|&p| held[p][h.comp]).sum::<f64>();
+        }
+        self.master.set_reactions(&r)
     }
 
     /// One full-PD step `n`: spread F^n over the loaded particles, relax the body (the ADR mode of
@@ -100,10 +224,15 @@ impl Model {
     pub(super) fn step_fullpd(&mut self, n: u64) -> Result<usize> {
         let force = self.spread_nodal_forces(&self.fext.clone());
         let adr = self.options.adr;
+        self.impose_fullpd_displacements(n)?;
         let sub = &mut self.subs[0];
         sub.body_mut().set_external_forces(&force)?;
         let stats = self.team.install(|| adr.relax(sub.body_mut()));
         sub.newly_broken = stats.newly_broken;
+        if self.master.is_displacement_controlled() {
+            let held = self.subs[0].body().held_reactions();
+            self.set_fullpd_reactions(&held)?;
+        }
         self.display_fullpd_field(n + 1)?;
         Ok(stats.newly_broken)
     }
@@ -123,10 +252,14 @@ impl Model {
         force
     }
 
-    /// The particle forces of the deck's loads at magnitudes `lam` (one per load, deck order).
+    /// The particle forces of the deck's loads at magnitudes `lam` (one per load, deck order);
+    /// a displacement-controlled load exerts none (it holds its particles).
     pub(super) fn fullpd_force_of(&self, lam: &[f64]) -> Vec<[f64; 2]> {
         let mut f = vec![0.0; self.master.n_dofs()];
         for (l, &m) in self.master.loads().iter().zip(lam) {
+            if l.is_displacement() {
+                continue;
+            }
             let per_node = m / l.nodes.len() as f64;
             for &n in &l.nodes {
                 f[2 * n] += per_node * l.direction[0];

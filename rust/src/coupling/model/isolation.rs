@@ -159,7 +159,7 @@ impl Model {
     /// Per master node: whether a support fixes it other than as part of a fully clamped
     /// boundary edge (the supports a PD body cannot hold yet; docs/decisions.md, "Displacement
     /// control").
-    fn point_supported_nodes(&self) -> Vec<bool> {
+    pub(super) fn point_supported_nodes(&self) -> Vec<bool> {
         let mesh = self.master.mesh();
         let mut on_clamped_edge = vec![false; mesh.n_nodes()];
         for (_, [a, b]) in mesh.boundary_edges() {
@@ -185,6 +185,11 @@ impl Model {
         if self.options.method == Method::Fe {
             return Ok(());
         }
+        if self.options.method == Method::FullPd {
+            // Full PD holds the particles near a supported node and spreads its loads over
+            // those near a loaded node (docs/physics.md §5.11).
+            return Ok(());
+        }
         let mesh = self.master.mesh();
         let supported = self.point_supported_nodes();
         let mut has_linear = vec![false; mesh.n_nodes()];
@@ -202,10 +207,6 @@ impl Model {
                     mesh.nodes()[n]
                 )));
             }
-        }
-        if self.options.method == Method::FullPd {
-            // Full PD spreads its loads over the particles near the loaded nodes.
-            return Ok(());
         }
         let loaded_nodes = self.loaded_nodes();
         for n in 0..mesh.n_nodes() {

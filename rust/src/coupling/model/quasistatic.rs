@@ -527,6 +527,10 @@ impl Model {
             }
         };
         sub.newly_broken = newly;
+        if self.master.is_displacement_controlled() {
+            let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
+            self.set_fullpd_reactions(&held)?;
+        }
         self.display_fullpd_field(to)?;
         Ok((newly, end))
     }
@@ -546,13 +550,27 @@ impl Model {
                 self.fullpd_force_of(&lam)
             })
             .collect();
+        // A displacement-controlled load's column moves its held particles (§5.11).
+        let held_cols: Vec<(usize, usize, usize, f64)> = self
+            .fullpd
+            .as_ref()
+            .expect("full PD loads")
+            .held_loads
+            .iter()
+            .flat_map(|h| h.particles.iter().map(|&p| (p, h.comp, h.load, h.sign)))
+            .collect();
         let sub = &mut self.subs[0];
         if sub.body().params().softening() {
             return Err(Error::InvalidInput(
                 crate::pd::condensed::SOFTENING_UNSUPPORTED.into(),
             ));
         }
-        let region = CondensedRegion::with_forces(sub.body_mut(), columns, log.unwrap_or(&[]))
+        let region = CondensedRegion::with_forces(
+            sub.body_mut(),
+            columns,
+            held_cols,
+            log.unwrap_or(&[]),
+        )
             .map_err(|e| match e {
                 Error::Unsupported(_) => Error::Unsupported(
                     "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
