@@ -49,7 +49,6 @@ def run(tmp_path: Path, text: str, name: str = "deck") -> tuple[dict, Path]:
         (deck_text(load="value = 1.0\ndisplacement = 1e-6"), "load[0].displacement"),
         (deck_text(load="displacement = 1e-6").replace("direction = [0.0, -1.0]", "direction = [1.0, -1.0]"),
          "load[0].direction"),
-        (deck_text(load="displacement = 1e-6", method="fullpd"), "load[0].displacement"),
         (deck_text(extra_analysis="").replace('stop_at = "max_steps"', 'stop_at = "load_drop"'), "analysis.stop_at"),
         (deck_text(load="displacement = 1e-6", extra_analysis="stop_fraction = 1.5"), "analysis.stop_fraction"),
         (deck_text(tail='[[observe]]\nname = "a"\nfrom = [1.5, 0.1]\ndirection = [0.0, 1.0]\n'), "observe[0].from"),

@@ -531,12 +531,6 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
                     f"load[{i}].direction",
                     f"{d}: a prescribed displacement acts along x or y (e.g. [0, -1])",
                 )
-            if method == "fullpd":
-                chk.add(
-                    f"load[{i}].{given[0]}",
-                    "a prescribed displacement is not available with method fullpd yet (its load "
-                    "boxes act on PD particles); use method nsm or pdfem",
-                )
 
     for name in ("support", "load"):
         for i, item in enumerate(view.get(name) or []):

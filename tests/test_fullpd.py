@@ -1,0 +1,146 @@
+"""Full PD with supports and prescribed displacements on its particles (docs/physics.md §5.11,
+rust/src/coupling/model/fullpd.rs): a simply supported beam, its pin and roller and its
+displacement-controlled load point held on the particles within a horizon of their nodes.
+The body-level checks (the reaction of a held displacement equals the force that gives it, held
+values exact, ADR against the equilibrium solver) are the unit tests of rust/src/pd/held.rs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_run import cli
+
+# A 250 x 80 mm beam on supports 200 mm apart, loaded at mid-span on the top: the mixed-mode
+# beam's geometry (examples/mixed_mode_beam.toml) at 2.5 mm spacing: 100 x 32 particles.
+BEAM = """
+title = "three-point bend, full PD"
+[material]
+youngs_modulus = 33.8e9
+poissons_ratio = 0.3333333333
+density = 2346.0
+thickness = 0.05
+[mesh]
+x = [0.0, 0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.175, 0.2, 0.225, 0.25]
+y = [0.0, 0.04, 0.08]
+[[support]]
+box = [0.025, 0.0, 0.025, 0.0]
+fix = ["x", "y"]
+[[support]]
+box = [0.225, 0.0, 0.225, 0.0]
+fix = ["y"]
+[[load]]
+box = [0.125, 0.08, 0.125, 0.08]
+direction = [0.0, -1.0]
+{load}
+[[observe]]
+name = "deflection"
+from = [0.125, 0.0]
+direction = [0.0, -1.0]
+[peridynamics]
+spacing = 0.0025
+horizon = 0.0075
+kernel = "huang"
+critical_stretch = {s0}
+{extra_pd}
+[analysis]
+method = "fullpd"
+scheme = "{scheme}"
+max_steps = {steps}
+record_every = {record}
+{extra_analysis}
+[output]
+vtk = false
+plots = false
+"""
+
+
+def beam(*, load="displacement = 2e-6", s0="1.0", scheme="quasistatic", steps=1, record=1,
+         extra_pd="", extra_analysis="") -> str:
+    return BEAM.format(load=load, s0=s0, scheme=scheme, steps=steps, record=record,
+                       extra_pd=extra_pd, extra_analysis=extra_analysis)
+
+
+def run(tmp_path: Path, text: str, name: str) -> tuple[dict, Path]:
+    deck = tmp_path / f"{name}.toml"
+    deck.write_text(text)
+    out = tmp_path / name
+    p = cli("run", deck, "--out", out, "--quiet", "--threads", "1")
+    assert p.returncode == 0, p.stderr
+    return json.loads((out / "summary.json").read_text()), out
+
+
+def last_row(out: Path) -> dict:
+    import csv
+
+    with open(out / "history.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {k: float(v) for k, v in rows[-1].items()}
+
+
+def test_equilibrium_reaction_is_the_relaxed_one_and_linear(tmp_path: Path):
+    # The quasi-static (linearised, factorised) reaction of a held load point against ADR
+    # relaxed to a tight tolerance at the same prescribed displacement (the nonlinear bond
+    # force: they differ by the linearisation, O(strain) ~ 1e-5 here; measured 1.6e-5); and twice the
+    # displacement gives twice the reaction.
+    qs, out_qs = run(tmp_path, beam(), "qs")
+    qs2, out_qs2 = run(tmp_path, beam(load="displacement = 4e-6"), "qs2")
+    adr, out_adr = run(
+        tmp_path,
+        beam(scheme="explicit", extra_pd="adr_tolerance = 1e-9\nadr_max_iterations = 200000"),
+        "adr",
+    )
+    r_qs, r_qs2, r_adr = (last_row(o)["load"] for o in (out_qs, out_qs2, out_adr))
+    assert r_qs > 0.0
+    assert abs(r_qs2 - 2.0 * r_qs) <= 1e-9 * r_qs
+    print(f"reaction: equilibrium {r_qs:.9e} N, ADR {r_adr:.9e} N, rel {abs(r_adr - r_qs) / r_qs:.2e}")
+    assert abs(r_adr - r_qs) <= 1e-4 * r_qs, (r_adr, r_qs)
+    # The beam's stiffness P/δ is of the order of beam theory's 48 E I / L^3 (shear and the
+    # punch make it softer): a sanity bound, not a reference.
+    e, t, h, span = 33.8e9, 0.05, 0.08, 0.2
+    k_beam = 48 * e * t * h**3 / 12 / span**3
+    assert 0.2 * k_beam < r_qs / 2e-6 < 1.2 * k_beam, (r_qs / 2e-6, k_beam)
+    # The held load point (the particles within a horizon of it) moved by exactly the
+    # prescribed value, and the pin's by exactly nothing; the roller's slid along x.
+    assert qs["control"] == "displacement"
+    z = np.load(out_qs / "final_state.npz")
+    x, u = z["pd_x"], z["pd_u"]
+    near = lambda p: np.hypot(x[:, 0] - p[0], x[:, 1] - p[1]) <= 0.0075 * (1 + 1e-9)
+    assert near((0.125, 0.08)).sum() > 5
+    assert np.all(u[near((0.125, 0.08)), 1] == -2e-6)
+    assert np.all(u[near((0.025, 0.0))] == 0.0)
+    assert np.all(u[near((0.225, 0.0)), 1] == 0.0)
+    assert np.all(np.abs(u[near((0.225, 0.0)), 0]) > 1e-8)
+
+
+def test_displacement_control_follows_the_crack_past_the_peak(tmp_path: Path):
+    # Brittle bonds: the load rises, peaks and drops as the crack runs from mid-span; the
+    # peak is the largest equilibrium reaction, and the run stops at the load drop.
+    s, out = run(
+        tmp_path,
+        beam(load="displacement_increment = 2e-6", s0="4e-4", steps=200,
+             extra_analysis='stop_at = "load_drop"\nstop_fraction = 0.2'),
+        "crack",
+    )
+    assert s["peak_load"] > 0.0
+    assert s["ultimate_load"] == s["peak_load"]
+    assert s["load_drop_load"] < 0.2 * s["peak_load"]
+    assert s["first_failure_load"] <= s["peak_load"] * (1 + 1e-12)
+
+
+@pytest.mark.parametrize(
+    "tail, key",
+    [
+        # A force on the pin's particles: the support would swallow it.
+        ("[[load]]\nbox = [0.025, 0.0, 0.025, 0.0]\ndirection = [0.0, 1.0]\nvalue = 10.0\n",
+         "the support on node"),
+    ],
+)
+def test_two_entries_on_one_particle_are_refused(tmp_path: Path, tail: str, key: str):
+    deck = tmp_path / "bad.toml"
+    deck.write_text(beam() + tail)
+    p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert key in p.stderr and "Traceback" not in p.stderr, p.stderr
