@@ -82,6 +82,10 @@ pub struct Substructure {
     pub(crate) force: Vec<f64>,
     /// Local slots of the 4 nodes of each replaced element (for K_s D_s).
     elem_slots: Vec<[usize; 4]>,
+    /// Held components (docs/physics.md §5.11): (particle, component, slot) of the free
+    /// particles within a horizon of a master node of the region that a support or a
+    /// prescribed displacement holds; they follow that node's DOF.
+    pub(crate) held: Vec<(usize, usize, usize)>,
     /// Damage at creation (pre-cuts only): damage beyond it is "run damage".
     pub(crate) initial_damage: Vec<f64>,
     /// Free-surface labels for the through-crack test.
@@ -100,6 +104,55 @@ pub struct Substructure {
     dirty: bool,
     /// An error of the last exchange (exchanges run in parallel; the model reports it).
     pub(crate) failure: Option<Error>,
+}
+
+/// Hold the components `mask` of the free particles within `horizon` of each node of
+/// `held_nodes` that has a slot here (docs/physics.md §5.11): returns (particle, component,
+/// slot). Two nodes on one component of one particle are refused, naming both.
+fn hold_near_nodes(
+    body: &mut PdBody,
+    mesh: &crate::fe::Mesh,
+    slot_of: &HashMap<usize, usize>,
+    held_nodes: &[(usize, u8)],
+    horizon: f64,
+) -> Result<Vec<(usize, usize, usize)>> {
+    let mut out = Vec::new();
+    let mut owner: HashMap<(usize, usize), usize> = HashMap::new();
+    for &(n, mask) in held_nodes {
+        let Some(&slot) = slot_of.get(&n) else {
+            continue;
+        };
+        let xn = mesh.nodes()[n];
+        let near: Vec<usize> = (0..body.n_particles())
+            .filter(|&p| body.roles()[p] == Role::Free)
+            .filter(|&p| {
+                let x = body.positions()[p];
+                (x[0] - xn[0]).hypot(x[1] - xn[1]) <= horizon * (1.0 + 1e-9)
+            })
+            .collect();
+        if near.is_empty() {
+            return Err(Error::InvalidInput(format!(
+                "node {n} at {xn:?}: no free PD particle within a horizon of it to carry its \
+                 support or prescribed displacement"
+            )));
+        }
+        for p in near {
+            body.hold(p, mask, [0.0; 2])?;
+            for c in (0..2).filter(|&c| mask & (1 << c) != 0) {
+                if let Some(&m) = owner.get(&(p, c)) {
+                    return Err(Error::InvalidInput(format!(
+                        "nodes {m} and {n} both hold component {} of the PD particle at {:?} \
+                         (within a horizon of both): their supports or loads overlap",
+                        ["x", "y"][c],
+                        body.positions()[p]
+                    )));
+                }
+                owner.insert((p, c), n);
+                out.push((p, c, slot));
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Fictitious clamp quad beyond a fully fixed boundary edge a→b (ccw in its element): the fixed
@@ -132,12 +185,17 @@ impl Substructure {
     ///
     /// Auxiliary elements are the non-replaced elements sharing a node with the region; where a
     /// region edge lies on a fully clamped boundary a fictitious clamp quad holds fixed particles.
+    ///
+    /// `held_nodes` (master node, component mask): the region's nodes whose support or
+    /// prescribed displacement acts on its particles (docs/physics.md §5.11); nodes of other
+    /// regions are ignored.
     pub fn build(
         master: &Master,
         elements: &[usize],
         layout: &PdLayout,
         clamped_node: &[bool],
         sides: &BoundarySides,
+        held_nodes: &[(usize, u8)],
     ) -> Result<Substructure> {
         let mesh = master.mesh();
         let set: BTreeSet<usize> = elements.iter().copied().collect();
@@ -212,7 +270,7 @@ impl Substructure {
             &hosts,
             &layout.precracks,
         )?;
-        let body = PdBody::new(particles, p, &layout.precracks)?;
+        let mut body = PdBody::new(particles, p, &layout.precracks)?;
 
         let mut embedding = Embedding::new();
         let mut row_element = Vec::new();
@@ -246,8 +304,9 @@ impl Substructure {
                 ]
             })
             .collect();
+        let held = hold_near_nodes(&mut body, mesh, &slot_of, held_nodes, p.horizon)?;
         let initial_damage = body.damage();
-        let free_mask: Vec<bool> = roles.iter().map(|r| *r == Role::Free).collect();
+        let free_mask: Vec<bool> = body.roles().iter().map(|r| *r == Role::Free).collect();
         let free = (0..body.n_particles()).filter(|&i| free_mask[i]).collect();
         let (o, dx) = (layout.origin, p.spacing);
         let centre = |k: [i64; 2]| {
@@ -268,6 +327,7 @@ impl Substructure {
             nodes,
             force: vec![0.0; 2 * n_nodes],
             elem_slots,
+            held,
             initial_damage,
             labels,
             newly_broken: 0,
@@ -358,9 +418,14 @@ impl Substructure {
             }
         }
         let n = self.nodes.len();
+        let held: Vec<(usize, usize, usize, f64)> = self
+            .held
+            .iter()
+            .map(|&(p, c, slot)| (p, c, 2 * slot + c, 1.0))
+            .collect();
         self.region = Some(match log {
-            None => CondensedRegion::new(&self.body, n, basis)?,
-            Some(log) => CondensedRegion::restore(&mut self.body, n, basis, log)?,
+            None => CondensedRegion::new(&self.body, n, basis, held)?,
+            Some(log) => CondensedRegion::restore(&mut self.body, n, basis, held, log)?,
         });
         // A fresh region's body holds its starting field (e.g. the master's, adaptive NSM), not
         // the equilibrium: the next sync writes it. A restored body holds the run's solution.
@@ -449,6 +514,14 @@ impl Substructure {
         self.force.fill(0.0);
         self.embedding
             .scatter_forces(self.body.boundary_forces(), &mut self.force);
+        if !self.held.is_empty() {
+            // A held component's bond force goes to its node's DOF, as an embedded particle's
+            // does through N (weight 1, docs/physics.md §5.11): −(its holding force).
+            let r = self.body.held_reactions();
+            for &(p, c, slot) in &self.held {
+                self.force[2 * slot + c] -= r[p][c];
+            }
+        }
         if with_ks {
             self.add_linear_response(d, master);
         }
@@ -461,6 +534,13 @@ impl Substructure {
         for r in 0..emb.rows() {
             let u = emb.interpolate(r, d);
             self.body.set_prescribed(emb.particle[r], u);
+        }
+        // Held components follow their node's DOF (docs/physics.md §5.11).
+        for &(p, c, slot) in &self.held {
+            let n = self.nodes[slot];
+            let mut u = self.body.displacements()[p];
+            u[c] = d[2 * n + c];
+            let _ = self.body.set_held(p, u);
         }
     }
 

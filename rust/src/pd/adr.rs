@@ -477,9 +477,7 @@ impl PdBody {
             .collect();
         let work = |p: &mut AdrRows| {
             let r = p.a..p.a + p.u[0].len();
-            for (comp, (f, e, free)) in [(fx, ex, free_x), (fy, ey, free_y)]
-                .into_iter()
-                .enumerate()
+            for (comp, (f, e, free)) in [(fx, ex, free_x), (fy, ey, free_y)].into_iter().enumerate()
             {
                 adr_update(
                     p.u[comp],

@@ -145,8 +145,17 @@ impl CondensedRegion {
     /// Factorise and condense `body` on `2 · n_nodes` boundary columns: every embedded particle p
     /// follows u_p = Σ w D_slot over its `basis` entries (p, slot, w) (paper Eq. 11); fixed
     /// particles stay at rest. Refused for `bond_factor = "paper"` (no symmetric linearisation).
-    pub fn new(body: &PdBody, n_nodes: usize, basis: Vec<(usize, usize, f64)>) -> Result<Self> {
-        Self::build(body, n_nodes, basis, &[])
+    ///
+    /// `held` (particle, component, column, value per unit of the column) ties held components
+    /// to the columns (docs/physics.md §5.11: a master node's support or prescribed displacement
+    /// acting on the particles near it); held components without an entry stay at rest.
+    pub fn new(
+        body: &PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        held: Vec<(usize, usize, usize, f64)>,
+    ) -> Result<Self> {
+        Self::build(body, n_nodes, basis, held, &[])
     }
 
     /// A region loaded by external forces instead of an embedding (full PD in the quasi-static
@@ -237,10 +246,11 @@ impl CondensedRegion {
         body: &mut PdBody,
         n_nodes: usize,
         basis: Vec<(usize, usize, f64)>,
+        held: Vec<(usize, usize, usize, f64)>,
         log: &[[usize; 2]],
     ) -> Result<Self> {
         let revived = Self::revived(body, log)?;
-        let mut me = Self::build(body, n_nodes, basis, &revived)?;
+        let mut me = Self::build(body, n_nodes, basis, held, &revived)?;
         me.replay(body, &revived)?;
         Ok(me)
     }
@@ -249,6 +259,7 @@ impl CondensedRegion {
         body: &PdBody,
         n_nodes: usize,
         basis: Vec<(usize, usize, f64)>,
+        held_cols: Vec<(usize, usize, usize, f64)>,
         revived: &[Spring],
     ) -> Result<Self> {
         let solver = EquilibriumSolver::with_revived(body, revived)?;
@@ -258,7 +269,7 @@ impl CondensedRegion {
             n_cols: 2 * n_nodes,
             basis,
             forces: None,
-            held_cols: Vec::new(),
+            held_cols,
             g: Vec::new(),
             s: Vec::new(),
             watched: Vec::new(),
@@ -334,7 +345,9 @@ impl CondensedRegion {
             entries.push((2 * e, 2 * slot, w));
             entries.push((2 * e + 1, 2 * slot + 1, w));
         }
-        let se = self.solver.condense(self.n_cols, &entries)?;
+        let se = self
+            .solver
+            .condense(self.n_cols, &entries, &self.held_cols)?;
         let (nf, nc) = (se.g.nrows(), self.n_cols);
         self.g = vec![0.0; nf * nc];
         for c in 0..nc {
@@ -897,7 +910,7 @@ impl CondensedRegion {
 mod tests {
     use super::*;
     use crate::pd::params::{Failure, PdParams};
-    use crate::pd::test_util::collared;
+    use crate::pd::test_util::{collared, corner_basis};
 
     /// A collared block with breakable bonds (s0 = 1e-4) and the bilinear basis of its bounding
     /// box's four corners (8 columns).
@@ -907,28 +920,7 @@ mod tests {
             ..PdParams::paper()
         };
         let body = collared(nx, ny, 3, &params);
-        let x = body.positions();
-        let (lo, hi) = x
-            .iter()
-            .fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| {
-                (
-                    [lo[0].min(p[0]), lo[1].min(p[1])],
-                    [hi[0].max(p[0]), hi[1].max(p[1])],
-                )
-            });
-        let mut basis = Vec::new();
-        for p in 0..body.n_particles() {
-            if body.roles()[p] == Role::Embedded {
-                let s = (x[p][0] - lo[0]) / (hi[0] - lo[0]);
-                let t = (x[p][1] - lo[1]) / (hi[1] - lo[1]);
-                for (slot, w) in [(1.0 - s) * (1.0 - t), s * (1.0 - t), s * t, (1.0 - s) * t]
-                    .into_iter()
-                    .enumerate()
-                {
-                    basis.push((p, slot, w));
-                }
-            }
-        }
+        let basis = corner_basis(&body);
         (body, basis)
     }
 
@@ -970,7 +962,7 @@ mod tests {
         let (_, basis) = region(14, 10);
         let d = boundary(1.5, 0.02);
         let mut a = mk();
-        let mut reg = CondensedRegion::new(&a, 4, basis.clone()).unwrap();
+        let mut reg = CondensedRegion::new(&a, 4, basis.clone(), Vec::new()).unwrap();
         reg.equilibrate(&mut a, &d, 0.05).unwrap();
         reg.write(&mut a, &d);
         let mut b = mk();
@@ -1010,7 +1002,7 @@ mod tests {
     #[test]
     fn rank_one_updates_match_a_fresh_factorisation() {
         let (mut body, basis) = region(14, 10);
-        let mut reg = CondensedRegion::new(&body, 4, basis.clone()).unwrap();
+        let mut reg = CondensedRegion::new(&body, 4, basis.clone(), Vec::new()).unwrap();
         // Break a dozen watched bonds spread over the list, a free–embedded one among them.
         let n = reg.watched.len();
         let mut picked = 0;
@@ -1022,7 +1014,7 @@ mod tests {
         }
         assert_eq!(reg.stats().updates, picked);
         assert_eq!(reg.stats().factorisations, 1, "no refactor expected");
-        let fresh = CondensedRegion::new(&body, 4, basis).unwrap();
+        let fresh = CondensedRegion::new(&body, 4, basis, Vec::new()).unwrap();
         assert!(
             rel_diff(&reg.g, &fresh.g) < 1e-9,
             "G {}",
@@ -1073,7 +1065,7 @@ mod tests {
         let mut runs = Vec::new();
         for watch in [true, false] {
             let mut body = body0.clone();
-            let mut reg = CondensedRegion::new(&body, 4, basis.clone()).unwrap();
+            let mut reg = CondensedRegion::new(&body, 4, basis.clone(), Vec::new()).unwrap();
             reg.set_watch(watch);
             let mut per_step = Vec::new();
             for n in 0..600 {
@@ -1109,7 +1101,7 @@ mod tests {
     #[test]
     fn restore_replays_the_log_bit_for_bit() {
         let (mut body, basis) = region(14, 10);
-        let mut reg = CondensedRegion::new(&body, 4, basis.clone()).unwrap();
+        let mut reg = CondensedRegion::new(&body, 4, basis.clone(), Vec::new()).unwrap();
         let mut t = 0.0;
         while reg.stats().breaks < 5 {
             t += 0.01;
@@ -1122,11 +1114,18 @@ mod tests {
         // A fresh body (as a restart builds it) with the run's state put back.
         let (mut fresh, _) = region(14, 10);
         fresh.restore_state(&body.state_vectors()).unwrap();
-        let back = CondensedRegion::restore(&mut fresh, 4, basis, &log).unwrap();
+        let back = CondensedRegion::restore(&mut fresh, 4, basis, Vec::new(), &log).unwrap();
         assert!(back.g == reg.g && back.s == reg.s && back.a_norm == reg.a_norm);
         assert_eq!(back.update_log(), log);
         // A log naming an intact bond is refused.
         let w = back.watched.iter().find(|w| w.alive).unwrap().spring;
-        assert!(CondensedRegion::restore(&mut fresh, 4, reg.basis.clone(), &[[w.i, w.j]]).is_err());
+        assert!(CondensedRegion::restore(
+            &mut fresh,
+            4,
+            reg.basis.clone(),
+            Vec::new(),
+            &[[w.i, w.j]]
+        )
+        .is_err());
     }
 }

@@ -1114,7 +1114,19 @@ impl EquilibriumSolver {
     /// Condense on `n_cols` boundary columns: the embedding N as entries (row, column, value)
     /// with row = 2·(embedded rank) + component (duplicates add), the fixed particles at rest.
     /// Returns G = −K_ff⁻¹ K_fe N and S = Nᵀ (K_ee + K_ef G) N (docs/physics.md §5.7).
-    pub fn condense(&self, n_cols: usize, basis: &[(usize, usize, f64)]) -> Result<Superelement> {
+    ///
+    /// `held` (particle, component, column, value per unit of the column) ties held components
+    /// to the columns too (docs/physics.md §5.11: a support or a load point of the master on PD
+    /// particles); held components without an entry stay at rest. Then, with P the basis of
+    /// every prescribed DOF (embedded and held) and U = [G; P] the response per column,
+    /// S = Pᵀ K U: the embedded rows as above plus their coupling to the held components, and
+    /// the held rows Σ w (K U)_h.
+    pub fn condense(
+        &self,
+        n_cols: usize,
+        basis: &[(usize, usize, f64)],
+        held: &[(usize, usize, usize, f64)],
+    ) -> Result<Superelement> {
         let ne = 2 * self.embedded.len();
         let mut rows: Vec<Vec<(usize, f64)>> = vec![Vec::new(); ne];
         for &(r, c, v) in basis {
@@ -1168,6 +1180,15 @@ impl EquilibriumSolver {
             }
         }
         let mut g = kfen.clone();
+        if !held.is_empty() {
+            // Rows of unknowns: K_fh P_h more; held rows: −P_h (so that G_h = P_h).
+            let hb = self.held_columns(n_cols, held)?;
+            for c in 0..n_cols {
+                for (x, &y) in g.col_as_slice_mut(c).iter_mut().zip(hb.col_as_slice(c)) {
+                    *x -= y;
+                }
+            }
+        }
         self.solve_in_place(&mut g);
         for c in 0..n_cols {
             for v in g.col_as_slice_mut(c) {
@@ -1183,7 +1204,71 @@ impl EquilibriumSolver {
                 }
             }
         }
+        if !held.is_empty() {
+            self.add_held_stiffness(&mut s, &rows, &g, held);
+        }
         Ok(Superelement { g, s })
+    }
+
+    /// The held components' part of S = Pᵀ K U (`condense`): the embedded rows' coupling to the
+    /// held components, Nᵀ K_eh P_h, and the held rows, P_hᵀ (K U)_h, bond by bond, with U the
+    /// response per column (G on free particles, held rows included; N on embedded ones).
+    fn add_held_stiffness(
+        &self,
+        s: &mut Mat<f64>,
+        emb_rows: &[Vec<(usize, f64)>],
+        g: &Mat<f64>,
+        held: &[(usize, usize, usize, f64)],
+    ) {
+        let n_cols = s.ncols();
+        let np = self.class.len();
+        let mut hrow = vec![Vec::<(usize, usize, f64)>::new(); np];
+        for &(p, c, col, w) in held {
+            hrow[p].push((c, col, w));
+        }
+        // U row of component c of particle p.
+        let u_row = |p: usize, c: usize, out: &mut [f64]| {
+            out.iter_mut().for_each(|x| *x = 0.0);
+            match self.class[p] {
+                DofClass::Free(r) => {
+                    for (b, x) in out.iter_mut().enumerate() {
+                        *x = g[(2 * r + c, b)];
+                    }
+                }
+                DofClass::Embedded(e) => {
+                    for &(col, w) in &emb_rows[2 * e + c] {
+                        out[col] += w;
+                    }
+                }
+                _ => {}
+            }
+        };
+        let (mut ua, mut uq) = (vec![0.0; n_cols], vec![0.0; n_cols]);
+        for sp in &self.springs {
+            let bl = sp.block();
+            for (a, q) in [(sp.i, sp.j), (sp.j, sp.i)] {
+                // Held rows of a: w · Σ_k B[c][k] (U_a,k − U_q,k).
+                for &(c, col, w) in &hrow[a] {
+                    for k in 0..2 {
+                        u_row(a, k, &mut ua);
+                        u_row(q, k, &mut uq);
+                        for b in 0..n_cols {
+                            s[(col, b)] += w * bl[c][k] * (ua[b] - uq[b]);
+                        }
+                    }
+                }
+                // Embedded rows of a coupled to q's held components: K_(a,c),(q,k) = −B[c][k].
+                if let DofClass::Embedded(e) = self.class[a] {
+                    for &(k, hcol, hw) in &hrow[q] {
+                        for c in 0..2 {
+                            for &(col, w) in &emb_rows[2 * e + c] {
+                                s[(col, hcol)] -= w * bl[c][k] * hw;
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -1484,7 +1569,7 @@ mod tests {
                 }
             }
         }
-        let se = eq.condense(8, &basis).unwrap();
+        let se = eq.condense(8, &basis, &[]).unwrap();
         let smax = (0..8)
             .flat_map(|a| (0..8).map(move |c| (a, c)))
             .map(|(a, c)| se.s(a, c).abs())

@@ -162,7 +162,10 @@ mod tests {
         let (mut loaded, right) = strip(&params);
         let f = pull(&loaded, &right);
         loaded.set_external_forces(&f).unwrap();
-        EquilibriumSolver::new(&loaded).unwrap().solve(&mut loaded).unwrap();
+        EquilibriumSolver::new(&loaded)
+            .unwrap()
+            .solve(&mut loaded)
+            .unwrap();
         let u = loaded.displacements().to_vec();
 
         let (mut held, _) = strip(&params);
@@ -175,7 +178,10 @@ mod tests {
         let eq = EquilibriumSolver::new(&held).unwrap();
         eq.solve(&mut held).unwrap();
         let uh = held.displacements();
-        let scale = u.iter().map(|v| v[0].abs().max(v[1].abs())).fold(0.0, f64::max);
+        let scale = u
+            .iter()
+            .map(|v| v[0].abs().max(v[1].abs()))
+            .fold(0.0, f64::max);
         let du = (0..u.len())
             .flat_map(|p| (0..2).map(move |c| (p, c)))
             .map(|(p, c)| rel(u[p][c], uh[p][c], scale))
@@ -213,7 +219,10 @@ mod tests {
         let mut lin = adr.clone();
         let st = adr.iterate_to_tolerance(1e-9, 500_000);
         assert!(st.iterations < 500_000, "ADR did not converge");
-        EquilibriumSolver::new(&lin).unwrap().solve(&mut lin).unwrap();
+        EquilibriumSolver::new(&lin)
+            .unwrap()
+            .solve(&mut lin)
+            .unwrap();
         let (ua, ul) = (adr.displacements(), lin.displacements());
         let du = (0..ua.len())
             .map(|p| (ua[p][0] - ul[p][0]).abs().max((ua[p][1] - ul[p][1]).abs()))
@@ -258,7 +267,10 @@ mod tests {
         for &p in &right {
             direct.set_held(p, [g, 0.0]).unwrap();
         }
-        EquilibriumSolver::new(&direct).unwrap().solve(&mut direct).unwrap();
+        EquilibriumSolver::new(&direct)
+            .unwrap()
+            .solve(&mut direct)
+            .unwrap();
         region.write(&mut body, &[g]);
         let scale = g;
         let diff = |a: &PdBody, b: &PdBody| {
@@ -285,7 +297,10 @@ mod tests {
         eprintln!("held column: direct {d0:.2e}; {broken} rank-1 updates vs fresh {d1:.2e}");
         assert!(d0 < 1e-12, "{d0}");
         assert!(d1 < 1e-10, "{d1}");
-        let (r1, r2) = (held_reactions(&body).unwrap(), held_reactions(&fresh_body).unwrap());
+        let (r1, r2) = (
+            held_reactions(&body).unwrap(),
+            held_reactions(&fresh_body).unwrap(),
+        );
         let total = |r: &[[f64; 2]]| right.iter().map(|&p| r[p][0]).sum::<f64>();
         assert!((total(&r1) - total(&r2)).abs() < 1e-9 * total(&r2).abs());
     }
@@ -302,5 +317,134 @@ mod tests {
         assert!(b.set_held(right[0], [0.0, f64::NAN]).is_err());
         assert_eq!(b.held()[right[0]], HOLD_Y);
         assert!(b.has_held());
+    }
+}
+
+#[cfg(test)]
+mod region_tests {
+    use super::*;
+    use crate::pd::condensed::CondensedRegion;
+    use crate::pd::equilibrium::{held_reactions, EquilibriumSolver};
+    use crate::pd::params::{Failure, PdParams};
+    use crate::pd::test_util::{collared, corner_basis};
+
+    #[test]
+    fn a_region_with_held_particles_on_a_column_is_the_direct_solve_and_its_reactions() {
+        // A collared block embedded on four corner nodes (slots 0–3), its middle particles
+        // held in y on a fifth node (slot 4, a load point of the master inside the region).
+        // G D written into the body is the direct solve with the same prescribed and held
+        // values; −S D is the bond force on the columns (Nᵀ f on the embedded particles, the
+        // held particles' bond forces on slot 4); S is symmetric.
+        let params = PdParams {
+            failure: Failure::CriticalStretch(1.0),
+            ..PdParams::paper()
+        };
+        let mut body = collared(14, 10, 3, &params);
+        let basis = corner_basis(&body);
+        let xc = {
+            let x = body.positions();
+            let n = x.len() as f64;
+            [
+                x.iter().map(|p| p[0]).sum::<f64>() / n,
+                x.iter().map(|p| p[1]).sum::<f64>() / n,
+            ]
+        };
+        let held: Vec<usize> = (0..body.n_particles())
+            .filter(|&p| body.roles()[p] == Role::Free)
+            .filter(|&p| {
+                let x = body.positions()[p];
+                (x[0] - xc[0]).hypot(x[1] - xc[1]) <= 3.0 * params.spacing
+            })
+            .collect();
+        assert!(held.len() > 10);
+        for &p in &held {
+            body.hold(p, HOLD_Y, [0.0; 2]).unwrap();
+        }
+        let cols: Vec<(usize, usize, usize, f64)> = held.iter().map(|&p| (p, 1, 9, 1.0)).collect();
+        let region = CondensedRegion::new(&body, 5, basis.clone(), cols).unwrap();
+        let h = 0.02;
+        let d = [
+            0.0,
+            0.0,
+            2e-4 * h,
+            -1e-5 * h,
+            -1e-4 * h,
+            3e-5 * h,
+            1e-5 * h,
+            0.0,
+            0.0,
+            -4e-5 * h,
+        ];
+        let mut a = body.clone();
+        region.write(&mut a, &d);
+        let mut b = body.clone();
+        for p in 0..b.n_particles() {
+            if b.roles()[p] == Role::Embedded {
+                let mut u = [0.0; 2];
+                for &(q, slot, w) in &basis {
+                    if q == p {
+                        u[0] += w * d[2 * slot];
+                        u[1] += w * d[2 * slot + 1];
+                    }
+                }
+                b.set_prescribed(p, u);
+                a.set_prescribed(p, u);
+            }
+        }
+        for &p in &held {
+            b.set_held(p, [0.0, d[9]]).unwrap();
+        }
+        let eq = EquilibriumSolver::new(&b).unwrap();
+        eq.solve(&mut b).unwrap();
+        let (ua, ub) = (a.displacements(), b.displacements());
+        let scale = ub
+            .iter()
+            .map(|v| v[0].abs().max(v[1].abs()))
+            .fold(0.0, f64::max);
+        let du = (0..ua.len())
+            .map(|p| (ua[p][0] - ub[p][0]).abs().max((ua[p][1] - ub[p][1]).abs()))
+            .fold(0.0, f64::max)
+            / scale;
+        // −S D against the bond forces of the solution.
+        let mut f = vec![0.0; 10];
+        let fe = eq.reaction(&b).unwrap();
+        for (k, &p) in eq.embedded_particles().iter().enumerate() {
+            for &(q, slot, w) in &basis {
+                if q == p {
+                    f[2 * slot] += w * fe[k][0];
+                    f[2 * slot + 1] += w * fe[k][1];
+                }
+            }
+        }
+        let r = held_reactions(&b).unwrap();
+        for &p in &held {
+            f[9] -= r[p][1];
+        }
+        let mut sd = vec![0.0; 10];
+        region.add_boundary_forces(&d, &mut sd);
+        let fmax = f.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let df = f
+            .iter()
+            .zip(&sd)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+            / fmax;
+        let smax = (0..10)
+            .flat_map(|i| (0..10).map(move |j| (i, j)))
+            .map(|(i, j)| region.s(i, j).abs())
+            .fold(0.0, f64::max);
+        let asym = (0..10)
+            .flat_map(|i| (0..10).map(move |j| (i, j)))
+            .map(|(i, j)| (region.s(i, j) - region.s(j, i)).abs())
+            .fold(0.0, f64::max)
+            / smax;
+        eprintln!("held column in an embedded region: u {du:.2e}, −S D {df:.2e}, asym {asym:.2e}");
+        assert!(du < 1e-11, "{du}");
+        assert!(df < 1e-9, "{df}");
+        assert!(asym < 1e-9, "{asym}");
+        assert!(region.s(9, 9) > 0.0);
+        for &p in &held {
+            assert_eq!(ua[p][1], d[9]);
+        }
     }
 }

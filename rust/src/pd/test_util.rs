@@ -47,6 +47,34 @@ pub(super) fn collared(nx: usize, ny: usize, c: usize, params: &PdParams) -> PdB
     PdBody::new(set, params, &[]).unwrap()
 }
 
+/// The bilinear embedding of `body`'s embedded particles on the four corners of its
+/// bounding box (slots 0–3 counter-clockwise from the lower left): entries (particle, slot, w).
+pub(super) fn corner_basis(body: &PdBody) -> Vec<(usize, usize, f64)> {
+    let x = body.positions();
+    let (lo, hi) = x
+        .iter()
+        .fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| {
+            (
+                [lo[0].min(p[0]), lo[1].min(p[1])],
+                [hi[0].max(p[0]), hi[1].max(p[1])],
+            )
+        });
+    let mut basis = Vec::new();
+    for p in 0..body.n_particles() {
+        if body.roles()[p] == Role::Embedded {
+            let s = (x[p][0] - lo[0]) / (hi[0] - lo[0]);
+            let t = (x[p][1] - lo[1]) / (hi[1] - lo[1]);
+            for (slot, w) in [(1.0 - s) * (1.0 - t), s * (1.0 - t), s * t, (1.0 - s) * t]
+                .into_iter()
+                .enumerate()
+            {
+                basis.push((p, slot, w));
+            }
+        }
+    }
+    basis
+}
+
 /// Force densities by a direct double loop over particle pairs (docs/physics.md §1.1 with the
 /// body's own coefficients): f = c (1/L − 1/l) d on intact bonds.
 fn brute_forces(b: &PdBody) -> Vec<[f64; 2]> {

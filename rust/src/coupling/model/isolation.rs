@@ -107,7 +107,15 @@ impl Model {
     pub(super) fn build_substructure(&self, elements: &[usize]) -> Result<Substructure> {
         self.check_pd_memory(elements, &[])?;
         let layout = self.layout.as_ref().expect("PD layout");
-        let sub = Substructure::build(&self.master, elements, layout, &self.clamped, &self.sides)?;
+        let held = self.held_nodes(elements);
+        let sub = Substructure::build(
+            &self.master,
+            elements,
+            layout,
+            &self.clamped,
+            &self.sides,
+            &held,
+        )?;
         check_has_bonds(&sub, &layout.params)?;
         Ok(sub)
     }
@@ -145,10 +153,47 @@ impl Model {
         Ok(self.subs.len() - 1)
     }
 
-    /// Master nodes with a nodal load (at step 0 or 1: constant or ramped loads).
-    fn loaded_nodes(&self) -> Vec<bool> {
+    /// The nodes of `elements` whose support or prescribed displacement acts on PD particles
+    /// (docs/physics.md §5.11), with the components held: a point or roller support (not a
+    /// fully clamped edge: the clamp layer holds that) or a displacement-controlled load, on a
+    /// node that no linear element outside `elements` carries.
+    pub(super) fn held_nodes(&self, elements: &[usize]) -> Vec<(usize, u8)> {
+        let mesh = self.master.mesh();
+        let inside: BTreeSet<usize> = elements.iter().copied().collect();
+        let mut linear = vec![false; mesh.n_nodes()];
+        for e in (0..mesh.n_elements()).filter(|e| !self.replaced[*e] && !inside.contains(e)) {
+            for &n in &mesh.elements()[e] {
+                linear[n] = true;
+            }
+        }
+        let supported = self.point_supported_nodes();
+        let mut nodes: BTreeSet<usize> = BTreeSet::new();
+        for &e in elements {
+            nodes.extend(mesh.elements()[e]);
+        }
+        nodes
+            .into_iter()
+            .filter(|&n| !linear[n])
+            .filter_map(|n| {
+                let mut mask = 0u8;
+                for c in 0..2 {
+                    let dof = 2 * n + c;
+                    if (supported[n] && self.master.is_supported(dof))
+                        || self.master.is_prescribed(dof)
+                    {
+                        mask |= 1 << c;
+                    }
+                }
+                (mask != 0).then_some((n, mask))
+            })
+            .collect()
+    }
+
+    /// Master nodes with a nodal force (force and observation control; a prescribed
+    /// displacement is not a force).
+    fn force_loaded_nodes(&self) -> Vec<bool> {
         let mut out = vec![false; self.master.mesh().n_nodes()];
-        for l in self.master.loads() {
+        for l in self.master.loads().iter().filter(|l| !l.is_displacement()) {
             for &n in &l.nodes {
                 out[n] = true;
             }
@@ -157,8 +202,8 @@ impl Model {
     }
 
     /// Per master node: whether a support fixes it other than as part of a fully clamped
-    /// boundary edge (the supports a PD body cannot hold yet; docs/decisions.md, "Displacement
-    /// control").
+    /// boundary edge (which the PD bodies' clamp layers hold): a point or roller support, held
+    /// on PD particles where no linear element carries it (docs/physics.md §5.11).
     pub(super) fn point_supported_nodes(&self) -> Vec<bool> {
         let mesh = self.master.mesh();
         let mut on_clamped_edge = vec![false; mesh.n_nodes()];
@@ -176,43 +221,26 @@ impl Model {
             .collect()
     }
 
-    /// A load on a master node that no longer has a linear element would push an unsupported
-    /// node: refuse it (docs/physics.md §5.1). So is a support there, unless it is part of a
-    /// fully clamped boundary edge, which the PD body holds by its fictitious clamp layer: a
-    /// point or roller support inside a PD region (or anywhere with `fullpd`) would otherwise
-    /// hold nothing.
+    /// A force on a master node that no longer has a linear element would push an unsupported
+    /// node: refuse it (docs/physics.md §5.1). A support there, or a prescribed displacement,
+    /// acts on the PD particles near the node instead (held components, §5.11), and with
+    /// `fullpd` every load and support does.
     pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
-        if self.options.method == Method::Fe {
-            return Ok(());
-        }
-        if self.options.method == Method::FullPd {
-            // Full PD holds the particles near a supported node and spreads its loads over
-            // those near a loaded node (docs/physics.md §5.11).
+        if matches!(self.options.method, Method::Fe | Method::FullPd) {
             return Ok(());
         }
         let mesh = self.master.mesh();
-        let supported = self.point_supported_nodes();
-        let mut has_linear = vec![false; mesh.n_nodes()];
-        for e in 0..mesh.n_elements() {
-            if !self.replaced[e] {
-                for &n in &mesh.elements()[e] {
-                    has_linear[n] = true;
-                }
+        let has_linear = self.linear_nodes();
+        for (k, l) in self.master.loads().iter().enumerate() {
+            if l.is_displacement() {
+                continue;
             }
-        }
-        for n in 0..mesh.n_nodes() {
-            if supported[n] && !has_linear[n] {
+            if let Some(&n) = l.nodes.iter().find(|&&n| !has_linear[n]) {
                 return Err(Error::Unsupported(format!(
-                    "the support on master node {n} at {:?} lies inside a PD region and is not part of a clamped edge: PD particles cannot be supported there yet; support a node of a linear element, or clamp a whole boundary edge (fix = [\"x\", \"y\"])",
-                    mesh.nodes()[n]
-                )));
-            }
-        }
-        let loaded_nodes = self.loaded_nodes();
-        for n in 0..mesh.n_nodes() {
-            if loaded_nodes[n] && !has_linear[n] {
-                return Err(Error::Unsupported(format!(
-                    "the load on master node {n} at {:?} lies inside a PD substructure; load a node of a linear element",
+                    "load[{k}]: the force on master node {n} at {:?} lies inside a PD substructure: \
+                     a force on PD particles of nsm or pdfem is not available yet; load a node of a \
+                     linear element, or prescribe the displacement there (displacement_increment or \
+                     displacement)",
                     mesh.nodes()[n]
                 )));
             }
@@ -220,14 +248,27 @@ impl Model {
         Ok(())
     }
 
+    /// Per master node: whether a linear (not replaced) element carries it.
+    fn linear_nodes(&self) -> Vec<bool> {
+        let mesh = self.master.mesh();
+        let mut has_linear = vec![false; mesh.n_nodes()];
+        for e in (0..mesh.n_elements()).filter(|&e| !self.replaced[e]) {
+            for &n in &mesh.elements()[e] {
+                has_linear[n] = true;
+            }
+        }
+        has_linear
+    }
+
     /// Adaptive NSM: replace `elements` by PD at run time (docs/physics.md §5.4 step 5). Elements
     /// touching existing substructures merge with them; their particles keep their state and
     /// broken bonds, new particles start from the interpolated master field at rest. The master
     /// model itself never changes. Returns the number of newly replaced elements.
     ///
-    /// Elements with a loaded node, or with a point or roller support, stay linear (they are
-    /// skipped): a nodal load or such a support needs a linear element under it (see
-    /// `check_loads_outside_regions`), and the load point is not where a crack is resolved.
+    /// Elements with a node that a force loads stay linear (they are skipped): a nodal force
+    /// needs a linear element under it (see `check_loads_outside_regions`). A support or a
+    /// prescribed displacement on an isolated element's node moves to the particles near the
+    /// node (held components, docs/physics.md §5.11), and never back.
     pub fn isolate(&mut self, elements: &[usize]) -> Result<usize> {
         if self.options.method != Method::Nsm {
             return Err(Error::Unsupported(format!(
@@ -236,10 +277,7 @@ impl Model {
             )));
         }
         let n_el = self.master.mesh().n_elements();
-        let mut loaded = self.loaded_nodes();
-        for (l, s) in loaded.iter_mut().zip(self.point_supported_nodes()) {
-            *l |= s;
-        }
+        let loaded = self.force_loaded_nodes();
         let mut new: BTreeSet<usize> = BTreeSet::new();
         for &e in elements {
             if e >= n_el {

@@ -565,20 +565,18 @@ impl Model {
                 crate::pd::condensed::SOFTENING_UNSUPPORTED.into(),
             ));
         }
-        let region = CondensedRegion::with_forces(
-            sub.body_mut(),
-            columns,
-            held_cols,
-            log.unwrap_or(&[]),
-        )
-            .map_err(|e| match e {
+        let region =
+            CondensedRegion::with_forces(sub.body_mut(), columns, held_cols, log.unwrap_or(&[]))
+                .map_err(|e| {
+                    match e {
                 Error::Unsupported(_) => Error::Unsupported(
                     "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
                      quasi-static scheme cannot use it: use bond_factor = \"mo14\""
                         .into(),
                 ),
                 e => e,
-            })?;
+            }
+                })?;
         sub.region = Some(region);
         Ok(())
     }
