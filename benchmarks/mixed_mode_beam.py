@@ -16,8 +16,13 @@ Variants (each a `pdnsm run` of the example with some keys changed, in a child p
   notch); the master's strain criterion isolates the rest as the crack comes (adaptive NSM);
 - ``*_bilinear``: the same with softening bonds (``bond_law = "bilinear"``, ft = 3.5 MPa), when the
   core has them;
-- ``fullpd``: full PD over the beam, when the core can put the load and the supports on PD
-  particles (it says why not otherwise; the report keeps the reason).
+- ``nsm_full_depth``, ``pdfem_full_depth``: the PD region taken up to the top face, so that the
+  load point is a punch of PD particles (the particles within a horizon of the load node, held
+  at the prescribed displacement) as in full PD;
+- ``nsm_pd_supports``: the same with the pin and the roller in small PD regions of their own, held
+  on the same particles as full PD holds them (only the bulk, FE or PD, differs);
+- ``fullpd``: full PD over the beam, its pin, roller and load point held on the particles within
+  a horizon of their nodes (docs/physics.md §5.11).
 
 The tests' band of peak loads, 4.89-5.41 kN, is the envelope of the experimental load-CMOD curves of
 Garcia-Alvarez, Gettu & Carol (2012, Sadhana 37(1) 187-205), typed in here from the paper.
@@ -64,6 +69,16 @@ def variants(smoke: bool) -> dict[str, dict]:
         "nsm_fine": {"peridynamics": {"spacing": 0.000625, "horizon": 0.001875}},
         # the lab's control: the CMOD follows a ramp of 1e-7 m per level, the load is the unknown
         "nsm_cmod": {"load": [dict(CMOD_LOAD)], "analysis": {"max_steps": 3000}},
+        # the PD region to the top face: the load point's punch on PD particles (held, as full
+        # PD holds it; docs/physics.md §5.11), so that NSM and full PD load the beam alike
+        "nsm_full_depth": {"substructure": [{"box": [0.06, 0.0, 0.13, 0.08]}]},
+        "pdfem_full_depth": {"substructure": [{"box": [0.06, 0.0, 0.13, 0.08]}],
+                             "analysis": {"method": "pdfem"}},
+        # ... and the supports in PD regions too: pin, roller and punch held on the same
+        # particles as full PD holds them, so that only the bulk (FE or PD) differs
+        "nsm_pd_supports": {"substructure": [{"box": [0.0125, 0.0, 0.0375, 0.02]},
+                                             {"box": [0.06, 0.0, 0.13, 0.08]},
+                                             {"box": [0.2125, 0.0, 0.2375, 0.02]}]},
         "fullpd": {"analysis": {"method": "fullpd"}},
     }
     if HAS_BILINEAR:

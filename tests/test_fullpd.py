@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_examples import EXAMPLES
 from test_run import cli
 
 # A 250 x 80 mm beam on supports 200 mm apart, loaded at mid-span on the top: the mixed-mode
@@ -144,3 +145,37 @@ def test_two_entries_on_one_particle_are_refused(tmp_path: Path, tail: str, key:
     p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
     assert p.returncode == 2, (p.stdout, p.stderr)
     assert key in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+def near(x: np.ndarray, p: tuple[float, float], r: float) -> np.ndarray:
+    return np.hypot(x[:, 0] - p[0], x[:, 1] - p[1]) <= r * (1 + 1e-9)
+
+
+def test_the_mixed_mode_beams_supports_in_pd_are_held(tmp_path: Path):
+    """The mixed-mode beam's pin and roller under full PD, and its pin inside an NSM region, hold
+    the particles within a horizon of their nodes (docs/physics.md §5.11; they were refused, and
+    before that the full-PD body floated): a few quasi-static levels."""
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 3")
+    decks = {
+        "fullpd": text.replace('method = "nsm"', 'method = "fullpd"'),
+        "nsm_pin": text.replace("box = [0.06, 0.0, 0.13, 0.07]", "box = [0.0, 0.0, 0.13, 0.07]"),
+    }
+    delta = 0.00375
+    loads = {}
+    for name, t in decks.items():
+        s, out = run(tmp_path, t, name)
+        z = np.load(out / "final_state.npz")
+        x, u = z["pd_x"], z["pd_u"]
+        pin = near(x, (0.025, 0.0), delta)
+        assert pin.sum() >= 5 and np.all(u[pin] == 0.0), name
+        if name == "fullpd":
+            roller = near(x, (0.225, 0.0), delta)
+            assert np.all(u[roller, 1] == 0.0) and np.all(np.abs(u[roller, 0]) > 0.0)
+            punch = near(x, (0.125, 0.08), delta)
+            # the last level (3 steps) carries the displacement of step 2 (docs/physics.md §5.8)
+            assert np.all(u[punch, 1] == -2 * 3e-7)
+        loads[name] = s["final_load"]
+    # The same beam carries about the same elastic load however its ends are held (the held
+    # pin's plate, the punch: a few per cent).
+    assert all(v > 0 for v in loads.values())
+    assert abs(loads["fullpd"] - loads["nsm_pin"]) < 0.1 * loads["nsm_pin"], loads

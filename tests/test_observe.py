@@ -162,22 +162,3 @@ def test_observation_control_finds_the_force_that_gives_the_observation(tmp_path
     h = np.genfromtxt(out2 / "history.csv", delimiter=",", names=True)
     assert h["root"][-1] == pytest.approx(g, rel=1e-9)
     assert s2["final_displacement"] == pytest.approx(s1["final_displacement"], rel=1e-6)
-
-
-def test_a_point_support_that_no_pd_body_can_hold_is_refused(tmp_path: Path):
-    """The mixed-mode beam's pin and roller under full PD, or a roller inside an NSM region: the PD
-    body has no particle to hold them (only clamped edges get a fictitious clamp layer), so the deck
-    is refused at build time, naming the support, instead of a body that floats."""
-    from test_examples import EXAMPLES
-
-    text = (EXAMPLES / "mixed_mode_beam.toml").read_text()
-    text = text.replace('scheme = "quasistatic"', 'scheme = "explicit"').replace(
-        "displacement_increment = 3e-7", "increment = 10.0").replace('stop_at = "load_drop"', 'stop_at = "max_steps"')
-    deck = tmp_path / "fullpd.toml"
-    deck.write_text(text.replace('method = "nsm"', 'method = "fullpd"'))
-    p = cli("run", deck, "--out", tmp_path / "out", "--quiet")
-    assert p.returncode == 2, p.stderr
-    assert "support on master" in p.stderr and "clamped edge" in p.stderr and "Traceback" not in p.stderr
-    deck.write_text(text.replace("box = [0.06, 0.0, 0.13, 0.07]", "box = [0.0, 0.0, 0.13, 0.07]"))
-    p = cli("run", deck, "--out", tmp_path / "out2", "--quiet")
-    assert p.returncode == 2 and "(0.025" in p.stderr.replace("[", "(") and "Traceback" not in p.stderr, p.stderr
