@@ -40,6 +40,7 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
                 "displacement_increment": ld.displacement_increment,
                 "displacement": ld.displacement,
                 "control": ld.control,
+                "plate": ld.plate,
             }
         )
     a = deck.analysis

@@ -176,6 +176,7 @@ class Load(_Section):
     displacement_increment: Optional[float] = field("load.displacement_increment")
     displacement: Optional[float] = field("load.displacement")
     control: Optional[Annotated[str, Field(min_length=1)]] = field("load.control")
+    plate: bool = field("load.plate")
 
     @property
     def is_displacement(self) -> bool:

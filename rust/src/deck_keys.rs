@@ -318,6 +318,12 @@ pub static DECK_KEYS: &[DeckKey] = &[
         Unset,
         "control by an observation: the [[observe]] name whose value follows displacement_increment or displacement; the load is the force that gives it",
     ),
+    key(
+        "load.plate",
+        T::Bool,
+        Bool(false),
+        "a rigid loading plate: where a node of the box lies in a PD region, the particles within a horizon of it move with the node along direction (docs/physics.md §5.11); nsm only for a force (a prescribed displacement always holds them so)",
+    ),
     // [peridynamics] (docs/physics.md §1–3, §5.3, §8.2)
     num(
         "peridynamics.spacing",

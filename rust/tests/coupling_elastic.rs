@@ -40,6 +40,7 @@ fn case1_master_with(load: LoadKind, control: Control) -> Master {
         direction: [0.0, -1.0],
         kind: load,
         control,
+        plate: false,
     })
     .unwrap();
     m

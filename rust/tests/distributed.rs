@@ -62,6 +62,7 @@ fn model(solver: Solver) -> Model {
         direction: [0.0, -1.0],
         kind: LoadKind::Ramp { increment: 3.0 },
         control: Control::Force,
+        plate: false,
     })
     .unwrap();
     let mut pd = PdParams::paper();

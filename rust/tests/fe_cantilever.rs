@@ -100,6 +100,7 @@ fn tip_load(m: &mut Master, kind: LoadKind) {
         direction: [0.0, -1.0],
         kind,
         control: Control::Force,
+        plate: false,
     })
     .unwrap();
 }
@@ -350,6 +351,7 @@ fn loads_state_and_input_errors() {
         direction: [0.0, -2.0],
         kind: LoadKind::Ramp { increment: 0.03 },
         control: Control::Force,
+        plate: false,
     })
     .unwrap();
     assert!((m.load_magnitude(51_500) - 1545.0).abs() < 1e-9);
@@ -363,6 +365,7 @@ fn loads_state_and_input_errors() {
         direction,
         kind,
         control: Control::Force,
+        plate: false,
     };
     assert!(matches!(
         m.add_load(bad(vec![], [0.0, 1.0], LoadKind::Constant(1.0))),
@@ -448,6 +451,7 @@ fn prescribed_tip_displacement_settles_to_the_static_reaction() {
         direction: [0.0, -1.0],
         kind: LoadKind::Constant(u_tip),
         control: Control::Displacement,
+        plate: false,
     })
     .unwrap();
     assert!(m.is_displacement_controlled() && m.is_prescribed(dof));
@@ -481,6 +485,7 @@ fn prescribed_displacement_ramp_and_refusals() {
         direction,
         kind: LoadKind::Ramp { increment: 1e-8 },
         control: Control::Displacement,
+        plate: false,
     };
     assert!(matches!(
         m.add_load(load(tip.clone(), [1.0, -1.0])),

@@ -191,7 +191,7 @@ proptest! {
             master.fix(5 * j, 0);
             master.fix(5 * j, 1);
         }
-        if master.add_load(NodalLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load, control }).is_err() {
+        if master.add_load(NodalLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load, control, plate: false }).is_err() {
             return Ok(());
         }
         let pd = PdParams {
@@ -245,6 +245,7 @@ fn small_model() -> Model {
             direction: [0.0, -1.0],
             kind: LoadKind::Ramp { increment: 400.0 },
             control: Control::Force,
+            plate: false,
         })
         .unwrap();
     let pd = PdParams {

@@ -57,6 +57,11 @@ pub struct NodalLoad {
     pub kind: LoadKind,
     /// Force or displacement control.
     pub control: Control,
+    /// A rigid loading plate (docs/physics.md §5.11): where the load's nodes lie in a PD region,
+    /// the particles within a horizon of each node move with the node along the load's
+    /// direction, so that a force loads them as one rigid plate. A prescribed displacement in a
+    /// PD region always holds its particles so (it is a plate whatever this says).
+    pub plate: bool,
 }
 
 impl NodalLoad {

@@ -344,6 +344,7 @@ fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
     let nodes: Vec<usize> = req(l, "nodes")?;
     let direction: (f64, f64) = req(l, "direction")?;
     let controlled = opt::<String>(l, "control")?.is_some();
+    let plate = opt::<bool>(l, "plate")?.unwrap_or(false);
     let given = [
         opt::<f64>(l, "increment")?,
         opt::<f64>(l, "value")?,
@@ -375,6 +376,7 @@ fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
         direction: [direction.0, direction.1],
         kind,
         control,
+        plate,
     })
 }
 

@@ -41,6 +41,18 @@ impl Model {
     /// spread in equal shares over the free particles within a horizon of it, and the particles
     /// within 1.5 spacings of every node for the displayed master field.
     pub(super) fn build_fullpd(&mut self) -> Result<()> {
+        if let Some(k) = self
+            .master
+            .loads()
+            .iter()
+            .position(|l| l.plate && !l.is_displacement())
+        {
+            return Err(Error::Unsupported(format!(
+                "load[{k}].plate with method fullpd: a rigid plate under a force is not available \
+                 in full PD yet (a prescribed displacement holds its particles as a plate); use \
+                 method nsm, or prescribe the displacement"
+            )));
+        }
         let n_el = self.master.mesh().n_elements();
         let all: Vec<usize> = (0..n_el).collect();
         self.add_substructure(all)?;

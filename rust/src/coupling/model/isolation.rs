@@ -12,6 +12,7 @@ use crate::coupling::substructure::Substructure;
 use crate::fe::mesh::Mesh;
 use crate::fe::q4;
 use crate::pd::PdParams;
+use crate::pd::{HOLD_X, HOLD_Y};
 use crate::{Error, Result};
 
 /// Whether the element set `a` shares a master node with the elements `b`.
@@ -167,6 +168,24 @@ impl Model {
             }
         }
         let supported = self.point_supported_nodes();
+        // A force with `plate = true` holds its nodes' particles on the node along its
+        // direction (both components for a skew one): a rigid loading plate.
+        let mut plate = vec![0u8; mesh.n_nodes()];
+        for l in self
+            .master
+            .loads()
+            .iter()
+            .filter(|l| l.plate && !l.is_displacement())
+        {
+            let mask = match (l.direction[0] != 0.0, l.direction[1] != 0.0) {
+                (true, false) => HOLD_X,
+                (false, true) => HOLD_Y,
+                _ => HOLD_X | HOLD_Y,
+            };
+            for &n in &l.nodes {
+                plate[n] |= mask;
+            }
+        }
         let mut nodes: BTreeSet<usize> = BTreeSet::new();
         for &e in elements {
             nodes.extend(mesh.elements()[e]);
@@ -175,7 +194,7 @@ impl Model {
             .into_iter()
             .filter(|&n| !linear[n])
             .filter_map(|n| {
-                let mut mask = 0u8;
+                let mut mask = plate[n];
                 for c in 0..2 {
                     let dof = 2 * n + c;
                     if (supported[n] && self.master.is_supported(dof))
@@ -193,7 +212,8 @@ impl Model {
     /// displacement is not a force).
     fn force_loaded_nodes(&self) -> Vec<bool> {
         let mut out = vec![false; self.master.mesh().n_nodes()];
-        for l in self.master.loads().iter().filter(|l| !l.is_displacement()) {
+        let forces = self.master.loads().iter();
+        for l in forces.filter(|l| !l.is_displacement() && !l.plate) {
             for &n in &l.nodes {
                 out[n] = true;
             }
@@ -235,12 +255,25 @@ impl Model {
             if l.is_displacement() {
                 continue;
             }
-            if let Some(&n) = l.nodes.iter().find(|&&n| !has_linear[n]) {
+            let inside = l.nodes.iter().find(|&&n| !has_linear[n]);
+            if let (true, Some(&n)) = (l.plate, inside) {
+                if self.options.method == Method::PdFem {
+                    return Err(Error::Unsupported(format!(
+                        "load[{k}].plate: the plate on master node {n} at {:?} lies inside a PD \
+                         region of method pdfem, whose master has no DOF there to carry the \
+                         force (its elements are removed); use method nsm, or prescribe the \
+                         displacement",
+                        mesh.nodes()[n]
+                    )));
+                }
+                continue;
+            }
+            if let Some(&n) = inside {
                 return Err(Error::Unsupported(format!(
                     "load[{k}]: the force on master node {n} at {:?} lies inside a PD substructure: \
-                     a force on PD particles of nsm or pdfem is not available yet; load a node of a \
-                     linear element, or prescribe the displacement there (displacement_increment or \
-                     displacement)",
+                     a force shared by PD particles of nsm or pdfem is not available yet; load it \
+                     through a rigid plate (plate = true), prescribe the displacement there \
+                     (displacement_increment or displacement), or load a node of a linear element",
                     mesh.nodes()[n]
                 )));
             }
