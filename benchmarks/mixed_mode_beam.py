@@ -21,6 +21,8 @@ Variants (each a `pdnsm run` of the example with some keys changed, in a child p
   at the prescribed displacement) as in full PD;
 - ``nsm_pd_supports``: the same with the pin and the roller in small PD regions of their own, held
   on the same particles as full PD holds them (only the bulk, FE or PD, differs);
+- ``nsm_pd_supports_cmod``: the same controlled by its CMOD, the load a force through a rigid
+  plate (``plate = true``) on the load point's particles;
 - ``fullpd``: full PD over the beam, its pin, roller and load point held on the particles within
   a horizon of their nodes (docs/physics.md §5.11).
 
@@ -79,6 +81,11 @@ def variants(smoke: bool) -> dict[str, dict]:
         "nsm_pd_supports": {"substructure": [{"box": [0.0125, 0.0, 0.0375, 0.02]},
                                              {"box": [0.06, 0.0, 0.13, 0.08]},
                                              {"box": [0.2125, 0.0, 0.2375, 0.02]}]},
+        # ... controlled by its CMOD, the load a force through a rigid plate on the PD particles
+        "nsm_pd_supports_cmod": {"substructure": [{"box": [0.0125, 0.0, 0.0375, 0.02]},
+                                                  {"box": [0.06, 0.0, 0.13, 0.08]},
+                                                  {"box": [0.2125, 0.0, 0.2375, 0.02]}],
+                                 "load": [dict(CMOD_LOAD, plate=True)], "analysis": {"max_steps": 3000}},
         "fullpd": {"analysis": {"method": "fullpd"}},
     }
     if HAS_BILINEAR:

@@ -1,6 +1,7 @@
-"""Full PD with supports and prescribed displacements on its particles (docs/physics.md §5.11,
-rust/src/coupling/model/fullpd.rs): a simply supported beam, its pin and roller and its
-displacement-controlled load point held on the particles within a horizon of their nodes.
+"""Loads and supports on PD particles (docs/physics.md §5.11): full PD's pin, roller and
+displacement-controlled load point held on the particles within a horizon of their nodes
+(rust/src/coupling/model/fullpd.rs), and the same inside an NSM region, with a rigid loading
+plate for a force (rust/src/coupling/model/isolation.rs `held_nodes`).
 The body-level checks (the reaction of a held displacement equals the force that gives it, held
 values exact, ADR against the equilibrium solver) are the unit tests of rust/src/pd/held.rs."""
 
@@ -179,3 +180,31 @@ def test_the_mixed_mode_beams_supports_in_pd_are_held(tmp_path: Path):
     # pin's plate, the punch: a few per cent).
     assert all(v > 0 for v in loads.values())
     assert abs(loads["fullpd"] - loads["nsm_pin"]) < 0.1 * loads["nsm_pin"], loads
+
+
+def test_a_plate_in_an_nsm_region_carries_the_force_that_its_displacement_needs(tmp_path: Path):
+    """The mixed-mode beam with its PD region up to the top face (the load point on PD
+    particles), unbreakable: a force of 5 kN through a rigid plate moves the load node by D;
+    prescribing D instead gives back 5 kN as the reaction (issue 14's consistency check for NSM,
+    1e-6), and the plate's particles move with the node exactly."""
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 1")
+    text = text.replace("box = [0.06, 0.0, 0.13, 0.07]", "box = [0.06, 0.0, 0.13, 0.08]")
+    text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
+    load = "displacement_increment = 3e-7"
+    s1, out1 = run(tmp_path, text.replace(load, "value = 5000.0\nplate = true"), "force")
+    z = np.load(out1 / "final_state.npz")
+    node = int(np.flatnonzero(np.hypot(z["fe_nodes"][:, 0] - 0.125, z["fe_nodes"][:, 1] - 0.08) < 1e-9)[0])
+    d = float(z["fe_u"][node, 1])
+    assert d < 0.0
+    x, u = z["pd_x"], z["pd_u"]
+    plate = near(x, (0.125, 0.08), 0.00375)
+    assert plate.sum() >= 10 and np.all(u[plate, 1] == d)
+    s2, out2 = run(tmp_path, text.replace(load, f"displacement = {-d!r}"), "displacement")
+    assert s2["control"] == "displacement"
+    assert s2["final_load"] == pytest.approx(5000.0, rel=1e-6)
+    # Without the plate, a force on PD particles of nsm is refused, naming the load and the way out.
+    deck = tmp_path / "bad.toml"
+    deck.write_text(text.replace(load, "value = 5000.0"))
+    p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
+    assert p.returncode == 2 and "load[0]" in p.stderr and "plate = true" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
