@@ -208,3 +208,33 @@ def test_a_plate_in_an_nsm_region_carries_the_force_that_its_displacement_needs(
     p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
     assert p.returncode == 2 and "load[0]" in p.stderr and "plate = true" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("scheme", ["quasistatic", "explicit"])
+def test_restart_with_held_particles_is_bitwise_identical(tmp_path: Path, scheme: str):
+    """Full PD with its pin, roller and punch held, in one go and in two parts with a restart
+    while bonds break (quasi-static: the region's log replays the held columns' rank-1 updates;
+    explicit: the relaxation re-imposes the held values from the deck's ramp)."""
+    from pdnsm_rs.checkpoint import load_checkpoint
+    from pdnsm_rs.deck import parse_deck
+    from test_checkpoint import run_mod, same_results
+
+    if scheme == "quasistatic":
+        text = beam(load="displacement_increment = 2e-6", s0="4e-4", steps=120, record=2)
+    else:
+        text = beam(load="displacement_increment = 4e-7", s0="1.5e-4", scheme="explicit", steps=400,
+                    record=20, extra_pd="adr_iterations = 4")
+    every = 2 if scheme == "quasistatic" else 20
+    deck = parse_deck(text.replace("[output]\n", f"[output]\ncheckpoint_every = {every}\n"))
+    one = tmp_path / "one"
+    res = run_mod.run(deck, out=one, progress=False, threads=1)
+    s = res.summary
+    assert s["broken_bonds"] > 0, s
+    first = s["events"]["first_failure"]["step"]
+    # a record step while bonds are breaking
+    cut = next(int(k) for k in res.history["step"] if first < k < s["steps"])
+    two = tmp_path / "two"
+    run_mod.run(deck, out=two, progress=False, threads=2, max_steps=cut)
+    assert load_checkpoint(two).step == cut
+    run_mod.run(deck, progress=False, threads=2, resume=two)
+    same_results(one, two)
