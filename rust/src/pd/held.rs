@@ -406,7 +406,7 @@ mod region_tests {
             .fold(0.0, f64::max)
             / scale;
         // −S D against the bond forces of the solution.
-        let mut f = vec![0.0; 10];
+        let mut f = [0.0; 10];
         let fe = eq.reaction(&b).unwrap();
         for (k, &p) in eq.embedded_particles().iter().enumerate() {
             for &(q, slot, w) in &basis {
@@ -420,7 +420,7 @@ mod region_tests {
         for &p in &held {
             f[9] -= r[p][1];
         }
-        let mut sd = vec![0.0; 10];
+        let mut sd = [0.0; 10];
         region.add_boundary_forces(&d, &mut sd);
         let fmax = f.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let df = f

@@ -109,8 +109,14 @@ impl Model {
             Ok(())
         };
         for n in (0..mesh.n_nodes()).filter(|&n| supported[n]) {
-            let mask = (self.master.is_supported(2 * n) as u8) * HOLD_X
-                | (self.master.is_supported(2 * n + 1) as u8) * HOLD_Y;
+            let hold = |dof: usize, bit: u8| {
+                if self.master.is_supported(dof) {
+                    bit
+                } else {
+                    0
+                }
+            };
+            let mask = hold(2 * n, HOLD_X) | hold(2 * n + 1, HOLD_Y);
             let list = near(mesh.nodes()[n], delta);
             if list.is_empty() {
                 return Err(Error::InvalidInput(format!(
