@@ -238,3 +238,39 @@ def test_restart_with_held_particles_is_bitwise_identical(tmp_path: Path, scheme
     assert load_checkpoint(two).step == cut
     run_mod.run(deck, progress=False, threads=2, resume=two)
     same_results(one, two)
+
+
+def test_isolating_the_load_points_elements_moves_the_displacement_to_their_particles(tmp_path: Path):
+    """Adaptive NSM (docs/physics.md §5.11): the mixed-mode beam's load-point elements isolated at
+    run time take the prescribed displacement onto the particles within a horizon of the load
+    node, and never give it back. The model after isolation equals one whose region holds those
+    elements from the start (1e-9), and its reaction is the linear master's within 10 % (the PD
+    patch under the punch against two Q4 elements)."""
+    from pdnsm_rs.build import build_model
+    from pdnsm_rs.deck import parse_deck
+
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 4")
+    text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
+    run_time = build_model(parse_deck(text))
+    run_time.advance(2, "max_steps", 1)
+    r_fe = run_time.load
+    top = [e for e in range(len(run_time.fe_elements()))
+           if np.allclose(sorted({tuple(run_time.fe_nodes()[n]) for n in run_time.fe_elements()[e]})[-1],
+                          (0.13125, 0.08))
+           or np.allclose(sorted({tuple(run_time.fe_nodes()[n]) for n in run_time.fe_elements()[e]})[-1],
+                          (0.125, 0.08))]
+    assert len(top) == 2
+    assert run_time.isolate(top) == 2
+    run_time.advance(2, "max_steps", 1)
+    both = "box = [0.06, 0.0, 0.13, 0.07]\n[[substructure]]\nbox = [0.12, 0.07, 0.13, 0.08]"
+    up_front = build_model(parse_deck(text.replace("box = [0.06, 0.0, 0.13, 0.07]", both)))
+    assert [sorted(e) for e in up_front.substructure_elements()] == [sorted(e) for e in run_time.substructure_elements()]
+    up_front.advance(4, "max_steps", 1)
+    x, u, _ = run_time.pd_fields()
+    punch = near(x, (0.125, 0.08), 0.00375)
+    assert punch.sum() >= 10 and np.all(u[punch, 1] == -3 * 3e-7)
+    assert run_time.load == pytest.approx(up_front.load, rel=1e-9)
+    # the level after 2 steps carries the displacement of step 1, after 4 steps that of step 3
+    # (docs/physics.md §5.8): 3 times as much; a rigid punch 2δ wide is stiffer than a nodal force
+    # on two Q4 elements (measured: 7 %)
+    assert 3.0 * r_fe < run_time.load < 1.1 * 3.0 * r_fe
