@@ -148,6 +148,26 @@ def test_two_entries_on_one_particle_are_refused(tmp_path: Path, tail: str, key:
     assert key in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
+@pytest.mark.parametrize(
+    "method, load, key",
+    [
+        # a plate over two nodes of linear elements (no PD region): not a rigid plate
+        ("nsm", "box = [0.1, 0.08, 0.125, 0.08]\ndirection = [0.0, -1.0]\nvalue = 10.0\nplate = true", "load[0].plate"),
+        ("fullpd", "box = [0.125, 0.08, 0.125, 0.08]\ndirection = [0.0, -1.0]\nvalue = 10.0\nplate = true",
+         "load[0].plate"),
+    ],
+)
+def test_plates_that_cannot_be_built_are_refused(tmp_path: Path, method: str, load: str, key: str):
+    text = beam().replace('method = "fullpd"', f'method = "{method}"')
+    start = text.index("[[load]]")
+    end = text.index("[[observe]]")
+    deck = tmp_path / "bad.toml"
+    deck.write_text(text[:start] + "[[load]]\n" + load + "\n" + text[end:])
+    p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert key in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
 def near(x: np.ndarray, p: tuple[float, float], r: float) -> np.ndarray:
     return np.hypot(x[:, 0] - p[0], x[:, 1] - p[1]) <= r * (1 + 1e-9)
 

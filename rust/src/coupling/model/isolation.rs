@@ -255,6 +255,15 @@ impl Model {
             if l.is_displacement() {
                 continue;
             }
+            let on_fe = l.nodes.iter().filter(|&&n| has_linear[n]).count();
+            if l.plate && on_fe > 1 {
+                return Err(Error::Unsupported(format!(
+                    "load[{k}].plate: {on_fe} of its nodes are carried by linear elements; a rigid \
+                     plate over master nodes under a force is not available (only over PD \
+                     particles): prescribe the displacement (every node then moves alike), or \
+                     select one node"
+                )));
+            }
             let inside = l.nodes.iter().find(|&&n| !has_linear[n]);
             if let (true, Some(&n)) = (l.plate, inside) {
                 if self.options.method == Method::PdFem {
