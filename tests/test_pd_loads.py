@@ -162,7 +162,8 @@ def test_plates_that_cannot_be_built_are_refused(tmp_path: Path, method: str, lo
     start = text.index("[[load]]")
     end = text.index("[[observe]]")
     deck = tmp_path / "bad.toml"
-    deck.write_text(text[:start] + "[[load]]\n" + load + "\n" + text[end:])
+    region = "[[substructure]]\nbox = [0.05, 0.0, 0.075, 0.04]\n" if method == "nsm" else ""
+    deck.write_text(text[:start] + "[[load]]\n" + load + "\n" + region + text[end:])
     p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
     assert p.returncode == 2, (p.stdout, p.stderr)
     assert key in p.stderr and "Traceback" not in p.stderr, p.stderr
