@@ -538,9 +538,7 @@ impl Substructure {
         // Held components follow their node's DOF (docs/physics.md §5.11).
         for &(p, c, slot) in &self.held {
             let n = self.nodes[slot];
-            let mut u = self.body.displacements()[p];
-            u[c] = d[2 * n + c];
-            let _ = self.body.set_held(p, u);
+            let _ = self.body.set_held_component(p, c, d[2 * n + c]);
         }
     }
 

@@ -81,6 +81,27 @@ impl PdBody {
         Ok(())
     }
 
+    /// Set held component `c` (0: x, 1: y) of particle `p` to `v` (m): a master DOF's value
+    /// on its held particles, every exchange (no gather of the body's field).
+    pub fn set_held_component(&mut self, p: usize, c: usize, v: f64) -> Result<()> {
+        if self.held.get(p).is_none_or(|&m| c > 1 || m & (1 << c) == 0) {
+            return Err(Error::InvalidInput(format!(
+                "PdBody: component {c} of particle {p} is not held"
+            )));
+        }
+        if !v.is_finite() {
+            return Err(Error::InvalidInput(format!(
+                "PdBody: non-finite held displacement for particle {p}"
+            )));
+        }
+        let i = self.fidx[p] + c * self.n;
+        self.u[i] = v;
+        if let Some(view) = self.u_view.get_mut() {
+            view[p][c] = v;
+        }
+        Ok(())
+    }
+
     /// The held mask of every particle (bit 0: x, bit 1: y; 0 for none).
     pub fn held(&self) -> &[u8] {
         &self.held
@@ -315,6 +336,12 @@ mod tests {
         assert!(b.set_held(right[0], [1.0, 0.0]).is_err(), "not held yet");
         b.hold(right[0], HOLD_Y, [0.0, 1e-9]).unwrap();
         assert!(b.set_held(right[0], [0.0, f64::NAN]).is_err());
+        assert!(
+            b.set_held_component(right[0], 0, 1.0).is_err(),
+            "x is not held"
+        );
+        b.set_held_component(right[0], 1, 2e-9).unwrap();
+        assert_eq!(b.displacements()[right[0]][1], 2e-9);
         assert_eq!(b.held()[right[0]], HOLD_Y);
         assert!(b.has_held());
     }

@@ -215,10 +215,8 @@ impl Model {
         let loads = self.fullpd.as_ref().expect("full PD loads");
         let body = self.subs[0].body_mut();
         for h in &loads.held_loads {
-            let mut u = [0.0; 2];
-            u[h.comp] = h.sign * lam[h.load];
             for &p in &h.particles {
-                body.set_held(p, u)?;
+                body.set_held_component(p, h.comp, h.sign * lam[h.load])?;
             }
         }
         Ok(())
