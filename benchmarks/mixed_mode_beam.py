@@ -90,7 +90,7 @@ def variants(smoke: bool) -> dict[str, dict]:
     }
     if HAS_BILINEAR:
         soft = {"bond_law": "bilinear", "tensile_strength": 3.5e6}
-        for name in ("nsm", "pdfem", "nsm_adaptive", "nsm_cmod"):
+        for name in ("nsm", "pdfem", "nsm_adaptive", "nsm_cmod", "nsm_pd_supports", "fullpd"):
             ch = json.loads(json.dumps(v[name]))
             ch.setdefault("peridynamics", {}).update(soft)
             v[f"{name}_bilinear"] = ch

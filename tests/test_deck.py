@@ -506,10 +506,8 @@ def test_bilinear_bond_law_keys():
     ]:
         err = errors_of(BILINEAR.format(pd=pd))
         assert key in err and words in err, err
-    # the equilibrium solver iterates softening bonds (docs/decisions.md "Softening bonds"); full PD's
-    # quasi-static region does not yet
+    # the equilibrium solver iterates softening bonds (docs/decisions.md "Softening bonds"), and so
+    # does full PD's quasi-static region
     soft = 'bond_law = "bilinear"\ntensile_strength = 3e6\nfracture_energy = 100.0'
     parse_deck(BILINEAR.format(pd=soft + '\nsolver = "equilibrium"').replace('solver = "adr"\n', ""))
-    fullpd_qs = BILINEAR.format(pd=soft).replace('method = "nsm"', 'method = "fullpd"\nscheme = "quasistatic"')
-    err = errors_of(fullpd_qs)
-    assert "peridynamics.bond_law" in err and "does not iterate softening" in err, err
+    parse_deck(BILINEAR.format(pd=soft).replace('method = "nsm"', 'method = "fullpd"\nscheme = "quasistatic"'))

@@ -639,13 +639,6 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
                     "peridynamics.critical_stretch",
                     f"required for method {method}: critical_stretch or fracture_energy",
                 )
-        if pd.bond_law == "bilinear" and quasistatic and method == "fullpd":
-            chk.add(
-                "peridynamics.bond_law",
-                '"bilinear" with method fullpd in the quasi-static scheme: full PD\'s equilibrium '
-                "region does not iterate softening bonds yet; use method nsm or pdfem, or the "
-                "explicit scheme",
-            )
         if pd.bond_factor == "paper" and (
             (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)
         ):

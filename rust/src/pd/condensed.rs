@@ -125,12 +125,6 @@ pub struct CondensedRegion {
     stats: CondensedStats,
 }
 
-/// Why full PD's load-column region refuses softening bonds (docs/decisions.md "Softening
-/// bonds at equilibrium"): only the embedded regions of NSM and PD-FEM iterate their secants.
-pub const SOFTENING_UNSUPPORTED: &str = "peridynamics.bond_law = \"bilinear\" with method \
-     fullpd in the quasi-static scheme: full PD's equilibrium region does not iterate softening \
-     bonds yet; use method nsm or pdfem, or the explicit scheme";
-
 /// Secant iteration of softening bonds (docs/physics.md §1.7): converged when no bond's largest
 /// stretch rises by more than this × (s1 − s0).
 pub const SECANT_TOL: f64 = 1e-6;

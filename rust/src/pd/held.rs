@@ -475,3 +475,74 @@ mod region_tests {
         }
     }
 }
+
+#[cfg(test)]
+mod softening_tests {
+    use super::*;
+    use crate::pd::condensed::{CondensedRegion, SECANT_MAX_ROUNDS, SECANT_TOL};
+    use crate::pd::equilibrium::EquilibriumSolver;
+    use crate::pd::params::{BondLaw, Failure, PdParams};
+    use crate::pd::particles::ParticleSet;
+
+    #[test]
+    fn a_softening_region_with_a_held_column_is_the_bodys_secant_solve() {
+        // Full PD's quasi-static region under displacement control with softening bonds: a
+        // notched strip pulled by its held right column past the elastic limit. The region's
+        // secant rounds (a fresh condensation per round, held column included) reach the state
+        // of the body's own secant solve with the same held displacement (docs/physics.md
+        // §1.7, §5.11).
+        let params = PdParams {
+            failure: Failure::FractureEnergy(2.0),
+            bond_law: BondLaw::Bilinear {
+                tensile_strength: 2.2e6,
+            },
+            ..PdParams::paper()
+        };
+        let mut set = ParticleSet::grid_block(30, 12, params.spacing, [0.0; 2]);
+        for p in 0..set.x.len() {
+            if set.key[p][0] < 3 {
+                set.role[p] = Role::Fixed;
+            }
+        }
+        let right: Vec<usize> = (0..set.x.len()).filter(|&p| set.key[p][0] == 29).collect();
+        let mut body = PdBody::new(set, &params, &[]).unwrap();
+        for &p in &right {
+            body.hold(p, HOLD_X, [0.0; 2]).unwrap();
+        }
+        let mut own = body.clone();
+        let cols: Vec<(usize, usize, usize, f64)> = right.iter().map(|&p| (p, 0, 0, 1.0)).collect();
+        let zero = vec![vec![[0.0; 2]; body.n_particles()]];
+        let mut region = CondensedRegion::with_forces(&mut body, zero, cols, &[]).unwrap();
+        // 1.6 × the elastic limit over the free length: the bonds soften, none breaks at s1.
+        let g = 1.6 * params.critical_stretch() * 27.0 * params.spacing;
+        let mut rounds = 0;
+        loop {
+            let (raised, broken, largest) = region.soften(&mut body, &[g]).unwrap();
+            rounds += 1;
+            if raised + broken == 0 || largest <= SECANT_TOL {
+                break;
+            }
+            assert!(rounds < SECANT_MAX_ROUNDS);
+        }
+        region.write(&mut body, &[g]);
+        for &p in &right {
+            own.set_held_component(p, 0, g).unwrap();
+        }
+        let mut solver = EquilibriumSolver::new(&own).unwrap();
+        let st = solver
+            .solve_secant(&mut own, SECANT_TOL, SECANT_MAX_ROUNDS)
+            .unwrap();
+        assert!(st.converged && st.raised > 0, "{st:?}");
+        let (ua, ub) = (body.displacements(), own.displacements());
+        let diff = (0..ua.len())
+            .map(|p| (ua[p][0] - ub[p][0]).abs().max((ua[p][1] - ub[p][1]).abs()))
+            .fold(0.0, f64::max)
+            / g;
+        eprintln!(
+            "softening held column: {rounds} region rounds, {} own iterations, diff {diff:.2e}",
+            st.iterations
+        );
+        assert!(rounds > 1);
+        assert!(diff < 1e-5, "{diff}");
+    }
+}

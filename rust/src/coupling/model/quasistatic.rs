@@ -487,9 +487,46 @@ impl Model {
         let total = sub.body().n_bonds();
         let mut newly = 0;
         let mut rounds = 0;
+        let softening = sub.body().params().softening();
         let end = loop {
             let (body, region) = sub.body_and_region();
             let region: &mut CondensedRegion = region.expect("full PD quasi-static region");
+            if softening {
+                // Softening bonds: secant rounds at the level's magnitudes until no largest
+                // stretch rises (docs/physics.md §1.7), as NSM's levels do.
+                match region.soften(body, &lam) {
+                    Ok((raised, broken, largest)) => {
+                        newly += broken;
+                        if raised + broken == 0 || largest <= SECANT_TOL {
+                            region.write(body, &lam);
+                            break LevelEnd::Converged;
+                        }
+                    }
+                    Err(e) if is_mechanism(&e) => {
+                        if sub.has_through_crack(cd) {
+                            break LevelEnd::ThroughCrack;
+                        }
+                        break LevelEnd::Collapse;
+                    }
+                    Err(e) => return Err(e),
+                }
+                rounds += 1;
+                if rounds > SECANT_MAX_ROUNDS {
+                    return Err(Error::Instability {
+                        step: n,
+                        message: format!(
+                            "quasi-static level: the secant iteration of softening bonds did not \
+                             converge in {SECANT_MAX_ROUNDS} rounds"
+                        ),
+                    });
+                }
+                if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && sub.has_through_crack(cd) {
+                    let (body, region) = sub.body_and_region();
+                    region.expect("region").write(body, &lam);
+                    break LevelEnd::ThroughCrack;
+                }
+                continue;
+            }
             let rmax = region.max_ratio(&lam);
             if rmax.is_nan() {
                 return Err(Error::Instability {
@@ -560,11 +597,6 @@ impl Model {
             .flat_map(|h| h.particles.iter().map(|&p| (p, h.comp, h.load, h.sign)))
             .collect();
         let sub = &mut self.subs[0];
-        if sub.body().params().softening() {
-            return Err(Error::InvalidInput(
-                crate::pd::condensed::SOFTENING_UNSUPPORTED.into(),
-            ));
-        }
         let region =
             CondensedRegion::with_forces(sub.body_mut(), columns, held_cols, log.unwrap_or(&[]))
                 .map_err(|e| {
