@@ -499,14 +499,23 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
         elif name not in observe_names:
             known = ", ".join(repr(n) for n in observe_names if n) or "none"
             chk.add(f"load[{i}].control", f"{name!r} is not an [[observe]] name (the deck has {known})")
-        elif getattr(analysis, "scheme", None) != "quasistatic":
+        elif method == "fullpd" or (method == "fe" and quasistatic):
             chk.add(
                 f"load[{i}].control",
-                'control by an observation needs analysis.scheme = "quasistatic" (its explicit '
-                "feedback is not available yet)",
+                f"control by an observation is for methods fe (explicit), nsm and pdfem, not {method}",
             )
-        elif method in ("fullpd", "fe"):
-            chk.add(f"load[{i}].control", f"control by an observation is for methods nsm and pdfem, not {method}")
+        elif not quasistatic and getattr(analysis, "damping", None) == 0.0:
+            chk.add(
+                f"load[{i}].control",
+                "the explicit scheme's feedback needs analysis.damping > 0: an integral feedback on "
+                "an undamped structure has no stable gain (docs/physics.md §5.10)",
+            )
+        elif not quasistatic and method == "pdfem" and getattr(view.get("peridynamics"), "solver", None) == "adr":
+            chk.add(
+                f"load[{i}].control",
+                'with method pdfem the explicit feedback needs peridynamics.solver = "equilibrium" '
+                "(its gain needs the PD region's static compliance, docs/physics.md §5.10)",
+            )
 
     def check_load_value(i: int, item: Load) -> None:
         failed = failed_item_keys(raw, "load", i)

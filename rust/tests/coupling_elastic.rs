@@ -523,14 +523,158 @@ fn observation_control_finds_the_force_that_gives_the_observation() {
             "{obs:?}: {o} against {target}"
         );
     }
-    // The explicit scheme refuses it (its feedback is not available yet), naming the key.
+    // The explicit scheme's feedback needs damping, naming the keys.
     let refused = Model::new(
         case1_master_with(LoadKind::Constant(1e-5), Control::Observation),
         ModelOptions {
             observation: Some(gauges[0]),
+            damping: Some(0.0),
             ..options_with(Method::Nsm, true)
         },
         vec![column1()],
     );
-    assert!(matches!(refused, Err(Error::Unsupported(m)) if m.contains("load.control")));
+    assert!(
+        matches!(refused, Err(Error::Unsupported(m)) if m.contains("load.control") && m.contains("analysis.damping"))
+    );
+}
+
+/// The tip deflection of case I's master per 1000 N at its mid-height tip node, from OpenSees
+/// (docs/validation.md §1).
+const OPENSEES_TIP_PER_KN: f64 = 1.10718573e-4;
+
+/// Case I's master under control of its tip deflection (the load node, along the load), the
+/// target constant (`Constant`) or a ramp; explicit fe.
+fn tip_controlled(kind: LoadKind) -> Model {
+    use pdnsm::coupling::Observation;
+    Model::new(
+        case1_master_with(kind, Control::Observation),
+        ModelOptions {
+            method: Method::Fe,
+            observation: Some(Observation::Deflection {
+                at: [1.0, 0.1],
+                direction: [0.0, -1.0],
+            }),
+            ..ModelOptions::default()
+        },
+        vec![],
+    )
+    .unwrap()
+}
+
+/// Steps of `model` covering `periods` of the slowest closed-loop pole of the feedback at the
+/// default damping α = 2ω1, σ = 0.191 ω1 (docs/physics.md §5.10), i.e. 1.53 k_i.
+fn settling_steps(model: &Model, periods: f64) -> u64 {
+    let sigma = 0.191 / 0.125 * model.feedback_rate();
+    (periods / (sigma * model.time_step())).ceil() as u64
+}
+
+#[test]
+fn explicit_tip_control_settles_to_the_static_force_of_the_deflection() {
+    // A constant target: the integral feedback settles where the observation equals it, at the
+    // static force of that deflection, 1000 N for the OpenSees deflection (the master equals
+    // OpenSees to 1e-8). After 12 time constants of the slowest pole (e^-12 = 6e-6 of the start)
+    // the force is within 1e-4 of it.
+    let mut m = tip_controlled(LoadKind::Constant(OPENSEES_TIP_PER_KN));
+    let c = m.feedback_compliance();
+    assert!(
+        (c * 1000.0 / OPENSEES_TIP_PER_KN - 1.0).abs() < 1e-6,
+        "static compliance {c:e} m/N"
+    );
+    let n = settling_steps(&m, 12.0);
+    m.advance(n, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let f = m.load();
+    assert!(
+        (f - 1000.0).abs() < 1e-4 * 1000.0,
+        "force {f} N after {n} steps"
+    );
+    // the energy guard saw the controlled force's work: the work equals the strain energy of
+    // the settled state (½ f·u, all of the kinetic energy damped out) within the damping's loss
+    let w = m.external_work();
+    let u = m.master().strain_energy();
+    assert!(
+        w >= u && u > 0.45 * f * OPENSEES_TIP_PER_KN,
+        "work {w} J, strain energy {u} J"
+    );
+}
+
+#[test]
+fn explicit_tip_control_tracks_a_ramp_with_the_integral_lag() {
+    // On a ramp of r per step the error of an integral law settles to r / (k_i Δt) (the force
+    // must grow by r / c per step, and it grows by k_i Δt e / c): docs/physics.md §5.10.
+    let r = 2e-9;
+    let mut m = tip_controlled(LoadKind::Ramp { increment: r });
+    let n = settling_steps(&m, 10.0);
+    m.advance(n, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    use pdnsm::coupling::Observation;
+    let obs = Observation::Deflection {
+        at: [1.0, 0.1],
+        direction: [0.0, -1.0],
+    };
+    let lag = r * n as f64 - m.observe(&obs).unwrap();
+    let bound = r / (m.feedback_rate() * m.time_step());
+    assert!(
+        (lag / bound - 1.0).abs() < 1e-3,
+        "lag {lag:e} m, bound {bound:e} m"
+    );
+}
+
+#[test]
+fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
+    use pdnsm::coupling::Observation;
+    // A gauge on the top face at the root, inside case I's PD column (the nearest free
+    // particles), under the equilibrium solver; its target the gauge of 1000 N from the
+    // quasi-static observation control's independent path (a force-controlled static level).
+    let gauge = Observation::Gauge {
+        from: [0.0, 0.2],
+        to: [0.02, 0.2],
+    };
+    let mut forced = Model::new(
+        case1_master(LoadKind::Constant(1000.0)),
+        ModelOptions {
+            scheme: Scheme::Quasistatic,
+            level_steps: 1,
+            ..options_with(Method::Nsm, true)
+        },
+        vec![column1()],
+    )
+    .unwrap();
+    forced
+        .advance(1, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    let target = forced.observe(&gauge).unwrap();
+    let build = || {
+        Model::new(
+            case1_master_with(LoadKind::Constant(target), Control::Observation),
+            ModelOptions {
+                observation: Some(gauge),
+                ..options_with(Method::Nsm, true)
+            },
+            vec![column1()],
+        )
+        .unwrap()
+    };
+    let mut m = build();
+    let n = settling_steps(&m, 12.0);
+    let half = n / 2;
+    m.advance(half, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let state = m.state();
+    m.advance(n - half, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    let f = m.load();
+    assert!(
+        (f - 1000.0).abs() < 1e-4 * 1000.0,
+        "force {f} N after {n} steps"
+    );
+    let o = m.observe(&gauge).unwrap();
+    assert!(
+        (o / target - 1.0).abs() < 1e-4,
+        "gauge {o:e} against {target:e}"
+    );
+    // restart: a fresh model restored at half-way continues bit for bit
+    let mut r = build();
+    r.restore(&state).unwrap();
+    r.advance(n - half, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    assert_eq!(r.load().to_bits(), f.to_bits());
+    assert_eq!(r.state(), m.state());
 }

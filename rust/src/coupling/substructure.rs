@@ -382,6 +382,20 @@ impl Substructure {
         self.dirty = false;
     }
 
+    /// The displacement of particle `p` at the master displacements `d` without writing the
+    /// body (the explicit observation feedback, docs/physics.md §5.10): with a region the
+    /// equilibrium solution G D_b, bit for bit what [`Substructure::sync`] writes; else (ADR, a
+    /// detached particle) the body's own.
+    pub(crate) fn particle_displacement(&self, p: usize, d: &[f64]) -> [f64; 2] {
+        let Some((gx, gy)) = self.region.as_ref().and_then(|r| r.g_rows(p)) else {
+            return self.body.displacement(p);
+        };
+        let col = |k: usize| d[2 * self.nodes[k / 2] + k % 2];
+        let ux = gx.iter().enumerate().map(|(k, g)| g * col(k)).sum();
+        let uy = gy.iter().enumerate().map(|(k, g)| g * col(k)).sum();
+        [ux, uy]
+    }
+
     /// The body no longer matches the master displacements (a quasi-static level moved them):
     /// the next [`Substructure::sync`] writes it.
     pub(crate) fn mark_dirty(&mut self) {

@@ -402,6 +402,13 @@ impl PdBody {
         self.u_view.get_or_init(|| self.gather(&self.u))
     }
 
+    /// The displacement of particle `p` (m), read without building the whole view of
+    /// [`PdBody::displacements`] (the explicit observation feedback reads it every step).
+    pub fn displacement(&self, p: usize) -> [f64; 2] {
+        let (i, j) = self.pidx(p);
+        [self.u[i], self.u[j]]
+    }
+
     /// ADR velocities per particle (pseudo-time units).
     pub fn velocities(&self) -> Vec<[f64; 2]> {
         self.gather(&self.adr.v)

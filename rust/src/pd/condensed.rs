@@ -834,6 +834,20 @@ impl CondensedRegion {
         self.solver.write_free(body, &u);
     }
 
+    /// The rows of G of particle `p` (its x and y), so that u_p = (row_x·D, row_y·D) as
+    /// [`CondensedRegion::write`] computes them; None unless `p` is a free particle of the
+    /// system (embedded, fixed, detached).
+    pub fn g_rows(&self, p: usize) -> Option<(&[f64], &[f64])> {
+        let nc = self.n_cols;
+        match self.solver.classes().get(p) {
+            Some(DofClass::Free(r)) => Some((
+                &self.g[2 * r * nc..(2 * r + 1) * nc],
+                &self.g[(2 * r + 1) * nc..(2 * r + 2) * nc],
+            )),
+            _ => None,
+        }
+    }
+
     /// Residuals of the free particles' equations at the body's displacements
     /// ([`EquilibriumSolver::residuals`]).
     pub fn residuals(&self, body: &PdBody) -> Result<Residuals> {

@@ -45,6 +45,7 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
     d.set_item("events", events_dict(py, &s.events)?)?;
     d.set_item("reactions", s.reactions.clone())?;
     d.set_item("controlled_force", s.controlled_force)?;
+    d.set_item("control_compliance", s.control_compliance)?;
     let subs = PyList::empty(py);
     for sub in &s.substructures {
         let sd = PyDict::new(py);
@@ -148,6 +149,12 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         },
         controlled_force: match state.get_item("controlled_force")? {
             Some(v) => v.extract().map_err(|e| state_err("controlled_force", e))?,
+            None => 0.0,
+        },
+        control_compliance: match state.get_item("control_compliance")? {
+            Some(v) => v
+                .extract()
+                .map_err(|e| state_err("control_compliance", e))?,
             None => 0.0,
         },
         broken_total: get_u64(state, "broken_total")? as usize,

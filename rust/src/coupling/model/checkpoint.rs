@@ -46,6 +46,9 @@ pub struct ModelState {
     pub reactions: Vec<f64>,
     /// The force of an observation-controlled first load (N; 0 otherwise).
     pub controlled_force: f64,
+    /// The explicit observation feedback's static compliance c (m/N; 0 without a feedback, or
+    /// from a checkpoint that has none: solved afresh), docs/physics.md §5.10.
+    pub control_compliance: f64,
     /// Bonds broken so far (sum of per-step counts).
     pub broken_total: usize,
     /// A through-crack search is pending.
@@ -68,6 +71,7 @@ impl Model {
             events: self.events.clone(),
             reactions: self.master.reactions().to_vec(),
             controlled_force: self.master.controlled_force(),
+            control_compliance: self.feedback_compliance(),
             broken_total: self.broken_total,
             crack_check_pending: self.crack_check_pending,
             substructures: self
@@ -258,6 +262,7 @@ impl Model {
             self.master.set_reactions(&s.reactions)?;
         }
         self.master.set_controlled_force(s.controlled_force)?;
+        self.restore_feedback(s.control_compliance)?;
         self.dt = s.time_step;
         self.dt_critical = s.critical_time_step;
         self.external_work = s.external_work;

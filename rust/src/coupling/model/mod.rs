@@ -21,6 +21,7 @@ use crate::fe::master::Master;
 use crate::{Error, Result};
 
 mod checkpoint;
+mod control;
 mod distributed;
 mod events;
 mod fullpd;
@@ -33,6 +34,7 @@ mod stable_step;
 mod step;
 
 pub use checkpoint::{ModelState, SubstructureState};
+pub use control::{feedback_rate, feedback_update, COMPLIANCE_EVERY, GAIN_MARGIN};
 pub use distributed::{assign_owners, Collective, ExchangeStats};
 pub use events::{Event, Events};
 pub use guards::{
@@ -78,6 +80,8 @@ pub struct Model {
     memory_limit: u64,
     /// Which substructures this process steps (all of them unless [`Model::distribute`]d).
     dist: distributed::Distribution,
+    /// The explicit scheme's feedback of an observation-controlled load (docs/physics.md §5.10).
+    feedback: Option<control::Feedback>,
 }
 
 impl Model {
@@ -154,6 +158,7 @@ impl Model {
             forced_dt: None,
             memory_limit: memory_limit_from_env()?,
             dist: distributed::Distribution::single(),
+            feedback: None,
         };
         match model.options.method {
             Method::Fe => {
@@ -176,6 +181,7 @@ impl Model {
         model.check_loads_outside_regions()?;
         model.check_observation_control()?;
         model.update_time_step()?;
+        model.init_feedback()?;
         // A displacement prescribed from step 0 puts the strain energy of D^0 in at once: the
         // loader's work so far (docs/physics.md §5.9), for the energy guard.
         model.external_work = model.master.strain_energy();

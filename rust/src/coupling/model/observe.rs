@@ -35,10 +35,60 @@ pub enum Observation {
 /// corner belongs to every element that shares it).
 const LOCATE_TOL: f64 = 1e-9;
 
+/// Where an observed point reads its displacement (docs/physics.md §5.9), found once for a set
+/// of substructures: the master's field in the element that holds the point and, where a
+/// replaced element holds it, the nearest free particle of its substructure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Probe {
+    /// The nodes of the element holding the point and their shape values there.
+    pub nodes: [usize; 4],
+    /// N_a(ξ) of the point (docs/physics.md §4.1).
+    pub shape: [f64; 4],
+    /// (substructure, particle): the free particle that stands for the point.
+    pub particle: Option<(usize, usize)>,
+}
+
+impl Probe {
+    /// The master's field at the point, Σ N_a D_a, from the master displacements `d`.
+    pub fn master_displacement(&self, d: &[f64]) -> [f64; 2] {
+        let mut u = [0.0; 2];
+        for (a, &node) in self.nodes.iter().enumerate() {
+            u[0] += self.shape[a] * d[2 * node];
+            u[1] += self.shape[a] * d[2 * node + 1];
+        }
+        u
+    }
+}
+
+/// The value of `obs` from the displacements of its points (m): `ua` at `from` (a gauge) or
+/// `at` (a deflection), `ub` at a gauge's `to` (docs/physics.md §5.9).
+pub(super) fn observation_value(obs: &Observation, ua: [f64; 2], ub: [f64; 2]) -> f64 {
+    match *obs {
+        Observation::Gauge { from, to } => {
+            let now = [
+                to[0] + ub[0] - from[0] - ua[0],
+                to[1] + ub[1] - from[1] - ua[1],
+            ];
+            now[0].hypot(now[1]) - (to[0] - from[0]).hypot(to[1] - from[1])
+        }
+        Observation::Deflection { direction, .. } => {
+            let len = direction[0].hypot(direction[1]);
+            (ua[0] * direction[0] + ua[1] * direction[1]) / len
+        }
+    }
+}
+
+/// The points of `obs`: (the first, the second for a gauge).
+pub(super) fn observation_points(obs: &Observation) -> ([f64; 2], Option<[f64; 2]>) {
+    match *obs {
+        Observation::Gauge { from, to } => (from, Some(to)),
+        Observation::Deflection { at, .. } => (at, None),
+    }
+}
+
 impl Model {
-    /// The displacement (m) at point `x` of the undeformed structure (module docs). The
-    /// substructures' bodies are up to date after [`Model::advance`] and [`Model::step`].
-    pub fn displacement_at(&self, x: [f64; 2]) -> Result<[f64; 2]> {
+    /// The [`Probe`] of point `x` of the undeformed structure with the current substructures.
+    pub(super) fn probe_at(&self, x: [f64; 2]) -> Result<Probe> {
         let mesh = self.master.mesh();
         let holding: Vec<(usize, [f64; 2])> = (0..mesh.n_elements())
             .filter_map(|e| q4::locate(&mesh.quad(e), x, LOCATE_TOL).map(|xi| (e, xi)))
@@ -48,58 +98,58 @@ impl Model {
                 "the point {x:?} lies outside the mesh"
             )));
         };
+        let mut particle = None;
         if let Some(&(e, _)) = holding.iter().find(|(e, _)| self.replaced[*e]) {
-            if let Some(s) = self.subs.iter().find(|s| s.elements().contains(&e)) {
-                let body = s.body();
-                let pos = body.positions();
+            if let Some(k) = self.subs.iter().position(|s| s.elements().contains(&e)) {
+                let s = &self.subs[k];
+                let pos = s.body().positions();
                 let nearest = s.free.iter().copied().min_by(|&a, &b| {
                     let da = (pos[a][0] - x[0]).hypot(pos[a][1] - x[1]);
                     let db = (pos[b][0] - x[0]).hypot(pos[b][1] - x[1]);
                     da.total_cmp(&db).then(a.cmp(&b))
                 });
-                if let Some(p) = nearest {
-                    return Ok(body.displacements()[p]);
-                }
+                particle = nearest.map(|p| (k, p));
             }
         }
-        let n = q4::shape(xi);
-        let d = self.master.d();
-        let nodes = mesh.elements()[first];
-        let mut u = [0.0; 2];
-        for (a, &node) in nodes.iter().enumerate() {
-            u[0] += n[a] * d[2 * node];
-            u[1] += n[a] * d[2 * node + 1];
-        }
-        Ok(u)
+        Ok(Probe {
+            nodes: mesh.elements()[first],
+            shape: q4::shape(xi),
+            particle,
+        })
+    }
+
+    /// The displacement (m) at point `x` of the undeformed structure (module docs). The
+    /// substructures' bodies are up to date after [`Model::advance`] and [`Model::step`].
+    pub fn displacement_at(&self, x: [f64; 2]) -> Result<[f64; 2]> {
+        let probe = self.probe_at(x)?;
+        Ok(match probe.particle {
+            Some((k, p)) => self.subs[k].body().displacements()[p],
+            None => probe.master_displacement(self.master.d()),
+        })
     }
 
     /// The value of `obs` at the current state (m): docs/physics.md §5.9.
     pub fn observe(&self, obs: &Observation) -> Result<f64> {
-        Ok(match *obs {
-            Observation::Gauge { from, to } => {
-                let (ua, ub) = (self.displacement_at(from)?, self.displacement_at(to)?);
-                let now = [
-                    to[0] + ub[0] - from[0] - ua[0],
-                    to[1] + ub[1] - from[1] - ua[1],
-                ];
-                now[0].hypot(now[1]) - (to[0] - from[0]).hypot(to[1] - from[1])
+        if let Observation::Deflection { direction, .. } = *obs {
+            let len = direction[0].hypot(direction[1]);
+            if !(len > 0.0 && len.is_finite()) {
+                return Err(Error::InvalidInput(format!(
+                    "an observed direction must be finite and non-zero, got {direction:?}"
+                )));
             }
-            Observation::Deflection { at, direction } => {
-                let len = direction[0].hypot(direction[1]);
-                if !(len > 0.0 && len.is_finite()) {
-                    return Err(Error::InvalidInput(format!(
-                        "an observed direction must be finite and non-zero, got {direction:?}"
-                    )));
-                }
-                let u = self.displacement_at(at)?;
-                (u[0] * direction[0] + u[1] * direction[1]) / len
-            }
-        })
+        }
+        let (a, b) = observation_points(obs);
+        let ua = self.displacement_at(a)?;
+        let ub = match b {
+            Some(b) => self.displacement_at(b)?,
+            None => [0.0; 2],
+        };
+        Ok(observation_value(obs, ua, ub))
     }
 
-    /// An observation-controlled first load needs its observation, the quasi-static scheme
-    /// (the explicit feedback is not available yet) and a master (not full PD); its points must
-    /// lie in the mesh.
+    /// An observation-controlled first load needs its observation and a master (not full PD);
+    /// its points must lie in the mesh. The explicit scheme's feedback has its own conditions
+    /// ([`Model::check_feedback`]).
     pub(super) fn check_observation_control(&self) -> Result<()> {
         if !self.master.is_observation_controlled() {
             return Ok(());
@@ -109,19 +159,15 @@ impl Model {
                 "the first load is controlled by an observation, but none is given".into(),
             ));
         };
-        if !self.is_quasistatic() {
-            return Err(Error::Unsupported(
-                "load.control (control by an observation) needs analysis.scheme = \"quasistatic\": \
-                 the explicit feedback is not available yet"
-                    .into(),
-            ));
-        }
         if self.options.method == super::Method::FullPd {
             return Err(Error::Unsupported(
                 "load.control (control by an observation) with method fullpd: its load boxes act \
                  on PD particles, not available yet; use method nsm or pdfem"
                     .into(),
             ));
+        }
+        if !self.is_quasistatic() {
+            self.check_feedback()?;
         }
         self.observe(&obs).map(|_| ())
     }

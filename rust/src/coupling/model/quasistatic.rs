@@ -375,7 +375,11 @@ impl Model {
 
     /// [`Model::master_equilibrium`] with the prescribed displacements of step `n` or, if not
     /// `prescribed`, with them at zero (the response to the loads in `fext` alone).
-    fn master_solve(&self, n: u64, prescribed: bool) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
+    pub(super) fn master_solve(
+        &self,
+        n: u64,
+        prescribed: bool,
+    ) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
         let nd = self.master.n_dofs();
         let mut entries: Vec<(usize, usize, f64)> = Vec::new();
         let mesh = self.master.mesh();

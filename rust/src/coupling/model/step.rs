@@ -48,6 +48,7 @@ impl Model {
     /// One master step without writing the equilibrium solutions into the bodies.
     fn step_inner(&mut self) -> Result<()> {
         let n = self.master.step_count();
+        self.feedback_step(n)?;
         self.master.external_force(n, &mut self.fext);
         let newly = if self.options.method == Method::FullPd {
             self.step_fullpd(n)?
