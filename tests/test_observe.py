@@ -4,6 +4,7 @@ rust/tests/coupling_elastic.rs and rust/tests/fe_cantilever.rs."""
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 
@@ -63,7 +64,10 @@ def run(tmp_path: Path, text: str, name: str = "deck") -> tuple[dict, Path]:
         (deck_text(load='value = 1.0\ncontrol = "tip"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
         (deck_text(load='displacement = 1e-4\ncontrol = "cmod"', extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION),
          "load[0].control"),
-        (deck_text(load=CONTROL, tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
+        (deck_text(load=CONTROL, extra_analysis="damping = 0.0", tail=COLUMN1 + TIP_DEFLECTION), "load[0].control"),
+        (deck_text(load=CONTROL, method="pdfem", extra_pd='solver = "adr"', tail=COLUMN1 + TIP_DEFLECTION),
+         "load[0].control"),
+        (deck_text(load=CONTROL, method="fe", extra_analysis=QS, tail=TIP_DEFLECTION), "load[0].control"),
         (deck_text(load=CONTROL, method="fullpd", extra_analysis=QS, tail=TIP_DEFLECTION), "load[0].control"),
         (deck_text(extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION
                    + '[[load]]\nbox = [1.0, 0.2, 1.0, 0.2]\ndirection = [0.0, -1.0]\ndisplacement = 1e-4\ncontrol = "tip"\n'),
@@ -163,6 +167,43 @@ def test_observation_control_finds_the_force_that_gives_the_observation(tmp_path
     h = np.genfromtxt(out2 / "history.csv", delimiter=",", names=True)
     assert h["root"][-1] == pytest.approx(g, rel=1e-9)
     assert s2["final_displacement"] == pytest.approx(s1["final_displacement"], rel=1e-6)
+
+
+def test_explicit_observation_control_settles_to_the_static_force(tmp_path: Path):
+    """fe, explicit: the tip deflection held by the feedback at 1.10718573e-4 m (what 1000 N gives
+    in OpenSees) settles to 1000 N (1e-4; 7000 steps are 11 time constants of the slowest
+    closed-loop pole, docs/physics.md §5.10), and so does the history's tip column."""
+    s, out = run(tmp_path, deck_text(load='displacement = 1.10718573e-4\ncontrol = "tip"', method="fe",
+                                     steps=7000, record=3500, tail=TIP_DEFLECTION))
+    assert s["control"] == "observation" and s["control_observation"] == "tip"
+    assert s["final_load"] == pytest.approx(1000.0, rel=1e-4)
+    h = np.genfromtxt(out / "history.csv", delimiter=",", names=True)
+    assert h["tip"][-1] == pytest.approx(1.10718573e-4, rel=1e-4)
+
+
+def test_explicit_gauge_control_in_a_pd_region_resumes_bitwise(tmp_path: Path):
+    """NSM, equilibrium solver, elastic bonds: the gauge across the root (nearest free particles of the
+    PD column) on a ramp; a run resumed from its checkpoint at step 600 ends bit for bit where the
+    run in one go ends, and the load is the force the feedback set (positive, growing)."""
+    run_mod = importlib.import_module("pdnsm_rs.run")
+    from pdnsm_rs.checkpoint import load_checkpoint
+    from pdnsm_rs.deck import parse_deck
+    from test_checkpoint import same_results
+
+    gauge = '\n[[observe]]\nname = "root"\nfrom = [0.0, 0.2]\nto = [0.02, 0.2]\n'
+    text = deck_text(load='displacement_increment = 1e-11\ncontrol = "root"', s0="1.0", steps=1200, record=600,
+                     tail=COLUMN1 + gauge)
+    deck = parse_deck(text.replace("plots = false", "plots = false\ncheckpoint_every = 1"))
+    one = tmp_path / "one"
+    res = run_mod.run(deck, out=one, progress=False, threads=1)
+    assert res.summary["control"] == "observation" and res.summary["solver"] == "equilibrium"
+    assert 0 < res.history["load"][1] < res.history["load"][2]
+    two = tmp_path / "two"
+    run_mod.run(deck, out=two, progress=False, threads=1, max_steps=600)
+    ck = load_checkpoint(two)
+    assert ck.step == 600 and ck.model["controlled_force"] > 0 and ck.model["control_compliance"] > 0
+    run_mod.run(deck, progress=False, threads=2, resume=two)
+    same_results(one, two)
 
 
 def test_a_point_support_that_no_pd_body_can_hold_is_refused(tmp_path: Path):

@@ -95,6 +95,12 @@ class Model:
     @property
     def compliance(self) -> float: ...
     @property
+    def feedback_rate(self) -> float:
+        """The explicit observation feedback's integral gain k_i (1/s; 0 without one), docs/physics.md §5.10."""
+    @property
+    def feedback_compliance(self) -> float:
+        """The explicit observation feedback's static compliance c = do/dλ (m/N; 0 without one)."""
+    @property
     def load(self) -> float: ...
     @property
     def loaded_displacement(self) -> float: ...

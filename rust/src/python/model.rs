@@ -448,6 +448,14 @@ impl PyModel {
         self.inner.compliance()
     }
     #[getter]
+    fn feedback_rate(&self) -> f64 {
+        self.inner.feedback_rate()
+    }
+    #[getter]
+    fn feedback_compliance(&self) -> f64 {
+        self.inner.feedback_compliance()
+    }
+    #[getter]
     fn load(&self) -> f64 {
         self.inner.load()
     }

@@ -280,3 +280,52 @@ impl Model {
             })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// s³ + α s² + ω² s + k ω² at real s (one mode under the integral law, ω = 1).
+    fn loop_polynomial(alpha: f64, k: f64, s: f64) -> f64 {
+        s * s * s + alpha * s * s + s + k
+    }
+
+    #[test]
+    fn the_gain_is_a_quarter_of_the_routh_hurwitz_bound() {
+        for alpha in [0.05, 0.5, 1.0, 2.0, 8.0, 50.0] {
+            let k = feedback_rate(alpha, 1.0);
+            // Routh–Hurwitz of s³ + α s² + s + k: stable iff α·1 > k
+            assert!(
+                k > 0.0 && k <= alpha / GAIN_MARGIN + 1e-15,
+                "α {alpha}: k {k}"
+            );
+            // overdamped: the reduced loop s² + s/α + k/α is critically damped
+            if alpha > 1.0 {
+                assert!((1.0 / alpha).powi(2) - 4.0 * k / alpha <= 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn at_the_default_damping_the_loop_has_three_real_poles_the_slowest_at_0_191() {
+        // α = 2ω1: k = 1/8; the polynomial changes sign three times on the negative axis
+        let (alpha, k) = (2.0, feedback_rate(2.0, 1.0));
+        assert_eq!(k, 0.125);
+        let mut roots = Vec::new();
+        let mut s = 0.0;
+        let ds = 1e-4;
+        while s > -3.0 {
+            if loop_polynomial(alpha, k, s) * loop_polynomial(alpha, k, s - ds) <= 0.0 {
+                roots.push(s - ds / 2.0);
+            }
+            s -= ds;
+        }
+        assert_eq!(roots.len(), 3, "{roots:?}");
+        assert!((roots[0] + 0.191).abs() < 1e-3, "slowest pole {}", roots[0]);
+    }
+
+    #[test]
+    fn the_update_integrates_the_error_over_the_compliance() {
+        assert_eq!(feedback_update(10.0, 100.0, 1e-3, 1e-6, 2e-9), 10.0 + 0.2);
+    }
+}
