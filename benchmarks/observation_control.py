@@ -4,7 +4,8 @@ load controlled by the root gauge (`root_opening`) or the tip deflection (`tip_d
 Prints JSON: per run the first failure, the peak, the load after it, the observation's lag behind
 its ramp, the feedback's gain and compliance, and the wall time (docs/validation.md §8).
 
-    python benchmarks/observation_control.py            # 4 runs, ~2-5 min
+    python benchmarks/observation_control.py            # 4 runs, ~5-7 min
+    python benchmarks/observation_control.py --only tip_deflection:explicit
     python benchmarks/observation_control.py --smoke    # fe only, a few seconds
 """
 
@@ -69,8 +70,11 @@ def one(obs: str, scheme: str, max_steps: int, smoke: bool, out: Path) -> dict:
         "peak_step": (s.get("peak") or {}).get("step"),
         "record_of_largest_load": {"step": int(step[k]), "load": float(load[k]), "observation": float(o[k])},
         "final_load": s["final_load"],
+        "lag_before_first_failure": None if not ff else float(
+            (target - o)[step < ff["step"]][-1]),
         "lag_at_largest_load": float(target[k] - o[k]),
         "lag_max_before_it": float(np.max(np.abs(target[: k + 1] - o[: k + 1]))),
+        "damping": model.damping,
         "feedback_rate": model.feedback_rate,
         "feedback_compliance": model.feedback_compliance,
         "time_step": model.time_step,
@@ -85,6 +89,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--smoke", action="store_true", help="fe master only, 2000 steps (a few seconds)")
     ap.add_argument("--max-steps", type=int, default=80000)
+    ap.add_argument("--only", action="append", default=[], metavar="OBS:SCHEME",
+                    help="run only these (e.g. tip_deflection:explicit); repeatable")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -93,7 +99,8 @@ def main() -> None:
         else:
             for obs in ("root_opening", "tip_deflection"):
                 for scheme in ("quasistatic", "explicit"):
-                    rows.append(one(obs, scheme, args.max_steps, False, Path(tmp)))
+                    if not args.only or f"{obs}:{scheme}" in args.only:
+                        rows.append(one(obs, scheme, args.max_steps, False, Path(tmp)))
     emit({"benchmark": "observation_control", "machine": machine(), "runs": rows})
 
 

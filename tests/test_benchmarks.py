@@ -141,3 +141,15 @@ def test_busy_machine_smoke():
             level["default_loop_s"]["median"] / level["one_thread_loop_s"]["median"]
         )
     assert d["checks"]["idle_speedup"] == pytest.approx(1 / d["by_hogs"]["0"]["default_over_one"])
+
+
+def test_observation_control_smoke() -> None:
+    """fe, explicit, the tip deflection on a ramp: after 3.3 time constants of the slowest pole the
+    lag is within 10 % of the integral law's r / (k_i dt) (docs/physics.md §5.10)."""
+    d = run_script("observation_control.py", "--smoke")
+    (row,) = d["runs"]
+    assert row["scheme"] == "explicit" and row["method"] == "fe" and row["steps"] == 2000
+    # the default damping is 2 omega_1, so k_i = omega_1 / 8 = alpha / 16
+    assert row["feedback_rate"] == pytest.approx(row["damping"] / 16, rel=1e-12)
+    assert row["lag_at_largest_load"] == pytest.approx(row["integral_lag"], rel=0.1)
+    assert row["final_load"] > 0

@@ -18,6 +18,9 @@
 //! the master's field, or the nearest free particle (from G D_b under the equilibrium solver, from
 //! the body under ADR): no allocation in the step.
 
+// `!(x > 0.0)` is used on purpose so that NaN fails the check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use super::observe::{observation_points, observation_value, Probe};
 use super::{Method, Model, Observation};
 use crate::fe::solve::static_solve;
@@ -177,13 +180,15 @@ impl Model {
             self.fext = others;
             match one? {
                 Some((d, _)) => d,
+                // The structure came apart (a mechanism): keep the last compliance; the load
+                // drop (or the energy guard) ends the run.
+                None if fb.compliance != 0.0 => return Ok(()),
                 None => {
-                    return Err(Error::Instability {
-                        step: n,
-                        message: "observation control: the static system of the compliance is \
-                                  not positive definite (the structure came apart)"
+                    return Err(Error::InvalidInput(
+                        "load.control: the static system of the observation's compliance is not \
+                         positive definite (is the structure supported?)"
                             .into(),
-                    })
+                    ))
                 }
             }
         } else {
@@ -326,6 +331,8 @@ mod tests {
 
     #[test]
     fn the_update_integrates_the_error_over_the_compliance() {
-        assert_eq!(feedback_update(10.0, 100.0, 1e-3, 1e-6, 2e-9), 10.0 + 0.2);
+        // k_i Δt e / c = 100 · 1e-3 · 2e-6 / 1e-6 = 0.2 N
+        let lambda = feedback_update(10.0, 100.0, 1e-3, 1e-6, 2e-6);
+        assert!((lambda - 10.2).abs() < 1e-12, "{lambda}");
     }
 }
