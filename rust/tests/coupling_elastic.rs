@@ -622,8 +622,8 @@ fn explicit_tip_control_tracks_a_ramp_with_the_integral_lag() {
 fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
     use pdnsm::coupling::Observation;
     // A gauge on the top face at the root, inside case I's PD column (the nearest free
-    // particles), under the equilibrium solver; its target the gauge of 1000 N from the
-    // quasi-static observation control's independent path (a force-controlled static level).
+    // particles), under the equilibrium solver; its target the gauge that 1000 N gives in a
+    // force-controlled static level of the quasi-static scheme (an independent solve).
     let gauge = Observation::Gauge {
         from: [0.0, 0.2],
         to: [0.02, 0.2],

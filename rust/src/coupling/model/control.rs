@@ -173,27 +173,26 @@ impl Model {
         let (obs, probes) = (fb.obs, fb.probes);
         let unit = self.master.unit_force(0);
         let regions = self.subs.iter().any(|s| s.region().is_some());
-        let d1 = if regions {
-            let n = self.master.step_count();
-            let others = std::mem::replace(&mut self.fext, unit);
-            let one = self.master_solve(n, false);
-            self.fext = others;
-            match one? {
-                Some((d, _)) => d,
-                // The structure came apart (a mechanism): keep the last compliance; the load
-                // drop (or the energy guard) ends the run.
-                None if fb.compliance != 0.0 => return Ok(()),
-                None => {
-                    return Err(Error::InvalidInput(
+        let d1 =
+            if regions {
+                let n = self.master.step_count();
+                let others = std::mem::replace(&mut self.fext, unit);
+                let one = self.master_solve(n, false);
+                self.fext = others;
+                match one? {
+                    Some((d, _)) => d,
+                    // The structure came apart (a mechanism): keep the last compliance; the load
+                    // drop (or the energy guard) ends the run.
+                    None if fb.compliance != 0.0 => return Ok(()),
+                    None => return Err(Error::InvalidInput(
                         "load.control: the static system of the observation's compliance is not \
                          positive definite (is the structure supported?)"
                             .into(),
-                    ))
+                    )),
                 }
-            }
-        } else {
-            static_solve(&self.master, &unit)
-        };
+            } else {
+                static_solve(&self.master, &unit)
+            };
         let read = |p: &Option<Probe>| -> [f64; 2] {
             match p {
                 Some(Probe {
