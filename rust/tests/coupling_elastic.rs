@@ -678,3 +678,45 @@ fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
     assert_eq!(r.load().to_bits(), f.to_bits());
     assert_eq!(r.state(), m.state());
 }
+
+#[test]
+fn explicit_gauge_control_with_pdfem_settles_to_the_static_force() {
+    use pdnsm::coupling::Observation;
+    // PD-FEM's master has no elements in the PD column (its clamp is the PD body's): the gain's
+    // first frequency is the whole master's, the compliance the quasi-static system's. Target:
+    // the gauge that 1000 N gives in a static level; the feedback settles to 1000 N (1e-4).
+    let gauge = Observation::Gauge {
+        from: [0.0, 0.2],
+        to: [0.02, 0.2],
+    };
+    let mut forced = Model::new(
+        case1_master(LoadKind::Constant(1000.0)),
+        ModelOptions {
+            scheme: Scheme::Quasistatic,
+            level_steps: 1,
+            ..options_with(Method::PdFem, true)
+        },
+        vec![column1()],
+    )
+    .unwrap();
+    forced
+        .advance(1, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    let target = forced.observe(&gauge).unwrap();
+    let mut m = Model::new(
+        case1_master_with(LoadKind::Constant(target), Control::Observation),
+        ModelOptions {
+            observation: Some(gauge),
+            ..options_with(Method::PdFem, true)
+        },
+        vec![column1()],
+    )
+    .unwrap();
+    let n = settling_steps(&m, 12.0);
+    m.advance(n, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let f = m.load();
+    assert!(
+        (f - 1000.0).abs() < 1e-4 * 1000.0,
+        "force {f} N after {n} steps"
+    );
+}

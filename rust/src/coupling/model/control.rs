@@ -83,15 +83,15 @@ impl Model {
     }
 
     /// Set up the explicit feedback of an observation-controlled first load (none otherwise):
-    /// its gain k_i from α and the master's ω1, its probes and its compliance.
-    pub(super) fn init_feedback(&mut self) -> Result<()> {
+    /// its gain k_i from α and the master's first frequency `omega1` (of all its elements), its
+    /// probes and its compliance.
+    pub(super) fn init_feedback(&mut self, omega1: f64) -> Result<()> {
         if self.is_quasistatic() || !self.master.is_observation_controlled() {
             return Ok(());
         }
         let Some(obs) = self.options.observation else {
             return Ok(());
         };
-        let omega1 = self.master.first_frequency();
         if !(omega1 > 0.0) {
             return Err(Error::InvalidInput(
                 "load.control: the master has no first frequency (is it supported?), so the \

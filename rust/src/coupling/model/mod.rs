@@ -122,6 +122,13 @@ impl Model {
         let compliance = linear_compliance(&mut master)?;
         master.impose_prescribed(0);
         let dt_critical_fe = master.critical_time_step();
+        // The first frequency of the whole master, before PD-FEM removes its PD elements: the
+        // explicit observation feedback's gain (docs/physics.md §5.10).
+        let omega1 = if master.is_observation_controlled() && options.scheme == Scheme::Explicit {
+            master.first_frequency()
+        } else {
+            0.0
+        };
         let alpha = match options.damping {
             Some(a) if a >= 0.0 && a.is_finite() => a,
             Some(a) => {
@@ -181,7 +188,7 @@ impl Model {
         model.check_loads_outside_regions()?;
         model.check_observation_control()?;
         model.update_time_step()?;
-        model.init_feedback()?;
+        model.init_feedback(omega1)?;
         // A displacement prescribed from step 0 puts the strain energy of D^0 in at once: the
         // loader's work so far (docs/physics.md §5.9), for the energy guard.
         model.external_work = model.master.strain_energy();
