@@ -13,6 +13,8 @@
 //! - `events.rs`: first failure, elastic limit, through-crack and collapse ([`Events`]);
 //! - `guards.rs`: non-finite values, the energy guard, the PD memory estimate and limit;
 //! - `checkpoint.rs`: [`ModelState`], [`Model::state`] and [`Model::restore`];
+//! - `control.rs`: control by an observation in the explicit scheme, the feedback on the first
+//!   load's force (docs/physics.md §5.10);
 //! - `distributed.rs`: the substructures spread over MPI ranks ([`Model::distribute`], issue 15).
 
 use crate::coupling::crack::BoundarySides;
