@@ -13,6 +13,8 @@
 //! - `events.rs`: first failure, elastic limit, through-crack and collapse ([`Events`]);
 //! - `guards.rs`: non-finite values, the energy guard, the PD memory estimate and limit;
 //! - `checkpoint.rs`: [`ModelState`], [`Model::state`] and [`Model::restore`];
+//! - `control.rs`: control by an observation in the explicit scheme, the feedback on the first
+//!   load's force (docs/physics.md §5.10);
 //! - `distributed.rs`: the substructures spread over MPI ranks ([`Model::distribute`], issue 15).
 
 use crate::coupling::crack::BoundarySides;
@@ -21,6 +23,7 @@ use crate::fe::master::Master;
 use crate::{Error, Result};
 
 mod checkpoint;
+mod control;
 mod distributed;
 mod events;
 mod fullpd;
@@ -33,6 +36,7 @@ mod stable_step;
 mod step;
 
 pub use checkpoint::{ModelState, SubstructureState};
+pub use control::{feedback_rate, feedback_update, COMPLIANCE_EVERY, GAIN_MARGIN};
 pub use distributed::{assign_owners, Collective, ExchangeStats};
 pub use events::{Event, Events};
 pub use guards::{
@@ -78,6 +82,8 @@ pub struct Model {
     memory_limit: u64,
     /// Which substructures this process steps (all of them unless [`Model::distribute`]d).
     dist: distributed::Distribution,
+    /// The explicit scheme's feedback of an observation-controlled load (docs/physics.md §5.10).
+    feedback: Option<control::Feedback>,
 }
 
 impl Model {
@@ -118,6 +124,13 @@ impl Model {
         let compliance = linear_compliance(&mut master)?;
         master.impose_prescribed(0);
         let dt_critical_fe = master.critical_time_step();
+        // The first frequency of the whole master, before PD-FEM removes its PD elements: the
+        // explicit observation feedback's gain (docs/physics.md §5.10).
+        let omega1 = if master.is_observation_controlled() && options.scheme == Scheme::Explicit {
+            master.first_frequency()
+        } else {
+            0.0
+        };
         let alpha = match options.damping {
             Some(a) if a >= 0.0 && a.is_finite() => a,
             Some(a) => {
@@ -154,6 +167,7 @@ impl Model {
             forced_dt: None,
             memory_limit: memory_limit_from_env()?,
             dist: distributed::Distribution::single(),
+            feedback: None,
         };
         match model.options.method {
             Method::Fe => {
@@ -176,6 +190,7 @@ impl Model {
         model.check_loads_outside_regions()?;
         model.check_observation_control()?;
         model.update_time_step()?;
+        model.init_feedback(omega1)?;
         // A displacement prescribed from step 0 puts the strain energy of D^0 in at once: the
         // loader's work so far (docs/physics.md §5.9), for the energy guard.
         model.external_work = model.master.strain_energy();
