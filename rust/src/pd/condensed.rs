@@ -32,6 +32,7 @@
 
 use std::time::Instant;
 
+use faer::linalg::solvers::Solve;
 use faer::Mat;
 
 use super::body::PdBody;
@@ -83,6 +84,27 @@ struct Update {
     beta: f64,
 }
 
+/// The secant changes since the last factorisation (softening bonds, docs/decisions.md
+/// "Softening bonds"): the region's stiffness is K0 + C Δ Cᵀ, K0 the factor's, C the bonds'
+/// elongation vectors (−n on i, +n on j), Δ their stiffness changes k_now − k_factor. With
+/// W = K0_ff⁻¹ C_f, H = C_fᵀ W, L0 = C_fᵀ G0 + C_eᵀ N (the elongations per unit D at G0) and
+/// X = (I + Δ H)⁻¹ Δ L0 (block Woodbury), G = G0 − W X and S = S0 + L0ᵀ X exactly.
+#[derive(Debug, Clone, Default)]
+struct SecantTerms {
+    /// Per spring of the factor: its term, if it has one.
+    col: Vec<Option<usize>>,
+    /// Per term: Δ, the elongation vector's free entries, W's column, L0's row, X's row.
+    delta: Vec<f64>,
+    cf: Vec<Vec<(usize, f64)>>,
+    w: Vec<Vec<f64>>,
+    l0: Vec<Vec<f64>>,
+    x: Vec<Vec<f64>>,
+    /// H = C_fᵀ W, row per term.
+    h: Vec<Vec<f64>>,
+    /// G0 and S0 are `g` and `s` at the factorisation; S0 kept here (`s` holds S).
+    s0: Vec<f64>,
+}
+
 /// A PD region at equilibrium with boundary columns D (module docs).
 #[derive(Debug, Clone)]
 pub struct CondensedRegion {
@@ -120,6 +142,14 @@ pub struct CondensedRegion {
     s0: f64,
     breakable_all: bool,
     stats: CondensedStats,
+    /// Softening bonds: the secant changes since the last factorisation (None: G and S are the
+    /// factor's).
+    terms: Option<SecantTerms>,
+    /// Softening bonds: update G and S by [`SecantTerms`] between factorisations (false: a fresh
+    /// factorisation every round, the reference of the test).
+    secant_updates: bool,
+    /// Softening bonds in an embedded region: no watch, so no bounds on the stretch rows.
+    soft_watchless: bool,
 }
 
 /// Why full PD's load-column region refuses softening bonds (docs/decisions.md "Softening
@@ -133,6 +163,11 @@ pub const SOFTENING_UNSUPPORTED: &str = "peridynamics.bond_law = \"bilinear\" wi
 pub const SECANT_TOL: f64 = 1e-6;
 /// Secant iteration: at most this many rounds per solve.
 pub const SECANT_MAX_ROUNDS: usize = 200;
+/// Secant rounds between factorisations (docs/decisions.md "Softening bonds"): the bonds whose
+/// secant stiffness differs from the factor's enter G and S as one block Woodbury term of rank m
+/// (one column of K_ff⁻¹ C per bond, an m × m dense solve per round); past this many bonds the
+/// region is factorised afresh.
+pub const SECANT_RANK_MAX: usize = 384;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -182,6 +217,9 @@ impl CondensedRegion {
             s0: body.critical_stretch(),
             breakable_all: body.params().boundary_bonds_breakable,
             stats: CondensedStats::default(),
+            terms: None,
+            secant_updates: true,
+            soft_watchless: false,
         };
         me.condense(body.roles())?;
         me.replay(body, &revived)?;
@@ -264,6 +302,9 @@ impl CondensedRegion {
             s0: body.critical_stretch(),
             breakable_all: p.boundary_bonds_breakable,
             stats: CondensedStats::default(),
+            terms: None,
+            secant_updates: true,
+            soft_watchless: p.softening(),
         };
         me.condense(body.roles())?;
         Ok(me)
@@ -358,6 +399,19 @@ impl CondensedRegion {
         for &(p, slot, w) in &self.basis {
             emb_rows[p].push((slot, w));
         }
+        if self.soft_watchless {
+            // Softening bonds: no watch (every bond is evaluated every round), so no bounds; an
+            // infinite one makes the radius 0 should anything read it.
+            self.a_norm = vec![f64::INFINITY; self.watched.len()];
+            self.emb_rows = emb_rows;
+            self.terms = None;
+            self.updates.clear();
+            self.log.clear();
+            self.radius = -1.0;
+            self.stats.factorisations += 1;
+            self.stats.factor_seconds += t0.elapsed().as_secs_f64();
+            return Ok(());
+        }
         // The stretch rows a_b (for their norms: the watch's bound).
         let mut a = vec![0.0; self.watched.len() * nc];
         let classes = self.solver.classes();
@@ -386,6 +440,7 @@ impl CondensedRegion {
         }
         self.a_norm = a.chunks(nc.max(1)).map(|r| dot(r, r).sqrt()).collect();
         self.emb_rows = emb_rows;
+        self.terms = None;
         self.updates.clear();
         self.log.clear();
         self.radius = -1.0;
@@ -487,10 +542,21 @@ impl CondensedRegion {
         }
     }
 
-    /// u_f = G d (2 per free rank).
+    /// u_f = G d (2 per free rank); with secant terms G = G0 − W X ([`SecantTerms`]).
     fn free_solution(&self, d: &[f64]) -> Vec<f64> {
         let nc = self.n_cols;
-        self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect()
+        let mut u: Vec<f64> = self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect();
+        if let Some(t) = &self.terms {
+            for (w, x) in t.w.iter().zip(&t.x) {
+                let y = dot(x, d);
+                if y != 0.0 {
+                    for (v, &wr) in u.iter_mut().zip(w) {
+                        *v -= wr * y;
+                    }
+                }
+            }
+        }
+        u
     }
 
     /// The stretch of every watched bond at `d` (−∞ for the broken ones), from u_f = G d and the
@@ -639,12 +705,155 @@ impl CondensedRegion {
             }
         }
         let (raised, broken, largest) = body.update_softening();
+        let converged = raised + broken == 0 || largest <= SECANT_TOL;
         if raised + broken > 0 {
             self.stats.rounds += 1;
             self.stats.breaks += broken;
+        }
+        if converged {
+            // The accepted state: G and S from a fresh factor of the body's secants (a function
+            // of the body's state, as a restart rebuilds it), if they were not already.
+            if raised + broken > 0 || self.terms.is_some() {
+                self.refactor(body)?;
+            }
+        } else if broken > 0 || !self.secant_updates || !self.secant_terms(body)? {
             self.refactor(body)?;
         }
         Ok((raised, broken, largest))
+    }
+
+    /// Fresh factorisation every secant round (false) or the low-rank secant terms between
+    /// factorisations (true, the default): the reference of the test.
+    pub fn set_secant_updates(&mut self, on: bool) {
+        self.secant_updates = on;
+    }
+
+    /// Bring G and S to the body's secant stiffnesses by [`SecantTerms`] instead of a fresh
+    /// factorisation (no bond broke since the factorisation). False when that is not possible
+    /// (the bonds differ from the factor's, or more than [`SECANT_RANK_MAX`] terms): refactor.
+    fn secant_terms(&mut self, body: &PdBody) -> Result<bool> {
+        let t0 = Instant::now();
+        let lb = body.linear_bonds()?;
+        let springs = self.solver.springs();
+        let nc = self.n_cols;
+        let mut t = self.terms.take().unwrap_or_else(|| SecantTerms {
+            col: vec![None; springs.len()],
+            s0: self.s.clone(),
+            ..SecantTerms::default()
+        });
+        // Δ of every spring against the factor's, in the order the factor read them.
+        let mut fresh: Vec<(usize, f64)> = Vec::new();
+        let mut idx = 0;
+        for b in 0..lb.i.len() {
+            if lb.status[b] != 1 || lb.stiffness[b] == 0.0 {
+                continue;
+            }
+            let Some(sp) = springs.get(idx) else {
+                self.terms = Some(t);
+                return Ok(false);
+            };
+            if (sp.i, sp.j) != (lb.i[b], lb.j[b]) {
+                self.terms = Some(t);
+                return Ok(false);
+            }
+            let dk = lb.stiffness[b] - sp.k;
+            match t.col[idx] {
+                Some(c) => t.delta[c] = dk,
+                None if dk != 0.0 => fresh.push((idx, dk)),
+                None => {}
+            }
+            idx += 1;
+        }
+        if idx != springs.len() || t.delta.len() + fresh.len() > SECANT_RANK_MAX {
+            self.terms = Some(t);
+            return Ok(false);
+        }
+        // The new terms: c_f, W = K0_ff⁻¹ c_f (one multi-column solve), L0, H.
+        let classes = self.solver.classes();
+        let nf = self.g.len() / nc.max(1);
+        let m0 = t.delta.len();
+        let mut rhs = Mat::<f64>::zeros(nf, fresh.len());
+        for (k, &(idx, dk)) in fresh.iter().enumerate() {
+            let s = springs[idx];
+            let mut cf = Vec::with_capacity(4);
+            let mut ell = vec![0.0; nc];
+            for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
+                for c in 0..2 {
+                    let f = sign * s.n[c];
+                    match classes[p] {
+                        DofClass::Free(r) => {
+                            cf.push((2 * r + c, f));
+                            rhs[(2 * r + c, k)] += f;
+                            let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
+                            for (x, &y) in ell.iter_mut().zip(gr) {
+                                *x += f * y;
+                            }
+                        }
+                        DofClass::Embedded(_) => {
+                            for &(slot, w) in &self.emb_rows[p] {
+                                ell[2 * slot + c] += f * w;
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            t.col[idx] = Some(m0 + k);
+            t.delta.push(dk);
+            t.cf.push(cf);
+            t.l0.push(ell);
+        }
+        if !fresh.is_empty() {
+            self.solver.solve_columns(&mut rhs);
+            for k in 0..fresh.len() {
+                t.w.push(rhs.col_as_slice(k).to_vec());
+            }
+        }
+        let m = t.delta.len();
+        t.h.resize_with(m, Vec::new);
+        for a in 0..m {
+            for b in t.h[a].len()..m {
+                let v: f64 = t.cf[a].iter().map(|&(r, c)| c * t.w[b][r]).sum();
+                t.h[a].push(v);
+            }
+        }
+        // X = (I + Δ H)⁻¹ Δ L0 and S = S0 + L0ᵀ X.
+        let mut cap = Mat::<f64>::zeros(m, m);
+        let mut dl = Mat::<f64>::zeros(m, nc);
+        for a in 0..m {
+            for b in 0..m {
+                cap[(a, b)] = t.delta[a] * t.h[a][b];
+            }
+            cap[(a, a)] += 1.0;
+            for c in 0..nc {
+                dl[(a, c)] = t.delta[a] * t.l0[a][c];
+            }
+        }
+        let x = cap.partial_piv_lu().solve(&dl);
+        let x: Vec<Vec<f64>> = (0..m)
+            .map(|a| (0..nc).map(|c| x[(a, c)]).collect())
+            .collect();
+        if x.iter().flatten().any(|v| !v.is_finite()) {
+            // Keep the old X with the old W rows (free_solution of the refactor reads them).
+            t.w.truncate(t.x.len());
+            self.terms = (!t.x.is_empty()).then_some(t);
+            return Ok(false);
+        }
+        t.x = x;
+        self.s.copy_from_slice(&t.s0);
+        for (l, xr) in t.l0.iter().zip(&t.x) {
+            for (a, &la) in l.iter().enumerate() {
+                if la != 0.0 {
+                    for (sv, &xv) in self.s[a * nc..(a + 1) * nc].iter_mut().zip(xr) {
+                        *sv += la * xv;
+                    }
+                }
+            }
+        }
+        self.stats.updates += fresh.len();
+        self.stats.update_seconds += t0.elapsed().as_secs_f64();
+        self.terms = Some(t);
+        Ok(true)
     }
 
     /// The largest s/s0 of the watched bonds at `d`, every bond evaluated (−∞ without one): the
@@ -829,8 +1038,7 @@ impl CondensedRegion {
     /// Write the equilibrium displacements of the free particles, u_f = G d, into `body`
     /// (the embedded ones are the caller's, Eq. 11).
     pub fn write(&self, body: &mut PdBody, d: &[f64]) {
-        let nc = self.n_cols;
-        let u: Vec<f64> = self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect();
+        let u = self.free_solution(d);
         self.solver.write_free(body, &u);
     }
 
@@ -867,7 +1075,16 @@ impl CondensedRegion {
         8 * (self.g.len()
             + self.s.len()
             + self.a_norm.len()
-            + self.updates.iter().map(|u| u.w.len()).sum::<usize>())
+            + self.updates.iter().map(|u| u.w.len()).sum::<usize>()
+            + self.terms.as_ref().map_or(0, |t| {
+                t.w.iter()
+                    .chain(&t.l0)
+                    .chain(&t.x)
+                    .chain(&t.h)
+                    .map(Vec::len)
+                    .sum::<usize>()
+                    + t.s0.len()
+            }))
     }
 
     /// The factorisation's sizes and timings.
@@ -986,7 +1203,63 @@ mod tests {
         );
         assert!(
             reg.stats().factorisations > 1,
-            "the secant rounds refactorise"
+            "the accepted state is refactorised"
+        );
+    }
+
+    /// Softening bonds: the secant rounds by low-rank terms on the last factor (the default) reach
+    /// the equilibrium of a fresh factorisation every round, level after level (the same state of
+    /// every bond, displacements within the tolerance of
+    /// `secant_equilibrium_matches_the_bodys_own_secant_solve`), with fewer factorisations.
+    #[test]
+    fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
+        let params = PdParams {
+            failure: Failure::FractureEnergy(2.0),
+            bond_law: crate::pd::params::BondLaw::Bilinear {
+                tensile_strength: 2.2e6,
+            },
+            ..PdParams::paper()
+        };
+        let (_, basis) = region(14, 10);
+        let mut runs = Vec::new();
+        for updates in [true, false] {
+            let mut body = collared(14, 10, 3, &params);
+            let mut reg = CondensedRegion::new(&body, 4, basis.clone()).unwrap();
+            reg.set_secant_updates(updates);
+            let mut u = Vec::new();
+            for level in 1..=6 {
+                let d = boundary(0.5 + 0.25 * level as f64, 0.02);
+                reg.equilibrate(&mut body, &d, 0.05).unwrap();
+                reg.write(&mut body, &d);
+                u.push(body.displacements().to_vec());
+            }
+            let s: Vec<f64> = (0..64).map(|k| reg.s(k / 8, k % 8)).collect();
+            runs.push((u, body.state_vectors(), s, reg.stats()));
+        }
+        let (a, b) = (&runs[0], &runs[1]);
+        assert!(!b.1.softened.is_empty(), "the test must soften bonds");
+        assert_eq!(a.1.softened, b.1.softened, "the same bonds soften");
+        let sm = rel_diff(&a.1.max_stretch, &b.1.max_stretch);
+        assert!(sm < 1e-5, "largest stretches differ by {sm:e}");
+        for (level, (ua, ub)) in a.0.iter().zip(&b.0).enumerate() {
+            let (fa, fb): (Vec<f64>, Vec<f64>) = ua
+                .iter()
+                .zip(ub)
+                .flat_map(|(x, y)| [(x[0], y[0]), (x[1], y[1])])
+                .unzip();
+            let diff = rel_diff(&fa, &fb);
+            assert!(
+                diff < 1e-5,
+                "level {level}: displacements differ by {diff:e}"
+            );
+        }
+        assert!(rel_diff(&a.2, &b.2) < 1e-5, "S {}", rel_diff(&a.2, &b.2));
+        assert!(a.3.updates > 0, "the secant terms were used: {:?}", a.3);
+        assert!(
+            a.3.factorisations < b.3.factorisations,
+            "{} factorisations with secant terms, {} without",
+            a.3.factorisations,
+            b.3.factorisations
         );
     }
 

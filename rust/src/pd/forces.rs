@@ -467,6 +467,143 @@ mod tests {
         }
     }
 
+    /// The homogeneous uniaxial-stress response of the bond family of one bulk particle (the
+    /// lattice, docs/physics.md §1.7): stress per E s0 along a ramp of axial strain, the lateral
+    /// strain found by bisection so that σ_yy = 0, every bond on its law with its largest stretch
+    /// kept. Returns (peak σ / (E_lattice s0), axial strain at the peak / s0).
+    fn homogeneous_uniaxial_peak(p: &PdParams) -> (f64, f64) {
+        let (s0, s1) = (p.critical_stretch(), p.final_stretch());
+        let (dx, m) = (p.spacing, (p.horizon / p.spacing).round() as i64);
+        // Per bond: its direction and weight g β |ξ| (the common factors cancel in σ / E).
+        let mut fam: Vec<([f64; 2], f64)> = Vec::new();
+        for a in -m..=m {
+            for b in -m..=m {
+                let l = (a as f64).hypot(b as f64) * dx;
+                if (a, b) == (0, 0) || l > p.horizon * (1.0 + 1e-9) {
+                    continue;
+                }
+                let w = p.micromodulus_at(l) * p.beta(l) * l;
+                if w > 0.0 {
+                    fam.push(([a as f64 * dx / l, b as f64 * dx / l], w));
+                }
+            }
+        }
+        let mut sm = vec![0.0; fam.len()];
+        let stress = |ex: f64, ey: f64, sm: &[f64]| -> ([f64; 2], Vec<f64>) {
+            let mut sig = [0.0; 2];
+            let mut st = Vec::with_capacity(fam.len());
+            for (k, &(n, w)) in fam.iter().enumerate() {
+                let s = ex * n[0] * n[0] + ey * n[1] * n[1];
+                let f = law(s, sm[k].max(s), s0, s1);
+                sig[0] += w * f * n[0] * n[0];
+                sig[1] += w * f * n[1] * n[1];
+                st.push(s);
+            }
+            (sig, st)
+        };
+        // The lattice's uniaxial modulus (the same units): E = C11 − C12²/C11.
+        let (c11, c12) = fam.iter().fold((0.0, 0.0), |(a, b), &(n, w)| {
+            (a + w * n[0].powi(4), b + w * n[0] * n[0] * n[1] * n[1])
+        });
+        let e = c11 - c12 * c12 / c11;
+        let (mut best, mut at) = (0.0f64, 0.0);
+        for i in 1..=1600 {
+            let ex = 20.0 * s0 * i as f64 / 1600.0;
+            let (mut lo, mut hi) = (-ex, ex);
+            for _ in 0..80 {
+                let mid = 0.5 * (lo + hi);
+                if stress(ex, mid, &sm).0[1] > 0.0 {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            let (sig, st) = stress(ex, 0.5 * (lo + hi), &sm);
+            for (a, b) in sm.iter_mut().zip(st) {
+                *a = a.max(b);
+            }
+            if sig[0] / (e * s0) > best {
+                best = sig[0] / (e * s0);
+                at = ex / s0;
+            }
+        }
+        (best, at)
+    }
+
+    /// docs/physics.md §1.7, docs/validation.md §9.2: with s0 = f_t/E the bilinear bonds' material
+    /// is not as strong as f_t. A bar pulled at equilibrium (secant iteration, both ends held
+    /// on the elastic uniaxial field) carries a peak mean stress equal to the homogeneous
+    /// response of one bulk particle's bond family (an independent lattice sum), 1.37 f_t at
+    /// the beam's parameters (E = 33.8 GPa, f_t = 3.5 MPa, G_F = 125.2 N/m, δ = 3 dx): a bond
+    /// past s0 softens so slowly (s1/s0 = 176) that the bonds at other angles take up the load
+    /// long after the first ones reached s0. The homogeneous response is flat from 3 s0 to its
+    /// peak at 9.9 s0; the bar localises on that plateau, at 3.7 s0, and then softens.
+    #[test]
+    fn a_bar_of_bilinear_bonds_peaks_at_the_lattice_strength_not_at_ft() {
+        use crate::pd::equilibrium::EquilibriumSolver;
+        let p = PdParams {
+            youngs_modulus: 33.8e9,
+            spacing: 0.00125,
+            horizon: 0.00375,
+            thickness: 0.05,
+            failure: Failure::FractureEnergy(125.2),
+            bond_law: BondLaw::Bilinear {
+                tensile_strength: 3.5e6,
+            },
+            ..PdParams::paper()
+        };
+        let (s0, s1) = (p.critical_stretch(), p.final_stretch());
+        assert!((s1 / s0 - 176.5).abs() < 1.0, "s1/s0 = {}", s1 / s0);
+        let (want, want_at) = homogeneous_uniaxial_peak(&p);
+        let (nx, ny, c) = (36usize, 10usize, 3usize);
+        let dx = p.spacing;
+        let mut set = ParticleSet::grid_block(nx + 2 * c, ny, dx, [0.0; 2]);
+        for q in 0..set.x.len() {
+            let i = set.key[q][0] as usize;
+            if i < c {
+                set.role[q] = Role::Fixed;
+            } else if i >= nx + c {
+                set.role[q] = Role::Embedded;
+            }
+        }
+        let mut b = PdBody::new(set, &p, &[]).unwrap();
+        let x0 = (c as f64 - 0.5) * dx;
+        let yc = 0.5 * ny as f64 * dx;
+        let mut eq = EquilibriumSolver::new(&b).unwrap();
+        let (mut peak, mut peak_at) = (0.0f64, 0.0);
+        // To 6 s0, past the bar's peak (at ~3.7 s0; it localises there, and the secant iteration
+        // needs 175 solves at 6.3 s0 and more than 400 at 6.7 s0, where the load falls fastest).
+        for inc in 1..=18 {
+            let eps = s0 * inc as f64 / 3.0;
+            let field = |x: [f64; 2]| [eps * (x[0] - x0), -eps / 3.0 * (x[1] - yc)];
+            for q in 0..b.n_particles() {
+                if b.roles()[q] != Role::Free {
+                    let x = b.positions()[q];
+                    b.set_prescribed(q, field(x));
+                }
+            }
+            let st = eq.solve_secant(&mut b, 1e-6, 200).unwrap();
+            assert!(st.converged, "increment {inc}: {st:?}");
+            let f: f64 = eq.reaction(&b).unwrap().iter().map(|r| r[0]).sum();
+            // Mean axial stress over the bar's section, per f_t.
+            let sig = -f / (ny as f64 * dx * p.thickness) / 3.5e6;
+            if sig > peak {
+                peak = sig;
+                peak_at = eps / s0;
+            }
+        }
+        eprintln!(
+            "bar: peak {peak:.3} f_t at {peak_at:.1} s0; lattice homogeneous {want:.3} f_t at \
+             {want_at:.1} s0"
+        );
+        assert!(
+            (peak / want - 1.0).abs() < 0.02,
+            "bar peak {peak} f_t, lattice {want} f_t"
+        );
+        assert!(peak_at < 5.0, "the bar's peak at {peak_at} s0");
+        assert!(peak > 1.25, "the bar's strength is f_t × {peak}");
+    }
+
     #[test]
     fn simd_levels_and_threads_give_the_same_bits() {
         let brittle = PdParams {

@@ -1,0 +1,73 @@
+"""Per-level cost of softening bonds in the quasi-static scheme (docs/performance.md "Softening
+bonds"): the mixed-mode beam with bilinear bonds (examples/mixed_mode_beam.toml with
+``bond_law = "bilinear"``, ft = 3.5 MPa), advanced one level at a time; per level its wall time,
+its load, and the region's secant rounds, factorisations and secant terms.
+
+    python benchmarks/softening_levels.py --levels 120 [--every 10]
+
+Run it with two builds of the core (before and after a change of the secant path) on the same
+machine, one after the other, and compare the levels' wall times and loads (the path of loads
+must agree to the secant tolerance).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import apply, deck_dict, emit, machine, make_deck, progress  # noqa: E402
+
+from pdnsm_rs import build_model  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--levels", type=int, default=120, help="levels to run (3e-7 m each)")
+    ap.add_argument("--every", type=int, default=10, help="print a progress line every this many levels")
+    ap.add_argument("--tensile-strength", type=float, default=3.5e6, help="peridynamics.tensile_strength (Pa)")
+    args = ap.parse_args()
+    d = apply(
+        deck_dict("mixed_mode_beam"),
+        {"peridynamics": {"bond_law": "bilinear", "tensile_strength": args.tensile_strength}},
+    )
+    deck = make_deck(d, "mixed_mode_beam_bilinear")
+    model = build_model(deck, 1)
+
+    def stats() -> dict:
+        st = model.equilibrium_stats()
+        keys = ("rounds", "factorisations", "updates", "factor_seconds", "update_seconds")
+        return {k: sum(s[k] for s in st) for k in keys}
+
+    rows = []
+    before = stats()
+    for level in range(1, args.levels + 1):
+        t0 = time.perf_counter()
+        model.advance(1, "max_steps")
+        wall = time.perf_counter() - t0
+        now = stats()
+        row = {"level": level, "wall_s": wall, "load_N": model.load}
+        row.update({k: now[k] - before[k] for k in now})
+        before = now
+        rows.append(row)
+        if level % args.every == 0:
+            progress(row)
+    walls = sorted(r["wall_s"] for r in rows)
+    emit(
+        {
+            "benchmark": "softening_levels",
+            "machine": machine(),
+            "tensile_strength": args.tensile_strength,
+            "levels": args.levels,
+            "total_wall_s": sum(walls),
+            "median_level_s": walls[len(walls) // 2],
+            "rows": rows,
+        }
+    )
+
+
+if __name__ == "__main__":
+    main()
