@@ -4,6 +4,7 @@ other, and the load-CMOD figure with the band drawn.
 
     python benchmarks/mixed_mode_beam.py [--figure docs/figures/mixed_mode_beam.png]   # ~5-10 min
     python benchmarks/mixed_mode_beam.py --smoke                                        # ~20 s
+    python benchmarks/mixed_mode_beam.py --only nsm_bilinear --levels 260               # softening bonds
 
 Variants (each a `pdnsm run` of the example with some keys changed, in a child process):
 
@@ -90,7 +91,20 @@ def run_variant(name: str, changes: dict, where: Path) -> dict[str, Any]:
     except SystemExit as e:  # refused or failed: keep the reason
         lines = [ln for ln in str(e).splitlines() if ln.strip()]
         why = lines[-1] if lines else "?"
-        return {"variant": name, "refused": why.replace(f"{where}/", "")}
+        why = why.replace(f"{where}/", "")
+        if (out / "history.csv").exists():  # failed during the run: keep its curve and its peak so far
+            h = read_history(out)
+            if len(h["load"]):
+                k = int(np.argmax(h["load"]))
+                return {
+                    "variant": name,
+                    "failed": why,
+                    "peak_load": float(h["load"][k]),
+                    "peak_cmod": float(h["cmod"][k]),
+                    "records": int(len(h["load"])),
+                    "_curve": {"cmod": h["cmod"].tolist(), "load": h["load"].tolist()},
+                }
+        return {"variant": name, "refused": why}
     row: dict[str, Any] = {"variant": name, "wall_s": r["wall_s"], "max_rss_mb": r.get("max_rss_mb")}
     s = json.loads((out / "summary.json").read_text())
     h = read_history(out)
@@ -170,8 +184,12 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true", help="one short run (for the test suite)")
     ap.add_argument("--only", help="comma-separated variant names")
     ap.add_argument("--figure", type=Path, help="write the load-CMOD figure here")
+    ap.add_argument("--levels", type=int, help="analysis.max_steps of every variant (levels of the quasi-static scheme)")
     args = ap.parse_args()
     vs = variants(args.smoke)
+    if args.levels:
+        for ch in vs.values():
+            ch.setdefault("analysis", {})["max_steps"] = args.levels
     if args.only:
         vs = {k: v for k, v in vs.items() if k in args.only.split(",")}
     rows = []

@@ -3,7 +3,10 @@ bonds"): the mixed-mode beam with bilinear bonds (examples/mixed_mode_beam.toml 
 ``bond_law = "bilinear"``, ft = 3.5 MPa), advanced one level at a time; per level its wall time,
 its load, and the region's secant rounds, factorisations and secant terms.
 
-    python benchmarks/softening_levels.py --levels 120 [--every 10]
+    python benchmarks/softening_levels.py --levels 120 [--every 10] [--stop-drop 0.1]
+
+``--stop-drop f`` stops once the load fell below (1 - f) x the peak so far (past the peak); a level
+whose secant iteration fails ends the run with its message in the report.
 
 Run it with two builds of the core (before and after a change of the secant path) on the same
 machine, one after the other, and compare the levels' wall times and loads (the path of loads
@@ -22,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import apply, deck_dict, emit, machine, make_deck, progress  # noqa: E402
 
 from pdnsm_rs import build_model  # noqa: E402
+from pdnsm_rs.observe import Observer  # noqa: E402
 
 
 def main() -> None:
@@ -29,6 +33,7 @@ def main() -> None:
     ap.add_argument("--levels", type=int, default=120, help="levels to run (3e-7 m each)")
     ap.add_argument("--every", type=int, default=10, help="print a progress line every this many levels")
     ap.add_argument("--tensile-strength", type=float, default=3.5e6, help="peridynamics.tensile_strength (Pa)")
+    ap.add_argument("--stop-drop", type=float, help="stop when the load fell below (1 - this) x the peak")
     args = ap.parse_args()
     d = apply(
         deck_dict("mixed_mode_beam"),
@@ -36,6 +41,7 @@ def main() -> None:
     )
     deck = make_deck(d, "mixed_mode_beam_bilinear")
     model = build_model(deck, 1)
+    observer = Observer(deck.observe)
 
     def stats() -> dict:
         st = model.equilibrium_stats()
@@ -44,24 +50,37 @@ def main() -> None:
 
     rows = []
     before = stats()
+    failed = None
+    peak = {"load_N": 0.0}
     for level in range(1, args.levels + 1):
         t0 = time.perf_counter()
-        model.advance(1, "max_steps")
+        try:
+            model.advance(1, "max_steps")
+        except Exception as e:  # a level whose secant iteration did not converge: keep the reason
+            failed = {"level": level, "error": str(e)}
+            progress(failed)
+            break
         wall = time.perf_counter() - t0
         now = stats()
-        row = {"level": level, "wall_s": wall, "load_N": model.load}
+        row = {"level": level, "wall_s": wall, "load_N": model.load, "cmod_m": observer.values(model).get("cmod")}
         row.update({k: now[k] - before[k] for k in now})
         before = now
         rows.append(row)
+        if row["load_N"] > peak["load_N"]:
+            peak = row
         if level % args.every == 0:
             progress(row)
+        if args.stop_drop and row["load_N"] < (1.0 - args.stop_drop) * peak["load_N"]:
+            break
     walls = sorted(r["wall_s"] for r in rows)
     emit(
         {
             "benchmark": "softening_levels",
             "machine": machine(),
             "tensile_strength": args.tensile_strength,
-            "levels": args.levels,
+            "levels": len(rows),
+            "peak": peak,
+            "failed": failed,
             "total_wall_s": sum(walls),
             "median_level_s": walls[len(walls) // 2],
             "rows": rows,

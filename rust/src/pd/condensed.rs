@@ -58,7 +58,8 @@ pub struct CondensedStats {
     pub rounds: usize,
     /// Fresh factorisations (construction included).
     pub factorisations: usize,
-    /// Rank-1 updates done.
+    /// Rank-1 updates done (brittle breaks), or secant terms added (softening bonds: a bond
+    /// whose secant stiffness first differs from the factor's).
     pub updates: usize,
     /// Steps at which every watched stretch was evaluated.
     pub evaluations: usize,
@@ -145,7 +146,7 @@ pub struct CondensedRegion {
     /// Softening bonds: the secant changes since the last factorisation (None: G and S are the
     /// factor's).
     terms: Option<SecantTerms>,
-    /// Softening bonds: update G and S by [`SecantTerms`] between factorisations (false: a fresh
+    /// Softening bonds: update G and S by secant terms (`SecantTerms`) between factorisations (false: a fresh
     /// factorisation every round, the reference of the test).
     secant_updates: bool,
     /// Softening bonds in an embedded region: no watch, so no bounds on the stretch rows.
@@ -167,7 +168,7 @@ pub const SECANT_MAX_ROUNDS: usize = 200;
 /// secant stiffness differs from the factor's enter G and S as one block Woodbury term of rank m
 /// (one column of K_ff⁻¹ C per bond, an m × m dense solve per round); past this many bonds the
 /// region is factorised afresh.
-pub const SECANT_RANK_MAX: usize = 384;
+pub const SECANT_RANK_MAX: usize = 1024;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -542,7 +543,7 @@ impl CondensedRegion {
         }
     }
 
-    /// u_f = G d (2 per free rank); with secant terms G = G0 − W X ([`SecantTerms`]).
+    /// u_f = G d (2 per free rank); with secant terms (`SecantTerms`) G = G0 − W X.
     fn free_solution(&self, d: &[f64]) -> Vec<f64> {
         let nc = self.n_cols;
         let mut u: Vec<f64> = self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect();
@@ -684,10 +685,12 @@ impl CondensedRegion {
 
     /// One secant round at boundary displacements `d`: the body written at the region's
     /// solution, every bond's largest stretch raised where it grew (bonds at s1 break), and
-    /// when any did, a fresh factorisation and condensation with the new secant stiffnesses
-    /// (so that G and S are always those of the body's state: a restart refactorises the
-    /// restored body to the same bits). Returns (bonds raised, bonds broken, the largest rise
-    /// relative to s1 − s0).
+    /// when any did, G and S brought to the new secant stiffnesses by the secant terms (`SecantTerms`) on the last
+    /// factor (docs/decisions.md "Softening bonds"). A fresh factorisation and condensation
+    /// instead when a bond broke, past [`SECANT_RANK_MAX`] terms, and at the round that
+    /// converges (no rise above [`SECANT_TOL`] × (s1 − s0)), so that the accepted state's G and S
+    /// are those of the body's state: a restart refactorises the restored body to the same
+    /// bits. Returns (bonds raised, bonds broken, the largest rise relative to s1 − s0).
     pub fn soften(&mut self, body: &mut PdBody, d: &[f64]) -> Result<(usize, usize, f64)> {
         self.d_now.copy_from_slice(d);
         self.write(body, d);
@@ -728,7 +731,7 @@ impl CondensedRegion {
         self.secant_updates = on;
     }
 
-    /// Bring G and S to the body's secant stiffnesses by [`SecantTerms`] instead of a fresh
+    /// Bring G and S to the body's secant stiffnesses by secant terms (`SecantTerms`) instead of a fresh
     /// factorisation (no bond broke since the factorisation). False when that is not possible
     /// (the bonds differ from the factor's, or more than [`SECANT_RANK_MAX`] terms): refactor.
     fn secant_terms(&mut self, body: &PdBody) -> Result<bool> {
