@@ -141,3 +141,21 @@ def test_busy_machine_smoke():
             level["default_loop_s"]["median"] / level["one_thread_loop_s"]["median"]
         )
     assert d["checks"]["idle_speedup"] == pytest.approx(1 / d["by_hogs"]["0"]["default_over_one"])
+
+
+def test_softening_levels_smoke():
+    """benchmarks/softening_levels.py (docs/performance.md §13) to the first softening levels of
+    the bilinear beam: the elastic levels' loads are proportional to their displacement (the deck's
+    ramp), and the first levels past s0 take secant rounds with one factorisation each and carry
+    less than the linear load."""
+    d = run_script("softening_levels.py", "--levels", "22", "--every", "22")
+    rows = d["rows"]
+    assert d["levels"] == 22 and [r["level"] for r in rows] == list(range(1, 23))
+    elastic = [r for r in rows if r["rounds"] == 0 and r["level"] >= 2]
+    slope = rows[2]["load_N"] - rows[1]["load_N"]
+    for r in elastic:
+        assert r["load_N"] == pytest.approx(slope * (r["level"] - 1), rel=1e-9)
+    soft = [r for r in rows if r["rounds"] > 0]
+    assert soft, "level 22 must soften bonds"
+    assert all(r["factorisations"] == 1 for r in soft)
+    assert all(r["load_N"] < slope * (r["level"] - 1) for r in soft)
