@@ -536,8 +536,8 @@ mod tests {
     /// response of one bulk particle's bond family (an independent lattice sum), 1.37 f_t at
     /// the beam's parameters (E = 33.8 GPa, f_t = 3.5 MPa, G_F = 125.2 N/m, δ = 3 dx): a bond
     /// past s0 softens so slowly (s1/s0 = 176) that the bonds at other angles take up the load
-    /// long after the first ones reached s0. The homogeneous response is flat from 3 s0 to its
-    /// peak at 9.9 s0; the bar localises on that plateau, at 3.7 s0, and then softens.
+    /// long after the first ones reached s0. The homogeneous response is nearly flat from 3 s0
+    /// (1.33 f_t) to its peak at 9.9 s0; the bar localises on that plateau, at 3.7 s0, and then softens.
     #[test]
     fn a_bar_of_bilinear_bonds_peaks_at_the_lattice_strength_not_at_ft() {
         use crate::pd::equilibrium::EquilibriumSolver;
