@@ -141,8 +141,11 @@ def test_adaptive_restart_rebuilds_runtime_substructures(tmp_path: Path):
 
 
 def test_resume_after_a_simulated_kill_truncates_the_history(tmp_path: Path):
-    """A run 'killed' after its checkpoint (files of later records left behind) resumes cleanly."""
-    deck = parse_deck(case1_text(max_steps=1400, stop_at="max_steps", checkpoint_every=3))
+    """A run 'killed' after its checkpoint (files of later records left behind) resumes cleanly.
+    The run loop's files are the same for every solver; with ADR the bonds break from step 1,221,
+    after the restart, so the resumed part covers bond breakage (at equilibrium they all broke
+    before step 1,000, at ~15 x the cost)."""
+    deck = parse_deck(case1_text(max_steps=1400, stop_at="max_steps", checkpoint_every=3, solver="adr"))
     one = tmp_path / "one"
     run_mod.run(deck, out=one, progress=False)
     two = tmp_path / "two"
@@ -158,6 +161,7 @@ def test_resume_after_a_simulated_kill_truncates_the_history(tmp_path: Path):
         f.write("1200,0.1,3600.0,0.1,0,0.0,1\n1300,0.1")  # a later row and a torn one
     run_mod.run(deck, progress=False, resume=two)
     same_results(one, two)
+    assert read_history(two)["broken_bonds"][-1] > read_history(two)["broken_bonds"][11] == 0
 
 
 def test_changed_deck_is_refused(tmp_path: Path):

@@ -318,11 +318,13 @@ def test_run_loop_start_one_chunk_record_and_finish(tmp_path: Path):
 
 def test_stop_reached_asks_the_core_and_reads_a_stop_on_the_last_step(tmp_path: Path):
     """The core stops advance() at the through-crack (fewer steps done than asked); a stop on the
-    last step asked is read from the core's events, with the same answer."""
+    last step asked is read from the core's events, with the same answer. The stop rule is the
+    model's, the same for every solver: ADR reaches the through-crack (step 1,473) in a sixth of the
+    equilibrium solver's time (its stop at the through-crack: tests/test_checkpoint.py)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from test_checkpoint import case1_text
 
-    text = case1_text(max_steps=1600, record=1600, checkpoint_every=0, vtk=False)
+    text = case1_text(max_steps=1600, record=1600, checkpoint_every=0, vtk=False, solver="adr")
     loop = _run_loop(tmp_path, text)
     asked, done = loop.advance_chunk()  # to max_steps in one call; the core stops at the crack
     assert done < asked and loop.stop_reached(asked, done)
