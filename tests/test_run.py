@@ -94,8 +94,9 @@ def cli(*args, timeout=900):
 
 
 def test_threads_give_bitwise_identical_results(tmp_path: Path):
-    """Two substructures advanced in parallel: 1 and 2 threads agree bit for bit, with bonds breaking."""
-    text = deck_text(load="increment = 40.0", steps=500, record=250, tail=COLUMN1 + MIDDLE)
+    """Two substructures advanced in parallel: 1 and 2 threads agree bit for bit, with bonds breaking
+    (at 40 N per step the root region breaks its first bonds near step 220, ~1,600 by step 300)."""
+    text = deck_text(load="increment = 40.0", steps=300, record=100, tail=COLUMN1 + MIDDLE)
     deck = tmp_path / "two.toml"
     deck.write_text(text)
     outs = []
@@ -341,22 +342,27 @@ def test_stop_reached_asks_the_core_and_reads_a_stop_on_the_last_step(tmp_path: 
 
 def test_policy_runs_between_chunks_and_not_after_the_stop(tmp_path: Path):
     """apply_policy() isolates what the policy selects; post_chunk() skips it once stopped."""
+    # threshold 0.2 s0: 7 root elements by step 100 (0.05 s0 took 49 of the 76, whose region then
+    # broke ~1,500 bonds in the next chunk: minutes of equilibrium solves this test does not read)
     text = deck_text(
         load="increment = 40.0",
         steps=400,
         record=100,
-        tail="\n[crack_detection]\nenabled = true\nthreshold = 0.05\nevery = 100\n",
+        tail="\n[crack_detection]\nenabled = true\nthreshold = 0.2\nevery = 100\n",
     )
     loop = _run_loop(tmp_path, text)
     loop.start()
     loop.run_chunk()
-    assert loop.model.n_substructures > 0  # the strain of 40 N/step trips 0.05 s0 by step 100
+    assert loop.model.n_substructures > 0  # the strain of 40 N/step trips 0.2 s0 by step 100
     before = np.asarray(loop.model.replaced()).sum()
     loop.stopped = True  # as at the stop: the record is due, the policy is not
     loop.advance_chunk()
     loop.post_chunk()
     assert np.asarray(loop.model.replaced()).sum() == before
     assert loop.writer.records == 3
+    # ... although the policy had elements to isolate there: the check above can fail
+    loop.stopped = False
+    assert loop.apply_policy() and np.asarray(loop.model.replaced()).sum() > before
 
 
 def test_run_errors_name_the_mesh_files_tags(tmp_path: Path):
