@@ -2,29 +2,36 @@
 # The project's test command (README "Quick start"): lint, Rust tests, build + install the wheel
 # into a fresh virtual environment, pytest. Run from the repository root.
 #
-# The wheel is built while the Rust tests build and run: the wheel's release build ends in a long
-# single-threaded link (fat LTO, one codegen unit), so the two builds overlap on a 2-core machine;
-# the tests use the lighter profile `ci` (release without fat LTO, Cargo.toml), so that each test
-# binary does not pay that link.
+# The wheel is built in the background from the start, while clippy, rustdoc and the Rust tests
+# build and run: the wheel's release build ends in a long single-threaded link (fat LTO, one
+# codegen unit), and the lint builds' last crate is single-threaded too, so the builds fill each
+# other's idle core on a 2-core machine; the tests use the lighter profile `ci` (release without
+# fat LTO, Cargo.toml), so that each test binary does not pay that link.
 # The wheel builds in its own target directory (target/wheel) so that neither waits for the
-# other's lock.
+# other's lock. Every check runs as before, in the same order; a failing one still fails the run
+# (after the background install has ended, so that nothing is left running).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
 echo "== cargo fmt";    cargo fmt --all --check
-echo "== cargo clippy"; cargo clippy --workspace --all-targets -- -D warnings
-cargo clippy --workspace --all-targets --features python -- -D warnings
-echo "== cargo doc";    RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 VENV=${PDNSM_VENV:-.venv-test}
-echo "== install into $VENV (in the background), cargo test"
+echo "== install into $VENV (in the background)"
 python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 mkdir -p target
 log=target/wheel-install.log
 ( CARGO_TARGET_DIR="$PWD/target/wheel" "$VENV/bin/python" -m pip install -q ".[test]" >"$log" 2>&1 ) &
 pip_pid=$!
+rust_checks() {
+    set -e
+    echo "== cargo clippy"; cargo clippy --workspace --all-targets -- -D warnings
+    cargo clippy --workspace --all-targets --features python -- -D warnings
+    echo "== cargo doc";    RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
+    echo "== cargo test"
+    cargo test --workspace --profile ci
+}
 set +e
-cargo test --workspace --profile ci
+( rust_checks )
 test_rc=$?
 wait "$pip_pid"
 pip_rc=$?

@@ -64,6 +64,10 @@ def main(argv=None) -> int:
             d = apply(d, {"analysis": {"max_steps": 1200, "record_every": 100}})
             d["load"][0]["increment"] = 3.0  # the master responds within ~1,300 steps (one period)
             d.setdefault("crack_detection", {})["every"] = 20
+            # the paper's scheme (the policy reads the master's strains under either solver): its
+            # bonds break from step ~1,100, the equilibrium solver's from ~730, and that breakage
+            # made the six smoke runs cost ~3 min of the test suite instead of ~30 s
+            d = apply(d, {"peridynamics": {"solver": "adr"}})
         out = a.out / f"run_{k}"
         deck = make_deck(d, f"{out.name}.toml")
         t0 = time.perf_counter()

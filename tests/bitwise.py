@@ -11,7 +11,8 @@ stamps, summary.json its wall time):
 
 Since issue 13 the examples use the default solver (substructures at equilibrium); the stored
 hashes are of the paper's scheme, so every deck is run with ``[peridynamics] solver = "adr"`` added
-(:func:`adr_deck`, the file keeps its name), and the summary keys that the hashes' version did not
+(:func:`adr_deck`, the file keeps its name; it also switches the VTU files and figures off, which
+no hash covers), and the summary keys that the hashes' version did not
 have (:data:`ADDED_KEYS`: the solver's name and residual diagnostics, tested on their own) are left
 out of the hash.
 
@@ -62,11 +63,21 @@ ADDED_KEYS = (
 ADDED_EVENTS = ("peak", "load_drop")
 
 
+#: [output] lines of the example decks that :func:`adr_deck` switches off: the VTU files and the
+#: figures are in no hash (neither summary.json nor final_state.npz depends on them), and writing
+#: them (~180 records of 5,600 particles per deck) was a tenth of each guarded run.
+NO_FILES = (("vtk = true", "vtk = false"), ("plots = true", "plots = false"))
+
+
 def adr_deck(deck: Path, tmp: Path) -> Path:
-    """A copy of ``deck`` in ``tmp`` (same file name) with ``solver = "adr"`` in [peridynamics]."""
+    """A copy of ``deck`` in ``tmp`` (same file name) with ``solver = "adr"`` in [peridynamics] and
+    without VTU files or figures (:data:`NO_FILES`)."""
     text = deck.read_text()
     head = "[peridynamics]"
     assert text.count(head) == 1, f"{deck}: one [peridynamics] section expected"
+    for on, off in NO_FILES:
+        assert text.count(on) == 1, f"{deck}: one '{on}' line expected"
+        text = text.replace(on, off)
     i = text.index(head)
     j = text.index("\n", i) + 1
     tmp.mkdir(parents=True, exist_ok=True)

@@ -36,9 +36,21 @@ def build(method: str, constant: bool = False, load=None, **analysis):
     return pdnsm_rs.build_model(parse_deck(dump_toml(d), source=f"{method}.toml", base_dir=EXAMPLES))
 
 
+_SETTLED: dict = {}
+
+
 def settled(method: str, load):
     """An explicit run under a constant 1000 N with unbreakable bonds, until the tip deflection
-    changes by < 1e-6 (relative) over 500 steps."""
+    changes by < 1e-6 (relative) over 500 steps. Made once per (method, load) for the module (two
+    tests read the settled NSM run: its deflection and its bond stretches); nothing advances it
+    after."""
+    key = (method, repr(load))
+    if key not in _SETTLED:
+        _SETTLED[key] = _settle(method, load)
+    return _SETTLED[key]
+
+
+def _settle(method: str, load):
     m = build(method, constant=True, load=load)
     prev = None
     for _ in range(200):

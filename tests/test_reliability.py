@@ -262,25 +262,34 @@ def _no_space(*_a, **_k):
     raise OSError(errno.ENOSPC, "No space left on device")
 
 
-def _full_setup(tmp_path: Path) -> tuple[Path, Path]:
-    deck = tmp_path / "d.toml"
+@pytest.fixture(scope="module")
+def full_deck(tmp_path_factory) -> tuple[Path, Path]:
+    """The deck of the full-disk tests (one file, so that every summary names the same deck) and
+    its run in one go, made once for the module: the reference of every resumed run below."""
+    where = tmp_path_factory.mktemp("full")
+    deck = where / "d.toml"
     deck.write_text(case1_text(**FULL))
-    return deck, tmp_path / "run"
+    ref = where / "ref"
+    run_mod.run(parse_deck(deck.read_text(), source=str(deck)), out=ref, progress=False, threads=1)
+    return deck, ref
 
 
-def _resume_equals_one_go(tmp_path: Path, deck: Path, out: Path, capsys) -> None:
+def _full_setup(tmp_path: Path, full_deck: tuple[Path, Path]) -> tuple[Path, Path]:
+    return full_deck[0], tmp_path / "run"
+
+
+def _resume_equals_one_go(full_deck: tuple[Path, Path], out: Path, capsys) -> None:
     from pdnsm_rs import cli
 
+    deck, ref = full_deck
     assert cli.main(["run", str(deck), "--resume", str(out), "--quiet"]) == 0, capsys.readouterr().err
-    ref = tmp_path / "ref"
-    run_mod.run(parse_deck(deck.read_text(), source=str(deck)), out=ref, progress=False, threads=1)
     same_results(ref, out)
 
 
-def test_a_full_disk_mid_run_names_the_file_and_the_step_and_resumes(tmp_path: Path, monkeypatch, capsys):
+def test_a_full_disk_mid_run_names_the_file_and_the_step_and_resumes(tmp_path: Path, monkeypatch, capsys, full_deck):
     from pdnsm_rs import cli, output
 
-    deck, out = _full_setup(tmp_path)
+    deck, out = _full_setup(tmp_path, full_deck)
     real = output.write_vtu
 
     def fills_at_record_5(path, *a, **k):
@@ -305,14 +314,14 @@ def test_a_full_disk_mid_run_names_the_file_and_the_step_and_resumes(tmp_path: P
     assert load_checkpoint(out).step == 400  # the last good one (every 2nd record)
     check_pvd(out)
     monkeypatch.undo()
-    _resume_equals_one_go(tmp_path, deck, out, capsys)
+    _resume_equals_one_go(full_deck, out, capsys)
 
 
-def test_a_failed_checkpoint_write_keeps_the_previous_checkpoint(tmp_path: Path, monkeypatch, capsys):
+def test_a_failed_checkpoint_write_keeps_the_previous_checkpoint(tmp_path: Path, monkeypatch, capsys, full_deck):
     from pdnsm_rs import checkpoint as ckpt_mod
     from pdnsm_rs import cli
 
-    deck, out = _full_setup(tmp_path)
+    deck, out = _full_setup(tmp_path, full_deck)
     real = ckpt_mod.atomic_write
     calls = {"n": 0}
 
@@ -336,13 +345,14 @@ def test_a_failed_checkpoint_write_keeps_the_previous_checkpoint(tmp_path: Path,
     s = json.loads((out / "summary.json").read_text())
     assert "checkpoint.npz" in s["error"] and s["steps"] == 400
     monkeypatch.undo()
-    _resume_equals_one_go(tmp_path, deck, out, capsys)
+    _resume_equals_one_go(full_deck, out, capsys)
 
 
 def test_an_output_directory_that_cannot_be_made_or_written_exits_2(tmp_path: Path, monkeypatch, capsys):
     from pdnsm_rs import cli
 
-    deck, _ = _full_setup(tmp_path)
+    deck = tmp_path / "d.toml"
+    deck.write_text(case1_text(**FULL))
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert cli.main(["run", str(deck), "--out", str(blocker / "out"), "--quiet"]) == 2

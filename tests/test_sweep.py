@@ -2,8 +2,11 @@
 anything runs, the runs against the same runs made one by one (bitwise), the CSV and the figure read
 back, a failing run among good ones, Ctrl-C and --resume.
 
-The decks are case I reduced (tests/test_checkpoint.py's ``case1_text``: 3 N per step, the first
-bonds break near step 1,200 and the crack runs through near step 1,470).
+The decks are case I reduced (tests/test_checkpoint.py's ``case1_text``: 3 N per step) with the
+paper's ADR solver: the sweep is the same for every solver (it writes decks and runs them), and ADR
+runs the reduced case I to its through-crack in ~1/6 of the time that the equilibrium solver spends
+on its bond breakage. With ADR the first bonds break at step 1,074 (s0 = 6e-5), 1,221 and 1,345 (1e-4),
+and the crack runs through at step 1,241, 1,473 and 1,697 for the three s0 of :data:`S0`.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ def pdnsm(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
 @pytest.fixture()
 def deck_file(tmp_path: Path) -> Path:
     p = tmp_path / "case1_small.toml"
-    p.write_text(case1_text(max_steps=1600, vtk=False, checkpoint_every=0))
+    p.write_text(case1_text(max_steps=2000, vtk=False, checkpoint_every=0, solver="adr"))
     return p
 
 
