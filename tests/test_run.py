@@ -187,9 +187,11 @@ def test_pdfem_and_fullpd_build_the_reference_models():
 
 
 def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path):
+    """The region is made at step ~700 (2.1 kN), the first bond breaks at step 736; the run stops
+    soon after (it went on to step 1,200, through ~1,500 breaks it does not read)."""
     text = deck_text(
         load="increment = 3.0",
-        steps=1200,
+        steps=760,
         record=100,
         tail="\n[crack_detection]\nenabled = true\nthreshold = 0.4\nevery = 20\n",
     )
@@ -198,7 +200,7 @@ def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path
     assert s["substructures"] >= 1
     h = res.history
     first_sub = h["load"][np.argmax(h["substructures"] > 0)]
-    assert s["first_failure_load"] is None or s["first_failure_load"] > first_sub
+    assert s["first_failure_load"] is not None and s["first_failure_load"] > first_sub
 
 
 def test_history_time_sums_the_steps_when_isolation_shortens_the_step(tmp_path: Path):
