@@ -125,17 +125,23 @@ def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str, scheme:
 
 
 def test_adaptive_restart_rebuilds_runtime_substructures(tmp_path: Path):
-    """Substructures created by crack detection (and grown) are rebuilt from the checkpoint."""
-    text = case1_text(adaptive=True, max_steps=1450, stop_at="max_steps", vtk=False, record=100, checkpoint_every=2)
+    """Substructures created by crack detection (and grown) are rebuilt from the checkpoint. The
+    region is made near step 700 and grown by step 750, the restart's step; its bonds break from
+    step ~735 (2 broken at the restart, ~960 by step 800, the end), so the resumed part is the region's
+    breakage. (The restart was at step 1,000 of 1,450, after the last break: the breakage ran
+    twice before the restart and the resumed part compared none of it.)"""
+    text = case1_text(adaptive=True, max_steps=800, stop_at="max_steps", vtk=False, record=50, checkpoint_every=2)
     deck = parse_deck(text)
     one = tmp_path / "one"
     res = run_mod.run(deck, out=one, progress=False, threads=1)
     h = res.history
-    assert h["substructures"][0] == 0 and 0 < h["substructures"][10]  # created before step 1000
+    cut = list(h["step"]).index(750)
+    assert h["substructures"][0] == 0 and 0 < h["substructures"][cut]  # created before the restart
+    assert h["broken_bonds"][-1] > h["broken_bonds"][cut] + 100  # the resumed part breaks bonds
     two = tmp_path / "two"
-    run_mod.run(deck, out=two, progress=False, max_steps=1000)
+    run_mod.run(deck, out=two, progress=False, max_steps=750)
     ck = load_checkpoint(two)
-    assert ck.step == 1000 and len(ck.model["substructures"]) >= 1
+    assert ck.step == 750 and len(ck.model["substructures"]) >= 1
     run_mod.run(deck, progress=False, resume=two)
     same_results(one, two)
 
