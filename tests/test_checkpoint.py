@@ -99,8 +99,11 @@ def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str, scheme:
     """Issue 7's acceptance test: case I to the through-crack in one go, and in two parts with a
     restart while bonds are breaking. At equilibrium the restart replays the region's log of
     rank-1 updates (docs/physics.md §5.7), so it must be non-empty at the restart."""
-    # quasi-static: levels of 30 N (10 steps of 3 N), so that bonds break over several levels
-    deck = parse_deck(case1_text(solver=solver, scheme=scheme, record=10 if scheme == "quasistatic" else 100))
+    # quasi-static: levels of 30 N (10 steps of 3 N), so that bonds break over several levels;
+    # explicit: records every 50 steps, so that the restart is at the first record after the first
+    # failure (step ~735 at equilibrium): the breakage runs in the resumed part only (with records
+    # every 100 the restart was at step 800, after the costliest ~1,000 breaks, which ran twice)
+    deck = parse_deck(case1_text(solver=solver, scheme=scheme, record=10 if scheme == "quasistatic" else 50))
     one = tmp_path / "one"
     res = run_mod.run(deck, out=one, progress=False, threads=1)
     s = res.summary
