@@ -99,8 +99,11 @@ def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str, scheme:
     """Issue 7's acceptance test: case I to the through-crack in one go, and in two parts with a
     restart while bonds are breaking. At equilibrium the restart replays the region's log of
     rank-1 updates (docs/physics.md §5.7), so it must be non-empty at the restart."""
-    # quasi-static: levels of 30 N (10 steps of 3 N), so that bonds break over several levels
-    deck = parse_deck(case1_text(solver=solver, scheme=scheme, record=10 if scheme == "quasistatic" else 100))
+    # quasi-static: levels of 30 N (10 steps of 3 N), so that bonds break over several levels;
+    # explicit: records every 50 steps, so that the restart is at the first record after the first
+    # failure (step ~735 at equilibrium): the breakage runs in the resumed part only (with records
+    # every 100 the restart was at step 800, after the costliest ~1,000 breaks, which ran twice)
+    deck = parse_deck(case1_text(solver=solver, scheme=scheme, record=10 if scheme == "quasistatic" else 50))
     one = tmp_path / "one"
     res = run_mod.run(deck, out=one, progress=False, threads=1)
     s = res.summary
@@ -125,24 +128,33 @@ def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str, scheme:
 
 
 def test_adaptive_restart_rebuilds_runtime_substructures(tmp_path: Path):
-    """Substructures created by crack detection (and grown) are rebuilt from the checkpoint."""
-    text = case1_text(adaptive=True, max_steps=1450, stop_at="max_steps", vtk=False, record=100, checkpoint_every=2)
+    """Substructures created by crack detection (and grown) are rebuilt from the checkpoint. The
+    region is made near step 700 and grown by step 750, the restart's step; its bonds break from
+    step ~735 (2 broken at the restart, ~960 by step 800, the end), so the resumed part is the region's
+    breakage. (The restart was at step 1,000 of 1,450, after the last break: the breakage ran
+    twice before the restart and the resumed part compared none of it.)"""
+    text = case1_text(adaptive=True, max_steps=800, stop_at="max_steps", vtk=False, record=50, checkpoint_every=2)
     deck = parse_deck(text)
     one = tmp_path / "one"
     res = run_mod.run(deck, out=one, progress=False, threads=1)
     h = res.history
-    assert h["substructures"][0] == 0 and 0 < h["substructures"][10]  # created before step 1000
+    cut = list(h["step"]).index(750)
+    assert h["substructures"][0] == 0 and 0 < h["substructures"][cut]  # created before the restart
+    assert h["broken_bonds"][-1] > h["broken_bonds"][cut] + 100  # the resumed part breaks bonds
     two = tmp_path / "two"
-    run_mod.run(deck, out=two, progress=False, max_steps=1000)
+    run_mod.run(deck, out=two, progress=False, max_steps=750)
     ck = load_checkpoint(two)
-    assert ck.step == 1000 and len(ck.model["substructures"]) >= 1
+    assert ck.step == 750 and len(ck.model["substructures"]) >= 1
     run_mod.run(deck, progress=False, resume=two)
     same_results(one, two)
 
 
 def test_resume_after_a_simulated_kill_truncates_the_history(tmp_path: Path):
-    """A run 'killed' after its checkpoint (files of later records left behind) resumes cleanly."""
-    deck = parse_deck(case1_text(max_steps=1400, stop_at="max_steps", checkpoint_every=3))
+    """A run 'killed' after its checkpoint (files of later records left behind) resumes cleanly.
+    The run loop's files are the same for every solver; with ADR the bonds break from step 1,221,
+    after the restart, so the resumed part covers bond breakage (at equilibrium they all broke
+    before step 1,000, at ~15 x the cost)."""
+    deck = parse_deck(case1_text(max_steps=1400, stop_at="max_steps", checkpoint_every=3, solver="adr"))
     one = tmp_path / "one"
     run_mod.run(deck, out=one, progress=False)
     two = tmp_path / "two"
@@ -158,6 +170,7 @@ def test_resume_after_a_simulated_kill_truncates_the_history(tmp_path: Path):
         f.write("1200,0.1,3600.0,0.1,0,0.0,1\n1300,0.1")  # a later row and a torn one
     run_mod.run(deck, progress=False, resume=two)
     same_results(one, two)
+    assert read_history(two)["broken_bonds"][-1] > read_history(two)["broken_bonds"][11] == 0
 
 
 def test_changed_deck_is_refused(tmp_path: Path):

@@ -94,8 +94,9 @@ def cli(*args, timeout=900):
 
 
 def test_threads_give_bitwise_identical_results(tmp_path: Path):
-    """Two substructures advanced in parallel: 1 and 2 threads agree bit for bit, with bonds breaking."""
-    text = deck_text(load="increment = 40.0", steps=500, record=250, tail=COLUMN1 + MIDDLE)
+    """Two substructures advanced in parallel: 1 and 2 threads agree bit for bit, with bonds breaking
+    (at 40 N per step the root region breaks its first bonds near step 220, ~1,600 by step 300)."""
+    text = deck_text(load="increment = 40.0", steps=300, record=100, tail=COLUMN1 + MIDDLE)
     deck = tmp_path / "two.toml"
     deck.write_text(text)
     outs = []
@@ -186,9 +187,11 @@ def test_pdfem_and_fullpd_build_the_reference_models():
 
 
 def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path):
+    """The region is made at step ~700 (2.1 kN), the first bond breaks at step 736; the run stops
+    soon after (it went on to step 1,200, through ~1,500 breaks it does not read)."""
     text = deck_text(
         load="increment = 3.0",
-        steps=1200,
+        steps=760,
         record=100,
         tail="\n[crack_detection]\nenabled = true\nthreshold = 0.4\nevery = 20\n",
     )
@@ -197,7 +200,7 @@ def test_adaptive_isolation_happens_before_the_first_bond_failure(tmp_path: Path
     assert s["substructures"] >= 1
     h = res.history
     first_sub = h["load"][np.argmax(h["substructures"] > 0)]
-    assert s["first_failure_load"] is None or s["first_failure_load"] > first_sub
+    assert s["first_failure_load"] is not None and s["first_failure_load"] > first_sub
 
 
 def test_history_time_sums_the_steps_when_isolation_shortens_the_step(tmp_path: Path):
@@ -318,11 +321,13 @@ def test_run_loop_start_one_chunk_record_and_finish(tmp_path: Path):
 
 def test_stop_reached_asks_the_core_and_reads_a_stop_on_the_last_step(tmp_path: Path):
     """The core stops advance() at the through-crack (fewer steps done than asked); a stop on the
-    last step asked is read from the core's events, with the same answer."""
+    last step asked is read from the core's events, with the same answer. The stop rule is the
+    model's, the same for every solver: ADR reaches the through-crack (step 1,473) in a sixth of the
+    equilibrium solver's time (its stop at the through-crack: tests/test_checkpoint.py)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from test_checkpoint import case1_text
 
-    text = case1_text(max_steps=1600, record=1600, checkpoint_every=0, vtk=False)
+    text = case1_text(max_steps=1600, record=1600, checkpoint_every=0, vtk=False, solver="adr")
     loop = _run_loop(tmp_path, text)
     asked, done = loop.advance_chunk()  # to max_steps in one call; the core stops at the crack
     assert done < asked and loop.stop_reached(asked, done)
@@ -339,22 +344,27 @@ def test_stop_reached_asks_the_core_and_reads_a_stop_on_the_last_step(tmp_path: 
 
 def test_policy_runs_between_chunks_and_not_after_the_stop(tmp_path: Path):
     """apply_policy() isolates what the policy selects; post_chunk() skips it once stopped."""
+    # threshold 0.2 s0: 7 root elements by step 100 (0.05 s0 took 49 of the 76, whose region then
+    # broke ~1,500 bonds in the next chunk: minutes of equilibrium solves this test does not read)
     text = deck_text(
         load="increment = 40.0",
         steps=400,
         record=100,
-        tail="\n[crack_detection]\nenabled = true\nthreshold = 0.05\nevery = 100\n",
+        tail="\n[crack_detection]\nenabled = true\nthreshold = 0.2\nevery = 100\n",
     )
     loop = _run_loop(tmp_path, text)
     loop.start()
     loop.run_chunk()
-    assert loop.model.n_substructures > 0  # the strain of 40 N/step trips 0.05 s0 by step 100
+    assert loop.model.n_substructures > 0  # the strain of 40 N/step trips 0.2 s0 by step 100
     before = np.asarray(loop.model.replaced()).sum()
     loop.stopped = True  # as at the stop: the record is due, the policy is not
     loop.advance_chunk()
     loop.post_chunk()
     assert np.asarray(loop.model.replaced()).sum() == before
     assert loop.writer.records == 3
+    # ... although the policy had elements to isolate there: the check above can fail
+    loop.stopped = False
+    assert loop.apply_policy() and np.asarray(loop.model.replaced()).sum() > before
 
 
 def test_run_errors_name_the_mesh_files_tags(tmp_path: Path):
