@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_examples import EXAMPLES
+from test_observe import run
 from test_run import cli
 
 # A 250 x 80 mm beam on supports 200 mm apart, loaded at mid-span on the top: the mixed-mode
@@ -63,15 +64,6 @@ def beam(*, load="displacement = 2e-6", s0="1.0", scheme="quasistatic", steps=1,
          extra_pd="", extra_analysis="") -> str:
     return BEAM.format(load=load, s0=s0, scheme=scheme, steps=steps, record=record,
                        extra_pd=extra_pd, extra_analysis=extra_analysis)
-
-
-def run(tmp_path: Path, text: str, name: str) -> tuple[dict, Path]:
-    deck = tmp_path / f"{name}.toml"
-    deck.write_text(text)
-    out = tmp_path / name
-    p = cli("run", deck, "--out", out, "--quiet", "--threads", "1")
-    assert p.returncode == 0, p.stderr
-    return json.loads((out / "summary.json").read_text()), out
 
 
 def last_row(out: Path) -> dict:

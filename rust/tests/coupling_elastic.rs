@@ -619,22 +619,21 @@ fn explicit_tip_control_tracks_a_ramp_with_the_integral_lag() {
     );
 }
 
-#[test]
-fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
-    use pdnsm::coupling::Observation;
-    // A gauge on the top face at the root, inside case I's PD column (the nearest free
-    // particles), under the equilibrium solver; its target the gauge that 1000 N gives in a
-    // force-controlled static level of the quasi-static scheme (an independent solve).
-    let gauge = Observation::Gauge {
-        from: [0.0, 0.2],
-        to: [0.02, 0.2],
-    };
+/// The gauge on the top face at the root, inside case I's PD column (the nearest free particles).
+const ROOT_GAUGE: pdnsm::coupling::Observation = pdnsm::coupling::Observation::Gauge {
+    from: [0.0, 0.2],
+    to: [0.02, 0.2],
+};
+
+/// The root gauge that 1000 N gives in a force-controlled static level of the quasi-static
+/// scheme (an independent solve), with `method`'s PD column under the equilibrium solver.
+fn root_gauge_at_1000_n(method: Method) -> f64 {
     let mut forced = Model::new(
         case1_master(LoadKind::Constant(1000.0)),
         ModelOptions {
             scheme: Scheme::Quasistatic,
             level_steps: 1,
-            ..options_with(Method::Nsm, true)
+            ..options_with(method, true)
         },
         vec![column1()],
     )
@@ -642,19 +641,27 @@ fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
     forced
         .advance(1, pdnsm::coupling::StopAt::MaxSteps)
         .unwrap();
-    let target = forced.observe(&gauge).unwrap();
-    let build = || {
-        Model::new(
-            case1_master_with(LoadKind::Constant(target), Control::Observation),
-            ModelOptions {
-                observation: Some(gauge),
-                ..options_with(Method::Nsm, true)
-            },
-            vec![column1()],
-        )
-        .unwrap()
-    };
-    let mut m = build();
+    forced.observe(&ROOT_GAUGE).unwrap()
+}
+
+/// Case I explicit, its tip load controlled by the root gauge at the constant `target`.
+fn root_gauge_controlled(method: Method, target: f64) -> Model {
+    Model::new(
+        case1_master_with(LoadKind::Constant(target), Control::Observation),
+        ModelOptions {
+            observation: Some(ROOT_GAUGE),
+            ..options_with(method, true)
+        },
+        vec![column1()],
+    )
+    .unwrap()
+}
+
+#[test]
+fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
+    // NSM, the equilibrium solver: the feedback holds the gauge at what 1000 N gives statically.
+    let target = root_gauge_at_1000_n(Method::Nsm);
+    let mut m = root_gauge_controlled(Method::Nsm, target);
     let n = settling_steps(&m, 12.0);
     let half = n / 2;
     m.advance(half, pdnsm::coupling::StopAt::MaxSteps).unwrap();
@@ -666,13 +673,13 @@ fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
         (f - 1000.0).abs() < 1e-4 * 1000.0,
         "force {f} N after {n} steps"
     );
-    let o = m.observe(&gauge).unwrap();
+    let o = m.observe(&ROOT_GAUGE).unwrap();
     assert!(
         (o / target - 1.0).abs() < 1e-4,
         "gauge {o:e} against {target:e}"
     );
     // restart: a fresh model restored at half-way continues bit for bit
-    let mut r = build();
+    let mut r = root_gauge_controlled(Method::Nsm, target);
     r.restore(&state).unwrap();
     r.advance(n - half, pdnsm::coupling::StopAt::MaxSteps)
         .unwrap();
@@ -682,37 +689,11 @@ fn explicit_gauge_control_in_a_pd_region_settles_and_restarts_bitwise() {
 
 #[test]
 fn explicit_gauge_control_with_pdfem_settles_to_the_static_force() {
-    use pdnsm::coupling::Observation;
     // PD-FEM's master has no elements in the PD column (its clamp is the PD body's): the gain's
     // first frequency is the whole master's, the compliance the quasi-static system's. Target:
     // the gauge that 1000 N gives in a static level; the feedback settles to 1000 N (1e-4).
-    let gauge = Observation::Gauge {
-        from: [0.0, 0.2],
-        to: [0.02, 0.2],
-    };
-    let mut forced = Model::new(
-        case1_master(LoadKind::Constant(1000.0)),
-        ModelOptions {
-            scheme: Scheme::Quasistatic,
-            level_steps: 1,
-            ..options_with(Method::PdFem, true)
-        },
-        vec![column1()],
-    )
-    .unwrap();
-    forced
-        .advance(1, pdnsm::coupling::StopAt::MaxSteps)
-        .unwrap();
-    let target = forced.observe(&gauge).unwrap();
-    let mut m = Model::new(
-        case1_master_with(LoadKind::Constant(target), Control::Observation),
-        ModelOptions {
-            observation: Some(gauge),
-            ..options_with(Method::PdFem, true)
-        },
-        vec![column1()],
-    )
-    .unwrap();
+    let target = root_gauge_at_1000_n(Method::PdFem);
+    let mut m = root_gauge_controlled(Method::PdFem, target);
     let n = settling_steps(&m, 12.0);
     m.advance(n, pdnsm::coupling::StopAt::MaxSteps).unwrap();
     let f = m.load();

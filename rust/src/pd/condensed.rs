@@ -793,37 +793,13 @@ impl CondensedRegion {
             return Ok(false);
         }
         // The new terms: c_f, W = K0_ff⁻¹ c_f (one multi-column solve), L0, H.
-        let classes = self.solver.classes();
         let nf = self.g.len() / nc.max(1);
         let m0 = t.delta.len();
         let mut rhs = Mat::<f64>::zeros(nf, fresh.len());
         for (k, &(idx, dk)) in fresh.iter().enumerate() {
-            let s = springs[idx];
-            let mut cf = Vec::with_capacity(4);
-            let mut ell = vec![0.0; nc];
-            for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
-                for c in 0..2 {
-                    let f = sign * s.n[c];
-                    match classes[p] {
-                        DofClass::Free(r) => {
-                            // A held component is no unknown (docs/physics.md §5.11).
-                            if !self.solver.is_held(p, c) {
-                                cf.push((2 * r + c, f));
-                                rhs[(2 * r + c, k)] += f;
-                            }
-                            let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
-                            for (x, &y) in ell.iter_mut().zip(gr) {
-                                *x += f * y;
-                            }
-                        }
-                        DofClass::Embedded(_) => {
-                            for &(slot, w) in &self.emb_rows[p] {
-                                ell[2 * slot + c] += f * w;
-                            }
-                        }
-                        _ => {}
-                    }
-                }
+            let (cf, ell) = self.bond_seam(&springs[idx]);
+            for &(r, f) in &cf {
+                rhs[(r, k)] += f;
             }
             t.col[idx] = Some(m0 + k);
             t.delta.push(dk);
@@ -944,15 +920,12 @@ impl CondensedRegion {
         Ok(broken)
     }
 
-    /// The rank-1 update for watched bond `b`, already broken in `body` (module docs, step 3).
-    fn apply_break(&mut self, body: &mut PdBody, b: usize) -> Result<()> {
-        let t0 = Instant::now();
+    /// The seam of a bond's change in K: c_f (−n on i, +n on j, on the unknowns; a held
+    /// component is none, docs/physics.md §5.11) and ℓ = c_fᵀ G + c_eᵀ N, its elongation per
+    /// unit D (held components read their rows of G: their values per column).
+    fn bond_seam(&self, s: &Spring) -> (Vec<(usize, f64)>, Vec<f64>) {
         let nc = self.n_cols;
-        let s = self.watched[b].spring;
-        self.watched[b].alive = false;
-        self.stats.breaks += 1;
         let classes = self.solver.classes();
-        // c_f: −n on i, +n on j, on the free DOFs; ℓ = c_fᵀ G + c_eᵀ N, the elongation per D.
         let mut cf: Vec<(usize, f64)> = Vec::with_capacity(4);
         let mut ell = vec![0.0; nc];
         for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
@@ -960,7 +933,6 @@ impl CondensedRegion {
                 let f = sign * s.n[c];
                 match classes[p] {
                     DofClass::Free(r) => {
-                        // A held component is no unknown (its G row is its value per D).
                         if !self.solver.is_held(p, c) {
                             cf.push((2 * r + c, f));
                         }
@@ -978,6 +950,18 @@ impl CondensedRegion {
                 }
             }
         }
+        (cf, ell)
+    }
+
+    /// The rank-1 update for watched bond `b`, already broken in `body` (module docs, step 3).
+    fn apply_break(&mut self, body: &mut PdBody, b: usize) -> Result<()> {
+        let t0 = Instant::now();
+        let nc = self.n_cols;
+        let s = self.watched[b].spring;
+        self.watched[b].alive = false;
+        self.stats.breaks += 1;
+        let classes = self.solver.classes();
+        let (cf, ell) = self.bond_seam(&s);
         if cf.is_empty() {
             // Both ends prescribed: only S changes, by the spring itself.
             for x in 0..nc {
@@ -1141,7 +1125,7 @@ impl CondensedRegion {
 mod tests {
     use super::*;
     use crate::pd::params::{Failure, PdParams};
-    use crate::pd::test_util::{collared, corner_basis};
+    use crate::pd::test_util::{collared, corner_basis, prescribe_basis};
 
     /// A collared block with breakable bonds (s0 = 1e-4) and the bilinear basis of its bounding
     /// box's four corners (8 columns).
@@ -1197,18 +1181,7 @@ mod tests {
         reg.equilibrate(&mut a, &d, 0.05).unwrap();
         reg.write(&mut a, &d);
         let mut b = mk();
-        for p in 0..b.n_particles() {
-            if b.roles()[p] == Role::Embedded {
-                let mut u = [0.0; 2];
-                for &(q, slot, w) in &basis {
-                    if q == p {
-                        u[0] += w * d[2 * slot];
-                        u[1] += w * d[2 * slot + 1];
-                    }
-                }
-                b.set_prescribed(p, u);
-            }
-        }
+        prescribe_basis(&mut b, &basis, &d);
         let mut solver = EquilibriumSolver::new(&b).unwrap();
         let st = solver.solve_secant(&mut b, SECANT_TOL, 200).unwrap();
         assert!(st.converged && st.raised > 0, "{st:?}");

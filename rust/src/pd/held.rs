@@ -353,7 +353,7 @@ mod region_tests {
     use crate::pd::condensed::CondensedRegion;
     use crate::pd::equilibrium::{held_reactions, EquilibriumSolver};
     use crate::pd::params::{Failure, PdParams};
-    use crate::pd::test_util::{collared, corner_basis};
+    use crate::pd::test_util::{collared, corner_basis, prescribe_basis};
 
     #[test]
     fn a_region_with_held_particles_on_a_column_is_the_direct_solve_and_its_reactions() {
@@ -405,19 +405,8 @@ mod region_tests {
         let mut a = body.clone();
         region.write(&mut a, &d);
         let mut b = body.clone();
-        for p in 0..b.n_particles() {
-            if b.roles()[p] == Role::Embedded {
-                let mut u = [0.0; 2];
-                for &(q, slot, w) in &basis {
-                    if q == p {
-                        u[0] += w * d[2 * slot];
-                        u[1] += w * d[2 * slot + 1];
-                    }
-                }
-                b.set_prescribed(p, u);
-                a.set_prescribed(p, u);
-            }
-        }
+        prescribe_basis(&mut b, &basis, &d);
+        prescribe_basis(&mut a, &basis, &d);
         for &p in &held {
             b.set_held(p, [0.0, d[9]]).unwrap();
         }

@@ -75,6 +75,22 @@ pub(super) fn corner_basis(body: &PdBody) -> Vec<(usize, usize, f64)> {
     basis
 }
 
+/// Prescribe every embedded particle of `body` at u = Σ w D_slot over its `basis` entries.
+pub(super) fn prescribe_basis(body: &mut PdBody, basis: &[(usize, usize, f64)], d: &[f64]) {
+    for p in 0..body.n_particles() {
+        if body.roles()[p] == Role::Embedded {
+            let mut u = [0.0; 2];
+            for &(q, slot, w) in basis {
+                if q == p {
+                    u[0] += w * d[2 * slot];
+                    u[1] += w * d[2 * slot + 1];
+                }
+            }
+            body.set_prescribed(p, u);
+        }
+    }
+}
+
 /// Force densities by a direct double loop over particle pairs (docs/physics.md §1.1 with the
 /// body's own coefficients): f = c (1/L − 1/l) d on intact bonds.
 fn brute_forces(b: &PdBody) -> Vec<[f64; 2]> {

@@ -59,6 +59,28 @@ fn is_mechanism(e: &Error) -> bool {
     }
 }
 
+/// The error of a level whose softening bonds' secant iteration did not converge.
+fn secant_not_converged(step: u64) -> Error {
+    Error::Instability {
+        step,
+        message: format!(
+            "quasi-static level: the secant iteration of softening bonds did not converge in \
+             {SECANT_MAX_ROUNDS} rounds"
+        ),
+    }
+}
+
+/// How full PD's level ends when its body came apart (no free particle tied to a support, or
+/// no weak spring holds it): at the through-crack if the crack runs through the section (its
+/// ultimate load), else a collapse.
+fn came_apart(sub: &crate::coupling::Substructure, crack_damage: f64) -> LevelEnd {
+    if sub.has_through_crack(crack_damage) {
+        LevelEnd::ThroughCrack
+    } else {
+        LevelEnd::Collapse
+    }
+}
+
 impl Model {
     /// Whether the model runs the quasi-static scheme.
     pub fn is_quasistatic(&self) -> bool {
@@ -183,13 +205,7 @@ impl Model {
                 }
                 rounds += 1;
                 if rounds > SECANT_MAX_ROUNDS {
-                    return Err(Error::Instability {
-                        step: to - 1,
-                        message: format!(
-                            "quasi-static level: the secant iteration of softening bonds did not \
-                             converge in {SECANT_MAX_ROUNDS} rounds"
-                        ),
-                    });
+                    return Err(secant_not_converged(to - 1));
                 }
                 if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && self.any_through_crack() {
                     break LevelEnd::ThroughCrack;
@@ -506,23 +522,12 @@ impl Model {
                             break LevelEnd::Converged;
                         }
                     }
-                    Err(e) if is_mechanism(&e) => {
-                        if sub.has_through_crack(cd) {
-                            break LevelEnd::ThroughCrack;
-                        }
-                        break LevelEnd::Collapse;
-                    }
+                    Err(e) if is_mechanism(&e) => break came_apart(sub, cd),
                     Err(e) => return Err(e),
                 }
                 rounds += 1;
                 if rounds > SECANT_MAX_ROUNDS {
-                    return Err(Error::Instability {
-                        step: n,
-                        message: format!(
-                            "quasi-static level: the secant iteration of softening bonds did not \
-                             converge in {SECANT_MAX_ROUNDS} rounds"
-                        ),
-                    });
+                    return Err(secant_not_converged(n));
                 }
                 if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && sub.has_through_crack(cd) {
                     let (body, region) = sub.body_and_region();
@@ -547,12 +552,7 @@ impl Model {
                 // No free particle is tied to the clamp any more, or no weak spring holds the body
                 // together: it came apart, through a crack through the section (its ultimate
                 // load) or else a collapse.
-                Err(e) if is_mechanism(&e) => {
-                    if sub.has_through_crack(cd) {
-                        break LevelEnd::ThroughCrack;
-                    }
-                    break LevelEnd::Collapse;
-                }
+                Err(e) if is_mechanism(&e) => break came_apart(sub, cd),
                 Err(e) => return Err(e),
             }
             rounds += 1;
