@@ -25,6 +25,15 @@
 //!    fragment) and every [`REFACTOR_AFTER`] updates, the region is factorised afresh from the
 //!    body's bonds (weak springs and detached particles as in [`EquilibriumSolver`]).
 //!
+//! **Load columns.** External forces on particles enter as more columns after the embedding's
+//! (full PD's deck loads, where there is no embedding; a force shared by the particles of an
+//! NSM or PD-FEM region, docs/physics.md §5.11): column l is the force F_l on every particle at
+//! unit magnitude λ_l, so that u_f = G_e D + G_l λ with G_l = K_ff⁻¹ F. S is then the Schur
+//! complement of the system bordered by −F: S_ll = −Fᵀ G_l, S_el = −G_eᵀ F, and the region's
+//! force on its nodes, −S_ee D − S_el λ, carries the load to the master as the nodal force
+//! G_eᵀ F λ (virtual work). A bond's change touches a load column only through c_fᵀ G, so
+//! every update above (rank-1, secant terms) holds for it unchanged.
+//!
 //! **Restart.** A fresh factor differs in its last bits from one updated rank by rank, so the
 //! region's state for a checkpoint is the ordered list of the bonds broken since its last
 //! factorisation ([`CondensedRegion::update_log`]); [`CondensedRegion::restore`] factorises the
@@ -110,15 +119,19 @@ struct SecantTerms {
 #[derive(Debug, Clone)]
 pub struct CondensedRegion {
     solver: EquilibriumSolver,
-    /// Boundary columns (2 per node slot: x, y).
+    /// All columns: the embedding's, then the load columns.
     n_cols: usize,
+    /// The embedding's columns (2 per node slot: x, y); 0 for full PD.
+    n_emb: usize,
     /// The embedding: (particle, node slot, weight), the same weight for both components.
     basis: Vec<(usize, usize, f64)>,
-    /// Load columns instead of an embedding (full PD, the quasi-static scheme): per column the
-    /// external force (N) on every particle for a unit magnitude; D is then the magnitudes.
-    forces: Option<Vec<Vec<[f64; 2]>>>,
-    /// Held components moved by the columns (full PD's displacement-controlled loads, docs/
-    /// physics.md §5.11): (particle, component, column, value per unit of the column).
+    /// Load columns after the embedding's (module docs, "Load columns"): per column the external
+    /// force (N) on every particle for a unit magnitude. Full PD's deck loads (no embedding), or
+    /// a force shared by the particles of an NSM/PD-FEM region (docs/physics.md §5.11).
+    loads: Vec<Vec<[f64; 2]>>,
+    /// Held components moved by the columns (docs/physics.md §5.11): (particle, component,
+    /// column, value per unit of the column): a master node's DOF, or full PD's
+    /// displacement-controlled load.
     held_cols: Vec<(usize, usize, usize, f64)>,
     /// G, row-major: n_free_dofs × n_cols.
     g: Vec<f64>,
@@ -185,7 +198,7 @@ impl CondensedRegion {
         basis: Vec<(usize, usize, f64)>,
         held: Vec<(usize, usize, usize, f64)>,
     ) -> Result<Self> {
-        Self::build(body, n_nodes, basis, held, &[])
+        Self::build(body, n_nodes, basis, held, Vec::new(), &[])
     }
 
     /// A region loaded by external forces instead of an embedding (full PD in the quasi-static
@@ -194,46 +207,37 @@ impl CondensedRegion {
     /// particles are at rest. A held component moves by `held_cols` (particle, component,
     /// column, value per unit magnitude): the column of a displacement-controlled load; held
     /// components without an entry stay at rest (supports). `log` as in
-    /// [`CondensedRegion::restore`] (empty: a fresh region).
+    /// [`CondensedRegion::restore`] (empty: a fresh region). Full PD reads G, never S.
     pub fn with_forces(
         body: &mut PdBody,
         forces: Vec<Vec<[f64; 2]>>,
         held_cols: Vec<(usize, usize, usize, f64)>,
         log: &[[usize; 2]],
     ) -> Result<Self> {
-        if forces.iter().any(|f| f.len() != body.n_particles()) {
+        Self::embedded(body, 0, Vec::new(), held_cols, forces, log)
+    }
+
+    /// An embedded region with load columns after the embedding's (module docs, "Load
+    /// columns"; docs/physics.md §5.11: a force shared equally by the particles of an NSM or
+    /// PD-FEM region): columns 0..2 `n_nodes` are the embedding's as in [`CondensedRegion::new`],
+    /// column 2 `n_nodes` + k the force `loads[k]` (N on every particle per unit magnitude λ_k),
+    /// so that u_f = G [D; λ] and the region's force on its nodes is −S_ee D − S_el λ. `log` as
+    /// in [`CondensedRegion::restore`] (empty: a fresh region).
+    pub fn embedded(
+        body: &mut PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        held: Vec<(usize, usize, usize, f64)>,
+        loads: Vec<Vec<[f64; 2]>>,
+        log: &[[usize; 2]],
+    ) -> Result<Self> {
+        if loads.iter().any(|f| f.len() != body.n_particles()) {
             return Err(Error::InvalidInput(
                 "equilibrium region: a load column does not have one force per particle".into(),
             ));
         }
         let revived = Self::revived(body, log)?;
-        let solver = EquilibriumSolver::with_revived(body, &revived)?;
-        let m = forces.len();
-        let mut me = CondensedRegion {
-            solver,
-            n_cols: m,
-            basis: Vec::new(),
-            forces: Some(forces),
-            held_cols,
-            g: Vec::new(),
-            s: Vec::new(),
-            watched: Vec::new(),
-            a_norm: Vec::new(),
-            emb_rows: Vec::new(),
-            d_now: vec![0.0; m],
-            updates: Vec::new(),
-            log: Vec::new(),
-            d_ref: vec![0.0; m],
-            radius: -1.0,
-            watch: true,
-            s0: body.critical_stretch(),
-            breakable_all: body.params().boundary_bonds_breakable,
-            stats: CondensedStats::default(),
-            terms: None,
-            secant_updates: true,
-            soft_watchless: false,
-        };
-        me.condense(body.roles())?;
+        let mut me = Self::build(body, n_nodes, basis, held, loads, &revived)?;
         me.replay(body, &revived)?;
         Ok(me)
     }
@@ -282,10 +286,7 @@ impl CondensedRegion {
         held: Vec<(usize, usize, usize, f64)>,
         log: &[[usize; 2]],
     ) -> Result<Self> {
-        let revived = Self::revived(body, log)?;
-        let mut me = Self::build(body, n_nodes, basis, held, &revived)?;
-        me.replay(body, &revived)?;
-        Ok(me)
+        Self::embedded(body, n_nodes, basis, held, Vec::new(), log)
     }
 
     fn build(
@@ -293,25 +294,28 @@ impl CondensedRegion {
         n_nodes: usize,
         basis: Vec<(usize, usize, f64)>,
         held_cols: Vec<(usize, usize, usize, f64)>,
+        loads: Vec<Vec<[f64; 2]>>,
         revived: &[Spring],
     ) -> Result<Self> {
         let solver = EquilibriumSolver::with_revived(body, revived)?;
         let p = body.params();
+        let nc = 2 * n_nodes + loads.len();
         let mut me = CondensedRegion {
             solver,
-            n_cols: 2 * n_nodes,
+            n_cols: nc,
+            n_emb: 2 * n_nodes,
             basis,
-            forces: None,
+            loads,
             held_cols,
             g: Vec::new(),
             s: Vec::new(),
             watched: Vec::new(),
             a_norm: Vec::new(),
             emb_rows: Vec::new(),
-            d_now: vec![0.0; 2 * n_nodes],
+            d_now: vec![0.0; nc],
             updates: Vec::new(),
             log: Vec::new(),
-            d_ref: vec![0.0; 2 * n_nodes],
+            d_ref: vec![0.0; nc],
             radius: -1.0,
             watch: true,
             s0: body.critical_stretch(),
@@ -319,15 +323,35 @@ impl CondensedRegion {
             stats: CondensedStats::default(),
             terms: None,
             secant_updates: true,
-            soft_watchless: p.softening(),
+            // Full PD keeps the bounds (its level test reads every bond anyway).
+            soft_watchless: p.softening() && n_nodes > 0,
         };
         me.condense(body.roles())?;
         Ok(me)
     }
 
-    /// G, S and A from the current factor (after a fresh factorisation).
+    /// G, S and A from the current factor (after a fresh factorisation): the embedding's
+    /// columns by [`EquilibriumSolver::condense`], the load columns after them (module docs,
+    /// "Load columns").
     fn condense(&mut self, roles: &[Role]) -> Result<()> {
         let t0 = Instant::now();
+        let (ne, nc) = (self.n_emb, self.n_cols);
+        let nf = 2 * self.solver.free_particles().len();
+        self.g = vec![0.0; nf * nc];
+        self.s = vec![0.0; nc * nc];
+        if ne > 0 {
+            self.condense_embedding()?;
+        }
+        if nc > ne {
+            self.condense_loads()?;
+        }
+        self.watch_rows(roles, t0)
+    }
+
+    /// The embedding's columns of G and S (Eq. 11 on the embedded particles, the held
+    /// components of the columns < `n_emb`).
+    fn condense_embedding(&mut self) -> Result<()> {
+        let (ne, nc) = (self.n_emb, self.n_cols);
         let rank: Vec<Option<usize>> = {
             let mut r = vec![None; self.solver.classes().len()];
             for (k, &p) in self.solver.embedded_particles().iter().enumerate() {
@@ -335,36 +359,6 @@ impl CondensedRegion {
             }
             r
         };
-        if let Some(forces) = &self.forces {
-            // G = K_ff⁻¹ F (the fixed particles at rest); S = Fᵀ G, the compliance of the columns.
-            // A held component's row carries its value per column instead (§5.11): a force on
-            // it goes to its support.
-            let free = self.solver.free_particles();
-            let (nf, nc) = (2 * free.len(), self.n_cols);
-            let mut rhs = self.solver.held_columns(nc, &self.held_cols)?;
-            for (c, f) in forces.iter().enumerate() {
-                for (r, &p) in free.iter().enumerate() {
-                    for k in 0..2 {
-                        if !self.solver.is_held(p, k) {
-                            rhs[(2 * r + k, c)] += f[p][k];
-                        }
-                    }
-                }
-            }
-            let mut g = rhs.clone();
-            self.solver.solve_columns(&mut g);
-            self.g = vec![0.0; nf * nc];
-            self.s = vec![0.0; nc * nc];
-            for c in 0..nc {
-                for r in 0..nf {
-                    self.g[r * nc + c] = g[(r, c)];
-                }
-                for b in 0..nc {
-                    self.s[b * nc + c] = (0..nf).map(|r| rhs[(r, b)] * g[(r, c)]).sum();
-                }
-            }
-            return self.watch_rows(roles, t0);
-        }
         let mut entries = Vec::with_capacity(2 * self.basis.len());
         for &(p, slot, w) in &self.basis {
             let Some(e) = rank.get(p).copied().flatten() else {
@@ -372,32 +366,81 @@ impl CondensedRegion {
                     "equilibrium region: basis particle {p} is not embedded"
                 )));
             };
-            if 2 * slot + 1 >= self.n_cols {
+            if 2 * slot + 1 >= ne {
                 return Err(Error::InvalidInput(format!(
                     "equilibrium region: basis slot {slot} outside {} nodes",
-                    self.n_cols / 2
+                    ne / 2
                 )));
             }
             entries.push((2 * e, 2 * slot, w));
             entries.push((2 * e + 1, 2 * slot + 1, w));
         }
-        let se = self
-            .solver
-            .condense(self.n_cols, &entries, &self.held_cols)?;
-        let (nf, nc) = (se.g.nrows(), self.n_cols);
-        self.g = vec![0.0; nf * nc];
-        for c in 0..nc {
+        let held: Vec<_> = self
+            .held_cols
+            .iter()
+            .copied()
+            .filter(|h| h.2 < ne)
+            .collect();
+        let se = self.solver.condense(ne, &entries, &held)?;
+        for c in 0..ne {
             for (r, &v) in se.g.col_as_slice(c).iter().enumerate() {
                 self.g[r * nc + c] = v;
             }
         }
-        self.s = vec![0.0; nc * nc];
-        for a in 0..nc {
-            for b in 0..nc {
+        for a in 0..ne {
+            for b in 0..ne {
                 self.s[a * nc + b] = se.s[(a, b)];
             }
         }
-        self.watch_rows(roles, t0)
+        Ok(())
+    }
+
+    /// The load columns of G and S (module docs, "Load columns"): G_l = K_ff⁻¹ F (a held
+    /// component's row carries its value per column instead, §5.11: a force on it goes to its
+    /// support), S_ll = −Fᵀ G_l and S_el = S_leᵀ = −G_eᵀ F.
+    fn condense_loads(&mut self) -> Result<()> {
+        let (ne, nc) = (self.n_emb, self.n_cols);
+        let m = nc - ne;
+        let free = self.solver.free_particles();
+        let nf = 2 * free.len();
+        let held: Vec<_> = self
+            .held_cols
+            .iter()
+            .filter(|h| h.2 >= ne)
+            .map(|&(p, c, k, v)| (p, c, k - ne, v))
+            .collect();
+        let mut f = Mat::<f64>::zeros(nf, m);
+        for (c, load) in self.loads.iter().enumerate() {
+            for (r, &p) in free.iter().enumerate() {
+                for k in 0..2 {
+                    if !self.solver.is_held(p, k) {
+                        f[(2 * r + k, c)] = load[p][k];
+                    }
+                }
+            }
+        }
+        let mut g = self.solver.held_columns(m, &held)?;
+        for c in 0..m {
+            for r in 0..nf {
+                g[(r, c)] += f[(r, c)];
+            }
+        }
+        self.solver.solve_columns(&mut g);
+        for c in 0..m {
+            for r in 0..nf {
+                self.g[r * nc + ne + c] = g[(r, c)];
+            }
+            for b in 0..m {
+                self.s[(ne + b) * nc + ne + c] =
+                    -(0..nf).map(|r| f[(r, b)] * g[(r, c)]).sum::<f64>();
+            }
+            for e in 0..ne {
+                let v = -(0..nf).map(|r| self.g[r * nc + e] * f[(r, c)]).sum::<f64>();
+                self.s[e * nc + ne + c] = v;
+                self.s[(ne + c) * nc + e] = v;
+            }
+        }
+        Ok(())
     }
 
     /// The watched bonds and the norms of their stretch rows, from G (after a factorisation).
@@ -715,7 +758,7 @@ impl CondensedRegion {
     pub fn soften(&mut self, body: &mut PdBody, d: &[f64]) -> Result<(usize, usize, f64)> {
         self.d_now.copy_from_slice(d);
         self.write(body, d);
-        if self.forces.is_none() {
+        if self.n_emb > 0 {
             // The embedded particles at N D too: the stretches are read from the body.
             for (p, rows) in self.emb_rows.iter().enumerate() {
                 if !rows.is_empty() {
@@ -1256,6 +1299,122 @@ mod tests {
             "{} factorisations with secant terms, {} without",
             a.3.factorisations,
             b.3.factorisations
+        );
+    }
+
+    /// The free particles within `r` of the block's centre, and a load column pushing them
+    /// down: −1/n N each (1 N in all per unit magnitude).
+    fn centre_load(body: &PdBody, r: f64) -> (Vec<usize>, Vec<[f64; 2]>) {
+        let x = body.positions();
+        let n = x.len() as f64;
+        let c = [
+            x.iter().map(|p| p[0]).sum::<f64>() / n,
+            x.iter().map(|p| p[1]).sum::<f64>() / n,
+        ];
+        let near: Vec<usize> = (0..body.n_particles())
+            .filter(|&p| body.roles()[p] == Role::Free)
+            .filter(|&p| (x[p][0] - c[0]).hypot(x[p][1] - c[1]) <= r)
+            .collect();
+        let mut f = vec![[0.0; 2]; body.n_particles()];
+        for &p in &near {
+            f[p][1] = -1.0 / near.len() as f64;
+        }
+        (near, f)
+    }
+
+    /// Load columns (module docs, docs/physics.md §5.11): G [D; λ] written into the body is the
+    /// body's direct solve with the same embedded displacements and the force λ F on its
+    /// particles; −S [D; λ] on the node columns is the bond force on the embedded particles
+    /// summed by Nᵀ (the region carries the load to its nodes); S is symmetric; and after a
+    /// dozen breaks the rank-1 updates of the load column equal a fresh condensation.
+    #[test]
+    fn a_region_with_a_load_column_is_the_direct_solve_and_its_nodal_forces() {
+        let (mut body, basis) = region(14, 10);
+        let h = 0.02;
+        let (near, f) = centre_load(&body, 3.0 * body.params().spacing);
+        assert!(near.len() > 10);
+        let mut reg = CondensedRegion::embedded(
+            &mut body,
+            4,
+            basis.clone(),
+            Vec::new(),
+            vec![f.clone()],
+            &[],
+        )
+        .unwrap();
+        assert_eq!(reg.n_cols(), 9);
+        let mut d = boundary(0.5, h);
+        d.push(-2e3);
+        let check = |reg: &CondensedRegion, body: &PdBody| -> (f64, f64, f64) {
+            let mut a = body.clone();
+            prescribe_basis(&mut a, &basis, &d[..8]);
+            reg.write(&mut a, &d);
+            let mut b = body.clone();
+            prescribe_basis(&mut b, &basis, &d[..8]);
+            let lf: Vec<[f64; 2]> = f.iter().map(|v| [v[0] * d[8], v[1] * d[8]]).collect();
+            b.set_external_forces(&lf).unwrap();
+            let eq = EquilibriumSolver::new(&b).unwrap();
+            eq.solve(&mut b).unwrap();
+            let flat = |u: &[[f64; 2]]| -> Vec<f64> { u.iter().flat_map(|v| *v).collect() };
+            let du = rel_diff(&flat(a.displacements()), &flat(b.displacements()));
+            let mut want = [0.0; 8];
+            let fe = eq.reaction(&b).unwrap();
+            for (k, &p) in eq.embedded_particles().iter().enumerate() {
+                for &(q, slot, w) in &basis {
+                    if q == p {
+                        want[2 * slot] += w * fe[k][0];
+                        want[2 * slot + 1] += w * fe[k][1];
+                    }
+                }
+            }
+            let mut got = [0.0; 8];
+            reg.add_boundary_forces(&d, &mut got);
+            let df = rel_diff(&got, &want);
+            let smax = (0..81)
+                .map(|k| reg.s(k / 9, k % 9).abs())
+                .fold(0.0, f64::max);
+            let asym = (0..81)
+                .map(|k| (reg.s(k / 9, k % 9) - reg.s(k % 9, k / 9)).abs())
+                .fold(0.0, f64::max)
+                / smax;
+            (du, df, asym)
+        };
+        let (du, df, asym) = check(&reg, &body);
+        eprintln!("load column: u {du:.2e}, −S D {df:.2e}, asym {asym:.2e}");
+        assert!(du < 1e-11, "u {du}");
+        assert!(df < 1e-9, "nodal forces {df}");
+        assert!(asym < 1e-9, "asym {asym}");
+        // A dozen breaks by rank-1 updates, then a fresh region on the same bonds.
+        let n = reg.watched.len();
+        for b in (0..n).step_by(n / 12) {
+            let s = reg.watched[b].spring;
+            assert!(body.break_bond(s.i, s.j));
+            reg.apply_break(&mut body, b).unwrap();
+        }
+        assert_eq!(reg.stats().factorisations, 1, "no refactor expected");
+        let fresh = CondensedRegion::embedded(
+            &mut body,
+            4,
+            basis.clone(),
+            Vec::new(),
+            vec![f.clone()],
+            &[],
+        )
+        .unwrap();
+        assert!(
+            rel_diff(&reg.g, &fresh.g) < 1e-9,
+            "G {}",
+            rel_diff(&reg.g, &fresh.g)
+        );
+        assert!(
+            rel_diff(&reg.s, &fresh.s) < 1e-9,
+            "S {}",
+            rel_diff(&reg.s, &fresh.s)
+        );
+        let (du, df, _) = check(&reg, &body);
+        assert!(
+            du < 1e-9 && df < 1e-8,
+            "after the breaks: u {du}, nodal forces {df}"
         );
     }
 
