@@ -271,30 +271,86 @@ fn nsm_and_pdfem_are_elastically_transparent() {
 }
 
 #[test]
-fn isolate_skips_elements_under_the_load_and_merges_touching_sets() {
+fn isolate_takes_the_elements_under_the_load_and_merges_touching_sets() {
     let mut m = Model::new(
         case1_master(LoadKind::Ramp { increment: 0.03 }),
         options(Method::Nsm, false),
         vec![],
     )
     .unwrap();
+    let tip = m.master().loads()[0].nodes[0];
     let tip_elements = in_box([0.95, 0.05, 1.0, 0.15]);
     assert_eq!(tip_elements.len(), 2);
-    assert_eq!(m.isolate(&tip_elements).unwrap(), 0);
-    assert!(m.substructures().is_empty());
+    assert!(!m.master().forces_on_particles(tip));
+    // The tip node loses its last linear elements: its force moves to the particles near it
+    // (docs/physics.md §5.11), and the master no longer pushes the node.
+    assert_eq!(m.isolate(&tip_elements).unwrap(), 2);
+    assert!(m.master().forces_on_particles(tip));
+    let mut f = vec![0.0; m.master().n_dofs()];
+    m.master().external_force(10, &mut f);
+    assert!(f.iter().all(|&v| v == 0.0));
+    assert_eq!(m.substructures().len(), 1);
     let root_top = in_box([0.0, 0.15, 0.1, 0.2]);
     assert_eq!(m.isolate(&root_top).unwrap(), 1);
-    let crit_one = m.critical_time_step();
-    assert!(crit_one < m.critical_time_step_fe());
-    // An element touching the first substructure merges with it.
+    assert_eq!(m.substructures().len(), 2);
+    // An element touching a substructure merges with it.
     let below = in_box([0.0, 0.1, 0.1, 0.15]);
     assert_eq!(m.isolate(&below).unwrap(), 1);
-    assert_eq!(m.substructures().len(), 1);
-    assert_eq!(m.substructures()[0].elements().len(), 2);
-    // A distant element makes a second, independent substructure.
+    assert_eq!(m.substructures().len(), 2);
+    let root = m
+        .substructures()
+        .iter()
+        .find(|s| s.elements().contains(&root_top[0]))
+        .unwrap();
+    assert_eq!(root.elements().len(), 2);
+    // A distant element makes another, independent substructure.
     let far = in_box([0.5, 0.15, 0.55, 0.2]);
     assert_eq!(m.isolate(&far).unwrap(), 1);
-    assert_eq!(m.substructures().len(), 2);
+    assert_eq!(m.substructures().len(), 3);
+}
+
+#[test]
+fn a_tip_force_shared_by_pd_particles_is_elastically_transparent() {
+    // Case I with its tip column (x in [0.95, 1]) in PD: the tip node has no linear element, so
+    // the 1000 N are shared by the particles within a horizon of it (docs/physics.md §5.11),
+    // a load column of the region carried to the master by −S_el λ. The static tip deflection
+    // (their work-conjugate displacement) is the master's alone, 0.1107 mm per kN, within NSM's
+    // elastic transparency bound (4 %, `nsm_and_pdfem_are_elastically_transparent`), and the
+    // explicit scheme with the equilibrium solver settles to it. (ADR against the region at the
+    // same D: the unit test in rust/src/coupling/substructure.rs.)
+    let column = in_box([0.95, 0.0, 1.0, 0.2]);
+    assert_eq!(column.len(), 4);
+    let build = |opts: ModelOptions| {
+        let m = Model::new(
+            case1_master(LoadKind::Constant(1000.0)),
+            opts,
+            vec![column.clone()],
+        )
+        .unwrap();
+        assert!(m
+            .master()
+            .forces_on_particles(m.master().loads()[0].nodes[0]));
+        m
+    };
+    let mut qs = build(ModelOptions {
+        scheme: Scheme::Quasistatic,
+        ..options_with(Method::Nsm, true)
+    });
+    qs.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let u_static = qs.loaded_displacement();
+    let mut ex = build(options_with(Method::Nsm, true));
+    ex.advance(20000, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    let u_ex = ex.loaded_displacement();
+    eprintln!("shared tip force: static {u_static:e} m, explicit settled {u_ex:e} m");
+    assert!(
+        (u_static / 1.107e-4 - 1.0).abs() < 0.04,
+        "static {u_static:e} vs the master's 1.107e-4"
+    );
+    assert!(
+        (u_ex / u_static - 1.0).abs() < 1e-6,
+        "explicit {u_ex:e} vs static {u_static:e}"
+    );
 }
 
 #[test]

@@ -55,6 +55,17 @@ fn boundary_displacements(nodes: &[usize], d: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// A force shared by the particles of a substructure (docs/physics.md §5.11): the share of a
+/// deck load on a master node that no linear element carries, spread in equal parts over the
+/// free particles within a horizon of the node.
+#[derive(Debug, Clone)]
+pub(crate) struct ParticleLoad {
+    /// The deck load (index in deck order).
+    pub(crate) load: usize,
+    /// The force (N) on every particle of the body per unit of the load's magnitude.
+    pub(crate) force: Vec<[f64; 2]>,
+}
+
 /// Geometry shared by every substructure of a model: grid anchor and pre-cracks.
 #[derive(Debug, Clone)]
 pub struct PdLayout {
@@ -86,6 +97,17 @@ pub struct Substructure {
     /// particles within a horizon of a master node of the region that a support or a
     /// prescribed displacement holds; they follow that node's DOF.
     pub(crate) held: Vec<(usize, usize, usize)>,
+    /// Forces shared by the particles (docs/physics.md §5.11), one per deck load that has a
+    /// node here; the load columns of the region.
+    pub(crate) loads: Vec<ParticleLoad>,
+    /// The magnitudes of `loads` in the current master step (N).
+    load_magnitudes: Vec<f64>,
+    /// The work-conjugate displacement of each of `loads` at the last exchange, Σ_p f_p·u_p
+    /// (m per unit magnitude: the displacement of the load).
+    pub(crate) load_u: Vec<f64>,
+    /// The work of `loads` in the last exchange, Σ λ Δ(load_u) (J; the energy guard's external
+    /// work).
+    pub(crate) load_work: f64,
     /// Damage at creation (pre-cuts only): damage beyond it is "run damage".
     pub(crate) initial_damage: Vec<f64>,
     /// Free-surface labels for the through-crack test.
@@ -123,13 +145,7 @@ fn hold_near_nodes(
             continue;
         };
         let xn = mesh.nodes()[n];
-        let near: Vec<usize> = (0..body.n_particles())
-            .filter(|&p| body.roles()[p] == Role::Free)
-            .filter(|&p| {
-                let x = body.positions()[p];
-                (x[0] - xn[0]).hypot(x[1] - xn[1]) <= horizon * (1.0 + 1e-9)
-            })
-            .collect();
+        let near = free_near(body, xn, horizon);
         if near.is_empty() {
             return Err(Error::InvalidInput(format!(
                 "node {n} at {xn:?}: no free PD particle within a horizon of it to carry its \
@@ -152,6 +168,72 @@ fn hold_near_nodes(
             }
         }
     }
+    Ok(out)
+}
+
+/// The free particles of `body` within `horizon` of `x`.
+fn free_near(body: &PdBody, x: [f64; 2], horizon: f64) -> Vec<usize> {
+    (0..body.n_particles())
+        .filter(|&p| body.roles()[p] == Role::Free)
+        .filter(|&p| {
+            let y = body.positions()[p];
+            (y[0] - x[0]).hypot(y[1] - x[1]) <= horizon * (1.0 + 1e-9)
+        })
+        .collect()
+}
+
+/// The forces of `loaded_nodes` (master node, deck load, force per unit magnitude) that have a
+/// slot here, each spread in equal shares over the free particles within `horizon` of its node
+/// (docs/physics.md §5.11, as full PD spreads a nodal force): one [`ParticleLoad`] per deck
+/// load, in deck order. A share on a held component is refused, naming the node.
+fn load_near_nodes(
+    body: &PdBody,
+    mesh: &crate::fe::Mesh,
+    slot_of: &HashMap<usize, usize>,
+    loaded_nodes: &[(usize, usize, [f64; 2])],
+    horizon: f64,
+) -> Result<Vec<ParticleLoad>> {
+    let mut out: Vec<ParticleLoad> = Vec::new();
+    for &(n, k, f) in loaded_nodes {
+        if !slot_of.contains_key(&n) {
+            continue;
+        }
+        let xn = mesh.nodes()[n];
+        let near = free_near(body, xn, horizon);
+        if near.is_empty() {
+            return Err(Error::InvalidInput(format!(
+                "load[{k}]: no free PD particle within a horizon of its node {n} at {xn:?} to \
+                 share its force"
+            )));
+        }
+        if let Some(&p) = near
+            .iter()
+            .find(|&&p| (0..2).any(|c| f[c] != 0.0 && body.held()[p] & (1 << c) != 0))
+        {
+            return Err(Error::InvalidInput(format!(
+                "load[{k}]: its force on node {n} would act on the PD particle at {:?}, which a \
+                 support or a prescribed displacement holds in that direction: move the load or \
+                 the support",
+                body.positions()[p]
+            )));
+        }
+        let i = match out.iter().position(|l| l.load == k) {
+            Some(i) => i,
+            None => {
+                out.push(ParticleLoad {
+                    load: k,
+                    force: vec![[0.0; 2]; body.n_particles()],
+                });
+                out.len() - 1
+            }
+        };
+        let share = 1.0 / near.len() as f64;
+        for p in near {
+            out[i].force[p][0] += f[0] * share;
+            out[i].force[p][1] += f[1] * share;
+        }
+    }
+    out.sort_by_key(|l| l.load);
     Ok(out)
 }
 
@@ -188,7 +270,9 @@ impl Substructure {
     ///
     /// `held_nodes` (master node, component mask): the region's nodes whose support or
     /// prescribed displacement acts on its particles (docs/physics.md §5.11); nodes of other
-    /// regions are ignored.
+    /// regions are ignored. `loaded_nodes` (master node, deck load, its force on the node per
+    /// unit magnitude): the region's nodes whose share of a force acts on its particles, spread
+    /// over the free particles within a horizon of the node (§5.11).
     pub fn build(
         master: &Master,
         elements: &[usize],
@@ -196,6 +280,7 @@ impl Substructure {
         clamped_node: &[bool],
         sides: &BoundarySides,
         held_nodes: &[(usize, u8)],
+        loaded_nodes: &[(usize, usize, [f64; 2])],
     ) -> Result<Substructure> {
         let mesh = master.mesh();
         let set: BTreeSet<usize> = elements.iter().copied().collect();
@@ -305,6 +390,7 @@ impl Substructure {
             })
             .collect();
         let held = hold_near_nodes(&mut body, mesh, &slot_of, held_nodes, p.horizon)?;
+        let loads = load_near_nodes(&body, mesh, &slot_of, loaded_nodes, p.horizon)?;
         let initial_damage = body.damage();
         let free_mask: Vec<bool> = body.roles().iter().map(|r| *r == Role::Free).collect();
         let free = (0..body.n_particles()).filter(|&i| free_mask[i]).collect();
@@ -328,6 +414,10 @@ impl Substructure {
             force: vec![0.0; 2 * n_nodes],
             elem_slots,
             held,
+            load_magnitudes: vec![0.0; loads.len()],
+            load_u: vec![0.0; loads.len()],
+            load_work: 0.0,
+            loads,
             initial_damage,
             labels,
             newly_broken: 0,
@@ -383,8 +473,8 @@ impl Substructure {
         adr: AdrMode,
         break_fraction: f64,
     ) {
+        let db = self.columns(d);
         if let Some(region) = self.region.as_mut() {
-            let db = boundary_displacements(&self.nodes, d);
             self.newly_broken = match region.equilibrate(&mut self.body, &db, break_fraction) {
                 Ok(n) => n,
                 Err(e) => {
@@ -398,12 +488,56 @@ impl Substructure {
             if with_ks {
                 self.add_linear_response(d, master);
             }
+            self.measure_loads(d);
             return;
         }
         self.prescribe_embedded(d);
         let stats = adr.relax(&mut self.body);
         self.newly_broken = stats.newly_broken;
         self.form_force_corrector(d, master, with_ks);
+        self.measure_loads(d);
+    }
+
+    /// The work-conjugate displacement of particle load `k` at the master displacements `d`:
+    /// Σ_p f_p·u_p over its particles ([`Substructure::particle_displacement`]).
+    pub(crate) fn load_displacement(&self, k: usize, d: &[f64]) -> f64 {
+        let Some(l) = self.loads.get(k) else {
+            return 0.0;
+        };
+        let mut u = 0.0;
+        for (p, f) in l.force.iter().enumerate() {
+            if f[0] != 0.0 || f[1] != 0.0 {
+                let up = self.particle_displacement(p, d);
+                u += f[0] * up[0] + f[1] * up[1];
+            }
+        }
+        u
+    }
+
+    /// After an exchange: `load_u` at `d` and the loads' work since the last one.
+    fn measure_loads(&mut self, d: &[f64]) {
+        if self.loads.is_empty() {
+            return;
+        }
+        let u: Vec<f64> = (0..self.loads.len())
+            .map(|k| self.load_displacement(k, d))
+            .collect();
+        self.load_work = u
+            .iter()
+            .zip(&self.load_u)
+            .zip(&self.load_magnitudes)
+            .map(|((a, b), m)| m * (a - b))
+            .sum();
+        self.load_u = u;
+    }
+
+    /// Start the loads' work from the state at `d` (a restored or newly isolated substructure:
+    /// the work before it is the run's).
+    pub(crate) fn reset_load_work(&mut self, d: &[f64]) {
+        self.load_u = (0..self.loads.len())
+            .map(|k| self.load_displacement(k, d))
+            .collect();
+        self.load_work = 0.0;
     }
 
     /// Switch this substructure to the equilibrium solver: factorise and condense its body on
@@ -423,10 +557,15 @@ impl Substructure {
             .iter()
             .map(|&(p, c, slot)| (p, c, 2 * slot + c, 1.0))
             .collect();
-        self.region = Some(match log {
-            None => CondensedRegion::new(&self.body, n, basis, held)?,
-            Some(log) => CondensedRegion::restore(&mut self.body, n, basis, held, log)?,
-        });
+        let loads = self.loads.iter().map(|l| l.force.clone()).collect();
+        self.region = Some(CondensedRegion::embedded(
+            &mut self.body,
+            n,
+            basis,
+            held,
+            loads,
+            log.unwrap_or(&[]),
+        )?);
         // A fresh region's body holds its starting field (e.g. the master's, adaptive NSM), not
         // the equilibrium: the next sync writes it. A restored body holds the run's solution.
         self.dirty = log.is_none();
@@ -441,8 +580,9 @@ impl Substructure {
             return;
         }
         self.prescribe_embedded(d);
+        let cols = self.columns(d);
         if let Some(region) = &self.region {
-            region.write(&mut self.body, &boundary_displacements(&self.nodes, d));
+            region.write(&mut self.body, &cols);
         }
         self.dirty = false;
     }
@@ -455,10 +595,60 @@ impl Substructure {
         let Some((gx, gy)) = self.region.as_ref().and_then(|r| r.g_rows(p)) else {
             return self.body.displacement(p);
         };
-        let col = |k: usize| d[2 * self.nodes[k / 2] + k % 2];
+        let nb = 2 * self.nodes.len();
+        let col = |k: usize| {
+            if k < nb {
+                d[2 * self.nodes[k / 2] + k % 2]
+            } else {
+                self.load_magnitudes[k - nb]
+            }
+        };
         let ux = gx.iter().enumerate().map(|(k, g)| g * col(k)).sum();
         let uy = gy.iter().enumerate().map(|(k, g)| g * col(k)).sum();
         [ux, uy]
+    }
+
+    /// The region's columns at the master displacements `d`: D_b on its nodes, then the
+    /// magnitudes of its particle loads (docs/physics.md §5.11).
+    fn columns(&self, d: &[f64]) -> Vec<f64> {
+        let mut c = boundary_displacements(&self.nodes, d);
+        c.extend_from_slice(&self.load_magnitudes);
+        c
+    }
+
+    /// Set the magnitudes of the particle loads for the next exchange from every deck load's
+    /// force `forces` (N, deck order, [`Master::force_magnitudes`]): the region's load columns,
+    /// or under ADR the external forces on the body. Marks the body dirty when they changed.
+    pub(crate) fn set_load_magnitudes(&mut self, forces: &[f64]) -> Result<()> {
+        if self.loads.is_empty() {
+            return Ok(());
+        }
+        let lam: Vec<f64> = self
+            .loads
+            .iter()
+            .map(|l| forces.get(l.load).copied().unwrap_or(0.0))
+            .collect();
+        if lam == self.load_magnitudes {
+            return Ok(());
+        }
+        self.load_magnitudes = lam;
+        self.dirty = true;
+        if self.region.is_none() {
+            let mut f = vec![[0.0; 2]; self.body.n_particles()];
+            for (l, &m) in self.loads.iter().zip(&self.load_magnitudes) {
+                for (fp, lp) in f.iter_mut().zip(&l.force) {
+                    fp[0] += m * lp[0];
+                    fp[1] += m * lp[1];
+                }
+            }
+            self.body.set_external_forces(&f)?;
+        }
+        Ok(())
+    }
+
+    /// The particle loads and their current magnitudes (N).
+    pub(crate) fn particle_loads(&self) -> (&[ParticleLoad], &[f64]) {
+        (&self.loads, &self.load_magnitudes)
     }
 
     /// The body no longer matches the master displacements (a quasi-static level moved them):
@@ -470,17 +660,18 @@ impl Substructure {
     /// Quasi-static scheme: the largest s/s0 of this substructure's bonds at the master
     /// displacements `d` (−∞ without a region).
     pub(crate) fn level_ratio(&self, d: &[f64]) -> f64 {
-        self.region.as_ref().map_or(f64::NEG_INFINITY, |r| {
-            r.max_ratio(&boundary_displacements(&self.nodes, d))
-        })
+        self.region
+            .as_ref()
+            .map_or(f64::NEG_INFINITY, |r| r.max_ratio(&self.columns(d)))
     }
 
     /// Quasi-static scheme: break this substructure's bonds with s/s0 ≥ max(1, `cut`) at `d`.
     pub(crate) fn level_break(&mut self, d: &[f64], cut: f64) -> Result<usize> {
+        let cols = self.columns(d);
         let Some(region) = self.region.as_mut() else {
             return Ok(0);
         };
-        let n = region.break_above(&mut self.body, &boundary_displacements(&self.nodes, d), cut)?;
+        let n = region.break_above(&mut self.body, &cols, cut)?;
         self.newly_broken = n;
         self.dirty = true;
         Ok(n)
@@ -489,10 +680,11 @@ impl Substructure {
     /// Quasi-static scheme with softening bonds: one secant round of this substructure at `d`
     /// ([`CondensedRegion::soften`]): (bonds raised, bonds broken, the largest rise).
     pub(crate) fn level_soften(&mut self, d: &[f64]) -> Result<(usize, usize, f64)> {
+        let cols = self.columns(d);
         let Some(region) = self.region.as_mut() else {
             return Ok((0, 0, 0.0));
         };
-        let out = region.soften(&mut self.body, &boundary_displacements(&self.nodes, d))?;
+        let out = region.soften(&mut self.body, &cols)?;
         self.newly_broken = out.1;
         self.dirty = true;
         Ok(out)
@@ -645,5 +837,106 @@ impl Substructure {
         out.sort_unstable();
         out.dedup();
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::coupling::crack::BoundarySides;
+    use crate::fe::mesh::Mesh;
+    use crate::fe::q4::PlaneStress;
+    use crate::pd::Failure;
+
+    /// A force shared by the particles of a region (docs/physics.md §5.11), at the same master
+    /// displacements: the paper's ADR (the force on the body, relaxed to 1e-10, the corrector
+    /// from the embedded particles' bond forces) and the equilibrium region (the force as a
+    /// load column, −S_ee D − S_el λ) give the same corrector on the master nodes and the same
+    /// displacement of the load: two independent paths of the project.
+    #[test]
+    fn a_shared_force_gives_the_same_corrector_under_adr_and_at_equilibrium() {
+        let x = [0.0, 0.05, 0.1];
+        let mesh = Mesh::grid(&x, &x).unwrap();
+        let mat = PlaneStress {
+            youngs_modulus: 22e9,
+            poissons_ratio: 1.0 / 3.0,
+            thickness: 0.2,
+        };
+        let master = Master::new(mesh, mat, 2400.0).unwrap();
+        let mesh = master.mesh();
+        let corner = (0..mesh.n_nodes())
+            .find(|&n| mesh.nodes()[n] == [0.1, 0.1])
+            .unwrap();
+        let elements = mesh.elements_in_box([0.05, 0.05, 0.1, 0.1], 1e-9);
+        assert_eq!(elements.len(), 1);
+        let layout = PdLayout {
+            params: PdParams {
+                spacing: 0.005,
+                horizon: 0.015,
+                failure: Failure::CriticalStretch(1.0),
+                ..PdParams::paper()
+            },
+            origin: [0.0; 2],
+            precracks: Vec::new(),
+        };
+        let sides = BoundarySides::of(mesh);
+        let clamped = vec![false; mesh.n_nodes()];
+        let build = || {
+            Substructure::build(
+                &master,
+                &elements,
+                &layout,
+                &clamped,
+                &sides,
+                &[],
+                &[(corner, 0, [0.0, -1.0])],
+            )
+            .unwrap()
+        };
+        // A bending-like field of the master, small enough (strains ~1e-6) that the
+        // linearisation of the equilibrium solver is below the comparison's tolerance.
+        let d: Vec<f64> = mesh
+            .nodes()
+            .iter()
+            .flat_map(|p| [2e-7 * p[0] * (p[1] - 0.05), -1e-7 * p[0] * p[0]])
+            .collect();
+        let mut eq = build();
+        assert_eq!(eq.loads.len(), 1);
+        eq.make_equilibrium(None).unwrap();
+        eq.set_load_magnitudes(&[20.0]).unwrap();
+        eq.exchange(&d, &master, true, AdrMode::Fixed(1), 0.05);
+        let mut adr = build();
+        adr.set_load_magnitudes(&[20.0]).unwrap();
+        let relax = AdrMode::Tolerance {
+            tol: 1e-10,
+            max_iterations: 200_000,
+        };
+        adr.exchange(&d, &master, true, relax, 0.05);
+        let scale = eq.force.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let diff = eq
+            .force
+            .iter()
+            .zip(&adr.force)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+            / scale;
+        let (ue, ua) = (eq.load_u[0], adr.load_u[0]);
+        eprintln!("shared force: corrector {diff:.2e}, load displacement {ue:e} vs {ua:e}");
+        assert!(diff < 1e-6, "correctors differ by {diff:e} of the largest");
+        // Positive: the corner moves along the load (down).
+        assert!(
+            ue > 0.0 && ((ue - ua) / ue).abs() < 1e-6,
+            "{ue:e} vs {ua:e}"
+        );
+        // The region carries the whole load to its nodes: without it Σ_y of the corrector
+        // differs by the load.
+        let mut unloaded = build();
+        unloaded.make_equilibrium(None).unwrap();
+        unloaded.exchange(&d, &master, true, AdrMode::Fixed(1), 0.05);
+        let sum_y = |f: &[f64]| -> f64 { f.iter().skip(1).step_by(2).sum() };
+        let carried = sum_y(&unloaded.force) - sum_y(&eq.force);
+        assert!(
+            (carried - 20.0).abs() < 1e-9 * 20.0,
+            "the region carries {carried} N of the 20 N to its nodes"
+        );
     }
 }

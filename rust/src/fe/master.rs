@@ -124,6 +124,9 @@ pub struct Master {
     prescribed_power: f64,
     /// The force (N) of the observation-controlled load, set by the model.
     controlled_force: f64,
+    /// Per node: its share of every force goes to the PD particles near it, not to the node
+    /// (docs/physics.md §5.11: a node that no linear element carries), set by the model.
+    on_particles: Vec<bool>,
     d: Vec<f64>,
     v: Vec<f64>,
     step: u64,
@@ -194,6 +197,7 @@ impl Master {
             reactions: Vec::new(),
             prescribed_power: 0.0,
             controlled_force: 0.0,
+            on_particles: vec![false; n / 2],
             d: vec![0.0; n],
             v: vec![0.0; n],
             step: 0,
@@ -419,13 +423,47 @@ impl Master {
         Ok(())
     }
 
+    /// Mark the nodes whose shares of the forces go to PD particles instead (one flag per node,
+    /// docs/physics.md §5.11): [`Master::external_force`] and [`Master::unit_force`] leave them
+    /// out; the model loads the particles.
+    pub fn set_forces_on_particles(&mut self, nodes: &[bool]) -> Result<()> {
+        if nodes.len() != self.mesh.n_nodes() {
+            return Err(Error::InvalidInput(format!(
+                "{} node flags for {} nodes",
+                nodes.len(),
+                self.mesh.n_nodes()
+            )));
+        }
+        self.on_particles.copy_from_slice(nodes);
+        Ok(())
+    }
+
+    /// Whether the shares of the forces on node `n` go to PD particles.
+    pub fn forces_on_particles(&self, n: usize) -> bool {
+        self.on_particles.get(n).copied().unwrap_or(false)
+    }
+
+    /// The total force (N) of every load at step n, in deck order: the magnitude under force
+    /// control, the controlled force under observation control, 0 for a prescribed
+    /// displacement.
+    pub fn force_magnitudes(&self, step: u64) -> Vec<f64> {
+        self.loads
+            .iter()
+            .map(|l| match l.control {
+                Control::Displacement => 0.0,
+                Control::Observation => self.controlled_force,
+                Control::Force => l.magnitude(step),
+            })
+            .collect()
+    }
+
     /// The force pattern (2 per master node) of load `k` at unit magnitude, split equally over
-    /// its nodes.
+    /// its nodes (none on the nodes whose forces go to PD particles).
     pub fn unit_force(&self, k: usize) -> Vec<f64> {
         let mut out = vec![0.0; self.n_dofs()];
         if let Some(load) = self.loads.get(k) {
             let per_node = 1.0 / load.nodes.len() as f64;
-            for &n in &load.nodes {
+            for &n in load.nodes.iter().filter(|&&n| !self.on_particles[n]) {
                 out[2 * n] += per_node * load.direction[0];
                 out[2 * n + 1] += per_node * load.direction[1];
             }
@@ -488,7 +526,8 @@ impl Master {
         &self.loads
     }
 
-    /// Writes F^n of all loads at step n into `out` (length n_dofs; overwrites).
+    /// Writes F^n of all loads at step n into `out` (length n_dofs; overwrites); the shares on
+    /// the nodes whose forces go to PD particles are left out ([`Master::set_forces_on_particles`]).
     pub fn external_force(&self, step: u64, out: &mut [f64]) {
         assert_eq!(
             out.len(),
@@ -496,14 +535,12 @@ impl Master {
             "external_force: out has wrong length"
         );
         out.iter_mut().for_each(|f| *f = 0.0);
-        for load in self.loads.iter().filter(|l| !l.is_displacement()) {
-            let total = if load.is_observation() {
-                self.controlled_force
-            } else {
-                load.magnitude(step)
-            };
+        for (load, total) in self.loads.iter().zip(self.force_magnitudes(step)) {
+            if load.is_displacement() {
+                continue;
+            }
             let per_node = total / load.nodes.len() as f64;
-            for &n in &load.nodes {
+            for &n in load.nodes.iter().filter(|&&n| !self.on_particles[n]) {
                 out[2 * n] += per_node * load.direction[0];
                 out[2 * n + 1] += per_node * load.direction[1];
             }

@@ -256,12 +256,19 @@ impl Model {
         if self.options.method == Method::Nsm {
             self.replaced = replaced;
         }
+        self.route_forces_to_particles()?;
         self.master
             .set_state(&s.displacements, &s.velocities, s.step)?;
         if !s.reactions.is_empty() {
             self.master.set_reactions(&s.reactions)?;
         }
         self.master.set_controlled_force(s.controlled_force)?;
+        // The forces shared by PD particles of the last step (docs/physics.md §5.11).
+        self.set_particle_loads(s.step.saturating_sub(1))?;
+        let d = self.master.d().to_vec();
+        for sub in &mut self.subs {
+            sub.reset_load_work(&d);
+        }
         self.restore_feedback(s.control_compliance)?;
         self.dt = s.time_step;
         self.dt_critical = s.critical_time_step;

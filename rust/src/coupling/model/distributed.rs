@@ -372,7 +372,14 @@ impl Model {
         // Every rank's packet size is known to all (its substructures' node counts): one
         // collective. An error travels as a flag here and its message in a second round, taken
         // only when a flag is set (all ranks see the flags).
-        let per_sub = |s: &Substructure| 8 * (4 + s.force.len()) + if guarded { 8 } else { 0 };
+        let per_sub = |s: &Substructure| {
+            let loads = if s.load_u.is_empty() {
+                0
+            } else {
+                s.load_u.len() + 1
+            };
+            8 * (4 + s.force.len() + loads) + if guarded { 8 } else { 0 }
+        };
         let mut sizes = vec![0usize; comm.size()];
         for (k, s) in self.subs.iter().enumerate() {
             sizes[self.dist.owner.get(k).copied().unwrap_or(0)] += per_sub(s);
@@ -386,6 +393,12 @@ impl Model {
             out.u64(k as u64);
             out.u64(s.newly_broken as u64);
             out.f64s(&s.force);
+            if !s.load_u.is_empty() {
+                // The particle loads' displacements and work (docs/physics.md §5.11).
+                for &v in s.load_u.iter().chain([&s.load_work]) {
+                    out.f64(v);
+                }
+            }
             out.u64(u64::from(s.failure.is_some()));
             failed |= s.failure.is_some();
             if guarded {
@@ -407,6 +420,12 @@ impl Model {
                 let s = &mut self.subs[k];
                 s.newly_broken = inp.u64() as usize;
                 inp.f64s_into(&mut s.force);
+                if !s.load_u.is_empty() {
+                    for k in 0..s.load_u.len() {
+                        s.load_u[k] = inp.f64();
+                    }
+                    s.load_work = inp.f64();
+                }
                 any_failure |= inp.u64() != 0;
                 if guarded {
                     let p = inp.u64();

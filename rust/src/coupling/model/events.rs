@@ -170,7 +170,7 @@ impl Model {
             self.events.load_drop = Some(Event { step: n, load });
         }
         if self.events.collapse.is_none() && self.compliance > 0.0 && load != 0.0 {
-            let u = self.master.loaded_displacement().abs();
+            let u = self.loaded_displacement().abs();
             if u > self.options.collapse_factor * self.compliance * load.abs() {
                 self.events.collapse = Some(ev);
             }

@@ -189,6 +189,8 @@ impl Model {
             }
         }
         self.external_work += self.dt * (w + self.master.prescribed_power());
+        // The forces shared by PD particles (docs/physics.md §5.11): their work in the step.
+        self.external_work += self.subs.iter().map(|s| s.load_work).sum::<f64>();
     }
 
     /// Energy guard: kinetic energy above [`ENERGY_GUARD_FACTOR`] × the external work means the

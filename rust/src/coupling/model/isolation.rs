@@ -109,6 +109,7 @@ impl Model {
         self.check_pd_memory(elements, &[])?;
         let layout = self.layout.as_ref().expect("PD layout");
         let held = self.held_nodes(elements);
+        let loaded = self.loaded_nodes(elements);
         let sub = Substructure::build(
             &self.master,
             elements,
@@ -116,6 +117,7 @@ impl Model {
             &self.clamped,
             &self.sides,
             &held,
+            &loaded,
         )?;
         check_has_bonds(&sub, &layout.params)?;
         Ok(sub)
@@ -160,13 +162,7 @@ impl Model {
     /// node that no linear element outside `elements` carries.
     pub(super) fn held_nodes(&self, elements: &[usize]) -> Vec<(usize, u8)> {
         let mesh = self.master.mesh();
-        let inside: BTreeSet<usize> = elements.iter().copied().collect();
-        let mut linear = vec![false; mesh.n_nodes()];
-        for e in (0..mesh.n_elements()).filter(|e| !self.replaced[*e] && !inside.contains(e)) {
-            for &n in &mesh.elements()[e] {
-                linear[n] = true;
-            }
-        }
+        let linear = self.linear_nodes_outside(elements);
         let supported = self.point_supported_nodes();
         // A force with `plate = true` holds its nodes' particles on the node along its
         // direction (both components for a skew one): a rigid loading plate.
@@ -208,12 +204,72 @@ impl Model {
             .collect()
     }
 
-    /// Master nodes with a nodal force (force and observation control; a prescribed
-    /// displacement is not a force).
-    fn force_loaded_nodes(&self) -> Vec<bool> {
+    /// Per master node: whether a linear element other than `elements` (and the replaced
+    /// ones) carries it.
+    fn linear_nodes_outside(&self, elements: &[usize]) -> Vec<bool> {
+        let mesh = self.master.mesh();
+        let inside: BTreeSet<usize> = elements.iter().copied().collect();
+        let mut linear = vec![false; mesh.n_nodes()];
+        for e in (0..mesh.n_elements()).filter(|e| !self.replaced[*e] && !inside.contains(e)) {
+            for &n in &mesh.elements()[e] {
+                linear[n] = true;
+            }
+        }
+        linear
+    }
+
+    /// The forces on the nodes of `elements` that act on PD particles once `elements` are
+    /// replaced (docs/physics.md §5.11): every force without `plate` (force control; the
+    /// observation-controlled load is refused there, `check_loads_outside_regions`) on a node
+    /// that no linear element outside `elements` carries, as (node, deck load, the load's
+    /// force on the node per unit magnitude).
+    pub(super) fn loaded_nodes(&self, elements: &[usize]) -> Vec<(usize, usize, [f64; 2])> {
+        let mesh = self.master.mesh();
+        let linear = self.linear_nodes_outside(elements);
+        let mut ours = vec![false; mesh.n_nodes()];
+        for &e in elements {
+            for &n in &mesh.elements()[e] {
+                ours[n] = true;
+            }
+        }
+        let mut out = Vec::new();
+        for (k, l) in self.master.loads().iter().enumerate() {
+            if l.is_displacement() || l.plate {
+                continue;
+            }
+            let per_node = 1.0 / l.nodes.len() as f64;
+            for &n in l.nodes.iter().filter(|&&n| ours[n] && !linear[n]) {
+                out.push((n, k, [per_node * l.direction[0], per_node * l.direction[1]]));
+            }
+        }
+        out
+    }
+
+    /// Tell the master which nodes' forces act on PD particles (every force without `plate` on
+    /// a node that no linear element carries, docs/physics.md §5.11): after the substructures
+    /// changed.
+    pub(super) fn route_forces_to_particles(&mut self) -> Result<()> {
+        let linear = self.linear_nodes();
+        let mut on = vec![false; linear.len()];
+        if matches!(self.options.method, Method::Nsm | Method::PdFem) {
+            for l in self.master.loads().iter() {
+                if l.is_displacement() || l.plate {
+                    continue;
+                }
+                for &n in l.nodes.iter().filter(|&&n| !linear[n]) {
+                    on[n] = true;
+                }
+            }
+        }
+        self.master.set_forces_on_particles(&on)
+    }
+
+    /// Master nodes of the observation-controlled load without a plate: adaptive NSM keeps
+    /// their elements linear (the controlled force cannot be shared by PD particles yet).
+    fn controlled_force_nodes(&self) -> Vec<bool> {
         let mut out = vec![false; self.master.mesh().n_nodes()];
         let forces = self.master.loads().iter();
-        for l in forces.filter(|l| !l.is_displacement() && !l.plate) {
+        for l in forces.filter(|l| l.is_observation() && !l.plate) {
             for &n in &l.nodes {
                 out[n] = true;
             }
@@ -241,10 +297,12 @@ impl Model {
             .collect()
     }
 
-    /// A force on a master node that no longer has a linear element would push an unsupported
-    /// node: refuse it (docs/physics.md §5.1). A support there, or a prescribed displacement,
-    /// acts on the PD particles near the node instead (held components, §5.11), and with
-    /// `fullpd` every load and support does.
+    /// Where a force acts on a master node that no linear element carries (docs/physics.md
+    /// §5.11): shared in equal parts by the PD particles within a horizon of the node, or with
+    /// `plate` through a rigid plate moving with the node. Refused: the controlled load of
+    /// observation control there without a plate, a plate with `pdfem` (its master has no DOF
+    /// there) and a plate over more than one node of linear elements. With `fullpd` every load
+    /// and support acts on particles (`build_fullpd`).
     pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
         if matches!(self.options.method, Method::Fe | Method::FullPd) {
             return Ok(());
@@ -264,25 +322,24 @@ impl Model {
                      select one node"
                 )));
             }
-            let inside = l.nodes.iter().find(|&&n| !has_linear[n]);
-            if let (true, Some(&n)) = (l.plate, inside) {
-                if self.options.method == Method::PdFem {
-                    return Err(Error::Unsupported(format!(
-                        "load[{k}].plate: the plate on master node {n} at {:?} lies inside a PD \
-                         region of method pdfem, whose master has no DOF there to carry the \
-                         force (its elements are removed); use method nsm, or prescribe the \
-                         displacement",
-                        mesh.nodes()[n]
-                    )));
-                }
+            let Some(&n) = l.nodes.iter().find(|&&n| !has_linear[n]) else {
                 continue;
-            }
-            if let Some(&n) = inside {
+            };
+            if l.plate && self.options.method == Method::PdFem {
                 return Err(Error::Unsupported(format!(
-                    "load[{k}]: the force on master node {n} at {:?} lies inside a PD substructure: \
-                     a force shared by PD particles of nsm or pdfem is not available yet; load it \
-                     through a rigid plate (plate = true), prescribe the displacement there \
-                     (displacement_increment or displacement), or load a node of a linear element",
+                    "load[{k}].plate: the plate on master node {n} at {:?} lies inside a PD \
+                     region of method pdfem, whose master has no DOF there to carry the \
+                     force (its elements are removed); use method nsm, or prescribe the \
+                     displacement",
+                    mesh.nodes()[n]
+                )));
+            }
+            if !l.plate && l.is_observation() {
+                return Err(Error::Unsupported(format!(
+                    "load[{k}].control: the controlled force on master node {n} at {:?} lies \
+                     inside a PD region, where it would be shared by PD particles; observation \
+                     control needs it on a linear element or through a rigid plate: set \
+                     load[{k}].plate = true",
                     mesh.nodes()[n]
                 )));
             }
@@ -307,10 +364,11 @@ impl Model {
     /// broken bonds, new particles start from the interpolated master field at rest. The master
     /// model itself never changes. Returns the number of newly replaced elements.
     ///
-    /// Elements with a node that a force loads stay linear (they are skipped): a nodal force
-    /// needs a linear element under it (see `check_loads_outside_regions`). A support or a
-    /// prescribed displacement on an isolated element's node moves to the particles near the
-    /// node (held components, docs/physics.md §5.11), and never back.
+    /// A load or a support on an isolated element's node moves to the particles near the node
+    /// once no linear element carries it (docs/physics.md §5.11), and never back: a force is
+    /// shared by them, a support or a prescribed displacement holds them. Elements with a node
+    /// of the observation-controlled force (without a plate) stay linear (they are skipped):
+    /// that force needs a linear element or a plate (see `check_loads_outside_regions`).
     pub fn isolate(&mut self, elements: &[usize]) -> Result<usize> {
         if self.options.method != Method::Nsm {
             return Err(Error::Unsupported(format!(
@@ -319,7 +377,7 @@ impl Model {
             )));
         }
         let n_el = self.master.mesh().n_elements();
-        let loaded = self.force_loaded_nodes();
+        let loaded = self.controlled_force_nodes();
         let mut new: BTreeSet<usize> = BTreeSet::new();
         for &e in elements {
             if e >= n_el {
@@ -372,7 +430,19 @@ impl Model {
         self.subs.push(sub);
         self.subs.sort_by_key(|s| s.elements()[0]);
         // The new region's body at its equilibrium with the current master (read by records).
+        self.route_forces_to_particles()?;
+        let n = self.master.step_count();
+        self.set_particle_loads(n.saturating_sub(1))?;
         self.sync_substructures();
+        // The new substructure's loads work from here on (their work before was the master's).
+        let d = self.master.d().to_vec();
+        if let Some(s) = self
+            .subs
+            .iter_mut()
+            .find(|s| s.elements().contains(&elements[0]))
+        {
+            s.reset_load_work(&d);
+        }
         self.check_loads_outside_regions()?;
         self.update_time_step()?;
         Ok(added)

@@ -187,6 +187,7 @@ impl Model {
             }
             Method::FullPd => model.build_fullpd()?,
         }
+        model.route_forces_to_particles()?;
         model.check_loads_outside_regions()?;
         model.check_observation_control()?;
         model.update_time_step()?;
@@ -275,9 +276,48 @@ impl Model {
             .is_displacement_controlled()
             .then(|| self.master.load_magnitude(n))
     }
-    /// Mean displacement of the loaded nodes along the load (m).
+    /// Mean displacement of the first load's nodes along the load (m). Where the force is
+    /// shared by PD particles (docs/physics.md §5.11), their displacement weighted by their
+    /// shares stands for the node's: the load's work-conjugate displacement, u = Σ f_i·u_i / |F|
+    /// (in the explicit scheme that of the last exchange, the same on every rank).
     pub fn loaded_displacement(&self) -> f64 {
-        self.master.loaded_displacement()
+        let Some(l) = self.master.loads().first() else {
+            return 0.0;
+        };
+        if !l.nodes.iter().any(|&n| self.master.forces_on_particles(n)) {
+            return self.master.loaded_displacement();
+        }
+        let d = self.master.d();
+        let share = 1.0 / l.nodes.len() as f64;
+        let mut u = 0.0;
+        for &n in l
+            .nodes
+            .iter()
+            .filter(|&&n| !self.master.forces_on_particles(n))
+        {
+            u += share * (d[2 * n] * l.direction[0] + d[2 * n + 1] * l.direction[1]);
+        }
+        for s in &self.subs {
+            let (loads, _) = s.particle_loads();
+            if let Some(k) = loads.iter().position(|pl| pl.load == 0) {
+                u += if self.is_quasistatic() {
+                    s.load_displacement(k, d)
+                } else {
+                    s.load_u[k]
+                };
+            }
+        }
+        u
+    }
+
+    /// Set every substructure's particle loads (docs/physics.md §5.11) to the forces of step
+    /// `n` ([`Master::force_magnitudes`]).
+    pub(super) fn set_particle_loads(&mut self, n: u64) -> Result<()> {
+        let f = self.master.force_magnitudes(n);
+        for s in &mut self.subs {
+            s.set_load_magnitudes(&f)?;
+        }
+        Ok(())
     }
     /// Events so far.
     pub fn events(&self) -> &Events {

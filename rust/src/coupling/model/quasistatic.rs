@@ -114,6 +114,7 @@ impl Model {
         let n = to - 1;
         let before = self.has_peak().then(|| self.load_of_step(n));
         self.master.external_force(n, &mut self.fext);
+        self.set_particle_loads(n)?;
         let (newly, end) = if self.options.method == Method::FullPd {
             self.level_fullpd(n, to)?
         } else {
@@ -170,8 +171,7 @@ impl Model {
             };
             self.master.set_state(&d, &zero, to)?;
             self.master.set_reactions(&reactions)?;
-            if !ran_away && self.compliance > 0.0 && self.master.loaded_displacement().abs() > limit
-            {
+            if !ran_away && self.compliance > 0.0 && self.loaded_displacement().abs() > limit {
                 ran_away = true;
             }
             if !ran_away {
@@ -389,8 +389,9 @@ impl Model {
         self.observe(obs)
     }
 
-    /// [`Model::master_equilibrium`] with the prescribed displacements of step `n` or, if not
-    /// `prescribed`, with them at zero (the response to the loads in `fext` alone).
+    /// [`Model::master_equilibrium`] with the prescribed displacements of step `n` and the
+    /// forces shared by PD particles or, if not `prescribed`, with both at zero (the response
+    /// to the loads in `fext` alone).
     pub(super) fn master_solve(
         &self,
         n: u64,
@@ -411,11 +412,24 @@ impl Model {
                 }
             }
         }
+        // The loads in fext and, if `prescribed`, the forces shared by PD particles, carried to
+        // the nodes by their regions (−S_el λ, docs/physics.md §5.11).
+        let mut f = self.fext.clone();
         for s in &self.subs {
             let Some(region) = s.region() else { continue };
             let (nodes, _) = s.contribution();
             let dof = |k: usize| 2 * nodes[k / 2] + k % 2;
-            let nc = region.n_cols();
+            let nc = 2 * nodes.len();
+            let (_, lam) = s.particle_loads();
+            if prescribed && !lam.is_empty() {
+                let mut cols = vec![0.0; nc];
+                cols.extend_from_slice(lam);
+                let mut fl = vec![0.0; nc];
+                region.add_boundary_forces(&cols, &mut fl);
+                for (k, v) in fl.into_iter().enumerate() {
+                    f[dof(k)] += v;
+                }
+            }
             for a in 0..nc {
                 for b in 0..nc {
                     // S is symmetric to rounding: its symmetric part.
@@ -466,7 +480,7 @@ impl Model {
             };
             let mut rhs = Mat::<f64>::zeros(nf, 1);
             for (r, &i) in free.iter().enumerate() {
-                rhs[(r, 0)] = self.fext[i];
+                rhs[(r, 0)] = f[i];
             }
             // − K_fp D_p: the prescribed displacements as loads on the free DOFs.
             for &(i, j, v) in &entries {
@@ -488,7 +502,7 @@ impl Model {
                 residual[i] += v * d[j];
             }
         }
-        for (r, f) in residual.iter_mut().zip(&self.fext) {
+        for (r, f) in residual.iter_mut().zip(&f) {
             *r -= f;
         }
         let reactions = self.master.reactions_of(&residual);

@@ -50,6 +50,7 @@ impl Model {
         let n = self.master.step_count();
         self.feedback_step(n)?;
         self.master.external_force(n, &mut self.fext);
+        self.set_particle_loads(n)?;
         let newly = if self.options.method == Method::FullPd {
             self.step_fullpd(n)?
         } else {
