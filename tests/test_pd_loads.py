@@ -215,11 +215,79 @@ def test_a_plate_in_an_nsm_region_carries_the_force_that_its_displacement_needs(
     s2, out2 = run(tmp_path, text.replace(load, f"displacement = {-d!r}"), "displacement")
     assert s2["control"] == "displacement"
     assert s2["final_load"] == pytest.approx(5000.0, rel=1e-6)
-    # Without the plate, a force on PD particles of nsm is refused, naming the load and the way out.
+    # Without the plate the force is shared in equal parts by the same particles (docs/physics.md
+    # §5.11): the plate's constraint can only stiffen, so its work-conjugate displacement is the
+    # smaller (measured: by 0.85 %, the punch's own compliance).
+    s3, _ = run(tmp_path, text.replace(load, "value = 5000.0"), "shared")
+    assert s3["substructure_residual_max"] < 1e-6, s3["substructure_residual_max"]
+    assert -d < s3["final_displacement"] < 1.02 * -d, (d, s3["final_displacement"])
+
+
+def test_forces_shared_by_nsm_particles_obey_reciprocity(tmp_path: Path):
+    """Two forces on the mixed-mode beam whose PD region reaches the top face: load[0] at
+    mid-span, shared by the particles within a horizon of its node (a load column of the region,
+    docs/physics.md §5.11), load[1] on a node of linear elements. Maxwell-Betti: the displacement
+    of each under a unit of the other is the same (the region carries its load to the master by
+    -S_el lambda and moves its particles by G_l, two parts of one symmetric system): 1e-9."""
+    from pdnsm_rs.build import build_model
+    from pdnsm_rs.deck import parse_deck
+
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 1")
+    text = text.replace("box = [0.06, 0.0, 0.13, 0.07]", "box = [0.06, 0.0, 0.13, 0.08]")
+    text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
+    two = text.replace("displacement_increment = 3e-7", "value = {v0}\n[[load]]\nbox = [0.2, 0.08, 0.2, 0.08]"
+                       "\ndirection = [0.0, -1.0]\nvalue = {v1}")
+
+    def go(v0: float, v1: float) -> tuple[float, float]:
+        m = build_model(parse_deck(two.format(v0=v0, v1=v1)))
+        m.advance(1, "max_steps", 1)
+        nodes, u = np.asarray(m.fe_nodes()), np.asarray(m.fe_u())
+        k = int(np.flatnonzero(np.hypot(nodes[:, 0] - 0.2, nodes[:, 1] - 0.08) < 1e-9)[0])
+        return m.loaded_displacement, -float(u[k, 1])
+
+    b0, a0 = go(1000.0, 1000.0)
+    b1, _ = go(1000.0, 2000.0)
+    _, a2 = go(2000.0, 1000.0)
+    c_01, c_10 = (b1 - b0) / 1000.0, (a2 - a0) / 1000.0
+    assert c_01 > 0.0
+    assert c_01 == pytest.approx(c_10, rel=1e-9)
+
+
+def test_isolating_the_load_points_elements_moves_the_force_to_their_particles(tmp_path: Path):
+    """Adaptive NSM with a force at mid-span (docs/physics.md §5.11): the load-point elements
+    isolated at run time share the force among the particles within a horizon of the load node
+    from then on. The model after isolation equals one whose region holds those elements from
+    the start (1e-9), and a controlled force is refused there without a plate."""
+    from pdnsm_rs.build import build_model
+    from pdnsm_rs.deck import parse_deck
+
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 4")
+    text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
+    text = text.replace("displacement_increment = 3e-7", "increment = 100.0")
+    run_time = build_model(parse_deck(text))
+    run_time.advance(2, "max_steps", 1)
+    top = [e for e, nodes in enumerate(run_time.fe_elements())
+           if any(np.allclose(run_time.fe_nodes()[n], (0.125, 0.08)) for n in nodes)]
+    assert len(top) == 2
+    assert run_time.isolate(top) == 2
+    run_time.advance(2, "max_steps", 1)
+    both = "box = [0.06, 0.0, 0.13, 0.07]\n[[substructure]]\nbox = [0.12, 0.07, 0.13, 0.08]"
+    up_front = build_model(parse_deck(text.replace("box = [0.06, 0.0, 0.13, 0.07]", both)))
+    assert [sorted(e) for e in up_front.substructure_elements()] == [sorted(e) for e in run_time.substructure_elements()]
+    up_front.advance(4, "max_steps", 1)
+    assert run_time.load == up_front.load == 300.0
+    assert run_time.loaded_displacement == pytest.approx(up_front.loaded_displacement, rel=1e-9)
+    assert run_time.loaded_displacement > 0.0
+    xa, ua, _ = run_time.pd_fields()
+    xb, ub, _ = up_front.pd_fields()
+    assert np.allclose(xa, xb) and np.allclose(ua, ub, rtol=0.0, atol=1e-9 * np.abs(ub).max())
+    # observation control of a force that PD particles would share: refused, naming the key
+    bad = text.replace("box = [0.06, 0.0, 0.13, 0.07]", both).replace(
+        "increment = 100.0", "displacement_increment = 1e-7\ncontrol = \"cmod\"")
     deck = tmp_path / "bad.toml"
-    deck.write_text(text.replace(load, "value = 5000.0"))
+    deck.write_text(bad)
     p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
-    assert p.returncode == 2 and "load[0]" in p.stderr and "plate = true" in p.stderr, p.stderr
+    assert p.returncode == 2 and "load[0].control" in p.stderr and "plate" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
 
 

@@ -618,7 +618,8 @@ impl Substructure {
 
     /// Set the magnitudes of the particle loads for the next exchange from every deck load's
     /// force `forces` (N, deck order, [`Master::force_magnitudes`]): the region's load columns,
-    /// or under ADR the external forces on the body. Marks the body dirty when they changed.
+    /// and the external forces on the body (what ADR relaxes against, and what the residuals
+    /// of an equilibrium body are checked against). Marks the body dirty when they changed.
     pub(crate) fn set_load_magnitudes(&mut self, forces: &[f64]) -> Result<()> {
         if self.loads.is_empty() {
             return Ok(());
@@ -633,17 +634,14 @@ impl Substructure {
         }
         self.load_magnitudes = lam;
         self.dirty = true;
-        if self.region.is_none() {
-            let mut f = vec![[0.0; 2]; self.body.n_particles()];
-            for (l, &m) in self.loads.iter().zip(&self.load_magnitudes) {
-                for (fp, lp) in f.iter_mut().zip(&l.force) {
-                    fp[0] += m * lp[0];
-                    fp[1] += m * lp[1];
-                }
+        let mut f = vec![[0.0; 2]; self.body.n_particles()];
+        for (l, &m) in self.loads.iter().zip(&self.load_magnitudes) {
+            for (fp, lp) in f.iter_mut().zip(&l.force) {
+                fp[0] += m * lp[0];
+                fp[1] += m * lp[1];
             }
-            self.body.set_external_forces(&f)?;
         }
-        Ok(())
+        self.body.set_external_forces(&f)
     }
 
     /// The particle loads and their current magnitudes (N).

@@ -224,6 +224,10 @@ impl Model {
     /// that no linear element outside `elements` carries, as (node, deck load, the load's
     /// force on the node per unit magnitude).
     pub(super) fn loaded_nodes(&self, elements: &[usize]) -> Vec<(usize, usize, [f64; 2])> {
+        if !matches!(self.options.method, Method::Nsm | Method::PdFem) {
+            // Full PD spreads every load itself (`build_fullpd`).
+            return Vec::new();
+        }
         let mesh = self.master.mesh();
         let linear = self.linear_nodes_outside(elements);
         let mut ours = vec![false; mesh.n_nodes()];
