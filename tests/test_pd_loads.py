@@ -143,8 +143,8 @@ def test_two_entries_on_one_particle_are_refused(tmp_path: Path, tail: str, key:
 @pytest.mark.parametrize(
     "method, load, key",
     [
-        # a plate over two nodes of linear elements (no PD region): not a rigid plate
-        ("nsm", "box = [0.1, 0.08, 0.125, 0.08]\ndirection = [0.0, -1.0]\nvalue = 10.0\nplate = true", "load[0].plate"),
+        # a plate over master nodes, one of them on the pin: it cannot move as one
+        ("nsm", "box = [0.0, 0.0, 0.025, 0.0]\ndirection = [0.0, -1.0]\nvalue = 10.0\nplate = true", "load[0].plate"),
         ("fullpd", "box = [0.125, 0.08, 0.125, 0.08]\ndirection = [0.0, -1.0]\nvalue = 10.0\nplate = true",
          "load[0].plate"),
     ],

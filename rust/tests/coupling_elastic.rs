@@ -15,6 +15,24 @@ fn case1_master(load: LoadKind) -> Master {
 
 /// Case I's master with its tip load under force or displacement control.
 fn case1_master_with(load: LoadKind, control: Control) -> Master {
+    let mut m = case1_clamped();
+    let nx = 20;
+    let tip = 2 * nx + nx - 1; // (1.0, 0.1)
+    assert!((m.mesh().nodes()[tip][0] - 1.0).abs() < 1e-12);
+    assert!((m.mesh().nodes()[tip][1] - 0.1).abs() < 1e-12);
+    m.add_load(NodalLoad {
+        nodes: vec![tip],
+        direction: [0.0, -1.0],
+        kind: load,
+        control,
+        plate: false,
+    })
+    .unwrap();
+    m
+}
+
+/// Case I's mesh, material and clamp, without a load.
+fn case1_clamped() -> Master {
     let mut x = vec![0.0, 0.1];
     for k in 3..=20 {
         x.push(0.05 * k as f64);
@@ -28,21 +46,11 @@ fn case1_master_with(load: LoadKind, control: Control) -> Master {
     };
     let mut m = Master::new(mesh, mat, 2400.0).unwrap();
     let nx = x.len();
+    assert_eq!(nx, 20);
     for j in 0..y.len() {
         m.fix(j * nx, 0);
         m.fix(j * nx, 1);
     }
-    let tip = 2 * nx + nx - 1; // (1.0, 0.1)
-    assert!((m.mesh().nodes()[tip][0] - 1.0).abs() < 1e-12);
-    assert!((m.mesh().nodes()[tip][1] - 0.1).abs() < 1e-12);
-    m.add_load(NodalLoad {
-        nodes: vec![tip],
-        direction: [0.0, -1.0],
-        kind: load,
-        control,
-        plate: false,
-    })
-    .unwrap();
     m
 }
 
@@ -756,5 +764,92 @@ fn explicit_gauge_control_with_pdfem_settles_to_the_static_force() {
     assert!(
         (f - 1000.0).abs() < 1e-4 * 1000.0,
         "force {f} N after {n} steps"
+    );
+}
+
+/// Case I with its 1000 N spread over the five nodes of the tip edge (x = 1), through a rigid
+/// plate (`plate = true`, docs/physics.md §5.11) or not.
+fn case1_tip_edge(kind: LoadKind, control: Control, plate: bool) -> Master {
+    let mut m = case1_clamped();
+    let edge: Vec<usize> = (0..m.mesh().n_nodes())
+        .filter(|&n| (m.mesh().nodes()[n][0] - 1.0).abs() < 1e-12)
+        .collect();
+    assert_eq!(edge.len(), 5);
+    m.add_load(NodalLoad {
+        nodes: edge,
+        direction: [0.0, -1.0],
+        kind,
+        control,
+        plate,
+    })
+    .unwrap();
+    m
+}
+
+#[test]
+fn a_plate_over_master_nodes_moves_them_as_one_and_its_reaction_is_the_force() {
+    // The static solve (quasi-static scheme, Pᵀ K P): the plate's nodes move alike to the bit;
+    // prescribing that displacement on the same nodes gives back 1000 N as the reaction (1e-9);
+    // the collapse compliance's CG (the same reduction, element by element) agrees (1e-9); the
+    // explicit master with the plate as one DOF of the summed mass settles to it (1e-4); and
+    // without the plate the nodes do not move alike (the plate is a constraint), the edge's mean
+    // deflection larger (a constraint only stiffens).
+    let qs_opts = ModelOptions {
+        scheme: Scheme::Quasistatic,
+        ..options_with(Method::Nsm, true)
+    };
+    let edge_uy = |m: &Model| -> Vec<f64> {
+        let l = &m.master().loads()[0];
+        l.nodes.iter().map(|&n| m.master().d()[2 * n + 1]).collect()
+    };
+    let mut qs = Model::new(
+        case1_tip_edge(LoadKind::Constant(1000.0), Control::Force, true),
+        qs_opts.clone(),
+        vec![],
+    )
+    .unwrap();
+    qs.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let u = edge_uy(&qs);
+    assert!(u.iter().all(|&v| v == u[0]) && u[0] < 0.0, "{u:?}");
+    let w = qs.loaded_displacement();
+    assert_eq!(w, -u[0]);
+    assert!((qs.compliance() * 1000.0 / w - 1.0).abs() < 1e-9);
+    let mut dc = Model::new(
+        case1_tip_edge(LoadKind::Constant(w), Control::Displacement, false),
+        qs_opts.clone(),
+        vec![],
+    )
+    .unwrap();
+    dc.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let r = dc.master().reactions()[0];
+    assert!((r / 1000.0 - 1.0).abs() < 1e-9, "reaction {r}");
+    let mut ex = Model::new(
+        case1_tip_edge(LoadKind::Constant(1000.0), Control::Force, true),
+        options(Method::Fe, true),
+        vec![],
+    )
+    .unwrap();
+    ex.advance(20000, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    let ue = edge_uy(&ex);
+    assert!(ue.iter().all(|&v| v == ue[0]));
+    assert!(
+        (ex.loaded_displacement() / w - 1.0).abs() < 1e-4,
+        "explicit {:e} vs static {w:e}",
+        ex.loaded_displacement()
+    );
+    let mut free = Model::new(
+        case1_tip_edge(LoadKind::Constant(1000.0), Control::Force, false),
+        qs_opts,
+        vec![],
+    )
+    .unwrap();
+    free.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let uf = edge_uy(&free);
+    assert!(uf.iter().any(|&v| v != uf[0]));
+    assert!(free.loaded_displacement() > w);
+    eprintln!(
+        "plate over the tip edge: {w:e} m (free edge mean {:e} m), reaction {r} N",
+        free.loaded_displacement()
     );
 }

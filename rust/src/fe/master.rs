@@ -84,6 +84,14 @@ impl NodalLoad {
     }
 }
 
+/// The DOFs that a rigid plate under a force moves as one (docs/physics.md §5.11): one
+/// component of every node of load `load`.
+#[derive(Debug, Clone, PartialEq)]
+struct Tie {
+    load: usize,
+    dofs: Vec<usize>,
+}
+
 /// One DOF whose displacement a load prescribes: D_dof = sign · magnitude(n) of load `load`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Prescribed {
@@ -127,6 +135,9 @@ pub struct Master {
     /// Per node: its share of every force goes to the PD particles near it, not to the node
     /// (docs/physics.md §5.11: a node that no linear element carries), set by the model.
     on_particles: Vec<bool>,
+    /// Rigid loading plates over several nodes under a force (docs/physics.md §5.11): groups of
+    /// DOFs that move as one (one per tied component of each such load), in load order.
+    ties: Vec<Tie>,
     d: Vec<f64>,
     v: Vec<f64>,
     step: u64,
@@ -198,6 +209,7 @@ impl Master {
             prescribed_power: 0.0,
             controlled_force: 0.0,
             on_particles: vec![false; n / 2],
+            ties: Vec::new(),
             d: vec![0.0; n],
             v: vec![0.0; n],
             step: 0,
@@ -328,6 +340,31 @@ impl Master {
             return Err(Error::InvalidInput(
                 "only the first load can be controlled by an observation".into(),
             ));
+        }
+        if load.plate && !load.is_displacement() && load.nodes.len() > 1 {
+            // A rigid plate: the nodes move as one along the direction (both components for a
+            // skew one), docs/physics.md §5.11.
+            let mut nodes = load.nodes.clone();
+            nodes.sort_unstable();
+            nodes.dedup();
+            for c in (0..2).filter(|&c| load.direction[c] != 0.0) {
+                let dofs: Vec<usize> = nodes.iter().map(|&n| 2 * n + c).collect();
+                if let Some(t) = self
+                    .ties
+                    .iter()
+                    .find(|t| t.dofs.iter().any(|d| dofs.contains(d)))
+                {
+                    return Err(Error::InvalidInput(format!(
+                        "the rigid plates of load[{}] and load[{}] share a node",
+                        t.load,
+                        self.loads.len()
+                    )));
+                }
+                self.ties.push(Tie {
+                    load: self.loads.len(),
+                    dofs,
+                });
+            }
         }
         self.loads.push(load);
         self.reactions.push(0.0);
@@ -744,6 +781,12 @@ impl Master {
         let den = 2.0 + alpha * dt;
         let c1 = (2.0 - alpha * dt) / den;
         let c2 = 2.0 * dt / den;
+        // A plate's DOFs share one state (they are equal): taken before the per-DOF update.
+        let plates: Vec<(f64, f64)> = self
+            .ties
+            .iter()
+            .map(|t| (self.v[t.dofs[0]], self.d[t.dofs[0]]))
+            .collect();
         for i in 0..n {
             if self.fixed[i] || self.constrained[i] {
                 continue;
@@ -752,6 +795,59 @@ impl Master {
             self.v[i] = vi;
             self.d[i] += dt * vi;
         }
+        // A rigid plate (docs/physics.md §5.11): one DOF of the summed mass under the summed
+        // force.
+        for (t, (v0, d0)) in self.ties.iter().zip(plates) {
+            let m: f64 = t.dofs.iter().map(|&i| self.mass[i]).sum();
+            if m <= 0.0 {
+                continue;
+            }
+            let f: f64 = t.dofs.iter().map(|&i| rhs[i] - kd[i]).sum();
+            let v = c1 * v0 + c2 * f / m;
+            for &i in &t.dofs {
+                self.v[i] = v;
+                self.d[i] = d0 + dt * v;
+            }
+        }
+    }
+
+    /// Whether a rigid plate ties any DOFs (docs/physics.md §5.11).
+    pub fn has_plates(&self) -> bool {
+        !self.ties.is_empty()
+    }
+
+    /// Per DOF, the DOF that stands for it in a static solve: the first of its plate's DOFs,
+    /// else itself (docs/physics.md §5.11: a plate's DOFs are one unknown, P the expansion,
+    /// Pᵀ K P the reduced matrix).
+    pub fn plate_representatives(&self) -> Vec<usize> {
+        let mut r: Vec<usize> = (0..self.n_dofs()).collect();
+        for t in &self.ties {
+            for &i in &t.dofs {
+                r[i] = t.dofs[0];
+            }
+        }
+        r
+    }
+
+    /// The plates that cannot move as one: a DOF of a plate that a support fixes, a load
+    /// prescribes, or no element carries. Called once the model is complete.
+    pub fn check_plates(&self) -> Result<()> {
+        for t in &self.ties {
+            if let Some(&i) = t
+                .dofs
+                .iter()
+                .find(|&&i| self.fixed[i] || self.constrained[i])
+            {
+                return Err(Error::InvalidInput(format!(
+                    "load[{}].plate: node {} ({}) is also held by a support, a prescribed \
+                     displacement or no element; a rigid plate moves all of its nodes",
+                    t.load,
+                    i / 2,
+                    ["x", "y"][i % 2]
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// Free DOFs (not fixed, positive mass), increasing. Prescribed DOFs count as free here (the

@@ -18,8 +18,14 @@ pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Solve K d = f on the free DOFs by Jacobi-preconditioned CG with the element-by-element K.
+///
+/// A rigid plate's DOFs (docs/physics.md §5.11) are one unknown, held by the first of them: CG
+/// runs on Pᵀ K P with Pᵀ f (P spreads a plate's value over its DOFs), the Jacobi diagonal the
+/// plate's summed diagonal; without plates P is the identity and nothing changes.
 pub fn static_solve(master: &Master, f: &[f64]) -> Vec<f64> {
     let n = master.n_dofs();
+    let rep = master.plate_representatives();
+    let plates = master.has_plates();
     let mut diag = vec![0.0; n];
     for e in 0..master.mesh().n_elements() {
         if !master.is_active(e) {
@@ -27,12 +33,31 @@ pub fn static_solve(master: &Master, f: &[f64]) -> Vec<f64> {
         }
         let ke = master.element_stiffness(e);
         for (a, &g) in master.dofs_of(e).iter().enumerate() {
-            diag[g] += ke[a][a];
+            diag[rep[g]] += ke[a][a];
         }
     }
-    let free = |i: usize| !master.is_fixed(i) && diag[i] > 0.0;
-    let apply = |x: &[f64], y: &mut [f64]| {
-        master.internal_force(x, y);
+    let free = |i: usize| rep[i] == i && !master.is_fixed(i) && diag[i] > 0.0;
+    let spread = |x: &mut [f64]| {
+        for i in 0..n {
+            x[i] = x[rep[i]];
+        }
+    };
+    let reduce = |y: &mut [f64]| {
+        for i in (0..n).filter(|&i| rep[i] != i) {
+            y[rep[i]] += y[i];
+            y[i] = 0.0;
+        }
+    };
+    let mut full = vec![0.0; if plates { n } else { 0 }];
+    let mut apply = |x: &[f64], y: &mut [f64]| {
+        if plates {
+            full.copy_from_slice(x);
+            spread(&mut full);
+            master.internal_force(&full, y);
+            reduce(y);
+        } else {
+            master.internal_force(x, y);
+        }
         for i in 0..n {
             if !free(i) {
                 y[i] = 0.0;
@@ -40,6 +65,11 @@ pub fn static_solve(master: &Master, f: &[f64]) -> Vec<f64> {
         }
     };
     let mut x = vec![0.0; n];
+    let mut fr = f.to_vec();
+    if plates {
+        reduce(&mut fr);
+    }
+    let f = &fr;
     let mut r: Vec<f64> = (0..n).map(|i| if free(i) { f[i] } else { 0.0 }).collect();
     let mut z: Vec<f64> = (0..n)
         .map(|i| if free(i) { r[i] / diag[i] } else { 0.0 })
@@ -74,6 +104,9 @@ pub fn static_solve(master: &Master, f: &[f64]) -> Vec<f64> {
         for i in 0..n {
             p[i] = z[i] + b * p[i];
         }
+    }
+    if plates {
+        spread(&mut x);
     }
     x
 }

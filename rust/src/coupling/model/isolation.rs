@@ -303,10 +303,10 @@ impl Model {
 
     /// Where a force acts on a master node that no linear element carries (docs/physics.md
     /// §5.11): shared in equal parts by the PD particles within a horizon of the node, or with
-    /// `plate` through a rigid plate moving with the node. Refused: the controlled load of
-    /// observation control there without a plate, a plate with `pdfem` (its master has no DOF
-    /// there) and a plate over more than one node of linear elements. With `fullpd` every load
-    /// and support acts on particles (`build_fullpd`).
+    /// `plate` through a rigid plate moving with the node (a plate over several nodes ties
+    /// them, [`crate::fe::Master::check_plates`]). Refused: the controlled load of observation
+    /// control there without a plate, and a plate there with `pdfem` (its master has no DOF
+    /// there). With `fullpd` every load and support acts on particles (`build_fullpd`).
     pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
         if matches!(self.options.method, Method::Fe | Method::FullPd) {
             return Ok(());
@@ -316,15 +316,6 @@ impl Model {
         for (k, l) in self.master.loads().iter().enumerate() {
             if l.is_displacement() {
                 continue;
-            }
-            let on_fe = l.nodes.iter().filter(|&&n| has_linear[n]).count();
-            if l.plate && on_fe > 1 {
-                return Err(Error::Unsupported(format!(
-                    "load[{k}].plate: {on_fe} of its nodes are carried by linear elements; a rigid \
-                     plate over master nodes under a force is not available (only over PD \
-                     particles): prescribe the displacement (every node then moves alike), or \
-                     select one node"
-                )));
             }
             let Some(&n) = l.nodes.iter().find(|&&n| !has_linear[n]) else {
                 continue;

@@ -188,6 +188,7 @@ impl Model {
             Method::FullPd => model.build_fullpd()?,
         }
         model.route_forces_to_particles()?;
+        model.master.check_plates()?;
         model.check_loads_outside_regions()?;
         model.check_observation_control()?;
         model.update_time_step()?;

@@ -438,10 +438,13 @@ impl Model {
                 }
             }
         }
+        // A rigid plate's DOFs are one unknown (docs/physics.md §5.11): each maps to its
+        // representative, so that the assembly below is Pᵀ K P and the right-hand side Pᵀ F.
+        let rep = self.master.plate_representatives();
         let mut diag = vec![0.0; nd];
         for &(i, j, v) in &entries {
-            if i == j {
-                diag[i] += v;
+            if rep[i] == rep[j] {
+                diag[rep[i]] += v;
             }
         }
         let scale = diag.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -454,11 +457,17 @@ impl Model {
         let mut index = vec![usize::MAX; nd];
         let mut free = Vec::new();
         for i in 0..nd {
-            if !self.master.is_fixed(i) && !self.master.is_prescribed(i) && diag[i] > 1e-14 * scale
+            if rep[i] == i
+                && !self.master.is_fixed(i)
+                && !self.master.is_prescribed(i)
+                && diag[i] > 1e-14 * scale
             {
                 index[i] = free.len();
                 free.push(i);
             }
+        }
+        for i in 0..nd {
+            index[i] = index[rep[i]];
         }
         let nf = free.len();
         if nf > 0 {
@@ -479,8 +488,8 @@ impl Model {
                 return Ok(None);
             };
             let mut rhs = Mat::<f64>::zeros(nf, 1);
-            for (r, &i) in free.iter().enumerate() {
-                rhs[(r, 0)] = f[i];
+            for i in (0..nd).filter(|&i| index[i] != usize::MAX) {
+                rhs[(index[i], 0)] += f[i];
             }
             // − K_fp D_p: the prescribed displacements as loads on the free DOFs.
             for &(i, j, v) in &entries {
@@ -489,8 +498,8 @@ impl Model {
                 }
             }
             llt.solve_in_place(rhs.as_mut());
-            for (r, &i) in free.iter().enumerate() {
-                d[i] = rhs[(r, 0)];
+            for i in (0..nd).filter(|&i| index[i] != usize::MAX) {
+                d[i] = rhs[(index[i], 0)];
             }
             if d.iter().any(|v| !v.is_finite()) {
                 return Ok(None);
