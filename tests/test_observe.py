@@ -67,7 +67,8 @@ def run(tmp_path: Path, text: str, name: str = "deck") -> tuple[dict, Path]:
         (deck_text(load=CONTROL, method="pdfem", extra_pd='solver = "adr"', tail=COLUMN1 + TIP_DEFLECTION),
          "load[0].control"),
         (deck_text(load=CONTROL, method="fe", extra_analysis=QS, tail=TIP_DEFLECTION), "load[0].control"),
-        (deck_text(load=CONTROL, method="fullpd", extra_analysis=QS, tail=TIP_DEFLECTION), "load[0].control"),
+        # full PD: in the quasi-static scheme only (the explicit full-PD step has no master to feed back on)
+        (deck_text(load=CONTROL, method="fullpd", tail=TIP_DEFLECTION), "load[0].control"),
         (deck_text(extra_analysis=QS, tail=COLUMN1 + TIP_DEFLECTION
                    + '[[load]]\nbox = [1.0, 0.2, 1.0, 0.2]\ndirection = [0.0, -1.0]\ndisplacement = 1e-4\ncontrol = "tip"\n'),
          "load[1].control"),

@@ -150,7 +150,9 @@ def test_two_entries_on_one_particle_are_refused(tmp_path: Path, tail: str, key:
     ],
 )
 def test_plates_that_cannot_be_built_are_refused(tmp_path: Path, method: str, load: str, key: str):
-    text = beam().replace('method = "fullpd"', f'method = "{method}"')
+    # full PD: a plate under a force needs the quasi-static scheme
+    scheme = "explicit" if method == "fullpd" else "quasistatic"
+    text = beam(scheme=scheme).replace('method = "fullpd"', f'method = "{method}"')
     start = text.index("[[load]]")
     end = text.index("[[observe]]")
     deck = tmp_path / "bad.toml"
@@ -355,3 +357,26 @@ def test_isolating_the_load_points_elements_moves_the_displacement_to_their_part
     # (docs/physics.md §5.8): 3 times as much; a rigid punch 2δ wide is stiffer than a nodal force
     # on two Q4 elements (measured: 7 %)
     assert 3.0 * r_fe < run_time.load < 1.1 * 3.0 * r_fe
+
+
+def test_full_pd_plate_under_a_force_and_control_by_a_gauge(tmp_path: Path):
+    """Full PD in the quasi-static scheme (docs/physics.md §5.10-5.11), the beam unbreakable:
+    a 1 kN force through a rigid plate (the load node's particles held on one displacement w,
+    solved with the equilibrium) moves them together exactly, and prescribing w instead gives
+    back 1 kN as the reaction (1e-6); the force spread without a plate, controlled by the
+    mid-span deflection gauge so that it reads what 1 kN gives, is 1 kN (1e-6)."""
+    s1, out1 = run(tmp_path, beam(load="value = 1000.0\nplate = true"), "plate")
+    assert s1["final_load"] == 1000.0
+    z = np.load(out1 / "final_state.npz")
+    x, u = z["pd_x"], z["pd_u"]
+    plate = near(x, (0.125, 0.08), 0.0075)
+    w = float(u[plate, 1][0])
+    assert plate.sum() >= 10 and w < 0.0 and np.all(u[plate, 1] == w)
+    s2, _ = run(tmp_path, beam(load=f"displacement = {-w!r}"), "displacement")
+    assert s2["final_load"] == pytest.approx(1000.0, rel=1e-6)
+    s3, out3 = run(tmp_path, beam(load="value = 1000.0"), "force")
+    gauge = last_row(out3)["deflection"]
+    assert gauge > 0.0
+    s4, _ = run(tmp_path, beam(load=f"displacement = {gauge!r}\ncontrol = \"deflection\""), "control")
+    assert s4["control"] == "observation" and s4["control_observation"] == "deflection"
+    assert s4["final_load"] == pytest.approx(1000.0, rel=1e-6)

@@ -499,10 +499,11 @@ def _build(raw: dict, source: str, base_dir: Optional[Path]) -> Deck:
         elif name not in observe_names:
             known = ", ".join(repr(n) for n in observe_names if n) or "none"
             chk.add(f"load[{i}].control", f"{name!r} is not an [[observe]] name (the deck has {known})")
-        elif method == "fullpd" or (method == "fe" and quasistatic):
+        elif (method == "fullpd" and not quasistatic) or (method == "fe" and quasistatic):
             chk.add(
                 f"load[{i}].control",
-                f"control by an observation is for methods fe (explicit), nsm and pdfem, not {method}",
+                f"control by an observation is for methods fe (explicit), nsm, pdfem and fullpd "
+                f"(quasi-static), not {method} in the {'quasi-static' if quasistatic else 'explicit'} scheme",
             )
         elif not quasistatic and getattr(analysis, "damping", None) == 0.0:
             chk.add(

@@ -41,17 +41,22 @@ impl Model {
     /// spread in equal shares over the free particles within a horizon of it, and the particles
     /// within 1.5 spacings of every node for the displayed master field.
     pub(super) fn build_fullpd(&mut self) -> Result<()> {
-        if let Some(k) = self
-            .master
-            .loads()
-            .iter()
-            .position(|l| l.plate && !l.is_displacement())
-        {
-            return Err(Error::Unsupported(format!(
-                "load[{k}].plate with method fullpd: a rigid plate under a force is not available \
-                 in full PD yet (a prescribed displacement holds its particles as a plate); use \
-                 method nsm, or prescribe the displacement"
-            )));
+        for (k, l) in self.master.loads().iter().enumerate() {
+            if !l.plate || l.is_displacement() {
+                continue;
+            }
+            if !self.is_quasistatic() {
+                return Err(Error::Unsupported(format!(
+                    "load[{k}].plate with method fullpd: a rigid plate under a force needs the \
+                     quasi-static scheme (analysis.scheme = \"quasistatic\"), where its \
+                     displacement is solved with the equilibrium; or prescribe the displacement"
+                )));
+            }
+            if l.direction[0] != 0.0 && l.direction[1] != 0.0 {
+                return Err(Error::Unsupported(format!(
+                    "load[{k}].plate with method fullpd: the plate's direction must be x or y"
+                )));
+            }
         }
         let n_el = self.master.mesh().n_elements();
         let all: Vec<usize> = (0..n_el).collect();
@@ -87,10 +92,6 @@ impl Model {
             out.sort_unstable();
             out
         };
-        let mut f1 = vec![0.0; self.master.n_dofs()];
-        self.master.external_force(1, &mut f1);
-        let mut f0 = vec![0.0; self.master.n_dofs()];
-        self.master.external_force(0, &mut f0);
         // Supports (docs/physics.md §5.11): the particles near a supported node, its fixed
         // components held at 0; a fully clamped edge is the clamp layer's.
         let supported = self.point_supported_nodes();
@@ -134,10 +135,12 @@ impl Model {
         }
         let mut held_loads = Vec::new();
         for (k, l) in self.master.loads().iter().enumerate() {
-            if !l.is_displacement() {
+            if !l.is_displacement() && !l.plate {
                 continue;
             }
-            // The master refuses a skew prescribed direction: it is ±x or ±y.
+            // The master refuses a skew prescribed direction, and a plate's is checked above:
+            // it is ±x or ±y. A plate under a force holds its particles at a displacement that
+            // the quasi-static level solves for (`Model::fullpd_unknowns`).
             let comp = if l.direction[0] != 0.0 { 0 } else { 1 };
             let mut particles: Vec<usize> = Vec::new();
             for &n in &l.nodes {
@@ -162,9 +165,20 @@ impl Model {
                 particles,
             });
         }
+        // The nodes of the forces (an observation-controlled one too, whose force is 0 until
+        // a level solves it); a plate's nodes hold their particles instead.
+        let mut forced = vec![[false; 2]; mesh.n_nodes()];
+        for l in self.master.loads().iter() {
+            if !l.is_displacement() && !l.plate {
+                for &n in &l.nodes {
+                    for c in 0..2 {
+                        forced[n][c] |= l.direction[c] != 0.0;
+                    }
+                }
+            }
+        }
         let mut spread = Vec::new();
-        for n in 0..mesh.n_nodes() {
-            if f1[2 * n] != 0.0 || f1[2 * n + 1] != 0.0 || f0[2 * n] != 0.0 || f0[2 * n + 1] != 0.0
+        for n in (0..mesh.n_nodes()).filter(|&n| forced[n] != [false; 2]) {
             {
                 let list = near(mesh.nodes()[n], delta);
                 if list.is_empty() {
@@ -174,9 +188,7 @@ impl Model {
                 }
                 for &p in &list {
                     for c in 0..2 {
-                        if (f1[2 * n + c] != 0.0 || f0[2 * n + c] != 0.0)
-                            && owner.contains_key(&(p, c))
-                        {
+                        if forced[n][c] && owner.contains_key(&(p, c)) {
                             return Err(Error::InvalidInput(format!(
                                 "the force on node {n} would act on the PD particle at {:?}, \
                                  whose {} component {} holds: move the load or the support",
@@ -213,8 +225,14 @@ impl Model {
     pub(super) fn impose_fullpd_displacements(&mut self, n: u64) -> Result<()> {
         let lam = self.master.load_magnitudes(n);
         let loads = self.fullpd.as_ref().expect("full PD loads");
+        let plates: Vec<bool> = self
+            .master
+            .loads()
+            .iter()
+            .map(|l| l.plate && !l.is_displacement())
+            .collect();
         let body = self.subs[0].body_mut();
-        for h in &loads.held_loads {
+        for h in loads.held_loads.iter().filter(|h| !plates[h.load]) {
             for &p in &h.particles {
                 body.set_held_component(p, h.comp, h.sign * lam[h.load])?;
             }
@@ -269,11 +287,11 @@ impl Model {
     }
 
     /// The particle forces of the deck's loads at magnitudes `lam` (one per load, deck order);
-    /// a displacement-controlled load exerts none (it holds its particles).
+    /// a displacement-controlled load and a plate exert none (they hold their particles).
     pub(super) fn fullpd_force_of(&self, lam: &[f64]) -> Vec<[f64; 2]> {
         let mut f = vec![0.0; self.master.n_dofs()];
         for (l, &m) in self.master.loads().iter().zip(lam) {
-            if l.is_displacement() {
+            if l.is_displacement() || l.plate {
                 continue;
             }
             let per_node = m / l.nodes.len() as f64;

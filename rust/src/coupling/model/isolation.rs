@@ -255,7 +255,11 @@ impl Model {
     pub(super) fn route_forces_to_particles(&mut self) -> Result<()> {
         let linear = self.linear_nodes();
         let mut on = vec![false; linear.len()];
-        if matches!(self.options.method, Method::Nsm | Method::PdFem) {
+        // The verification mode's substructures answer with the replaced elements' own linear
+        // response: the master keeps its loads there.
+        if matches!(self.options.method, Method::Nsm | Method::PdFem)
+            && !self.options.linear_substructures
+        {
             for l in self.master.loads().iter() {
                 if l.is_displacement() || l.plate {
                     continue;

@@ -159,10 +159,11 @@ impl Model {
                 "the first load is controlled by an observation, but none is given".into(),
             ));
         };
-        if self.options.method == super::Method::FullPd {
+        if self.options.method == super::Method::FullPd && !self.is_quasistatic() {
             return Err(Error::Unsupported(
-                "load.control (control by an observation) with method fullpd: its load boxes act \
-                 on PD particles, not available yet; use method nsm or pdfem"
+                "load.control (control by an observation) with method fullpd needs the \
+                 quasi-static scheme (analysis.scheme = \"quasistatic\"): the explicit full-PD \
+                 step has no master to feed back on"
                     .into(),
             ));
         }

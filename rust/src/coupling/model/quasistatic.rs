@@ -49,6 +49,35 @@ enum LevelEnd {
     Collapse,
 }
 
+/// x of the small dense system a x = b by Gaussian elimination with partial pivoting; None if
+/// it is singular (or not finite).
+fn solve_small(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let m = b.len();
+    let scale = a.iter().flatten().fold(0.0f64, |s, v| s.max(v.abs()));
+    for col in 0..m {
+        let piv = (col..m).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        let pivot = a[piv][col].abs();
+        if pivot.is_nan() || pivot <= 1e-14 * scale {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for r in col + 1..m {
+            let f = a[r][col] / a[col][col];
+            for c in col..m {
+                a[r][c] -= f * a[col][c];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; m];
+    for r in (0..m).rev() {
+        let s: f64 = (r + 1..m).map(|c| a[r][c] * x[c]).sum();
+        x[r] = (b[r] - s) / a[r][r];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
 /// Whether `e` says that a PD region came apart: no free particle tied to a prescribed one, or a
 /// stiffness that no weak spring keeps positive definite.
 fn is_mechanism(e: &Error) -> bool {
@@ -521,17 +550,31 @@ impl Model {
     /// A level of full PD (module docs): `n` the step whose load it carries, `to` the step it
     /// ends at.
     fn level_fullpd(&mut self, n: u64, to: u64) -> Result<(usize, LevelEnd)> {
-        let lam = self.master.load_magnitudes(n);
+        let mut lam = self.master.load_magnitudes(n);
         let bf = self.options.break_fraction;
         let cd = self.options.crack_damage;
+        // The unknowns start from 0 at every level (affine constraints: one Newton step; the
+        // same start after a restart, so the same bits).
+        let unknowns = self.fullpd_unknowns();
+        for &k in &unknowns {
+            lam[k] = 0.0;
+        }
         let force = self.fullpd_force_of(&lam);
-        let sub = &mut self.subs[0];
-        sub.body_mut().set_external_forces(&force)?;
-        let total = sub.body().n_bonds();
+        self.subs[0].body_mut().set_external_forces(&force)?;
+        let total = self.subs[0].body().n_bonds();
         let mut newly = 0;
         let mut rounds = 0;
-        let softening = sub.body().params().softening();
+        let softening = self.subs[0].body().params().softening();
         let end = loop {
+            if !unknowns.is_empty() {
+                // The plates' displacements and the controlled force at this factor.
+                match self.fullpd_solve_unknowns(n, &unknowns, &mut lam) {
+                    Ok(()) => {}
+                    Err(e) if is_mechanism(&e) => break came_apart(&self.subs[0], cd),
+                    Err(e) => return Err(e),
+                }
+            }
+            let sub = &mut self.subs[0];
             let (body, region) = sub.body_and_region();
             let region: &mut CondensedRegion = region.expect("full PD quasi-static region");
             if softening {
@@ -590,13 +633,142 @@ impl Model {
                 break LevelEnd::ThroughCrack;
             }
         };
-        sub.newly_broken = newly;
+        self.subs[0].newly_broken = newly;
         if self.master.is_displacement_controlled() {
             let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
             self.set_fullpd_reactions(&held)?;
         }
+        if !unknowns.is_empty() {
+            let force = self.fullpd_force_of(&lam);
+            self.subs[0].body_mut().set_external_forces(&force)?;
+        }
         self.display_fullpd_field(to)?;
         Ok((newly, end))
+    }
+
+    /// Full PD's loads whose column magnitude a level solves for (docs/physics.md §5.10,
+    /// §5.11): every plate under a force (its common displacement) and, under observation
+    /// control, the first load (its force, or its plate's displacement).
+    fn fullpd_unknowns(&self) -> Vec<usize> {
+        let loads = self.master.loads();
+        (0..loads.len())
+            .filter(|&k| {
+                let l = &loads[k];
+                (l.plate && !l.is_displacement()) || (k == 0 && l.is_observation())
+            })
+            .collect()
+    }
+
+    /// The constraints of the unknown column magnitudes `lam[k]`, k in `unknowns`, at the
+    /// region's current factor: a plate's holding forces summed along its direction minus the
+    /// load's force at step `n`, the observation minus the ramp at `n` (for the controlled first
+    /// load). The body is written at `lam`.
+    fn fullpd_constraints(&mut self, n: u64, unknowns: &[usize], lam: &[f64]) -> Result<Vec<f64>> {
+        {
+            let (body, region) = self.subs[0].body_and_region();
+            region
+                .expect("full PD quasi-static region")
+                .write(body, lam);
+        }
+        let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
+        let loads = self.fullpd.as_ref().expect("full PD loads");
+        let mut c = Vec::with_capacity(unknowns.len());
+        for &k in unknowns {
+            let l = &self.master.loads()[k];
+            if l.is_observation() {
+                let obs = self.options.observation.ok_or_else(|| {
+                    Error::InvalidInput(
+                        "an observation-controlled load without its observation".into(),
+                    )
+                })?;
+                c.push(self.observe(&obs)? - l.magnitude(n));
+            } else {
+                let h = loads
+                    .held_loads
+                    .iter()
+                    .find(|h| h.load == k)
+                    .expect("a plate's particles");
+                let r: f64 = h.sign * h.particles.iter().map(|&p| held[p][h.comp]).sum::<f64>();
+                c.push(r - l.magnitude(n));
+            }
+        }
+        Ok(c)
+    }
+
+    /// Solve the unknown column magnitudes of a full-PD level (module docs; docs/physics.md
+    /// §5.10–5.11): Newton on [`Model::fullpd_constraints`] with the Jacobian from one
+    /// perturbation per unknown (1 µm for a plate's displacement, 1 N for a force), until every
+    /// constraint holds to 1e-12 of its scale; the reactions are affine in the magnitudes (one
+    /// step), a gauge to second order. Under observation control the master's controlled force
+    /// is set (the first load's force, or its plate's reaction). A Jacobian that is singular
+    /// (a plate or a gauge that no longer responds: the body came apart) is a mechanism.
+    fn fullpd_solve_unknowns(&mut self, n: u64, unknowns: &[usize], lam: &mut [f64]) -> Result<()> {
+        let m = unknowns.len();
+        let step: Vec<f64> = unknowns
+            .iter()
+            .map(|&k| {
+                let l = &self.master.loads()[k];
+                if l.plate {
+                    1e-6
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let scale: Vec<f64> = unknowns
+            .iter()
+            .map(|&k| {
+                self.master.loads()[k]
+                    .magnitude(n)
+                    .abs()
+                    .max(f64::MIN_POSITIVE)
+            })
+            .collect();
+        let mut c = self.fullpd_constraints(n, unknowns, lam)?;
+        for _ in 0..6 {
+            if c.iter().zip(&scale).all(|(v, s)| v.abs() <= 1e-12 * s) {
+                break;
+            }
+            let mut jac = vec![vec![0.0; m]; m];
+            for j in 0..m {
+                let k = unknowns[j];
+                let keep = lam[k];
+                lam[k] = keep + step[j];
+                let cj = self.fullpd_constraints(n, unknowns, lam)?;
+                lam[k] = keep;
+                for i in 0..m {
+                    jac[i][j] = (cj[i] - c[i]) / step[j];
+                }
+            }
+            let delta = solve_small(jac, c.iter().map(|v| -v).collect()).ok_or_else(|| {
+                Error::Instability {
+                    step: n,
+                    message: "full PD: a plate or the controlling gauge no longer responds (the \
+                              system is not positive definite)"
+                        .into(),
+                }
+            })?;
+            for (j, &k) in unknowns.iter().enumerate() {
+                lam[k] += delta[j];
+            }
+            c = self.fullpd_constraints(n, unknowns, lam)?;
+        }
+        if self.master.is_observation_controlled() {
+            let force = if self.master.loads()[0].plate {
+                let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
+                let loads = self.fullpd.as_ref().expect("full PD loads");
+                let h = loads
+                    .held_loads
+                    .iter()
+                    .find(|h| h.load == 0)
+                    .expect("a plate");
+                h.sign * h.particles.iter().map(|&p| held[p][h.comp]).sum::<f64>()
+            } else {
+                lam[0]
+            };
+            self.master.set_controlled_force(force)?;
+        }
+        Ok(())
     }
 
     /// Full PD in the quasi-static scheme: the body's region with one load column per deck load
