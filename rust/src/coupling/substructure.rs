@@ -688,6 +688,15 @@ impl Substructure {
         Ok(out)
     }
 
+    /// Quasi-static scheme with softening bonds, a level that ends before its secant rounds
+    /// converged: the region settled on a fresh factor ([`CondensedRegion::settle`]).
+    pub(crate) fn level_settle(&mut self) -> Result<()> {
+        match self.region.as_mut() {
+            Some(region) => region.settle(&mut self.body),
+            None => Ok(()),
+        }
+    }
+
     /// The body and the region, borrowed together.
     pub(crate) fn body_and_region(&mut self) -> (&mut PdBody, Option<&mut CondensedRegion>) {
         (&mut self.body, self.region.as_mut())

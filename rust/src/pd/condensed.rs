@@ -789,6 +789,17 @@ impl CondensedRegion {
         Ok((raised, broken, largest))
     }
 
+    /// End a softening solve that stopped before it converged (a level that ends at the
+    /// through-crack): G and S from a fresh factor of the body's secants if they carry secant
+    /// terms, so that the state is a function of the body's, as a restart rebuilds it (the
+    /// converged rounds of [`CondensedRegion::soften`] do this already).
+    pub fn settle(&mut self, body: &mut PdBody) -> Result<()> {
+        if self.terms.is_some() {
+            self.refactor(body)?;
+        }
+        Ok(())
+    }
+
     /// Fresh factorisation every secant round (false) or the low-rank secant terms between
     /// factorisations (true, the default): the reference of the test.
     pub fn set_secant_updates(&mut self, on: bool) {

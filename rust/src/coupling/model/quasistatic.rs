@@ -237,6 +237,14 @@ impl Model {
                     return Err(secant_not_converged(to - 1));
                 }
                 if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && self.any_through_crack() {
+                    // The state a restart rebuilds: every region on a fresh factor.
+                    for s in &mut self.subs {
+                        match s.level_settle() {
+                            Ok(()) => {}
+                            Err(e) if is_mechanism(&e) => {}
+                            Err(e) => return Err(e),
+                        }
+                    }
                     break LevelEnd::ThroughCrack;
                 }
                 continue;
@@ -597,7 +605,14 @@ impl Model {
                 }
                 if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && sub.has_through_crack(cd) {
                     let (body, region) = sub.body_and_region();
-                    region.expect("region").write(body, &lam);
+                    let region = region.expect("region");
+                    // The state a restart rebuilds: a fresh factor of the body's secants.
+                    match region.settle(body) {
+                        Ok(()) => {}
+                        Err(e) if is_mechanism(&e) => {}
+                        Err(e) => return Err(e),
+                    }
+                    region.write(body, &lam);
                     break LevelEnd::ThroughCrack;
                 }
                 continue;
