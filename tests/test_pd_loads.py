@@ -255,11 +255,28 @@ def test_forces_shared_by_nsm_particles_obey_reciprocity(tmp_path: Path):
     assert c_01 == pytest.approx(c_10, rel=1e-9)
 
 
+def test_a_gauge_controls_a_force_shared_by_nsm_particles(tmp_path: Path):
+    """Observation control in the quasi-static scheme (docs/physics.md §5.10) of a force shared
+    by the particles of an NSM region (§5.11: the unit response carries the region's load
+    column): controlled so that the CMOD reads what 5 kN give, the force is 5 kN (1e-6)."""
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 1")
+    text = text.replace("box = [0.06, 0.0, 0.13, 0.07]", "box = [0.06, 0.0, 0.13, 0.08]")
+    text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
+    load = "displacement_increment = 3e-7"
+    _, out = run(tmp_path, text.replace(load, "value = 5000.0"), "force")
+    cmod = last_row(out)["cmod"]
+    assert cmod > 0.0
+    s, _ = run(tmp_path, text.replace(load, f"displacement = {cmod!r}\ncontrol = \"cmod\""), "control")
+    assert s["control"] == "observation"
+    assert s["final_load"] == pytest.approx(5000.0, rel=1e-6)
+
+
 def test_isolating_the_load_points_elements_moves_the_force_to_their_particles(tmp_path: Path):
     """Adaptive NSM with a force at mid-span (docs/physics.md §5.11): the load-point elements
     isolated at run time share the force among the particles within a horizon of the load node
     from then on. The model after isolation equals one whose region holds those elements from
-    the start (1e-9), and a controlled force is refused there without a plate."""
+    the start (1e-9), and the explicit scheme's feedback refuses a controlled force there without
+    a plate."""
     from pdnsm_rs.build import build_model
     from pdnsm_rs.deck import parse_deck
 
@@ -283,9 +300,10 @@ def test_isolating_the_load_points_elements_moves_the_force_to_their_particles(t
     xa, ua, _ = run_time.pd_fields()
     xb, ub, _ = up_front.pd_fields()
     assert np.allclose(xa, xb) and np.allclose(ua, ub, rtol=0.0, atol=1e-9 * np.abs(ub).max())
-    # observation control of a force that PD particles would share: refused, naming the key
+    # the explicit scheme's feedback on a force that PD particles would share: refused, naming the key
     bad = text.replace("box = [0.06, 0.0, 0.13, 0.07]", both).replace(
-        "increment = 100.0", "displacement_increment = 1e-7\ncontrol = \"cmod\"")
+        "increment = 100.0", "displacement_increment = 1e-7\ncontrol = \"cmod\"").replace(
+        'scheme = "quasistatic"', 'scheme = "explicit"')
     deck = tmp_path / "bad.toml"
     deck.write_text(bad)
     p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")

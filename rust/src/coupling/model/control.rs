@@ -177,7 +177,7 @@ impl Model {
             if regions {
                 let n = self.master.step_count();
                 let others = std::mem::replace(&mut self.fext, unit);
-                let one = self.master_solve(n, false);
+                let one = self.master_solve(n, false, None);
                 self.fext = others;
                 match one? {
                     Some((d, _)) => d,

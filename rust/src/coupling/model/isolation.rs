@@ -272,10 +272,14 @@ impl Model {
         self.master.set_forces_on_particles(&on)
     }
 
-    /// Master nodes of the observation-controlled load without a plate: adaptive NSM keeps
-    /// their elements linear (the controlled force cannot be shared by PD particles yet).
+    /// Master nodes of the observation-controlled load without a plate in the explicit scheme:
+    /// adaptive NSM keeps their elements linear (its feedback cannot drive a force shared by PD
+    /// particles).
     fn controlled_force_nodes(&self) -> Vec<bool> {
         let mut out = vec![false; self.master.mesh().n_nodes()];
+        if self.is_quasistatic() {
+            return out;
+        }
         let forces = self.master.loads().iter();
         for l in forces.filter(|l| l.is_observation() && !l.plate) {
             for &n in &l.nodes {
@@ -333,12 +337,12 @@ impl Model {
                     mesh.nodes()[n]
                 )));
             }
-            if !l.plate && l.is_observation() {
+            if !l.plate && l.is_observation() && !self.is_quasistatic() {
                 return Err(Error::Unsupported(format!(
                     "load[{k}].control: the controlled force on master node {n} at {:?} lies \
-                     inside a PD region, where it would be shared by PD particles; observation \
-                     control needs it on a linear element or through a rigid plate: set \
-                     load[{k}].plate = true",
+                     inside a PD region, where it would be shared by PD particles; the explicit \
+                     scheme's feedback needs it on a linear element or through a rigid plate: set \
+                     load[{k}].plate = true, or use the quasi-static scheme",
                     mesh.nodes()[n]
                 )));
             }

@@ -348,7 +348,7 @@ impl Model {
     /// system is not positive definite (a mechanism: the structure came apart). DOFs without
     /// stiffness (nodes of replaced elements only, which no embedded particle follows) stay at 0.
     fn master_equilibrium(&self, n: u64) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
-        self.master_solve(n, true)
+        self.master_solve(n, true, None)
     }
 
     /// The equilibrium of a level at the load of step `n`: [`Model::master_equilibrium`], or
@@ -377,12 +377,15 @@ impl Model {
         let target = self.master.load_magnitude(n);
         self.master.set_controlled_force(0.0)?;
         self.master.external_force(n, &mut self.fext);
-        let Some((d0, r0)) = self.master_solve(n, true)? else {
+        self.set_particle_loads(n)?;
+        let Some((d0, r0)) = self.master_solve(n, true, None)? else {
             return Ok(None);
         };
+        // The controlled load at unit force: its share on master nodes, and the share that PD
+        // particles carry (docs/physics.md §5.11).
         let unit = self.master.unit_force(0);
         let others = std::mem::replace(&mut self.fext, unit);
-        let one = self.master_solve(n, false);
+        let one = self.master_solve(n, false, Some(0));
         self.fext = others;
         let Some((d1, r1)) = one? else {
             return Ok(None);
@@ -390,6 +393,7 @@ impl Model {
         let combine =
             |lam: f64| -> Vec<f64> { d0.iter().zip(&d1).map(|(a, b)| a + lam * b).collect() };
         let o0 = self.observe_state(&d0, &obs)?;
+        self.set_controlled_particle_loads(n, 1.0)?;
         let slope = self.observe_state(&combine(1.0), &obs)? - o0;
         if !(slope.is_finite() && slope != 0.0) {
             return Err(Error::Instability {
@@ -403,15 +407,22 @@ impl Model {
         let (mut lam, mut o) = (0.0, o0);
         for _ in 0..4 {
             lam += (target - o) / slope;
+            self.set_controlled_particle_loads(n, lam)?;
             o = self.observe_state(&combine(lam), &obs)?;
             if (o - target).abs() <= 1e-12 * target.abs().max(f64::MIN_POSITIVE) {
                 break;
             }
         }
-        self.master.set_controlled_force(lam)?;
+        self.set_controlled_particle_loads(n, lam)?;
         self.master.external_force(n, &mut self.fext);
         let r: Vec<f64> = r0.iter().zip(&r1).map(|(a, b)| a + lam * b).collect();
         Ok(Some((combine(lam), r)))
+    }
+
+    /// The controlled force at `lam` (N), also on the PD particles that share it.
+    fn set_controlled_particle_loads(&mut self, n: u64, lam: f64) -> Result<()> {
+        self.master.set_controlled_force(lam)?;
+        self.set_particle_loads(n)
     }
 
     /// The observation `obs` with the master at `d` and the bodies written at it.
@@ -427,12 +438,14 @@ impl Model {
     }
 
     /// [`Model::master_equilibrium`] with the prescribed displacements of step `n` and the
-    /// forces shared by PD particles or, if not `prescribed`, with both at zero (the response
-    /// to the loads in `fext` alone).
+    /// forces shared by PD particles at their magnitudes or, if not `prescribed`, with both at
+    /// zero (the response to the loads in `fext` alone) but for load `unit`'s shares on PD
+    /// particles at unit magnitude (the unit response of a controlled load).
     pub(super) fn master_solve(
         &self,
         n: u64,
         prescribed: bool,
+        unit: Option<usize>,
     ) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
         let nd = self.master.n_dofs();
         let mut entries: Vec<(usize, usize, f64)> = Vec::new();
@@ -457,10 +470,18 @@ impl Model {
             let (nodes, _) = s.contribution();
             let dof = |k: usize| 2 * nodes[k / 2] + k % 2;
             let nc = 2 * nodes.len();
-            let (_, lam) = s.particle_loads();
-            if prescribed && !lam.is_empty() {
+            let (loads, magnitudes) = s.particle_loads();
+            let lam: Vec<f64> = if prescribed {
+                magnitudes.to_vec()
+            } else {
+                loads
+                    .iter()
+                    .map(|l| if Some(l.load) == unit { 1.0 } else { 0.0 })
+                    .collect()
+            };
+            if lam.iter().any(|&v| v != 0.0) {
                 let mut cols = vec![0.0; nc];
-                cols.extend_from_slice(lam);
+                cols.extend_from_slice(&lam);
                 let mut fl = vec![0.0; nc];
                 region.add_boundary_forces(&cols, &mut fl);
                 for (k, v) in fl.into_iter().enumerate() {
