@@ -82,8 +82,10 @@ fn model(solver: Solver) -> Model {
     Model::new(m, options, vec![col1, mid]).unwrap()
 }
 
-/// The run: 300 steps, a large region isolated at x = 0.75..0.95 (it outweighs the others, so
-/// the assignment changes), 300 more. Returns the final state and the owners seen.
+/// The run: 300 steps, a large region isolated at x = 0.75..1 (it outweighs the others, so the
+/// assignment changes; it takes the tip node, whose force its particles then share, docs/
+/// physics.md §5.11: their displacement and work travel with the exchange), 300 more. Returns
+/// the final state and the owners seen.
 fn scenario(mut m: Model) -> (ModelState, Vec<Vec<usize>>) {
     let mut owners = Vec::new();
     m.advance(300, StopAt::MaxSteps).unwrap();
@@ -91,10 +93,14 @@ fn scenario(mut m: Model) -> (ModelState, Vec<Vec<usize>>) {
     let far = m
         .master()
         .mesh()
-        .elements_in_box([0.75, 0.0, 0.95, 0.2], 1e-9);
+        .elements_in_box([0.75, 0.0, 1.0, 0.2], 1e-9);
     assert!(m.isolate(&far).unwrap() > 0);
+    assert!(m
+        .master()
+        .forces_on_particles(m.master().loads()[0].nodes[0]));
     m.advance(300, StopAt::MaxSteps).unwrap();
     owners.push(m.substructure_owners());
+    assert!(m.loaded_displacement() > 0.0);
     (m.state(), owners)
 }
 
