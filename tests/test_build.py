@@ -45,13 +45,12 @@ def test_groups_become_the_nodes_of_the_file(tmp_path: Path):
 
 
 def test_core_message_names_the_files_node_tag(tmp_path: Path):
-    # the tip node lies in the predefined substructure, and a gauge controls its force without a
-    # plate: the core refuses it by its 0-based master id, the message reaching the user names the
-    # node by its Gmsh tag
+    # the tip node lies in the predefined substructure of pdfem, and a plate loads it: the core
+    # refuses it (no master DOF there) by its 0-based master id, the message reaching the user
+    # names the node by its Gmsh tag
     msh41(tmp_path / "cantilever.msh")
-    text = DECK.format(x0=0.75).replace("increment = 0.5", 'displacement_increment = 1e-7\ncontrol = "tip"')
-    text += '[[observe]]\nname = "tip"\nfrom = [1.0, 0.1]\ndirection = [0.0, -1.0]\n'
-    deck = parse_deck(text, source="d.toml", base_dir=tmp_path)
+    text = DECK.format(x0=0.75).replace("increment = 0.5", "increment = 0.5\nplate = true")
+    deck = parse_deck(text.replace('method = "nsm"', 'method = "pdfem"'), source="d.toml", base_dir=tmp_path)
     k = int(deck.select_nodes(deck.load[0])[0])
     assert k != NODE_TAG0 + TIP
     with pytest.raises(UnsupportedError) as info:

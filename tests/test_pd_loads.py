@@ -271,12 +271,11 @@ def test_a_gauge_controls_a_force_shared_by_nsm_particles(tmp_path: Path):
     assert s["final_load"] == pytest.approx(5000.0, rel=1e-6)
 
 
-def test_isolating_the_load_points_elements_moves_the_force_to_their_particles(tmp_path: Path):
+def test_isolating_the_load_points_elements_moves_the_force_to_their_particles():
     """Adaptive NSM with a force at mid-span (docs/physics.md §5.11): the load-point elements
     isolated at run time share the force among the particles within a horizon of the load node
     from then on. The model after isolation equals one whose region holds those elements from
-    the start (1e-9), and the explicit scheme's feedback refuses a controlled force there without
-    a plate."""
+    the start (1e-9)."""
     from pdnsm_rs.build import build_model
     from pdnsm_rs.deck import parse_deck
 
@@ -300,15 +299,6 @@ def test_isolating_the_load_points_elements_moves_the_force_to_their_particles(t
     xa, ua, _ = run_time.pd_fields()
     xb, ub, _ = up_front.pd_fields()
     assert np.allclose(xa, xb) and np.allclose(ua, ub, rtol=0.0, atol=1e-9 * np.abs(ub).max())
-    # the explicit scheme's feedback on a force that PD particles would share: refused, naming the key
-    bad = text.replace("box = [0.06, 0.0, 0.13, 0.07]", both).replace(
-        "increment = 100.0", "displacement_increment = 1e-7\ncontrol = \"cmod\"").replace(
-        'scheme = "quasistatic"', 'scheme = "explicit"')
-    deck = tmp_path / "bad.toml"
-    deck.write_text(bad)
-    p = cli("run", deck, "--out", tmp_path / "bad", "--quiet")
-    assert p.returncode == 2 and "load[0].control" in p.stderr and "plate" in p.stderr, p.stderr
-    assert "Traceback" not in p.stderr
 
 
 @pytest.mark.parametrize("scheme", ["quasistatic", "explicit"])

@@ -853,3 +853,52 @@ fn a_plate_over_master_nodes_moves_them_as_one_and_its_reaction_is_the_force() {
         free.loaded_displacement()
     );
 }
+
+#[test]
+fn explicit_control_of_a_force_shared_by_pd_particles_settles_to_the_static_force() {
+    // Case I with its tip column in PD: the tip force is shared by the particles within a
+    // horizon of the tip node (docs/physics.md §5.11), and the tip deflection is read at the
+    // nearest free particle. Target: the deflection that 1000 N gives in a static level (an
+    // independent solve); the explicit feedback, its compliance from the unit response with the
+    // region's load column, settles to 1000 N (1e-4).
+    use pdnsm::coupling::Observation;
+    let column = in_box([0.95, 0.0, 1.0, 0.2]);
+    let obs = Observation::Deflection {
+        at: [1.0, 0.1],
+        direction: [0.0, -1.0],
+    };
+    let mut forced = Model::new(
+        case1_master(LoadKind::Constant(1000.0)),
+        ModelOptions {
+            scheme: Scheme::Quasistatic,
+            level_steps: 1,
+            ..options_with(Method::Nsm, true)
+        },
+        vec![column.clone()],
+    )
+    .unwrap();
+    forced
+        .advance(1, pdnsm::coupling::StopAt::MaxSteps)
+        .unwrap();
+    let target = forced.observe(&obs).unwrap();
+    let mut m = Model::new(
+        case1_master_with(LoadKind::Constant(target), Control::Observation),
+        ModelOptions {
+            observation: Some(obs),
+            ..options_with(Method::Nsm, true)
+        },
+        vec![column],
+    )
+    .unwrap();
+    assert!(m
+        .master()
+        .forces_on_particles(m.master().loads()[0].nodes[0]));
+    let n = settling_steps(&m, 12.0);
+    m.advance(n, pdnsm::coupling::StopAt::MaxSteps).unwrap();
+    let f = m.load();
+    eprintln!("shared controlled force after {n} steps: {f} N");
+    assert!(
+        (f - 1000.0).abs() < 1e-4 * 1000.0,
+        "force {f} N after {n} steps"
+    );
+}

@@ -592,6 +592,12 @@ impl Substructure {
     /// equilibrium solution G D_b, bit for bit what [`Substructure::sync`] writes; else (ADR, a
     /// detached particle) the body's own.
     pub(crate) fn particle_displacement(&self, p: usize, d: &[f64]) -> [f64; 2] {
+        self.particle_displacement_with(p, d, &self.load_magnitudes)
+    }
+
+    /// [`Substructure::particle_displacement`] with the particle loads at the magnitudes `lam`
+    /// (one per load of [`Substructure::particle_loads`]) instead of the current ones.
+    pub(crate) fn particle_displacement_with(&self, p: usize, d: &[f64], lam: &[f64]) -> [f64; 2] {
         let Some((gx, gy)) = self.region.as_ref().and_then(|r| r.g_rows(p)) else {
             return self.body.displacement(p);
         };
@@ -600,7 +606,7 @@ impl Substructure {
             if k < nb {
                 d[2 * self.nodes[k / 2] + k % 2]
             } else {
-                self.load_magnitudes[k - nb]
+                lam[k - nb]
             }
         };
         let ux = gx.iter().enumerate().map(|(k, g)| g * col(k)).sum();
@@ -642,6 +648,15 @@ impl Substructure {
             }
         }
         self.body.set_external_forces(&f)
+    }
+
+    /// The magnitudes of the particle loads with deck load `k` at 1 and the others at 0 (a
+    /// unit response).
+    pub(crate) fn unit_magnitudes(&self, k: usize) -> Vec<f64> {
+        self.loads
+            .iter()
+            .map(|l| if l.load == k { 1.0 } else { 0.0 })
+            .collect()
     }
 
     /// The particle loads and their current magnitudes (N).

@@ -508,6 +508,20 @@ impl Master {
         out
     }
 
+    /// [`Master::unit_force`] on all of the load's nodes, those whose forces go to PD
+    /// particles included (the master's own estimate of the load's response).
+    pub fn unit_force_on_nodes(&self, k: usize) -> Vec<f64> {
+        let mut out = vec![0.0; self.n_dofs()];
+        if let Some(load) = self.loads.get(k) {
+            let per_node = 1.0 / load.nodes.len() as f64;
+            for &n in &load.nodes {
+                out[2 * n] += per_node * load.direction[0];
+                out[2 * n + 1] += per_node * load.direction[1];
+            }
+        }
+        out
+    }
+
     /// The prescribed DOFs with their values at step n: (dof, D_dof).
     pub fn prescribed_values(&self, step: u64) -> Vec<(usize, f64)> {
         self.prescribed

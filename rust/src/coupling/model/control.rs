@@ -171,13 +171,19 @@ impl Model {
             return Ok(());
         };
         let (obs, probes) = (fb.obs, fb.probes);
-        let unit = self.master.unit_force(0);
         let regions = self.subs.iter().any(|s| s.region().is_some());
+        // The controlled load at unit force: with regions its shares on PD particles are their
+        // load columns (docs/physics.md §5.11); under ADR the master's K carries it all.
+        let unit = if regions {
+            self.master.unit_force(0)
+        } else {
+            self.master.unit_force_on_nodes(0)
+        };
         let d1 =
             if regions {
                 let n = self.master.step_count();
                 let others = std::mem::replace(&mut self.fext, unit);
-                let one = self.master_solve(n, false, None);
+                let one = self.master_solve(n, false, Some(0));
                 self.fext = others;
                 match one? {
                     Some((d, _)) => d,
@@ -198,7 +204,10 @@ impl Model {
                 Some(Probe {
                     particle: Some((k, q)),
                     ..
-                }) if regions => self.subs[*k].particle_displacement(*q, &d1),
+                }) if regions => {
+                    let s = &self.subs[*k];
+                    s.particle_displacement_with(*q, &d1, &s.unit_magnitudes(0))
+                }
                 Some(p) => p.master_displacement(&d1),
                 None => [0.0; 2],
             }

@@ -219,8 +219,8 @@ impl Model {
     }
 
     /// The forces on the nodes of `elements` that act on PD particles once `elements` are
-    /// replaced (docs/physics.md §5.11): every force without `plate` (force control; the
-    /// observation-controlled load is refused there, `check_loads_outside_regions`) on a node
+    /// replaced (docs/physics.md §5.11): every force without `plate` (force or observation
+    /// control) on a node
     /// that no linear element outside `elements` carries, as (node, deck load, the load's
     /// force on the node per unit magnitude).
     pub(super) fn loaded_nodes(&self, elements: &[usize]) -> Vec<(usize, usize, [f64; 2])> {
@@ -272,23 +272,6 @@ impl Model {
         self.master.set_forces_on_particles(&on)
     }
 
-    /// Master nodes of the observation-controlled load without a plate in the explicit scheme:
-    /// adaptive NSM keeps their elements linear (its feedback cannot drive a force shared by PD
-    /// particles).
-    fn controlled_force_nodes(&self) -> Vec<bool> {
-        let mut out = vec![false; self.master.mesh().n_nodes()];
-        if self.is_quasistatic() {
-            return out;
-        }
-        let forces = self.master.loads().iter();
-        for l in forces.filter(|l| l.is_observation() && !l.plate) {
-            for &n in &l.nodes {
-                out[n] = true;
-            }
-        }
-        out
-    }
-
     /// Per master node: whether a support fixes it other than as part of a fully clamped
     /// boundary edge (which the PD bodies' clamp layers hold): a point or roller support, held
     /// on PD particles where no linear element carries it (docs/physics.md §5.11).
@@ -312,9 +295,9 @@ impl Model {
     /// Where a force acts on a master node that no linear element carries (docs/physics.md
     /// §5.11): shared in equal parts by the PD particles within a horizon of the node, or with
     /// `plate` through a rigid plate moving with the node (a plate over several nodes ties
-    /// them, [`crate::fe::Master::check_plates`]). Refused: the controlled load of observation
-    /// control there without a plate, and a plate there with `pdfem` (its master has no DOF
-    /// there). With `fullpd` every load and support acts on particles (`build_fullpd`).
+    /// them, [`crate::fe::Master::check_plates`]). Refused: a plate there with `pdfem` (its
+    /// master has no DOF there). With `fullpd` every load and support acts on particles
+    /// (`build_fullpd`).
     pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
         if matches!(self.options.method, Method::Fe | Method::FullPd) {
             return Ok(());
@@ -334,15 +317,6 @@ impl Model {
                      region of method pdfem, whose master has no DOF there to carry the \
                      force (its elements are removed); use method nsm, or prescribe the \
                      displacement",
-                    mesh.nodes()[n]
-                )));
-            }
-            if !l.plate && l.is_observation() && !self.is_quasistatic() {
-                return Err(Error::Unsupported(format!(
-                    "load[{k}].control: the controlled force on master node {n} at {:?} lies \
-                     inside a PD region, where it would be shared by PD particles; the explicit \
-                     scheme's feedback needs it on a linear element or through a rigid plate: set \
-                     load[{k}].plate = true, or use the quasi-static scheme",
                     mesh.nodes()[n]
                 )));
             }
@@ -369,9 +343,7 @@ impl Model {
     ///
     /// A load or a support on an isolated element's node moves to the particles near the node
     /// once no linear element carries it (docs/physics.md §5.11), and never back: a force is
-    /// shared by them, a support or a prescribed displacement holds them. Elements with a node
-    /// of the observation-controlled force (without a plate) stay linear (they are skipped):
-    /// that force needs a linear element or a plate (see `check_loads_outside_regions`).
+    /// shared by them, a support or a prescribed displacement holds them.
     pub fn isolate(&mut self, elements: &[usize]) -> Result<usize> {
         if self.options.method != Method::Nsm {
             return Err(Error::Unsupported(format!(
@@ -380,7 +352,6 @@ impl Model {
             )));
         }
         let n_el = self.master.mesh().n_elements();
-        let loaded = self.controlled_force_nodes();
         let mut new: BTreeSet<usize> = BTreeSet::new();
         for &e in elements {
             if e >= n_el {
@@ -388,8 +359,7 @@ impl Model {
                     "element {e} does not exist (the mesh has {n_el} elements)"
                 )));
             }
-            let carries_load = self.master.mesh().elements()[e].iter().any(|&n| loaded[n]);
-            if !self.replaced[e] && !carries_load {
+            if !self.replaced[e] {
                 new.insert(e);
             }
         }

@@ -470,14 +470,10 @@ impl Model {
             let (nodes, _) = s.contribution();
             let dof = |k: usize| 2 * nodes[k / 2] + k % 2;
             let nc = 2 * nodes.len();
-            let (loads, magnitudes) = s.particle_loads();
-            let lam: Vec<f64> = if prescribed {
-                magnitudes.to_vec()
-            } else {
-                loads
-                    .iter()
-                    .map(|l| if Some(l.load) == unit { 1.0 } else { 0.0 })
-                    .collect()
+            let lam: Vec<f64> = match (prescribed, unit) {
+                (true, _) => s.particle_loads().1.to_vec(),
+                (false, Some(k)) => s.unit_magnitudes(k),
+                (false, None) => Vec::new(),
             };
             if lam.iter().any(|&v| v != 0.0) {
                 let mut cols = vec![0.0; nc];
