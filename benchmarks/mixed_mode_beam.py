@@ -5,6 +5,8 @@ other, and the load-CMOD figure with the band drawn.
     python benchmarks/mixed_mode_beam.py [--figure docs/figures/mixed_mode_beam.png]   # ~5-10 min
     python benchmarks/mixed_mode_beam.py --smoke                                        # ~20 s
     python benchmarks/mixed_mode_beam.py --only nsm_bilinear --levels 260               # softening bonds
+    python benchmarks/mixed_mode_beam.py --only nsm,nsm_explicit_equilibrium,nsm_explicit_adr \
+        --explicit-rates 1e-8,3e-9,1e-9,3e-10                                          # both solvers
 
 Variants (each a `pdnsm run` of the example with some keys changed, in a child process):
 
@@ -25,7 +27,19 @@ Variants (each a `pdnsm run` of the example with some keys changed, in a child p
 - ``nsm_pd_supports_cmod``: the same controlled by its CMOD, the load a force through a rigid
   plate (``plate = true``) on the load point's particles;
 - ``fullpd``: full PD over the beam, its pin, roller and load point held on the particles within
-  a horizon of their nodes (docs/physics.md §5.11).
+  a horizon of their nodes (docs/physics.md §5.11);
+- ``nsm_levels_1e-7``: the example on levels of 1e-7 m instead of 3e-7 m (the quasi-static peak
+  is the last level that holds, so finer levels bracket the equilibrium peak more tightly);
+- ``nsm_explicit_equilibrium``, ``nsm_explicit_adr``, ``pdfem_explicit_equilibrium``: the explicit
+  scheme (``analysis.scheme = "explicit"``, the default damping 2 omega_1) with the load point
+  pushed down by ``--explicit-rates`` m per master step (default 1e-9: 259 first periods to the
+  quasi-static peak, docs/validation.md §9.4), the substructure at equilibrium every step or the
+  paper's one ADR iteration per step; ``nsm_explicit_adr_converged``: ADR iterated every step to
+  ``adr_tolerance = 1e-3`` (at most 300 iterations, docs/physics.md §5.5). With several rates
+  every explicit variant runs at each, and the report adds, per variant, the straight line
+  through the two slowest rates' peaks taken to rate 0 (an extrapolation, labelled so).
+  ``--cost-steps N`` instead runs each explicit variant for N steps only (before the first
+  bond breaks at the default rate) and reports its run loop's time per master step.
 
 The tests' band of peak loads, 4.89-5.41 kN, is the envelope of the experimental load-CMOD curves of
 Garcia-Alvarez, Gettu & Carol (2012, Sadhana 37(1) 187-205), typed in here from the paper.
@@ -58,9 +72,49 @@ HAS_BILINEAR = "peridynamics.bond_law" in DECK_KEYS
 CMOD_LOAD = {"box": [0.125, 0.08, 0.125, 0.08], "direction": [0.0, -1.0], "displacement_increment": 1e-7,
              "control": "cmod"}
 
+#: The explicit variants' load-point rate (m per master step) unless ``--explicit-rates`` says
+#: otherwise: 1e-9 m at dt = 1.398e-6 s is 0.72 mm/s, 106,500 steps (259 first periods) to the
+#: quasi-static peak's 1.065e-4 m (docs/validation.md §9.4).
+EXPLICIT_RATE = 1e-9
 
-def variants(smoke: bool) -> dict[str, dict]:
-    """Deck changes of every variant, by name."""
+#: The explicit variants' travel of the load point (m) before ``max_steps`` stops them: past the
+#: example's 0.18 mm, since a slow ADR region peaks later (docs/validation.md §9.4).
+EXPLICIT_TRAVEL = 3e-4
+
+#: The explicit variants' record interval as travel of the load point (m): the quasi-static levels'.
+EXPLICIT_RECORD = 3e-7
+
+#: The explicit variants by name: method, solver and further [peridynamics] keys.
+EXPLICIT = {
+    "nsm_explicit_equilibrium": ("nsm", "equilibrium", {}),
+    "nsm_explicit_adr": ("nsm", "adr", {}),
+    "nsm_explicit_adr_converged": ("nsm", "adr", {"adr_tolerance": 1e-3, "adr_max_iterations": 300}),
+    "pdfem_explicit_equilibrium": ("pdfem", "equilibrium", {}),
+}
+
+
+def explicit_changes(name: str, rate: float, steps: Optional[int] = None) -> dict:
+    """Deck changes of explicit variant ``name`` at ``rate`` m per master step: the example's load
+    point pushed down by ``rate`` every step to ``EXPLICIT_TRAVEL`` (or for ``steps`` steps), a
+    record every ``EXPLICIT_RECORD`` of travel."""
+    method, solver, pd = EXPLICIT[name]
+    load = {"box": [0.125, 0.08, 0.125, 0.08], "direction": [0.0, -1.0], "displacement_increment": rate}
+    return {
+        "load": [load],
+        "peridynamics": {"solver": solver, **pd},
+        "analysis": {
+            "method": method,
+            "scheme": "explicit",
+            "max_steps": steps or int(round(EXPLICIT_TRAVEL / rate)),
+            "record_every": max(1, int(round(EXPLICIT_RECORD / rate))) if steps is None else steps,
+        },
+    }
+
+
+def variants(smoke: bool, rates: tuple[float, ...] = (EXPLICIT_RATE,),
+             cost_steps: Optional[int] = None) -> dict[str, dict]:
+    """Deck changes of every variant, by name (explicit variants once per rate, named
+    ``NAME@RATE`` when there are several rates)."""
     notch_only = [{"box": [0.0625, 0.0, 0.0875, 0.02]}]
     v: dict[str, dict] = {
         "nsm": {},
@@ -88,7 +142,14 @@ def variants(smoke: bool) -> dict[str, dict]:
                                                   {"box": [0.2125, 0.0, 0.2375, 0.02]}],
                                  "load": [dict(CMOD_LOAD, plate=True)], "analysis": {"max_steps": 3000}},
         "fullpd": {"analysis": {"method": "fullpd"}},
+        "nsm_levels_1e-7": {"load": [{"box": [0.125, 0.08, 0.125, 0.08], "direction": [0.0, -1.0],
+                                      "displacement_increment": 1e-7}],
+                            "analysis": {"max_steps": 1800}},
     }
+    for name in EXPLICIT:
+        for rate in rates:
+            key = name if len(rates) == 1 else f"{name}@{rate:g}"
+            v[key] = explicit_changes(name, rate, cost_steps)
     if HAS_BILINEAR:
         soft = {"bond_law": "bilinear", "tensile_strength": 3.5e6}
         for name in ("nsm", "pdfem", "nsm_adaptive", "nsm_cmod", "nsm_pd_supports", "fullpd"):
@@ -130,6 +191,34 @@ def run_variant(name: str, changes: dict, where: Path) -> dict[str, Any]:
     row: dict[str, Any] = {"variant": name, "wall_s": r["wall_s"], "max_rss_mb": r.get("max_rss_mb")}
     s = json.loads((out / "summary.json").read_text())
     h = read_history(out)
+    a = d["analysis"]
+    if a.get("scheme", "explicit") == "explicit":
+        # the explicit scheme's settings and what they mean for this beam: the default damping is
+        # 2 omega_1 (docs/physics.md §5.2), so the first period is 4 pi / alpha
+        rate = d["load"][0]["displacement_increment"]
+        row.update(
+            scheme="explicit",
+            solver=s["solver"],
+            rate_m_per_step=rate,
+            time_step=s["time_step"],
+            damping=s["damping"],
+            first_period_steps=4.0 * np.pi / s["damping"] / s["time_step"] if "damping" not in a else None,
+            loop_s=s["wall_time_s"],
+            loop_us_per_step=1e6 * s["wall_time_s"] / max(1, s["steps"]),
+            broken_bonds=s["broken_bonds"],
+            substructure_residual_max=s.get("substructure_residual_max"),
+            elastic_limit_load=s.get("elastic_limit_load"),
+            load_drop_load=s.get("load_drop_load"),
+        )
+        if s["peak"] is not None:
+            # summary.json's peak observations are the record's after the peak, where a running
+            # crack may already have opened the notch: the last record at or before it instead
+            k = np.flatnonzero(h["step"] <= s["peak"]["step"])
+            if len(k):
+                row["cmod_record_before_peak"] = float(h["cmod"][k[-1]])
+                row["step_record_before_peak"] = int(h["step"][k[-1]])
+    else:
+        row.update(scheme=a.get("scheme", "explicit"), solver=s["solver"], loop_s=s["wall_time_s"])
     row.update(
         peak_load=s["peak_load"],
         peak_displacement=s["peak_displacement"],
@@ -206,14 +295,22 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true", help="one short run (for the test suite)")
     ap.add_argument("--only", help="comma-separated variant names")
     ap.add_argument("--figure", type=Path, help="write the load-CMOD figure here")
-    ap.add_argument("--levels", type=int, help="analysis.max_steps of every variant (levels of the quasi-static scheme)")
+    ap.add_argument("--levels", type=int,
+                    help="analysis.max_steps of every quasi-static variant (its levels; explicit variants keep theirs)")
+    ap.add_argument("--explicit-rates", default=str(EXPLICIT_RATE),
+                    help="comma-separated load-point rates (m per master step) of the explicit variants")
+    ap.add_argument("--cost-steps", type=int,
+                    help="run the explicit variants for this many steps only (cost per step)")
     args = ap.parse_args()
-    vs = variants(args.smoke)
+    rates = tuple(float(x) for x in args.explicit_rates.split(","))
+    vs = variants(args.smoke, rates, args.cost_steps)
     if args.levels:
         for ch in vs.values():
-            ch.setdefault("analysis", {})["max_steps"] = args.levels
+            if ch.get("analysis", {}).get("scheme") != "explicit":
+                ch.setdefault("analysis", {})["max_steps"] = args.levels
     if args.only:
-        vs = {k: v for k, v in vs.items() if k in args.only.split(",")}
+        only = args.only.split(",")
+        vs = {k: v for k, v in vs.items() if k in only or k.split("@")[0] in only}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, ch in vs.items():
@@ -233,6 +330,12 @@ def main() -> None:
                 r[f"crack_within_horizon_{when}"] = near_fraction(
                     r["_cracked"][when], ref["_cracked"][when], delta
                 )
+    # every peak against the equilibrium reference of its bond law (the quasi-static NSM run)
+    for r in rows:
+        law = "_bilinear" if r["variant"].endswith("_bilinear") else ""
+        ref = next((q for q in rows if q["variant"] == f"nsm{law}" and q.get("peak_load")), None)
+        if ref is not None and r.get("peak_load") and args.cost_steps is None:
+            r["peak_vs_nsm_quasistatic"] = r["peak_load"] / ref["peak_load"] - 1.0
     if args.figure:
         figure(rows, args.figure)
     emit(
@@ -242,8 +345,40 @@ def main() -> None:
             "band_N": list(BAND),
             "source": "Garcia-Alvarez, Gettu & Carol (2012), Sadhana 37(1) 187-205",
             "rows": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows],
+            "explicit_extrapolation": None if args.cost_steps else extrapolate(rows),
         }
     )
+
+
+def extrapolate(rows: list[dict]) -> dict[str, dict]:
+    """Per explicit variant run at two rates or more: the straight line through the peaks (and
+    first failures) of its two slowest rates, taken to rate 0. An extrapolation, not a run: the
+    excess over equilibrium is linear in the rate where the damping's drag and the first mode's lag
+    make it (both proportional to the load point's velocity); where it is not, the two slowest
+    rates' line says how far from linear the variant is (docs/validation.md §9.4)."""
+    out: dict[str, dict] = {}
+    for name in EXPLICIT:
+        rs = sorted((r for r in rows if r["variant"].split("@")[0] == name and r.get("peak_load")
+                     and r.get("rate_m_per_step")), key=lambda r: r["rate_m_per_step"])
+        if len(rs) < 2:
+            continue
+        (r0, r1) = rs[0], rs[1]
+        x0, x1 = r0["rate_m_per_step"], r1["rate_m_per_step"]
+
+        def at_zero(key: str) -> Optional[float]:
+            y0, y1 = r0.get(key), r1.get(key)
+            if y0 is None or y1 is None:
+                return None
+            return y0 - (y1 - y0) / (x1 - x0) * x0
+
+        out[name] = {
+            "rates": [x0, x1],
+            "peak_load_at_rate_0": at_zero("peak_load"),
+            "peak_displacement_at_rate_0": at_zero("peak_displacement"),
+            "first_failure_load_at_rate_0": at_zero("first_failure_load"),
+            "peak_slope_N_per_m_per_step": (r1["peak_load"] - r0["peak_load"]) / (x1 - x0),
+        }
+    return out
 
 
 if __name__ == "__main__":
