@@ -133,3 +133,42 @@ def test_mixed_mode_beam_example_nsm_equals_pdfem_at_equilibrium(tmp_path: Path)
     # a level carries the displacement of the step before its record: records 0 and 1 are at rest
     assert s["control"] == "displacement" and np.all(a["cmod"][2:] > 0) and np.all(np.diff(a["load"][1:]) > 0)
     assert (tmp_path / "nsm" / "load_cmod.png").stat().st_size > 10_000
+
+
+def test_mixed_mode_beam_explicit_at_equilibrium_breaks_where_the_quasistatic_scheme_does(tmp_path: Path):
+    """examples/mixed_mode_beam.toml at 2.5 mm spacing (1016 particles), brittle bonds: the explicit
+    scheme with the substructure at equilibrium every step, its load point pushed down 3e-9 m per
+    step (~250 first periods to the crack), against the quasi-static scheme on 3e-7 m levels
+    (docs/validation.md §9.4). A quasi-static event carries the reaction of the last level that held,
+    so the equilibrium load of the first bond break, and of the crack forming (the peak), lies in
+    [that reaction, that reaction + one level's load increment]. The explicit reaction adds the drag
+    of the mass-proportional damping, positive and at most alpha * M * v (every node's damping force
+    alpha m_i v_i, no node faster than the load point on a quasi-static ramp; M the beam's mass).
+    So the explicit first failure and crack formation lie in [quasi-static, quasi-static + level +
+    alpha M v]; the paper's one ADR iteration per step leaves this window at such a rate (§9.4)."""
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text()
+    text = text.replace("spacing = 0.00125 ", "spacing = 0.0025 ").replace("horizon = 0.00375 ", "horizon = 0.0075 ")
+    assert "spacing = 0.0025 " in text and "horizon = 0.0075 " in text
+
+    def deck(name: str, scheme: str, rate: float, steps: int, record: int) -> Path:
+        t = text.replace('scheme = "quasistatic"', f'scheme = "{scheme}"')
+        t = t.replace("displacement_increment = 3e-7", f"displacement_increment = {rate!r}")
+        t = re.sub(r"(?m)^max_steps\s*=.*$", f"max_steps = {steps}", t)
+        t = re.sub(r"(?m)^record_every\s*=.*$", f"record_every = {record}", t)
+        t = t.replace("plots = true", "plots = false")
+        p = tmp_path / f"{name}.toml"
+        p.write_text(t)
+        return p
+
+    # the quasi-static crack forms at level 349 on this deck; explicit: to 1.08e-4 m, past the window
+    qs = run_cli(deck("qs", "quasistatic", 3e-7, 352, 1), tmp_path / "qs")
+    rate = 3e-9
+    ex = run_cli(deck("ex", "explicit", rate, 36_000, 4000), tmp_path / "ex")
+    assert qs["scheme"] == "quasistatic" and ex["scheme"] == "explicit" and ex["solver"] == "equilibrium"
+    h = np.genfromtxt(tmp_path / "qs" / "history.csv", delimiter=",", names=True)
+    level = float(np.max(np.diff(h["load"][: int(np.argmax(h["load"])) + 1])))  # one level's increment, elastic
+    mass = 2346.0 * 0.25 * 0.08 * 0.05
+    drag = ex["damping"] * mass * rate / ex["time_step"]
+    assert 0.0 < level < 0.005 * qs["peak_load"] and 0.0 < drag < 0.01 * qs["peak_load"]
+    for q, e in ((qs["first_failure_load"], ex["first_failure_load"]), (qs["peak_load"], ex["elastic_limit_load"])):
+        assert e is not None and q <= e <= q + level + drag, (q, e, level, drag)
