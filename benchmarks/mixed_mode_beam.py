@@ -185,7 +185,8 @@ def run_variant(name: str, changes: dict, where: Path) -> dict[str, Any]:
                     "peak_load": float(h["load"][k]),
                     "peak_cmod": float(h["cmod"][k]),
                     "records": int(len(h["load"])),
-                    "_curve": {"cmod": h["cmod"].tolist(), "load": h["load"].tolist()},
+                    "_curve": {"cmod": h["cmod"].tolist(), "load": h["load"].tolist(),
+                               "displacement": h["displacement"].tolist()},
                 }
         return {"variant": name, "refused": why}
     row: dict[str, Any] = {"variant": name, "wall_s": r["wall_s"], "max_rss_mb": r.get("max_rss_mb")}
@@ -232,7 +233,8 @@ def run_variant(name: str, changes: dict, where: Path) -> dict[str, Any]:
         off_band=None if s["peak_load"] is None else band_distance(s["peak_load"]),
     )
     snaps = read_snapshots(out)
-    row["_curve"] = {"cmod": h["cmod"].tolist(), "load": h["load"].tolist()}
+    row["_curve"] = {"cmod": h["cmod"].tolist(), "load": h["load"].tolist(),
+                     "displacement": h["displacement"].tolist()}
     if snaps is not None and s["peak"] is not None:
         k_peak = int(np.argmin(abs(snaps["step"] - s["peak"]["record_step"])))
         row["_cracked"] = {
@@ -265,7 +267,9 @@ def near_fraction(a: list, b: list, radius: float) -> Optional[float]:
     return float(np.mean(d <= radius * (1 + 1e-9)))
 
 
-def figure(rows: list[dict], path: Path) -> None:
+def figure(rows: list[dict], path: Path, axis: str = "cmod") -> None:
+    """The load of every row against its CMOD (``axis = "cmod"``) or its load-point displacement
+    (``"displacement"``), with the tests' band."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -275,11 +279,11 @@ def figure(rows: list[dict], path: Path) -> None:
     ax.axhspan(BAND[0] / 1e3, BAND[1] / 1e3, color="0.85", label="tests' peak loads, 4.89-5.41 kN [GGC12]")
     for r in rows:
         c = r.get("_curve")
-        if c:
-            ax.plot(np.asarray(c["cmod"]) * 1e3, np.asarray(c["load"]) / 1e3, lw=1.2, label=r["variant"])
-    ax.set_xlabel("CMOD (mm)")
+        if c and c.get(axis) is not None:
+            ax.plot(np.asarray(c[axis]) * 1e3, np.asarray(c["load"]) / 1e3, lw=1.2, label=r["variant"])
+    ax.set_xlabel("CMOD (mm)" if axis == "cmod" else "load-point displacement (mm)")
     ax.set_ylabel("load (kN)")
-    ax.set_title("Mixed-mode beam: load against CMOD")
+    ax.set_title(f"Mixed-mode beam: load against {'CMOD' if axis == 'cmod' else 'load-point displacement'}")
     ax.set_xlim(left=0.0)
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)
@@ -295,6 +299,8 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true", help="one short run (for the test suite)")
     ap.add_argument("--only", help="comma-separated variant names")
     ap.add_argument("--figure", type=Path, help="write the load-CMOD figure here")
+    ap.add_argument("--figure-displacement", type=Path,
+                    help="write the load against load-point displacement figure here")
     ap.add_argument("--levels", type=int,
                     help="analysis.max_steps of every quasi-static variant (its levels; explicit variants keep theirs)")
     ap.add_argument("--explicit-rates", default=str(EXPLICIT_RATE),
@@ -338,6 +344,8 @@ def main() -> None:
             r["peak_vs_nsm_quasistatic"] = r["peak_load"] / ref["peak_load"] - 1.0
     if args.figure:
         figure(rows, args.figure)
+    if args.figure_displacement:
+        figure(rows, args.figure_displacement, axis="displacement")
     emit(
         {
             "benchmark": "mixed_mode_beam",

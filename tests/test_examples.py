@@ -138,7 +138,7 @@ def test_mixed_mode_beam_example_nsm_equals_pdfem_at_equilibrium(tmp_path: Path)
 def test_mixed_mode_beam_explicit_at_equilibrium_breaks_where_the_quasistatic_scheme_does(tmp_path: Path):
     """examples/mixed_mode_beam.toml at 2.5 mm spacing (1016 particles), brittle bonds: the explicit
     scheme with the substructure at equilibrium every step, its load point pushed down 3e-9 m per
-    step (~250 first periods to the crack), against the quasi-static scheme on 3e-7 m levels
+    step (~85 first periods to the crack), against the quasi-static scheme on 3e-7 m levels
     (docs/validation.md §9.4). A quasi-static event carries the reaction of the last level that held,
     so the equilibrium load of the first bond break, and of the crack forming (the peak), lies in
     [that reaction, that reaction + one level's load increment]. The explicit reaction adds the drag
