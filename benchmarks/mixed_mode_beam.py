@@ -35,7 +35,10 @@ Variants (each a `pdnsm run` of the example with some keys changed, in a child p
   pushed down by ``--explicit-rates`` m per master step (default 1e-9: 259 first periods to the
   quasi-static peak, docs/validation.md §9.4), the substructure at equilibrium every step or the
   paper's one ADR iteration per step; ``nsm_explicit_adr_converged``: ADR iterated every step to
-  ``adr_tolerance = 1e-3`` (at most 300 iterations, docs/physics.md §5.5). With several rates
+  ``adr_tolerance = 1e-3`` (at most 300 iterations, docs/physics.md §5.5);
+  ``nsm_adaptive_explicit_equilibrium``, ``nsm_adaptive_explicit_adr``: adaptive NSM (as
+  ``nsm_adaptive``) in the explicit scheme with each solver; ``nsm_explicit_*_bilinear``: the
+  same with softening bonds. With several rates
   every explicit variant runs at each, and the report adds, per variant, the straight line
   through the two slowest rates' peaks taken to rate 0 (an extrapolation, labelled so).
   ``--cost-steps N`` instead runs each explicit variant for N steps only (before the first
@@ -84,22 +87,35 @@ EXPLICIT_TRAVEL = 3e-4
 #: The explicit variants' record interval as travel of the load point (m): the quasi-static levels'.
 EXPLICIT_RECORD = 3e-7
 
-#: The explicit variants by name: method, solver and further [peridynamics] keys.
-EXPLICIT = {
-    "nsm_explicit_equilibrium": ("nsm", "equilibrium", {}),
-    "nsm_explicit_adr": ("nsm", "adr", {}),
-    "nsm_explicit_adr_converged": ("nsm", "adr", {"adr_tolerance": 1e-3, "adr_max_iterations": 300}),
-    "pdfem_explicit_equilibrium": ("pdfem", "equilibrium", {}),
+#: Adaptive NSM's start: only the elements the notch crosses are PD (only PD can hold a notch).
+NOTCH_ONLY = {"substructure": [{"box": [0.0625, 0.0, 0.0875, 0.02]}],
+              "crack_detection": {"enabled": True, "growth": True}}
+
+#: The explicit variants by name: method, solver, further [peridynamics] keys, further changes.
+EXPLICIT: dict[str, tuple[str, str, dict, dict]] = {
+    "nsm_explicit_equilibrium": ("nsm", "equilibrium", {}, {}),
+    "nsm_explicit_adr": ("nsm", "adr", {}, {}),
+    "nsm_explicit_adr_converged": ("nsm", "adr", {"adr_tolerance": 1e-3, "adr_max_iterations": 300}, {}),
+    "pdfem_explicit_equilibrium": ("pdfem", "equilibrium", {}, {}),
+    "nsm_adaptive_explicit_equilibrium": ("nsm", "equilibrium", {}, NOTCH_ONLY),
+    "nsm_adaptive_explicit_adr": ("nsm", "adr", {}, NOTCH_ONLY),
 }
+if HAS_BILINEAR:
+    # softening bonds: with the equilibrium solver every step past s0 runs the secant iteration
+    # (~0.2 s a step once the process zone forms: hours to the peak, docs/validation.md §9.4)
+    _SOFT = {"bond_law": "bilinear", "tensile_strength": 3.5e6}
+    EXPLICIT["nsm_explicit_equilibrium_bilinear"] = ("nsm", "equilibrium", _SOFT, {})
+    EXPLICIT["nsm_explicit_adr_bilinear"] = ("nsm", "adr", _SOFT, {})
 
 
 def explicit_changes(name: str, rate: float, steps: Optional[int] = None) -> dict:
     """Deck changes of explicit variant ``name`` at ``rate`` m per master step: the example's load
     point pushed down by ``rate`` every step to ``EXPLICIT_TRAVEL`` (or for ``steps`` steps), a
     record every ``EXPLICIT_RECORD`` of travel."""
-    method, solver, pd = EXPLICIT[name]
+    method, solver, pd, more = EXPLICIT[name]
     load = {"box": [0.125, 0.08, 0.125, 0.08], "direction": [0.0, -1.0], "displacement_increment": rate}
     return {
+        **json.loads(json.dumps(more)),
         "load": [load],
         "peridynamics": {"solver": solver, **pd},
         "analysis": {
@@ -115,14 +131,10 @@ def variants(smoke: bool, rates: tuple[float, ...] = (EXPLICIT_RATE,),
              cost_steps: Optional[int] = None) -> dict[str, dict]:
     """Deck changes of every variant, by name (explicit variants once per rate, named
     ``NAME@RATE`` when there are several rates)."""
-    notch_only = [{"box": [0.0625, 0.0, 0.0875, 0.02]}]
     v: dict[str, dict] = {
         "nsm": {},
         "pdfem": {"analysis": {"method": "pdfem"}},
-        "nsm_adaptive": {
-            "substructure": notch_only,
-            "crack_detection": {"enabled": True, "growth": True},
-        },
+        "nsm_adaptive": json.loads(json.dumps(NOTCH_ONLY)),
         "nsm_fine": {"peridynamics": {"spacing": 0.000625, "horizon": 0.001875}},
         # the lab's control: the CMOD follows a ramp of 1e-7 m per level, the load is the unknown
         "nsm_cmod": {"load": [dict(CMOD_LOAD)], "analysis": {"max_steps": 3000}},
