@@ -171,3 +171,20 @@ def test_softening_levels_smoke():
     assert soft, "level 22 must soften bonds"
     assert all(r["factorisations"] == 1 for r in soft)
     assert all(r["load_N"] < slope * (r["level"] - 1) for r in soft)
+
+
+def test_mixed_mode_beam_explicit_variants_smoke():
+    """benchmarks/mixed_mode_beam.py's explicit variants (docs/validation.md §9.4), 400 steps each
+    (``--cost-steps``): each runs the explicit scheme with the solver its name says, and its load
+    point follows the deck's ramp (rate x steps)."""
+    d = run_script("mixed_mode_beam.py", "--only", "nsm_explicit_equilibrium,nsm_explicit_adr",
+                   "--explicit-rates", "1e-8", "--cost-steps", "400")
+    rows = {r["variant"]: r for r in d["rows"]}
+    assert set(rows) == {"nsm_explicit_equilibrium", "nsm_explicit_adr"}
+    for name, r in rows.items():
+        assert r["scheme"] == "explicit" and r["solver"] == name.rsplit("_", 1)[1]
+        assert r["steps"] == 400 and r["rate_m_per_step"] == 1e-8
+        # the reaction rises while elastic, so its peak is the last step's, on the ramp (within a step)
+        assert abs(r["peak_displacement"] - 400 * 1e-8) <= 1e-8 * (1 + 1e-9)
+        assert r["peak_load"] > 0 and r["first_period_steps"] > 100 and r["loop_us_per_step"] > 0
+    assert d["explicit_extrapolation"] is None
