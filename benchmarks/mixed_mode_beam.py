@@ -2,7 +2,7 @@
 variants of one deck, their peak loads against the tests' band, their crack paths against each
 other, and the load-CMOD figure with the band drawn.
 
-    python benchmarks/mixed_mode_beam.py [--figure docs/figures/mixed_mode_beam.png]   # ~5-10 min
+    python benchmarks/mixed_mode_beam.py [--figure docs/figures/mixed_mode_beam.png]   # hours: the bilinear ones ~40 min each
     python benchmarks/mixed_mode_beam.py --smoke                                        # ~20 s
     python benchmarks/mixed_mode_beam.py --only nsm_bilinear --levels 260               # softening bonds
     python benchmarks/mixed_mode_beam.py --only nsm,nsm_explicit_equilibrium,nsm_explicit_adr \
@@ -43,6 +43,8 @@ Variants (each a `pdnsm run` of the example with some keys changed, in a child p
   through the two slowest rates' peaks taken to rate 0 (an extrapolation, labelled so).
   ``--cost-steps N`` instead runs each explicit variant for N steps only (before the first
   bond breaks at the default rate) and reports its run loop's time per master step.
+  ``nsm_explicit_adr_converged`` (~4 min at 1e-8, 45 min at 1e-9) and
+  ``nsm_explicit_equilibrium_bilinear`` (hours) run only when ``--only`` names them.
 
 The tests' band of peak loads, 4.89-5.41 kN, is the envelope of the experimental load-CMOD curves of
 Garcia-Alvarez, Gettu & Carol (2012, Sadhana 37(1) 187-205), typed in here from the paper.
@@ -86,6 +88,9 @@ EXPLICIT_TRAVEL = 3e-4
 
 #: The explicit variants' record interval as travel of the load point (m): the quasi-static levels'.
 EXPLICIT_RECORD = 3e-7
+
+#: Explicit variants too long for the default set: they run only when ``--only`` names them.
+OPT_IN = ("nsm_explicit_adr_converged", "nsm_explicit_equilibrium_bilinear")
 
 #: Adaptive NSM's start: only the elements the notch crosses are PD (only PD can hold a notch).
 NOTCH_ONLY = {"substructure": [{"box": [0.0625, 0.0, 0.0875, 0.02]}],
@@ -329,6 +334,8 @@ def main() -> None:
     if args.only:
         only = args.only.split(",")
         vs = {k: v for k, v in vs.items() if k in only or k.split("@")[0] in only}
+    else:
+        vs = {k: v for k, v in vs.items() if k.split("@")[0] not in OPT_IN}
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, ch in vs.items():
