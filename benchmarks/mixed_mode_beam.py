@@ -28,6 +28,7 @@ Variants (each a `pdnsm run` of the example with some keys changed, in a child p
   plate (``plate = true``) on the load point's particles;
 - ``fullpd``: full PD over the beam, its pin, roller and load point held on the particles within
   a horizon of their nodes (docs/physics.md §5.11);
+- ``fullpd_cmod``: the same controlled by its CMOD, the load a force through a rigid plate;
 - ``nsm_levels_1e-7``: the example on levels of 1e-7 m instead of 3e-7 m (the quasi-static peak
   is the last level that holds, so finer levels bracket the equilibrium peak more tightly);
 - ``nsm_explicit_equilibrium``, ``nsm_explicit_adr``, ``pdfem_explicit_equilibrium``: the explicit
@@ -159,6 +160,10 @@ def variants(smoke: bool, rates: tuple[float, ...] = (EXPLICIT_RATE,),
                                                   {"box": [0.2125, 0.0, 0.2375, 0.02]}],
                                  "load": [dict(CMOD_LOAD, plate=True)], "analysis": {"max_steps": 3000}},
         "fullpd": {"analysis": {"method": "fullpd"}},
+        # ... controlled by its CMOD, the load a force through a rigid plate: the plate's
+        # displacement and the force are unknowns of every quasi-static round (physics §5.11)
+        "fullpd_cmod": {"analysis": {"method": "fullpd", "max_steps": 3000},
+                        "load": [dict(CMOD_LOAD, plate=True)]},
         "nsm_levels_1e-7": {"load": [{"box": [0.125, 0.08, 0.125, 0.08], "direction": [0.0, -1.0],
                                       "displacement_increment": 1e-7}],
                             "analysis": {"max_steps": 1800}},
