@@ -276,23 +276,10 @@ def test_isolating_the_load_points_elements_moves_the_force_to_their_particles()
     isolated at run time share the force among the particles within a horizon of the load node
     from then on. The model after isolation equals one whose region holds those elements from
     the start (1e-9)."""
-    from pdnsm_rs.build import build_model
-    from pdnsm_rs.deck import parse_deck
-
     text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 4")
     text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
     text = text.replace("displacement_increment = 3e-7", "increment = 100.0")
-    run_time = build_model(parse_deck(text))
-    run_time.advance(2, "max_steps", 1)
-    top = [e for e, nodes in enumerate(run_time.fe_elements())
-           if any(np.allclose(run_time.fe_nodes()[n], (0.125, 0.08)) for n in nodes)]
-    assert len(top) == 2
-    assert run_time.isolate(top) == 2
-    run_time.advance(2, "max_steps", 1)
-    both = "box = [0.06, 0.0, 0.13, 0.07]\n[[substructure]]\nbox = [0.12, 0.07, 0.13, 0.08]"
-    up_front = build_model(parse_deck(text.replace("box = [0.06, 0.0, 0.13, 0.07]", both)))
-    assert [sorted(e) for e in up_front.substructure_elements()] == [sorted(e) for e in run_time.substructure_elements()]
-    up_front.advance(4, "max_steps", 1)
+    run_time, up_front, _ = isolated_at_run_time_and_up_front(text)
     assert run_time.load == up_front.load == 300.0
     assert run_time.loaded_displacement == pytest.approx(up_front.loaded_displacement, rel=1e-9)
     assert run_time.loaded_displacement > 0.0
@@ -331,25 +318,19 @@ def test_restart_with_held_particles_is_bitwise_identical(tmp_path: Path, scheme
     same_results(one, two)
 
 
-def test_isolating_the_load_points_elements_moves_the_displacement_to_their_particles(tmp_path: Path):
-    """Adaptive NSM (docs/physics.md §5.11): the mixed-mode beam's load-point elements isolated at
-    run time take the prescribed displacement onto the particles within a horizon of the load
-    node, and never give it back. The model after isolation equals one whose region holds those
-    elements from the start (1e-9), and its reaction is the linear master's within 10 % (the PD
-    patch under the punch against two Q4 elements)."""
+def isolated_at_run_time_and_up_front(text: str):
+    """The mixed-mode beam deck `text` two levels on, its two load-point elements isolated at run
+    time and two levels more; and the same with those elements a PD region from the start, four
+    levels on (the same region). Returns both models and the run-time model's load before the
+    isolation."""
     from pdnsm_rs.build import build_model
     from pdnsm_rs.deck import parse_deck
 
-    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 4")
-    text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
     run_time = build_model(parse_deck(text))
     run_time.advance(2, "max_steps", 1)
-    r_fe = run_time.load
-    top = [e for e in range(len(run_time.fe_elements()))
-           if np.allclose(sorted({tuple(run_time.fe_nodes()[n]) for n in run_time.fe_elements()[e]})[-1],
-                          (0.13125, 0.08))
-           or np.allclose(sorted({tuple(run_time.fe_nodes()[n]) for n in run_time.fe_elements()[e]})[-1],
-                          (0.125, 0.08))]
+    before = run_time.load
+    top = [e for e, nodes in enumerate(run_time.fe_elements())
+           if any(np.allclose(run_time.fe_nodes()[n], (0.125, 0.08)) for n in nodes)]
     assert len(top) == 2
     assert run_time.isolate(top) == 2
     run_time.advance(2, "max_steps", 1)
@@ -357,6 +338,18 @@ def test_isolating_the_load_points_elements_moves_the_displacement_to_their_part
     up_front = build_model(parse_deck(text.replace("box = [0.06, 0.0, 0.13, 0.07]", both)))
     assert [sorted(e) for e in up_front.substructure_elements()] == [sorted(e) for e in run_time.substructure_elements()]
     up_front.advance(4, "max_steps", 1)
+    return run_time, up_front, before
+
+
+def test_isolating_the_load_points_elements_moves_the_displacement_to_their_particles(tmp_path: Path):
+    """Adaptive NSM (docs/physics.md §5.11): the mixed-mode beam's load-point elements isolated at
+    run time take the prescribed displacement onto the particles within a horizon of the load
+    node, and never give it back. The model after isolation equals one whose region holds those
+    elements from the start (1e-9), and its reaction is the linear master's within 10 % (the PD
+    patch under the punch against two Q4 elements)."""
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("max_steps = 600", "max_steps = 4")
+    text = text.replace("fracture_energy = 125.2", "critical_stretch = 1.0").replace('stop_at = "load_drop"', "")
+    run_time, up_front, r_fe = isolated_at_run_time_and_up_front(text)
     x, u, _ = run_time.pd_fields()
     punch = near(x, (0.125, 0.08), 0.00375)
     assert punch.sum() >= 10 and np.all(u[punch, 1] == -3 * 3e-7)

@@ -1179,7 +1179,7 @@ impl CondensedRegion {
 mod tests {
     use super::*;
     use crate::pd::params::{Failure, PdParams};
-    use crate::pd::test_util::{collared, corner_basis, prescribe_basis};
+    use crate::pd::test_util::{collared, corner_basis, embedded_nodal_forces, prescribe_basis};
 
     /// A collared block with breakable bonds (s0 = 1e-4) and the bilinear basis of its bounding
     /// box's four corners (8 columns).
@@ -1205,6 +1205,13 @@ mod tests {
             0.0,
             0.0,
         ]
+    }
+
+    /// G and S of a region updated rank by rank equal a fresh condensation's (1e-9).
+    fn assert_same_condensation(reg: &CondensedRegion, fresh: &CondensedRegion) {
+        let (dg, ds) = (rel_diff(&reg.g, &fresh.g), rel_diff(&reg.s, &fresh.s));
+        assert!(dg < 1e-9, "G {dg}");
+        assert!(ds < 1e-9, "S {ds}");
     }
 
     fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
@@ -1344,15 +1351,11 @@ mod tests {
         let h = 0.02;
         let (near, f) = centre_load(&body, 3.0 * body.params().spacing);
         assert!(near.len() > 10);
-        let mut reg = CondensedRegion::embedded(
-            &mut body,
-            4,
-            basis.clone(),
-            Vec::new(),
-            vec![f.clone()],
-            &[],
-        )
-        .unwrap();
+        let loaded = |body: &mut PdBody| {
+            CondensedRegion::embedded(body, 4, basis.clone(), Vec::new(), vec![f.clone()], &[])
+                .unwrap()
+        };
+        let mut reg = loaded(&mut body);
         assert_eq!(reg.n_cols(), 9);
         let mut d = boundary(0.5, h);
         d.push(-2e3);
@@ -1368,16 +1371,7 @@ mod tests {
             eq.solve(&mut b).unwrap();
             let flat = |u: &[[f64; 2]]| -> Vec<f64> { u.iter().flat_map(|v| *v).collect() };
             let du = rel_diff(&flat(a.displacements()), &flat(b.displacements()));
-            let mut want = [0.0; 8];
-            let fe = eq.reaction(&b).unwrap();
-            for (k, &p) in eq.embedded_particles().iter().enumerate() {
-                for &(q, slot, w) in &basis {
-                    if q == p {
-                        want[2 * slot] += w * fe[k][0];
-                        want[2 * slot + 1] += w * fe[k][1];
-                    }
-                }
-            }
+            let want = embedded_nodal_forces(&eq, &b, &basis, 8);
             let mut got = [0.0; 8];
             reg.add_boundary_forces(&d, &mut got);
             let df = rel_diff(&got, &want);
@@ -1403,25 +1397,8 @@ mod tests {
             reg.apply_break(&mut body, b).unwrap();
         }
         assert_eq!(reg.stats().factorisations, 1, "no refactor expected");
-        let fresh = CondensedRegion::embedded(
-            &mut body,
-            4,
-            basis.clone(),
-            Vec::new(),
-            vec![f.clone()],
-            &[],
-        )
-        .unwrap();
-        assert!(
-            rel_diff(&reg.g, &fresh.g) < 1e-9,
-            "G {}",
-            rel_diff(&reg.g, &fresh.g)
-        );
-        assert!(
-            rel_diff(&reg.s, &fresh.s) < 1e-9,
-            "S {}",
-            rel_diff(&reg.s, &fresh.s)
-        );
+        let fresh = loaded(&mut body);
+        assert_same_condensation(&reg, &fresh);
         let (du, df, _) = check(&reg, &body);
         assert!(
             du < 1e-9 && df < 1e-8,
@@ -1445,16 +1422,7 @@ mod tests {
         assert_eq!(reg.stats().updates, picked);
         assert_eq!(reg.stats().factorisations, 1, "no refactor expected");
         let fresh = CondensedRegion::new(&body, 4, basis, Vec::new()).unwrap();
-        assert!(
-            rel_diff(&reg.g, &fresh.g) < 1e-9,
-            "G {}",
-            rel_diff(&reg.g, &fresh.g)
-        );
-        assert!(
-            rel_diff(&reg.s, &fresh.s) < 1e-9,
-            "S {}",
-            rel_diff(&reg.s, &fresh.s)
-        );
+        assert_same_condensation(&reg, &fresh);
         // The stretches of the bonds still intact, and the watch's bounds on their rows.
         let d = boundary(1.0, 0.02);
         let (got, want) = (reg.stretches(&d), fresh.stretches(&d));

@@ -353,7 +353,7 @@ mod region_tests {
     use crate::pd::condensed::CondensedRegion;
     use crate::pd::equilibrium::{held_reactions, EquilibriumSolver};
     use crate::pd::params::{Failure, PdParams};
-    use crate::pd::test_util::{collared, corner_basis, prescribe_basis};
+    use crate::pd::test_util::{collared, corner_basis, embedded_nodal_forces, prescribe_basis};
 
     #[test]
     fn a_region_with_held_particles_on_a_column_is_the_direct_solve_and_its_reactions() {
@@ -422,16 +422,7 @@ mod region_tests {
             .fold(0.0, f64::max)
             / scale;
         // −S D against the bond forces of the solution.
-        let mut f = [0.0; 10];
-        let fe = eq.reaction(&b).unwrap();
-        for (k, &p) in eq.embedded_particles().iter().enumerate() {
-            for &(q, slot, w) in &basis {
-                if q == p {
-                    f[2 * slot] += w * fe[k][0];
-                    f[2 * slot + 1] += w * fe[k][1];
-                }
-            }
-        }
+        let mut f = embedded_nodal_forces(&eq, &b, &basis, 10);
         let r = held_reactions(&b).unwrap();
         for &p in &held {
             f[9] -= r[p][1];

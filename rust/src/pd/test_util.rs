@@ -76,6 +76,28 @@ pub(super) fn corner_basis(body: &PdBody) -> Vec<(usize, usize, f64)> {
 }
 
 /// Prescribe every embedded particle of `body` at u = Σ w D_slot over its `basis` entries.
+/// The bond forces on the embedded particles of `body`'s solution (`eq`'s reaction) summed by
+/// the embedding `basis` onto its `n_cols` node columns (Nᵀ f, the force of the region on its
+/// nodes).
+pub(super) fn embedded_nodal_forces(
+    eq: &super::equilibrium::EquilibriumSolver,
+    body: &PdBody,
+    basis: &[(usize, usize, f64)],
+    n_cols: usize,
+) -> Vec<f64> {
+    let mut f = vec![0.0; n_cols];
+    let fe = eq.reaction(body).unwrap();
+    for (k, &p) in eq.embedded_particles().iter().enumerate() {
+        for &(q, slot, w) in basis {
+            if q == p {
+                f[2 * slot] += w * fe[k][0];
+                f[2 * slot + 1] += w * fe[k][1];
+            }
+        }
+    }
+    f
+}
+
 pub(super) fn prescribe_basis(body: &mut PdBody, basis: &[(usize, usize, f64)], d: &[f64]) {
     for p in 0..body.n_particles() {
         if body.roles()[p] == Role::Embedded {
