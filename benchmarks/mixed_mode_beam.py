@@ -159,6 +159,14 @@ def variants(smoke: bool, rates: tuple[float, ...] = (EXPLICIT_RATE,),
                                                   {"box": [0.06, 0.0, 0.13, 0.08]},
                                                   {"box": [0.2125, 0.0, 0.2375, 0.02]}],
                                  "load": [dict(CMOD_LOAD, plate=True)], "analysis": {"max_steps": 3000}},
+        # adaptive NSM with the pin and roller in PD regions of their own (held as full PD holds
+        # them): only the notch's elements and the supports start as PD, the strain criterion is
+        # checked at every level, a level pauses at a collar and is solved again with the grown
+        # region (docs/physics.md §5.8, "Growth within a level")
+        "nsm_adaptive_pd_supports": {"substructure": [{"box": [0.0125, 0.0, 0.0375, 0.02]},
+                                                      dict(NOTCH_ONLY["substructure"][0]),
+                                                      {"box": [0.2125, 0.0, 0.2375, 0.02]}],
+                                     "crack_detection": {"enabled": True, "growth": True, "every": 1}},
         "fullpd": {"analysis": {"method": "fullpd"}},
         # ... controlled by its CMOD, the load a force through a rigid plate: the plate's
         # displacement and the force are unknowns of every quasi-static round (physics §5.11)

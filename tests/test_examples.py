@@ -172,3 +172,43 @@ def test_mixed_mode_beam_explicit_at_equilibrium_breaks_where_the_quasistatic_sc
     assert 0.0 < level < 0.005 * qs["peak_load"] and 0.0 < drag < 0.01 * qs["peak_load"]
     for q, e in ((qs["first_failure_load"], ex["first_failure_load"]), (qs["peak_load"], ex["elastic_limit_load"])):
         assert e is not None and q <= e <= q + level + drag, (q, e, level, drag)
+
+
+def test_mixed_mode_beam_adaptive_at_equilibrium_follows_the_predefined_region(tmp_path: Path):
+    """examples/mixed_mode_beam.toml at 2.5 mm spacing, brittle bonds, quasi-static to the load drop:
+    adaptive NSM (only the elements the notch crosses start as PD, the strain criterion checked at
+    every level with one ring of buffer, so that the PD-FE boundary is not at the notch tip once
+    the elements around it trip, growth on) against the example's predefined region, the reference (which full PD
+    confirms, docs/validation.md §9.3). Within a level the crack runs to a collar, the level pauses,
+    the region grows and the level is solved again (docs/physics.md §5.8, "Growth within a level"):
+    so the adaptive crack follows the predefined one instead of running along the PD-FE boundary
+    of the moment, and both runs reach their load drop; the peaks agree within 2 %."""
+    from pdnsm_rs.output import read_snapshots
+
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text()
+    text = text.replace("spacing = 0.00125 ", "spacing = 0.0025 ").replace("horizon = 0.00375 ", "horizon = 0.0075 ")
+    text = text.replace("plots = true", "plots = false")
+    assert "spacing = 0.0025 " in text and "box = [0.06, 0.0, 0.13, 0.07]" in text
+    adaptive = text.replace("box = [0.06, 0.0, 0.13, 0.07]", "box = [0.0625, 0.0, 0.0875, 0.02]")
+    adaptive += "\n[crack_detection]\nenabled = true\ngrowth = true\nevery = 1\nbuffer = 1\n"
+    (tmp_path / "pre.toml").write_text(text)
+    (tmp_path / "ad.toml").write_text(adaptive)
+    pre = run_cli(tmp_path / "pre.toml", tmp_path / "pre")
+    ad = run_cli(tmp_path / "ad.toml", tmp_path / "ad")
+    for s in (pre, ad):
+        assert s["events"]["load_drop"] is not None, s["events"]
+    assert ad["pd_nodes"] < pre["pd_nodes"], (ad["pd_nodes"], pre["pd_nodes"])
+    assert ad["peak_load"] == pytest.approx(pre["peak_load"], rel=0.02)
+
+    def cracked(out: Path) -> np.ndarray:
+        snaps = read_snapshots(out)
+        x, d = np.asarray(snaps["x"][-1]), np.asarray(snaps["damage"][-1])
+        return x[d >= 0.35]
+
+    a, b = cracked(tmp_path / "ad"), cracked(tmp_path / "pre")
+    # the crack's mean x in each 10 mm band above the notch tip (20 mm) to the top of the
+    # predefined region (70 mm): within one horizon (7.5 mm) of the predefined crack's
+    for y0 in (0.02, 0.03, 0.04, 0.05, 0.06):
+        xa, xb = (c[(c[:, 1] > y0) & (c[:, 1] < y0 + 0.01), 0] for c in (a, b))
+        assert len(xa) and len(xb), y0
+        assert abs(xa.mean() - xb.mean()) <= 0.0075, (y0, xa.mean(), xb.mean())

@@ -95,6 +95,10 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
         }
         cfg["solver"] = pd.solver
         cfg["break_fraction"] = pd.break_fraction
+        # adaptive growth in the quasi-static scheme: a level pauses when damage reaches a new
+        # collar, the run loop grows the region and solves it again (docs/physics.md §5.8)
+        cd = deck.crack_detection
+        cfg["pause_at_collar"] = bool(cd.enabled and cd.growth)
         cfg["adr_iterations"] = pd.adr_iterations
         cfg["adr_tolerance"] = pd.adr_tolerance
         cfg["adr_max_iterations"] = pd.adr_max_iterations

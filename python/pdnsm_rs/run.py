@@ -369,23 +369,36 @@ class RunLoop:
 
     def apply_policy(self) -> list[int]:
         """The crack-detection policy on the master's state (docs/physics.md §5.4 step 5): isolate the
-        elements it selects into substructures; returns them."""
+        elements it selects into substructures; returns them.
+
+        In the quasi-static scheme a level at which elements were isolated is solved again with
+        them (``Model.resolve_level``), and the policy asked again (its growth proposals: the
+        strain criterion is checked once per step), until it selects nothing: a crack that ran
+        into a collar during the level goes on into the new PD elements within the same level,
+        so that every record is an equilibrium that no linear element holds back
+        (docs/physics.md §5.8, "Growth within a level")."""
         model = self.model
-        state = MasterState(
-            step=model.step,
-            load=model.load,
-            element_strain=model.element_strain(),
-            replaced=np.asarray(model.replaced(), dtype=bool),
-            growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
-            critical_stretch=self.critical_stretch,
-            element_nodes=self.fe_elements,
-            supported_nodes=self.supported_nodes,
-        )
         assert self.policy is not None
-        chosen = self.policy.select(state)
-        if chosen:
-            model.isolate([int(e) for e in chosen])
-        return chosen
+        isolated: list[int] = []
+        while True:
+            state = MasterState(
+                step=model.step,
+                load=model.load,
+                element_strain=model.element_strain(),
+                replaced=np.asarray(model.replaced(), dtype=bool),
+                growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
+                critical_stretch=self.critical_stretch,
+                element_nodes=self.fe_elements,
+                supported_nodes=self.supported_nodes,
+            )
+            chosen = self.policy.select(state)
+            if not chosen or model.isolate([int(e) for e in chosen]) == 0:
+                return isolated
+            isolated.extend(chosen)
+            if model.scheme != "quasistatic":
+                return isolated
+            model.resolve_level()
+            self.stopped = self.stopped or bool(model.stop_reached(self.stop_at))
 
     def record(self) -> None:
         """One record of the model's state: a history.csv row, the snapshot, the .vtu files; and

@@ -217,6 +217,7 @@ proptest! {
             observation: None,
             threads: 1,
             linear_substructures: false,
+            pause_at_collar: false,
         };
         if let Ok(mut model) = Model::new(master, options, subs) {
             let s = model.state();

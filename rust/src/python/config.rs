@@ -468,6 +468,7 @@ impl ModelConfig {
             observation: observation(config)?,
             threads,
             linear_substructures: false,
+            pause_at_collar: opt::<bool>(config, "pause_at_collar")?.unwrap_or(false),
         };
         let mut load_list = Vec::new();
         for l in &loads {

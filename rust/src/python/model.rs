@@ -112,6 +112,13 @@ impl PyModel {
         py.detach(|| model.isolate(&elements)).map_err(to_pyerr)
     }
 
+    /// Solve the last quasi-static level again with the substructures as they are now (after
+    /// `isolate` at that level; GIL released); returns the bonds it broke.
+    fn resolve_level(&mut self, py: Python<'_>) -> PyResult<usize> {
+        let model = &mut self.inner;
+        py.detach(|| model.resolve_level()).map_err(to_pyerr)
+    }
+
     /// Auxiliary elements reached by damage (growth proposals).
     fn growth_candidates(&self) -> Vec<usize> {
         self.inner.growth_candidates()

@@ -8,7 +8,7 @@ use pyo3::types::{PyDict, PyList};
 use super::arrays::{pairs_array, vec2_array};
 use super::errors::DeckError;
 use crate::coupling::model::{ModelState, SubstructureState};
-use crate::coupling::{Event, Events};
+use crate::coupling::{Event, Events, LevelStart};
 use crate::pd::PdState;
 
 /// Events as a dict: name -> (step, load) or None.
@@ -43,6 +43,7 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
     d.set_item("broken_total", s.broken_total)?;
     d.set_item("crack_check_pending", s.crack_check_pending)?;
     d.set_item("events", events_dict(py, &s.events)?)?;
+    d.set_item("level_start", level_start_list(s.events.level_start))?;
     d.set_item("reactions", s.reactions.clone())?;
     d.set_item("controlled_force", s.controlled_force)?;
     d.set_item("control_compliance", s.control_compliance)?;
@@ -93,6 +94,11 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         if let Some(v) = evd.get_item(name)? {
             *slot = event_from(&v, name)?;
         }
+    }
+    // Absent in checkpoints of the versions without a level solved again: nothing to restore.
+    if let Some(v) = state.get_item("level_start")? {
+        let a: Vec<f64> = v.extract().map_err(|e| state_err("level_start", e))?;
+        events.level_start = level_start_from(&a).map_err(|e| state_err("level_start", e))?;
     }
     let list = get(state, "substructures")?;
     let list = list
@@ -161,6 +167,34 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         crack_check_pending: get_bool(state, "crack_check_pending")?,
         substructures: subs,
     })
+}
+
+/// [`Events::level_start`] as a flat list of numbers (a checkpoint keeps it in its JSON):
+/// empty for none, else [peak step (−1: no peak), peak load, 1 if a load else 0, load].
+fn level_start_list(l: Option<LevelStart>) -> Vec<f64> {
+    match l {
+        None => Vec::new(),
+        Some(l) => {
+            let (ps, pl) = l.peak.map_or((-1.0, 0.0), |p| (p.step as f64, p.load));
+            let (has, load) = l.load.map_or((0.0, 0.0), |v| (1.0, v));
+            vec![ps, pl, has, load]
+        }
+    }
+}
+
+/// The inverse of [`level_start_list`].
+fn level_start_from(a: &[f64]) -> Result<Option<LevelStart>, String> {
+    match a {
+        [] => Ok(None),
+        &[ps, pl, has, load] => Ok(Some(LevelStart {
+            peak: (ps >= 0.0).then_some(Event {
+                step: ps as u64,
+                load: pl,
+            }),
+            load: (has != 0.0).then_some(load),
+        })),
+        _ => Err(format!("expected 0 or 4 numbers, got {}", a.len())),
+    }
 }
 
 fn state_err(key: &str, e: impl std::fmt::Display) -> PyErr {

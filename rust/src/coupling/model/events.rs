@@ -35,6 +35,20 @@ pub struct Events {
     /// Displacement control: the first step after the peak, once bonds broke, whose reaction is
     /// below `stop_fraction` × the peak (docs/physics.md §5.9).
     pub load_drop: Option<Event>,
+    /// The quasi-static scheme: the peak and the load before the last level was solved, which
+    /// [`Model::resolve_level`] restores before it solves that level again (the peak must be the
+    /// level's final equilibrium, not its first solve; docs/physics.md §5.8).
+    pub level_start: Option<LevelStart>,
+}
+
+/// What the last quasi-static level started from (see [`Events::level_start`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LevelStart {
+    /// The peak before the level.
+    pub peak: Option<Event>,
+    /// The load before the level (displacement or observation control: the reaction of the
+    /// last equilibrium; the load its events carry).
+    pub load: Option<f64>,
 }
 
 /// Steps between through-crack searches while bonds keep breaking.

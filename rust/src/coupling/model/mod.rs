@@ -38,7 +38,7 @@ mod step;
 pub use checkpoint::{ModelState, SubstructureState};
 pub use control::{feedback_rate, feedback_update, COMPLIANCE_EVERY, GAIN_MARGIN};
 pub use distributed::{assign_owners, Collective, ExchangeStats};
-pub use events::{Event, Events};
+pub use events::{Event, Events, LevelStart};
 pub use guards::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
 };

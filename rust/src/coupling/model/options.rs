@@ -162,6 +162,10 @@ pub struct ModelOptions {
     /// linear response R_s = K_s D_s instead of PD, so the corrector must cancel exactly and the
     /// run must reproduce the `fe` one.
     pub linear_substructures: bool,
+    /// The quasi-static scheme with adaptive growth (`crack_detection.growth`): a level pauses
+    /// when damage reaches a collar not reached before, for the run loop to grow the region
+    /// and solve the level again (docs/physics.md §5.8, "Growth within a level").
+    pub pause_at_collar: bool,
 }
 
 impl Default for ModelOptions {
@@ -184,6 +188,7 @@ impl Default for ModelOptions {
             observation: None,
             threads: 0,
             linear_substructures: false,
+            pause_at_collar: false,
         }
     }
 }

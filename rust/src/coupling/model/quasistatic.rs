@@ -134,14 +134,51 @@ impl Model {
         Ok(c - start)
     }
 
+    /// Solve the last level again, from where its first solve left it (the quasi-static scheme,
+    /// after substructures were created or grown at that level: adaptive NSM, docs/physics.md
+    /// §5.8 "Growth within a level"). The level's first solve let a crack run only as far as
+    /// the PD regions went: damage that reached a collar stopped at the linear elements
+    /// beyond, which a crack cannot enter. With the grown regions the level's equilibrium goes
+    /// on from that state (its breaks kept) until no bond exceeds its limit, so that the level's
+    /// record is the equilibrium of the model that continues, whenever the policy grew it. The
+    /// peak and the level's start load are those before the level ([`Events::level_start`]):
+    /// a first solve held by the linear elements must not stand as the peak. Returns the
+    /// bonds broken by the new solve.
+    pub fn resolve_level(&mut self) -> Result<usize> {
+        if !self.is_quasistatic() {
+            return Err(Error::Unsupported(
+                "a level can be solved again only in the quasi-static scheme".into(),
+            ));
+        }
+        let to = self.master.step_count();
+        let Some(start) = self.events.level_start.filter(|_| to > 0) else {
+            // no level solved yet: the first level solves with the regions as they are
+            return Ok(0);
+        };
+        self.events.peak = start.peak;
+        let before = self.broken_total;
+        self.quasistatic_level_from(to, to, start.load)?;
+        Ok(self.broken_total - before)
+    }
+
     /// One level from step `from` to step `to`: the load of step `to − 1`.
     ///
     /// Under displacement control the events found in the level carry the reaction of the last
     /// equilibrium before it (docs/physics.md §5.9), the load the structure carried when they
     /// happened: its own reaction is the one after the level's breaks.
     fn quasistatic_level(&mut self, from: u64, to: u64) -> Result<()> {
+        let before = self.has_peak().then(|| self.load_of_step(to - 1));
+        self.events.level_start = Some(super::LevelStart {
+            peak: self.events.peak,
+            load: before,
+        });
+        self.quasistatic_level_from(from, to, before)
+    }
+
+    /// [`Model::quasistatic_level`] with the load its events carry (`before`, displacement or
+    /// observation control) given: a level solved again keeps the load it started from.
+    fn quasistatic_level_from(&mut self, from: u64, to: u64, before: Option<f64>) -> Result<()> {
         let n = to - 1;
-        let before = self.has_peak().then(|| self.load_of_step(n));
         self.master.external_force(n, &mut self.fext);
         self.set_particle_loads(n)?;
         let (newly, end) = if self.options.method == Method::FullPd {
@@ -193,6 +230,14 @@ impl Model {
         let mut newly = 0;
         let mut rounds = 0;
         let softening = self.subs.iter().any(|s| s.body().params().softening());
+        // Growth within a level: the auxiliary elements already reached by damage when the
+        // level starts (the policy could not take them); a round that reaches another pauses.
+        let pause = self.options.pause_at_collar;
+        let reached: Vec<usize> = if pause {
+            self.growth_candidates()
+        } else {
+            Vec::new()
+        };
         let end = loop {
             let Some((d, reactions)) = self.level_equilibrium(to - 1)? else {
                 ran_away = true;
@@ -224,6 +269,9 @@ impl Model {
                 if apart {
                     ran_away = true;
                     break self.separated_end(true);
+                }
+                if pause && self.reached_new_collar(&reached) {
+                    break self.paused_end(ran_away);
                 }
                 if !changed || largest <= SECANT_TOL {
                     break if ran_away {
@@ -281,6 +329,9 @@ impl Model {
                 ran_away = true;
                 break self.separated_end(true);
             }
+            if pause && self.reached_new_collar(&reached) {
+                break self.paused_end(ran_away);
+            }
             rounds += 1;
             if 4 * newly > total {
                 ran_away = true;
@@ -320,6 +371,29 @@ impl Model {
         }
         self.sync_substructures();
         Ok((newly, end))
+    }
+
+    /// Whether damage has reached the collar of an auxiliary element that `reached` (the
+    /// candidates at the level's start) does not hold: the crack has run into the linear
+    /// elements' side of a PD region, and the level pauses there for the run loop to grow the
+    /// region and solve the level again ([`Model::resolve_level`]; docs/physics.md §5.8,
+    /// "Growth within a level"). Without the pause the crack would go on within the level
+    /// along the PD–FE boundary, which it cannot cross: a path drawn by the region's shape.
+    fn reached_new_collar(&self, reached: &[usize]) -> bool {
+        self.growth_candidates()
+            .iter()
+            .any(|e| reached.binary_search(e).is_err())
+    }
+
+    /// How a paused level ends: the state is the last equilibrium, before the round whose
+    /// breaks reached the collar (those breaks kept); the level is solved again once the
+    /// region has grown.
+    fn paused_end(&self, ran_away: bool) -> LevelEnd {
+        if ran_away {
+            self.separated_end(false)
+        } else {
+            LevelEnd::Converged
+        }
     }
 
     /// How a level ends when the structure came apart: at its through-crack if the crack runs
