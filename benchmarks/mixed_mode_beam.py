@@ -191,11 +191,14 @@ def variants(smoke: bool, rates: tuple[float, ...] = (EXPLICIT_RATE,),
     return v
 
 
-def run_variant(name: str, changes: dict, where: Path) -> dict[str, Any]:
+def run_variant(name: str, changes: dict, where: Path, plots: bool = True) -> dict[str, Any]:
     """One variant: its deck written into ``where``, run with ``pdnsm run``; its summary, timings,
-    history and the damage of the records at its peak and at its end."""
+    history and the damage of the records at its peak and at its end. ``plots = False``: without
+    the run's own figures (``output.plots``), whose drawing is part of the wall time otherwise."""
     d = apply(deck_dict("mixed_mode_beam"), changes)
     d.setdefault("output", {})["directory"] = str(where / name)
+    if not plots:
+        d["output"]["plots"] = False
     deck = where / f"{name}.toml"
     deck.write_text(dump_toml(d), encoding="utf-8")
     out = where / name
@@ -335,6 +338,8 @@ def main() -> None:
                     help="analysis.max_steps of every quasi-static variant (its levels; explicit variants keep theirs)")
     ap.add_argument("--explicit-rates", default=str(EXPLICIT_RATE),
                     help="comma-separated load-point rates (m per master step) of the explicit variants")
+    ap.add_argument("--no-plots", action="store_true",
+                    help="runs without their own figures (output.plots = false): wall times of the model alone")
     ap.add_argument("--cost-steps", type=int,
                     help="run the explicit variants for this many steps only (cost per step)")
     args = ap.parse_args()
@@ -352,7 +357,7 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, ch in vs.items():
-            row = run_variant(name, ch, Path(tmp))
+            row = run_variant(name, ch, Path(tmp), plots=not args.no_plots)
             progress({k: v for k, v in row.items() if not k.startswith("_")})
             rows.append(row)
     # crack paths against the reference of each bond law (full PD when it ran, else predefined NSM)

@@ -296,3 +296,40 @@ def test_softening_bonds_restart_is_bitwise_identical(tmp_path: Path):
     res2 = run_mod.run(deck, progress=False, threads=2, resume=two)
     same_results(one, two)
     assert res2.summary["broken_bonds"] == s["broken_bonds"]
+
+
+def test_adaptive_quasistatic_restart_at_a_grown_level_is_bitwise_identical(tmp_path: Path):
+    """Adaptive NSM in the quasi-static scheme (examples/mixed_mode_beam.toml at 2.5 mm, only the
+    notch's elements PD at the start), in one go and in two parts, the restart at the level where
+    the crack runs: that level paused at a collar, and its checkpoint (taken before the level's
+    post-chunk work) holds the paused state, so the resumed run grows the region and solves the
+    level again (docs/physics.md §5.8, "Growth within a level") from the peak kept before the
+    level (the checkpoint's ``level_start``)."""
+    text = (ROOT / "examples" / "mixed_mode_beam.toml").read_text()
+    text = text.replace("spacing = 0.00125 ", "spacing = 0.0025 ").replace("horizon = 0.00375 ", "horizon = 0.0075 ")
+    text = text.replace("box = [0.06, 0.0, 0.13, 0.07]", "box = [0.0625, 0.0, 0.0875, 0.02]")
+    text = text.replace("plots = true", "plots = false").replace("[output]\n", "[output]\ncheckpoint_every = 50\n")
+    text += "\n[crack_detection]\nenabled = true\ngrowth = true\nevery = 1\nbuffer = 1\n"
+    deck = parse_deck(text)
+    one = tmp_path / "one"
+    res = run_mod.run(deck, out=one, progress=False, threads=1)
+    s = res.summary
+    assert s["events"]["load_drop"] is not None
+    from pdnsm_rs.output import read_snapshots
+
+    snaps = read_snapshots(one)
+    sizes = np.array([len(x) for x in snaps["x"]])
+    first = int(s["events"]["first_failure"]["step"])
+    # a level after the first failure at which the region grew (its record has more particles)
+    grown = [int(snaps["step"][k]) for k in range(1, len(sizes))
+             if sizes[k] > sizes[k - 1] and first < snaps["step"][k] < s["steps"]]
+    assert grown, "the comparison must cover growth within a level"
+    cut = grown[0]
+    two = tmp_path / "two"
+    part1 = run_mod.run(deck, out=two, progress=False, threads=2, max_steps=cut)
+    ck = load_checkpoint(two)
+    assert ck.step == cut and ck.run["post_done"] is False
+    assert len(ck.model["level_start"]) == 4
+    assert part1.summary["steps"] == cut
+    run_mod.run(deck, progress=False, threads=2, resume=two)
+    same_results(one, two)
