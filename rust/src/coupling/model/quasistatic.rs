@@ -141,7 +141,7 @@ impl Model {
     /// beyond, which a crack cannot enter. With the grown regions the level's equilibrium goes
     /// on from that state (its breaks kept) until no bond exceeds its limit, so that the level's
     /// record is the equilibrium of the model that continues, whenever the policy grew it. The
-    /// peak and the level's start load are those before the level ([`Events::level_start`]):
+    /// peak and the level's start load are those before the level ([`Events::level_start`](super::Events::level_start)):
     /// a first solve held by the linear elements must not stand as the peak. Returns the
     /// bonds broken by the new solve.
     pub fn resolve_level(&mut self) -> Result<usize> {
