@@ -186,6 +186,17 @@ def variants(smoke: bool, rates: tuple[float, ...] = (EXPLICIT_RATE,),
             ch = json.loads(json.dumps(v[name]))
             ch.setdefault("peridynamics", {}).update(soft)
             v[f"{name}_bilinear"] = ch
+        # the bilinear comparison at twice the spacing and horizon (docs/validation.md §9.2): the
+        # peak moves by 0.17 % from the example's spacing, at a quarter of the particles
+        coarse = {"spacing": 0.0025, "horizon": 0.0075, **soft}
+        for name in ("nsm", "nsm_pd_supports", "fullpd"):
+            ch = json.loads(json.dumps(v[name]))
+            ch.setdefault("peridynamics", {}).update(coarse)
+            ch.setdefault("analysis", {})["max_steps"] = 260
+            v[f"{name}_bilinear_coarse"] = ch
+        ad = json.loads(json.dumps(NOTCH_ONLY))
+        ad["crack_detection"]["every"] = 1
+        v["nsm_adaptive_bilinear_coarse"] = {**ad, "peridynamics": dict(coarse), "analysis": {"max_steps": 260}}
     if smoke:
         v = {"nsm": {"analysis": {"max_steps": 40}}}
     return v
@@ -363,7 +374,7 @@ def main() -> None:
     # crack paths against the reference of each bond law (full PD when it ran, else predefined NSM)
     delta = 0.00375
     for r in rows:
-        law = "_bilinear" if r["variant"].endswith("_bilinear") else ""
+        law = next((x for x in ("_bilinear_coarse", "_bilinear") if r["variant"].endswith(x)), "")
         ref = next((q for q in rows if q["variant"] == f"fullpd{law}" and "_cracked" in q), None) or next(
             (q for q in rows if q["variant"] == f"nsm{law}" and "_cracked" in q), None
         )
@@ -375,7 +386,7 @@ def main() -> None:
                 )
     # every peak against the equilibrium reference of its bond law (the quasi-static NSM run)
     for r in rows:
-        law = "_bilinear" if r["variant"].endswith("_bilinear") else ""
+        law = next((x for x in ("_bilinear_coarse", "_bilinear") if r["variant"].endswith(x)), "")
         ref = next((q for q in rows if q["variant"] == f"nsm{law}" and q.get("peak_load")), None)
         if ref is not None and r.get("peak_load") and args.cost_steps is None:
             r["peak_vs_nsm_quasistatic"] = r["peak_load"] / ref["peak_load"] - 1.0
