@@ -271,14 +271,10 @@ impl Model {
                     break self.separated_end(true);
                 }
                 if pause && self.reached_new_collar(&reached) {
-                    break self.paused_end(ran_away);
+                    break self.settled_end(ran_away);
                 }
                 if !changed || largest <= SECANT_TOL {
-                    break if ran_away {
-                        self.separated_end(false)
-                    } else {
-                        LevelEnd::Converged
-                    };
+                    break self.settled_end(ran_away);
                 }
                 rounds += 1;
                 if rounds > SECANT_MAX_ROUNDS {
@@ -309,11 +305,7 @@ impl Model {
                 });
             }
             if rmax < 1.0 {
-                break if ran_away {
-                    self.separated_end(false)
-                } else {
-                    LevelEnd::Converged
-                };
+                break self.settled_end(ran_away);
             }
             let cut = (1.0 - bf) * rmax;
             let mut apart = false;
@@ -330,7 +322,7 @@ impl Model {
                 break self.separated_end(true);
             }
             if pause && self.reached_new_collar(&reached) {
-                break self.paused_end(ran_away);
+                break self.settled_end(ran_away);
             }
             rounds += 1;
             if 4 * newly > total {
@@ -385,10 +377,11 @@ impl Model {
             .any(|e| reached.binary_search(e).is_err())
     }
 
-    /// How a paused level ends: the state is the last equilibrium, before the round whose
-    /// breaks reached the collar (those breaks kept); the level is solved again once the
-    /// region has grown.
-    fn paused_end(&self, ran_away: bool) -> LevelEnd {
+    /// How a level ends that stops breaking (no bond over its limit), or pauses at a collar
+    /// (the state the last equilibrium, before the round whose breaks reached it, those breaks
+    /// kept; the level is solved again once the region has grown): converged, unless it ran
+    /// away on the way.
+    fn settled_end(&self, ran_away: bool) -> LevelEnd {
         if ran_away {
             self.separated_end(false)
         } else {
