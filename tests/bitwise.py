@@ -22,6 +22,13 @@ and 2 threads, checks that both give the same hashes and writes them to
 issue 12 moved any code; ``tests/test_bitwise.py`` re-runs the decks and compares. Every result
 in the file comes from the paper's scheme as the examples ran it then (one ADR iteration per master
 step); it must go on holding for that scheme whatever else is added.
+
+Issue 24 (the equilibrium solver split by job) added :data:`VARIANTS`: the default solver and the
+quasi-static scheme, each an example with some keys changed (:func:`variant_deck`), hashed to its
+end (``tests/data/variant_hashes.json``, the full tier) and over a short prefix (``NAME@STEPS``:
+``max_steps`` cut to STEPS, the fast tier), together with prefixes of the ADR decks above. They were
+made by ``python tests/bitwise.py --variants --write`` on main at 7cb4818, before any code of issue
+24 moved, with 1 and 2 threads (equal).
 """
 
 from __future__ import annotations
@@ -32,10 +39,17 @@ import json
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python < 3.11
+    import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
 HASHES = Path(__file__).resolve().parent / "data" / "example_hashes.json"
@@ -121,11 +135,133 @@ def run_hashes(deck: Path, out: Path, threads: int, extra: tuple[str, ...] = ())
     return {"summary": summary_hash(out / "summary.json"), "final_state": array_hashes(out / "final_state.npz")}
 
 
+VARIANT_HASHES = Path(__file__).resolve().parent / "data" / "variant_hashes.json"
+
+#: The examples' concrete lines (examples/mixed_mode_beam.toml, docs/validation.md §9.2).
+CONCRETE = {"bond_law": "trilinear", "tensile_strength": 3.5e6, "tensile_strength_of": "material"}
+
+#: Hashed runs of issue 24, by name: (example, changes). ``changes`` is merged into the deck section
+#: by section (a table merges, any other value replaces; :func:`variant_deck`).
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    # the four examples with the default solver (substructures at equilibrium every master step)
+    "case1_eq": ("case1", {}),
+    "case2_eq": ("case2", {}),
+    "case3_eq": ("case3", {}),
+    "case1_adaptive_eq": ("case1_adaptive", {}),
+    # case I in the quasi-static scheme (levels of 15 N)
+    "case1_quasistatic": ("case1", {"analysis": {"scheme": "quasistatic"}}),
+    # the mixed-mode beam as shipped, to its load drop: brittle breaks from 14.65 kN
+    "mixed_mode_beam": ("mixed_mode_beam", {}),
+    # the concrete lines into the process zone (secant rounds, Woodbury terms): 16 bonds soften by
+    # level 30, 253 by level 60 (the peak is near level 131)
+    "mixed_mode_beam_concrete": ("mixed_mode_beam", {"peridynamics": CONCRETE, "analysis": {"max_steps": 60}}),
+    # full PD at 2.5 mm under CMOD control through a rigid plate: the load and the plate's
+    # displacement are unknown columns of every level (coupling::model::quasistatic::solve_small)
+    "mixed_mode_beam_fullpd_cmod": ("mixed_mode_beam", {
+        "peridynamics": {"spacing": 0.0025, "horizon": 0.0075},
+        "analysis": {"method": "fullpd", "max_steps": 120},
+        "load": [{"box": [0.125, 0.08, 0.125, 0.08], "direction": [0.0, -1.0], "displacement_increment": 1e-7,
+                  "control": "cmod", "plate": True}],
+    }),
+    # the paper's scheme: the stored decks above, for their prefixes only
+    "case1_adr": ("case1", {"peridynamics": {"solver": "adr"}}),
+    "case2_adr": ("case2", {"peridynamics": {"solver": "adr"}}),
+    "case3_adr": ("case3", {"peridynamics": {"solver": "adr"}}),
+    "case1_adaptive_adr": ("case1_adaptive", {"peridynamics": {"solver": "adr"}}),
+}
+#: Variants hashed over a prefix only (their full runs are the stored hashes of :data:`HASHES`).
+PREFIX_ONLY = ("case1_adr", "case2_adr", "case3_adr", "case1_adaptive_adr")
+#: The fast tier's prefixes (``max_steps``) of each variant.
+PREFIXES: dict[str, int] = {
+    "case1_eq": 30000,
+    "case2_eq": 30000,
+    "case3_eq": 30000,
+    "case1_adaptive_eq": 30000,
+    "case1_quasistatic": 60,
+    "mixed_mode_beam": 60,
+    "mixed_mode_beam_concrete": 30,
+    "mixed_mode_beam_fullpd_cmod": 10,
+    "case1_adr": 3000,
+    "case2_adr": 3000,
+    "case3_adr": 3000,
+    "case1_adaptive_adr": 3000,
+}
+
+
+def merge(deck: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
+    """``deck`` with ``changes`` merged in: a table into a table, key by key; any other value replaces."""
+    out = dict(deck)
+    for k, v in changes.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def variant_deck(name: str, tmp: Path, max_steps: int | None = None) -> Path:
+    """The deck of variant ``name`` (:data:`VARIANTS`) in ``tmp``, under its example's file name,
+    without VTU files or figures, with ``max_steps`` cut to ``max_steps`` if given."""
+    example, changes = VARIANTS[name]
+    src = ROOT / "examples" / f"{example}.toml"
+    deck = merge(tomllib.loads(src.read_text()), changes)
+    deck = merge(deck, {"output": {"vtk": False, "plots": False}})
+    if max_steps is not None:
+        deck = merge(deck, {"analysis": {"max_steps": max_steps}})
+    tmp.mkdir(parents=True, exist_ok=True)
+    out = tmp / src.name
+    out.write_text(tomli_w.dumps(deck))
+    return out
+
+
+def variant_runs(tmp: Path) -> list[str]:
+    """The names of every hashed variant run: ``NAME`` (full) and ``NAME@STEPS`` (prefix)."""
+    names = [n for n in VARIANTS if n not in PREFIX_ONLY]
+    return names + [f"{n}@{PREFIXES[n]}" for n in VARIANTS]
+
+
+def variant_hashes(run: str, tmp: Path, threads: int) -> dict[str, Any]:
+    """The hashes of the variant run ``run`` (``NAME`` or ``NAME@STEPS``) on ``threads`` threads."""
+    name, _, steps = run.partition("@")
+    where = tmp / f"{run}-{threads}"
+    deck = variant_deck(name, where / "deck", int(steps) if steps else None)
+    return run_hashes(deck, where / "out", threads)
+
+
+def variants_main(write: bool, only: str | None) -> int:
+    result: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = variant_runs(Path(tmp))
+        if only:
+            runs = [r for r in runs if r in only.split(",")]
+        for run in runs:
+            t0 = time.perf_counter()
+            per = {t: variant_hashes(run, Path(tmp), t) for t in THREADS}
+            if per[1] != per[2]:
+                print(f"{run}: 1 and 2 threads differ", file=sys.stderr)
+                return 1
+            result[run] = per[1]
+            print(run, per[1]["summary"][:16], f"{time.perf_counter() - t0:.1f} s", flush=True)
+    if write:  # runs named by --only are added to (or replace theirs in) the stored file
+        if only and VARIANT_HASHES.exists():
+            result = {**json.loads(VARIANT_HASHES.read_text()), **result}
+        VARIANT_HASHES.parent.mkdir(exist_ok=True)
+        VARIANT_HASHES.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+        return 0
+    stored = json.loads(VARIANT_HASHES.read_text())
+    bad = [n for n in result if stored.get(n) != result[n]]
+    if bad:
+        print("differ from the stored hashes:", ", ".join(bad), file=sys.stderr)
+        return 1
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="write tests/data/example_hashes.json")
     ap.add_argument("--decks", default=",".join(DECKS))
+    ap.add_argument("--variants", action="store_true", help="the variants of issue 24 instead of DECKS")
+    ap.add_argument("--only", default=None, help="with --variants: these runs only (comma-separated)")
     a = ap.parse_args()
+    if a.variants:
+        return variants_main(a.write, a.only)
     result: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.decks.split(","):
