@@ -171,14 +171,17 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 #: Variants hashed over a prefix only (their full runs are the stored hashes of :data:`HASHES`).
 PREFIX_ONLY = ("case1_adr", "case2_adr", "case3_adr", "case1_adaptive_adr")
-#: The fast tier's prefixes (``max_steps``) of each variant.
+#: The fast tier's prefixes (``max_steps``) of each variant: past the first bond failure (case I at
+#: step 46,742, case II 16,621, case III 29,096, the quasi-static case I at 46,499, the beam at level
+#: 259), into the softening of the concrete prefix (16 bonds soften by level 30); the explicit ADR
+#: prefixes and the full-PD plate run before any break (their breaks are in the full tier).
 PREFIXES: dict[str, int] = {
-    "case1_eq": 30000,
-    "case2_eq": 30000,
-    "case3_eq": 30000,
-    "case1_adaptive_eq": 30000,
-    "case1_quasistatic": 60,
-    "mixed_mode_beam": 60,
+    "case1_eq": 47000,
+    "case2_eq": 16800,
+    "case3_eq": 29200,
+    "case1_adaptive_eq": 47000,
+    "case1_quasistatic": 47000,
+    "mixed_mode_beam": 262,
     "mixed_mode_beam_concrete": 30,
     "mixed_mode_beam_fullpd_cmod": 10,
     "case1_adr": 3000,
