@@ -7,11 +7,14 @@
 //!   central difference with mass-proportional damping (paper Eqs. 25–26).
 //! - [`eigen`]: the largest eigenvalue of M⁻¹(K + X) by Lanczos (critical time step, alone or
 //!   coupled, docs/physics.md §4.5, §5.6) and the first frequency (default damping, §5.2).
+//! - [`direct`]: the master's static equilibrium by a sparse LLᵀ of assembled triplets (plates,
+//!   prescribed DOFs, reactions): the quasi-static scheme's master solve (§5.8).
 //! - [`solve`]: Jacobi-preconditioned CG on the free DOFs with the element-by-element K (the
 //!   static solve of the collapse compliance, the inverse iteration of the first frequency).
 //!
 //! `fe` knows nothing of `pd` or `coupling` (docs/design.md §1).
 
+pub mod direct;
 pub mod eigen;
 pub mod master;
 pub mod mesh;

@@ -20,9 +20,7 @@
 //! level's substructures broke in the level.
 
 use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMat, Triplet};
-use faer::{Mat, Side};
+use faer::Mat;
 
 use super::events::Event;
 use super::{Method, Model, StopAt};
@@ -49,32 +47,80 @@ enum LevelEnd {
     Collapse,
 }
 
-/// x of the small dense system a x = b by Gaussian elimination with partial pivoting; None if
-/// it is singular (or not finite).
-fn solve_small(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+/// What a quasi-static level solves (module docs): what differs between the methods in the one
+/// level loop, [`Model::level`].
+enum Level {
+    /// NSM and PD-FEM: the master with every substructure's superelement.
+    Master(MasterLevel),
+    /// Full PD: the body's region with its load columns.
+    FullPd(FullPdLevel),
+}
+
+/// A level of the master (NSM, PD-FEM).
+struct MasterLevel {
+    /// The master's D at the round's equilibrium.
+    d: Vec<f64>,
+    /// Zero velocities of the master's state.
+    zero: Vec<f64>,
+    /// The loaded displacement beyond which the master ran away ([`MECHANISM_FACTOR`]).
+    limit: f64,
+    /// The last equilibrium before a run-away: D and the reactions.
+    last_good: Option<(Vec<f64>, Vec<f64>)>,
+    /// Whether the master ran away (or came apart) in the level.
+    ran_away: bool,
+    /// With `pause_at_collar`: the growth candidates at the level's start.
+    reached: Option<Vec<usize>>,
+    /// The load the level's events carry under displacement control.
+    before: Option<f64>,
+}
+
+/// A level of full PD.
+struct FullPdLevel {
+    /// The magnitudes of the load columns.
+    lam: Vec<f64>,
+    /// The loads whose magnitude the level solves for ([`Model::fullpd_unknowns`]).
+    unknowns: Vec<usize>,
+}
+
+/// One round of breaks or secant changes over a level's regions.
+#[derive(Default)]
+struct Round {
+    /// Bonds broken in the round.
+    broken: usize,
+    /// Whether any bond's secant rose or any bond broke.
+    changed: bool,
+    /// The largest relative rise of a softening bond's stretch.
+    largest: f64,
+    /// Whether a region came apart.
+    apart: bool,
+}
+
+impl Round {
+    fn add(&mut self, broken: usize, changed: bool, largest: f64) {
+        self.broken += broken;
+        self.changed |= changed;
+        self.largest = self.largest.max(largest);
+    }
+}
+
+/// x of the small dense system a x = b (full PD's unknown column magnitudes: a plate's
+/// displacement, the controlled force) by faer's LU with partial pivoting; None if it is
+/// singular (a pivot below 1e-14 of the largest entry of `a`) or x is not finite.
+fn solve_small(a: &Mat<f64>, b: &[f64]) -> Option<Vec<f64>> {
     let m = b.len();
-    let scale = a.iter().flatten().fold(0.0f64, |s, v| s.max(v.abs()));
-    for col in 0..m {
-        let piv = (col..m).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        let pivot = a[piv][col].abs();
-        if pivot.is_nan() || pivot <= 1e-14 * scale {
-            return None;
-        }
-        a.swap(col, piv);
-        b.swap(col, piv);
-        for r in col + 1..m {
-            let f = a[r][col] / a[col][col];
-            for c in col..m {
-                a[r][c] -= f * a[col][c];
-            }
-            b[r] -= f * b[col];
-        }
+    let scale = (0..m)
+        .flat_map(|i| (0..m).map(move |j| (i, j)))
+        .fold(0.0f64, |s, (i, j)| s.max(a[(i, j)].abs()));
+    let lu = a.partial_piv_lu();
+    let u = lu.U();
+    if (0..m).any(|k| {
+        let pivot = u[(k, k)].abs();
+        pivot.is_nan() || pivot <= 1e-14 * scale
+    }) {
+        return None;
     }
-    let mut x = vec![0.0; m];
-    for r in (0..m).rev() {
-        let s: f64 = (r + 1..m).map(|c| a[r][c] * x[c]).sum();
-        x[r] = (b[r] - s) / a[r][r];
-    }
+    let x = lu.solve(Mat::from_fn(m, 1, |i, _| b[i]));
+    let x: Vec<f64> = (0..m).map(|i| x[(i, 0)]).collect();
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
@@ -181,11 +227,12 @@ impl Model {
         let n = to - 1;
         self.master.external_force(n, &mut self.fext);
         self.set_particle_loads(n)?;
-        let (newly, end) = if self.options.method == Method::FullPd {
-            self.level_fullpd(n, to)?
+        let mut level = if self.options.method == Method::FullPd {
+            self.fullpd_level(n)?
         } else {
-            self.level_master(to, before)?
+            self.master_level(n, before)
         };
+        let (newly, end) = self.level(&mut level, n)?;
         self.time += (to - from) as f64 * self.dt;
         self.broken_total += newly;
         let ev = Event {
@@ -210,159 +257,364 @@ impl Model {
         Ok(())
     }
 
-    /// A level of NSM or PD-FEM (module docs). Returns the bonds broken and how it ended.
-    ///
-    /// A run-away displacement (above [`MECHANISM_FACTOR`] × its linear value: a mechanism) means
-    /// the structure cannot carry the level's load: the level goes on breaking, as the
-    /// independent reference does, until the crack runs through the section (or the system is no
-    /// longer positive definite, or no bond exceeds s0), and the state kept is the last
-    /// equilibrium before the run-away, marked collapsed.
-    /// `before`: the load the level's events carry under displacement control
-    /// ([`Model::quasistatic_level`]).
-    fn level_master(&mut self, to: u64, before: Option<f64>) -> Result<(usize, LevelEnd)> {
+    /// The one level loop of the quasi-static scheme (module docs), for every method: solve the
+    /// level's equilibrium at the damage so far ([`Model::level_solve`]), then either one secant
+    /// round of the softening bonds at it (docs/physics.md §1.7: until no largest stretch rises)
+    /// or break the bonds within `break_fraction` of the most critical one, and again, until no
+    /// bond exceeds its limit. The loop stops within the level at the through-crack (checked
+    /// every [`THROUGH_CHECK_ROUNDS`] rounds), at collapse (the system came apart, or more than a
+    /// quarter of the bonds broke in the level) and, with `pause_at_collar`, when damage reaches
+    /// a new collar (docs/physics.md §5.8, "Growth within a level"). `level` holds what differs
+    /// between the master with its superelements and full PD's body with its load columns; `n`
+    /// is the step whose load the level carries. Returns the bonds broken and how it ended.
+    fn level(&mut self, level: &mut Level, n: u64) -> Result<(usize, LevelEnd)> {
         let bf = self.options.break_fraction;
         let total: usize = self.subs.iter().map(|s| s.body().n_bonds()).sum();
-        let zero = vec![0.0; self.master.n_dofs()];
-        let load = self.master.load_magnitude(to - 1).abs();
-        let limit = MECHANISM_FACTOR * self.compliance * load;
-        let mut last_good: Option<(Vec<f64>, Vec<f64>)> = None;
-        let mut ran_away = false;
-        let mut newly = 0;
-        let mut rounds = 0;
         let softening = self.subs.iter().any(|s| s.body().params().softening());
-        // Growth within a level: the auxiliary elements already reached by damage when the
-        // level starts (the policy could not take them); a round that reaches another pauses.
-        let pause = self.options.pause_at_collar;
-        let reached: Vec<usize> = if pause {
-            self.growth_candidates()
-        } else {
-            Vec::new()
-        };
+        let (mut newly, mut rounds) = (0, 0);
         let end = loop {
-            let Some((d, reactions)) = self.level_equilibrium(to - 1)? else {
-                ran_away = true;
-                break self.separated_end(true);
-            };
-            self.master.set_state(&d, &zero, to)?;
-            self.master.set_reactions(&reactions)?;
-            if !ran_away && self.compliance > 0.0 && self.loaded_displacement().abs() > limit {
-                ran_away = true;
-            }
-            if !ran_away {
-                last_good = Some((d.clone(), reactions));
+            if let Some(end) = self.level_solve(level, n)? {
+                break end;
             }
             if softening {
-                // Softening bonds: one secant round of every substructure at this D, then the
-                // master again, until no largest stretch rises (docs/physics.md §1.7).
-                let (mut changed, mut largest, mut apart) = (false, 0.0f64, false);
-                for s in &mut self.subs {
-                    match s.level_soften(&d) {
-                        Ok((r, b, l)) => {
-                            newly += b;
-                            changed |= r + b > 0;
-                            largest = largest.max(l);
-                        }
-                        Err(e) if is_mechanism(&e) => apart = true,
-                        Err(e) => return Err(e),
-                    }
+                let round = self.level_soften(level)?;
+                newly += round.broken;
+                if round.apart {
+                    break self.level_apart(level);
                 }
-                if apart {
-                    ran_away = true;
-                    break self.separated_end(true);
+                if self.level_paused(level) {
+                    break self.level_settled(level);
                 }
-                if pause && self.reached_new_collar(&reached) {
-                    break self.settled_end(ran_away);
-                }
-                if !changed || largest <= SECANT_TOL {
-                    break self.settled_end(ran_away);
+                if !round.changed || round.largest <= SECANT_TOL {
+                    break self.level_settled(level);
                 }
                 rounds += 1;
                 if rounds > SECANT_MAX_ROUNDS {
-                    return Err(secant_not_converged(to - 1));
+                    return Err(secant_not_converged(n));
                 }
                 if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && self.any_through_crack() {
-                    // The state a restart rebuilds: every region on a fresh factor.
-                    for s in &mut self.subs {
-                        match s.level_settle() {
-                            Ok(()) => {}
-                            Err(e) if is_mechanism(&e) => {}
-                            Err(e) => return Err(e),
-                        }
-                    }
+                    self.level_settle(level)?;
                     break LevelEnd::ThroughCrack;
                 }
                 continue;
             }
-            let rmax = self
-                .subs
-                .iter()
-                .map(|s| s.level_ratio(&d))
-                .fold(f64::NEG_INFINITY, f64::max);
+            let rmax = self.level_max_ratio(level);
             if rmax.is_nan() {
                 return Err(Error::Instability {
-                    step: to - 1,
+                    step: n,
                     message: "quasi-static level: a non-finite bond stretch".into(),
                 });
             }
             if rmax < 1.0 {
-                break self.settled_end(ran_away);
+                break self.level_settled(level);
             }
-            let cut = (1.0 - bf) * rmax;
-            let mut apart = false;
-            for s in &mut self.subs {
-                match s.level_break(&d, cut) {
-                    Ok(k) => newly += k,
-                    // A region that no weak spring holds together any more: it came apart.
-                    Err(e) if is_mechanism(&e) => apart = true,
-                    Err(e) => return Err(e),
-                }
+            let round = self.level_break(level, (1.0 - bf) * rmax)?;
+            newly += round.broken;
+            if round.apart {
+                break self.level_apart(level);
             }
-            if apart {
-                ran_away = true;
-                break self.separated_end(true);
-            }
-            if pause && self.reached_new_collar(&reached) {
-                break self.settled_end(ran_away);
+            if self.level_paused(level) {
+                break self.level_settled(level);
             }
             rounds += 1;
             if 4 * newly > total {
-                ran_away = true;
-                break self.separated_end(false);
+                break self.level_overbroken(level);
             }
             if rounds % THROUGH_CHECK_ROUNDS == 0 && self.any_through_crack() {
-                if !ran_away {
-                    // The state that goes with the damage: the equilibrium with the bonds broken
-                    // so far.
-                    match self.level_equilibrium(to - 1)? {
-                        Some((d, r)) => {
-                            self.master.set_state(&d, &zero, to)?;
-                            self.master.set_reactions(&r)?;
-                            last_good = Some((d, r));
-                        }
-                        None => ran_away = true,
-                    }
-                }
+                self.level_through(level, n)?;
                 break LevelEnd::ThroughCrack;
             }
         };
-        if ran_away {
-            if let Some((d, r)) = &last_good {
-                self.master.set_state(d, &zero, to)?;
-                self.master.set_reactions(r)?;
-            }
-            let ev = Event {
-                step: to - 1,
-                load: before.unwrap_or_else(|| self.load_of_step(to - 1)),
-            };
-            self.events.collapse.get_or_insert(ev);
-        }
-        // Every level moves D: the bodies are written at the level's equilibrium (a level
-        // without breaks would otherwise leave them at the last level that broke a bond).
-        for s in &mut self.subs {
-            s.mark_dirty();
-        }
-        self.sync_substructures();
+        self.level_finish(level, n, newly)?;
         Ok((newly, end))
+    }
+
+    /// A level of NSM or PD-FEM at the load of step `n`; `before`: the load the level's events
+    /// carry under displacement control ([`Model::quasistatic_level`]).
+    fn master_level(&self, n: u64, before: Option<f64>) -> Level {
+        let load = self.master.load_magnitude(n).abs();
+        // Growth within a level: the auxiliary elements already reached by damage when the
+        // level starts (the policy could not take them); a round that reaches another pauses.
+        let pause = self.options.pause_at_collar;
+        Level::Master(MasterLevel {
+            d: Vec::new(),
+            zero: vec![0.0; self.master.n_dofs()],
+            limit: MECHANISM_FACTOR * self.compliance * load,
+            last_good: None,
+            ran_away: false,
+            reached: pause.then(|| self.growth_candidates()),
+            before,
+        })
+    }
+
+    /// A level of full PD at the load of step `n`: the magnitudes of its load columns, the
+    /// unknown ones (plates, the controlled load) starting from 0 at every level (affine
+    /// constraints: one Newton step; the same start after a restart, so the same bits), and the
+    /// body's external forces at them.
+    fn fullpd_level(&mut self, n: u64) -> Result<Level> {
+        let mut lam = self.master.load_magnitudes(n);
+        let unknowns = self.fullpd_unknowns();
+        for &k in &unknowns {
+            lam[k] = 0.0;
+        }
+        let force = self.fullpd_force_of(&lam);
+        self.subs[0].body_mut().set_external_forces(&force)?;
+        Ok(Level::FullPd(FullPdLevel { lam, unknowns }))
+    }
+
+    /// The level's equilibrium at the damage so far: the master's D (with the superelements; its
+    /// state and reactions set), or full PD's unknown column magnitudes. `Some(end)` if the
+    /// level ends here: the system came apart (no positive definite factor).
+    ///
+    /// A run-away displacement of the master (above [`MECHANISM_FACTOR`] × its linear value: a
+    /// mechanism) means the structure cannot carry the level's load: the level goes on
+    /// breaking, as the independent reference does, until the crack runs through the section
+    /// (or the system is no longer positive definite, or no bond exceeds s0), and the state kept
+    /// is the last equilibrium before the run-away, marked collapsed ([`Model::level_finish`]).
+    fn level_solve(&mut self, level: &mut Level, n: u64) -> Result<Option<LevelEnd>> {
+        match level {
+            Level::Master(lv) => {
+                let Some((d, reactions)) = self.level_equilibrium(n)? else {
+                    lv.ran_away = true;
+                    return Ok(Some(self.separated_end(true)));
+                };
+                self.master.set_state(&d, &lv.zero, n + 1)?;
+                self.master.set_reactions(&reactions)?;
+                if !lv.ran_away
+                    && self.compliance > 0.0
+                    && self.loaded_displacement().abs() > lv.limit
+                {
+                    lv.ran_away = true;
+                }
+                if !lv.ran_away {
+                    lv.last_good = Some((d.clone(), reactions));
+                }
+                lv.d = d;
+                Ok(None)
+            }
+            Level::FullPd(lv) => {
+                if !lv.unknowns.is_empty() {
+                    // The plates' displacements and the controlled force at this factor.
+                    match self.fullpd_solve_unknowns(n, &lv.unknowns, &mut lv.lam) {
+                        Ok(()) => {}
+                        Err(e) if is_mechanism(&e) => return Ok(Some(self.level_apart(level))),
+                        Err(e) => return Err(e),
+                    }
+                }
+                Ok(None)
+            }
+        }
+    }
+
+    /// One secant round of the softening bonds of every region at the level's equilibrium
+    /// (docs/physics.md §1.7).
+    fn level_soften(&mut self, level: &mut Level) -> Result<Round> {
+        let mut round = Round::default();
+        match level {
+            Level::Master(lv) => {
+                for s in &mut self.subs {
+                    match s.level_soften(&lv.d) {
+                        Ok((r, b, l)) => round.add(b, r + b > 0, l),
+                        Err(e) if is_mechanism(&e) => round.apart = true,
+                        Err(e) => return Err(e),
+                    }
+                }
+            }
+            Level::FullPd(lv) => {
+                let (body, region) = self.subs[0].body_and_region();
+                let region = region.expect("full PD quasi-static region");
+                match region.soften(body, &lv.lam) {
+                    // one region: its own largest rise (not folded from 0 as over several)
+                    Ok((r, b, l)) => {
+                        (round.broken, round.changed, round.largest) = (b, r + b > 0, l)
+                    }
+                    Err(e) if is_mechanism(&e) => round.apart = true,
+                    Err(e) => return Err(e),
+                }
+            }
+        }
+        Ok(round)
+    }
+
+    /// The largest ratio of a bond's stretch to its limit at the level's equilibrium.
+    fn level_max_ratio(&self, level: &Level) -> f64 {
+        match level {
+            Level::Master(lv) => self
+                .subs
+                .iter()
+                .map(|s| s.level_ratio(&lv.d))
+                .fold(f64::NEG_INFINITY, f64::max),
+            Level::FullPd(lv) => self.subs[0]
+                .region()
+                .expect("full PD quasi-static region")
+                .max_ratio(&lv.lam),
+        }
+    }
+
+    /// Break every bond whose ratio reaches `cut` at the level's equilibrium, and re-solve the
+    /// regions (docs/physics.md §5.7).
+    fn level_break(&mut self, level: &mut Level, cut: f64) -> Result<Round> {
+        let mut round = Round::default();
+        match level {
+            Level::Master(lv) => {
+                for s in &mut self.subs {
+                    match s.level_break(&lv.d, cut) {
+                        Ok(k) => round.broken += k,
+                        // A region that no weak spring holds together any more: it came apart.
+                        Err(e) if is_mechanism(&e) => round.apart = true,
+                        Err(e) => return Err(e),
+                    }
+                }
+            }
+            Level::FullPd(lv) => {
+                let (body, region) = self.subs[0].body_and_region();
+                let region = region.expect("full PD quasi-static region");
+                match region.break_above(body, &lv.lam, cut) {
+                    Ok(k) => round.broken += k,
+                    // No free particle is tied to the clamp any more, or no weak spring holds
+                    // the body together: it came apart.
+                    Err(e) if is_mechanism(&e) => round.apart = true,
+                    Err(e) => return Err(e),
+                }
+            }
+        }
+        Ok(round)
+    }
+
+    /// Whether the level pauses at a new collar (adaptive NSM with `pause_at_collar`).
+    fn level_paused(&self, level: &Level) -> bool {
+        match level {
+            Level::Master(MasterLevel {
+                reached: Some(reached),
+                ..
+            }) => self.reached_new_collar(reached),
+            _ => false,
+        }
+    }
+
+    /// How a level ends that stops breaking (no bond over its limit, or no secant change), or
+    /// pauses at a collar: converged unless the master ran away on the way; full PD's body is
+    /// written at the level's magnitudes.
+    fn level_settled(&mut self, level: &mut Level) -> LevelEnd {
+        match level {
+            Level::Master(lv) => self.settled_end(lv.ran_away),
+            Level::FullPd(lv) => {
+                self.write_fullpd(&lv.lam);
+                LevelEnd::Converged
+            }
+        }
+    }
+
+    /// How a level ends whose system came apart (a region no weak spring holds, a plate or a
+    /// gauge that no longer responds): at the through-crack if the crack runs through the
+    /// section, else a collapse.
+    fn level_apart(&self, level: &mut Level) -> LevelEnd {
+        match level {
+            Level::Master(lv) => {
+                lv.ran_away = true;
+                self.separated_end(true)
+            }
+            Level::FullPd(_) => came_apart(&self.subs[0], self.options.crack_damage),
+        }
+    }
+
+    /// How a level ends in which more than a quarter of the bonds broke.
+    fn level_overbroken(&mut self, level: &mut Level) -> LevelEnd {
+        match level {
+            Level::Master(lv) => {
+                lv.ran_away = true;
+                self.separated_end(false)
+            }
+            Level::FullPd(lv) => {
+                self.write_fullpd(&lv.lam);
+                LevelEnd::Collapse
+            }
+        }
+    }
+
+    /// The state of a softening level that ends at the through-crack, the one a restart
+    /// rebuilds: every region on a fresh factor of its secants.
+    fn level_settle(&mut self, level: &mut Level) -> Result<()> {
+        for s in &mut self.subs {
+            match s.level_settle() {
+                Ok(()) => {}
+                Err(e) if is_mechanism(&e) => {}
+                Err(e) => return Err(e),
+            }
+        }
+        if let Level::FullPd(lv) = level {
+            self.write_fullpd(&lv.lam);
+        }
+        Ok(())
+    }
+
+    /// The state of a brittle level that ends at the through-crack: the equilibrium with the
+    /// bonds broken so far.
+    fn level_through(&mut self, level: &mut Level, n: u64) -> Result<()> {
+        match level {
+            Level::Master(lv) => {
+                if !lv.ran_away {
+                    match self.level_equilibrium(n)? {
+                        Some((d, r)) => {
+                            self.master.set_state(&d, &lv.zero, n + 1)?;
+                            self.master.set_reactions(&r)?;
+                            lv.last_good = Some((d, r));
+                        }
+                        None => lv.ran_away = true,
+                    }
+                }
+            }
+            Level::FullPd(lv) => self.write_fullpd(&lv.lam),
+        }
+        Ok(())
+    }
+
+    /// After a level's loop: the master that ran away goes back to its last equilibrium, marked
+    /// collapsed, and every body is written at the level's equilibrium (a level without breaks
+    /// would otherwise leave them at the last level that broke a bond); full PD's reactions,
+    /// forces and displayed field.
+    fn level_finish(&mut self, level: &mut Level, n: u64, newly: usize) -> Result<()> {
+        let to = n + 1;
+        match level {
+            Level::Master(lv) => {
+                if lv.ran_away {
+                    if let Some((d, r)) = &lv.last_good {
+                        self.master.set_state(d, &lv.zero, to)?;
+                        self.master.set_reactions(r)?;
+                    }
+                    let ev = Event {
+                        step: n,
+                        load: lv.before.unwrap_or_else(|| self.load_of_step(n)),
+                    };
+                    self.events.collapse.get_or_insert(ev);
+                }
+                for s in &mut self.subs {
+                    s.mark_dirty();
+                }
+                self.sync_substructures();
+            }
+            Level::FullPd(lv) => {
+                self.subs[0].newly_broken = newly;
+                if self.master.is_displacement_controlled() {
+                    let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
+                    self.set_fullpd_reactions(&held)?;
+                }
+                if !lv.unknowns.is_empty() {
+                    let force = self.fullpd_force_of(&lv.lam);
+                    self.subs[0].body_mut().set_external_forces(&force)?;
+                }
+                self.display_fullpd_field(to)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Full PD's body written at the region's solution for the magnitudes `lam`.
+    fn write_fullpd(&mut self, lam: &[f64]) {
+        let (body, region) = self.subs[0].body_and_region();
+        region
+            .expect("full PD quasi-static region")
+            .write(body, lam);
     }
 
     /// Whether damage has reached the collar of an auxiliary element that `reached` (the
@@ -514,21 +766,7 @@ impl Model {
         prescribed: bool,
         unit: Option<usize>,
     ) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
-        let nd = self.master.n_dofs();
-        let mut entries: Vec<(usize, usize, f64)> = Vec::new();
-        let mesh = self.master.mesh();
-        for e in 0..mesh.n_elements() {
-            if !self.master.is_active(e) || self.replaced[e] {
-                continue;
-            }
-            let ke = self.master.element_stiffness(e);
-            let dofs = self.master.dofs_of(e);
-            for a in 0..8 {
-                for b in 0..8 {
-                    entries.push((dofs[a], dofs[b], ke[a][b]));
-                }
-            }
-        }
+        let mut entries = crate::fe::direct::element_triplets(&self.master, &self.replaced);
         // The loads in fext and, if `prescribed`, the forces shared by PD particles, carried to
         // the nodes by their regions (−S_el λ, docs/physics.md §5.11).
         let mut f = self.fext.clone();
@@ -559,190 +797,7 @@ impl Model {
                 }
             }
         }
-        // A rigid plate's DOFs are one unknown (docs/physics.md §5.11): each maps to its
-        // representative, so that the assembly below is Pᵀ K P and the right-hand side Pᵀ F.
-        let rep = self.master.plate_representatives();
-        let mut diag = vec![0.0; nd];
-        for &(i, j, v) in &entries {
-            if rep[i] == rep[j] {
-                diag[rep[i]] += v;
-            }
-        }
-        let scale = diag.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let mut d = vec![0.0; nd];
-        if prescribed {
-            for (dof, v) in self.master.prescribed_values(n) {
-                d[dof] = v;
-            }
-        }
-        let mut index = vec![usize::MAX; nd];
-        let mut free = Vec::new();
-        for i in 0..nd {
-            if rep[i] == i
-                && !self.master.is_fixed(i)
-                && !self.master.is_prescribed(i)
-                && diag[i] > 1e-14 * scale
-            {
-                index[i] = free.len();
-                free.push(i);
-            }
-        }
-        for i in 0..nd {
-            index[i] = index[rep[i]];
-        }
-        let nf = free.len();
-        if nf > 0 {
-            let trip: Vec<Triplet<usize, usize, f64>> = entries
-                .iter()
-                .filter(|&&(i, j, _)| index[i] != usize::MAX && index[j] != usize::MAX)
-                .filter(|&&(i, j, _)| index[i] >= index[j])
-                .map(|&(i, j, v)| Triplet::new(index[i], index[j], v))
-                .collect();
-            let k =
-                SparseColMat::<usize, f64>::try_new_from_triplets(nf, nf, &trip).map_err(|e| {
-                    Error::InvalidInput(format!("quasi-static master: assembly: {e:?}"))
-                })?;
-            let Ok(symbolic) = SymbolicLlt::try_new(k.symbolic(), Side::Lower) else {
-                return Ok(None);
-            };
-            let Ok(llt) = Llt::try_new_with_symbolic(symbolic, k.as_ref(), Side::Lower) else {
-                return Ok(None);
-            };
-            let mut rhs = Mat::<f64>::zeros(nf, 1);
-            for i in (0..nd).filter(|&i| index[i] != usize::MAX) {
-                rhs[(index[i], 0)] += f[i];
-            }
-            // − K_fp D_p: the prescribed displacements as loads on the free DOFs.
-            for &(i, j, v) in &entries {
-                if index[i] != usize::MAX && self.master.is_prescribed(j) {
-                    rhs[(index[i], 0)] -= v * d[j];
-                }
-            }
-            llt.solve_in_place(rhs.as_mut());
-            for i in (0..nd).filter(|&i| index[i] != usize::MAX) {
-                d[i] = rhs[(index[i], 0)];
-            }
-            if d.iter().any(|v| !v.is_finite()) {
-                return Ok(None);
-            }
-        }
-        let mut residual = vec![0.0; nd];
-        for &(i, j, v) in &entries {
-            if self.master.is_prescribed(i) {
-                residual[i] += v * d[j];
-            }
-        }
-        for (r, f) in residual.iter_mut().zip(&f) {
-            *r -= f;
-        }
-        let reactions = self.master.reactions_of(&residual);
-        Ok(Some((d, reactions)))
-    }
-
-    /// A level of full PD (module docs): `n` the step whose load it carries, `to` the step it
-    /// ends at.
-    fn level_fullpd(&mut self, n: u64, to: u64) -> Result<(usize, LevelEnd)> {
-        let mut lam = self.master.load_magnitudes(n);
-        let bf = self.options.break_fraction;
-        let cd = self.options.crack_damage;
-        // The unknowns start from 0 at every level (affine constraints: one Newton step; the
-        // same start after a restart, so the same bits).
-        let unknowns = self.fullpd_unknowns();
-        for &k in &unknowns {
-            lam[k] = 0.0;
-        }
-        let force = self.fullpd_force_of(&lam);
-        self.subs[0].body_mut().set_external_forces(&force)?;
-        let total = self.subs[0].body().n_bonds();
-        let mut newly = 0;
-        let mut rounds = 0;
-        let softening = self.subs[0].body().params().softening();
-        let end = loop {
-            if !unknowns.is_empty() {
-                // The plates' displacements and the controlled force at this factor.
-                match self.fullpd_solve_unknowns(n, &unknowns, &mut lam) {
-                    Ok(()) => {}
-                    Err(e) if is_mechanism(&e) => break came_apart(&self.subs[0], cd),
-                    Err(e) => return Err(e),
-                }
-            }
-            let sub = &mut self.subs[0];
-            let (body, region) = sub.body_and_region();
-            let region: &mut CondensedRegion = region.expect("full PD quasi-static region");
-            if softening {
-                // Softening bonds: secant rounds at the level's magnitudes until no largest
-                // stretch rises (docs/physics.md §1.7), as NSM's levels do.
-                match region.soften(body, &lam) {
-                    Ok((raised, broken, largest)) => {
-                        newly += broken;
-                        if raised + broken == 0 || largest <= SECANT_TOL {
-                            region.write(body, &lam);
-                            break LevelEnd::Converged;
-                        }
-                    }
-                    Err(e) if is_mechanism(&e) => break came_apart(sub, cd),
-                    Err(e) => return Err(e),
-                }
-                rounds += 1;
-                if rounds > SECANT_MAX_ROUNDS {
-                    return Err(secant_not_converged(n));
-                }
-                if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && sub.has_through_crack(cd) {
-                    let (body, region) = sub.body_and_region();
-                    let region = region.expect("region");
-                    // The state a restart rebuilds: a fresh factor of the body's secants.
-                    match region.settle(body) {
-                        Ok(()) => {}
-                        Err(e) if is_mechanism(&e) => {}
-                        Err(e) => return Err(e),
-                    }
-                    region.write(body, &lam);
-                    break LevelEnd::ThroughCrack;
-                }
-                continue;
-            }
-            let rmax = region.max_ratio(&lam);
-            if rmax.is_nan() {
-                return Err(Error::Instability {
-                    step: n,
-                    message: "quasi-static level: a non-finite bond stretch".into(),
-                });
-            }
-            if rmax < 1.0 {
-                region.write(body, &lam);
-                break LevelEnd::Converged;
-            }
-            match region.break_above(body, &lam, (1.0 - bf) * rmax) {
-                Ok(k) => newly += k,
-                // No free particle is tied to the clamp any more, or no weak spring holds the body
-                // together: it came apart, through a crack through the section (its ultimate
-                // load) or else a collapse.
-                Err(e) if is_mechanism(&e) => break came_apart(sub, cd),
-                Err(e) => return Err(e),
-            }
-            rounds += 1;
-            if 4 * newly > total {
-                let (body, region) = sub.body_and_region();
-                region.expect("region").write(body, &lam);
-                break LevelEnd::Collapse;
-            }
-            if rounds % THROUGH_CHECK_ROUNDS == 0 && sub.has_through_crack(cd) {
-                let (body, region) = sub.body_and_region();
-                region.expect("region").write(body, &lam);
-                break LevelEnd::ThroughCrack;
-            }
-        };
-        self.subs[0].newly_broken = newly;
-        if self.master.is_displacement_controlled() {
-            let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
-            self.set_fullpd_reactions(&held)?;
-        }
-        if !unknowns.is_empty() {
-            let force = self.fullpd_force_of(&lam);
-            self.subs[0].body_mut().set_external_forces(&force)?;
-        }
-        self.display_fullpd_field(to)?;
-        Ok((newly, end))
+        crate::fe::direct::direct_solve(&self.master, &entries, &f, prescribed.then_some(n))
     }
 
     /// Full PD's loads whose column magnitude a level solves for (docs/physics.md §5.10,
@@ -828,7 +883,7 @@ impl Model {
             if c.iter().zip(&scale).all(|(v, s)| v.abs() <= 1e-12 * s) {
                 break;
             }
-            let mut jac = vec![vec![0.0; m]; m];
+            let mut jac = Mat::<f64>::zeros(m, m);
             for j in 0..m {
                 let k = unknowns[j];
                 let keep = lam[k];
@@ -836,16 +891,15 @@ impl Model {
                 let cj = self.fullpd_constraints(n, unknowns, lam)?;
                 lam[k] = keep;
                 for i in 0..m {
-                    jac[i][j] = (cj[i] - c[i]) / step[j];
+                    jac[(i, j)] = (cj[i] - c[i]) / step[j];
                 }
             }
-            let delta = solve_small(jac, c.iter().map(|v| -v).collect()).ok_or_else(|| {
-                Error::Instability {
-                    step: n,
-                    message: "full PD: a plate or the controlling gauge no longer responds (the \
+            let minus: Vec<f64> = c.iter().map(|v| -v).collect();
+            let delta = solve_small(&jac, &minus).ok_or_else(|| Error::Instability {
+                step: n,
+                message: "full PD: a plate or the controlling gauge no longer responds (the \
                               system is not positive definite)"
-                        .into(),
-                }
+                    .into(),
             })?;
             for (j, &k) in unknowns.iter().enumerate() {
                 lam[k] += delta[j];
