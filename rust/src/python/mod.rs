@@ -8,6 +8,8 @@
 //! - `arrays.rs`: numpy conversions.
 //! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`,
 //!   `_core.softening_stretches()`.
+//! - `rules.rs`: `_core.effective_solver_of()`, `_core.scheme_refusal_of()`,
+//!   `_core.control_refusal_of()` (which method, scheme and solver go together).
 //! - `bench.rs`: `_core.bond_throughput()`, `_core.team_stats()`.
 //! - `errors.rs`: the exception types.
 //! - `mpi.rs`: `_core.mpi_*` (MPI set-up and the collectives the run loop needs; feature `mpi`).
@@ -21,6 +23,7 @@ mod deck_keys;
 mod errors;
 mod model;
 mod mpi;
+mod rules;
 mod state;
 
 /// The extension module `pdnsm_rs._core`.
@@ -32,6 +35,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench::bond_throughput, m)?)?;
     m.add_function(wrap_pyfunction!(bench::team_stats, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::deck_keys, m)?)?;
+    m.add_function(wrap_pyfunction!(rules::effective_solver_of, m)?)?;
+    m.add_function(wrap_pyfunction!(rules::scheme_refusal_of, m)?)?;
+    m.add_function(wrap_pyfunction!(rules::control_refusal_of, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::softening_stretches, m)?)?;

@@ -22,7 +22,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use super::observe::{observation_points, observation_value, Probe};
-use super::{Method, Model, Observation};
+use super::{Method, Model, Observation, Solver};
 use crate::fe::solve::static_solve;
 use crate::{Error, Result};
 
@@ -63,21 +63,22 @@ impl Model {
     /// an undamped structure has no stable gain), a static compliance of the PD regions
     /// (PD-FEM's removed elements need the equilibrium solver) and one process.
     pub(super) fn check_feedback(&self) -> Result<()> {
-        if !(self.alpha > 0.0) {
-            return Err(Error::Unsupported(
-                "load.control (control by an observation) in the explicit scheme needs \
-                 analysis.damping > 0: an integral feedback on an undamped structure has no \
-                 stable gain (docs/physics.md §5.10)"
-                    .into(),
-            ));
-        }
-        if self.options.method == Method::PdFem && self.subs.iter().any(|s| s.region().is_none()) {
-            return Err(Error::Unsupported(
-                "load.control (control by an observation) with method pdfem in the explicit \
-                 scheme needs peridynamics.solver = \"equilibrium\" (the feedback's gain needs \
-                 the PD region's static compliance)"
-                    .into(),
-            ));
+        // PD-FEM's removed elements without an equilibrium region (ADR) have no static compliance.
+        let solver = if self.options.method == Method::PdFem
+            && self.subs.iter().any(|s| s.region().is_none())
+        {
+            Solver::Adr
+        } else {
+            Solver::Equilibrium
+        };
+        let refusal = super::options::control_refusal(
+            self.options.method,
+            self.options.scheme,
+            Some(self.alpha),
+            Some(solver),
+        );
+        if let Some(why) = refusal {
+            return Err(Error::Unsupported(format!("load.control: {why}")));
         }
         Ok(())
     }

@@ -43,7 +43,9 @@ pub use guards::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
 };
 pub use observe::Observation;
-pub use options::{Method, ModelOptions, Scheme, Solver, StopAt};
+pub use options::{
+    control_refusal, effective_solver, scheme_refusal, Method, ModelOptions, Scheme, Solver, StopAt,
+};
 
 use events::linear_compliance;
 use fullpd::FullPdLoads;
@@ -215,13 +217,19 @@ impl Model {
     /// `solver = "equilibrium"`; ADR otherwise (full PD's explicit scheme is ADR whatever the
     /// option says, docs/physics.md §5.7).
     pub fn solver(&self) -> Solver {
-        if self.is_quasistatic() || self.subs.iter().any(|s| s.region().is_some()) {
-            Solver::Equilibrium
-        } else if self.subs.is_empty() && self.options.method != Method::FullPd {
-            self.options.solver
-        } else {
-            Solver::Adr
+        if self.subs.iter().any(|s| s.region().is_some()) {
+            return Solver::Equilibrium;
         }
+        if !self.subs.is_empty() && !self.is_quasistatic() {
+            // substructures without an equilibrium region (ADR, or the verification mode)
+            return Solver::Adr;
+        }
+        options::effective_solver(
+            self.options.method,
+            self.options.scheme,
+            self.options.solver,
+        )
+        .unwrap_or(self.options.solver)
     }
     /// The scheme in use.
     pub fn scheme(&self) -> super::Scheme {

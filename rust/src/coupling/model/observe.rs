@@ -159,13 +159,10 @@ impl Model {
                 "the first load is controlled by an observation, but none is given".into(),
             ));
         };
-        if self.options.method == super::Method::FullPd && !self.is_quasistatic() {
-            return Err(Error::Unsupported(
-                "load.control (control by an observation) with method fullpd needs the \
-                 quasi-static scheme (analysis.scheme = \"quasistatic\"): the explicit full-PD \
-                 step has no master to feed back on"
-                    .into(),
-            ));
+        let refusal =
+            super::options::control_refusal(self.options.method, self.options.scheme, None, None);
+        if let Some(why) = refusal {
+            return Err(Error::Unsupported(format!("load.control: {why}")));
         }
         if !self.is_quasistatic() {
             self.check_feedback()?;

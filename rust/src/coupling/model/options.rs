@@ -123,6 +123,75 @@ pub enum StopAt {
     MaxSteps,
 }
 
+impl Method {
+    /// Whether the method has a PD body (nsm, pdfem, fullpd).
+    pub fn is_pd(&self) -> bool {
+        !matches!(self, Method::Fe)
+    }
+}
+
+/// The substructure solver that runs for `method` in `scheme` when the deck asks for `solver`
+/// (docs/physics.md §5.7, §5.8): the quasi-static scheme is always at equilibrium, full PD's
+/// explicit scheme always ADR (it has no master to condense to), NSM and PD-FEM's explicit
+/// scheme what was asked; None without PD. The one owner of the rule: the deck reads it
+/// (`_core.effective_solver`, a warning when it overrides the key) and so does
+/// [`Model::solver`](super::Model::solver).
+pub fn effective_solver(method: Method, scheme: Scheme, solver: Solver) -> Option<Solver> {
+    match (method, scheme) {
+        (Method::Fe, _) => None,
+        (_, Scheme::Quasistatic) => Some(Solver::Equilibrium),
+        (Method::FullPd, Scheme::Explicit) => Some(Solver::Adr),
+        _ => Some(solver),
+    }
+}
+
+/// Why `scheme` cannot run `method`, or None: the quasi-static scheme needs a PD method. The one
+/// owner of the rule (the deck's `analysis.scheme` check reads it, `_core.scheme_refusal`).
+pub fn scheme_refusal(method: Method, scheme: Scheme) -> Option<&'static str> {
+    (scheme == Scheme::Quasistatic && method == Method::Fe).then_some(
+        "\"quasistatic\" needs a PD method (nsm, pdfem or fullpd): the fe master alone is \
+         linear, its static solution needs no scheme",
+    )
+}
+
+/// Why the first load cannot be controlled by an observation with `method` in `scheme`, or None
+/// (docs/physics.md §5.10): full PD only in the quasi-static scheme (its explicit step has no
+/// master to feed back on), and the explicit feedback needs damping > 0 (`damping`, when known:
+/// an integral law on an undamped structure has no stable gain) and, with PD-FEM, the
+/// equilibrium solver (its gain needs the PD region's static compliance; `solver` the one that
+/// runs). The one owner of the rules: the deck's `load[0].control` check reads them
+/// (`_core.control_refusal`), and so does the model when it is built.
+pub fn control_refusal(
+    method: Method,
+    scheme: Scheme,
+    damping: Option<f64>,
+    solver: Option<Solver>,
+) -> Option<&'static str> {
+    let explicit = scheme == Scheme::Explicit;
+    if method == Method::FullPd && explicit {
+        return Some(
+            "control by an observation with method fullpd needs the quasi-static scheme \
+             (analysis.scheme = \"quasistatic\"): the explicit full-PD step has no master to \
+             feed back on",
+        );
+    }
+    if explicit && damping.is_some_and(|a| !(a > 0.0)) {
+        return Some(
+            "control by an observation in the explicit scheme needs analysis.damping > 0: an \
+             integral feedback on an undamped structure has no stable gain (docs/physics.md \
+             §5.10)",
+        );
+    }
+    if explicit && method == Method::PdFem && solver == Some(Solver::Adr) {
+        return Some(
+            "control by an observation with method pdfem in the explicit scheme needs \
+             peridynamics.solver = \"equilibrium\" (the feedback's gain needs the PD region's \
+             static compliance, docs/physics.md §5.10)",
+        );
+    }
+    None
+}
+
 /// Options of a coupled model.
 #[derive(Debug, Clone)]
 pub struct ModelOptions {
@@ -217,12 +286,8 @@ impl ModelOptions {
             "break_fraction",
             self.break_fraction,
         )?;
-        if self.scheme == Scheme::Quasistatic && self.method == Method::Fe {
-            return Err(Error::InvalidInput(
-                "analysis.scheme = \"quasistatic\" needs a PD method (nsm, pdfem or fullpd): the \
-                 fe master alone is linear, its static solution needs no scheme"
-                    .into(),
-            ));
+        if let Some(why) = scheme_refusal(self.method, self.scheme) {
+            return Err(Error::InvalidInput(format!("analysis.scheme = {why}")));
         }
         if self.level_steps == 0 {
             return Err(Error::InvalidInput(
@@ -271,6 +336,38 @@ fn check_range(path: &str, name: &str, v: f64) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_effective_solver_is_equilibrium_when_quasistatic_and_adr_for_explicit_full_pd() {
+        use Method::*;
+        use Scheme::*;
+        use Solver::*;
+        for s in [Equilibrium, Adr] {
+            assert_eq!(effective_solver(Fe, Explicit, s), None);
+            assert_eq!(effective_solver(Nsm, Quasistatic, s), Some(Equilibrium));
+            assert_eq!(effective_solver(FullPd, Quasistatic, s), Some(Equilibrium));
+            assert_eq!(effective_solver(FullPd, Explicit, s), Some(Adr));
+            assert_eq!(effective_solver(Nsm, Explicit, s), Some(s));
+            assert_eq!(effective_solver(PdFem, Explicit, s), Some(s));
+        }
+        assert!(scheme_refusal(Fe, Quasistatic).is_some());
+        assert!(
+            scheme_refusal(Fe, Explicit).is_none() && scheme_refusal(Nsm, Quasistatic).is_none()
+        );
+        assert!(control_refusal(FullPd, Explicit, None, Some(Adr))
+            .unwrap()
+            .contains("fullpd"));
+        assert!(control_refusal(FullPd, Quasistatic, Some(0.0), Some(Equilibrium)).is_none());
+        assert!(control_refusal(Nsm, Explicit, Some(0.0), Some(Adr))
+            .unwrap()
+            .contains("damping"));
+        assert!(control_refusal(Nsm, Explicit, Some(f64::NAN), Some(Adr)).is_some());
+        assert!(control_refusal(Nsm, Explicit, Some(1.0), Some(Adr)).is_none());
+        assert!(control_refusal(PdFem, Explicit, None, Some(Adr))
+            .unwrap()
+            .contains("pdfem"));
+        assert!(control_refusal(PdFem, Explicit, None, Some(Equilibrium)).is_none());
+    }
 
     fn refused(o: ModelOptions) -> String {
         match o.validate() {

@@ -1,0 +1,54 @@
+//! The core's rules of which method, scheme and solver go together, for the deck's validation
+//! (`pdnsm_rs.deck`): one owner of each rule, [`crate::coupling::model`]'s options.
+
+use pyo3::prelude::*;
+
+use super::errors::to_pyerr;
+use crate::coupling::{control_refusal, effective_solver, scheme_refusal, Method, Scheme, Solver};
+
+fn parsed(method: &str, scheme: &str) -> PyResult<(Method, Scheme)> {
+    Ok((
+        Method::parse(method).map_err(to_pyerr)?,
+        Scheme::parse(scheme).map_err(to_pyerr)?,
+    ))
+}
+
+/// The substructure solver that runs for `method` in `scheme` when `peridynamics.solver` is
+/// `solver` (None without PD).
+#[pyfunction]
+pub fn effective_solver_of(
+    method: &str,
+    scheme: &str,
+    solver: &str,
+) -> PyResult<Option<&'static str>> {
+    let (m, s) = parsed(method, scheme)?;
+    let asked = Solver::parse(solver).map_err(to_pyerr)?;
+    Ok(effective_solver(m, s, asked).map(|v| v.name()))
+}
+
+/// Why `scheme` cannot run `method` (None if it can).
+#[pyfunction]
+pub fn scheme_refusal_of(method: &str, scheme: &str) -> PyResult<Option<&'static str>> {
+    let (m, s) = parsed(method, scheme)?;
+    Ok(scheme_refusal(m, s))
+}
+
+/// Why the first load cannot be controlled by an observation with `method` in `scheme`, with
+/// `damping` (None: the default, > 0) and the solver asked for (None if it can).
+#[pyfunction]
+#[pyo3(signature = (method, scheme, damping, solver))]
+pub fn control_refusal_of(
+    method: &str,
+    scheme: &str,
+    damping: Option<f64>,
+    solver: &str,
+) -> PyResult<Option<&'static str>> {
+    let (m, s) = parsed(method, scheme)?;
+    let asked = Solver::parse(solver).map_err(to_pyerr)?;
+    Ok(control_refusal(
+        m,
+        s,
+        damping,
+        effective_solver(m, s, asked),
+    ))
+}
