@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# The project's test command (README "Quick start"): lint, Rust tests, build + install the wheel
-# into a fresh virtual environment, pytest. Run from the repository root.
+# The project's test command (README "Quick start"), what a contributor runs before a commit: lint,
+# the Rust tests, build + install the wheel into a fresh virtual environment, pytest's fast tier.
+# Run from the repository root. The long tier (`#[ignore]`d Rust tests, `pytest -m full`) is
+# .ci/full.sh, which .ci/run runs after this (docs/performance.md §14).
 #
 # The wheel is built in the background from the start, while clippy, rustdoc and the Rust tests
 # build and run: the wheel's release build ends in a long single-threaded link (fat LTO, one
@@ -38,9 +40,9 @@ pip_rc=$?
 set -e
 if [ "$pip_rc" -ne 0 ]; then cat "$log"; echo "install into $VENV failed"; exit "$pip_rc"; fi
 if [ "$test_rc" -ne 0 ]; then exit "$test_rc"; fi
-echo "== pytest"
+echo "== pytest (the fast tier: -m 'not slow and not full')"
 set +e
-"$VENV/bin/python" -m pytest -q -p no:cacheprovider "$@"
+"$VENV/bin/python" -m pytest -q -p no:cacheprovider -m "not slow and not full" --durations=25 "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then echo "pytest: no tests collected"; rc=0; fi

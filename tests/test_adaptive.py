@@ -13,6 +13,7 @@ ONE_ELEMENT = "\n[[substructure]]\nbox = [0.0, 0.15, 0.1, 0.2]\n"
 GROWTH_ONLY = "\n[crack_detection]\nenabled = true\nthreshold = 1.0\nevery = 50\ngrowth = true\n"
 
 
+@pytest.mark.full
 def test_substructure_grows_and_the_crack_crosses_the_old_boundary(tmp_path):
     text = deck_text(load="increment = 0.3", steps=8000, record=500, tail=ONE_ELEMENT + GROWTH_ONLY)
     deck = parse_deck(text)
@@ -38,6 +39,7 @@ def test_substructure_grows_and_the_crack_crosses_the_old_boundary(tmp_path):
     assert cracked[x[:, 1] < 0.14].sum() >= 5, "crack arrested at the old substructure boundary"
 
 
+@pytest.mark.full
 def test_adaptive_case1_matches_the_region_given_up_front(tmp_path):
     """Issue 4, "Adaptive", at the paper's loading (0.03 N per step, full resolution) up to 1.86 kN:
     examples/case1_adaptive.toml against the same deck with the root column given up front (same

@@ -1,6 +1,9 @@
 """The example decks, run with the paper's scheme (`solver = "adr"`), give bitwise the results stored
 before issue 12 moved the code (tests/bitwise.py says how the hashes were made). This must go on
-holding: a change that moves a floating-point operation of that scheme fails here."""
+holding: a change that moves a floating-point operation of that scheme fails here.
+
+The whole decks are the full tier (``-m full``); the fast tier guards their prefixes
+(tests/test_bitwise_variants.py, ``*_adr@3000``)."""
 
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ def runs(tmp_path_factory) -> dict[tuple[str, int], dict]:
     return out
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("threads", THREADS)
 @pytest.mark.parametrize("deck", DECKS)
 def test_example_results_are_bitwise_unchanged(runs, deck: str, threads: int):

@@ -93,8 +93,12 @@ def same_results(a: Path, b: Path, ignore: tuple[str, ...] = ()) -> None:
             assert (a / "fields" / name).read_bytes() == (b / "fields" / name).read_bytes(), name
 
 
-@pytest.mark.parametrize("solver,scheme", [("equilibrium", "explicit"), ("adr", "explicit"),
-                                           ("equilibrium", "quasistatic")])
+@pytest.mark.parametrize("solver,scheme", [
+    # the fast tier keeps the ADR restart; the equilibrium solver's run through breakage is long
+    pytest.param("equilibrium", "explicit", marks=pytest.mark.full),
+    ("adr", "explicit"),
+    pytest.param("equilibrium", "quasistatic", marks=pytest.mark.full),
+])
 def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str, scheme: str):
     """Issue 7's acceptance test: case I to the through-crack in one go, and in two parts with a
     restart while bonds are breaking. At equilibrium the restart replays the region's log of
@@ -127,6 +131,7 @@ def test_case1_restart_is_bitwise_identical(tmp_path: Path, solver: str, scheme:
     assert res2.summary["broken_bonds"] == s["broken_bonds"]
 
 
+@pytest.mark.full
 def test_adaptive_restart_rebuilds_runtime_substructures(tmp_path: Path):
     """Substructures created by crack detection (and grown) are rebuilt from the checkpoint. The
     region is made near step 700 and grown by step 750, the restart's step; its bonds break from
@@ -271,7 +276,7 @@ def test_tampered_state_is_refused_not_a_panic(tmp_path: Path):
             run_mod.run(deck, progress=False, resume=out)
 
 
-@pytest.mark.parametrize("law", ['bond_law = "bilinear"',
+@pytest.mark.parametrize("law", [pytest.param('bond_law = "bilinear"', marks=pytest.mark.full),
                                  'bond_law = "trilinear"\ntensile_strength_of = "material"'])
 def test_softening_bonds_restart_is_bitwise_identical(tmp_path: Path, law: str):
     """Softening bonds (docs/physics.md §1.7): the bonds' largest stretches are state, so a
@@ -308,6 +313,7 @@ def test_softening_bonds_restart_is_bitwise_identical(tmp_path: Path, law: str):
     assert res2.summary["broken_bonds"] == s["broken_bonds"]
 
 
+@pytest.mark.full
 def test_adaptive_quasistatic_restart_at_a_grown_level_is_bitwise_identical(tmp_path: Path):
     """Adaptive NSM in the quasi-static scheme (examples/mixed_mode_beam.toml at 2.5 mm, only the
     notch's elements PD at the start), in one go and in two parts, the restart at the level where

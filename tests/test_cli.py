@@ -33,7 +33,15 @@ def expected_key(path: Path) -> str:
     return re.search(r"^# expect: (.+)$", path.read_text(), re.M).group(1).strip()
 
 
-@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+#: The fast tier validates one bad deck of each kind (the file name's prefix: missing_, range_,
+#: enum_, ...) through the command; the full tier every one. Every bad deck is checked in process by
+#: tests/test_deck.py in both tiers.
+FIRST_OF_KIND = {p.stem.split("_")[0]: p for p in reversed(BAD)}
+
+
+@pytest.mark.parametrize("path", [
+    pytest.param(p, id=p.stem, marks=() if p in FIRST_OF_KIND.values() else pytest.mark.full) for p in BAD
+])
 def test_validate_bad_deck_subprocess(path: Path):
     r = pdnsm("validate", str(path))
     assert r.returncode == 2, (r.stdout, r.stderr)

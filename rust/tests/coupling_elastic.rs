@@ -412,6 +412,7 @@ fn clamp_layer_continues_past_a_substructure_but_not_past_a_free_corner() {
 }
 
 #[test]
+#[ignore = "full tier (52,000 steps): .ci/run runs it with --ignored"]
 fn quasistatic_case1_follows_the_independent_equilibrium_path() {
     // docs/physics.md §5.7: at equilibrium (an independent script), the first bond breaks at
     // 1394.03 N at the clamped top corner, the crack forms at 1.538 kN and runs through at that
@@ -503,6 +504,7 @@ fn reaction_under_prescribed_displacement_equals_the_force_that_gives_it() {
 /// through-crack load (1544.97 N on the same 500-step levels, the test above), and past it the
 /// reaction drops: the run stops at the load drop.
 #[test]
+#[ignore = "full tier (80,000 steps): .ci/run runs it with --ignored"]
 fn case1_displacement_control_peaks_at_the_through_crack_load() {
     // 1.10718573e-4 m per 1000 N: 51,500 steps reach 1545 N's displacement.
     let inc = 1.545 * 1.10718573e-4 / 51_500.0;
