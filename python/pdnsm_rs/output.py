@@ -33,19 +33,20 @@ import io
 import json
 import math
 import os
-import tempfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any, Optional
 
 import numpy as np
 
+from pdnsm_rs.files import atomic_write, check_output_dir, named_os_error
 from pdnsm_rs.vtk import points3, pvd_bytes, write_vtu
 
 __all__ = [
     "HISTORY_COLUMNS",
     "ResultWriter",
     "atomic_write",
+    "check_output_dir",
     "json_safe",
     "named_os_error",
     "read_history",
@@ -77,53 +78,9 @@ _STALE_FILES = (
 )
 
 
-_UMASK = os.umask(0)  # read once at import (os has no getter), restored at once
-os.umask(_UMASK)
-
 # --------------------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------------------
-
-
-def named_os_error(e: OSError, path: str | os.PathLike[str]) -> OSError:
-    """``e`` with ``path`` as its file name (a failed ``write`` on an open file names none; a
-    temporary file's name would mislead): the error a run reports (docs/design.md §4.5)."""
-    if e.filename is not None and Path(os.fsdecode(e.filename)) == Path(path):
-        return e
-    named = OSError(e.errno, e.strerror or str(e), os.fspath(path))
-    named.__cause__ = e
-    return named
-
-
-def atomic_write(
-    path: str | os.PathLike[str], write: Callable[[IO[bytes]], None], *, fsync: bool = False
-) -> Path:
-    """Write ``path`` atomically: ``write(f)`` fills a temporary file in the same directory, which then
-    replaces ``path`` with :func:`os.replace`, so readers see either the old or the new file, never a
-    partial one (also after SIGKILL). On a failure (a full disk) the old file is kept, the
-    temporary one removed, and the OSError names ``path``."""
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as e:
-        raise named_os_error(e, path) from None
-    try:
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            if fsync:
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(e, OSError):
-            raise named_os_error(e, path) from None
-        raise
-    return path
 
 
 def json_safe(obj: Any) -> Any:
@@ -212,7 +169,8 @@ class ResultWriter:
     Parameters
     ----------
     out_dir
-        Results directory (created). Files of a previous run with the names above (and the
+        Results directory (created, and checked by :func:`~pdnsm_rs.files.check_output_dir`:
+        :class:`~pdnsm_rs.errors.DeckError` if it cannot be written). Files of a previous run with the names above (and the
         ``fields/pd_*.vtu``, ``fields/fe_*.vtu`` files) are removed so that nothing stale is mixed in;
         ``history.csv`` is truncated.
     vtk
@@ -244,7 +202,7 @@ class ResultWriter:
         self.title = str(title)
         self.fe_nodes = _as_2col("fe_nodes", fe_nodes)
         self.fe_elements = _as_elements(fe_elements, self.fe_nodes.shape[0])
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        check_output_dir(self.out_dir)  # before the first file: DeckError for a bad directory
         self.fields_dir = self.out_dir / "fields"
         self._remove_stale()
         if self.vtk:

@@ -69,8 +69,10 @@ from pdnsm_rs.errors import (
     UnsupportedError,
 )
 from pdnsm_rs.observe import Observer
+from pdnsm_rs.files import check_output_dir
 from pdnsm_rs.output import ResultWriter, atomic_write, json_safe
 from pdnsm_rs.policy import MasterState, policy_from_deck
+from pdnsm_rs.progress import progress_bar
 from pdnsm_rs.signals import RunInterrupted, SignalGuard
 from pdnsm_rs.summary import run_summary
 
@@ -83,33 +85,6 @@ EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from", "ranks")
 #: Steps per call into the core at the start of a run, between two signal checks; adapted to
 #: ~0.5 s of stepping after every chunk (:meth:`RunLoop.advance_chunk`).
 FIRST_SIGNAL_CHUNK = 500
-
-
-#: Bytes the output-directory check writes (and removes): a disk without this much room fails it.
-PROBE_BYTES = 1 << 16
-
-
-def check_output_dir(path: str | os.PathLike[str]) -> Path:
-    """Create the results directory ``path`` (with its parents) and write, fsync and remove a
-    small probe file in it, so that a directory that cannot be created or written, or a full disk,
-    is found before a run starts: :class:`DeckError` naming the directory (CLI exit 2)."""
-    p = Path(path)
-    what = "create"
-    try:
-        if p.exists() and not p.is_dir():
-            raise DeckError(f"{p}: the output directory is a file")
-        p.mkdir(parents=True, exist_ok=True)
-        what = "write to"
-        fd, tmp = tempfile.mkstemp(prefix=".pdnsm-probe-", dir=p)
-        try:
-            os.write(fd, b"\0" * PROBE_BYTES)
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-            os.unlink(tmp)
-    except OSError as e:
-        raise DeckError(f"{p}: cannot {what} the output directory: {e.strerror or e}") from None
-    return p
 
 
 @dataclass
@@ -187,7 +162,6 @@ class RunLoop:
             self.out_dir = self.resumed.path.parent
         else:
             self.out_dir = deck.output_dir()
-        check_output_dir(self.out_dir)
         # MPI (issue 15): every rank runs this loop; rank 0 writes into out_dir, the others into a
         # scratch directory removed by finish(); each rank defaults to one thread.
         self.world = mpi.init()
@@ -536,8 +510,7 @@ class RunLoop:
         (:class:`PdnsmError`, e.g. an instability) ends the loop; :meth:`finish` writes the
         results and re-raises it."""
         m = self.model
-        enabled = progress and sys.stderr.isatty()
-        self.bar = _progress_bar(self.steps_limit, enabled, initial=min(m.step, self.steps_limit))
+        self.bar = progress_bar(self.steps_limit, progress, initial=min(m.step, self.steps_limit))
         self.signals.install()
         self.t0 = time.perf_counter()
         interrupted: Optional[RunInterrupted] = None
@@ -698,13 +671,3 @@ def _policy_state(policy: Any) -> Optional[dict[str, Any]]:
         elif isinstance(v, (np.integer, np.floating)):
             out[k] = v.item()
     return out
-
-
-def _progress_bar(total: int, enabled: bool, initial: int = 0):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return None
-    return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, leave=True)
