@@ -19,6 +19,8 @@ from pdnsm_rs import _core
 
 __all__ = [
     "DECK_KEYS",
+    "PD_METHODS",
+    "SOFTENING_LAWS",
     "deck_key",
     "Material",
     "Mesh",
@@ -32,6 +34,11 @@ __all__ = [
     "Analysis",
     "Output",
 ]
+
+#: Methods with a PD body: they need [peridynamics] and nu = 1/3 (docs/physics.md §1.2).
+PD_METHODS = ("nsm", "pdfem", "fullpd")
+#: The bond laws that soften and take ``tensile_strength`` (docs/physics.md §1.7).
+SOFTENING_LAWS = ("bilinear", "trilinear")
 
 #: Every deck key by path (``"analysis.crack_damage"``): the dicts of ``_core.deck_keys()``.
 DECK_KEYS: dict[str, dict[str, Any]] = {k["path"]: k for k in _core.deck_keys()}
@@ -244,6 +251,22 @@ class Peridynamics(_Section):
     def delta(self) -> float:
         """The horizon in m (default 3 x spacing, the paper's delta = 3 dx)."""
         return self.horizon if self.horizon is not None else 3.0 * self.spacing
+
+    def softening_stretches(self, material: "Material") -> tuple[float, float]:
+        """(s0, s1) of a softening ``bond_law`` with ``material``, as the core computes them
+        (docs/physics.md §1.7); DeckError naming the keys when s1 <= s0."""
+        return _core.softening_stretches(
+            self.kernel,
+            material.youngs_modulus,
+            material.poissons_ratio,
+            self.delta,
+            self.tensile_strength,
+            self.fracture_energy,
+            micromodulus=self.micromodulus,
+            bond_law=self.bond_law,
+            tensile_strength_of=self.tensile_strength_of,
+            spacing=self.spacing,
+        )
 
 
 class Substructure(_Section):

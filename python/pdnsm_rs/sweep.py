@@ -33,6 +33,7 @@ Layout of a sweep directory::
 from __future__ import annotations
 
 import concurrent.futures as cf
+import copy
 import csv
 import io
 import itertools
@@ -51,7 +52,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
-from pdnsm_rs.deck import Deck, _build, _deepcopy, load_deck
+from pdnsm_rs.deck import Deck, build_deck, load_deck
 from pdnsm_rs.deck_schema import DECK_KEYS
 from pdnsm_rs.errors import DeckError
 from pdnsm_rs.output import atomic_write, read_history, read_summary
@@ -275,12 +276,12 @@ def plan(deck: Deck, params: dict[str, list[Any]]) -> list[Run]:
             name = f"{name}__{seen[name]}"
         else:
             seen[name] = 1
-        raw = _deepcopy(deck._raw)
+        raw = deck.toml_dict()
         label = f"sweep run {name}"
         try:
             for (kp, _), v in zip(keys, combo):
                 _set(raw, kp, v, f"{label}: {deck.source}")
-            run_deck = _build(raw, deck.source, deck.base_dir)
+            run_deck = build_deck(raw, deck.source, deck.base_dir)
         except DeckError as e:
             errors += [f"{label}: {line}" for line in str(e).splitlines()]
             continue
@@ -334,7 +335,7 @@ def toml_text(raw: dict) -> str:
 
 
 def _run_deck_text(run: Run) -> str:
-    raw = _deepcopy(run.raw)
+    raw = copy.deepcopy(run.raw)
     mesh = raw.get("mesh")
     if isinstance(mesh, dict) and isinstance(mesh.get("file"), str):
         p = Path(mesh["file"])
