@@ -74,16 +74,17 @@ def test_validate_with_method(capsys):
 class FakeRun(types.ModuleType):
     """Stands in for pdnsm_rs.run (written by the run engineer)."""
 
-    def __init__(self, raise_=None):
+    def __init__(self, raise_=None, summary=None):
         super().__init__("pdnsm_rs.run")
         self.calls = []
         self.raise_ = raise_
+        self.summary = summary if summary is not None else {"steps": 10, "final_load": 0.3}
 
     def run(self, deck, out=None, progress=True, threads=None):
         self.calls.append({"deck": deck, "out": out, "progress": progress, "threads": threads})
         if self.raise_ is not None:
             raise self.raise_
-        return types.SimpleNamespace(summary={"steps": 10, "final_load": 0.3}, out=out, history={})
+        return types.SimpleNamespace(summary=self.summary, out=out, history={})
 
 
 def test_run_plumbing(monkeypatch, tmp_path, capsys):
@@ -102,6 +103,17 @@ def test_run_plumbing(monkeypatch, tmp_path, capsys):
     (tmp_path / "d.toml").write_text((DECKS / "good" / "small.toml").read_text())
     assert cli.main(["run", "d.toml", "--quiet"]) == 0
     assert fake.calls[-1]["out"] == Path("results/d")  # no output.directory: results/<stem>
+
+
+def test_run_prints_loads_rounded_with_their_unit(monkeypatch, tmp_path, capsys):
+    summary = {"steps": 1200, "final_load": 1549.4099999999999, "elastic_limit_load": 1210.0000000000002,
+               "ultimate_load": None, "failure_mode": "through_crack"}
+    monkeypatch.setitem(sys.modules, "pdnsm_rs.run", FakeRun(summary=summary))
+    assert cli.main(["run", str(EXAMPLES / "case2.toml"), "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert (f"results in {tmp_path / 'o'} (steps = 1200, final_load = 1549.41 N, "
+            "elastic_limit_load = 1210 N, failure_mode = through_crack)") in out
+    assert "1549.4099999999999" not in out and "ultimate_load" not in out
 
 
 @pytest.mark.parametrize(

@@ -264,9 +264,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet and (world is None or world.root):
         s = getattr(result, "summary", None) or {}
         where = getattr(result, "out", out)
-        keys = ("steps", "final_load", "elastic_limit_load", "ultimate_load", "failure_mode")
-        brief = ", ".join(f"{k} = {s[k]}" for k in keys if k in s)
-        print(f"results in {where}" + (f" ({brief})" if brief else ""))
+        from pdnsm_rs.summary import brief
+
+        line = brief(s, ("steps", "final_load", "elastic_limit_load", "ultimate_load", "failure_mode"))
+        print(f"results in {where}" + (f" ({line})" if line else ""))
     return 0
 
 

@@ -18,7 +18,7 @@ from typing import Any, Optional
 from pdnsm_rs import _core
 from pdnsm_rs.errors import InstabilityError
 
-__all__ = ["Failure", "event_load", "instability_step", "peak_summary", "run_summary"]
+__all__ = ["Failure", "brief", "event_load", "format_quantity", "instability_step", "peak_summary", "run_summary"]
 
 
 @dataclass(frozen=True)
@@ -169,3 +169,27 @@ def run_summary(
     if checkpoint_name is not None:
         summary["checkpoint"] = checkpoint_name
     return summary
+
+
+# --------------------------------------------------------------------------------------------------
+# the summary as a person reads it
+
+#: The unit of a summary key, by how the key ends (loads in N, displacements in m, times in s).
+_UNITS = (("_load", "N"), ("_displacement", "m"), ("_s", "s"))
+
+
+def format_quantity(key: str, value: Any) -> str:
+    """A summary value as a person reads it (``pdnsm run``'s line, a sweep's lines): a float to six
+    significant digits with its unit, ``1549.41 N`` for a load of 1549.4099999999999; an integer
+    or a word as it is. summary.json and sweep.csv keep the full precision."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    unit = next((u for end, u in _UNITS if key.endswith(end)), "")
+    text = f"{value:.6g}" if isinstance(value, float) else str(value)
+    return f"{text} {unit}" if unit else text
+
+
+def brief(summary: dict[str, Any], keys: tuple[str, ...]) -> str:
+    """``key = value`` of each of ``keys`` the summary has (not None), by :func:`format_quantity`,
+    joined by commas: ``steps = 1200, final_load = 1549.41 N``."""
+    return ", ".join(f"{k} = {format_quantity(k, summary[k])}" for k in keys if summary.get(k) is not None)

@@ -58,6 +58,7 @@ from pdnsm_rs.errors import DeckError
 from pdnsm_rs.output import atomic_write, read_history, read_summary
 from pdnsm_rs.run import check_output_dir
 from pdnsm_rs.signals import RunInterrupted
+from pdnsm_rs.summary import brief
 
 __all__ = [
     "CSV_COLUMNS",
@@ -723,10 +724,9 @@ def _guarded(spec: dict[str, Any], children: _Children) -> dict[str, Any]:
 
 def _echo_line(row: dict[str, Any]) -> str:
     bits = [f"{row['run']}: {row.get('status')}"]
-    for k in ("steps", "elastic_limit_load", "ultimate_load", "final_load"):
-        v = row.get(k)
-        if v is not None:
-            bits.append(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}")
+    loads = brief(row, ("steps", "elastic_limit_load", "ultimate_load", "final_load"))
+    if loads:
+        bits.append(loads)
     if row.get("error"):
         bits.append(f"error: {row['error']}")
     return ", ".join(bits)
