@@ -116,6 +116,18 @@ def test_run_prints_loads_rounded_with_their_unit(monkeypatch, tmp_path, capsys)
     assert "1549.4099999999999" not in out and "ultimate_load" not in out
 
 
+def test_a_finished_sweep_run_prints_its_loads_rounded():
+    from pdnsm_rs.summary import format_quantity
+    from pdnsm_rs.sweep_table import echo_line
+
+    row = {"run": "critical_stretch=8e-05", "status": "ok", "steps": 400, "elastic_limit_load": 1549.4099999999999,
+           "final_load": 0.1 + 0.2, "ultimate_load": None}
+    assert echo_line(row) == "critical_stretch=8e-05: ok, steps = 400, elastic_limit_load = 1549.41 N, final_load = 0.3 N"
+    assert format_quantity("final_displacement", 1.2345678e-4) == "0.000123457 m"
+    assert format_quantity("wall_time_s", 12.3456789) == "12.3457 s"
+    assert format_quantity("failure_mode", "collapse") == "collapse"
+
+
 @pytest.mark.parametrize(
     "exc,code",
     [

@@ -284,7 +284,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     deck = load_deck(args.deck)
     import contextlib
 
-    out = Path(args.out) if args.out else sweep_mod._default_out(deck)
+    out = Path(args.out) if args.out else sweep_mod.default_out(deck)
     with sweep_mod.mpi_executor() if args.mpi else contextlib.nullcontext() as executor:
         if args.mpi and executor is None:  # an MPI worker rank: it has served the runs
             return 0
