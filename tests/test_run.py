@@ -372,7 +372,7 @@ def test_run_errors_name_the_mesh_files_tags(tmp_path: Path):
     from meshfiles import NODE_TAG0, TIP, msh41
 
     from pdnsm_rs.errors import InstabilityError, OutputError
-    from pdnsm_rs.run import _in_file_tags
+    from pdnsm_rs.build import in_file_tags
 
     msh41(tmp_path / "c.msh")
     text = (Path(__file__).parent / "decks" / "good" / "small.toml").read_text().split("[peridynamics]")[0]
@@ -380,7 +380,7 @@ def test_run_errors_name_the_mesh_files_tags(tmp_path: Path):
     text = text.replace("[0.3, 0.1, 0.3, 0.1]", "[1.0, 0.1, 1.0, 0.1]") + '[analysis]\nmethod = "fe"\n'
     deck = parse_deck(text, base_dir=tmp_path)
     k = int(deck.select_nodes(deck.load[0])[0])
-    e = _in_file_tags(InstabilityError(f"step 7: worst master node {k} at (1, 0.1) m"), deck)
+    e = in_file_tags(InstabilityError(f"step 7: worst master node {k} at (1, 0.1) m"), deck)
     assert type(e) is InstabilityError and str(e) == f"step 7: worst master Gmsh node {NODE_TAG0 + TIP} at (1, 0.1) m"
     own = OutputError("h.csv", 3, OSError(28, "No space left on device"))
-    assert _in_file_tags(own, deck) is own  # the Python layer's own errors are kept
+    assert in_file_tags(own, deck) is own  # the Python layer's own errors are kept

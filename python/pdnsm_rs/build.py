@@ -15,7 +15,7 @@ from typing import Any, Optional
 import numpy as np
 
 from pdnsm_rs import _core
-from pdnsm_rs.errors import DeckError, MeshError, TimeStepError, UnsupportedError
+from pdnsm_rs.errors import DeckError, InstabilityError, MeshError, PdnsmError, TimeStepError, UnsupportedError
 from pdnsm_rs.mesh import box_tolerance, elements_in_box
 
 
@@ -113,17 +113,22 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
     return nodes, elements, cfg
 
 
-def build_model(deck, threads: Optional[int] = None) -> "_core.Model":
-    """Build the core model of a deck; core input errors become DeckErrors naming the key."""
+def build_model(deck, threads: Optional[int] = None, overrides: Optional[dict[str, Any]] = None) -> "_core.Model":
+    """Build the core model of a deck; core input errors become DeckErrors naming the key.
+
+    ``overrides`` (test hooks such as ``{"time_step": ..., "unsafe_time_step": True}``: see
+    ``_core.Model``) is merged into the core configuration; its errors name only the deck."""
     nodes, elements, cfg = model_config(deck, threads)
+    if overrides:
+        cfg.update(overrides)
+        try:
+            return _model(nodes, elements, cfg)
+        except (TimeStepError, MeshError, UnsupportedError, DeckError) as e:
+            raise type(e)(f"{deck.source}: {e}") from None
     mf = deck.mesh_file
     tr = mf.translate if mf is not None else (lambda m: m)
     try:
-        return _core.Model(
-            np.ascontiguousarray(nodes, dtype=np.float64),
-            np.ascontiguousarray(elements, dtype=np.int64),
-            cfg,
-        )
+        return _model(nodes, elements, cfg)
     except TimeStepError as e:
         raise TimeStepError(f"{deck.source}: analysis.time_step: {e}") from None
     except MeshError as e:
@@ -132,3 +137,17 @@ def build_model(deck, threads: Optional[int] = None) -> "_core.Model":
         raise UnsupportedError(f"{deck.source}: {tr(str(e))}") from None
     except DeckError as e:
         raise DeckError(f"{deck.source}: {tr(str(e))}") from None
+
+
+def _model(nodes: np.ndarray, elements: np.ndarray, cfg: dict[str, Any]) -> "_core.Model":
+    return _core.Model(np.ascontiguousarray(nodes, dtype=np.float64), np.ascontiguousarray(elements, dtype=np.int64), cfg)
+
+
+def in_file_tags(e: PdnsmError, deck: Any) -> PdnsmError:
+    """A core error of a run with master node/element ids rewritten as the mesh file's own tags
+    (:meth:`MeshFile.translate`); the error itself without a mesh file or for the Python layer's own."""
+    mf = deck.mesh_file
+    if mf is None or type(e) not in (DeckError, MeshError, UnsupportedError, InstabilityError):
+        return e
+    text = mf.translate(str(e))
+    return e if text == str(e) else type(e)(text)

@@ -58,8 +58,10 @@ __all__ = [
     "Checkpoint",
     "deck_hash",
     "load_checkpoint",
+    "policy_state",
     "reopen_writer",
     "save_checkpoint",
+    "to_resume",
     "writer_state",
 ]
 
@@ -236,6 +238,37 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
         run=dict(meta.get("run") or {}),
         writer=writer,
     )
+
+
+def to_resume(path: str | os.PathLike[str], deck, deck_hash_: str) -> Checkpoint:
+    """The checkpoint at ``path`` to resume ``deck`` from (its :func:`deck_hash` ``deck_hash_``);
+    DeckError for one of another deck or of a run that already stopped."""
+    chk = load_checkpoint(path)
+    if chk.deck_hash != deck_hash_:
+        raise DeckError(
+            f"{deck.source}: cannot resume from {chk.path}: the deck differs from the one that "
+            f"wrote the checkpoint ({chk.deck or 'unknown deck'}; only output.directory and "
+            f"analysis.threads may change); rerun from the start or restore the deck"
+        )
+    if chk.run.get("stopped"):
+        raise DeckError(
+            f"{chk.path}: nothing to resume: that run already stopped at step {chk.step} "
+            f"(analysis.stop_at = {deck.analysis.stop_at!r})"
+        )
+    return chk
+
+
+def policy_state(policy: Any) -> Optional[dict[str, Any]]:
+    """The policy's attributes (plain values), for the checkpoint."""
+    if policy is None:
+        return None
+    out: dict[str, Any] = {}
+    for k, v in vars(policy).items():
+        if v is None or isinstance(v, (bool, int, float, str)):
+            out[k] = v
+        elif isinstance(v, (np.integer, np.floating)):
+            out[k] = v.item()
+    return out
 
 
 def reopen_writer(

@@ -52,6 +52,7 @@ __all__ = [
     "read_history",
     "read_snapshots",
     "read_summary",
+    "write_summary",
 ]
 
 #: Columns of ``history.csv``, in order (docs/design.md §4.3).
@@ -106,6 +107,12 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)
     raise TypeError(f"summary value of type {type(obj).__name__} is not JSON-serialisable: {obj!r}")
+
+
+def write_summary(out_dir: str | os.PathLike[str], summary: Mapping[str, Any]) -> Path:
+    """``<out_dir>/summary.json`` (:func:`json_safe`, atomic, fsynced)."""
+    text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
+    return atomic_write(Path(out_dir) / "summary.json", lambda f: f.write(text.encode()), fsync=True)
 
 
 def _fmt(value: Any, integer: bool) -> str:
@@ -481,11 +488,8 @@ class ResultWriter:
         )
         arrays.update({str(k): np.asarray(v) for k, v in fs.items()})
 
-        text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
         paths = {
-            "summary": atomic_write(
-                self.out_dir / "summary.json", lambda f: f.write(text.encode()), fsync=True
-            ),
+            "summary": write_summary(self.out_dir, summary),
             "final_state": atomic_write(self.out_dir / "final_state.npz", lambda f: np.savez(f, **arrays)),
             "snapshots": self.checkpoint(),
             "history": self.out_dir / "history.csv",

@@ -41,6 +41,20 @@ class MasterState:
     element_nodes: Optional[np.ndarray] = None  # (E, 4) connectivity, for the buffer rings
     supported_nodes: Optional[np.ndarray] = None  # (N,) bool: nodes with a fixed DOF (along_support)
 
+    @classmethod
+    def of(cls, model: Any, critical_stretch: float, element_nodes: Any, supported_nodes: Any) -> MasterState:
+        """The state of a core ``Model`` now (its strains, replaced elements, growth proposals)."""
+        return cls(
+            step=model.step,
+            load=model.load,
+            element_strain=model.element_strain(),
+            replaced=np.asarray(model.replaced(), dtype=bool),
+            growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
+            critical_stretch=critical_stretch,
+            element_nodes=element_nodes,
+            supported_nodes=supported_nodes,
+        )
+
 
 @runtime_checkable
 class CrackPolicy(Protocol):

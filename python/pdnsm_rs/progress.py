@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from typing import Any, Optional
 
-__all__ = ["progress_bar"]
+__all__ = ["progress_bar", "show_steps"]
 
 
 def progress_bar(total: int, enabled: bool, *, initial: int = 0, unit: str = "step", desc: Optional[str] = None) -> Any:
@@ -24,3 +24,16 @@ def progress_bar(total: int, enabled: bool, *, initial: int = 0, unit: str = "st
     if "ipykernel" not in sys.modules and not sys.stderr.isatty():
         return None
     return tqdm(total=total, initial=initial, unit=unit, desc=desc, dynamic_ncols=True, leave=True)
+
+
+def show_steps(bar: Any, model: Any) -> None:
+    """A run's bar (or None) at the model's step, with its load (kN), broken bonds and substructures."""
+    if bar is None:
+        return
+    bar.update(model.step - bar.n)
+    bar.set_postfix(
+        load=f"{model.load / 1e3:.3f}kN",
+        broken=model.broken_bonds,
+        subs=model.n_substructures,
+        refresh=False,
+    )

@@ -43,7 +43,6 @@ Reliability (issue 7):
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -55,24 +54,15 @@ from typing import Any, Optional
 
 import numpy as np
 
-from pdnsm_rs import _core
 from pdnsm_rs import checkpoint as ckpt
 from pdnsm_rs import mpi
-from pdnsm_rs.build import build_model, model_config
-from pdnsm_rs.errors import (
-    DeckError,
-    InstabilityError,
-    MeshError,
-    OutputError,
-    PdnsmError,
-    TimeStepError,
-    UnsupportedError,
-)
-from pdnsm_rs.observe import Observer
+from pdnsm_rs.build import build_model, in_file_tags
+from pdnsm_rs.errors import DeckError, InstabilityError, OutputError, PdnsmError
 from pdnsm_rs.files import check_output_dir
-from pdnsm_rs.output import ResultWriter, atomic_write, json_safe
+from pdnsm_rs.observe import Observer
+from pdnsm_rs.output import ResultWriter, write_summary
 from pdnsm_rs.policy import MasterState, policy_from_deck
-from pdnsm_rs.progress import progress_bar
+from pdnsm_rs.progress import progress_bar, show_steps
 from pdnsm_rs.signals import RunInterrupted, SignalGuard
 from pdnsm_rs.summary import run_summary
 
@@ -155,7 +145,7 @@ class RunLoop:
         self.record_every = int(a.record_every)
         self.checkpoint_every = int(getattr(deck.output, "checkpoint_every", 0) or 0)
         self.deck_hash = ckpt.deck_hash(deck)
-        self.resumed: Optional[ckpt.Checkpoint] = None if resume is None else self._open_checkpoint(resume)
+        self.resumed: Optional[ckpt.Checkpoint] = None if resume is None else ckpt.to_resume(resume, deck, self.deck_hash)
         if out is not None:
             self.out_dir = Path(out)
         elif self.resumed is not None:
@@ -172,7 +162,7 @@ class RunLoop:
             self.out_dir = self.scratch
         if self.world is not None and threads is None and not a.threads:
             threads = 1
-        self.model = _build_model(deck, threads, config_overrides)
+        self.model = build_model(deck, threads, config_overrides)
         if self.world is not None and self.world.size > 1:
             self.model.distribute()
         self.policy = policy_from_deck(deck)
@@ -210,22 +200,6 @@ class RunLoop:
         self.t0 = time.perf_counter()  # reset by execute()
 
     # ---- build or resume -------------------------------------------------------------------------
-
-    def _open_checkpoint(self, resume: str | os.PathLike[str]) -> ckpt.Checkpoint:
-        """Load the checkpoint to resume from; refuse one of another deck or of a finished run."""
-        chk = ckpt.load_checkpoint(resume)
-        if chk.deck_hash != self.deck_hash:
-            raise DeckError(
-                f"{self.deck.source}: cannot resume from {chk.path}: the deck differs from the one that "
-                f"wrote the checkpoint ({chk.deck or 'unknown deck'}; only output.directory and "
-                f"analysis.threads may change); rerun from the start or restore the deck"
-            )
-        if chk.run.get("stopped"):
-            raise DeckError(
-                f"{chk.path}: nothing to resume: that run already stopped at step {chk.step} "
-                f"(analysis.stop_at = {self.deck.analysis.stop_at!r})"
-            )
-        return chk
 
     def _restore(self, chk: ckpt.Checkpoint) -> bool:
         """Restore the model, the policy, the writer and the wall time from ``chk``; returns
@@ -355,16 +329,7 @@ class RunLoop:
         assert self.policy is not None
         isolated: list[int] = []
         while True:
-            state = MasterState(
-                step=model.step,
-                load=model.load,
-                element_strain=model.element_strain(),
-                replaced=np.asarray(model.replaced(), dtype=bool),
-                growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
-                critical_stretch=self.critical_stretch,
-                element_nodes=self.fe_elements,
-                supported_nodes=self.supported_nodes,
-            )
+            state = MasterState.of(model, self.critical_stretch, self.fe_elements, self.supported_nodes)
             chosen = self.policy.select(state)
             if not chosen or model.isolate([int(e) for e in chosen]) == 0:
                 return isolated
@@ -454,16 +419,7 @@ class RunLoop:
 
     def show_progress(self) -> None:
         """Update the tqdm bar, if there is one."""
-        bar = self.bar
-        if bar is None:
-            return
-        bar.update(self.model.step - bar.n)
-        bar.set_postfix(
-            load=f"{self.model.load / 1e3:.3f}kN",
-            broken=self.model.broken_bonds,
-            subs=self.model.n_substructures,
-            refresh=False,
-        )
+        show_steps(self.bar, self.model)
 
     # ---- checkpoints -----------------------------------------------------------------------------
 
@@ -478,7 +434,7 @@ class RunLoop:
             "writer": ckpt.writer_state(self.writer),
             "run": {
                 "post_done": post,
-                "policy": _policy_state(self.policy),
+                "policy": ckpt.policy_state(self.policy),
                 "reason": why,
                 "wall_time_s": self.wall_time(),
                 "steps_limit": self.steps_limit,
@@ -524,7 +480,7 @@ class RunLoop:
             interrupted = RunInterrupted(signal.SIGINT)
             error = e
         except PdnsmError as e:
-            error = _in_file_tags(e, self.deck)
+            error = in_file_tags(e, self.deck)
         except OSError as e:  # a results file could not be written (a full disk): stop cleanly
             error = OutputError(e.filename, self.model.step, e)
         finally:
@@ -628,46 +584,7 @@ class RunLoop:
 
     def _write_summary_only(self, summary: dict[str, Any]) -> None:
         """summary.json alone (after a failed write at the end), if there is room for it."""
-        text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
         try:
-            atomic_write(self.out_dir / "summary.json", lambda f: f.write(text.encode()), fsync=True)
+            write_summary(self.out_dir, summary)
         except OSError as e:
             print(f"pdnsm: warning: summary.json not written either: {e.strerror or e}", file=sys.stderr)
-
-
-def _build_model(deck, threads: Optional[int], overrides: Optional[dict[str, Any]]) -> "_core.Model":
-    """:func:`build_model`, or with ``overrides`` merged into the core configuration (test hooks
-    such as ``{"time_step": ..., "unsafe_time_step": True}``: see ``_core.Model``)."""
-    if not overrides:
-        return build_model(deck, threads)
-    nodes, elements, cfg = model_config(deck, threads)
-    cfg.update(overrides)
-    try:
-        return _core.Model(
-            np.ascontiguousarray(nodes, dtype=np.float64), np.ascontiguousarray(elements, dtype=np.int64), cfg
-        )
-    except (TimeStepError, MeshError, UnsupportedError, DeckError) as e:
-        raise type(e)(f"{deck.source}: {e}") from None
-
-
-def _in_file_tags(e: PdnsmError, deck: Any) -> PdnsmError:
-    """A core error of a run with master node/element ids rewritten as the mesh file's own tags
-    (:meth:`MeshFile.translate`); the error itself without a mesh file or for the Python layer's own."""
-    mf = deck.mesh_file
-    if mf is None or type(e) not in (DeckError, MeshError, UnsupportedError, InstabilityError):
-        return e
-    text = mf.translate(str(e))
-    return e if text == str(e) else type(e)(text)
-
-
-def _policy_state(policy: Any) -> Optional[dict[str, Any]]:
-    """The policy's attributes (plain values), for the checkpoint."""
-    if policy is None:
-        return None
-    out: dict[str, Any] = {}
-    for k, v in vars(policy).items():
-        if v is None or isinstance(v, (bool, int, float, str)):
-            out[k] = v
-        elif isinstance(v, (np.integer, np.floating)):
-            out[k] = v.item()
-    return out
