@@ -99,7 +99,8 @@ def run(
 
     ``out`` overrides ``output.directory``; ``threads`` overrides ``analysis.threads``;
     ``max_steps`` overrides ``analysis.max_steps`` (examples as tests). Progress goes to stderr
-    with tqdm only when ``progress`` and stderr is a terminal. ``resume`` is a results directory
+    with tqdm only when ``progress`` and stderr is a terminal, or in a notebook
+    (:mod:`pdnsm_rs.progress`). ``resume`` is a results directory
     (or a checkpoint file) to continue from: it becomes the results directory unless ``out`` is
     given; the deck must be the one that wrote it (:func:`pdnsm_rs.checkpoint.deck_hash`), else
     :class:`DeckError`. ``config_overrides`` (tests only) is merged into the core configuration.
