@@ -140,7 +140,9 @@ def build_model(deck, threads: Optional[int] = None, overrides: Optional[dict[st
 
 
 def _model(nodes: np.ndarray, elements: np.ndarray, cfg: dict[str, Any]) -> "_core.Model":
-    return _core.Model(np.ascontiguousarray(nodes, dtype=np.float64), np.ascontiguousarray(elements, dtype=np.int64), cfg)
+    return _core.Model(
+        np.ascontiguousarray(nodes, dtype=np.float64), np.ascontiguousarray(elements, dtype=np.int64), cfg
+    )
 
 
 def in_file_tags(e: PdnsmError, deck: Any) -> PdnsmError:

@@ -50,7 +50,9 @@ class Checks:
     found so far, and what the checks of one section leave for the next (the master mesh, the
     observation names, the substructure elements)."""
 
-    def __init__(self, raw: dict, view: dict[str, Any], errors: list[tuple[str, str]], base_dir: Optional[Path]) -> None:
+    def __init__(
+        self, raw: dict, view: dict[str, Any], errors: list[tuple[str, str]], base_dir: Optional[Path]
+    ) -> None:
         self.raw, self.view, self.errors, self.base_dir = raw, view, errors, base_dir
         self.analysis = view.get("analysis")
         method = getattr(self.analysis, "method", None) if self.analysis is not None else None
@@ -453,7 +455,8 @@ def check_precracks(chk: Checks) -> None:
 
 
 def _check_crack(chk: Checks, i: int, c: Precrack) -> None:
-    nodes, elements, tol, method, detect, selected = chk.nodes, chk.elements, chk.tol, chk.method, chk.detect, chk.selected
+    nodes, elements, tol, method = chk.nodes, chk.elements, chk.tol, chk.method
+    detect, selected = chk.detect, chk.selected
     a, b = np.asarray(c.from_, dtype=float), np.asarray(c.to, dtype=float)
     if nodes is not None:
         xmin, ymin, xmax, ymax = bounding_box(nodes)

@@ -177,9 +177,9 @@ class ResultWriter:
     ----------
     out_dir
         Results directory (created, and checked by :func:`~pdnsm_rs.files.check_output_dir`:
-        :class:`~pdnsm_rs.errors.DeckError` if it cannot be written). Files of a previous run with the names above (and the
-        ``fields/pd_*.vtu``, ``fields/fe_*.vtu`` files) are removed so that nothing stale is mixed in;
-        ``history.csv`` is truncated.
+        :class:`~pdnsm_rs.errors.DeckError` if it cannot be written). Files of a previous run
+        with the names above (and the ``fields/pd_*.vtu``, ``fields/fe_*.vtu`` files) are removed
+        so that nothing stale is mixed in; ``history.csv`` is truncated.
     vtk
         Write ``fields.pvd`` + ``fields/*.vtu`` (``output.vtk`` of the deck).
     fe_nodes, fe_elements

@@ -4,7 +4,8 @@
 
 1. reads the overrides (:mod:`pdnsm_rs.sweep_plan`: :func:`parse_set` for the CLI's ``--set
    KEY=V1,V2``; dotted deck keys with ``[i]`` for arrays of tables, e.g. ``load[0].increment``;
-   values are TOML values, a bare word a string) and checks every key against the core's key table (:data:`pdnsm_rs.deck_schema.DECK_KEYS`);
+   values are TOML values, a bare word a string) and checks every key against the core's key
+   table (:data:`pdnsm_rs.deck_schema.DECK_KEYS`);
 2. builds the deck of every combination (:func:`plan`) and validates each one with the code of
    ``pdnsm validate`` (:func:`pdnsm_rs.deck.build_deck`): any problem is a
    :class:`DeckError` naming the run and the key, and nothing runs;

@@ -24,7 +24,17 @@ from pdnsm_rs.deck import Deck, build_deck
 from pdnsm_rs.deck_schema import DECK_KEYS
 from pdnsm_rs.errors import DeckError
 
-__all__ = ["KeyPath", "Run", "format_value", "parse_key", "parse_set", "parse_values", "plan", "run_deck_text", "toml_text"]
+__all__ = [
+    "KeyPath",
+    "Run",
+    "format_value",
+    "parse_key",
+    "parse_set",
+    "parse_values",
+    "plan",
+    "run_deck_text",
+    "toml_text",
+]
 
 _ARRAY_SECTIONS = frozenset(
     name for name, f in Deck.model_fields.items() if typing.get_origin(f.annotation) is list
