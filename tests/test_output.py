@@ -394,3 +394,19 @@ def test_sigkilled_run_stays_readable(tmp_path: Path) -> None:
         assert z["load"].shape == (3,)
     assert not (out / "summary.json").exists()
     assert math.isfinite(h["load"][-1])
+
+
+def test_the_writer_checks_its_directory_before_the_first_file(tmp_path: Path):
+    """check_output_dir runs where the files are written: a directory that cannot be made is a
+    DeckError (CLI exit 2) naming it, and nothing is left behind."""
+    from pdnsm_rs.errors import DeckError
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(DeckError, match="the output directory is a file"):
+        ResultWriter(blocker)
+    with pytest.raises(DeckError, match=f"{blocker / 'out'}: cannot create the output directory"):
+        ResultWriter(blocker / "out")
+    w = ResultWriter(tmp_path / "ok")
+    w.close()
+    assert sorted(p.name for p in (tmp_path / "ok").iterdir()) == ["fields", "history.csv"], "the probe removed"
