@@ -264,9 +264,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet and (world is None or world.root):
         s = getattr(result, "summary", None) or {}
         where = getattr(result, "out", out)
-        keys = ("steps", "final_load", "elastic_limit_load", "ultimate_load", "failure_mode")
-        brief = ", ".join(f"{k} = {s[k]}" for k in keys if k in s)
-        print(f"results in {where}" + (f" ({brief})" if brief else ""))
+        from pdnsm_rs.summary import brief
+
+        line = brief(s, ("steps", "final_load", "elastic_limit_load", "ultimate_load", "failure_mode"))
+        print(f"results in {where}" + (f" ({line})" if line else ""))
     return 0
 
 
@@ -283,7 +284,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     deck = load_deck(args.deck)
     import contextlib
 
-    out = Path(args.out) if args.out else sweep_mod._default_out(deck)
+    out = Path(args.out) if args.out else sweep_mod.default_out(deck)
     with sweep_mod.mpi_executor() if args.mpi else contextlib.nullcontext() as executor:
         if args.mpi and executor is None:  # an MPI worker rank: it has served the runs
             return 0

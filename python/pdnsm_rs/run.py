@@ -43,7 +43,6 @@ Reliability (issue 7):
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -55,22 +54,15 @@ from typing import Any, Optional
 
 import numpy as np
 
-from pdnsm_rs import _core
 from pdnsm_rs import checkpoint as ckpt
 from pdnsm_rs import mpi
-from pdnsm_rs.build import build_model, model_config
-from pdnsm_rs.errors import (
-    DeckError,
-    InstabilityError,
-    MeshError,
-    OutputError,
-    PdnsmError,
-    TimeStepError,
-    UnsupportedError,
-)
+from pdnsm_rs.build import build_model, in_file_tags
+from pdnsm_rs.errors import DeckError, InstabilityError, OutputError, PdnsmError
+from pdnsm_rs.files import check_output_dir
 from pdnsm_rs.observe import Observer
-from pdnsm_rs.output import ResultWriter, atomic_write, json_safe
+from pdnsm_rs.output import ResultWriter, write_summary
 from pdnsm_rs.policy import MasterState, policy_from_deck
+from pdnsm_rs.progress import progress_bar, show_steps
 from pdnsm_rs.signals import RunInterrupted, SignalGuard
 from pdnsm_rs.summary import run_summary
 
@@ -83,33 +75,6 @@ EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from", "ranks")
 #: Steps per call into the core at the start of a run, between two signal checks; adapted to
 #: ~0.5 s of stepping after every chunk (:meth:`RunLoop.advance_chunk`).
 FIRST_SIGNAL_CHUNK = 500
-
-
-#: Bytes the output-directory check writes (and removes): a disk without this much room fails it.
-PROBE_BYTES = 1 << 16
-
-
-def check_output_dir(path: str | os.PathLike[str]) -> Path:
-    """Create the results directory ``path`` (with its parents) and write, fsync and remove a
-    small probe file in it, so that a directory that cannot be created or written, or a full disk,
-    is found before a run starts: :class:`DeckError` naming the directory (CLI exit 2)."""
-    p = Path(path)
-    what = "create"
-    try:
-        if p.exists() and not p.is_dir():
-            raise DeckError(f"{p}: the output directory is a file")
-        p.mkdir(parents=True, exist_ok=True)
-        what = "write to"
-        fd, tmp = tempfile.mkstemp(prefix=".pdnsm-probe-", dir=p)
-        try:
-            os.write(fd, b"\0" * PROBE_BYTES)
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-            os.unlink(tmp)
-    except OSError as e:
-        raise DeckError(f"{p}: cannot {what} the output directory: {e.strerror or e}") from None
-    return p
 
 
 @dataclass
@@ -134,7 +99,8 @@ def run(
 
     ``out`` overrides ``output.directory``; ``threads`` overrides ``analysis.threads``;
     ``max_steps`` overrides ``analysis.max_steps`` (examples as tests). Progress goes to stderr
-    with tqdm only when ``progress`` and stderr is a terminal. ``resume`` is a results directory
+    with tqdm only when ``progress`` and stderr is a terminal, or in a notebook
+    (:mod:`pdnsm_rs.progress`). ``resume`` is a results directory
     (or a checkpoint file) to continue from: it becomes the results directory unless ``out`` is
     given; the deck must be the one that wrote it (:func:`pdnsm_rs.checkpoint.deck_hash`), else
     :class:`DeckError`. ``config_overrides`` (tests only) is merged into the core configuration.
@@ -180,14 +146,13 @@ class RunLoop:
         self.record_every = int(a.record_every)
         self.checkpoint_every = int(getattr(deck.output, "checkpoint_every", 0) or 0)
         self.deck_hash = ckpt.deck_hash(deck)
-        self.resumed: Optional[ckpt.Checkpoint] = None if resume is None else self._open_checkpoint(resume)
+        self.resumed: Optional[ckpt.Checkpoint] = None if resume is None else ckpt.to_resume(resume, deck, self.deck_hash)
         if out is not None:
             self.out_dir = Path(out)
         elif self.resumed is not None:
             self.out_dir = self.resumed.path.parent
         else:
             self.out_dir = deck.output_dir()
-        check_output_dir(self.out_dir)
         # MPI (issue 15): every rank runs this loop; rank 0 writes into out_dir, the others into a
         # scratch directory removed by finish(); each rank defaults to one thread.
         self.world = mpi.init()
@@ -198,7 +163,7 @@ class RunLoop:
             self.out_dir = self.scratch
         if self.world is not None and threads is None and not a.threads:
             threads = 1
-        self.model = _build_model(deck, threads, config_overrides)
+        self.model = build_model(deck, threads, config_overrides)
         if self.world is not None and self.world.size > 1:
             self.model.distribute()
         self.policy = policy_from_deck(deck)
@@ -236,22 +201,6 @@ class RunLoop:
         self.t0 = time.perf_counter()  # reset by execute()
 
     # ---- build or resume -------------------------------------------------------------------------
-
-    def _open_checkpoint(self, resume: str | os.PathLike[str]) -> ckpt.Checkpoint:
-        """Load the checkpoint to resume from; refuse one of another deck or of a finished run."""
-        chk = ckpt.load_checkpoint(resume)
-        if chk.deck_hash != self.deck_hash:
-            raise DeckError(
-                f"{self.deck.source}: cannot resume from {chk.path}: the deck differs from the one that "
-                f"wrote the checkpoint ({chk.deck or 'unknown deck'}; only output.directory and "
-                f"analysis.threads may change); rerun from the start or restore the deck"
-            )
-        if chk.run.get("stopped"):
-            raise DeckError(
-                f"{chk.path}: nothing to resume: that run already stopped at step {chk.step} "
-                f"(analysis.stop_at = {self.deck.analysis.stop_at!r})"
-            )
-        return chk
 
     def _restore(self, chk: ckpt.Checkpoint) -> bool:
         """Restore the model, the policy, the writer and the wall time from ``chk``; returns
@@ -381,16 +330,7 @@ class RunLoop:
         assert self.policy is not None
         isolated: list[int] = []
         while True:
-            state = MasterState(
-                step=model.step,
-                load=model.load,
-                element_strain=model.element_strain(),
-                replaced=np.asarray(model.replaced(), dtype=bool),
-                growth_candidates=np.asarray(model.growth_candidates(), dtype=np.int64),
-                critical_stretch=self.critical_stretch,
-                element_nodes=self.fe_elements,
-                supported_nodes=self.supported_nodes,
-            )
+            state = MasterState.of(model, self.critical_stretch, self.fe_elements, self.supported_nodes)
             chosen = self.policy.select(state)
             if not chosen or model.isolate([int(e) for e in chosen]) == 0:
                 return isolated
@@ -480,16 +420,7 @@ class RunLoop:
 
     def show_progress(self) -> None:
         """Update the tqdm bar, if there is one."""
-        bar = self.bar
-        if bar is None:
-            return
-        bar.update(self.model.step - bar.n)
-        bar.set_postfix(
-            load=f"{self.model.load / 1e3:.3f}kN",
-            broken=self.model.broken_bonds,
-            subs=self.model.n_substructures,
-            refresh=False,
-        )
+        show_steps(self.bar, self.model)
 
     # ---- checkpoints -----------------------------------------------------------------------------
 
@@ -504,7 +435,7 @@ class RunLoop:
             "writer": ckpt.writer_state(self.writer),
             "run": {
                 "post_done": post,
-                "policy": _policy_state(self.policy),
+                "policy": ckpt.policy_state(self.policy),
                 "reason": why,
                 "wall_time_s": self.wall_time(),
                 "steps_limit": self.steps_limit,
@@ -536,8 +467,7 @@ class RunLoop:
         (:class:`PdnsmError`, e.g. an instability) ends the loop; :meth:`finish` writes the
         results and re-raises it."""
         m = self.model
-        enabled = progress and sys.stderr.isatty()
-        self.bar = _progress_bar(self.steps_limit, enabled, initial=min(m.step, self.steps_limit))
+        self.bar = progress_bar(self.steps_limit, progress, initial=min(m.step, self.steps_limit))
         self.signals.install()
         self.t0 = time.perf_counter()
         interrupted: Optional[RunInterrupted] = None
@@ -551,7 +481,7 @@ class RunLoop:
             interrupted = RunInterrupted(signal.SIGINT)
             error = e
         except PdnsmError as e:
-            error = _in_file_tags(e, self.deck)
+            error = in_file_tags(e, self.deck)
         except OSError as e:  # a results file could not be written (a full disk): stop cleanly
             error = OutputError(e.filename, self.model.step, e)
         finally:
@@ -655,56 +585,7 @@ class RunLoop:
 
     def _write_summary_only(self, summary: dict[str, Any]) -> None:
         """summary.json alone (after a failed write at the end), if there is room for it."""
-        text = json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n"
         try:
-            atomic_write(self.out_dir / "summary.json", lambda f: f.write(text.encode()), fsync=True)
+            write_summary(self.out_dir, summary)
         except OSError as e:
             print(f"pdnsm: warning: summary.json not written either: {e.strerror or e}", file=sys.stderr)
-
-
-def _build_model(deck, threads: Optional[int], overrides: Optional[dict[str, Any]]) -> "_core.Model":
-    """:func:`build_model`, or with ``overrides`` merged into the core configuration (test hooks
-    such as ``{"time_step": ..., "unsafe_time_step": True}``: see ``_core.Model``)."""
-    if not overrides:
-        return build_model(deck, threads)
-    nodes, elements, cfg = model_config(deck, threads)
-    cfg.update(overrides)
-    try:
-        return _core.Model(
-            np.ascontiguousarray(nodes, dtype=np.float64), np.ascontiguousarray(elements, dtype=np.int64), cfg
-        )
-    except (TimeStepError, MeshError, UnsupportedError, DeckError) as e:
-        raise type(e)(f"{deck.source}: {e}") from None
-
-
-def _in_file_tags(e: PdnsmError, deck: Any) -> PdnsmError:
-    """A core error of a run with master node/element ids rewritten as the mesh file's own tags
-    (:meth:`MeshFile.translate`); the error itself without a mesh file or for the Python layer's own."""
-    mf = deck.mesh_file
-    if mf is None or type(e) not in (DeckError, MeshError, UnsupportedError, InstabilityError):
-        return e
-    text = mf.translate(str(e))
-    return e if text == str(e) else type(e)(text)
-
-
-def _policy_state(policy: Any) -> Optional[dict[str, Any]]:
-    """The policy's attributes (plain values), for the checkpoint."""
-    if policy is None:
-        return None
-    out: dict[str, Any] = {}
-    for k, v in vars(policy).items():
-        if v is None or isinstance(v, (bool, int, float, str)):
-            out[k] = v
-        elif isinstance(v, (np.integer, np.floating)):
-            out[k] = v.item()
-    return out
-
-
-def _progress_bar(total: int, enabled: bool, initial: int = 0):
-    if not enabled:
-        return None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        return None
-    return tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True, leave=True)
