@@ -166,7 +166,7 @@ enabled = true
     cd = d.crack_detection
     assert (cd.criterion, cd.threshold, cd.every, cd.growth) == ("max_principal_strain", 0.4, 100, True)
     a = d.analysis
-    assert (a.method, a.time_step, a.damping, a.delay, a.threads) == ("nsm", None, None, 0, None)
+    assert (a.method, a.time_step, a.damping, a.threads) == ("nsm", None, None, None)
     assert (a.record_every, a.collapse_factor, a.crack_damage, a.stop_at) == (500, 10.0, 0.35, "collapse")
     o = d.output
     assert (o.directory, o.vtk, o.plots, o.checkpoint_every, o.snapshot_loads) == (None, True, True, 0, [])
@@ -295,7 +295,6 @@ KEYS = sorted(
         "critical_stretch",
         "fracture_energy",
         "method",
-        "delay",
         "max_steps",
         "from",
         "to",
@@ -550,3 +549,38 @@ def test_trilinear_law_and_material_strength_keys():
     ]:
         err = errors_of(BILINEAR.format(pd=pd))
         assert key in err and words in err, err
+
+
+def test_a_removed_key_is_refused_saying_so(tmp_path: Path, examples_dir: Path):
+    """``analysis.delay`` was removed (issue 24): even its one accepted value, 0, is refused with
+    a message that says the key is gone and why, not as an unknown key."""
+    text = (examples_dir / "case1.toml").read_text().replace("[analysis]\n", "[analysis]\ndelay = 0\n", 1)
+    deck = tmp_path / "delay.toml"
+    deck.write_text(text)
+    with pytest.raises(DeckError) as e:
+        load_deck(deck)
+    msg = str(e.value)
+    assert "analysis.delay: removed:" in msg and "delete the key" in msg and "unknown key" not in msg
+
+
+@pytest.mark.parametrize("extra,scheme,method,key,word", [
+    ('solver = "adr"', "quasistatic", "nsm", "peridynamics.solver", "quasi-static scheme always"),
+    ('solver = "equilibrium"', "explicit", "fullpd", "peridynamics.solver", "always runs ADR"),
+    ("break_fraction = 0.1\nsolver = \"adr\"", "explicit", "nsm", "peridynamics.break_fraction", "ADR"),
+])
+def test_keys_that_a_rule_overrides_are_warnings(tmp_path: Path, examples_dir: Path, extra, scheme, method,
+                                                  key, word):
+    """A key that the method/scheme rules override (the core's ``effective_solver``) is named in a
+    warning, not silently ignored."""
+    text = (examples_dir / "case1.toml").read_text()
+    text = text.replace("[peridynamics]", f"[peridynamics]\n{extra}", 1)
+    text = text.replace('method = "nsm"', f'method = "{method}"\nscheme = "{scheme}"', 1)
+    deck = tmp_path / "w.toml"
+    deck.write_text(text)
+    d = load_deck(deck)
+    hits = [w for w in d.warnings() if f": {key}:" in w]
+    assert len(hits) == 1 and word in hits[0], d.warnings()
+    # the same deck without the key warns of nothing of it
+    plain = tmp_path / "plain.toml"
+    plain.write_text((examples_dir / "case1.toml").read_text().replace('method = "nsm"', f'method = "{method}"\nscheme = "{scheme}"', 1))
+    assert not [w for w in load_deck(plain).warnings() if f": {key}:" in w]

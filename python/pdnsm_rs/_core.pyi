@@ -133,6 +133,15 @@ def deck_keys() -> list[dict[str, Any]]:
     """Every deck key (rust/src/deck_keys.rs): ``path``, ``type``, ``required``, ``default``,
     ``derived``, ``gt``/``ge``/``lt``/``le``, ``choices``, ``default_text``, ``range_text``,
     ``meaning``. Builds no model."""
+def effective_solver_of(method: str, scheme: str, solver: str) -> Optional[str]:
+    """The substructure solver that runs for ``method`` in ``scheme`` when the deck asks for
+    ``solver`` (the core's rule: equilibrium when quasi-static, ADR for explicit full PD); None
+    for ``fe``."""
+def scheme_refusal_of(method: str, scheme: str) -> Optional[str]:
+    """Why ``scheme`` cannot run ``method`` (the quasi-static scheme needs a PD method), or None."""
+def control_refusal_of(method: str, scheme: str, damping: Optional[float], solver: str) -> Optional[str]:
+    """Why the first load cannot be controlled by an observation with ``method`` in ``scheme``
+    (``damping`` None for the default; ``solver`` as asked), or None."""
 def kernel_integrals(kernel: str) -> tuple[float, float]:
     """(I2, I3) of a kernel, as the core uses them."""
 def critical_stretch(

@@ -134,19 +134,33 @@ class Deck(BaseModel):
     def solver(self) -> Optional[str]:
         """The substructure solver that runs: ``peridynamics.solver`` for nsm and pdfem; full PD's
         explicit scheme is ADR whatever the key says, and the quasi-static scheme is equilibrium
-        (docs/physics.md §5.7, §5.8); None without PD."""
+        (docs/physics.md §5.7, §5.8; the core's rule, ``_core.effective_solver_of``); None
+        without PD."""
         if not self.is_pd or self.peridynamics is None:
             return None
-        if self.analysis.scheme == "quasistatic":
-            return "equilibrium"
-        return "adr" if self.method == "fullpd" else self.peridynamics.solver
+        return _core.effective_solver_of(self.method, self.analysis.scheme, self.peridynamics.solver)
 
     def warnings(self) -> list[str]:
         """Keys that are valid but have no effect in this deck, one line each
         (``<file>: <key>: <why>``): the ``adr_*`` keys under the equilibrium solver, so that one
-        deck can switch solvers without an error."""
+        deck can switch solvers without an error; ``solver`` where the scheme or the method
+        overrides it; ``break_fraction`` under ADR."""
         out: list[str] = []
         pd_raw = self._raw.get("peridynamics")
+        if isinstance(pd_raw, dict) and self.solver is not None:
+            asked = pd_raw.get("solver")
+            if asked is not None and asked != self.solver:
+                why = (
+                    "the quasi-static scheme always solves at equilibrium"
+                    if self.analysis.scheme == "quasistatic"
+                    else "full PD's explicit scheme has no master to condense to: it always runs ADR"
+                )
+                out.append(f'{self._source}: peridynamics.solver: "{asked}" is overridden: {why}')
+            if "break_fraction" in pd_raw and self.solver == "adr":
+                out.append(
+                    f"{self._source}: peridynamics.break_fraction: applies only to the equilibrium "
+                    "solver; ADR breaks every bond past its limit at each step and ignores it"
+                )
         if self.solver == "equilibrium" and self.method != "fullpd" and isinstance(pd_raw, dict):
             for k in ("adr_iterations", "adr_tolerance", "adr_max_iterations", "adr_mass_factor"):
                 if k in pd_raw:

@@ -15,7 +15,9 @@ from typing import Any, Optional
 
 import numpy as np
 
+from pdnsm_rs import _core
 from pdnsm_rs.deck_schema import (
+    deck_key,
     PD_METHODS,
     SOFTENING_LAWS,
     Load,
@@ -107,12 +109,18 @@ def check_deck(raw: dict, view: dict[str, Any], errors: list[tuple[str, str]], b
 
 
 def check_analysis(chk: Checks) -> None:
-    """[analysis]: the quasi-static scheme needs a PD method."""
-    if chk.method == "fe" and getattr(chk.analysis, "scheme", None) == "quasistatic":
-        chk.add(
-            "analysis.scheme",
-            '"quasistatic" needs a PD method (nsm, pdfem or fullpd): the fe master alone is linear',
-        )
+    """[analysis]: the scheme runs the method (the core's rule, ``_core.scheme_refusal_of``); the
+    removed keys."""
+    scheme = getattr(chk.analysis, "scheme", None)
+    if chk.method is not None and scheme is not None:
+        why = _core.scheme_refusal_of(chk.method, scheme)
+        if why is not None:
+            chk.add("analysis.scheme", why)
+
+
+def asked_solver(view: dict) -> str:
+    """``peridynamics.solver`` as the deck gives it, or its default."""
+    return getattr(view.get("peridynamics"), "solver", None) or deck_key("peridynamics.solver")["default"]
 
 
 def check_material(chk: Checks, mat: Material) -> None:
@@ -225,24 +233,14 @@ def _check_control(chk: Checks, i: int, item: Load, given: str) -> None:
     elif name not in observe_names:
         known = ", ".join(repr(n) for n in observe_names if n) or "none"
         chk.add(f"load[{i}].control", f"{name!r} is not an [[observe]] name (the deck has {known})")
-    elif (method == "fullpd" and not quasistatic) or (method == "fe" and quasistatic):
-        chk.add(
-            f"load[{i}].control",
-            f"control by an observation is for methods fe (explicit), nsm, pdfem and fullpd "
-            f"(quasi-static), not {method} in the {'quasi-static' if quasistatic else 'explicit'} scheme",
+    elif method is not None and (
+        why := _core.control_refusal_of(
+            method, "quasistatic" if quasistatic else "explicit", getattr(analysis, "damping", None),
+            asked_solver(view),
         )
-    elif not quasistatic and getattr(analysis, "damping", None) == 0.0:
-        chk.add(
-            f"load[{i}].control",
-            "the explicit scheme's feedback needs analysis.damping > 0: an integral feedback on "
-            "an undamped structure has no stable gain (docs/physics.md §5.10)",
-        )
-    elif not quasistatic and method == "pdfem" and getattr(view.get("peridynamics"), "solver", None) == "adr":
-        chk.add(
-            f"load[{i}].control",
-            'with method pdfem the explicit feedback needs peridynamics.solver = "equilibrium" '
-            "(its gain needs the PD region's static compliance, docs/physics.md §5.10)",
-        )
+    ):
+        # the core's rules (docs/physics.md §5.10), their one owner
+        chk.add(f"load[{i}].control", why)
 
 
 def _check_load_value(chk: Checks, i: int, item: Load) -> None:
@@ -384,8 +382,11 @@ def _check_pd(chk: Checks, pd: Peridynamics) -> None:
                 "peridynamics.critical_stretch",
                 f"required for method {method}: critical_stretch or fracture_energy",
             )
-    if pd.bond_factor == "paper" and (
-        (pd.solver == "equilibrium" and method in ("nsm", "pdfem")) or (quasistatic and is_pd)
+    scheme = "quasistatic" if quasistatic else "explicit"
+    if (
+        pd.bond_factor == "paper"
+        and method is not None
+        and _core.effective_solver_of(method, scheme, pd.solver) == "equilibrium"
     ):
         chk.add(
             "peridynamics.bond_factor",

@@ -295,17 +295,6 @@ class CrackDetection(_Section):
     along_support: bool = field("crack_detection.along_support")
 
 
-def _only_allowed_delay(v: int) -> int:
-    allowed = deck_key("analysis.delay")["le"]
-    if v != allowed:
-        raise ValueError(
-            f"only {allowed} is accepted: the paper's one-step lag of the boundary displacement is "
-            "unstable with the explicit master (the lagged PD collar acts as a delayed spring, stable "
-            "only if dt*k/m < alpha, i.e. at no practical step; docs/physics.md §5.6)"
-        )
-    return v
-
-
 class Analysis(_Section):
     """[analysis]: method, time stepping and stopping rules (docs/physics.md §5.2, §5.6)."""
 
@@ -313,7 +302,6 @@ class Analysis(_Section):
     scheme: Scheme = field("analysis.scheme")
     time_step: Optional[float] = field("analysis.time_step")
     damping: Optional[float] = field("analysis.damping")
-    delay: Annotated[int, AfterValidator(_only_allowed_delay)] = field("analysis.delay", ranged=False)
     max_steps: int = field("analysis.max_steps")
     record_every: int = field("analysis.record_every")
     collapse_factor: float = field("analysis.collapse_factor")

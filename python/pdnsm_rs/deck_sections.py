@@ -102,6 +102,22 @@ def _short(v: Any) -> str:
     return s if len(s) <= 60 else s[:57] + "..."
 
 
+#: Keys that decks used to accept, with why they are refused now and what to do (issue 24).
+REMOVED_KEYS = {
+    "analysis.delay": (
+        "removed: it accepted only 0 and never reached the core; the paper's one-step lag of the "
+        "boundary displacement is unstable with the explicit master (the lagged PD collar acts as "
+        "a delayed spring, docs/physics.md §5.6), and every substructure receives D^n: delete the key"
+    ),
+}
+
+
+def _dotted(loc: tuple) -> str:
+    """``("analysis", "delay")`` → ``"analysis.delay"``; an item's index is left out
+    (``("load", 0, "x")`` → ``"load.x"``)."""
+    return ".".join(str(p) for p in loc if not isinstance(p, int))
+
+
 def _allowed_keys(loc: tuple) -> list[str]:
     model = _ITEM_MODELS.get(str(loc[0])) if loc else None
     if model is None:
@@ -117,6 +133,8 @@ def _pydantic_messages(prefix: tuple, err: ValidationError) -> list[tuple[str, s
         inp = e.get("input")
         if kind == "missing":
             msg = "required key is missing"
+        elif kind == "extra_forbidden" and _dotted(loc) in REMOVED_KEYS:
+            msg = REMOVED_KEYS[_dotted(loc)]
         elif kind == "extra_forbidden":
             parent = tuple(p for p in loc[:-1])
             msg = f"unknown key (allowed: {', '.join(_allowed_keys(parent))})"

@@ -607,14 +607,6 @@ pub static DECK_KEYS: &[DeckKey] = &[
         "mass-proportional damping α (1/s)",
     ),
     num(
-        "analysis.delay",
-        T::Int,
-        Int(0),
-        ge(0.0),
-        le(0.0),
-        "steps of lag of the boundary displacement (only 0, docs/physics.md §5.6)",
-    ),
-    num(
         "analysis.max_steps",
         T::Int,
         Int(80000),
@@ -879,7 +871,6 @@ mod tests {
         assert_eq!(choices_text("peridynamics.notch"), "cut or removal_only");
         let k = |p| deck_key(p).unwrap();
         assert_eq!(k("analysis.crack_damage").range_text(), "(0, 1]");
-        assert_eq!(k("analysis.delay").range_text(), "0 only");
         assert_eq!(k("material.density").range_text(), "> 0");
         assert_eq!(k("output.snapshot_loads").range_text(), "each > 0");
         assert_eq!(k("peridynamics.kernel").default_text(), "\"huang\"");

@@ -155,8 +155,8 @@ pub fn scheme_refusal(method: Method, scheme: Scheme) -> Option<&'static str> {
 }
 
 /// Why the first load cannot be controlled by an observation with `method` in `scheme`, or None
-/// (docs/physics.md §5.10): full PD only in the quasi-static scheme (its explicit step has no
-/// master to feed back on), and the explicit feedback needs damping > 0 (`damping`, when known:
+/// (docs/physics.md §5.10): fe only in the explicit scheme, full PD only in the quasi-static
+/// scheme (its explicit step has no master to feed back on), and the explicit feedback needs damping > 0 (`damping`, when known:
 /// an integral law on an undamped structure has no stable gain) and, with PD-FEM, the
 /// equilibrium solver (its gain needs the PD region's static compliance; `solver` the one that
 /// runs). The one owner of the rules: the deck's `load[0].control` check reads them
@@ -168,6 +168,12 @@ pub fn control_refusal(
     solver: Option<Solver>,
 ) -> Option<&'static str> {
     let explicit = scheme == Scheme::Explicit;
+    if method == Method::Fe && !explicit {
+        return Some(
+            "control by an observation with method fe is for the explicit scheme: the fe master \
+             alone has no quasi-static scheme",
+        );
+    }
     if method == Method::FullPd && explicit {
         return Some(
             "control by an observation with method fullpd needs the quasi-static scheme \
