@@ -9,7 +9,8 @@
 # 2. the wheel built with `--features python,mpi` (maturin; `--auditwheel skip`: the wheel links
 #    the system's libmpi instead of bundling it), installed with its dependencies as
 #    `pip install .` does. PROFILE is a cargo profile: `release` (default) or `ci` (the
-#    lighter build of CI, no fat LTO).
+#    lighter build of CI, no fat LTO);
+# 3. mpi4py, for `pdnsm sweep --mpi` (its runs spread over the ranks).
 #
 # Python: $VIRTUAL_ENV's when one is active, else $PYTHON or python3. After it:
 #     mpirun -n 2 pdnsm run examples/case1.toml         (as root: --allow-run-as-root, or export
@@ -47,4 +48,6 @@ CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$PWD/target/mpi} "$py" -m maturin build -q 
 whl=$(ls "$wheels"/*.whl)
 "$py" -m pip install -q --force-reinstall --no-deps "$whl"
 "$py" -m pip install -q "$whl"
+# mpi4py (built against the same MPI by its mpicc): `pdnsm sweep --mpi` runs its runs on the ranks
+"$py" -m pip install -q "mpi4py>=3.1"
 "$py" -c "import pdnsm_rs._core as c; assert c.mpi_available(); print('pdnsm_rs with MPI installed into', __import__('sys').prefix)"

@@ -286,3 +286,20 @@ def test_mpi_without_mpi4py_exits_2(tmp_path: Path, deck_file: Path):
     r = pdnsm("sweep", str(deck_file), "--set", "peridynamics.critical_stretch=8e-5", "--mpi",
               "--out", str(tmp_path / "s"))
     assert r.returncode == 2 and "mpi4py" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_run_under_an_mpi_launcher_runs_on_its_own(tmp_path: Path, deck_file: Path, monkeypatch):
+    """A sweep started by an MPI launcher (``mpirun -n K pdnsm sweep --mpi``: its ranks carry the
+    launcher's variables) runs each child without them (pdnsm_rs.mpi.without_launcher): a child
+    that kept them would take itself for a rank of a K-rank launch and refuse to run on a build
+    without MPI, or start MPI inside a rank."""
+    monkeypatch.setenv("OMPI_COMM_WORLD_SIZE", "2")
+    monkeypatch.setenv("PMIX_RANK", "1")
+    from pdnsm_rs.mpi import without_launcher
+
+    assert "OMPI_COMM_WORLD_SIZE" not in without_launcher(dict(__import__("os").environ))
+    out = tmp_path / "launched"
+    table = pdnsm_rs.sweep(str(deck_file), {"load[0].increment": [2.0]}, jobs=1, out=out, max_steps=50,
+                           progress=False)
+    rows = table.to_dict("records") if hasattr(table, "to_dict") else table
+    assert [r["status"] for r in rows] == ["ok"], rows

@@ -23,11 +23,22 @@ from typing import Any, Optional
 from pdnsm_rs import _core
 from pdnsm_rs.errors import UnsupportedError
 
-__all__ = ["World", "init", "is_root", "launched", "launcher_size", "world"]
+__all__ = ["World", "init", "is_root", "launched", "launcher_size", "without_launcher", "world"]
 
 #: Environment variables an MPI launcher sets in every rank (Open MPI's mpirun, PMI/PMIx as in
 #: MPICH's mpiexec and Slurm's srun): (variable of the rank count, or of the rank).
 LAUNCHER_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "PMI_RANK")
+
+#: Prefixes of the variables an MPI launcher (Open MPI / PRRTE / PMIx, MPICH's Hydra, Intel MPI)
+#: gives its ranks; a child process that inherits them takes itself for a rank.
+LAUNCHER_PREFIXES = ("OMPI_", "OPAL_", "PRTE_", "PMIX_", "PMI_", "HYDRA_", "HYD_", "MPI_LOCAL", "I_MPI_")
+
+
+def without_launcher(env: dict[str, str]) -> dict[str, str]:
+    """``env`` without an MPI launcher's variables (:data:`LAUNCHER_PREFIXES`): the environment
+    of a child process that must run on its own, e.g. a sweep's ``pdnsm run`` started by a rank of
+    ``pdnsm sweep --mpi``, whose own :func:`init` would otherwise see an MPI launch."""
+    return {k: v for k, v in env.items() if not k.startswith(LAUNCHER_PREFIXES)}
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any, Optional
 
+from pdnsm_rs.mpi import without_launcher
 from pdnsm_rs.output import read_summary
 from pdnsm_rs.sweep_table import row_from_dir
 
@@ -67,7 +68,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     except OSError as e:
         return {"status": "failed", "exit_code": None, "error": f"cannot write {log_path}: {e.strerror or e}"}
     try:
-        env = dict(os.environ)
+        # a run of its own, even when the sweep runs on MPI ranks (pdnsm sweep --mpi)
+        env = without_launcher(dict(os.environ))
         env.setdefault("PYTHONUNBUFFERED", "1")
         proc = subprocess.Popen(
             cmd,
