@@ -4,6 +4,7 @@ absorb its neighbours, and the crack runs on across the old boundary without an 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import pdnsm_rs
 from pdnsm_rs.deck import parse_deck

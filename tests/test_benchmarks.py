@@ -57,6 +57,7 @@ def test_throughput_smoke(tmp_path: Path) -> None:
     assert d["machine"]["cpus"] >= 1
 
 
+@pytest.mark.full
 def test_case1_timing_smoke(tmp_path: Path) -> None:
     d = run_script("case1_timing.py", "--smoke", "--solvers", "adr,equilibrium", "--figure", str(tmp_path / "p.png"))
     assert d["solvers"] == ["adr", "equilibrium"]
@@ -126,6 +127,7 @@ def test_parallel_substructures_smoke() -> None:
     assert len(d["all_runs"]["1"]) == len(d["all_runs"]["2"]) == 1
 
 
+@pytest.mark.full
 def test_busy_machine_smoke():
     d = run_script("busy_machine.py", "--smoke")
     assert d["benchmark"] == "busy_machine" and d["steps"] == 600

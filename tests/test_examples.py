@@ -217,6 +217,7 @@ def test_mixed_mode_beam_adaptive_at_equilibrium_follows_the_predefined_region(t
         assert abs(xa.mean() - xb.mean()) <= 0.0075, (y0, xa.mean(), xb.mean())
 
 
+@pytest.mark.full
 def test_mixed_mode_beam_with_concretes_law_peaks_within_the_goal_of_the_tests_band(tmp_path: Path):
     """examples/mixed_mode_beam.toml with its commented concrete lines (bond_law = "trilinear",
     tensile_strength_of = "material"; docs/physics.md §1.7) at 2.5 mm spacing, NSM, quasi-static,

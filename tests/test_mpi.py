@@ -14,6 +14,7 @@ them they are skipped, unless ``PDNSM_REQUIRE_MPI=1`` (set by .ci/run), where th
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import re
@@ -252,3 +253,33 @@ def test_mpi_scaling_benchmark_smoke():
     r = json.loads(p.stdout)["solvers"]["adr"]
     assert r["owners_k2"] == [0, 1] and r["exchange_messages_per_step"] == 2.0
     assert set(r["median_seconds_per_step"]) == {"fe=1", "threads=1", "threads=2", "ranks=1", "ranks=2"}
+
+
+def test_sweep_over_mpi_ranks_equals_the_runs_made_one_by_one(tmp_path: Path):
+    """``mpirun -n 3 pdnsm sweep DECK --set ... --mpi``: rank 0 hands the two runs to the two other
+    ranks (mpi4py's MPICommExecutor), each run a child ``pdnsm run`` without the launcher's
+    variables (pdnsm_rs.mpi.without_launcher); each run's results are bitwise those of the same
+    deck run on its own in one process."""
+    _need_mpi()
+    try:
+        import mpi4py  # noqa: F401
+    except ImportError:
+        if REQUIRED:
+            pytest.fail("pdnsm sweep --mpi needs mpi4py (bash scripts/install-mpi.sh); PDNSM_REQUIRE_MPI is set")
+        pytest.skip("pdnsm sweep --mpi needs mpi4py (bash scripts/install-mpi.sh)")
+    deck = deck_variant("case1", "adr", tmp_path, 1500, 2e-5)
+    out = tmp_path / "sweep"
+    cmd = [MPIRUN, "-n", "3", "--oversubscribe", sys.executable, "-m", "pdnsm_rs", "sweep", str(deck),
+           "--set", "load[0].increment=0.5,0.6", "--mpi", "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=mpi_env())
+    assert p.returncode == 0, p.stdout + p.stderr
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert [r["status"] for r in rows] == ["ok", "ok"], rows
+    for r, inc in zip(rows, ("0.5", "0.6")):
+        one = tmp_path / f"one-{inc}.toml"
+        one.write_text(re.sub(r"(?m)^increment\s*=.*$", f"increment = {inc}", deck.read_text()))
+        q = run(one, tmp_path / f"one-{inc}")
+        assert q.returncode == 0, q.stderr
+        want, got = hashes(tmp_path / f"one-{inc}"), hashes(out / r["run"])
+        assert got["final_state"] == want["final_state"], f"run {r['run']}: final_state.npz differs"
+        assert got["summary"] == want["summary"], f"run {r['run']}: summary.json differs"

@@ -167,6 +167,7 @@ def near(x: np.ndarray, p: tuple[float, float], r: float) -> np.ndarray:
     return np.hypot(x[:, 0] - p[0], x[:, 1] - p[1]) <= r * (1 + 1e-9)
 
 
+@pytest.mark.full
 def test_the_mixed_mode_beams_supports_in_pd_are_held(tmp_path: Path):
     """The mixed-mode beam's pin and roller under full PD, and its pin inside an NSM region, hold
     the particles within a horizon of their nodes (docs/physics.md §5.11; they were refused, and
@@ -288,7 +289,7 @@ def test_isolating_the_load_points_elements_moves_the_force_to_their_particles()
     assert np.allclose(xa, xb) and np.allclose(ua, ub, rtol=0.0, atol=1e-9 * np.abs(ub).max())
 
 
-@pytest.mark.parametrize("scheme", ["quasistatic", "explicit"])
+@pytest.mark.parametrize("scheme", [pytest.param("quasistatic", marks=pytest.mark.full), "explicit"])
 def test_restart_with_held_particles_is_bitwise_identical(tmp_path: Path, scheme: str):
     """Full PD with its pin, roller and punch held, in one go and in two parts with a restart
     while bonds break (quasi-static: the region's log replays the held columns' rank-1 updates;

@@ -71,6 +71,7 @@ def test_static_deflection_equals_the_settled_explicit_run(method: str, load):
     assert abs(static - u) / u < 2e-3, (static, u)
 
 
+@pytest.mark.full
 def test_condensing_the_linear_far_region_changes_nothing():
     full = QuasiStatic(build("fullpd"), s0=8e-5)
     cond = QuasiStatic(build("fullpd"), s0=8e-5, linear_beyond_x=0.2)

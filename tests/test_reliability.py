@@ -90,7 +90,7 @@ def resume_and_compare(tmp_path: Path, deck: Path, out: Path, ck_step: int) -> N
     same_results(ref, out)
 
 
-@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig,code", [pytest.param(signal.SIGINT, 130, marks=pytest.mark.full), (signal.SIGTERM, 143)])
 def test_signal_writes_results_and_a_usable_checkpoint(tmp_path: Path, sig: int, code: int):
     deck = tmp_path / "long.toml"
     deck.write_text(case1_text(**LONG))
@@ -118,6 +118,7 @@ def test_signal_writes_results_and_a_usable_checkpoint(tmp_path: Path, sig: int,
         resume_and_compare(tmp_path, deck, out, ck.step)
 
 
+@pytest.mark.full
 def test_sigkill_leaves_a_readable_pvd_and_the_last_checkpoint(tmp_path: Path):
     deck = tmp_path / "long.toml"
     deck.write_text(case1_text(**LONG))
@@ -217,6 +218,7 @@ def test_slightly_unstable_step_is_also_caught(tmp_path: Path):
     assert err_step <= onset + 100, (onset, err_step)
 
 
+@pytest.mark.full
 def test_stable_runs_never_trip_the_energy_guard():
     """At 0.9 x critical the kinetic energy stays below the external work (T <= W_ext)."""
     deck, nodes, elements, cfg, dt, crit = unstable_setup(0.9)
@@ -317,6 +319,7 @@ def test_a_full_disk_mid_run_names_the_file_and_the_step_and_resumes(tmp_path: P
     _resume_equals_one_go(full_deck, out, capsys)
 
 
+@pytest.mark.full
 def test_a_failed_checkpoint_write_keeps_the_previous_checkpoint(tmp_path: Path, monkeypatch, capsys, full_deck):
     from pdnsm_rs import checkpoint as ckpt_mod
     from pdnsm_rs import cli
@@ -384,6 +387,7 @@ def small_tmpfs(tmp_path: Path):
         subprocess.run(["umount", "-l", str(where)], check=False)
 
 
+@pytest.mark.full
 def test_a_real_full_disk_stops_cleanly_and_the_checkpoint_resumes(tmp_path: Path, small_tmpfs: Path):
     import shutil
 

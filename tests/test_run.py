@@ -93,6 +93,7 @@ def cli(*args, timeout=900):
     )
 
 
+@pytest.mark.full
 def test_threads_give_bitwise_identical_results(tmp_path: Path):
     """Two substructures advanced in parallel: 1 and 2 threads agree bit for bit, with bonds breaking
     (at 40 N per step the root region breaks its first bonds near step 220, ~1,600 by step 300)."""

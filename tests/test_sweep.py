@@ -224,6 +224,7 @@ def test_a_failing_run_does_not_stop_the_others(tmp_path: Path, deck_file: Path)
 # ---- Ctrl-C and --resume --------------------------------------------------------------------------
 
 
+@pytest.mark.full
 def test_ctrl_c_stops_every_run_cleanly_and_resume_finishes_them(tmp_path: Path):
     deck = tmp_path / "long.toml"
     deck.write_text(case1_text(max_steps=40_000, stop_at="max_steps", vtk=False, checkpoint_every=0, increment=0.03))

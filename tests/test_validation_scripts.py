@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -89,6 +90,7 @@ def test_adaptive_case1_smoke(tmp_path: Path):
     assert adaptive["first_region_load"] is not None and adaptive["first_region_load"] > 0
 
 
+@pytest.mark.full
 def test_adaptive_ultimate_smoke(tmp_path: Path):
     r = script_json("adaptive_ultimate.py", "--smoke", "--out", str(tmp_path), "--figure", str(tmp_path / "f.png"),
                     "--far-steps", "400000")
@@ -129,6 +131,7 @@ def test_crack_depth_follows_the_crack_from_the_top_only():
     assert lowest_connected_to_top(np.array(patch, dtype=np.float32), dx) is None
 
 
+@pytest.mark.full
 def test_quasistatic_case1_smoke(tmp_path: Path):
     pytest = __import__("pytest")
     pytest.importorskip("scipy")
