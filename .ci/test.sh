@@ -22,7 +22,10 @@ python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q --upgrade pip
 mkdir -p target
 log=target/wheel-install.log
-( CARGO_TARGET_DIR="$PWD/target/wheel" "$VENV/bin/python" -m pip install -q ".[test]" >"$log" 2>&1 ) &
+# the wheel with the cargo profile `ci` (no fat LTO; the same results, tests/test_bitwise*.py): the
+# users' `pip install .` builds `release`
+( CARGO_TARGET_DIR="$PWD/target/wheel" MATURIN_PEP517_ARGS="--profile ci" \
+    "$VENV/bin/python" -m pip install -q ".[test]" >"$log" 2>&1 ) &
 pip_pid=$!
 rust_checks() {
     set -e
