@@ -28,7 +28,6 @@ mod adr;
 pub mod bench;
 pub mod body;
 mod bonds;
-pub mod condensed;
 mod corrections;
 mod damage;
 pub mod equilibrium;
@@ -44,8 +43,9 @@ mod state;
 mod test_util;
 
 pub use body::{AdrStats, LinearBonds, PdBody, PdState};
-pub use condensed::{CondensedRegion, CondensedStats};
-pub use equilibrium::{EquilibriumSolver, Residuals, SecantStats, Superelement};
+pub use equilibrium::{
+    CondensedRegion, CondensedStats, EquilibriumSolver, Residuals, Superelement,
+};
 pub use geometry::{Precrack, Quad};
 pub use held::{HOLD_X, HOLD_Y};
 pub use params::{

@@ -26,7 +26,7 @@ use faer::{Mat, Side};
 
 use super::events::Event;
 use super::{Method, Model, StopAt};
-use crate::pd::condensed::{SECANT_MAX_ROUNDS, SECANT_TOL};
+use crate::pd::equilibrium::{SECANT_MAX_ROUNDS, SECANT_TOL};
 use crate::pd::CondensedRegion;
 use crate::{Error, Result};
 

@@ -1,0 +1,461 @@
+//! A PD region kept at static equilibrium while its bonds break (docs/physics.md §5.7): the
+//! superelement of [`EquilibriumSolver::condense`] with an exact failure watch and rank-1
+//! updates.
+//!
+//! Between bond breaks the linearised region is linear in its boundary columns D (the master
+//! DOFs it touches): u_f = G D, and the bond forces on its embedded particles, summed by Nᵀ, are
+//! −S D. So are the bond stretches, s_b = a_b·D, with a_b the b-th row of the *stretch matrix* A
+//! (one row per breakable intact bond). [`CondensedRegion::equilibrate`] is the whole job of
+//! one master step:
+//!
+//! 1. **Watch** (`CondensedRegion::can_skip`). By Cauchy–Schwarz,
+//!    |s_b(D) − s_b(D_ref)| ≤ ‖a_b‖ ‖D − D_ref‖, so while ‖D − D_ref‖ stays below
+//!    ρ = min_b (s0 − s_b(D_ref))/‖a_b‖ (less a rounding margin) no bond can have reached s0
+//!    and nothing needs evaluating. The result is the same as evaluating every bond every step
+//!    (a test compares the two).
+//! 2. **Break and re-solve** at the same D until no bond exceeds s0: per round only the most
+//!    critical bonds break, those with s/s0 ≥ max(1, (1 − `break_fraction`) · max s/s0)
+//!    (breaking all over-threshold bonds at once shatters the region, §5.7).
+//! 3. **Rank-1 update per broken bond** (`CondensedRegion::apply_break`): the bond's spring
+//!    k c cᵀ leaves K (c: −n on i, +n on j). With w = K_ff⁻¹ c_f (one triangular solve plus the
+//!    updates since the last factorisation, Sherman–Morrison–Woodbury),
+//!    β = k / (1 − k c_fᵀ w) and ℓ = the bond's elongation per unit D (= |ξ| a_b):
+//!    G ← G + β w ℓ, S ← S − β ℓᵀ ℓ, A ← A + β (C w) ℓ (C w: the stretch of every bond under
+//!    w). A bond whose loss makes K_ff singular (1 − k c_fᵀ w ≈ 0: it held a particle or a
+//!    fragment) and every [`REFACTOR_AFTER`] updates, the region is factorised afresh from the
+//!    body's bonds (weak springs and detached particles as in [`EquilibriumSolver`]).
+//!
+//! **Load columns.** External forces on particles enter as more columns after the embedding's
+//! (full PD's deck loads, where there is no embedding; a force shared by the particles of an
+//! NSM or PD-FEM region, docs/physics.md §5.11): column l is the force F_l on every particle at
+//! unit magnitude λ_l, so that u_f = G_e D + G_l λ with G_l = K_ff⁻¹ F. S is then the Schur
+//! complement of the system bordered by −F: S_ll = −Fᵀ G_l, S_el = −G_eᵀ F, and the region's
+//! force on its nodes, −S_ee D − S_el λ, carries the load to the master as the nodal force
+//! G_eᵀ F λ (virtual work). A bond's change touches a load column only through c_fᵀ G, so
+//! every update above (rank-1, secant terms) holds for it unchanged.
+//!
+//! **Restart.** A fresh factor differs in its last bits from one updated rank by rank, so the
+//! region's state for a checkpoint is the ordered list of the bonds broken since its last
+//! factorisation ([`CondensedRegion::update_log`]); [`CondensedRegion::restore`] factorises the
+//! body as it was then and replays them, bit for bit.
+
+use std::time::Instant;
+
+use faer::Mat;
+
+use super::*;
+use crate::pd::body::PdBody;
+use crate::pd::params::Role;
+use crate::{Error, Result};
+
+/// Counters and timings of a region's equilibrium solves.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CondensedStats {
+    /// Bonds broken.
+    pub breaks: usize,
+    /// Break-and-re-solve rounds (each breaks ≥ 1 bond).
+    pub rounds: usize,
+    /// Fresh factorisations (construction included).
+    pub factorisations: usize,
+    /// Rank-1 updates done (brittle breaks), or secant terms added (softening bonds: a bond
+    /// whose secant stiffness first differs from the factor's).
+    pub updates: usize,
+    /// Steps at which every watched stretch was evaluated.
+    pub evaluations: usize,
+    /// Steps the watch let pass without evaluating.
+    pub skipped: usize,
+    /// Wall time of the rank-1 updates (s).
+    pub update_seconds: f64,
+    /// Wall time of the factorisations and condensations (s).
+    pub factor_seconds: f64,
+}
+
+/// A PD region at equilibrium with boundary columns D (module docs).
+#[derive(Debug, Clone)]
+pub struct CondensedRegion {
+    pub(super) solver: EquilibriumSolver,
+    /// All columns: the embedding's, then the load columns.
+    pub(super) n_cols: usize,
+    /// The embedding's columns (2 per node slot: x, y); 0 for full PD.
+    pub(super) n_emb: usize,
+    /// The embedding: (particle, node slot, weight), the same weight for both components.
+    pub(super) basis: Vec<(usize, usize, f64)>,
+    /// Load columns after the embedding's (module docs, "Load columns"): per column the external
+    /// force (N) on every particle for a unit magnitude. Full PD's deck loads (no embedding), or
+    /// a force shared by the particles of an NSM/PD-FEM region (docs/physics.md §5.11).
+    pub(super) loads: Vec<Vec<[f64; 2]>>,
+    /// Held components moved by the columns (docs/physics.md §5.11): (particle, component,
+    /// column, value per unit of the column): a master node's DOF, or full PD's
+    /// displacement-controlled load.
+    pub(super) held_cols: Vec<(usize, usize, usize, f64)>,
+    /// G, row-major: n_free_dofs × n_cols.
+    pub(super) g: Vec<f64>,
+    /// S, row-major: n_cols × n_cols.
+    pub(super) s: Vec<f64>,
+    /// Bonds under watch (breakable, intact at the last factorisation).
+    pub(super) watched: Vec<Watched>,
+    /// A bound on ‖a_b‖₂ of each watched bond's stretch row (exact at the last factorisation,
+    /// raised by every rank-1 update since).
+    pub(super) a_norm: Vec<f64>,
+    /// The embedding rows of each particle: (slot, weight).
+    pub(super) emb_rows: Vec<Vec<(usize, f64)>>,
+    /// D of the step being solved (a refactor reads it to place the particles that detach).
+    pub(super) d_now: Vec<f64>,
+    /// Woodbury terms since the last factorisation.
+    pub(super) updates: Vec<Update>,
+    /// The springs broken since the last factorisation, in order (the restart log).
+    pub(super) log: Vec<Spring>,
+    /// The watch: D at the last evaluation and the radius around it in which no bond can fail
+    /// (negative: evaluate at the next step).
+    pub(super) d_ref: Vec<f64>,
+    pub(super) radius: f64,
+    /// Use the watch (false: evaluate every bond every step; the test reference).
+    pub(super) watch: bool,
+    pub(super) s0: f64,
+    pub(super) breakable_all: bool,
+    pub(super) stats: CondensedStats,
+    /// Softening bonds: the secant changes since the last factorisation (None: G and S are the
+    /// factor's).
+    pub(super) terms: Option<SecantTerms>,
+    /// Softening bonds: update G and S by secant terms (`SecantTerms`) between factorisations (false: a fresh
+    /// factorisation every round, the reference of the test).
+    pub(super) secant_updates: bool,
+    /// Softening bonds in an embedded region: no watch, so no bounds on the stretch rows.
+    pub(super) soft_watchless: bool,
+}
+
+pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl CondensedRegion {
+    /// Factorise and condense `body` on `2 · n_nodes` boundary columns: every embedded particle p
+    /// follows u_p = Σ w D_slot over its `basis` entries (p, slot, w) (paper Eq. 11); fixed
+    /// particles stay at rest. Refused for `bond_factor = "paper"` (no symmetric linearisation).
+    ///
+    /// `held` (particle, component, column, value per unit of the column) ties held components
+    /// to the columns (docs/physics.md §5.11: a master node's support or prescribed displacement
+    /// acting on the particles near it); held components without an entry stay at rest.
+    pub fn new(
+        body: &PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        held: Vec<(usize, usize, usize, f64)>,
+    ) -> Result<Self> {
+        Self::build(body, n_nodes, basis, held, Vec::new(), &[])
+    }
+
+    /// A region loaded by external forces instead of an embedding (full PD in the quasi-static
+    /// scheme): column k is the force (N) on every particle per unit of the k-th magnitude
+    /// (`forces[k]`, one per particle), so that u_f = G λ for the magnitudes λ; the fixed
+    /// particles are at rest. A held component moves by `held_cols` (particle, component,
+    /// column, value per unit magnitude): the column of a displacement-controlled load; held
+    /// components without an entry stay at rest (supports). `log` as in
+    /// [`CondensedRegion::restore`] (empty: a fresh region). Full PD reads G, never S.
+    pub fn with_forces(
+        body: &mut PdBody,
+        forces: Vec<Vec<[f64; 2]>>,
+        held_cols: Vec<(usize, usize, usize, f64)>,
+        log: &[[usize; 2]],
+    ) -> Result<Self> {
+        Self::embedded(body, 0, Vec::new(), held_cols, forces, log)
+    }
+
+    /// An embedded region with load columns after the embedding's (module docs, "Load
+    /// columns"; docs/physics.md §5.11: a force shared equally by the particles of an NSM or
+    /// PD-FEM region): columns 0..2 `n_nodes` are the embedding's as in [`CondensedRegion::new`],
+    /// column 2 `n_nodes` + k the force `loads[k]` (N on every particle per unit magnitude λ_k),
+    /// so that u_f = G [D; λ] and the region's force on its nodes is −S_ee D − S_el λ. `log` as
+    /// in [`CondensedRegion::restore`] (empty: a fresh region).
+    pub fn embedded(
+        body: &mut PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        held: Vec<(usize, usize, usize, f64)>,
+        loads: Vec<Vec<[f64; 2]>>,
+        log: &[[usize; 2]],
+    ) -> Result<Self> {
+        if loads.iter().any(|f| f.len() != body.n_particles()) {
+            return Err(Error::InvalidInput(
+                "equilibrium region: a load column does not have one force per particle".into(),
+            ));
+        }
+        let revived = Self::revived(body, log)?;
+        let mut me = Self::build(body, n_nodes, basis, held, loads, &revived)?;
+        me.replay(body, &revived)?;
+        Ok(me)
+    }
+
+    /// The region of a restored body: factorised as it was before the bonds of `log` broke
+    /// (their springs recomputed by the body as a restart revives them), then those bonds broken again by
+    /// the same rank-1 updates in the same order, so that G, S and A are bit for bit those of the
+    /// run that wrote the log.
+    pub fn restore(
+        body: &mut PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        held: Vec<(usize, usize, usize, f64)>,
+        log: &[[usize; 2]],
+    ) -> Result<Self> {
+        Self::embedded(body, n_nodes, basis, held, Vec::new(), log)
+    }
+
+    pub(super) fn build(
+        body: &PdBody,
+        n_nodes: usize,
+        basis: Vec<(usize, usize, f64)>,
+        held_cols: Vec<(usize, usize, usize, f64)>,
+        loads: Vec<Vec<[f64; 2]>>,
+        revived: &[Spring],
+    ) -> Result<Self> {
+        let solver = EquilibriumSolver::with_revived(body, revived)?;
+        let p = body.params();
+        let nc = 2 * n_nodes + loads.len();
+        let mut me = CondensedRegion {
+            solver,
+            n_cols: nc,
+            n_emb: 2 * n_nodes,
+            basis,
+            loads,
+            held_cols,
+            g: Vec::new(),
+            s: Vec::new(),
+            watched: Vec::new(),
+            a_norm: Vec::new(),
+            emb_rows: Vec::new(),
+            d_now: vec![0.0; nc],
+            updates: Vec::new(),
+            log: Vec::new(),
+            d_ref: vec![0.0; nc],
+            radius: -1.0,
+            watch: true,
+            s0: body.critical_stretch(),
+            breakable_all: p.boundary_bonds_breakable,
+            stats: CondensedStats::default(),
+            terms: None,
+            secant_updates: true,
+            // Full PD keeps the bounds (its level test reads every bond anyway).
+            soft_watchless: p.softening() && n_nodes > 0,
+        };
+        me.condense(body.roles())?;
+        Ok(me)
+    }
+
+    /// G, S and A from the current factor (after a fresh factorisation): the embedding's
+    /// columns by [`EquilibriumSolver::condense`], the load columns after them (module docs,
+    /// "Load columns").
+    pub(super) fn condense(&mut self, roles: &[Role]) -> Result<()> {
+        let t0 = Instant::now();
+        let (ne, nc) = (self.n_emb, self.n_cols);
+        let nf = 2 * self.solver.free_particles().len();
+        self.g = vec![0.0; nf * nc];
+        self.s = vec![0.0; nc * nc];
+        if ne > 0 {
+            self.condense_embedding()?;
+        }
+        if nc > ne {
+            self.condense_loads()?;
+        }
+        self.watch_rows(roles, t0)
+    }
+
+    /// The embedding's columns of G and S (Eq. 11 on the embedded particles, the held
+    /// components of the columns < `n_emb`).
+    pub(super) fn condense_embedding(&mut self) -> Result<()> {
+        let (ne, nc) = (self.n_emb, self.n_cols);
+        let rank: Vec<Option<usize>> = {
+            let mut r = vec![None; self.solver.classes().len()];
+            for (k, &p) in self.solver.embedded_particles().iter().enumerate() {
+                r[p] = Some(k);
+            }
+            r
+        };
+        let mut entries = Vec::with_capacity(2 * self.basis.len());
+        for &(p, slot, w) in &self.basis {
+            let Some(e) = rank.get(p).copied().flatten() else {
+                return Err(Error::InvalidInput(format!(
+                    "equilibrium region: basis particle {p} is not embedded"
+                )));
+            };
+            if 2 * slot + 1 >= ne {
+                return Err(Error::InvalidInput(format!(
+                    "equilibrium region: basis slot {slot} outside {} nodes",
+                    ne / 2
+                )));
+            }
+            entries.push((2 * e, 2 * slot, w));
+            entries.push((2 * e + 1, 2 * slot + 1, w));
+        }
+        let held: Vec<_> = self
+            .held_cols
+            .iter()
+            .copied()
+            .filter(|h| h.2 < ne)
+            .collect();
+        let se = self.solver.condense(ne, &entries, &held)?;
+        for c in 0..ne {
+            for (r, &v) in se.g.col_as_slice(c).iter().enumerate() {
+                self.g[r * nc + c] = v;
+            }
+        }
+        for a in 0..ne {
+            for b in 0..ne {
+                self.s[a * nc + b] = se.s[(a, b)];
+            }
+        }
+        Ok(())
+    }
+
+    /// The load columns of G and S (module docs, "Load columns"): G_l = K_ff⁻¹ F (a held
+    /// component's row carries its value per column instead, §5.11: a force on it goes to its
+    /// support), S_ll = −Fᵀ G_l and S_el = S_leᵀ = −G_eᵀ F.
+    pub(super) fn condense_loads(&mut self) -> Result<()> {
+        let (ne, nc) = (self.n_emb, self.n_cols);
+        let m = nc - ne;
+        let free = self.solver.free_particles();
+        let nf = 2 * free.len();
+        let held: Vec<_> = self
+            .held_cols
+            .iter()
+            .filter(|h| h.2 >= ne)
+            .map(|&(p, c, k, v)| (p, c, k - ne, v))
+            .collect();
+        let mut f = Mat::<f64>::zeros(nf, m);
+        for (c, load) in self.loads.iter().enumerate() {
+            for (r, &p) in free.iter().enumerate() {
+                for k in 0..2 {
+                    if !self.solver.is_held(p, k) {
+                        f[(2 * r + k, c)] = load[p][k];
+                    }
+                }
+            }
+        }
+        let mut g = self.solver.held_columns(m, &held)?;
+        for c in 0..m {
+            for r in 0..nf {
+                g[(r, c)] += f[(r, c)];
+            }
+        }
+        self.solver.solve_columns(&mut g);
+        for c in 0..m {
+            for r in 0..nf {
+                self.g[r * nc + ne + c] = g[(r, c)];
+            }
+            for b in 0..m {
+                self.s[(ne + b) * nc + ne + c] =
+                    -(0..nf).map(|r| f[(r, b)] * g[(r, c)]).sum::<f64>();
+            }
+            for e in 0..ne {
+                let v = -(0..nf).map(|r| self.g[r * nc + e] * f[(r, c)]).sum::<f64>();
+                self.s[e * nc + ne + c] = v;
+                self.s[(ne + c) * nc + e] = v;
+            }
+        }
+        Ok(())
+    }
+
+    /// u_f = G d (2 per free rank); with secant terms (`SecantTerms`) G = G0 − W X.
+    pub(super) fn free_solution(&self, d: &[f64]) -> Vec<f64> {
+        let nc = self.n_cols;
+        let mut u: Vec<f64> = self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect();
+        if let Some(t) = &self.terms {
+            for (w, x) in t.w.iter().zip(&t.x) {
+                let y = dot(x, d);
+                if y != 0.0 {
+                    for (v, &wr) in u.iter_mut().zip(w) {
+                        *v -= wr * y;
+                    }
+                }
+            }
+        }
+        u
+    }
+
+    /// The region's force on its boundary columns at `d`: Σ Nᵀ f_e = −S d (the sign of the bond
+    /// forces on the embedded particles, paper Eq. 13), added to `out`.
+    pub fn add_boundary_forces(&self, d: &[f64], out: &mut [f64]) {
+        let nc = self.n_cols;
+        for (x, o) in out.iter_mut().enumerate().take(nc) {
+            *o -= dot(&self.s[x * nc..(x + 1) * nc], d);
+        }
+    }
+
+    /// y += S x on the boundary columns (the region's stiffness, for the coupled stable step).
+    pub fn add_stiffness(&self, x: &[f64], y: &mut [f64]) {
+        let nc = self.n_cols;
+        for (r, o) in y.iter_mut().enumerate().take(nc) {
+            *o += dot(&self.s[r * nc..(r + 1) * nc], x);
+        }
+    }
+
+    /// Write the equilibrium displacements of the free particles, u_f = G d, into `body`
+    /// (the embedded ones are the caller's, Eq. 11).
+    pub fn write(&self, body: &mut PdBody, d: &[f64]) {
+        let u = self.free_solution(d);
+        self.solver.write_free(body, &u);
+    }
+
+    /// The rows of G of particle `p` (its x and y), so that u_p = (row_x·D, row_y·D) as
+    /// [`CondensedRegion::write`] computes them; None unless `p` is a free particle of the
+    /// system (embedded, fixed, detached).
+    pub fn g_rows(&self, p: usize) -> Option<(&[f64], &[f64])> {
+        let nc = self.n_cols;
+        match self.solver.classes().get(p) {
+            Some(DofClass::Free(r)) => Some((
+                &self.g[2 * r * nc..(2 * r + 1) * nc],
+                &self.g[(2 * r + 1) * nc..(2 * r + 2) * nc],
+            )),
+            _ => None,
+        }
+    }
+
+    /// Residuals of the free particles' equations at the body's displacements
+    /// ([`EquilibriumSolver::residuals`]).
+    pub fn residuals(&self, body: &PdBody) -> Result<Residuals> {
+        self.solver.residuals(body)
+    }
+
+    /// The bonds broken since the last factorisation, in order, as particle pairs: the restart
+    /// log of [`CondensedRegion::restore`].
+    pub fn update_log(&self) -> Vec<[usize; 2]> {
+        self.log.iter().map(|s| [s.i, s.j]).collect()
+    }
+
+    /// Counters and timings so far.
+    pub fn stats(&self) -> CondensedStats {
+        self.stats
+    }
+
+    /// Boundary columns.
+    pub fn n_cols(&self) -> usize {
+        self.n_cols
+    }
+
+    /// Entry (a, b) of S.
+    pub fn s(&self, a: usize, b: usize) -> f64 {
+        self.s[a * self.n_cols + b]
+    }
+
+    /// Bytes held by the factor's companions: G, S, the watch's bounds and the Woodbury terms (the sparse factor
+    /// itself is in [`EquilibriumSolver::stats`]).
+    pub fn dense_bytes(&self) -> usize {
+        8 * (self.g.len()
+            + self.s.len()
+            + self.a_norm.len()
+            + self.updates.iter().map(|u| u.w.len()).sum::<usize>()
+            + self.terms.as_ref().map_or(0, |t| {
+                t.w.iter()
+                    .chain(&t.l0)
+                    .chain(&t.x)
+                    .chain(&t.h)
+                    .map(Vec::len)
+                    .sum::<usize>()
+                    + t.s0.len()
+            }))
+    }
+
+    /// The factorisation's sizes and timings.
+    pub fn solver(&self) -> &EquilibriumSolver {
+        &self.solver
+    }
+}

@@ -1,0 +1,5 @@
+//! Tests of the equilibrium solver.
+
+mod held;
+mod region;
+mod solver;
