@@ -12,7 +12,8 @@ use crate::coupling::embedding::Embedding;
 use crate::fe::master::Master;
 use crate::fe::q4::Quad;
 use crate::pd::{
-    AdrStats, CondensedRegion, Host, ParticleSet, PdBody, PdParams, Precrack, Residuals, Role,
+    AdrStats, Columns, CondensedRegion, Host, ParticleSet, PdBody, PdParams, Precrack, Residuals,
+    Role,
 };
 use crate::{Error, Result};
 
@@ -542,7 +543,7 @@ impl Substructure {
 
     /// Switch this substructure to the equilibrium solver: factorise and condense its body on
     /// its master nodes (docs/physics.md §5.7). With `log` (a restart), the factor is the one the
-    /// run had before the logged bonds broke, and they are replayed ([`CondensedRegion::restore`]).
+    /// run had before the logged bonds broke, and they are replayed ([`CondensedRegion::new`]).
     pub(crate) fn make_equilibrium(&mut self, log: Option<&[[usize; 2]]>) -> Result<()> {
         let emb = &self.embedding;
         let mut basis = Vec::with_capacity(emb.node.len());
@@ -558,12 +559,14 @@ impl Substructure {
             .map(|&(p, c, slot)| (p, c, 2 * slot + c, 1.0))
             .collect();
         let loads = self.loads.iter().map(|l| l.force.clone()).collect();
-        self.region = Some(CondensedRegion::embedded(
+        self.region = Some(CondensedRegion::new(
             &mut self.body,
-            n,
-            basis,
-            held,
-            loads,
+            Columns {
+                n_nodes: n,
+                basis,
+                held,
+                loads,
+            },
             log.unwrap_or(&[]),
         )?);
         // A fresh region's body holds its starting field (e.g. the master's, adaptive NSM), not

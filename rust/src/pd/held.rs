@@ -137,8 +137,8 @@ impl PdBody {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pd::equilibrium::CondensedRegion;
-    use crate::pd::equilibrium::{held_reactions, EquilibriumSolver};
+    use crate::pd::equilibrium::{linear_held_reactions, EquilibriumSolver};
+    use crate::pd::equilibrium::{Columns, CondensedRegion};
     use crate::pd::params::{Failure, PdParams};
     use crate::pd::particles::ParticleSet;
 
@@ -207,7 +207,7 @@ mod tests {
             .flat_map(|p| (0..2).map(move |c| (p, c)))
             .map(|(p, c)| rel(u[p][c], uh[p][c], scale))
             .fold(0.0, f64::max);
-        let r = held_reactions(&held).unwrap();
+        let r = linear_held_reactions(&held).unwrap();
         let fmax = f.iter().map(|v| v[0].abs()).fold(0.0, f64::max);
         let dr = right
             .iter()
@@ -249,7 +249,7 @@ mod tests {
             .map(|p| (ua[p][0] - ul[p][0]).abs().max((ua[p][1] - ul[p][1]).abs()))
             .fold(0.0, f64::max)
             / g;
-        let (ra, rl) = (adr.held_reactions(), held_reactions(&lin).unwrap());
+        let (ra, rl) = (adr.held_reactions(), linear_held_reactions(&lin).unwrap());
         let total = |r: &[[f64; 2]]| right.iter().map(|&p| r[p][0]).sum::<f64>();
         let dr = (total(&ra) - total(&rl)).abs() / total(&rl).abs();
         eprintln!(
@@ -281,8 +281,16 @@ mod tests {
         }
         let cols: Vec<(usize, usize, usize, f64)> = right.iter().map(|&p| (p, 0, 0, 1.0)).collect();
         let zero = vec![vec![[0.0; 2]; body.n_particles()]];
-        let mut region =
-            CondensedRegion::with_forces(&mut body, zero.clone(), cols.clone(), &[]).unwrap();
+        let mut region = CondensedRegion::new(
+            &mut body,
+            Columns {
+                held: cols.clone(),
+                loads: zero.clone(),
+                ..Columns::default()
+            },
+            &[],
+        )
+        .unwrap();
         let g = 2.4e-4 * 27.0 * params.spacing;
         let mut direct = body.clone();
         for &p in &right {
@@ -312,15 +320,24 @@ mod tests {
         assert!(broken > 0);
         region.write(&mut body, &[g]);
         let mut fresh_body = body.clone();
-        let fresh = CondensedRegion::with_forces(&mut fresh_body, zero, cols, &[]).unwrap();
+        let fresh = CondensedRegion::new(
+            &mut fresh_body,
+            Columns {
+                held: cols,
+                loads: zero,
+                ..Columns::default()
+            },
+            &[],
+        )
+        .unwrap();
         fresh.write(&mut fresh_body, &[g]);
         let d1 = diff(&body, &fresh_body);
         eprintln!("held column: direct {d0:.2e}; {broken} rank-1 updates vs fresh {d1:.2e}");
         assert!(d0 < 1e-12, "{d0}");
         assert!(d1 < 1e-10, "{d1}");
         let (r1, r2) = (
-            held_reactions(&body).unwrap(),
-            held_reactions(&fresh_body).unwrap(),
+            linear_held_reactions(&body).unwrap(),
+            linear_held_reactions(&fresh_body).unwrap(),
         );
         let total = |r: &[[f64; 2]]| right.iter().map(|&p| r[p][0]).sum::<f64>();
         assert!((total(&r1) - total(&r2)).abs() < 1e-9 * total(&r2).abs());

@@ -44,7 +44,7 @@ mod test_util;
 
 pub use body::{AdrStats, LinearBonds, PdBody, PdState};
 pub use equilibrium::{
-    CondensedRegion, CondensedStats, EquilibriumSolver, Residuals, Superelement,
+    Columns, CondensedRegion, CondensedStats, EquilibriumSolver, Residuals, Superelement,
 };
 pub use geometry::{Precrack, Quad};
 pub use held::{HOLD_X, HOLD_Y};

@@ -26,7 +26,7 @@ use faer::{Mat, Side};
 
 use super::events::Event;
 use super::{Method, Model, StopAt};
-use crate::pd::equilibrium::{SECANT_MAX_ROUNDS, SECANT_TOL};
+use crate::pd::equilibrium::{Columns, SECANT_MAX_ROUNDS, SECANT_TOL};
 use crate::pd::CondensedRegion;
 use crate::{Error, Result};
 
@@ -734,7 +734,7 @@ impl Model {
         };
         self.subs[0].newly_broken = newly;
         if self.master.is_displacement_controlled() {
-            let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
+            let held = crate::pd::equilibrium::linear_held_reactions(self.subs[0].body())?;
             self.set_fullpd_reactions(&held)?;
         }
         if !unknowns.is_empty() {
@@ -769,7 +769,7 @@ impl Model {
                 .expect("full PD quasi-static region")
                 .write(body, lam);
         }
-        let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
+        let held = crate::pd::equilibrium::linear_held_reactions(self.subs[0].body())?;
         let loads = self.fullpd.as_ref().expect("full PD loads");
         let mut c = Vec::with_capacity(unknowns.len());
         for &k in unknowns {
@@ -854,7 +854,7 @@ impl Model {
         }
         if self.master.is_observation_controlled() {
             let force = if self.master.loads()[0].plate {
-                let held = crate::pd::equilibrium::held_reactions(self.subs[0].body())?;
+                let held = crate::pd::equilibrium::linear_held_reactions(self.subs[0].body())?;
                 let loads = self.fullpd.as_ref().expect("full PD loads");
                 let h = loads
                     .held_loads
@@ -895,18 +895,21 @@ impl Model {
             .flat_map(|h| h.particles.iter().map(|&p| (p, h.comp, h.load, h.sign)))
             .collect();
         let sub = &mut self.subs[0];
-        let region =
-            CondensedRegion::with_forces(sub.body_mut(), columns, held_cols, log.unwrap_or(&[]))
-                .map_err(|e| {
-                    match e {
+        let columns = Columns {
+            held: held_cols,
+            loads: columns,
+            ..Columns::default()
+        };
+        let region = CondensedRegion::new(sub.body_mut(), columns, log.unwrap_or(&[])).map_err(
+            |e| match e {
                 Error::Unsupported(_) => Error::Unsupported(
                     "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
                      quasi-static scheme cannot use it: use bond_factor = \"mo14\""
                         .into(),
                 ),
                 e => e,
-            }
-                })?;
+            },
+        )?;
         sub.region = Some(region);
         Ok(())
     }

@@ -3,7 +3,8 @@
 
 use std::time::Instant;
 
-use super::*;
+use super::partition::{DofClass, UnionFind};
+use super::region::CondensedRegion;
 use crate::pd::body::PdBody;
 use crate::Result;
 
@@ -45,25 +46,15 @@ impl CondensedRegion {
         let x = body.positions().to_vec();
         let index: std::collections::HashMap<usize, usize> =
             newly.iter().enumerate().map(|(k, &p)| (p, k)).collect();
-        let mut parent: Vec<usize> = (0..newly.len()).collect();
-        fn root(parent: &mut [usize], mut a: usize) -> usize {
-            while parent[a] != a {
-                parent[a] = parent[parent[a]];
-                a = parent[a];
-            }
-            a
-        }
+        let mut sets = UnionFind::new(newly.len());
         for sp in self.solver.springs() {
             if let (Some(&a), Some(&b)) = (index.get(&sp.i), index.get(&sp.j)) {
-                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
-                if ra != rb {
-                    parent[ra.max(rb)] = ra.min(rb);
-                }
+                sets.union(a, b);
             }
         }
         let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
         for k in 0..newly.len() {
-            let r = root(&mut parent, k);
+            let r = sets.root(k);
             groups.entry(r).or_default().push(newly[k]);
         }
         let u_of = |p: usize| match old_class[p] {

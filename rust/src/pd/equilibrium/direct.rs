@@ -1,10 +1,14 @@
-//! Direct solves of the factorised body and the superelement's accessors: the references of the
-//! tests (compiled for tests only).
+//! Direct solves of the factorised body, the superelement's accessors and the region's switches
+//! to its references: the references of the tests (compiled for tests only).
 
 use faer::Mat;
 
+use super::factor::{EquilibriumSolver, WeakSpring};
+use super::partition::DofClass;
+use super::region::CondensedRegion;
+use super::residuals::external_forces;
 use super::residuals::linear_forces;
-use super::*;
+use super::superelement::Superelement;
 use crate::pd::body::PdBody;
 use crate::{Error, Result};
 
@@ -192,7 +196,7 @@ impl EquilibriumSolver {
     pub fn solve(&self, body: &mut PdBody) -> Result<()> {
         self.check_body(body)?;
         let u = body.displacements().to_vec();
-        let ext = Self::external_forces(body);
+        let ext = external_forces(body);
         let mut b = self.rhs(&u, ext.as_deref());
         self.solve_in_place(&mut b);
         body.u_view.take();
@@ -245,5 +249,19 @@ impl EquilibriumSolver {
         self.check_body(body)?;
         let f = linear_forces(&self.springs, body.displacements());
         Ok(self.embedded.iter().map(|&p| f[p]).collect())
+    }
+}
+
+impl CondensedRegion {
+    /// Evaluate every bond every step instead of watching (the reference of the watch's test).
+    pub fn set_watch(&mut self, on: bool) {
+        self.watch = on;
+        self.radius = -1.0;
+    }
+
+    /// Fresh factorisation every secant round (false) or the low-rank secant terms between
+    /// factorisations (true, the default): the reference of the test.
+    pub fn set_secant_updates(&mut self, on: bool) {
+        self.secant_updates = on;
     }
 }

@@ -8,7 +8,8 @@ use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
 
-use super::*;
+use super::partition::{free_pairs, hanging_directions, lower_pattern, read_partition, DofClass};
+use super::Spring;
 use crate::pd::body::PdBody;
 use crate::pd::held::{HOLD_X, HOLD_Y};
 use crate::{Error, Result};
@@ -81,30 +82,17 @@ impl EquilibriumSolver {
 
     /// [`EquilibriumSolver::new`] with the bonds `revived` (broken in the body) counted as
     /// intact with their given springs: the solver as it was before they broke, the start of a
-    /// replay of rank-1 updates on restart (`condensed`).
+    /// replay of rank-1 updates on restart (`rank_one`).
     pub(super) fn with_revived(body: &PdBody, revived: &[Spring]) -> Result<EquilibriumSolver> {
-        let (springs, weak_p, all_pairs) = Self::read_bonds(body, revived)?;
-        let (class, free, embedded) = partition(body.roles(), body.held(), &springs);
-        if free.is_empty() {
-            return Err(Error::InvalidInput(
-                "equilibrium solver: the body has no free particle with an intact bond".into(),
-            ));
-        }
-        let pattern = Self::free_pairs(&class, &all_pairs);
-        let t0 = Instant::now();
-        let lower = Self::lower_pattern(free.len(), &pattern);
-        let n = 2 * free.len();
-        let sym = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &lower)
-            .map_err(|e| faer_error("pattern", e))?;
-        let symbolic = SymbolicLlt::try_new(sym.symbolic(), Side::Lower)
-            .map_err(|e| faer_error("symbolic analysis", e))?;
-        let symbolic_seconds = t0.elapsed().as_secs_f64();
+        let part = read_partition(body, revived)?;
+        let pattern = free_pairs(&part.class, &part.pairs);
+        let (symbolic, symbolic_seconds) = Self::analyse(part.free.len(), &pattern)?;
         let mut me = EquilibriumSolver {
-            class,
+            class: part.class,
             held: body.held().to_vec(),
-            free,
-            embedded,
-            springs,
+            free: part.free,
+            embedded: part.embedded,
+            springs: part.springs,
             eps: 0.0,
             weak: Vec::new(),
             pattern,
@@ -116,7 +104,7 @@ impl EquilibriumSolver {
                 ..FactorStats::default()
             },
         };
-        me.factor(&weak_p)?;
+        me.factor(&part.lost)?;
         Ok(me)
     }
 
@@ -125,47 +113,43 @@ impl EquilibriumSolver {
     /// otherwise (a particle detached) it is redone. The body must be the one the solver was
     /// built from.
     pub fn refactor(&mut self, body: &PdBody) -> Result<()> {
-        if body.n_particles() != self.class.len() {
-            return Err(Error::InvalidInput(format!(
-                "equilibrium solver: body has {} particles, the solver {}",
-                body.n_particles(),
-                self.class.len()
-            )));
-        }
-        let (springs, weak_p, all_pairs) = Self::read_bonds(body, &[])?;
-        let (class, free, embedded) = partition(body.roles(), body.held(), &springs);
-        if free.is_empty() {
-            return Err(Error::InvalidInput(
-                "equilibrium solver: the body has no free particle with an intact bond".into(),
-            ));
-        }
-        self.springs = springs;
+        self.check_body(body)?;
+        let part = read_partition(body, &[])?;
+        self.springs = part.springs;
         self.held = body.held().to_vec();
-        if class != self.class {
-            self.class = class;
-            self.free = free;
-            self.embedded = embedded;
-            self.pattern = Self::free_pairs(&self.class, &all_pairs);
-            let t0 = Instant::now();
-            let lower = Self::lower_pattern(self.free.len(), &self.pattern);
-            let n = 2 * self.free.len();
-            let sym = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &lower)
-                .map_err(|e| faer_error("pattern", e))?;
-            self.symbolic = SymbolicLlt::try_new(sym.symbolic(), Side::Lower)
-                .map_err(|e| faer_error("symbolic analysis", e))?;
-            self.stats.symbolic_seconds = t0.elapsed().as_secs_f64();
+        if part.class != self.class {
+            self.class = part.class;
+            self.free = part.free;
+            self.embedded = part.embedded;
+            self.pattern = free_pairs(&self.class, &part.pairs);
+            let (symbolic, seconds) = Self::analyse(self.free.len(), &self.pattern)?;
+            self.symbolic = symbolic;
+            self.stats.symbolic_seconds = seconds;
             self.stats.symbolic_analyses += 1;
         } else {
             self.stats.symbolic_seconds = 0.0;
         }
-        self.factor(&weak_p)
+        self.factor(&part.lost)
+    }
+
+    /// The symbolic analysis of K_ff's pattern (`nfree` free particles, the free–free `pattern`
+    /// pairs) and its wall time (s).
+    fn analyse(nfree: usize, pattern: &[(usize, usize)]) -> Result<(SymbolicLlt<usize>, f64)> {
+        let t0 = Instant::now();
+        let lower = lower_pattern(nfree, pattern);
+        let n = 2 * nfree;
+        let sym = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &lower)
+            .map_err(|e| faer_error("pattern", e))?;
+        let symbolic = SymbolicLlt::try_new(sym.symbolic(), Side::Lower)
+            .map_err(|e| faer_error("symbolic analysis", e))?;
+        Ok((symbolic, t0.elapsed().as_secs_f64()))
     }
 
     /// Assemble K_ff (lower triangle, on the stored pattern) with the weak spring on the free
     /// particles of `weak_p`, and factor it.
     pub(super) fn factor(&mut self, weak_p: &[bool]) -> Result<()> {
         let nfree = self.free.len();
-        let mut t = Self::lower_pattern(nfree, &self.pattern);
+        let mut t = lower_pattern(nfree, &self.pattern);
         let mut diag = vec![0.0; 2 * nfree];
         // A held DOF's row and column are the identity (docs/physics.md §5.11): its coupling
         // moves to the right-hand side, and its solution is its value to the bit.
@@ -366,7 +350,7 @@ impl EquilibriumSolver {
         let Ok(pattern) = SparseColMat::<usize, f64>::try_new_from_triplets(
             n,
             n,
-            &Self::lower_pattern(self.free.len(), &self.pattern),
+            &lower_pattern(self.free.len(), &self.pattern),
         ) else {
             return 0;
         };

@@ -66,30 +66,12 @@ mod watch;
 #[cfg(test)]
 pub use direct::SecantStats;
 pub use factor::{EquilibriumSolver, FactorStats, WeakSpring, WEAK_SPRING};
+pub use partition::DofClass;
 pub use rank_one::REFACTOR_AFTER;
-pub use region::{CondensedRegion, CondensedStats};
-pub use residuals::{held_reactions, residuals, Residuals};
+pub use region::{Columns, CondensedRegion, CondensedStats};
+pub use residuals::{linear_held_reactions, residuals, Residuals};
 pub use secant::{SECANT_MAX_ROUNDS, SECANT_RANK_MAX, SECANT_TOL};
 pub use superelement::Superelement;
-
-use partition::{hanging_directions, partition};
-use rank_one::Update;
-use region::dot;
-use secant::SecantTerms;
-use watch::Watched;
-
-/// Where a particle's two DOFs sit in the partition (docs/physics.md §5.3, §5.7).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DofClass {
-    /// A free particle with at least one intact bond: unknowns 2r, 2r + 1 of K_ff.
-    Free(usize),
-    /// An embedded particle: rows 2r, 2r + 1 of the embedding basis.
-    Embedded(usize),
-    /// A fixed particle (its prescribed displacement enters the right-hand side of `solve`).
-    Fixed,
-    /// A free particle without an intact bond: not in the system.
-    Detached,
-}
 
 /// One intact bond, linearised: force on `i` is k (n·(u_j − u_i)) n.
 #[derive(Debug, Clone, Copy, PartialEq)]

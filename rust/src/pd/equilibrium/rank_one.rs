@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use faer::Mat;
 
-use super::*;
+use super::partition::DofClass;
+use super::region::{dot, CondensedRegion, Update};
+use super::Spring;
 use crate::pd::body::PdBody;
 use crate::{Error, Result};
 
@@ -17,13 +19,6 @@ pub const REFACTOR_AFTER: usize = 256;
 /// 1 − k c_fᵀ w below this: the broken bond held (nearly) a mechanism, and the update would
 /// amplify rounding by 1/(1 − k c_fᵀ w); factorise afresh.
 pub(super) const DEGENERATE: f64 = 1e-6;
-
-/// One Sherman–Morrison term of K_ff⁻¹: β w wᵀ.
-#[derive(Debug, Clone)]
-pub(super) struct Update {
-    pub(super) w: Vec<f64>,
-    pub(super) beta: f64,
-}
 
 impl CondensedRegion {
     /// The springs of the logged bonds, recomputed by the body (they must be broken in it).
@@ -70,23 +65,12 @@ impl CondensedRegion {
         for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
             for c in 0..2 {
                 let f = sign * s.n[c];
-                match classes[p] {
-                    DofClass::Free(r) => {
-                        if !self.solver.is_held(p, c) {
-                            cf.push((2 * r + c, f));
-                        }
-                        let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
-                        for (x, &y) in ell.iter_mut().zip(gr) {
-                            *x += f * y;
-                        }
+                if let DofClass::Free(r) = classes[p] {
+                    if !self.solver.is_held(p, c) {
+                        cf.push((2 * r + c, f));
                     }
-                    DofClass::Embedded(_) => {
-                        for &(slot, w) in &self.emb_rows[p] {
-                            ell[2 * slot + c] += f * w;
-                        }
-                    }
-                    _ => {}
                 }
+                self.add_u_row(p, c, f, &mut ell);
             }
         }
         (cf, ell)

@@ -43,7 +43,10 @@ use std::time::Instant;
 
 use faer::Mat;
 
-use super::*;
+use super::factor::EquilibriumSolver;
+use super::partition::DofClass;
+use super::residuals::Residuals;
+use super::Spring;
 use crate::pd::body::PdBody;
 use crate::pd::params::Role;
 use crate::{Error, Result};
@@ -68,6 +71,41 @@ pub struct CondensedStats {
     pub update_seconds: f64,
     /// Wall time of the factorisations and condensations (s).
     pub factor_seconds: f64,
+}
+
+/// A bond under watch: its spring and whether it is still intact.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Watched {
+    pub(super) spring: Spring,
+    pub(super) alive: bool,
+}
+
+/// One Sherman–Morrison term of K_ff⁻¹: β w wᵀ.
+#[derive(Debug, Clone)]
+pub(super) struct Update {
+    pub(super) w: Vec<f64>,
+    pub(super) beta: f64,
+}
+
+/// The secant changes since the last factorisation (softening bonds, docs/decisions.md
+/// "Softening bonds"): the region's stiffness is K0 + C Δ Cᵀ, K0 the factor's, C the bonds'
+/// elongation vectors (−n on i, +n on j), Δ their stiffness changes k_now − k_factor. With
+/// W = K0_ff⁻¹ C_f, H = C_fᵀ W, L0 = C_fᵀ G0 + C_eᵀ N (the elongations per unit D at G0) and
+/// X = (I + Δ H)⁻¹ Δ L0 (block Woodbury), G = G0 − W X and S = S0 + L0ᵀ X exactly.
+#[derive(Debug, Clone, Default)]
+pub(super) struct SecantTerms {
+    /// Per spring of the factor: its term, if it has one.
+    pub(super) col: Vec<Option<usize>>,
+    /// Per term: Δ, the elongation vector's free entries, W's column, L0's row, X's row.
+    pub(super) delta: Vec<f64>,
+    pub(super) cf: Vec<Vec<(usize, f64)>>,
+    pub(super) w: Vec<Vec<f64>>,
+    pub(super) l0: Vec<Vec<f64>>,
+    pub(super) x: Vec<Vec<f64>>,
+    /// H = C_fᵀ W, row per term.
+    pub(super) h: Vec<Vec<f64>>,
+    /// G0 and S0 are `g` and `s` at the factorisation; S0 kept here (`s` holds S).
+    pub(super) s0: Vec<f64>,
 }
 
 /// A PD region at equilibrium with boundary columns D (module docs).
@@ -128,87 +166,50 @@ pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// The boundary columns of a region (module docs): the embedding's, 2 per master node (x, y),
+/// then the load columns.
+#[derive(Debug, Clone, Default)]
+pub struct Columns {
+    /// Master nodes of the embedding (columns 0..2 `n_nodes`); 0 without one (full PD).
+    pub n_nodes: usize,
+    /// The embedding: every embedded particle p follows u_p = Σ w D_slot over its entries
+    /// (p, slot, w), the same weight for both components (paper Eq. 11).
+    pub basis: Vec<(usize, usize, f64)>,
+    /// Held components moved by the columns (docs/physics.md §5.11): (particle, component,
+    /// column, value per unit of the column): a master node's support or prescribed
+    /// displacement acting on the particles near it, or full PD's displacement-controlled load.
+    /// Held components without an entry stay at rest.
+    pub held: Vec<(usize, usize, usize, f64)>,
+    /// Load columns after the embedding's (module docs, "Load columns"): column 2 `n_nodes` + k
+    /// is the force `loads[k]` (N on every particle per unit magnitude λ_k): full PD's deck
+    /// loads, or a force shared equally by the particles of an NSM or PD-FEM region.
+    pub loads: Vec<Vec<[f64; 2]>>,
+}
+
 impl CondensedRegion {
-    /// Factorise and condense `body` on `2 · n_nodes` boundary columns: every embedded particle p
-    /// follows u_p = Σ w D_slot over its `basis` entries (p, slot, w) (paper Eq. 11); fixed
-    /// particles stay at rest. Refused for `bond_factor = "paper"` (no symmetric linearisation).
+    /// Factorise and condense `body` on its `columns`, so that u_f = G [D; λ] and the region's
+    /// force on its nodes is −S_ee D − S_el λ; fixed particles stay at rest. Refused for
+    /// `bond_factor = "paper"` (no symmetric linearisation). Full PD reads G, never S.
     ///
-    /// `held` (particle, component, column, value per unit of the column) ties held components
-    /// to the columns (docs/physics.md §5.11: a master node's support or prescribed displacement
-    /// acting on the particles near it); held components without an entry stay at rest.
-    pub fn new(
-        body: &PdBody,
-        n_nodes: usize,
-        basis: Vec<(usize, usize, f64)>,
-        held: Vec<(usize, usize, usize, f64)>,
-    ) -> Result<Self> {
-        Self::build(body, n_nodes, basis, held, Vec::new(), &[])
-    }
-
-    /// A region loaded by external forces instead of an embedding (full PD in the quasi-static
-    /// scheme): column k is the force (N) on every particle per unit of the k-th magnitude
-    /// (`forces[k]`, one per particle), so that u_f = G λ for the magnitudes λ; the fixed
-    /// particles are at rest. A held component moves by `held_cols` (particle, component,
-    /// column, value per unit magnitude): the column of a displacement-controlled load; held
-    /// components without an entry stay at rest (supports). `log` as in
-    /// [`CondensedRegion::restore`] (empty: a fresh region). Full PD reads G, never S.
-    pub fn with_forces(
-        body: &mut PdBody,
-        forces: Vec<Vec<[f64; 2]>>,
-        held_cols: Vec<(usize, usize, usize, f64)>,
-        log: &[[usize; 2]],
-    ) -> Result<Self> {
-        Self::embedded(body, 0, Vec::new(), held_cols, forces, log)
-    }
-
-    /// An embedded region with load columns after the embedding's (module docs, "Load
-    /// columns"; docs/physics.md §5.11: a force shared equally by the particles of an NSM or
-    /// PD-FEM region): columns 0..2 `n_nodes` are the embedding's as in [`CondensedRegion::new`],
-    /// column 2 `n_nodes` + k the force `loads[k]` (N on every particle per unit magnitude λ_k),
-    /// so that u_f = G [D; λ] and the region's force on its nodes is −S_ee D − S_el λ. `log` as
-    /// in [`CondensedRegion::restore`] (empty: a fresh region).
-    pub fn embedded(
-        body: &mut PdBody,
-        n_nodes: usize,
-        basis: Vec<(usize, usize, f64)>,
-        held: Vec<(usize, usize, usize, f64)>,
-        loads: Vec<Vec<[f64; 2]>>,
-        log: &[[usize; 2]],
-    ) -> Result<Self> {
+    /// `log` is the restart log of [`CondensedRegion::update_log`] (empty: a fresh region): the
+    /// region of a restored body is factorised as it was before the bonds of `log` broke (their
+    /// springs recomputed by the body as a restart revives them), then those bonds are broken
+    /// again by the same rank-1 updates in the same order, so that G, S and A are bit for bit
+    /// those of the run that wrote the log.
+    pub fn new(body: &mut PdBody, columns: Columns, log: &[[usize; 2]]) -> Result<Self> {
+        let Columns {
+            n_nodes,
+            basis,
+            held: held_cols,
+            loads,
+        } = columns;
         if loads.iter().any(|f| f.len() != body.n_particles()) {
             return Err(Error::InvalidInput(
                 "equilibrium region: a load column does not have one force per particle".into(),
             ));
         }
         let revived = Self::revived(body, log)?;
-        let mut me = Self::build(body, n_nodes, basis, held, loads, &revived)?;
-        me.replay(body, &revived)?;
-        Ok(me)
-    }
-
-    /// The region of a restored body: factorised as it was before the bonds of `log` broke
-    /// (their springs recomputed by the body as a restart revives them), then those bonds broken again by
-    /// the same rank-1 updates in the same order, so that G, S and A are bit for bit those of the
-    /// run that wrote the log.
-    pub fn restore(
-        body: &mut PdBody,
-        n_nodes: usize,
-        basis: Vec<(usize, usize, f64)>,
-        held: Vec<(usize, usize, usize, f64)>,
-        log: &[[usize; 2]],
-    ) -> Result<Self> {
-        Self::embedded(body, n_nodes, basis, held, Vec::new(), log)
-    }
-
-    pub(super) fn build(
-        body: &PdBody,
-        n_nodes: usize,
-        basis: Vec<(usize, usize, f64)>,
-        held_cols: Vec<(usize, usize, usize, f64)>,
-        loads: Vec<Vec<[f64; 2]>>,
-        revived: &[Spring],
-    ) -> Result<Self> {
-        let solver = EquilibriumSolver::with_revived(body, revived)?;
+        let solver = EquilibriumSolver::with_revived(body, &revived)?;
         let p = body.params();
         let nc = 2 * n_nodes + loads.len();
         let mut me = CondensedRegion {
@@ -238,6 +239,7 @@ impl CondensedRegion {
             soft_watchless: p.softening() && n_nodes > 0,
         };
         me.condense(body.roles())?;
+        me.replay(body, &revived)?;
         Ok(me)
     }
 
@@ -352,6 +354,37 @@ impl CondensedRegion {
             }
         }
         Ok(())
+    }
+
+    /// Add f × the row of component `c` of particle `p` in the response per column to `out`
+    /// (one entry per column): its row of G if `p` is free, its rows of N (Eq. 11) if it is
+    /// embedded, none if it is fixed or detached.
+    pub(super) fn add_u_row(&self, p: usize, c: usize, f: f64, out: &mut [f64]) {
+        let nc = self.n_cols;
+        match self.solver.classes()[p] {
+            DofClass::Free(r) => {
+                let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
+                for (x, &y) in out.iter_mut().zip(gr) {
+                    *x += f * y;
+                }
+            }
+            DofClass::Embedded(_) => {
+                for &(slot, w) in &self.emb_rows[p] {
+                    out[2 * slot + c] += f * w;
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The displacement N d of particle `p` (Eq. 11; 0 unless `p` is embedded).
+    pub(super) fn embedded_u(&self, p: usize, d: &[f64]) -> [f64; 2] {
+        let mut v = [0.0; 2];
+        for &(slot, w) in &self.emb_rows[p] {
+            v[0] += w * d[2 * slot];
+            v[1] += w * d[2 * slot + 1];
+        }
+        v
     }
 
     /// u_f = G d (2 per free rank); with secant terms (`SecantTerms`) G = G0 − W X.

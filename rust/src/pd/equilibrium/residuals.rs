@@ -1,7 +1,9 @@
 //! Residuals of the free particles' equations and the held reactions of the linearised bonds
 //! (docs/physics.md §5.7, §5.11).
 
-use super::*;
+use super::factor::EquilibriumSolver;
+use super::partition::read_bonds;
+use super::Spring;
 use crate::pd::body::PdBody;
 use crate::pd::held::{HOLD_X, HOLD_Y};
 use crate::pd::params::Role;
@@ -60,10 +62,10 @@ pub(super) fn nonlinear_forces(springs: &[Spring], u: &[[f64; 2]]) -> Vec<[f64; 
 /// body, whatever its solver: under ADR it measures how far the body is from equilibrium.
 pub fn residuals(body: &PdBody) -> Result<Residuals> {
     let u = body.displacements();
-    let (springs, ..) = EquilibriumSolver::read_bonds(body, &[])?;
+    let (springs, ..) = read_bonds(body, &[])?;
     let mut lin = linear_forces(&springs, u);
     let mut nl = nonlinear_forces(&springs, u);
-    if let Some(ext) = EquilibriumSolver::external_forces(body) {
+    if let Some(ext) = external_forces(body) {
         for p in 0..u.len() {
             for c in 0..2 {
                 lin[p][c] += ext[p][c];
@@ -108,10 +110,10 @@ pub fn residuals(body: &PdBody) -> Result<Residuals> {
 /// elsewhere (docs/physics.md §5.11). At the solution of the equilibrium solver these are the
 /// supports' and load points' reactions (the relaxation's own are
 /// [`PdBody::held_reactions`], from its latest force pass).
-pub fn held_reactions(body: &PdBody) -> Result<Vec<[f64; 2]>> {
-    let (springs, ..) = EquilibriumSolver::read_bonds(body, &[])?;
+pub fn linear_held_reactions(body: &PdBody) -> Result<Vec<[f64; 2]>> {
+    let (springs, ..) = read_bonds(body, &[])?;
     let mut f = linear_forces(&springs, body.displacements());
-    if let Some(ext) = EquilibriumSolver::external_forces(body) {
+    if let Some(ext) = external_forces(body) {
         for (fp, e) in f.iter_mut().zip(&ext) {
             fp[0] += e[0];
             fp[1] += e[1];
@@ -127,17 +129,17 @@ pub fn held_reactions(body: &PdBody) -> Result<Vec<[f64; 2]>> {
         .collect())
 }
 
-impl EquilibriumSolver {
-    /// External forces (N) per particle, if the body has any.
-    pub(super) fn external_forces(body: &PdBody) -> Option<Vec<[f64; 2]>> {
-        body.ext.as_ref().map(|e| {
-            body.gather(e)
-                .into_iter()
-                .map(|v| [v[0] * body.vol, v[1] * body.vol])
-                .collect()
-        })
-    }
+/// External forces (N) per particle, if the body has any.
+pub(super) fn external_forces(body: &PdBody) -> Option<Vec<[f64; 2]>> {
+    body.ext.as_ref().map(|e| {
+        body.gather(e)
+            .into_iter()
+            .map(|v| [v[0] * body.vol, v[1] * body.vol])
+            .collect()
+    })
+}
 
+impl EquilibriumSolver {
     /// Residuals of the free particles' equilibrium at the body's displacements ([`residuals`]).
     pub fn residuals(&self, body: &PdBody) -> Result<Residuals> {
         self.check_body(body)?;

@@ -6,30 +6,9 @@ use std::time::Instant;
 use faer::linalg::solvers::Solve;
 use faer::Mat;
 
-use super::*;
+use super::region::{CondensedRegion, SecantTerms};
 use crate::pd::body::PdBody;
 use crate::{Error, Result};
-
-/// The secant changes since the last factorisation (softening bonds, docs/decisions.md
-/// "Softening bonds"): the region's stiffness is K0 + C Δ Cᵀ, K0 the factor's, C the bonds'
-/// elongation vectors (−n on i, +n on j), Δ their stiffness changes k_now − k_factor. With
-/// W = K0_ff⁻¹ C_f, H = C_fᵀ W, L0 = C_fᵀ G0 + C_eᵀ N (the elongations per unit D at G0) and
-/// X = (I + Δ H)⁻¹ Δ L0 (block Woodbury), G = G0 − W X and S = S0 + L0ᵀ X exactly.
-#[derive(Debug, Clone, Default)]
-pub(super) struct SecantTerms {
-    /// Per spring of the factor: its term, if it has one.
-    pub(super) col: Vec<Option<usize>>,
-    /// Per term: Δ, the elongation vector's free entries, W's column, L0's row, X's row.
-    pub(super) delta: Vec<f64>,
-    pub(super) cf: Vec<Vec<(usize, f64)>>,
-    pub(super) w: Vec<Vec<f64>>,
-    pub(super) l0: Vec<Vec<f64>>,
-    pub(super) x: Vec<Vec<f64>>,
-    /// H = C_fᵀ W, row per term.
-    pub(super) h: Vec<Vec<f64>>,
-    /// G0 and S0 are `g` and `s` at the factorisation; S0 kept here (`s` holds S).
-    pub(super) s0: Vec<f64>,
-}
 
 /// Secant iteration of softening bonds (docs/physics.md §1.7): converged when no bond's largest
 /// stretch rises by more than this × (s1 − s0).
@@ -81,12 +60,7 @@ impl CondensedRegion {
             // The embedded particles at N D too: the stretches are read from the body.
             for (p, rows) in self.emb_rows.iter().enumerate() {
                 if !rows.is_empty() {
-                    let mut u = [0.0; 2];
-                    for &(slot, w) in rows {
-                        u[0] += w * d[2 * slot];
-                        u[1] += w * d[2 * slot + 1];
-                    }
-                    body.set_prescribed(p, u);
+                    body.set_prescribed(p, self.embedded_u(p, d));
                 }
             }
         }
@@ -117,12 +91,6 @@ impl CondensedRegion {
             self.refactor(body)?;
         }
         Ok(())
-    }
-
-    /// Fresh factorisation every secant round (false) or the low-rank secant terms between
-    /// factorisations (true, the default): the reference of the test.
-    pub fn set_secant_updates(&mut self, on: bool) {
-        self.secant_updates = on;
     }
 
     /// Bring G and S to the body's secant stiffnesses by secant terms (`SecantTerms`) instead of a fresh

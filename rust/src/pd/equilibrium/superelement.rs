@@ -3,7 +3,8 @@
 
 use faer::Mat;
 
-use super::*;
+use super::factor::EquilibriumSolver;
+use super::partition::DofClass;
 use crate::{Error, Result};
 
 /// A PD substructure condensed on a set of boundary columns (docs/physics.md §5.7):

@@ -3,17 +3,12 @@
 
 use std::time::Instant;
 
-use super::*;
+use super::partition::DofClass;
+use super::region::{dot, CondensedRegion, Watched};
+use super::Spring;
 use crate::pd::body::PdBody;
 use crate::pd::params::Role;
 use crate::{Error, Result};
-
-/// A bond under watch: its spring and whether it is still intact.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Watched {
-    pub(super) spring: Spring,
-    pub(super) alive: bool,
-}
 
 impl CondensedRegion {
     /// The watched bonds and the norms of their stretch rows, from G (after a factorisation).
@@ -37,47 +32,25 @@ impl CondensedRegion {
         for &(p, slot, w) in &self.basis {
             emb_rows[p].push((slot, w));
         }
-        if self.soft_watchless {
+        self.emb_rows = emb_rows;
+        self.a_norm = if self.soft_watchless {
             // Softening bonds: no watch (every bond is evaluated every round), so no bounds; an
             // infinite one makes the radius 0 should anything read it.
-            self.a_norm = vec![f64::INFINITY; self.watched.len()];
-            self.emb_rows = emb_rows;
-            self.terms = None;
-            self.updates.clear();
-            self.log.clear();
-            self.radius = -1.0;
-            self.stats.factorisations += 1;
-            self.stats.factor_seconds += t0.elapsed().as_secs_f64();
-            return Ok(());
-        }
-        // The stretch rows a_b (for their norms: the watch's bound).
-        let mut a = vec![0.0; self.watched.len() * nc];
-        let classes = self.solver.classes();
-        for (b, wb) in self.watched.iter().enumerate() {
-            let s = wb.spring;
-            let row = &mut a[b * nc..(b + 1) * nc];
-            for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
-                for c in 0..2 {
-                    let f = sign * s.n[c] / s.len;
-                    match classes[p] {
-                        DofClass::Free(r) => {
-                            let gr = &self.g[(2 * r + c) * nc..(2 * r + c + 1) * nc];
-                            for (x, &y) in row.iter_mut().zip(gr) {
-                                *x += f * y;
-                            }
-                        }
-                        DofClass::Embedded(_) => {
-                            for &(slot, w) in &emb_rows[p] {
-                                row[2 * slot + c] += f * w;
-                            }
-                        }
-                        _ => {}
+            vec![f64::INFINITY; self.watched.len()]
+        } else {
+            // The stretch rows a_b (for their norms: the watch's bound).
+            let mut a = vec![0.0; self.watched.len() * nc];
+            for (b, wb) in self.watched.iter().enumerate() {
+                let s = wb.spring;
+                let row = &mut a[b * nc..(b + 1) * nc];
+                for (p, sign) in [(s.i, -1.0), (s.j, 1.0)] {
+                    for c in 0..2 {
+                        self.add_u_row(p, c, sign * s.n[c] / s.len, row);
                     }
                 }
             }
-        }
-        self.a_norm = a.chunks(nc.max(1)).map(|r| dot(r, r).sqrt()).collect();
-        self.emb_rows = emb_rows;
+            a.chunks(nc.max(1)).map(|r| dot(r, r).sqrt()).collect()
+        };
         self.terms = None;
         self.updates.clear();
         self.log.clear();
@@ -95,14 +68,7 @@ impl CondensedRegion {
         let u = |p: usize| -> [f64; 2] {
             match classes[p] {
                 DofClass::Free(r) => [uf[2 * r], uf[2 * r + 1]],
-                DofClass::Embedded(_) => {
-                    let mut v = [0.0; 2];
-                    for &(slot, w) in &self.emb_rows[p] {
-                        v[0] += w * d[2 * slot];
-                        v[1] += w * d[2 * slot + 1];
-                    }
-                    v
-                }
+                DofClass::Embedded(_) => self.embedded_u(p, d),
                 _ => [0.0; 2],
             }
         };
@@ -117,12 +83,6 @@ impl CondensedRegion {
                 (s.n[0] * (uj[0] - ui[0]) + s.n[1] * (uj[1] - ui[1])) / s.len
             })
             .collect()
-    }
-
-    /// Evaluate every bond every step instead of watching (the reference of the watch's test).
-    pub fn set_watch(&mut self, on: bool) {
-        self.watch = on;
-        self.radius = -1.0;
     }
 
     /// Whether no watched bond can have reached s0 at `d` (module docs, step 1).

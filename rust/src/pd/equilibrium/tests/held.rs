@@ -7,7 +7,7 @@ use crate::pd::params::Role;
 mod region {
     use super::*;
     use crate::pd::equilibrium::CondensedRegion;
-    use crate::pd::equilibrium::{held_reactions, EquilibriumSolver};
+    use crate::pd::equilibrium::{linear_held_reactions, Columns, EquilibriumSolver};
     use crate::pd::params::{Failure, PdParams};
     use crate::pd::test_util::{collared, corner_basis, embedded_nodal_forces, prescribe_basis};
 
@@ -44,7 +44,17 @@ mod region {
             body.hold(p, HOLD_Y, [0.0; 2]).unwrap();
         }
         let cols: Vec<(usize, usize, usize, f64)> = held.iter().map(|&p| (p, 1, 9, 1.0)).collect();
-        let region = CondensedRegion::new(&body, 5, basis.clone(), cols).unwrap();
+        let region = CondensedRegion::new(
+            &mut body,
+            Columns {
+                n_nodes: 5,
+                basis: basis.clone(),
+                held: cols,
+                ..Columns::default()
+            },
+            &[],
+        )
+        .unwrap();
         let h = 0.02;
         let d = [
             0.0,
@@ -79,7 +89,7 @@ mod region {
             / scale;
         // −S D against the bond forces of the solution.
         let mut f = embedded_nodal_forces(&eq, &b, &basis, 10);
-        let r = held_reactions(&b).unwrap();
+        let r = linear_held_reactions(&b).unwrap();
         for &p in &held {
             f[9] -= r[p][1];
         }
@@ -115,7 +125,7 @@ mod region {
 mod softening {
     use super::*;
     use crate::pd::equilibrium::EquilibriumSolver;
-    use crate::pd::equilibrium::{CondensedRegion, SECANT_MAX_ROUNDS, SECANT_TOL};
+    use crate::pd::equilibrium::{Columns, CondensedRegion, SECANT_MAX_ROUNDS, SECANT_TOL};
     use crate::pd::params::{BondLaw, Failure, PdParams};
     use crate::pd::particles::ParticleSet;
 
@@ -147,7 +157,16 @@ mod softening {
         let mut own = body.clone();
         let cols: Vec<(usize, usize, usize, f64)> = right.iter().map(|&p| (p, 0, 0, 1.0)).collect();
         let zero = vec![vec![[0.0; 2]; body.n_particles()]];
-        let mut region = CondensedRegion::with_forces(&mut body, zero, cols, &[]).unwrap();
+        let mut region = CondensedRegion::new(
+            &mut body,
+            Columns {
+                held: cols,
+                loads: zero,
+                ..Columns::default()
+            },
+            &[],
+        )
+        .unwrap();
         // 1.6 × the elastic limit over the free length: the bonds soften, none breaks at s1.
         let g = 1.6 * params.critical_stretch() * 27.0 * params.spacing;
         let mut rounds = 0;

@@ -64,7 +64,16 @@ fn secant_equilibrium_matches_the_bodys_own_secant_solve() {
     let (_, basis) = region(14, 10);
     let d = boundary(1.5, 0.02);
     let mut a = mk();
-    let mut reg = CondensedRegion::new(&a, 4, basis.clone(), Vec::new()).unwrap();
+    let mut reg = CondensedRegion::new(
+        &mut a,
+        Columns {
+            n_nodes: 4,
+            basis: basis.clone(),
+            ..Columns::default()
+        },
+        &[],
+    )
+    .unwrap();
     reg.equilibrate(&mut a, &d, 0.05).unwrap();
     reg.write(&mut a, &d);
     let mut b = mk();
@@ -107,7 +116,16 @@ fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
     let mut runs = Vec::new();
     for updates in [true, false] {
         let mut body = collared(14, 10, 3, &params);
-        let mut reg = CondensedRegion::new(&body, 4, basis.clone(), Vec::new()).unwrap();
+        let mut reg = CondensedRegion::new(
+            &mut body,
+            Columns {
+                n_nodes: 4,
+                basis: basis.clone(),
+                ..Columns::default()
+            },
+            &[],
+        )
+        .unwrap();
         reg.set_secant_updates(updates);
         let mut u = Vec::new();
         for level in 1..=6 {
@@ -178,7 +196,17 @@ fn a_region_with_a_load_column_is_the_direct_solve_and_its_nodal_forces() {
     let (near, f) = centre_load(&body, 3.0 * body.params().spacing);
     assert!(near.len() > 10);
     let loaded = |body: &mut PdBody| {
-        CondensedRegion::embedded(body, 4, basis.clone(), Vec::new(), vec![f.clone()], &[]).unwrap()
+        CondensedRegion::new(
+            body,
+            Columns {
+                n_nodes: 4,
+                basis: basis.clone(),
+                loads: vec![f.clone()],
+                ..Columns::default()
+            },
+            &[],
+        )
+        .unwrap()
     };
     let mut reg = loaded(&mut body);
     assert_eq!(reg.n_cols(), 9);
@@ -234,7 +262,16 @@ fn a_region_with_a_load_column_is_the_direct_solve_and_its_nodal_forces() {
 #[test]
 fn rank_one_updates_match_a_fresh_factorisation() {
     let (mut body, basis) = region(14, 10);
-    let mut reg = CondensedRegion::new(&body, 4, basis.clone(), Vec::new()).unwrap();
+    let mut reg = CondensedRegion::new(
+        &mut body,
+        Columns {
+            n_nodes: 4,
+            basis: basis.clone(),
+            ..Columns::default()
+        },
+        &[],
+    )
+    .unwrap();
     // Break a dozen watched bonds spread over the list, a free–embedded one among them.
     let n = reg.watched.len();
     let mut picked = 0;
@@ -246,7 +283,16 @@ fn rank_one_updates_match_a_fresh_factorisation() {
     }
     assert_eq!(reg.stats().updates, picked);
     assert_eq!(reg.stats().factorisations, 1, "no refactor expected");
-    let fresh = CondensedRegion::new(&body, 4, basis, Vec::new()).unwrap();
+    let fresh = CondensedRegion::new(
+        &mut body,
+        Columns {
+            n_nodes: 4,
+            basis,
+            ..Columns::default()
+        },
+        &[],
+    )
+    .unwrap();
     assert_same_condensation(&reg, &fresh);
     // The stretches of the bonds still intact, and the watch's bounds on their rows.
     let d = boundary(1.0, 0.02);
@@ -288,7 +334,16 @@ fn watch_breaks_exactly_what_evaluating_every_bond_breaks() {
     let mut runs = Vec::new();
     for watch in [true, false] {
         let mut body = body0.clone();
-        let mut reg = CondensedRegion::new(&body, 4, basis.clone(), Vec::new()).unwrap();
+        let mut reg = CondensedRegion::new(
+            &mut body,
+            Columns {
+                n_nodes: 4,
+                basis: basis.clone(),
+                ..Columns::default()
+            },
+            &[],
+        )
+        .unwrap();
         reg.set_watch(watch);
         let mut per_step = Vec::new();
         for n in 0..600 {
@@ -324,7 +379,16 @@ fn watch_breaks_exactly_what_evaluating_every_bond_breaks() {
 #[test]
 fn restore_replays_the_log_bit_for_bit() {
     let (mut body, basis) = region(14, 10);
-    let mut reg = CondensedRegion::new(&body, 4, basis.clone(), Vec::new()).unwrap();
+    let mut reg = CondensedRegion::new(
+        &mut body,
+        Columns {
+            n_nodes: 4,
+            basis: basis.clone(),
+            ..Columns::default()
+        },
+        &[],
+    )
+    .unwrap();
     let mut t = 0.0;
     while reg.stats().breaks < 5 {
         t += 0.01;
@@ -337,13 +401,28 @@ fn restore_replays_the_log_bit_for_bit() {
     // A fresh body (as a restart builds it) with the run's state put back.
     let (mut fresh, _) = region(14, 10);
     fresh.restore_state(&body.state_vectors()).unwrap();
-    let back = CondensedRegion::restore(&mut fresh, 4, basis, Vec::new(), &log).unwrap();
+    let back = CondensedRegion::new(
+        &mut fresh,
+        Columns {
+            n_nodes: 4,
+            basis,
+            ..Columns::default()
+        },
+        &log,
+    )
+    .unwrap();
     assert!(back.g == reg.g && back.s == reg.s && back.a_norm == reg.a_norm);
     assert_eq!(back.update_log(), log);
     // A log naming an intact bond is refused.
     let w = back.watched.iter().find(|w| w.alive).unwrap().spring;
-    assert!(
-        CondensedRegion::restore(&mut fresh, 4, reg.basis.clone(), Vec::new(), &[[w.i, w.j]])
-            .is_err()
-    );
+    assert!(CondensedRegion::new(
+        &mut fresh,
+        Columns {
+            n_nodes: 4,
+            basis: reg.basis.clone(),
+            ..Columns::default()
+        },
+        &[[w.i, w.j]]
+    )
+    .is_err());
 }

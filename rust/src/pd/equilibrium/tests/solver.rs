@@ -461,7 +461,7 @@ fn case1_sized_factor_cost() {
     let pattern = SparseColMat::<usize, f64>::try_new_from_triplets(
         st.n_free_dofs,
         st.n_free_dofs,
-        &EquilibriumSolver::lower_pattern(eq.free.len(), &eq.pattern),
+        &crate::pd::equilibrium::partition::lower_pattern(eq.free.len(), &eq.pattern),
     )
     .unwrap();
     let l = faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
