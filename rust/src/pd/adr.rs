@@ -9,12 +9,13 @@
 //! 2. the damping coefficient from those sums ([`damping_coefficient`], Eqs. 21–22);
 //! 3. the velocity/displacement update of the free DOFs ([`velocity_update`], Eqs. 19–20).
 //!
-//! The fictitious density λ is [`fictitious_density`] (§3 item 1). Everything ADR needs is in
+//! The fictitious density λ is [`PdParams::adr_density`](super::params::PdParams::adr_density)
+//! (§3 item 1). Everything ADR needs is in
 //! this file; the bond pass and the body's layout are used through `PdBody`'s fields only.
 
+use super::adr_state::AdrPartial;
 use super::body::PdBody;
 use super::kernel::{simd_level, LANES};
-use super::params::PdParams;
 
 /// Statistics of an ADR call.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -27,15 +28,6 @@ pub struct AdrStats {
     pub damping: f64,
     /// Bonds broken during the call.
     pub newly_broken: usize,
-}
-
-/// ADR fictitious density λ = ¼ Δt² π δ² c0/dx · factor with Δt = 1 (docs/physics.md §3 item 1;
-/// 9.0234e16 for the paper): MO14's pattern (the bond stiffness c/|ξ| ≈ c/dx over the horizon,
-/// safety factor 5 by default), the same for every DOF, so that the explicit pseudo-time step
-/// Δt = 1 is stable.
-pub(super) fn fictitious_density(p: &PdParams) -> f64 {
-    0.25 * std::f64::consts::PI * p.horizon * p.horizon * p.micromodulus_areal() / p.spacing
-        * p.adr_mass_factor
 }
 
 /// Damping coefficient c = 2 sqrt(Σ U² K_ii / Σ U²) (paper Eq. 21, docs/physics.md §3 item 2),
@@ -51,68 +43,6 @@ fn damping_coefficient(num: f64, den: f64) -> f64 {
         c = 1.9;
     }
     c
-}
-
-/// The relaxation's state of a body (docs/physics.md §3): velocities and force history of
-/// every DOF (vector fields like the displacements: x block, then y block), the inverse
-/// fictitious density, the damping partials of the latest bond pass and the flags of the
-/// iteration. Everything ADR keeps between steps, and nothing else.
-#[derive(Debug, Clone)]
-pub(super) struct AdrState {
-    /// Velocities v^{n−1/2} (pseudo-time, Δt = 1).
-    pub(super) v: Vec<f64>,
-    /// Internal force densities of the previous update, F^{n−1}.
-    pub(super) fo: Vec<f64>,
-    /// 1/λ ([`fictitious_density`]).
-    pub(super) inv_lam: f64,
-    /// Per chunk of the bond pass: damping partials of its head rows (after the spill) and of
-    /// the rest.
-    pub(super) partials: Vec<[AdrPartial; 2]>,
-    /// Whether the first step has been taken since the last reset.
-    pub(super) started: bool,
-    /// Damping coefficient of the last update.
-    pub(super) damping: f64,
-    /// max |b| over free DOFs (N/m³) at the last force pass.
-    pub(super) residual: f64,
-}
-
-impl AdrState {
-    /// At rest, without history, for vector fields of stride `nf` and a bond pass of `nchunks`
-    /// chunks.
-    pub(super) fn new(params: &PdParams, nf: usize, nchunks: usize) -> AdrState {
-        AdrState {
-            v: vec![0.0; 2 * nf],
-            fo: vec![0.0; 2 * nf],
-            inv_lam: 1.0 / params.adr_density(),
-            partials: vec![[AdrPartial::default(); 2]; nchunks],
-            started: false,
-            damping: 0.0,
-            residual: 0.0,
-        }
-    }
-}
-
-/// Partial sums of the ADR damping estimate and residuals over a slot range (docs/physics.md §3 item 2).
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct AdrPartial {
-    /// Σ U² K_ii over free DOFs with v ≠ 0.
-    pub num: f64,
-    /// Σ U² over free DOFs.
-    pub den: f64,
-    /// max |b| over free DOFs (internal + body force).
-    pub res_free: f64,
-    /// max |b| over all present DOFs.
-    pub res_all: f64,
-}
-
-impl AdrPartial {
-    /// Add another partial (sums in call order; maxima are order-free).
-    pub fn add(&mut self, o: &AdrPartial) {
-        self.num += o.num;
-        self.den += o.den;
-        self.res_free = self.res_free.max(o.res_free);
-        self.res_all = self.res_all.max(o.res_all);
-    }
 }
 
 /// ADR state fields (x block then y block, stride `n`, as in `kernel::Ctx`).

@@ -10,17 +10,13 @@
 
 use std::sync::OnceLock;
 
-use super::adr::AdrState;
-use super::bonds::{build_stencil, Stencil};
+use super::adr_state::AdrState;
 use super::geometry::{Notch, Precrack};
 use super::kernel::{self, LANES};
 use super::params::{NotchMode, PdParams, Role};
 use super::particles::ParticleSet;
+use super::stencil::{build_stencil, Stencil};
 use crate::{Error, Result};
-
-pub use super::adr::AdrStats;
-pub use super::linear::LinearBonds;
-pub use super::state::PdState;
 
 /// Largest lattice (bounding box of the particles plus padding) a body accepts, in slots.
 pub const MAX_LATTICE_SLOTS: usize = 64_000_000;

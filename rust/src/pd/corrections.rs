@@ -4,9 +4,9 @@
 //! factor β (§2.1) is part of the per-offset constants of the stencil (`PdParams::beta`).
 
 use super::body::PdBody;
-use super::bonds::Stencil;
 use super::kernel::ALIVE;
 use super::params::{BondFactor, Role, SurfaceCorrection, SurfaceReference};
+use super::stencil::Stencil;
 
 /// Strain ε̄ of the energy-method loadings (docs/physics.md §2.2).
 const SURFACE_STRAIN: f64 = 1e-3;

@@ -8,7 +8,8 @@
 //! The vectorised loop over one chunk is `kernel::force_chunk`; the damping partial sums of ADR
 //! are taken in the same pass (`adr::adr_partial`).
 
-use super::adr::{adr_partial, AdrFields, AdrPartial};
+use super::adr::{adr_partial, AdrFields};
+use super::adr_state::AdrPartial;
 use super::body::{PdBody, PARALLEL_MIN_SLOTS};
 use super::damage::critical_q;
 use super::kernel::{self, Chunk, Ctx, ALIVE};

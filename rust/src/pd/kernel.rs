@@ -158,26 +158,6 @@ pub(crate) struct Chunk<'a> {
     pub smax: Option<&'a mut [f64]>,
 }
 
-/// Secant factor 1 − d of a softening bond whose largest stretch is `sm` (docs/physics.md §1.7):
-/// 1 up to s0, 0 from s1, between them the envelope's force per c at `sm` over `sm` (linear
-/// softening: s0 (s1 − sm) / (sm (s1 − s0))), so that the force c (1 − d) s lies on the envelope
-/// at s = sm and unloads along the secant to the origin.
-#[inline]
-pub(crate) fn secant_factor(sm: f64, law: super::params::Softening) -> f64 {
-    let super::params::Softening { s0, s1, knee } = law;
-    if sm <= s0 {
-        1.0
-    } else if sm >= s1 {
-        0.0
-    } else {
-        match knee {
-            None => s0 * (s1 - sm) / (sm * (s1 - s0)),
-            Some([sk, fk]) if sm <= sk => (s0 + (fk - s0) * (sm - s0) / (sk - s0)) / sm,
-            Some([sk, fk]) => fk * (s1 - sm) / (sm * (s1 - sk)),
-        }
-    }
-}
-
 /// The marker of a softened bond in the c/|ξ| stream (negative: the fast path leaves it to
 /// the slow one, which reads c and the bond's largest stretch).
 pub(crate) const SOFTENED: f64 = -1.0;
@@ -246,7 +226,7 @@ fn cold_block(
                 sm[b] = st;
             }
             if st > 0.0 {
-                c *= secant_factor(sm[b], law);
+                c *= law.secant_factor(sm[b]);
             }
         } else if q >= ctx.qcrit && breakable {
             broken.push(b0 + l);

@@ -26,6 +26,28 @@ pub struct LinearBonds {
     pub status: Vec<u8>,
 }
 
+/// One intact bond, linearised: force on `i` is k (n·(u_j − u_i)) n.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Spring {
+    pub(super) i: usize,
+    pub(super) j: usize,
+    pub(super) k: f64,
+    pub(super) n: [f64; 2],
+    pub(super) len: f64,
+}
+
+impl Spring {
+    /// The 2×2 block k n nᵀ.
+    #[inline]
+    pub(super) fn block(&self) -> [[f64; 2]; 2] {
+        let (k, n) = (self.k, self.n);
+        [
+            [k * n[0] * n[0], k * n[0] * n[1]],
+            [k * n[1] * n[0], k * n[1] * n[1]],
+        ]
+    }
+}
+
 impl PdBody {
     /// Every bond of the body (pre-cut and broken ones included), linearised for a static
     /// reference solve (docs/physics.md §1.1): the pair force on `i` is k (n·(u_j − u_i)) n with
@@ -120,14 +142,14 @@ impl PdBody {
     /// The linearised spring of the bond between `p` and `q` as it was intact (its coefficient
     /// recomputed as a restart revives it), oriented as [`PdBody::linear_bonds`] orients it; None
     /// if there is no such bond or the bond factor is the paper's.
-    pub(super) fn intact_spring(&self, p: usize, q: usize) -> Option<super::equilibrium::Spring> {
+    pub(super) fn intact_spring(&self, p: usize, q: usize) -> Option<Spring> {
         if self.bcy.is_some() || p >= self.x.len() || q >= self.x.len() {
             return None;
         }
         let (_, k, si, sj) = self.find_bond(p, q)?;
         let (cx, _) = self.bond_coefficients(k, si, sj);
         let il = self.st.inv_len[k];
-        Some(super::equilibrium::Spring {
+        Some(Spring {
             i: self.pslot[si] as usize,
             j: self.pslot[sj] as usize,
             k: self.vol * cx * il,

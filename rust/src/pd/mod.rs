@@ -25,6 +25,7 @@
 //! `pd` knows nothing about the coupling or the master state.
 
 mod adr;
+mod adr_state;
 pub mod bench;
 pub mod body;
 mod bonds;
@@ -39,17 +40,21 @@ mod linear;
 pub mod params;
 pub mod particles;
 mod state;
+mod stencil;
 #[cfg(test)]
 mod test_util;
 
-pub use body::{AdrStats, LinearBonds, PdBody, PdState};
+pub use adr::AdrStats;
+pub use body::PdBody;
 pub use equilibrium::{
     Columns, CondensedRegion, CondensedStats, EquilibriumSolver, Residuals, Superelement,
 };
 pub use geometry::{Precrack, Quad};
 pub use held::{HOLD_X, HOLD_Y};
+pub use linear::LinearBonds;
 pub use params::{
     BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Role, Softening, StrengthOf,
     SurfaceCorrection, SurfaceReference, VolumeCorrection,
 };
 pub use particles::{Host, ParticleSet};
+pub use state::PdState;

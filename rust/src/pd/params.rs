@@ -165,6 +165,26 @@ pub struct Softening {
 }
 
 impl Softening {
+    /// Secant factor 1 − d of a softening bond whose largest stretch is `sm` (docs/physics.md §1.7):
+    /// 1 up to s0, 0 from s1, between them the envelope's force per c at `sm` over `sm` (linear
+    /// softening: s0 (s1 − sm) / (sm (s1 − s0))), so that the force c (1 − d) s lies on the envelope
+    /// at s = sm and unloads along the secant to the origin.
+    #[inline]
+    pub fn secant_factor(self, sm: f64) -> f64 {
+        let Softening { s0, s1, knee } = self;
+        if sm <= s0 {
+            1.0
+        } else if sm >= s1 {
+            0.0
+        } else {
+            match knee {
+                None => s0 * (s1 - sm) / (sm * (s1 - s0)),
+                Some([sk, fk]) if sm <= sk => (s0 + (fk - s0) * (sm - s0) / (sk - s0)) / sm,
+                Some([sk, fk]) => fk * (s1 - sm) / (sm * (s1 - sk)),
+            }
+        }
+    }
+
     /// The work to break a bond per c |ξ|: the area under the envelope from 0 to s1 (½ s0 s1 for
     /// linear softening; the same for the trilinear law of the same G_F, §1.7).
     pub fn work(&self) -> f64 {
@@ -481,7 +501,7 @@ impl PdParams {
             if s <= 0.0 {
                 s
             } else {
-                super::kernel::secant_factor(sm.max(s), law) * s
+                law.secant_factor(sm.max(s)) * s
             }
         };
         let mut sm = vec![0.0; fam.len()];
@@ -603,7 +623,12 @@ impl PdParams {
 
     /// ADR fictitious density λ = ¼ Δt² π δ² c0/dx · factor with Δt = 1 (docs/physics.md §3 item 1;
     /// 9.0234e16 for the paper).
+    ///
+    /// MO14's pattern (the bond stiffness c/|ξ| ≈ c/dx over the horizon, safety factor 5 by
+    /// default), the same for every DOF, so that the explicit pseudo-time step Δt = 1 is stable.
     pub fn adr_density(&self) -> f64 {
-        super::adr::fictitious_density(self)
+        0.25 * std::f64::consts::PI * self.horizon * self.horizon * self.micromodulus_areal()
+            / self.spacing
+            * self.adr_mass_factor
     }
 }

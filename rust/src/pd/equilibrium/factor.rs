@@ -9,9 +9,9 @@ use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
 
 use super::partition::{free_pairs, hanging_directions, lower_pattern, read_partition, DofClass};
-use super::Spring;
 use crate::pd::body::PdBody;
 use crate::pd::held::{HOLD_X, HOLD_Y};
+use crate::pd::linear::Spring;
 use crate::{Error, Result};
 
 /// The weak spring to ground on the DOFs of free particles that lost a bond, relative to the

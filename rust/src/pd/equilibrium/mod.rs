@@ -72,25 +72,3 @@ pub use region::{Columns, CondensedRegion, CondensedStats};
 pub use residuals::{linear_held_reactions, residuals, Residuals};
 pub use secant::{SECANT_MAX_ROUNDS, SECANT_RANK_MAX, SECANT_TOL};
 pub use superelement::Superelement;
-
-/// One intact bond, linearised: force on `i` is k (n·(u_j − u_i)) n.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct Spring {
-    pub(super) i: usize,
-    pub(super) j: usize,
-    pub(super) k: f64,
-    pub(super) n: [f64; 2],
-    pub(super) len: f64,
-}
-
-impl Spring {
-    /// The 2×2 block k n nᵀ.
-    #[inline]
-    pub(super) fn block(&self) -> [[f64; 2]; 2] {
-        let (k, n) = (self.k, self.n);
-        [
-            [k * n[0] * n[0], k * n[0] * n[1]],
-            [k * n[1] * n[0], k * n[1] * n[1]],
-        ]
-    }
-}

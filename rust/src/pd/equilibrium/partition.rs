@@ -4,9 +4,9 @@
 
 use faer::sparse::Triplet;
 
-use super::Spring;
 use crate::pd::body::PdBody;
 use crate::pd::held::{HOLD_X, HOLD_Y};
+use crate::pd::linear::Spring;
 use crate::pd::params::Role;
 use crate::{Error, Result};
 

@@ -7,8 +7,8 @@ use faer::Mat;
 
 use super::partition::DofClass;
 use super::region::{dot, CondensedRegion, Update};
-use super::Spring;
 use crate::pd::body::PdBody;
+use crate::pd::linear::Spring;
 use crate::{Error, Result};
 
 /// Rank-1 updates after which the region is factorised afresh: each Woodbury term adds one pass

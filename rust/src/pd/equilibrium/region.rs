@@ -46,8 +46,8 @@ use faer::Mat;
 use super::factor::EquilibriumSolver;
 use super::partition::DofClass;
 use super::residuals::Residuals;
-use super::Spring;
 use crate::pd::body::PdBody;
+use crate::pd::linear::Spring;
 use crate::pd::params::Role;
 use crate::{Error, Result};
 

@@ -3,9 +3,9 @@
 
 use super::factor::EquilibriumSolver;
 use super::partition::read_bonds;
-use super::Spring;
 use crate::pd::body::PdBody;
 use crate::pd::held::{HOLD_X, HOLD_Y};
+use crate::pd::linear::Spring;
 use crate::pd::params::Role;
 use crate::Result;
 

@@ -5,8 +5,8 @@ use std::time::Instant;
 
 use super::partition::DofClass;
 use super::region::{dot, CondensedRegion, Watched};
-use super::Spring;
 use crate::pd::body::PdBody;
+use crate::pd::linear::Spring;
 use crate::pd::params::Role;
 use crate::{Error, Result};
 
