@@ -3,6 +3,9 @@
 //! - [`params`]: material, kernels (constant, conical, Huang), micromodulus in the areal
 //!   convention (Option A of §1.3), volume and surface corrections, failure (§1.4).
 //! - [`particles`]: cell-centred particles over master elements plus the embedded/fixed collar.
+//! - `stencil`: the half stencil of bond offsets; `adr_state`: what the relaxation keeps of a
+//!   body between steps. Both are leaves, as are `params`, `geometry` and `kernel`: nothing
+//!   they use uses them back (`tests/test_rust_imports.py`).
 //! - [`body`]: [`PdBody`]: the struct, its lattice and construction, accessors and inputs.
 //!   Its jobs, one file each (docs/physics.md numbering):
 //!   - `bonds`: the half stencil, the chunk-major bond index, the bond list with its pre-crack
@@ -16,9 +19,9 @@
 //!   - `held`: held DOFs of free particles (supports and load points in PD, §5.11);
 //!   - `linear`: the linearised bonds ([`LinearBonds`]) and the boundary stiffness (§5.6);
 //!   - [`equilibrium`]: the linearised bonds assembled and factorised, static equilibrium of the
-//!     free particles, the superelement G, S of §5.7 ([`EquilibriumSolver`]);
-//!   - [`condensed`]: a region kept at equilibrium while bonds break: the exact failure watch,
-//!     break and re-solve, rank-1 updates of G and S ([`CondensedRegion`]);
+//!     free particles, the superelement G, S of §5.7 ([`EquilibriumSolver`]), and a region kept
+//!     at equilibrium while bonds break: the exact failure watch, break and re-solve, rank-1
+//!     updates of G and S, softening bonds by secants ([`CondensedRegion`]), one file per job;
 //!   - `state`: [`PdState`], checkpoint and restore, adaptive start, transfer on growth.
 //! - [`bench`](mod@bench): the bond-throughput benchmark of docs/design.md §4.1.
 //!

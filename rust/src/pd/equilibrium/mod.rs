@@ -28,7 +28,7 @@
 //! **Broken bonds.** The solver is built from the body's intact bonds. After bonds break,
 //! [`EquilibriumSolver::refactor`] re-reads them and refactors; it keeps the symbolic analysis
 //! when the set of unknowns has not changed (the pattern holds every bond, intact or not). The
-//! rank-1 updates of G and S between factorisations are [`condensed`](super::condensed)'s.
+//! rank-1 updates of G and S between factorisations are [`CondensedRegion`]'s.
 //!
 //! `pd` knows nothing of the coupling: the embedding enters as a generic column basis
 //! ([`EquilibriumSolver::condense`]).

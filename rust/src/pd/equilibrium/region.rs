@@ -22,7 +22,7 @@
 //!    β = k / (1 − k c_fᵀ w) and ℓ = the bond's elongation per unit D (= |ξ| a_b):
 //!    G ← G + β w ℓ, S ← S − β ℓᵀ ℓ, A ← A + β (C w) ℓ (C w: the stretch of every bond under
 //!    w). A bond whose loss makes K_ff singular (1 − k c_fᵀ w ≈ 0: it held a particle or a
-//!    fragment) and every [`REFACTOR_AFTER`] updates, the region is factorised afresh from the
+//!    fragment) and every [`REFACTOR_AFTER`](super::REFACTOR_AFTER) updates, the region is factorised afresh from the
 //!    body's bonds (weak springs and detached particles as in [`EquilibriumSolver`]).
 //!
 //! **Load columns.** External forces on particles enter as more columns after the embedding's
@@ -36,8 +36,8 @@
 //!
 //! **Restart.** A fresh factor differs in its last bits from one updated rank by rank, so the
 //! region's state for a checkpoint is the ordered list of the bonds broken since its last
-//! factorisation ([`CondensedRegion::update_log`]); [`CondensedRegion::restore`] factorises the
-//! body as it was then and replays them, bit for bit.
+//! factorisation ([`CondensedRegion::update_log`]); [`CondensedRegion::new`] with that log
+//! factorises the body as it was then and replays them, bit for bit.
 
 use std::time::Instant;
 
@@ -449,7 +449,7 @@ impl CondensedRegion {
     }
 
     /// The bonds broken since the last factorisation, in order, as particle pairs: the restart
-    /// log of [`CondensedRegion::restore`].
+    /// log that [`CondensedRegion::new`] replays.
     pub fn update_log(&self) -> Vec<[usize; 2]> {
         self.log.iter().map(|s| [s.i, s.j]).collect()
     }
