@@ -221,10 +221,10 @@ impl Model {
                     )));
                 }
                 sub.body_mut().restore_state(&st.body)?;
-                sub.region = None;
+                sub.drop_region();
                 self.equip(&mut sub, Some(&st.equilibrium_log))?;
                 let fullpd_qs = self.options.method == Method::FullPd && self.is_quasistatic();
-                if sub.region.is_none() && !fullpd_qs && !st.equilibrium_log.is_empty() {
+                if sub.region().is_none() && !fullpd_qs && !st.equilibrium_log.is_empty() {
                     return Err(Error::InvalidInput(format!(
                         "checkpoint: substructure {k} has an equilibrium log but the model's solver is {}",
                         self.options.solver.name()

@@ -348,7 +348,7 @@ impl Model {
             };
             let (_, log) = self.dist.stale.swap_remove(pos);
             let mut sub = self.subs.remove(k);
-            sub.region = None;
+            sub.drop_region();
             let r = self.equip(&mut sub, Some(&log));
             self.subs.insert(k, sub);
             r?;

@@ -907,7 +907,7 @@ impl Model {
                 e => e,
             }
                 })?;
-        sub.region = Some(region);
+        sub.set_region(region);
         Ok(())
     }
 }

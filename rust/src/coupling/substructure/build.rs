@@ -4,7 +4,7 @@
 
 use std::collections::{BTreeSet, HashMap};
 
-use super::{ParticleLoad, PdLayout, Substructure};
+use super::{ParticleLoad, PdLayout, SubSolver, Substructure};
 use crate::coupling::crack::{BoundarySides, SurfaceLabels};
 use crate::coupling::embedding::Embedding;
 use crate::fe::master::Master;
@@ -307,8 +307,7 @@ impl Substructure {
             newly_broken: 0,
             free,
             horizon: p.horizon,
-            region: None,
-            dirty: false,
+            solver: SubSolver::Adr { lagging: false },
             failure: None,
         })
     }

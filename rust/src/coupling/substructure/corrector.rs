@@ -2,7 +2,7 @@
 //! embedded particles prescribed (Eq. 11), the body relaxed or at equilibrium, and the force
 //! corrector F~_s = K_s D_s − R_s (Eq. 15).
 
-use super::{AdrMode, Substructure};
+use super::{AdrMode, SubSolver, Substructure};
 use crate::fe::master::Master;
 
 /// The substructure's boundary columns D_b: the master displacements `d` on its `nodes`, 2 per
@@ -37,7 +37,7 @@ impl Substructure {
         break_fraction: f64,
     ) {
         let db = self.columns(d);
-        if let Some(region) = self.region.as_mut() {
+        if let SubSolver::Equilibrium { region, lagging } = &mut self.solver {
             self.newly_broken = match region.equilibrate(&mut self.body, &db, break_fraction) {
                 Ok(n) => n,
                 Err(e) => {
@@ -45,7 +45,7 @@ impl Substructure {
                     0
                 }
             };
-            self.dirty = true;
+            *lagging = true;
             self.force.fill(0.0);
             region.add_boundary_forces(&db, &mut self.force);
             if with_ks {

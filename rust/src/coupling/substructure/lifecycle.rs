@@ -6,6 +6,66 @@ use super::Substructure;
 use crate::pd::{CondensedRegion, PdBody};
 use crate::Result;
 
+/// How a substructure's body is brought to the state of a master step (docs/physics.md
+/// §5.4–5.7), and whether the body lags it: `lagging` means the body's displacements are not yet
+/// those of the master's D, and the next [`Substructure::sync`] writes them.
+pub(super) enum SubSolver {
+    /// Dynamic relaxation, [`AdrMode::relax`](super::AdrMode::relax) (docs/physics.md §5.4–5.5):
+    /// the body is the solver's state. While `lagging` (the particle loads changed, or a
+    /// quasi-static level moved D), the next sync prescribes the embedded particles and held
+    /// components at the master's D.
+    Adr {
+        /// The embedded particles lag the master's D.
+        lagging: bool,
+    },
+    /// Static equilibrium with the embedded nodes (`solver = "equilibrium"`, docs/physics.md
+    /// §5.7): the region's condensed factor. While `lagging`, the body's free displacements
+    /// lag the region's solution, written by the next sync.
+    Equilibrium {
+        /// The condensed region (boxed: it is large beside the ADR variant).
+        region: Box<CondensedRegion>,
+        /// The body lags the region's solution.
+        lagging: bool,
+    },
+}
+
+impl SubSolver {
+    /// The region at equilibrium; None under ADR.
+    pub(super) fn region(&self) -> Option<&CondensedRegion> {
+        match self {
+            SubSolver::Adr { .. } => None,
+            SubSolver::Equilibrium { region, .. } => Some(region),
+        }
+    }
+
+    /// The region at equilibrium, mutable; None under ADR.
+    pub(super) fn region_mut(&mut self) -> Option<&mut CondensedRegion> {
+        match self {
+            SubSolver::Adr { .. } => None,
+            SubSolver::Equilibrium { region, .. } => Some(region),
+        }
+    }
+
+    /// Whether the body lags the solver (the next sync writes it).
+    pub(super) fn is_lagging(&self) -> bool {
+        match self {
+            SubSolver::Adr { lagging } | SubSolver::Equilibrium { lagging, .. } => *lagging,
+        }
+    }
+
+    /// Mark the body as lagging the solver.
+    pub(super) fn lag(&mut self) {
+        self.set_lagging(true);
+    }
+
+    /// Set whether the body lags the solver.
+    fn set_lagging(&mut self, value: bool) {
+        match self {
+            SubSolver::Adr { lagging } | SubSolver::Equilibrium { lagging, .. } => *lagging = value,
+        }
+    }
+}
+
 impl Substructure {
     /// Switch this substructure to the equilibrium solver: factorise and condense its body on
     /// its master nodes (docs/physics.md §5.7). With `log` (a restart), the factor is the one the
@@ -25,58 +85,74 @@ impl Substructure {
             .map(|&(p, c, slot)| (p, c, 2 * slot + c, 1.0))
             .collect();
         let loads = self.loads.iter().map(|l| l.force.clone()).collect();
-        self.region = Some(CondensedRegion::embedded(
-            &mut self.body,
-            n,
-            basis,
-            held,
-            loads,
-            log.unwrap_or(&[]),
-        )?);
+        let region =
+            CondensedRegion::embedded(&mut self.body, n, basis, held, loads, log.unwrap_or(&[]))?;
         // A fresh region's body holds its starting field (e.g. the master's, adaptive NSM), not
         // the equilibrium: the next sync writes it. A restored body holds the run's solution.
-        self.dirty = log.is_none();
+        self.solver = SubSolver::Equilibrium {
+            region: Box::new(region),
+            lagging: log.is_none(),
+        };
         Ok(())
+    }
+
+    /// Switch this substructure to the equilibrium solver with a region built by the caller
+    /// (full PD in the quasi-static scheme, docs/physics.md §5.7); whether the body lags is
+    /// kept.
+    pub(crate) fn set_region(&mut self, region: CondensedRegion) {
+        let lagging = self.solver.is_lagging();
+        self.solver = SubSolver::Equilibrium {
+            region: Box::new(region),
+            lagging,
+        };
+    }
+
+    /// Switch this substructure back to ADR, dropping its region (before it is equipped
+    /// again, e.g. on a restart); whether the body lags is kept.
+    pub(crate) fn drop_region(&mut self) {
+        let lagging = self.solver.is_lagging();
+        self.solver = SubSolver::Adr { lagging };
     }
 
     /// Write the region's equilibrium solution at `d` (the master displacements of the last
     /// exchange) into the body, so that its displacements can be read (outputs, checkpoints,
-    /// state transfer). A no-op under ADR and when nothing changed.
+    /// state transfer). A no-op when nothing changed; under ADR only the embedded particles and
+    /// held components are written.
     pub(crate) fn sync(&mut self, d: &[f64]) {
-        if !self.dirty {
+        if !self.solver.is_lagging() {
             return;
         }
         self.prescribe_embedded(d);
         let cols = self.columns(d);
-        if let Some(region) = &self.region {
+        if let Some(region) = self.solver.region() {
             region.write(&mut self.body, &cols);
         }
-        self.dirty = false;
+        self.solver.set_lagging(false);
     }
 
     /// The body no longer matches the master displacements (a quasi-static level moved them):
     /// the next [`Substructure::sync`] writes it.
     pub(crate) fn mark_dirty(&mut self) {
-        self.dirty = true;
+        self.solver.lag();
     }
 
     /// Quasi-static scheme: the largest s/s0 of this substructure's bonds at the master
     /// displacements `d` (−∞ without a region).
     pub(crate) fn level_ratio(&self, d: &[f64]) -> f64 {
-        self.region
-            .as_ref()
+        self.solver
+            .region()
             .map_or(f64::NEG_INFINITY, |r| r.max_ratio(&self.columns(d)))
     }
 
     /// Quasi-static scheme: break this substructure's bonds with s/s0 ≥ max(1, `cut`) at `d`.
     pub(crate) fn level_break(&mut self, d: &[f64], cut: f64) -> Result<usize> {
         let cols = self.columns(d);
-        let Some(region) = self.region.as_mut() else {
+        let Some(region) = self.solver.region_mut() else {
             return Ok(0);
         };
         let n = region.break_above(&mut self.body, &cols, cut)?;
         self.newly_broken = n;
-        self.dirty = true;
+        self.solver.lag();
         Ok(n)
     }
 
@@ -84,19 +160,19 @@ impl Substructure {
     /// ([`CondensedRegion::soften`]): (bonds raised, bonds broken, the largest rise).
     pub(crate) fn level_soften(&mut self, d: &[f64]) -> Result<(usize, usize, f64)> {
         let cols = self.columns(d);
-        let Some(region) = self.region.as_mut() else {
+        let Some(region) = self.solver.region_mut() else {
             return Ok((0, 0, 0.0));
         };
         let out = region.soften(&mut self.body, &cols)?;
         self.newly_broken = out.1;
-        self.dirty = true;
+        self.solver.lag();
         Ok(out)
     }
 
     /// Quasi-static scheme with softening bonds, a level that ends before its secant rounds
     /// converged: the region settled on a fresh factor ([`CondensedRegion::settle`]).
     pub(crate) fn level_settle(&mut self) -> Result<()> {
-        match self.region.as_mut() {
+        match self.solver.region_mut() {
             Some(region) => region.settle(&mut self.body),
             None => Ok(()),
         }
@@ -104,11 +180,11 @@ impl Substructure {
 
     /// The body and the region, borrowed together.
     pub(crate) fn body_and_region(&mut self) -> (&mut PdBody, Option<&mut CondensedRegion>) {
-        (&mut self.body, self.region.as_mut())
+        (&mut self.body, self.solver.region_mut())
     }
 
     /// The region of the equilibrium solver, if this substructure uses it.
     pub fn region(&self) -> Option<&CondensedRegion> {
-        self.region.as_ref()
+        self.solver.region()
     }
 }

@@ -58,7 +58,7 @@ impl Substructure {
     /// [`Substructure::particle_displacement`] with the particle loads at the magnitudes `lam`
     /// (one per load of [`Substructure::particle_loads`]) instead of the current ones.
     pub(crate) fn particle_displacement_with(&self, p: usize, d: &[f64], lam: &[f64]) -> [f64; 2] {
-        let Some((gx, gy)) = self.region.as_ref().and_then(|r| r.g_rows(p)) else {
+        let Some((gx, gy)) = self.solver.region().and_then(|r| r.g_rows(p)) else {
             return self.body.displacement(p);
         };
         let nb = 2 * self.nodes.len();
@@ -93,7 +93,7 @@ impl Substructure {
             return Ok(());
         }
         self.load_magnitudes = lam;
-        self.dirty = true;
+        self.solver.lag();
         let mut f = vec![[0.0; 2]; self.body.n_particles()];
         for (l, &m) in self.loads.iter().zip(&self.load_magnitudes) {
             for (fp, lp) in f.iter_mut().zip(&l.force) {

@@ -13,7 +13,7 @@
 
 use crate::coupling::crack::SurfaceLabels;
 use crate::coupling::embedding::Embedding;
-use crate::pd::{AdrStats, CondensedRegion, PdBody, PdParams, Precrack, Residuals};
+use crate::pd::{AdrStats, PdBody, PdParams, Precrack, Residuals};
 use crate::{Error, Result};
 
 mod build;
@@ -21,6 +21,8 @@ mod corrector;
 mod damage;
 mod lifecycle;
 mod loads;
+
+use lifecycle::SubSolver;
 
 /// How many ADR iterations a substructure does per master step (docs/physics.md §5.4–5.5).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,12 +117,10 @@ pub struct Substructure {
     pub(crate) free: Vec<usize>,
     /// PD horizon (m).
     horizon: f64,
-    /// The region at equilibrium (`solver = "equilibrium"`, docs/physics.md §5.7); None under
-    /// ADR.
-    pub(crate) region: Option<CondensedRegion>,
-    /// The body's free displacements lag the region's solution (written only when read:
+    /// The sub-solver, ADR or the region at equilibrium (`solver = "equilibrium"`,
+    /// docs/physics.md §5.7), and whether the body lags it (written only when read:
     /// [`Substructure::sync`]).
-    dirty: bool,
+    solver: SubSolver,
     /// An error of the last exchange (exchanges run in parallel; the model reports it).
     pub(crate) failure: Option<Error>,
 }
