@@ -325,7 +325,7 @@ fn a_tip_force_shared_by_pd_particles_is_elastically_transparent() {
     // (their work-conjugate displacement) is the master's alone, 0.1107 mm per kN, within NSM's
     // elastic transparency bound (4 %, `nsm_and_pdfem_are_elastically_transparent`), and the
     // explicit scheme with the equilibrium solver settles to it. (ADR against the region at the
-    // same D: the unit test in rust/src/coupling/substructure.rs.)
+    // same D: the unit test in rust/src/coupling/substructure/loads.rs.)
     let column = in_box([0.95, 0.0, 1.0, 0.2]);
     assert_eq!(column.len(), 4);
     let build = |opts: ModelOptions| {
