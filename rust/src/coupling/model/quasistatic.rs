@@ -964,7 +964,7 @@ impl Model {
                 e => e,
             },
         )?;
-        sub.region = Some(region);
+        sub.set_region(region);
         Ok(())
     }
 }
