@@ -314,18 +314,19 @@ def test_the_scan_sees_the_core():
     modules = build()
     g = graph(modules)
     rel = {str(p.relative_to(SRC)): {str(q.relative_to(SRC)) for q in v} for p, v in g.items()}
-    assert "pd/body.rs" in rel and "coupling/substructure.rs" in rel
+    sub = "coupling/substructure/mod.rs"
+    assert "pd/body.rs" in rel and sub in rel
     # A re-export is followed to its definition: the coupling uses pd/body.rs, not pd/mod.rs.
-    assert "pd/body.rs" in rel["coupling/substructure.rs"]
+    assert "pd/body.rs" in rel[sub]
     assert "error.rs" in rel["pd/body.rs"]
-    assert "pd/mod.rs" not in rel["coupling/substructure.rs"]
+    assert "pd/mod.rs" not in rel[sub]
 
 
-# The circles outside `pd/` that issue 24 part 2 breaks on other branches (fe/ and coupling/ are
-# edited there): each may only shrink. Delete an entry when its circle is gone (a stale entry
-# fails too, so that the list never hides a new circle).
+# The one circle left (issue 24): the coupled model's struct (coupling/model/mod.rs) holds types
+# that its job files define (options, events, observations, full PD's loads, guards), and those
+# files hold `impl Model` blocks of their job. It may only shrink. Delete an entry when its circle
+# is gone (a stale entry fails too, so that the list never hides a new circle).
 KNOWN_CYCLES = [
-    {"fe/eigen.rs", "fe/master.rs", "fe/solve.rs"},
     {
         "coupling/model/events.rs",
         "coupling/model/fullpd.rs",

@@ -181,7 +181,7 @@ pub fn control_refusal(
              feed back on",
         );
     }
-    if explicit && damping.is_some_and(|a| !(a > 0.0)) {
+    if explicit && damping.is_some_and(|a| a.is_nan() || a <= 0.0) {
         return Some(
             "control by an observation in the explicit scheme needs analysis.damping > 0: an \
              integral feedback on an undamped structure has no stable gain (docs/physics.md \

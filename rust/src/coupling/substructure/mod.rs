@@ -21,8 +21,9 @@ mod corrector;
 mod damage;
 mod lifecycle;
 mod loads;
+mod solver;
 
-use lifecycle::SubSolver;
+use solver::SubSolver;
 
 /// How many ADR iterations a substructure does per master step (docs/physics.md §5.4–5.5).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -19,8 +19,6 @@
 use super::mesh::Mesh;
 use super::q4::PlaneStress;
 
-pub use super::eigen::Operator;
-
 mod build;
 mod integrator;
 mod loads;
