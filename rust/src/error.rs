@@ -31,6 +31,21 @@ pub enum Error {
         /// What blew up, where, and the likely cause.
         message: String,
     },
+    /// A PD region that came apart (docs/physics.md §5.7): no free particle tied to a prescribed
+    /// one, or a stiffness that no weak spring keeps positive definite. The quasi-static scheme
+    /// ends its level there (a through-crack or a collapse); elsewhere it reaches the user as an
+    /// instability.
+    #[error("mechanism at step {step}: {message}")]
+    Mechanism {
+        /// Master step at which it was found (0 outside a run).
+        step: u64,
+        /// What came apart.
+        message: String,
+    },
+    /// The paper-literal bond factor (`bond_factor = "paper"`) has no symmetric linearisation, so
+    /// no equilibrium solve can use it; the message names the caller's way out.
+    #[error("unsupported: {0}")]
+    NoSymmetricLinearisation(String),
     /// Interrupted by a signal between chunks.
     #[error("interrupted")]
     Interrupted,

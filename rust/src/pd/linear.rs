@@ -55,7 +55,7 @@ impl PdBody {
     /// the paper-literal bond factor, whose y component differs (`bond_factor = "paper"`).
     pub fn linear_bonds(&self) -> Result<LinearBonds> {
         if self.bcy.is_some() {
-            return Err(Error::Unsupported(
+            return Err(Error::NoSymmetricLinearisation(
                 "linear_bonds: the paper-literal bond factor has no symmetric linearisation".into(),
             ));
         }

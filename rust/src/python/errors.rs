@@ -52,7 +52,8 @@ pub fn to_pyerr(e: Error) -> PyErr {
         Error::Mesh(_) => MeshError::new_err(msg),
         Error::TimeStep { .. } => TimeStepError::new_err(msg),
         Error::Unsupported(_) => UnsupportedError::new_err(msg),
-        Error::Instability { .. } => InstabilityError::new_err(msg),
+        Error::Instability { .. } | Error::Mechanism { .. } => InstabilityError::new_err(msg),
+        Error::NoSymmetricLinearisation(_) => UnsupportedError::new_err(msg),
         Error::Interrupted => InterruptedError::new_err(msg),
     }
 }

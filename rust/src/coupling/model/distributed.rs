@@ -209,6 +209,15 @@ impl Out {
                 self.str(message)
             }
             Some(Error::Interrupted) => self.u64(6),
+            Some(Error::Mechanism { step, message }) => {
+                self.u64(7);
+                self.u64(*step);
+                self.str(message)
+            }
+            Some(Error::NoSymmetricLinearisation(m)) => {
+                self.u64(8);
+                self.str(m)
+            }
         }
     }
 }
@@ -268,6 +277,14 @@ impl In<'_> {
                     message: self.str(),
                 }
             }
+            7 => {
+                let step = self.u64();
+                Error::Mechanism {
+                    step,
+                    message: self.str(),
+                }
+            }
+            8 => Error::NoSymmetricLinearisation(self.str()),
             _ => Error::Interrupted,
         })
     }
@@ -599,6 +616,11 @@ mod tests {
                 message: "e".into(),
             },
             Error::Interrupted,
+            Error::Mechanism {
+                step: 9,
+                message: "f".into(),
+            },
+            Error::NoSymmetricLinearisation("g".into()),
         ];
         for e in &errs {
             let mut o = Out::default();

@@ -136,7 +136,7 @@ impl Model {
             return Ok(());
         }
         sub.make_equilibrium(log).map_err(|e| match e {
-            Error::Unsupported(_) => Error::Unsupported(
+            Error::NoSymmetricLinearisation(_) => Error::NoSymmetricLinearisation(
                 "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
                  equilibrium solver cannot use it: use bond_factor = \"mo14\" or solver = \"adr\""
                     .into(),

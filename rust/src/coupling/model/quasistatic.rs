@@ -124,14 +124,11 @@ fn solve_small(a: &Mat<f64>, b: &[f64]) -> Option<Vec<f64>> {
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
-/// Whether `e` says that a PD region came apart: no free particle tied to a prescribed one, or a
-/// stiffness that no weak spring keeps positive definite.
+/// Whether `e` says that a PD region came apart ([`Error::Mechanism`]): no free particle tied to
+/// a prescribed one, a stiffness that no weak spring keeps positive definite, or a plate or gauge
+/// that no longer responds.
 fn is_mechanism(e: &Error) -> bool {
-    match e {
-        Error::InvalidInput(m) => m.contains("no free particle"),
-        Error::Instability { message, .. } => message.contains("not positive definite"),
-        _ => false,
-    }
+    matches!(e, Error::Mechanism { .. })
 }
 
 /// The error of a level whose softening bonds' secant iteration did not converge.
@@ -895,7 +892,7 @@ impl Model {
                 }
             }
             let minus: Vec<f64> = c.iter().map(|v| -v).collect();
-            let delta = solve_small(&jac, &minus).ok_or_else(|| Error::Instability {
+            let delta = solve_small(&jac, &minus).ok_or_else(|| Error::Mechanism {
                 step: n,
                 message: "full PD: a plate or the controlling gauge no longer responds (the \
                               system is not positive definite)"
@@ -956,7 +953,7 @@ impl Model {
         };
         let region = CondensedRegion::new(sub.body_mut(), columns, log.unwrap_or(&[])).map_err(
             |e| match e {
-                Error::Unsupported(_) => Error::Unsupported(
+                Error::NoSymmetricLinearisation(_) => Error::NoSymmetricLinearisation(
                     "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
                      quasi-static scheme cannot use it: use bond_factor = \"mo14\""
                         .into(),

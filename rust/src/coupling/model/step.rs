@@ -80,6 +80,7 @@ impl Model {
             if let Some(e) = self.subs.iter_mut().find_map(|s| s.take_failure()) {
                 return Err(match e {
                     Error::Instability { message, .. } => Error::Instability { step: n, message },
+                    Error::Mechanism { message, .. } => Error::Mechanism { step: n, message },
                     e => e,
                 });
             }

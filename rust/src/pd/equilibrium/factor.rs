@@ -255,7 +255,7 @@ impl EquilibriumSolver {
         }
         if let Some(e) = last_err {
             // Outside a run: step 0 (the caller knows its master step).
-            return Err(Error::Instability {
+            return Err(Error::Mechanism {
                 step: 0,
                 message: format!(
                     "equilibrium solver: K_ff is not positive definite ({e:?}): a mechanism \

@@ -75,9 +75,10 @@ pub(super) fn read_partition(body: &PdBody, revived: &[Spring]) -> Result<Partit
     let (springs, lost, pairs) = read_bonds(body, revived)?;
     let (class, free, embedded) = partition(body.roles(), body.held(), &springs);
     if free.is_empty() {
-        return Err(Error::InvalidInput(
-            "equilibrium solver: the body has no free particle with an intact bond".into(),
-        ));
+        return Err(Error::Mechanism {
+            step: 0,
+            message: "equilibrium solver: the body has no free particle with an intact bond".into(),
+        });
     }
     Ok(Partition {
         springs,
@@ -206,10 +207,11 @@ pub(super) type BondRead = (Vec<Spring>, Vec<bool>, Vec<(usize, usize)>);
 /// particle whether it lost a bond (broken or pre-cut), and the particle pairs of every
 /// bond whatever its status.
 pub(super) fn read_bonds(body: &PdBody, revived: &[Spring]) -> Result<BondRead> {
-    let lb = body.linear_bonds().map_err(|_| {
-        Error::Unsupported(
+    let lb = body.linear_bonds().map_err(|e| match e {
+        Error::NoSymmetricLinearisation(_) => Error::NoSymmetricLinearisation(
             "equilibrium solver: bond_factor = \"paper\" has no symmetric linearisation".into(),
-        )
+        ),
+        e => e,
     })?;
     let key = |i: usize, j: usize| (i.min(j), i.max(j));
     let revived: std::collections::HashMap<(usize, usize), Spring> =

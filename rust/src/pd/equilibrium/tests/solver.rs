@@ -446,8 +446,8 @@ fn hanging_particle_gets_a_directional_spring_and_a_fragment_detaches() {
 }
 
 #[test]
-#[ignore = "measurement: cargo test --release -p pdnsm case1_sized -- --ignored --nocapture"]
-fn case1_sized_factor_cost() {
+#[ignore = "a measurement, not a check (the full tier skips measure_*): cargo test --release -p pdnsm measure_case1_sized -- --ignored --nocapture"]
+fn measure_case1_sized_factor_cost() {
     let params = PdParams::paper();
     let mut b = collared(50, 100, 3, &params);
     prescribe(&mut b, &|x| [1e-5 * x[1], -2e-5 * x[0]]);
