@@ -248,7 +248,12 @@ def variants_main(write: bool, only: str | None) -> int:
         VARIANT_HASHES.parent.mkdir(exist_ok=True)
         VARIANT_HASHES.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
         return 0
-    stored = json.loads(VARIANT_HASHES.read_text())
+    return compare(result, VARIANT_HASHES)
+
+
+def compare(result: dict[str, Any], path: Path) -> int:
+    """0 if every run of ``result`` has the hashes stored in ``path``, else 1 (naming them)."""
+    stored = json.loads(path.read_text())
     bad = [n for n in result if stored.get(n) != result[n]]
     if bad:
         print("differ from the stored hashes:", ", ".join(bad), file=sys.stderr)
@@ -277,15 +282,10 @@ def main() -> int:
                 return 1
             result[name] = per[1]
             print(name, per[1]["summary"][:16], flush=True)
-    if a.write:
-        HASHES.parent.mkdir(exist_ok=True)
-        HASHES.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
-    else:
-        stored = json.loads(HASHES.read_text())
-        bad = [n for n in result if stored.get(n) != result[n]]
-        if bad:
-            print("differ from the stored hashes:", ", ".join(bad), file=sys.stderr)
-            return 1
+    if not a.write:
+        return compare(result, HASHES)
+    HASHES.parent.mkdir(exist_ok=True)
+    HASHES.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
     return 0
 
 
