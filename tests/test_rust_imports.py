@@ -322,20 +322,10 @@ def test_the_scan_sees_the_core():
     assert "pd/mod.rs" not in rel[sub]
 
 
-# The one circle left (issue 24): the coupled model's struct (coupling/model/mod.rs) holds types
-# that its job files define (options, events, observations, full PD's loads, guards), and those
-# files hold `impl Model` blocks of their job. It may only shrink. Delete an entry when its circle
-# is gone (a stale entry fails too, so that the list never hides a new circle).
-KNOWN_CYCLES = [
-    {
-        "coupling/model/events.rs",
-        "coupling/model/fullpd.rs",
-        "coupling/model/guards.rs",
-        "coupling/model/mod.rs",
-        "coupling/model/observe.rs",
-        "coupling/model/options.rs",
-    },
-]
+# Circles that are known and may only shrink (none since issue 24 split coupling/model's types from
+# its `impl Model` files). An entry whose circle is gone fails too, so that the list never hides a
+# new circle.
+KNOWN_CYCLES: list[set[str]] = []
 
 
 def found_cycles(src: Path = SRC) -> tuple[dict[Path, set[Path]], list[list[Path]]]:

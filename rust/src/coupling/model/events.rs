@@ -5,7 +5,7 @@
 //! loads (docs/physics.md §8.4); collapse is a run-away displacement against the linear
 //! compliance of the first load, measured once when the model is built.
 
-use super::{Model, StopAt};
+use super::StopAt;
 use crate::fe::master::Master;
 use crate::fe::solve::static_solve;
 use crate::Result;
@@ -36,7 +36,7 @@ pub struct Events {
     /// below `stop_fraction` × the peak (docs/physics.md §5.9).
     pub load_drop: Option<Event>,
     /// The quasi-static scheme: the peak and the load before the last level was solved, which
-    /// [`Model::resolve_level`] restores before it solves that level again (the peak must be the
+    /// [`Model::resolve_level`](super::Model::resolve_level) restores before it solves that level again (the peak must be the
     /// level's final equilibrium, not its first solve; docs/physics.md §5.8).
     pub level_start: Option<LevelStart>,
 }
@@ -55,7 +55,7 @@ pub struct LevelStart {
 pub(super) const THROUGH_CRACK_EVERY: u64 = 8;
 
 impl Events {
-    /// The stop test of [`Model::advance`]: whether the event named by `stop` has happened.
+    /// The stop test of [`Model::advance`](super::Model::advance): whether the event named by `stop` has happened.
     /// `ThroughCrack` also stops at collapse, when that comes first.
     pub fn reached(&self, stop: StopAt) -> bool {
         match stop {
@@ -93,101 +93,4 @@ pub(super) fn linear_compliance(master: &mut Master) -> Result<f64> {
     } else {
         0.0
     })
-}
-
-impl Model {
-    /// The load of step `n` as the run reports it (docs/physics.md §5.9): the first load's
-    /// magnitude under force control, its reaction under displacement control (the reaction
-    /// of the last step, or of the last quasi-static level).
-    pub(super) fn load_of_step(&self, n: u64) -> f64 {
-        if self.master.is_displacement_controlled() {
-            self.master.reactions()[0]
-        } else if self.master.is_observation_controlled() {
-            self.master.controlled_force()
-        } else {
-            self.master.load_magnitude(n)
-        }
-    }
-
-    /// Whether the run follows a path past its peak (displacement or observation control):
-    /// it has a peak and a load drop.
-    pub(super) fn has_peak(&self) -> bool {
-        self.master.is_displacement_controlled() || self.master.is_observation_controlled()
-    }
-
-    /// The peak of a displacement-controlled run: the largest reaction in magnitude so far.
-    fn detect_peak(&mut self, ev: Event) {
-        if self
-            .events
-            .peak
-            .is_none_or(|p| ev.load.abs() > p.load.abs())
-        {
-            self.events.peak = Some(ev);
-        }
-    }
-
-    /// Record the events of master step `n`, in which `newly` bonds broke (docs/design.md §4.3);
-    /// while bonds keep breaking, the through-crack is searched every `check_every`-th step
-    /// (explicit: [`THROUGH_CRACK_EVERY`]; a quasi-static level: every level).
-    ///
-    /// `event_load`, when given, is the load the events of this step carry instead of the
-    /// step's own (a quasi-static level under displacement control: the reaction of the last
-    /// equilibrium before the level, docs/physics.md §5.9); the peak and the load drop always
-    /// use the step's own load.
-    pub(super) fn detect_events(
-        &mut self,
-        n: u64,
-        newly: usize,
-        check_every: u64,
-        event_load: Option<f64>,
-    ) {
-        let load = self.load_of_step(n);
-        if self.has_peak() {
-            self.detect_peak(Event { step: n, load });
-        }
-        let ev = Event {
-            step: n,
-            load: event_load.unwrap_or(load),
-        };
-        if newly > 0 {
-            if self.events.first_failure.is_none() {
-                self.events.first_failure = Some(ev);
-            }
-            let cd = self.options.crack_damage;
-            // The elastic limit is detected at the step (damage only grows when bonds break).
-            if self.events.elastic_limit.is_none()
-                && self.any_substructure(|s| s.max_run_damage() >= cd)
-            {
-                self.events.elastic_limit = Some(ev);
-            }
-            self.crack_check_pending = true;
-        }
-        // The through-crack search (a flood fill) runs at most every THROUGH_CRACK_EVERY steps
-        // while bonds break: a load resolution of a few increments, far below a record's.
-        if self.crack_check_pending
-            && self.events.elastic_limit.is_some()
-            && self.events.through_crack.is_none()
-            && (n % check_every.max(1) == 0 || newly == 0)
-        {
-            self.crack_check_pending = false;
-            let cd = self.options.crack_damage;
-            if self.any_substructure(|s| s.has_through_crack(cd)) {
-                self.events.through_crack = Some(ev);
-            }
-        }
-        if self.events.load_drop.is_none()
-            && self.events.first_failure.is_some()
-            && self.events.peak.is_some_and(|p| {
-                p.step < n && load.abs() < self.options.stop_fraction * p.load.abs()
-            })
-        {
-            self.events.load_drop = Some(Event { step: n, load });
-        }
-        if self.events.collapse.is_none() && self.compliance > 0.0 && load != 0.0 {
-            let u = self.loaded_displacement().abs();
-            if u > self.options.collapse_factor * self.compliance * load.abs() {
-                self.events.collapse = Some(ev);
-            }
-        }
-    }
 }

@@ -15,27 +15,7 @@ use super::Model;
 use crate::pd::{Role, HOLD_X, HOLD_Y};
 use crate::{Error, Result};
 
-/// The particles a displacement-controlled load holds: the load (deck order), the held
-/// component (0: x, 1: y), its sign (the load's direction along that axis) and the particles.
-pub(super) struct HeldLoad {
-    pub(super) load: usize,
-    pub(super) comp: usize,
-    pub(super) sign: f64,
-    pub(super) particles: Vec<usize>,
-}
-
-/// Full-PD loading: each loaded master node's force spread over nearby free particles.
-pub(super) struct FullPdLoads {
-    /// (master node, particles within a horizon of it).
-    spread: Vec<(usize, Vec<usize>)>,
-    /// The displacement-controlled loads' held particles.
-    pub(super) held_loads: Vec<HeldLoad>,
-    /// For every master node, particles around it (for the displayed master field).
-    around: Vec<Vec<usize>>,
-    /// Particles of the body.
-    n_particles: usize,
-}
-
+use super::fullpd_loads::{FullPdLoads, HeldLoad};
 impl Model {
     /// Set up full PD: one substructure over every element, each loaded master node's force
     /// spread in equal shares over the free particles within a horizon of it, and the particles

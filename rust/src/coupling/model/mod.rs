@@ -9,9 +9,16 @@
 //! - `stable_step.rs`: the coupled critical time step and the coupling stiffness K_add;
 //! - `isolation.rs`: substructures known up front, created at run time ([`Model::isolate`]) and
 //!   grown, with one merge routine;
-//! - `fullpd.rs`: the full-PD reference set-up and step;
-//! - `events.rs`: first failure, elastic limit, through-crack and collapse ([`Events`]);
-//! - `guards.rs`: non-finite values, the energy guard, the PD memory estimate and limit;
+//! - `fullpd.rs`: the full-PD reference set-up and step; `fullpd_loads.rs` its loads' types;
+//! - `events.rs`: first failure, elastic limit, through-crack and collapse ([`Events`], types);
+//!   `detect.rs`: finding them;
+//! - `guards.rs`: non-finite values, the energy guard, the PD memory check; `limits.rs` the
+//!   constants and the estimate;
+//! - `observe.rs`: observations (types, geometry); `observing.rs`: reading them from the model;
+//!
+//! The type files are leaves: the job files import them and hold `impl Model` blocks, and this
+//! file imports only the leaves, so that no file imports one that imports it back
+//! (tests/test_rust_imports.py).
 //! - `checkpoint.rs`: [`ModelState`], [`Model::state`] and [`Model::restore`];
 //! - `control.rs`: control by an observation in the explicit scheme, the feedback on the first
 //!   load's force (docs/physics.md §5.10);
@@ -24,12 +31,16 @@ use crate::{Error, Result};
 
 mod checkpoint;
 mod control;
+mod detect;
 mod distributed;
 mod events;
 mod fullpd;
+mod fullpd_loads;
 mod guards;
 mod isolation;
+mod limits;
 mod observe;
+mod observing;
 mod options;
 mod quasistatic;
 mod stable_step;
@@ -39,7 +50,7 @@ pub use checkpoint::{ModelState, SubstructureState};
 pub use control::{feedback_rate, feedback_update, COMPLIANCE_EVERY, GAIN_MARGIN};
 pub use distributed::{assign_owners, Collective, ExchangeStats};
 pub use events::{Event, Events, LevelStart};
-pub use guards::{
+pub use limits::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
 };
 pub use observe::Observation;
@@ -48,8 +59,8 @@ pub use options::{
 };
 
 use events::linear_compliance;
-use fullpd::FullPdLoads;
-use guards::memory_limit_from_env;
+use fullpd_loads::FullPdLoads;
+use limits::memory_limit_from_env;
 
 /// The coupled model.
 pub struct Model {
