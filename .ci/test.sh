@@ -29,8 +29,9 @@ log=target/wheel-install.log
 pip_pid=$!
 rust_checks() {
     set -e
-    echo "== cargo clippy"; cargo clippy --workspace --all-targets -- -D warnings
-    cargo clippy --workspace --all-targets --features python -- -D warnings
+    # one clippy, with the bindings: no code is compiled only without them, and the build without
+    # them (the core alone) is cargo test's below
+    echo "== cargo clippy"; cargo clippy --workspace --all-targets --features python -- -D warnings
     echo "== cargo doc";    RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
     echo "== cargo test"
     cargo test --workspace --profile ci
