@@ -109,7 +109,7 @@ def test_displacement_example_runs_and_draws_its_observations(tmp_path: Path):
     assert s["final_displacement"] == pytest.approx(999 * 3.3e-9, rel=1e-12)
     # elastic so far: the reaction is near the displacement over the master's compliance (1.107e-4
     # m/kN); the PD root region makes the beam 2.1 % softer (the exact equality of the reaction and
-    # the force that gives the displacement is rust/tests/coupling_elastic.rs)
+    # the force that gives the displacement is rust/tests/coupling_control.rs)
     assert s["final_load"] == pytest.approx(999 * 3.3e-9 / 1.10718573e-7 * 0.979, rel=0.005)
     hist = (out / "history.csv").read_text().splitlines()
     assert hist[0].endswith(",substructures,tip_deflection,root_opening")

@@ -1,6 +1,6 @@
 """Displacement control and observations (docs/physics.md §5.9, docs/deck.md [[load]], [[observe]])
 through the deck, the run loop and the CLI; the core's consistency checks are in
-rust/tests/coupling_elastic.rs and rust/tests/fe_cantilever.rs."""
+rust/tests/coupling_control.rs and rust/tests/fe_cantilever.rs."""
 
 from __future__ import annotations
 
