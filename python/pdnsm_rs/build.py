@@ -62,6 +62,7 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
         "method": a.method,
         "scheme": a.scheme,
         "record_every": int(a.record_every),
+        "level_tolerance": float(a.level_tolerance) if deck.self_sized_levels else None,
         "supports": supports,
         "loads": loads,
         "time_step": a.time_step,

@@ -72,6 +72,8 @@ FORMAT_VERSION = 2  # 2: the model state carries the simulated time
 _FORMAT = "pdnsm-checkpoint"
 #: Deck keys that do not change the results (left out of the hash): where they go, how many threads.
 _HASH_EXCLUDE = {"output": {"directory"}, "analysis": {"threads"}}
+#: Deck keys in the hash only when the deck states them (keys newer than the hash).
+_HASH_IF_STATED = {"analysis": ("levels", "level_tolerance", "record_interval")}
 
 
 def deck_hash(deck) -> str:
@@ -79,6 +81,15 @@ def deck_hash(deck) -> str:
     ``output.directory`` and ``analysis.threads`` (which do not change the results), plus the
     bytes of ``mesh.file`` if the mesh comes from a file."""
     data = deck.model_dump(mode="json", exclude=_HASH_EXCLUDE)
+    # Keys added after checkpoints existed count only when the deck states them, so that an old
+    # deck's hash does not move (a self-sized deck's old checkpoint is refused by the core: it
+    # has no level size).
+    raw = getattr(deck, "_raw", {}) or {}
+    for section, keys in _HASH_IF_STATED.items():
+        stated = raw.get(section) if isinstance(raw.get(section), dict) else {}
+        for k in keys:
+            if k not in stated:
+                data.get(section, {}).pop(k, None)
     h = hashlib.sha256()
     h.update(json.dumps(data, sort_keys=True, separators=(",", ":")).encode())
     mesh_file = getattr(deck.mesh, "file", None)

@@ -140,6 +140,42 @@ class Deck(BaseModel):
             return None
         return _core.effective_solver_of(self.method, self.analysis.scheme, self.peridynamics.solver)
 
+    @property
+    def self_sized_levels(self) -> bool:
+        """Whether the quasi-static levels size themselves (docs/physics.md §5.8): the scheme is
+        quasi-static and ``analysis.levels`` is ``"self-sized"``, or unset in a deck that does not
+        state ``record_every`` (a deck that states it keeps its fixed levels)."""
+        a = self.analysis
+        if a.scheme != "quasistatic":
+            return False
+        if a.levels is not None:
+            return a.levels == "self-sized"
+        raw = self._raw.get("analysis")
+        return not (isinstance(raw, dict) and "record_every" in raw)
+
+    @property
+    def load_rate(self) -> float:
+        """|Magnitude per step| of the first load's ramp (N, or m for a displacement or an
+        observation); 0 for a constant load or none."""
+        if not self.load:
+            return 0.0
+        ld = self.load[0]
+        v = ld.increment if ld.increment is not None else ld.displacement_increment
+        return abs(float(v)) if v is not None else 0.0
+
+    @property
+    def record_steps(self) -> Optional[float]:
+        """Self-sized levels: the steps of the ramp between two records (``analysis.record_interval``
+        over the first load's rate; by default ``max_steps`` / 100); None without a ramp (every
+        level is recorded)."""
+        rate = self.load_rate
+        if rate <= 0.0:
+            return None
+        a = self.analysis
+        if a.record_interval is None:
+            return a.max_steps / 100.0
+        return a.record_interval / rate
+
     def warnings(self) -> list[str]:
         """Keys that are valid but have no effect in this deck, one line each
         (``<file>: <key>: <why>``): the ``adr_*`` keys under the equilibrium solver, so that one
@@ -161,6 +197,22 @@ class Deck(BaseModel):
                     f"{self._source}: peridynamics.break_fraction: applies only to the equilibrium "
                     "solver; ADR breaks every bond past its limit at each step and ignores it"
                 )
+        an_raw = self._raw.get("analysis")
+        if isinstance(an_raw, dict):
+            level_keys = [k for k in ("levels", "level_tolerance", "record_interval") if k in an_raw]
+            if self.analysis.scheme != "quasistatic":
+                for k in level_keys:
+                    out.append(
+                        f"{self._source}: analysis.{k}: applies only to the quasi-static scheme's "
+                        "levels; the explicit scheme ignores it"
+                    )
+            elif not self.self_sized_levels:
+                for k in level_keys:
+                    if k != "levels":
+                        out.append(
+                            f"{self._source}: analysis.{k}: applies only to self-sized levels; "
+                            "these levels are fixed (record_every steps each)"
+                        )
         if self.solver == "equilibrium" and self.method != "fullpd" and isinstance(pd_raw, dict):
             for k in ("adr_iterations", "adr_tolerance", "adr_max_iterations", "adr_mass_factor"):
                 if k in pd_raw:

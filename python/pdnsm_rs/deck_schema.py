@@ -97,6 +97,7 @@ Box = Annotated[list[float], Field(min_length=4, max_length=4), AfterValidator(_
 Point = Annotated[list[float], Field(min_length=2, max_length=2)]
 
 Method = choices("analysis.method")
+Levels = choices("analysis.levels")
 Kernel = choices("peridynamics.kernel")
 SurfaceCorrection = choices("peridynamics.surface_correction")
 VolumeCorrection = choices("peridynamics.volume_correction")
@@ -304,6 +305,9 @@ class Analysis(_Section):
     damping: Optional[float] = field("analysis.damping")
     max_steps: int = field("analysis.max_steps")
     record_every: int = field("analysis.record_every")
+    levels: Optional[Levels] = field("analysis.levels")
+    level_tolerance: float = field("analysis.level_tolerance")
+    record_interval: Optional[float] = field("analysis.record_interval")
     collapse_factor: float = field("analysis.collapse_factor")
     stop_fraction: float = field("analysis.stop_fraction")
     crack_damage: float = field("analysis.crack_damage")

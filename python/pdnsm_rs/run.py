@@ -144,6 +144,17 @@ class RunLoop:
         self.stop_at: str = a.stop_at
         self.steps_limit = int(max_steps if max_steps is not None else a.max_steps)
         self.record_every = int(a.record_every)
+        #: self-sized quasi-static levels (docs/physics.md §5.8): every level is a chunk, records at
+        #: the levels that reach a multiple of ``record_steps`` (None: every level), at the peak
+        #: and at the stop
+        self.self_sized = bool(deck.self_sized_levels)
+        self.record_steps: Optional[float] = deck.record_steps if self.self_sized else None
+        #: self-sized levels: the step the last level started from (whether it reached a record
+        #: or a policy step), the record held while its level is the peak so far, and the counts
+        #: of levels (accepted, solved again)
+        self.level_from = 0
+        self.held: Optional[dict[str, Any]] = None
+        self.level_counts = [0, 0]
         self.checkpoint_every = int(getattr(deck.output, "checkpoint_every", 0) or 0)
         self.deck_hash = ckpt.deck_hash(deck)
         self.resumed: Optional[ckpt.Checkpoint] = None if resume is None else ckpt.to_resume(resume, deck, self.deck_hash)
@@ -211,6 +222,10 @@ class RunLoop:
             raise DeckError(f"{self.deck.source}: cannot resume from {chk.path}: {e}") from None
         if self.policy is not None and chk.run.get("policy"):
             vars(self.policy).update(chk.run["policy"])
+        if chk.run.get("level_from") is not None:
+            self.level_from = int(chk.run["level_from"])
+        if chk.run.get("level_counts") is not None:
+            self.level_counts = [int(v) for v in chk.run["level_counts"]]
         if chk.run.get("residual_max") is not None:
             self.residual_max = [float(v) for v in chk.run["residual_max"]]
         self.writer = ckpt.reopen_writer(
@@ -232,8 +247,21 @@ class RunLoop:
         """Whether the post-chunk work (policy, record) of the model's current step is done."""
         return self.step_at_post == self.model.step
 
+    def crossed(self, every: Optional[float], step: int) -> bool:
+        """Self-sized levels: whether the level from :attr:`level_from` to ``step`` reached a
+        multiple of ``every`` steps (every level when ``every`` is None)."""
+        if every is None:
+            return True
+        return int(step // every) > int(self.level_from // every)
+
     def chunk_end(self, step: int) -> bool:
         """Whether the loop of a run in one go ends a chunk at ``step`` (its post-chunk work)."""
+        if self.self_sized:
+            return step > 0 and (
+                self.crossed(self.record_steps, step)
+                or (self.policy_every is not None and self.crossed(self.policy_every, step))
+                or step >= self.steps_limit
+            )
         every, check = self.record_every, self.policy_every
         return step > 0 and (
             step % every == 0 or (check is not None and step % check == 0) or step >= self.steps_limit
@@ -249,8 +277,13 @@ class RunLoop:
         return target
 
     def record_due(self, step: int) -> bool:
-        """Whether ``step`` gets a record: every ``analysis.record_every`` steps, at the stop and at
+        """Whether ``step`` gets a record: every ``analysis.record_every`` steps (self-sized
+        levels: the level that reaches a multiple of ``record_steps``), at the stop and at
         ``max_steps``."""
+        if self.self_sized:
+            return (
+                self.crossed(self.record_steps, step) or self.stopped or step >= self.steps_limit or self.event_level()
+            )
         return step % self.record_every == 0 or self.stopped or step >= self.steps_limit
 
     # ---- one chunk -------------------------------------------------------------------------------
@@ -259,6 +292,15 @@ class RunLoop:
         """Advance the core to :meth:`next_target` (GIL released in Rust; signals checked every
         :attr:`chunk` steps, which is then re-sized to ~0.5 s of stepping). The core stops early at
         ``analysis.stop_at``. Returns (steps asked, steps done)."""
+        if self.self_sized:
+            # one level of the controller's size (the core is not split into signal chunks:
+            # a level's size must not depend on the machine's speed)
+            self.level_from = self.model.step
+            redone = self.model.levels_redone
+            done = int(self.model.advance_level(self.steps_limit))
+            self.level_counts[0] += 1
+            self.level_counts[1] += int(self.model.levels_redone - redone)
+            return done, done
         n = self.next_target() - self.model.step
         t_adv = time.perf_counter()
         if self.world is not None and self.world.size > 1:
@@ -311,7 +353,8 @@ class RunLoop:
         :meth:`finish`). None at the stop: that run is over."""
         if self.checkpoint_every <= 0 or self.stopped:
             return
-        if self.model.step % self.record_every == 0 and self.writer.records % self.checkpoint_every == 0:
+        due = self.crossed(self.record_steps, self.model.step) if self.self_sized else self.model.step % self.record_every == 0
+        if due and self.writer.records % self.checkpoint_every == 0:
             self.save(self.snapshot(False, "periodic"))
         if self.model.step >= self.steps_limit:
             self.final_snapshot = self.snapshot(False, "end")
@@ -343,15 +386,25 @@ class RunLoop:
     def record(self) -> None:
         """One record of the model's state: a history.csv row, the snapshot, the .vtu files; and
         the substructures' equilibrium residuals (every free particle) into ``residual_max``."""
-        model = self.model
-        r = model.substructure_residuals()
+        self.write_record(self.record_fields())
+
+    def write_record(self, fields: dict[str, Any]) -> None:
+        """Write a record taken by :meth:`record_fields`."""
+        r = fields.pop("residuals")
         if r is not None:
             if self.residual_max is None:
                 self.residual_max = [float(r[0]), float(r[1])]
             else:
                 self.residual_max = [max(self.residual_max[0], r[0]), max(self.residual_max[1], r[1])]
+        self.writer.record(**fields)
+
+    def record_fields(self) -> dict[str, Any]:
+        """The record of the model's state now (:meth:`record`), not yet written."""
+        model = self.model
+        r = model.substructure_residuals()
         x, u, dmg = model.pd_fields()
-        self.writer.record(
+        return dict(
+            residuals=r,
             step=model.step,
             time=model.time,
             load=model.load,
@@ -366,6 +419,45 @@ class RunLoop:
             replaced=np.asarray(model.replaced(), dtype=bool),
             extra=self.observer.values(model),
         )
+
+    def event_level(self) -> bool:
+        """Self-sized levels: whether the level just solved is where an event of the run happened
+        (first failure, elastic limit, through-crack, collapse, load drop; the peak is held,
+        :meth:`end_level`)."""
+        step = self.model.step - 1
+        return any(
+            v is not None and int(v[0]) == step for k, v in self.model.events().items() if k != "peak"
+        )
+
+    def is_new_peak(self) -> bool:
+        """Whether the level just solved set the run's peak so far (the core's ``peak`` event)."""
+        peak = self.model.events().get("peak")
+        return peak is not None and int(peak[0]) == self.model.step - 1
+
+    def flush_held(self) -> None:
+        """Write the held peak record (:meth:`end_level`), if any."""
+        if self.held is not None:
+            held, self.held = self.held, None
+            self.write_record(held)
+
+    def end_level(self) -> None:
+        """Self-sized levels, after every level: the record held at the peak so far is written
+        once a level does not pass it (before a checkpoint, so that a restart needs nothing
+        held), then the work of a chunk end when the level reached a record or a policy step,
+        the stop or ``max_steps``, and a record of this level held while it is the peak so far
+        and was not recorded: every run records its peak, at whatever level it falls."""
+        new_peak = self.is_new_peak()
+        if not new_peak:
+            self.flush_held()
+        recorded = False
+        if self.chunk_end(self.model.step) or self.stopped or self.event_level():
+            recorded = self.record_due(self.model.step)
+            self.checkpoint_before_post()
+            self.post_chunk()
+        self.step_at_post = self.model.step
+        self.held = None
+        if self.is_new_peak() and not recorded:
+            self.held = self.record_fields()
 
     def post_chunk(self) -> None:
         """After a chunk: the crack-detection policy (not after the stop), then the record if one
@@ -389,7 +481,9 @@ class RunLoop:
             self.step_at_post = self.model.step
             return
         self.stopped = self.stop_reached()
-        if not self.post_done and (self.chunk_end(self.model.step) or self.stopped):
+        if self.self_sized and not self.post_done:
+            self.end_level()
+        elif not self.post_done and (self.chunk_end(self.model.step) or self.stopped):
             self.end_chunk()
         self.step_at_post = self.model.step
 
@@ -398,7 +492,10 @@ class RunLoop:
         noted meanwhile raised."""
         asked, done = self.advance_chunk()
         self.stopped = self.stop_reached(asked, done)
-        self.end_chunk()
+        if self.self_sized:
+            self.end_level()
+        else:
+            self.end_chunk()
         self.show_progress()
         self.raise_pending()
 
@@ -441,6 +538,11 @@ class RunLoop:
                 "steps_limit": self.steps_limit,
                 "stopped": False,
                 "residual_max": self.residual_max,
+                **(
+                    {"level_from": self.level_from, "level_counts": list(self.level_counts)}
+                    if self.self_sized
+                    else {}
+                ),
             },
         }
 
@@ -511,6 +613,7 @@ class RunLoop:
                 pass
             elif interrupted is not None:
                 # the model is consistent (the core stops between steps): resume from exactly here
+                self.flush_held()
                 snap = self.snapshot(post_done, "interrupt")
                 snap["run"]["signal"] = interrupted.signame
                 checkpoint_path = self.save(snap)
@@ -540,6 +643,13 @@ class RunLoop:
                 checkpoint_name=None if checkpoint_path is None else checkpoint_path.name,
                 residual_max=self.residual_max,
             )
+            if self.self_sized:
+                s["levels"] = {
+                    "mode": "self-sized",
+                    "tolerance": float(self.deck.analysis.level_tolerance),
+                    "levels": int(self.level_counts[0]),
+                    "redone": int(self.level_counts[1]),
+                }
             if self.world is not None:
                 s["ranks"] = self.world.size
             return s

@@ -179,6 +179,24 @@ const fn choice(
     }
 }
 
+/// A string key with its allowed values whose default is derived, as the text says.
+const fn choice_derived(
+    path: &'static str,
+    derived: &'static str,
+    choices: &'static [&'static str],
+    meaning: &'static str,
+) -> DeckKey {
+    DeckKey {
+        path,
+        kind: KeyType::Str,
+        default: KeyDefault::Derived(derived),
+        min: None,
+        max: None,
+        choices,
+        meaning,
+    }
+}
+
 /// Largest worker-thread count accepted (a thread pool of millions would exhaust the machine).
 pub const MAX_THREADS: usize = 1024;
 /// Largest ADR iteration count per master step accepted (`adr_iterations`, `adr_max_iterations`).
@@ -621,6 +639,28 @@ pub static DECK_KEYS: &[DeckKey] = &[
         ge(1.0),
         None,
         "steps between records",
+    ),
+    choice_derived(
+        "analysis.levels",
+        "self-sized, or fixed when the deck states record_every",
+        &["self-sized", "fixed"],
+        "quasistatic: self-sized levels, a whole number of steps each, sized by level_tolerance (docs/physics.md §5.8); fixed: record_every steps each",
+    ),
+    num(
+        "analysis.level_tolerance",
+        T::Float,
+        Float(0.05),
+        gt(0.0),
+        None,
+        "self-sized levels: the largest rise of a softening bond's largest stretch in one level, over s1 − s0",
+    ),
+    num(
+        "analysis.record_interval",
+        T::Float,
+        Derived("max_steps × the first load's increment / 100"),
+        gt(0.0),
+        None,
+        "self-sized levels: a record at the first level that reaches each multiple of this change of the first load's magnitude (N, or m), and at the peak and the stop",
     ),
     num(
         "analysis.collapse_factor",

@@ -4,7 +4,7 @@
 //! An equilibrium solver of the substructure (a linearised stiffness beside ADR) starts here.
 
 use super::body::PdBody;
-use super::kernel::{ALIVE, PRECUT};
+use super::kernel::{ALIVE, BROKEN, PRECUT};
 use crate::{Error, Result};
 
 /// The bonds of a body, linearised ([`PdBody::linear_bonds`]); one entry per bond.
@@ -24,6 +24,14 @@ pub struct LinearBonds {
     pub weight: Vec<f64>,
     /// 1 intact, 2 cut by a pre-crack, 3 broken during the run.
     pub status: Vec<u8>,
+}
+
+/// The softening state of a body's bonds at the start of a quasi-static level
+/// ([`PdBody::softening_marks`]).
+#[derive(Debug, Clone)]
+pub struct SofteningMarks {
+    smax: Vec<f64>,
+    status: Vec<u8>,
 }
 
 /// One intact bond, linearised: force on `i` is k (n·(u_j − u_i)) n.
@@ -137,6 +145,47 @@ impl PdBody {
         }
         self.refresh_bcl();
         (raised, broken, largest)
+    }
+
+    /// The softening state of every bond (its largest stretch, its status) at the start of a
+    /// quasi-static level, for [`PdBody::softening_rise`]; None for a brittle body.
+    pub fn softening_marks(&self) -> Option<SofteningMarks> {
+        let smax = self.smax.as_ref()?;
+        Some(SofteningMarks {
+            smax: smax.clone(),
+            status: self.status.clone(),
+        })
+    }
+
+    /// s1 − s0 of a softening body's law (None for a brittle body).
+    pub fn softening_range(&self) -> Option<f64> {
+        self.soft.map(|l| l.s1 - l.s0)
+    }
+
+    /// The softening of a quasi-static level since `marks` (docs/physics.md §5.8, "Self-sized
+    /// levels"): (the largest rise of a bond's largest stretch past max(s0, its largest before),
+    /// over s1 − s0, a bond broken in the level rising to s1; the bonds that rose or broke).
+    pub fn softening_rise(&self, marks: &SofteningMarks) -> (f64, usize) {
+        let (Some(super::params::Softening { s0, s1, .. }), Some(smax)) = (self.soft, &self.smax)
+        else {
+            return (0.0, 0);
+        };
+        let (mut rise, mut changed) = (0.0f64, 0);
+        for bi in 0..smax.len().min(marks.smax.len()) {
+            let before = marks.smax[bi].max(s0);
+            let now = if self.status[bi] == BROKEN && marks.status[bi] == ALIVE {
+                s1
+            } else if self.status[bi] == ALIVE {
+                smax[bi]
+            } else {
+                continue;
+            };
+            if now > before {
+                rise = rise.max((now - before) / (s1 - s0));
+                changed += 1;
+            }
+        }
+        (rise, changed)
     }
 
     /// The linearised spring of the bond between `p` and `q` as it was intact (its coefficient

@@ -54,7 +54,7 @@ pub use equilibrium::{
 };
 pub use geometry::{Precrack, Quad};
 pub use held::{HOLD_X, HOLD_Y};
-pub use linear::LinearBonds;
+pub use linear::{LinearBonds, SofteningMarks};
 pub use params::{
     BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Role, Softening, StrengthOf,
     SurfaceCorrection, SurfaceReference, VolumeCorrection,

@@ -476,6 +476,8 @@ impl ModelConfig {
             scheme: choice(config, "scheme")?,
             level_steps: opt::<u64>(config, "record_every")?
                 .unwrap_or_else(|| default_usize("analysis.record_every") as u64),
+            // Self-sized levels: the deck's `analysis.levels` resolved by pdnsm_rs.build.
+            level_tolerance: opt(config, "level_tolerance")?,
             adr,
             precracks: precracks
                 .iter()

@@ -100,6 +100,27 @@ impl PyModel {
         Ok(done)
     }
 
+    /// Self-sized quasi-static levels (docs/physics.md §5.8): one level from the current step,
+    /// ending at step `limit` at the latest, with the GIL released; returns the steps it
+    /// spanned (0 at `limit`).
+    fn advance_level(&mut self, py: Python<'_>, limit: u64) -> PyResult<u64> {
+        let model = &mut self.inner;
+        py.detach(|| model.advance_level(limit)).map_err(to_pyerr)
+    }
+
+    /// Self-sized levels: the levels cut back and solved again since the model was built (0
+    /// with fixed levels).
+    #[getter]
+    fn levels_redone(&self) -> u64 {
+        self.inner.level_controller().map_or(0, |c| c.redone())
+    }
+
+    /// Whether the quasi-static levels size themselves (`analysis.levels = "self-sized"`).
+    #[getter]
+    fn self_sized_levels(&self) -> bool {
+        self.inner.level_controller().is_some()
+    }
+
     /// Whether the event that `stop_at` names has happened: the core's stop test
     /// (`Events::reached`), the one `advance` stops at.
     fn stop_reached(&self, stop_at: &str) -> PyResult<bool> {

@@ -47,6 +47,10 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
     d.set_item("reactions", s.reactions.clone())?;
     d.set_item("controlled_force", s.controlled_force)?;
     d.set_item("control_compliance", s.control_compliance)?;
+    // Only with self-sized levels: a fixed-level run's state is what it was before them.
+    if let Some(v) = s.level_size {
+        d.set_item("level_size", v)?;
+    }
     let subs = PyList::empty(py);
     for sub in &s.substructures {
         let sd = PyDict::new(py);
@@ -166,6 +170,11 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         broken_total: get_u64(state, "broken_total")? as usize,
         crack_check_pending: get_bool(state, "crack_check_pending")?,
         substructures: subs,
+        // Absent with fixed levels and in checkpoints of the versions before self-sized ones.
+        level_size: match state.get_item("level_size")? {
+            Some(v) => Some(v.extract().map_err(|e| state_err("level_size", e))?),
+            None => None,
+        },
     })
 }
 

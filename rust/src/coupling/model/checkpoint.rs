@@ -55,6 +55,9 @@ pub struct ModelState {
     pub crack_check_pending: bool,
     /// The substructures, in model order.
     pub substructures: Vec<SubstructureState>,
+    /// The quasi-static scheme's self-sized levels: the size of the next level (steps; 0 while
+    /// it reaches the next bond's limit), docs/physics.md §5.8; None with fixed levels.
+    pub level_size: Option<f64>,
 }
 
 impl Model {
@@ -87,6 +90,7 @@ impl Model {
                     },
                 })
                 .collect(),
+            level_size: self.levels.map(|c| c.size()),
         }
     }
 
@@ -138,6 +142,30 @@ impl Model {
                 "checkpoint: time {} s does not fit step {} (it must be 0 at step 0 and positive after)",
                 s.time, s.step
             )));
+        }
+        match (self.levels.is_some(), s.level_size) {
+            (true, None) => {
+                return Err(Error::InvalidInput(
+                    "checkpoint: written with fixed quasi-static levels (before self-sized \
+                     levels, or with record_every), and this deck has self-sized levels \
+                     (analysis.levels): rerun from the start, or state analysis.levels = \
+                     \"fixed\" with the record_every of that run"
+                        .into(),
+                ))
+            }
+            (false, Some(_)) => {
+                return Err(Error::InvalidInput(
+                    "checkpoint: written with self-sized quasi-static levels, and this deck has \
+                     fixed levels (analysis.levels): rerun from the start"
+                        .into(),
+                ))
+            }
+            (true, Some(v)) if !(v.is_finite() && v >= 0.0) => {
+                return Err(Error::InvalidInput(format!(
+                    "checkpoint: level_size must be a number >= 0, got {v}"
+                )))
+            }
+            _ => {}
         }
         // Rebuild (or reuse) the substructures.
         let mut subs: Vec<Substructure> = Vec::with_capacity(s.substructures.len());
@@ -278,6 +306,9 @@ impl Model {
         self.broken_total = s.broken_total;
         self.crack_check_pending = s.crack_check_pending;
         self.dist.forget();
+        if let (Some(c), Some(v)) = (self.levels.as_mut(), s.level_size) {
+            c.set_size(v);
+        }
         Ok(())
     }
 }

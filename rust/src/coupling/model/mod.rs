@@ -59,6 +59,12 @@ pub use options::{
 };
 
 use events::linear_compliance;
+pub use quasistatic::{LevelController, LevelReport, Verdict};
+
+/// Whether `options` ask for the quasi-static scheme's self-sized levels.
+fn options_quasistatic_self_sized(options: &ModelOptions) -> bool {
+    options.scheme == Scheme::Quasistatic && options.level_tolerance.is_some()
+}
 use fullpd_loads::FullPdLoads;
 use limits::memory_limit_from_env;
 
@@ -97,6 +103,8 @@ pub struct Model {
     dist: distributed::Distribution,
     /// The explicit scheme's feedback of an observation-controlled load (docs/physics.md §5.10).
     feedback: Option<control::Feedback>,
+    /// The quasi-static scheme's self-sized levels (docs/physics.md §5.8): their controller.
+    levels: Option<quasistatic::LevelController>,
 }
 
 impl Model {
@@ -181,7 +189,14 @@ impl Model {
             memory_limit: memory_limit_from_env()?,
             dist: distributed::Distribution::single(),
             feedback: None,
+            levels: None,
         };
+        if options_quasistatic_self_sized(&model.options) {
+            model.levels = model
+                .options
+                .level_tolerance
+                .map(quasistatic::LevelController::new);
+        }
         match model.options.method {
             Method::Fe => {
                 if substructures.iter().any(|s| !s.is_empty()) {

@@ -209,8 +209,12 @@ pub struct ModelOptions {
     pub solver: Solver,
     /// Explicit or quasi-static.
     pub scheme: Scheme,
-    /// Quasi-static scheme: master steps per load level (the deck's `record_every`).
+    /// Quasi-static scheme: master steps per load level (the deck's `record_every`) with fixed
+    /// levels.
     pub level_steps: u64,
+    /// Quasi-static scheme: self-sized levels with this tolerance (`analysis.level_tolerance`,
+    /// docs/physics.md §5.8 "Self-sized levels"); None: fixed levels of `level_steps`.
+    pub level_tolerance: Option<f64>,
     /// Equilibrium solver: per re-solve only bonds within this fraction of the largest s/s0 break.
     pub break_fraction: f64,
     /// ADR iterations per master step (`Solver::Adr`, and full PD).
@@ -253,6 +257,7 @@ impl Default for ModelOptions {
             break_fraction: deck_keys::default_f64("peridynamics.break_fraction"),
             scheme: Scheme::Explicit,
             level_steps: deck_keys::default_usize("analysis.record_every") as u64,
+            level_tolerance: None,
             adr: AdrMode::Fixed(deck_keys::default_usize("peridynamics.adr_iterations")),
             precracks: Vec::new(),
             time_step: None,
@@ -300,6 +305,9 @@ impl ModelOptions {
                 "the quasi-static scheme needs at least one master step per level (record_every)"
                     .into(),
             ));
+        }
+        if let Some(tol) = self.level_tolerance {
+            check_range("analysis.level_tolerance", "level_tolerance", tol)?;
         }
         match self.adr {
             AdrMode::Fixed(n) => {

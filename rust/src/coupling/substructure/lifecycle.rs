@@ -93,6 +93,20 @@ impl Substructure {
             .map_or(f64::NEG_INFINITY, |r| r.max_ratio(&self.columns(d)))
     }
 
+    /// Quasi-static scheme, self-sized levels: the stretches of the region's bonds at the
+    /// body's displacements, the level's start ([`CondensedRegion::body_stretches`]).
+    pub(crate) fn level_start_stretches(&self) -> Option<Vec<f64>> {
+        self.solver.region().map(|r| r.body_stretches(&self.body))
+    }
+
+    /// Quasi-static scheme, self-sized levels: (α, rise) of this substructure's bonds from
+    /// `start` to the master displacements `d` ([`CondensedRegion::reach`]).
+    pub(crate) fn level_reach(&self, start: &[f64], d: &[f64]) -> (f64, f64) {
+        self.solver
+            .region()
+            .map_or((f64::INFINITY, 0.0), |r| r.reach(start, &self.columns(d)))
+    }
+
     /// Quasi-static scheme: break this substructure's bonds with s/s0 ≥ max(1, `cut`) at `d`.
     pub(crate) fn level_break(&mut self, d: &[f64], cut: f64) -> Result<usize> {
         let cols = self.columns(d);

@@ -213,3 +213,45 @@ impl CondensedRegion {
         Ok(broken)
     }
 }
+
+impl CondensedRegion {
+    /// The stretch of every watched bond (−∞ for the broken ones) at the displacements that
+    /// `body` holds: the last equilibrium, at the start of a quasi-static level (self-sized
+    /// levels, [`CondensedRegion::reach`]).
+    pub fn body_stretches(&self, body: &PdBody) -> Vec<f64> {
+        self.watched
+            .iter()
+            .map(|w| {
+                if !w.alive {
+                    return f64::NEG_INFINITY;
+                }
+                let s = w.spring;
+                let (ui, uj) = (body.displacement(s.i), body.displacement(s.j));
+                (s.n[0] * (uj[0] - ui[0]) + s.n[1] * (uj[1] - ui[1])) / s.len
+            })
+            .collect()
+    }
+
+    /// The quasi-static scheme's self-sized levels (docs/physics.md §5.8, "Self-sized
+    /// levels"): with the stiffness frozen, every bond's stretch is linear along a level, from
+    /// `start` ([`CondensedRegion::body_stretches`] at the level's start, with the same factor)
+    /// to its value at `d` (the level's first solve, before any bond changed). Returns
+    /// (α, rise): α the fraction of the way to `d` at which the first bond below s0 reaches it
+    /// (∞ if none does), and the largest rise of a bond's stretch over the way (0 if none
+    /// rises).
+    pub fn reach(&self, start: &[f64], d: &[f64]) -> (f64, f64) {
+        let now = self.stretches(d);
+        let (mut alpha, mut rise) = (f64::INFINITY, 0.0f64);
+        for ((w, &a), &b) in self.watched.iter().zip(start).zip(&now) {
+            let up = b - a;
+            if !w.alive || up.is_nan() || up <= 0.0 {
+                continue;
+            }
+            rise = rise.max(up);
+            if a < self.s0 && b >= self.s0 {
+                alpha = alpha.min((self.s0 - a) / up);
+            }
+        }
+        (alpha, rise)
+    }
+}

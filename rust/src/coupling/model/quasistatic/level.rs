@@ -77,15 +77,25 @@ impl Model {
     /// quarter of the bonds broke in the level) and, with `pause_at_collar`, when damage reaches
     /// a new collar (docs/physics.md §5.8, "Growth within a level"). `level` holds what differs
     /// between the master with its superelements and full PD's body with its load columns; `n`
-    /// is the step whose load the level carries. Returns the bonds broken and how it ended.
-    pub(super) fn level(&mut self, level: &mut Level, n: u64) -> Result<(usize, LevelEnd)> {
+    /// is the step whose load the level carries; `solved`: the level's first equilibrium is
+    /// already solved (a self-sized level's try, [`Model::sized_level`]). Returns the bonds
+    /// broken and how it ended.
+    pub(super) fn level(
+        &mut self,
+        level: &mut Level,
+        n: u64,
+        solved: bool,
+    ) -> Result<(usize, LevelEnd)> {
         let bf = self.options.break_fraction;
         let total: usize = self.subs.iter().map(|s| s.body().n_bonds()).sum();
         let softening = self.subs.iter().any(|s| s.body().params().softening());
         let (mut newly, mut rounds) = (0, 0);
+        let mut solved = solved;
         let end = loop {
-            if let Some(end) = self.level_solve(level, n)? {
-                break end;
+            if !std::mem::take(&mut solved) {
+                if let Some(end) = self.level_solve(level, n)? {
+                    break end;
+                }
             }
             if softening {
                 let round = self.level_soften(level)?;
@@ -101,6 +111,10 @@ impl Model {
                 }
                 rounds += 1;
                 if rounds > SECANT_MAX_ROUNDS {
+                    if self.levels.is_some() {
+                        // self-sized levels: the controller cuts the level back
+                        return Ok((newly, LevelEnd::NotConverged));
+                    }
                     return Err(secant_not_converged(n));
                 }
                 if rounds % THROUGH_CHECK_ROUNDS == 0 && newly > 0 && self.any_through_crack() {
@@ -138,6 +152,35 @@ impl Model {
         };
         self.level_finish(level, n, newly)?;
         Ok((newly, end))
+    }
+
+    /// Self-sized levels: the stretches of every region's bonds at the level's start (the
+    /// bodies at the last equilibrium), for [`Model::level_reach`].
+    pub(super) fn level_start_stretches(&self) -> Vec<Option<Vec<f64>>> {
+        self.subs
+            .iter()
+            .map(|s| s.level_start_stretches())
+            .collect()
+    }
+
+    /// Self-sized levels (docs/physics.md §5.8): (α, rise) from `start` to the level's first
+    /// solve, over every region ([`CondensedRegion::reach`](crate::pd::CondensedRegion::reach)):
+    /// the fraction of the level at which the first bond reaches s0, and the largest rise of a
+    /// bond's stretch.
+    pub(super) fn level_reach(&self, level: &Level, start: &[Option<Vec<f64>>]) -> (f64, f64) {
+        let (mut alpha, mut rise) = (f64::INFINITY, 0.0f64);
+        for (s, st) in self.subs.iter().zip(start) {
+            let Some(st) = st else { continue };
+            let (a, r) = match level {
+                Level::Master(lv) => s.level_reach(st, &lv.d),
+                Level::FullPd(lv) => s
+                    .region()
+                    .map_or((f64::INFINITY, 0.0), |r| r.reach(st, &lv.lam)),
+            };
+            alpha = alpha.min(a);
+            rise = rise.max(r);
+        }
+        (alpha, rise)
     }
 
     /// A level of NSM or PD-FEM at the load of step `n`; `before`: the load the level's events

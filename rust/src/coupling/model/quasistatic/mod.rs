@@ -19,9 +19,13 @@
 //! turns into a mechanism (no positive definite factor), or more than a quarter of the bonds of a
 //! level's substructures broke in the level.
 
+mod controller;
 mod fullpd;
 mod level;
 mod master;
+mod sized;
+
+pub use controller::{LevelController, LevelReport, Verdict};
 
 use super::events::Event;
 use super::{Method, Model, StopAt};
@@ -45,6 +49,9 @@ enum LevelEnd {
     ThroughCrack,
     /// The model turned into a mechanism, or broke apart.
     Collapse,
+    /// Self-sized levels: the secant rounds did not converge (the controller cuts the level
+    /// back; the state is to be discarded).
+    NotConverged,
 }
 
 /// Whether `e` says that a PD region came apart ([`Error::Mechanism`]): no free particle tied to
@@ -91,6 +98,16 @@ impl Model {
     ) -> Result<u64> {
         let start = self.master.step_count();
         let end = start + n;
+        if self.levels.is_some() {
+            let mut c = start;
+            while c < end {
+                c += self.advance_level(end)?;
+                if self.events.reached(stop) {
+                    break;
+                }
+            }
+            return Ok(c - start);
+        }
         let every = self.options.level_steps.max(1);
         let mut c = start;
         while c < end {
@@ -149,14 +166,34 @@ impl Model {
     /// observation control) given: a level solved again keeps the load it started from.
     fn quasistatic_level_from(&mut self, from: u64, to: u64, before: Option<f64>) -> Result<()> {
         let n = to - 1;
+        let mut level = self.prepare_level(n, before)?;
+        let (newly, end) = self.level(&mut level, n, false)?;
+        self.level_ended(from, to, before, newly, end)
+    }
+
+    /// A level at the load of step `n`: the loads of step `n` on the master and the particles,
+    /// and what the level solves ([`Level`]); `before` the load its events carry.
+    fn prepare_level(&mut self, n: u64, before: Option<f64>) -> Result<level::Level> {
         self.master.external_force(n, &mut self.fext);
         self.set_particle_loads(n)?;
-        let mut level = if self.options.method == Method::FullPd {
+        Ok(if self.options.method == Method::FullPd {
             self.fullpd_level(n)?
         } else {
             self.master_level(n, before)
-        };
-        let (newly, end) = self.level(&mut level, n)?;
+        })
+    }
+
+    /// After a level from step `from` to `to` that broke `newly` bonds and ended as `end`: the
+    /// simulated time, the counts, the events.
+    fn level_ended(
+        &mut self,
+        from: u64,
+        to: u64,
+        before: Option<f64>,
+        newly: usize,
+        end: LevelEnd,
+    ) -> Result<()> {
+        let n = to - 1;
         self.time += (to - from) as f64 * self.dt;
         self.broken_total += newly;
         let ev = Event {
@@ -171,6 +208,7 @@ impl Model {
                 self.events.through_crack.get_or_insert(ev);
             }
             LevelEnd::Converged => {}
+            LevelEnd::NotConverged => return Err(secant_not_converged(n)),
         }
         self.detect_events(n, newly, 1, before);
         if let LevelEnd::ThroughCrack = end {
