@@ -649,7 +649,7 @@ pub static DECK_KEYS: &[DeckKey] = &[
     num(
         "analysis.level_tolerance",
         T::Float,
-        Float(0.05),
+        Float(0.005),
         gt(0.0),
         None,
         "self-sized levels: the largest rise of a softening bond's largest stretch in one level, over s1 − s0",

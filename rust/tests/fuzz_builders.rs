@@ -207,6 +207,7 @@ proptest! {
             break_fraction,
             scheme,
             level_steps,
+            level_tolerance: None,
             adr,
             precracks: cracks,
             time_step,

@@ -110,9 +110,6 @@ impl Model {
         if solved {
             let (alpha, rise) = self.level_reach(&level, &start);
             rate = rise / (steps as f64 * range);
-            if std::env::var_os("PDNSM_LEVEL_DEBUG").is_some() {
-                eprintln!("level from {from} try {steps} reach {reach} alpha {alpha:e} rise {rise:e} rmax {}", self.level_max_ratio(&level));
-            }
             if reach {
                 let k = LevelController::reach_steps(steps, alpha);
                 if k < steps {
