@@ -82,6 +82,30 @@ def test_bad_displacement_control_and_observations_exit_2_naming_the_key(tmp_pat
     assert key in p.stderr and "Traceback" not in p.stderr, (key, p.stderr)
 
 
+def test_the_core_configuration_gives_the_observation_with_the_first_loads_control():
+    """The control by an observation belongs to the first load (the core's lead load, docs/physics.md
+    §5.10): model_config puts the observation itself in the first load's ``control``, and
+    ``_core.Model`` refuses a ``control`` on any other load, or on a force ramp, naming the key."""
+    from pdnsm_rs import _core
+    from pdnsm_rs.build import model_config
+    from pdnsm_rs.deck import parse_deck
+    from pdnsm_rs.errors import DeckError
+
+    deck = parse_deck(deck_text(load=CONTROL, method="fe", tail=TIP_DEFLECTION))
+    nodes, elements, cfg = model_config(deck, 1)
+    assert "observation" not in cfg
+    assert cfg["loads"][0]["control"] == {"from": (1.0, 0.1), "to": None, "direction": (0.0, -1.0)}
+    assert _core.Model(nodes, elements, cfg).control == "observation"
+    plain = {k: v for k, v in cfg["loads"][0].items() if k != "control"}
+    assert _core.Model(nodes, elements, dict(cfg, loads=[plain])).control == "displacement"
+    second = dict(plain, nodes=[0], control=cfg["loads"][0]["control"])
+    with pytest.raises(DeckError, match=r"loads\[1\]\.control: only the first load"):
+        _core.Model(nodes, elements, dict(cfg, loads=[plain, second]))
+    ramp = dict(cfg["loads"][0], displacement=None, increment=1000.0)
+    with pytest.raises(DeckError, match="not a force"):
+        _core.Model(nodes, elements, dict(cfg, loads=[ramp]))
+
+
 def test_observations_read_the_master_field_and_the_pd_field(tmp_path: Path):
     """An elastic NSM run: a deflection at the loaded node is its displacement (the history's own
     column); a gauge between two master nodes is their change of distance; a gauge in the PD region

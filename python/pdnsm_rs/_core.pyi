@@ -24,8 +24,10 @@ class Model:
         elements: npt.NDArray[np.int64],
         config: dict[str, Any],
     ) -> None:
-        """``config`` as built by ``pdnsm_rs.build.model_config``; test-only key
-        ``unsafe_time_step = True`` imposes ``time_step`` without the stability check."""
+        """``config`` as built by ``pdnsm_rs.build.model_config`` (the first of its ``loads``
+        alone may have a ``control``: the observation ``{from, to | direction}`` that controls
+        it); test-only key ``unsafe_time_step = True`` imposes ``time_step`` without the
+        stability check."""
     def advance(self, n: int, stop_at: str = "max_steps", chunk: int = 500) -> int: ...
     def isolate(self, elements: list[int]) -> int: ...
     def resolve_level(self) -> int: ...

@@ -39,19 +39,18 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
                 "value": ld.value,
                 "displacement_increment": ld.displacement_increment,
                 "displacement": ld.displacement,
-                "control": ld.control,
                 "plate": ld.plate,
             }
         )
-    a = deck.analysis
-    observation = None
     if deck.load and deck.load[0].control is not None:
+        # the first load's control carries its observation (only the first can have one)
         ob = next(o for o in deck.observe if o.name == deck.load[0].control)
-        observation = {
+        loads[0]["control"] = {
             "from": tuple(float(c) for c in ob.from_),
             "to": None if ob.to is None else tuple(float(c) for c in ob.to),
             "direction": None if ob.direction is None else tuple(float(c) for c in ob.direction),
         }
+    a = deck.analysis
     cfg: dict[str, Any] = {
         "material": {
             "youngs_modulus": m.youngs_modulus,
@@ -69,7 +68,6 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
         "crack_damage": a.crack_damage,
         "collapse_factor": a.collapse_factor,
         "stop_fraction": a.stop_fraction,
-        "observation": observation,
         "threads": int(threads if threads is not None else (a.threads or 0)),
         "substructures": [],
         "precracks": [],

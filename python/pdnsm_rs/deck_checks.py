@@ -224,6 +224,8 @@ def _check_control(chk: Checks, i: int, item: Load, given: str) -> None:
     observe_names = [getattr(o, "name", None) for o in (view.get("observe") or []) if o is not None]
     name = item.control
     if i != 0:
+        # the core cannot express it (only its lead load's control can be an observation): the deck
+        # names the key
         chk.add(f"load[{i}].control", "only the first [[load]] can be controlled by an observation")
     elif not given.startswith("displacement"):
         chk.add(

@@ -7,7 +7,7 @@ mod common;
 
 use common::*;
 use pdnsm::coupling::{Method, Model, ModelOptions, Scheme};
-use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
+use pdnsm::fe::master::{Control, LeadControl, LoadKind, Master, NodalLoad};
 use pdnsm::Error;
 
 #[test]
@@ -144,10 +144,9 @@ fn case1_displacement_control_peaks_at_the_through_crack_load() {
 #[test]
 fn observation_control_finds_the_force_that_gives_the_observation() {
     use pdnsm::coupling::Observation;
-    let opts = |observation| ModelOptions {
+    let opts = || ModelOptions {
         scheme: Scheme::Quasistatic,
         level_steps: 1,
-        observation,
         ..options_with(Method::Nsm, true)
     };
     let gauges = [
@@ -163,7 +162,7 @@ fn observation_control_finds_the_force_that_gives_the_observation() {
     for obs in gauges {
         let mut forced = Model::new(
             case1_master(LoadKind::Constant(1000.0)),
-            opts(None),
+            opts(),
             vec![column1()],
         )
         .unwrap();
@@ -173,8 +172,8 @@ fn observation_control_finds_the_force_that_gives_the_observation() {
         let target = forced.observe(&obs).unwrap();
         assert!(target > 0.0, "{obs:?}: {target}");
         let mut driven = Model::new(
-            case1_master_with(LoadKind::Constant(target), Control::Observation),
-            opts(Some(obs)),
+            case1_master_with(LoadKind::Constant(target), LeadControl::Observation(obs)),
+            opts(),
             vec![column1()],
         )
         .unwrap();
@@ -191,9 +190,11 @@ fn observation_control_finds_the_force_that_gives_the_observation() {
     }
     // The explicit scheme's feedback needs damping, naming the keys.
     let refused = Model::new(
-        case1_master_with(LoadKind::Constant(1e-5), Control::Observation),
+        case1_master_with(
+            LoadKind::Constant(1e-5),
+            LeadControl::Observation(gauges[0]),
+        ),
         ModelOptions {
-            observation: Some(gauges[0]),
             damping: Some(0.0),
             ..options_with(Method::Nsm, true)
         },
@@ -213,13 +214,15 @@ const OPENSEES_TIP_PER_KN: f64 = 1.10718573e-4;
 fn tip_controlled(kind: LoadKind) -> Model {
     use pdnsm::coupling::Observation;
     Model::new(
-        case1_master_with(kind, Control::Observation),
-        ModelOptions {
-            method: Method::Fe,
-            observation: Some(Observation::Deflection {
+        case1_master_with(
+            kind,
+            LeadControl::Observation(Observation::Deflection {
                 at: [1.0, 0.1],
                 direction: [0.0, -1.0],
             }),
+        ),
+        ModelOptions {
+            method: Method::Fe,
             ..ModelOptions::default()
         },
         vec![],
@@ -312,11 +315,11 @@ fn root_gauge_at_1000_n(method: Method) -> f64 {
 /// Case I explicit, its tip load controlled by the root gauge at the constant `target`.
 fn root_gauge_controlled(method: Method, target: f64) -> Model {
     Model::new(
-        case1_master_with(LoadKind::Constant(target), Control::Observation),
-        ModelOptions {
-            observation: Some(ROOT_GAUGE),
-            ..options_with(method, true)
-        },
+        case1_master_with(
+            LoadKind::Constant(target),
+            LeadControl::Observation(ROOT_GAUGE),
+        ),
+        options_with(method, true),
         vec![column1()],
     )
     .unwrap()
@@ -483,11 +486,8 @@ fn explicit_control_of_a_force_shared_by_pd_particles_settles_to_the_static_forc
         .unwrap();
     let target = forced.observe(&obs).unwrap();
     let mut m = Model::new(
-        case1_master_with(LoadKind::Constant(target), Control::Observation),
-        ModelOptions {
-            observation: Some(obs),
-            ..options_with(Method::Nsm, true)
-        },
+        case1_master_with(LoadKind::Constant(target), LeadControl::Observation(obs)),
+        options_with(Method::Nsm, true),
         vec![column],
     )
     .unwrap();

@@ -3,9 +3,10 @@
 //! conserved energy of central difference, and the reference values of docs/physics.md.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
-use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
+use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::{self, PlaneStress};
+use pdnsm::fe::Observation;
 use pdnsm::Error;
 
 const E: f64 = 22e9;
@@ -416,6 +417,69 @@ fn loads_state_and_input_errors() {
     bad_mat = concrete();
     bad_mat.thickness = f64::INFINITY;
     assert!(Master::new(mesh, bad_mat, RHO).is_err());
+}
+
+#[test]
+fn the_lead_load_alone_carries_its_observation() {
+    // Control by an observation is the first load's (docs/physics.md §5.10): the lead load acts
+    // as a force whose total is the controlled force, its magnitude the observation's ramp, and
+    // the observation travels with it; a later load has no such control to give.
+    let tip = [0.0, -1.0];
+    let obs = Observation::Deflection {
+        at: [1.0, 0.1],
+        direction: tip,
+    };
+    let lead = |m: &Master, control: LeadControl| LeadLoad {
+        nodes: m.mesh().nodes_in_box([1.0, 0.1, 1.0, 0.1], 1e-9),
+        direction: [0.0, -2.0],
+        kind: LoadKind::Ramp { increment: 1e-8 },
+        control,
+        plate: false,
+    };
+    let mut m = clamped(paper_mesh());
+    m.add_lead_load(lead(&m, LeadControl::Observation(obs)))
+        .unwrap();
+    let other = NodalLoad {
+        nodes: m.mesh().nodes_in_box([1.0, 0.2, 1.0, 0.2], 1e-9),
+        direction: [1.0, 0.0],
+        kind: LoadKind::Constant(5.0),
+        control: Control::Force,
+        plate: false,
+    };
+    m.add_load(other.clone()).unwrap();
+    assert!(m.is_observation_controlled() && !m.is_displacement_controlled());
+    assert_eq!(m.observation(), Some(&obs));
+    assert_eq!(m.loads()[0].control, Control::Force);
+    assert_eq!(m.loads()[0].direction, tip);
+    assert!((m.load_magnitude(100) - 1e-6).abs() < 1e-18);
+    m.set_controlled_force(250.0).unwrap();
+    assert_eq!(m.force_magnitudes(100), vec![250.0, 5.0]);
+    // the lead comes first: a master with a load refuses another lead
+    assert!(matches!(
+        m.add_lead_load(lead(&m, LeadControl::Force)),
+        Err(Error::InvalidInput(msg)) if msg.contains("the lead load is the first")
+    ));
+    // a lead under force or displacement control is the load add_load adds
+    for (c, lc) in [
+        (Control::Force, LeadControl::Force),
+        (Control::Displacement, LeadControl::Displacement),
+    ] {
+        let (mut a, mut b) = (clamped(paper_mesh()), clamped(paper_mesh()));
+        let l = lead(&a, lc);
+        a.add_lead_load(l.clone()).unwrap();
+        b.add_load(NodalLoad {
+            nodes: l.nodes,
+            direction: l.direction,
+            kind: l.kind,
+            control: c,
+            plate: false,
+        })
+        .unwrap();
+        assert_eq!(a.loads(), b.loads());
+        assert!(a.observation().is_none() && !a.is_observation_controlled());
+        assert_eq!(a.force_magnitudes(100), b.force_magnitudes(100));
+        assert_eq!(a.is_displacement_controlled(), c == Control::Displacement);
+    }
 }
 
 #[test]

@@ -10,9 +10,10 @@
 
 use pdnsm::coupling::model::{pd_memory_estimate, ModelState};
 use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver, StopAt};
-use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
+use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
+use pdnsm::fe::Observation;
 use pdnsm::pd::{Failure, Host, Kernel, ParticleSet, PdBody, PdParams, Precrack, Role};
 use proptest::prelude::*;
 
@@ -182,7 +183,11 @@ proptest! {
         scheme in prop_oneof![3 => Just(Scheme::Explicit), 1 => Just(Scheme::Quasistatic)],
         level_steps in prop_oneof![Just(1u64), Just(2u64), 0u64..4],
         break_fraction in prop_oneof![Just(0.05), hostile_f64()],
-        control in prop_oneof![Just(Control::Force), Just(Control::Displacement), Just(Control::Observation)],
+        control in prop_oneof![
+            Just(LeadControl::Force),
+            Just(LeadControl::Displacement),
+            Just(LeadControl::Observation(Observation::Deflection { at: [0.2, 0.05], direction: [0.0, -1.0] })),
+        ],
         stop_fraction in prop_oneof![Just(0.1), hostile_f64()],
     ) {
         let mesh = Mesh::grid(&[0.0, 0.05, 0.1, 0.15, 0.2], &[0.0, 0.05, 0.1]).unwrap();
@@ -191,7 +196,7 @@ proptest! {
             master.fix(5 * j, 0);
             master.fix(5 * j, 1);
         }
-        if master.add_load(NodalLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load, control, plate: false }).is_err() {
+        if master.add_lead_load(LeadLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load, control, plate: false }).is_err() {
             return Ok(());
         }
         let pd = PdParams {
@@ -214,7 +219,6 @@ proptest! {
             crack_damage,
             collapse_factor,
             stop_fraction,
-            observation: None,
             threads: 1,
             linear_substructures: false,
             pause_at_collar: false,

@@ -3,6 +3,8 @@
 //! - [`q4`]: stateless bilinear Q4 plane-stress element math (shape functions, K_e with 2×2 Gauss,
 //!   lumped mass, strains, inverse isoparametric map).
 //! - [`mesh`]: a validated counter-clockwise quad mesh with the geometric queries of the coupling.
+//! - [`observation`]: an observation of the structure (a gauge, a deflection) as geometry, which
+//!   can control the first load.
 //! - [`master`]: the master model: element-by-element K·D, lumped M, loads, supports, and the
 //!   central difference with mass-proportional damping (paper Eqs. 25–26).
 //! - [`eigen`]: the largest eigenvalue of M⁻¹(K + X) by Lanczos (critical time step, alone or
@@ -18,9 +20,11 @@ pub mod direct;
 pub mod eigen;
 pub mod master;
 pub mod mesh;
+pub mod observation;
 pub mod q4;
 pub mod solve;
 
-pub use master::{LoadKind, Master, NodalLoad};
+pub use master::{Control, LeadControl, LeadLoad, LoadKind, Master, NodalLoad};
 pub use mesh::Mesh;
+pub use observation::Observation;
 pub use q4::{PlaneStress, Quad};

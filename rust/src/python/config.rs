@@ -15,7 +15,7 @@ use crate::deck_keys::{
     choices_text, default_bool, default_f64, default_str, default_usize, MAX_ADR_ITERATIONS,
     MAX_THREADS,
 };
-use crate::fe::master::{Control, LoadKind, NodalLoad};
+use crate::fe::master::{Control, LeadControl, LeadLoad, LoadKind, NodalLoad};
 use crate::fe::q4::PlaneStress;
 use crate::pd::{
     BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Precrack, StrengthOf,
@@ -337,10 +337,10 @@ fn adr_mode(config: &Bound<'_, PyDict>) -> PyResult<AdrMode> {
     })
 }
 
-/// The observation that controls the first load, `observation = {from, to | direction}`
+/// The observation that controls the first load, its `control = {from, to | direction}`
 /// (docs/physics.md §5.10); None when absent.
-fn observation(config: &Bound<'_, PyDict>) -> PyResult<Option<Observation>> {
-    let Some(o) = opt::<Bound<'_, PyDict>>(config, "observation")? else {
+fn observation(load: &Bound<'_, PyDict>) -> PyResult<Option<Observation>> {
+    let Some(o) = opt::<Bound<'_, PyDict>>(load, "control")? else {
         return Ok(None);
     };
     let from: (f64, f64) = req(&o, "from")?;
@@ -357,18 +357,49 @@ fn observation(config: &Bound<'_, PyDict>) -> PyResult<Option<Observation>> {
         },
         _ => {
             return Err(DeckError::new_err(
-                "observation: give exactly one of to and direction",
+                "load.control: the observation gives exactly one of to and direction",
             ))
         }
     }))
 }
 
-/// One entry of `loads`: nodes, unit direction, and exactly one of increment and value (a
-/// force) or of displacement_increment and displacement (a prescribed displacement).
-fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
+/// The first entry of `loads`, the lead load: [`nodal_load`] and, with `control` (the
+/// observation that controls it, docs/physics.md §5.10), a ramp of the observation in m, given as
+/// displacement_increment or displacement.
+fn lead_load(l: &Bound<'_, PyDict>) -> PyResult<LeadLoad> {
+    let load = nodal_load(l, 0)?;
+    let control = match (observation(l)?, load.control) {
+        (None, c) => LeadControl::from(c),
+        (Some(obs), Control::Displacement) => LeadControl::Observation(obs),
+        (Some(_), Control::Force) => {
+            return Err(DeckError::new_err(
+                "load.control: the ramp of the observation is displacement_increment or \
+                 displacement (m), not a force",
+            ))
+        }
+    };
+    Ok(LeadLoad {
+        nodes: load.nodes,
+        direction: load.direction,
+        kind: load.kind,
+        control,
+        plate: load.plate,
+    })
+}
+
+/// Entry `k` of `loads`: nodes, unit direction, and exactly one of increment and value (a
+/// force) or of displacement_increment and displacement (a prescribed displacement). A
+/// `control` is the first entry's alone ([`lead_load`]): the core has no other load that an
+/// observation can control.
+fn nodal_load(l: &Bound<'_, PyDict>, k: usize) -> PyResult<NodalLoad> {
+    if k > 0 && opt::<Bound<'_, PyAny>>(l, "control")?.is_some() {
+        return Err(DeckError::new_err(format!(
+            "model configuration: loads[{k}].control: only the first load can be controlled by \
+             an observation"
+        )));
+    }
     let nodes: Vec<usize> = req(l, "nodes")?;
     let direction: (f64, f64) = req(l, "direction")?;
-    let controlled = opt::<String>(l, "control")?.is_some();
     let plate = opt::<bool>(l, "plate")?.unwrap_or(false);
     let given = [
         opt::<f64>(l, "increment")?,
@@ -384,17 +415,6 @@ fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
         _ => return Err(DeckError::new_err(
             "load: give exactly one of increment, value, displacement_increment and displacement",
         )),
-    };
-    let control = match (controlled, control) {
-        (false, c) => c,
-        (true, Control::Displacement) => Control::Observation,
-        (true, Control::Force) => {
-            return Err(DeckError::new_err(
-                "load.control: the ramp of the observation is displacement_increment or \
-                 displacement (m), not a force",
-            ))
-        }
-        (true, Control::Observation) => Control::Observation,
     };
     Ok(NodalLoad {
         nodes,
@@ -413,7 +433,9 @@ pub(crate) struct ModelConfig {
     pub density: f64,
     /// Supported (node, direction) pairs.
     pub supports: Vec<(usize, usize)>,
-    /// Nodal loads.
+    /// The lead load (the first), if any.
+    pub lead: Option<LeadLoad>,
+    /// The other nodal loads, in deck order.
     pub loads: Vec<NodalLoad>,
     /// The model's options.
     pub options: ModelOptions,
@@ -490,19 +512,20 @@ impl ModelConfig {
             crack_damage: f64_or_default(config, "analysis.crack_damage")?,
             collapse_factor: f64_or_default(config, "analysis.collapse_factor")?,
             stop_fraction: f64_or_default(config, "analysis.stop_fraction")?,
-            observation: observation(config)?,
             threads,
             linear_substructures: false,
             pause_at_collar: opt::<bool>(config, "pause_at_collar")?.unwrap_or(false),
         };
+        let lead = loads.first().map(lead_load).transpose()?;
         let mut load_list = Vec::new();
-        for l in &loads {
-            load_list.push(nodal_load(l)?);
+        for (k, l) in loads.iter().enumerate().skip(1) {
+            load_list.push(nodal_load(l, k)?);
         }
         Ok(ModelConfig {
             material,
             density,
             supports,
+            lead,
             loads: load_list,
             options,
             substructures,

@@ -48,6 +48,7 @@ impl PyModel {
             material,
             density,
             supports,
+            lead,
             loads,
             options,
             substructures,
@@ -59,6 +60,9 @@ impl PyModel {
                 let mut master = Master::new(mesh, material, density)?;
                 for (node, dir) in supports {
                     master.try_fix(node, dir)?;
+                }
+                if let Some(l) = lead {
+                    master.add_lead_load(l)?;
                 }
                 for l in loads {
                     master.add_load(l)?;

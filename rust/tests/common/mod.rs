@@ -4,7 +4,7 @@
 #![allow(dead_code)] // each test crate uses a part
 
 use pdnsm::coupling::{AdrMode, Method, ModelOptions, Solver};
-use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
+use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
 use pdnsm::pd::{Failure, PdParams};
@@ -13,18 +13,19 @@ pub fn case1_master(load: LoadKind) -> Master {
     case1_master_with(load, Control::Force)
 }
 
-/// Case I's master with its tip load under force or displacement control.
-pub fn case1_master_with(load: LoadKind, control: Control) -> Master {
+/// Case I's master with its tip load, the lead, under force or displacement control or
+/// controlled by an observation.
+pub fn case1_master_with(load: LoadKind, control: impl Into<LeadControl>) -> Master {
     let mut m = case1_clamped();
     let nx = 20;
     let tip = 2 * nx + nx - 1; // (1.0, 0.1)
     assert!((m.mesh().nodes()[tip][0] - 1.0).abs() < 1e-12);
     assert!((m.mesh().nodes()[tip][1] - 0.1).abs() < 1e-12);
-    m.add_load(NodalLoad {
+    m.add_lead_load(LeadLoad {
         nodes: vec![tip],
         direction: [0.0, -1.0],
         kind: load,
-        control,
+        control: control.into(),
         plate: false,
     })
     .unwrap();

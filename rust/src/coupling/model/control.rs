@@ -87,12 +87,12 @@ impl Model {
     /// its gain k_i from α and the master's first frequency `omega1` (of all its elements), its
     /// probes and its compliance.
     pub(super) fn init_feedback(&mut self, omega1: f64) -> Result<()> {
-        if self.is_quasistatic() || !self.master.is_observation_controlled() {
-            return Ok(());
-        }
-        let Some(obs) = self.options.observation else {
+        let Some(&obs) = self.master.observation() else {
             return Ok(());
         };
+        if self.is_quasistatic() {
+            return Ok(());
+        }
         if !(omega1 > 0.0) {
             return Err(Error::InvalidInput(
                 "load.control: the master has no first frequency (is it supported?), so the \

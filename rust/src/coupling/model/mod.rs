@@ -14,7 +14,8 @@
 //!   `detect.rs`: finding them;
 //! - `guards.rs`: non-finite values, the energy guard, the PD memory check; `limits.rs` the
 //!   constants and the estimate;
-//! - `observe.rs`: observations (types, geometry); `observing.rs`: reading them from the model;
+//! - `observe.rs`: observations' geometry and probes (the type [`Observation`] is `fe`'s, since it
+//!   can control the master's first load); `observing.rs`: reading them from the model;
 //!
 //! The type files are leaves: the job files import them and hold `impl Model` blocks, and this
 //! file imports only the leaves, so that no file imports one that imports it back
@@ -46,6 +47,7 @@ mod quasistatic;
 mod stable_step;
 mod step;
 
+pub use crate::fe::Observation;
 pub use checkpoint::{ModelState, SubstructureState};
 pub use control::{feedback_rate, feedback_update, COMPLIANCE_EVERY, GAIN_MARGIN};
 pub use distributed::{assign_owners, Collective, ExchangeStats};
@@ -53,7 +55,6 @@ pub use events::{Event, Events, LevelStart};
 pub use limits::{
     pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
 };
-pub use observe::Observation;
 pub use options::{
     control_refusal, effective_solver, scheme_refusal, Method, ModelOptions, Scheme, Solver, StopAt,
 };

@@ -6,26 +6,10 @@
 //! first row of particles, half a spacing inside). Elsewhere it is the master's field, interpolated
 //! with the Q4 shape functions (docs/physics.md §4.1) of the element that holds it. With adaptive
 //! NSM a point moves from the master's field to its particle's when its element is replaced.
+//!
+//! The type [`Observation`] is the master's (`fe/observation.rs`): it can control the first load.
 
-/// An observation that can control the first load (docs/physics.md §5.10): a gauge's change of
-/// length, or a point's displacement along a direction.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Observation {
-    /// |to + u_to − from − u_from| − |to − from| (m): a CMOD, a clip gauge.
-    Gauge {
-        /// First point (m).
-        from: [f64; 2],
-        /// Second point (m).
-        to: [f64; 2],
-    },
-    /// u(at) · direction (m), the direction normalised: a deflection.
-    Deflection {
-        /// The point (m).
-        at: [f64; 2],
-        /// The direction (non-zero).
-        direction: [f64; 2],
-    },
-}
+use crate::fe::Observation;
 
 /// Tolerance in natural coordinates of "the element holds the point" (a point on a face or a
 /// corner belongs to every element that shares it).

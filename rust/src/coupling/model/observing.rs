@@ -67,17 +67,13 @@ impl Model {
         Ok(observation_value(obs, ua, ub))
     }
 
-    /// An observation-controlled first load needs its observation and a master (not full PD);
-    /// its points must lie in the mesh. The explicit scheme's feedback has its own conditions
+    /// An observation-controlled first load needs a method and scheme that can control it
+    /// ([`control_refusal`](super::options::control_refusal)); its observation's points must
+    /// lie in the mesh. The explicit scheme's feedback has its own conditions
     /// ([`Model::check_feedback`]).
     pub(super) fn check_observation_control(&self) -> Result<()> {
-        if !self.master.is_observation_controlled() {
+        let Some(&obs) = self.master.observation() else {
             return Ok(());
-        }
-        let Some(obs) = self.options.observation else {
-            return Err(Error::InvalidInput(
-                "the first load is controlled by an observation, but none is given".into(),
-            ));
         };
         let refusal =
             super::options::control_refusal(self.options.method, self.options.scheme, None, None);

@@ -228,9 +228,6 @@ pub struct ModelOptions {
     /// Displacement control: the load has dropped when the reaction falls below this × its
     /// peak (docs/physics.md §5.9).
     pub stop_fraction: f64,
-    /// The observation that controls the first load when its control is
-    /// [`Control::Observation`](crate::fe::master::Control::Observation) (docs/physics.md §5.10).
-    pub observation: Option<super::Observation>,
     /// Worker threads (0: one per available core).
     pub threads: usize,
     /// Verification mode (docs/physics.md §5.1): every substructure answers with its own elements'
@@ -260,7 +257,6 @@ impl Default for ModelOptions {
             crack_damage: deck_keys::default_f64("analysis.crack_damage"),
             collapse_factor: deck_keys::default_f64("analysis.collapse_factor"),
             stop_fraction: deck_keys::default_f64("analysis.stop_fraction"),
-            observation: None,
             threads: 0,
             linear_substructures: false,
             pause_at_collar: false,

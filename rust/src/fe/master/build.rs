@@ -70,6 +70,7 @@ impl Master {
             constrained: vec![false; n],
             reactions: Vec::new(),
             prescribed_power: 0.0,
+            observation: None,
             controlled_force: 0.0,
             on_particles: vec![false; n / 2],
             ties: Vec::new(),

@@ -2,12 +2,34 @@
 //! and their reactions, the observation-controlled force, the forces that go to PD particles and
 //! the rigid loading plates.
 
-use super::{Control, LoadKind, Master, NodalLoad, Prescribed, Tie};
+use super::{Control, LeadLoad, LoadKind, Master, NodalLoad, Prescribed, Tie};
+use crate::fe::Observation;
 use crate::{Error, Result};
 
 impl Master {
-    /// Adds a load. Refuses an empty or out-of-range node list, a zero or non-finite direction and
-    /// a non-finite magnitude; normalises the direction.
+    /// Adds the lead load, the first (docs/physics.md §5.9–5.10): under force or displacement
+    /// control as [`Master::add_load`] adds it; under control by an observation as a force whose
+    /// total the model sets ([`Master::set_controlled_force`]), the observation kept with it
+    /// ([`Master::observation`]). Refuses a master that has a load already (the lead comes
+    /// first), and what [`Master::add_load`] refuses.
+    pub fn add_lead_load(&mut self, load: LeadLoad) -> Result<()> {
+        if !self.loads.is_empty() {
+            return Err(Error::InvalidInput(format!(
+                "the lead load is the first: add it before the others (the master has {} \
+                 load(s) already)",
+                self.loads.len()
+            )));
+        }
+        let (load, observation) = load.split();
+        self.add_load(load)?;
+        self.observation = observation;
+        Ok(())
+    }
+
+    /// Adds a load after the others (the first one added is the lead, under its force or
+    /// displacement control; [`Master::add_lead_load`] gives it control by an observation).
+    /// Refuses an empty or out-of-range node list, a zero or non-finite direction and a
+    /// non-finite magnitude; normalises the direction.
     pub fn add_load(&mut self, mut load: NodalLoad) -> Result<()> {
         if load.nodes.is_empty() {
             return Err(Error::InvalidInput("load has no nodes".into()));
@@ -38,11 +60,6 @@ impl Master {
         }
         if load.is_displacement() {
             self.add_prescribed(&load)?;
-        }
-        if load.is_observation() && !self.loads.is_empty() {
-            return Err(Error::InvalidInput(
-                "only the first load can be controlled by an observation".into(),
-            ));
         }
         if load.plate && !load.is_displacement() && load.nodes.len() > 1 {
             // A rigid plate: the nodes move as one along the direction (both components for a
@@ -144,7 +161,12 @@ impl Master {
     /// Whether an observation controls the first load (its reported load is the force the
     /// model sets, docs/physics.md §5.10).
     pub fn is_observation_controlled(&self) -> bool {
-        self.loads.first().is_some_and(|l| l.is_observation())
+        self.observation.is_some()
+    }
+
+    /// The observation that controls the first load, if any (docs/physics.md §5.10).
+    pub fn observation(&self) -> Option<&Observation> {
+        self.observation.as_ref()
     }
 
     /// The force (N) of the observation-controlled load.
@@ -189,9 +211,10 @@ impl Master {
     pub fn force_magnitudes(&self, step: u64) -> Vec<f64> {
         self.loads
             .iter()
-            .map(|l| match l.control {
+            .enumerate()
+            .map(|(k, l)| match l.control {
                 Control::Displacement => 0.0,
-                Control::Observation => self.controlled_force,
+                Control::Force if k == 0 && self.observation.is_some() => self.controlled_force,
                 Control::Force => l.magnitude(step),
             })
             .collect()
@@ -275,7 +298,9 @@ impl Master {
         self.prescribed_power
     }
 
-    /// The loads, in the order added.
+    /// The loads as they act on the master nodes, in the order added: a force or a prescribed
+    /// displacement. Under control by an observation ([`Master::observation`]) the first is a
+    /// force whose total is [`Master::controlled_force`], its `kind` the observation's ramp (m).
     pub fn loads(&self) -> &[NodalLoad] {
         &self.loads
     }
@@ -301,7 +326,8 @@ impl Master {
         }
     }
 
-    /// Total magnitude of every load at step n, in deck order: N, or m for a displacement.
+    /// Total magnitude of every load at step n, in deck order: N, or m for a displacement (and
+    /// for the ramp of the observation that controls the first load).
     pub fn load_magnitudes(&self, step: u64) -> Vec<f64> {
         self.loads.iter().map(|l| l.magnitude(step)).collect()
     }
@@ -311,8 +337,8 @@ impl Master {
         self.loads.len()
     }
 
-    /// Total magnitude of the first load at step n (N, or m for a displacement); 0 if there is
-    /// none.
+    /// Total magnitude of the first load at step n (N, or m for a displacement or the ramp of
+    /// its observation); 0 if there is none.
     pub fn load_magnitude(&self, step: u64) -> f64 {
         self.loads.first().map_or(0.0, |l| l.magnitude(step))
     }

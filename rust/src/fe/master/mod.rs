@@ -17,6 +17,7 @@
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
 use super::mesh::Mesh;
+use super::observation::Observation;
 use super::q4::PlaneStress;
 
 mod build;
@@ -36,7 +37,7 @@ pub enum LoadKind {
     },
 }
 
-/// What a load prescribes (docs/physics.md §5.9).
+/// What a load prescribes on its nodes (docs/physics.md §5.9).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Control {
     /// A total force split equally over the nodes (N).
@@ -45,23 +46,64 @@ pub enum Control {
     /// The displacement of every node along the direction (m); the load reported is the
     /// reaction, the force the loader exerts (docs/physics.md §5.9).
     Displacement,
-    /// A force whose magnitude the model sets so that an observation (a gauge) follows the
-    /// load's ramp (m): control by an observation, e.g. the CMOD (docs/physics.md §5.10).
-    Observation,
+}
+
+/// How the lead load, the first in deck order, is controlled: as any other load, or by an
+/// observation (docs/physics.md §5.10). Only the lead can be controlled by an observation, and
+/// the observation travels with its control: no other load's type can hold one.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum LeadControl {
+    /// A total force split equally over the nodes (N), as [`Control::Force`].
+    #[default]
+    Force,
+    /// A prescribed displacement (m), as [`Control::Displacement`].
+    Displacement,
+    /// A force whose total the model sets so that the observation (a gauge) follows the load's
+    /// ramp (m): control by an observation, e.g. the CMOD (docs/physics.md §5.10).
+    Observation(Observation),
+}
+
+impl From<Control> for LeadControl {
+    fn from(c: Control) -> LeadControl {
+        match c {
+            Control::Force => LeadControl::Force,
+            Control::Displacement => LeadControl::Displacement,
+        }
+    }
+}
+
+impl LeadControl {
+    /// What the load prescribes on its nodes: a force under control by an observation too
+    /// (its total the model's).
+    pub fn acting(&self) -> Control {
+        match self {
+            LeadControl::Displacement => Control::Displacement,
+            LeadControl::Force | LeadControl::Observation(_) => Control::Force,
+        }
+    }
+
+    /// The observation that controls the load, if any.
+    pub fn observation(&self) -> Option<&Observation> {
+        match self {
+            LeadControl::Observation(o) => Some(o),
+            _ => None,
+        }
+    }
 }
 
 /// A total force along a direction, split equally over a set of nodes, or a displacement
-/// prescribed on each of them (deck `[[load]]`).
+/// prescribed on each of them (deck `[[load]]`). `C` is its control: [`Control`] for any load,
+/// [`LeadControl`] for the first ([`LeadLoad`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct NodalLoad {
+pub struct NodalLoad<C = Control> {
     /// Loaded node ids (at least one).
     pub nodes: Vec<usize>,
     /// Direction; normalised to unit length by [`Master::add_load`].
     pub direction: [f64; 2],
-    /// Magnitude law (N for a force, m for a displacement).
+    /// Magnitude law (N for a force, m for a displacement or the observation's ramp).
     pub kind: LoadKind,
-    /// Force or displacement control.
-    pub control: Control,
+    /// Force or displacement control (and, for the lead load, control by an observation).
+    pub control: C,
     /// A rigid loading plate (docs/physics.md §5.11): where the load's nodes lie in a PD region,
     /// the particles within a horizon of each node move with the node along the load's
     /// direction, so that a force loads them as one rigid plate. A prescribed displacement in a
@@ -69,23 +111,42 @@ pub struct NodalLoad {
     pub plate: bool,
 }
 
-impl NodalLoad {
-    /// Total magnitude at step n: N (force control) or m (displacement control).
+/// The lead load: the first in deck order, the one whose load and displacement the run reports
+/// (docs/physics.md §5.9) and the only one that an observation can control (§5.10). Given to the
+/// master by [`Master::add_lead_load`].
+pub type LeadLoad = NodalLoad<LeadControl>;
+
+impl<C> NodalLoad<C> {
+    /// Total magnitude at step n: N (force control) or m (displacement control, or the
+    /// observation's ramp).
     pub fn magnitude(&self, step: u64) -> f64 {
         match self.kind {
             LoadKind::Constant(v) => v,
             LoadKind::Ramp { increment } => increment * step as f64,
         }
     }
+}
 
+impl NodalLoad {
     /// Whether the load prescribes a displacement.
     pub fn is_displacement(&self) -> bool {
         self.control == Control::Displacement
     }
+}
 
-    /// Whether an observation controls the load's force.
-    pub fn is_observation(&self) -> bool {
-        self.control == Control::Observation
+impl LeadLoad {
+    /// The load as it acts on its nodes ([`LeadControl::acting`]) and the observation that
+    /// controls it, if any.
+    pub fn split(self) -> (NodalLoad, Option<Observation>) {
+        let observation = self.control.observation().copied();
+        let load = NodalLoad {
+            nodes: self.nodes,
+            direction: self.direction,
+            kind: self.kind,
+            control: self.control.acting(),
+            plate: self.plate,
+        };
+        (load, observation)
     }
 }
 
@@ -135,6 +196,10 @@ pub struct Master {
     reactions: Vec<f64>,
     /// Power of the reactions at the last step, Σ_p (K D^n − F_m^n)_p Ḋ_p^{n+1/2} (W).
     prescribed_power: f64,
+    /// The observation that controls the lead load `loads[0]` (docs/physics.md §5.10), which
+    /// then acts as a force of total `controlled_force`; None without one. Only
+    /// [`Master::add_lead_load`] sets it.
+    observation: Option<Observation>,
     /// The force (N) of the observation-controlled load, set by the model.
     controlled_force: f64,
     /// Per node: its share of every force goes to the PD particles near it, not to the node

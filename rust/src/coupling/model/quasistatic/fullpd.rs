@@ -52,10 +52,11 @@ impl Model {
     /// control, the first load (its force, or its plate's displacement).
     pub(super) fn fullpd_unknowns(&self) -> Vec<usize> {
         let loads = self.master.loads();
+        let controlled = self.master.is_observation_controlled();
         (0..loads.len())
             .filter(|&k| {
                 let l = &loads[k];
-                (l.plate && !l.is_displacement()) || (k == 0 && l.is_observation())
+                (l.plate && !l.is_displacement()) || (k == 0 && controlled)
             })
             .collect()
     }
@@ -81,13 +82,9 @@ impl Model {
         let mut c = Vec::with_capacity(unknowns.len());
         for &k in unknowns {
             let l = &self.master.loads()[k];
-            if l.is_observation() {
-                let obs = self.options.observation.ok_or_else(|| {
-                    Error::InvalidInput(
-                        "an observation-controlled load without its observation".into(),
-                    )
-                })?;
-                c.push(self.observe(&obs)? - l.magnitude(n));
+            let observation = self.master.observation().filter(|_| k == 0);
+            if let Some(obs) = observation {
+                c.push(self.observe(obs)? - l.magnitude(n));
             } else {
                 let h = loads
                     .held_loads

@@ -17,8 +17,8 @@ impl Model {
     /// The equilibrium of a level at the load of step `n`: [`Model::master_equilibrium`], or
     /// under observation control [`Model::controlled_equilibrium`].
     pub(super) fn level_equilibrium(&mut self, n: u64) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
-        if self.master.is_observation_controlled() {
-            self.controlled_equilibrium(n)
+        if let Some(&obs) = self.master.observation() {
+            self.controlled_equilibrium(n, &obs)
         } else {
             self.master_equilibrium(n)
         }
@@ -30,16 +30,13 @@ impl Model {
     /// displacements) with λ = 0 and D1 the first load at unit force; the observation of
     /// D0 + λ D1 is affine in λ to second order in the displacements, so λ follows from the
     /// slope, corrected until the constraint holds to 1e-12. Returns D = D0 + λ D1 and the
-    /// reactions, with the master's controlled force set to λ; None for a mechanism.
+    /// reactions, with the master's controlled force set to λ; None for a mechanism. `obs` is
+    /// the master's observation ([`Master::observation`](crate::fe::Master::observation)).
     pub(super) fn controlled_equilibrium(
         &mut self,
         n: u64,
+        obs: &Observation,
     ) -> Result<Option<(Vec<f64>, Vec<f64>)>> {
-        let Some(obs) = self.options.observation else {
-            return Err(Error::InvalidInput(
-                "an observation-controlled load without its observation".into(),
-            ));
-        };
         let target = self.master.load_magnitude(n);
         self.master.set_controlled_force(0.0)?;
         self.master.external_force(n, &mut self.fext);
@@ -58,9 +55,9 @@ impl Model {
         };
         let combine =
             |lam: f64| -> Vec<f64> { d0.iter().zip(&d1).map(|(a, b)| a + lam * b).collect() };
-        let o0 = self.observe_state(&d0, &obs)?;
+        let o0 = self.observe_state(&d0, obs)?;
         self.set_controlled_particle_loads(n, 1.0)?;
-        let slope = self.observe_state(&combine(1.0), &obs)? - o0;
+        let slope = self.observe_state(&combine(1.0), obs)? - o0;
         if !(slope.is_finite() && slope != 0.0) {
             return Err(Error::Instability {
                 step: n,
@@ -74,7 +71,7 @@ impl Model {
         for _ in 0..4 {
             lam += (target - o) / slope;
             self.set_controlled_particle_loads(n, lam)?;
-            o = self.observe_state(&combine(lam), &obs)?;
+            o = self.observe_state(&combine(lam), obs)?;
             if (o - target).abs() <= 1e-12 * target.abs().max(f64::MIN_POSITIVE) {
                 break;
             }
