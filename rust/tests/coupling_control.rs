@@ -6,7 +6,7 @@
 mod common;
 
 use common::*;
-use pdnsm::coupling::{Method, Model, ModelOptions, Scheme};
+use pdnsm::coupling::{Analysis, Method, Model, ModelOptions};
 use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::Error;
 
@@ -19,9 +19,8 @@ fn quasistatic_case1_follows_the_independent_equilibrium_path() {
     let mut m = Model::new(
         case1_master(LoadKind::Ramp { increment: 0.03 }),
         ModelOptions {
-            scheme: Scheme::Quasistatic,
             level_steps: 500,
-            ..options_with(Method::Nsm, false)
+            ..qs_options(Method::Nsm, false)
         },
         vec![column1()],
     )
@@ -51,9 +50,8 @@ fn quasistatic_case1_follows_the_independent_equilibrium_path() {
 fn reaction_under_prescribed_displacement_equals_the_force_that_gives_it() {
     for method in [Method::Nsm, Method::PdFem] {
         let opts = || ModelOptions {
-            scheme: Scheme::Quasistatic,
             level_steps: 1,
-            ..options_with(method, true)
+            ..qs_options(method, true)
         };
         let mut forced = Model::new(
             case1_master(LoadKind::Constant(1000.0)),
@@ -110,9 +108,8 @@ fn case1_displacement_control_peaks_at_the_through_crack_load() {
     let mut m = Model::new(
         case1_master_with(LoadKind::Ramp { increment: inc }, Control::Displacement),
         ModelOptions {
-            scheme: Scheme::Quasistatic,
             level_steps: 100,
-            ..options_with(Method::Nsm, false)
+            ..qs_options(Method::Nsm, false)
         },
         vec![column1()],
     )
@@ -145,10 +142,9 @@ fn case1_displacement_control_peaks_at_the_through_crack_load() {
 fn observation_control_finds_the_force_that_gives_the_observation() {
     use pdnsm::coupling::Observation;
     let opts = |observation| ModelOptions {
-        scheme: Scheme::Quasistatic,
         level_steps: 1,
         observation,
-        ..options_with(Method::Nsm, true)
+        ..qs_options(Method::Nsm, true)
     };
     let gauges = [
         Observation::Deflection {
@@ -215,7 +211,7 @@ fn tip_controlled(kind: LoadKind) -> Model {
     Model::new(
         case1_master_with(kind, Control::Observation),
         ModelOptions {
-            method: Method::Fe,
+            analysis: Analysis::Fe,
             observation: Some(Observation::Deflection {
                 at: [1.0, 0.1],
                 direction: [0.0, -1.0],
@@ -296,9 +292,8 @@ fn root_gauge_at_1000_n(method: Method) -> f64 {
     let mut forced = Model::new(
         case1_master(LoadKind::Constant(1000.0)),
         ModelOptions {
-            scheme: Scheme::Quasistatic,
             level_steps: 1,
-            ..options_with(method, true)
+            ..qs_options(method, true)
         },
         vec![column1()],
     )
@@ -396,8 +391,7 @@ fn a_plate_over_master_nodes_moves_them_as_one_and_its_reaction_is_the_force() {
     // without the plate the nodes do not move alike (the plate is a constraint), the edge's mean
     // deflection larger (a constraint only stiffens).
     let qs_opts = ModelOptions {
-        scheme: Scheme::Quasistatic,
-        ..options_with(Method::Nsm, true)
+        ..qs_options(Method::Nsm, true)
     };
     let edge_uy = |m: &Model| -> Vec<f64> {
         let l = &m.master().loads()[0];
@@ -471,9 +465,8 @@ fn explicit_control_of_a_force_shared_by_pd_particles_settles_to_the_static_forc
     let mut forced = Model::new(
         case1_master(LoadKind::Constant(1000.0)),
         ModelOptions {
-            scheme: Scheme::Quasistatic,
             level_steps: 1,
-            ..options_with(Method::Nsm, true)
+            ..qs_options(Method::Nsm, true)
         },
         vec![column.clone()],
     )

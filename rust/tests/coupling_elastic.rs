@@ -5,7 +5,7 @@
 mod common;
 
 use common::*;
-use pdnsm::coupling::{Method, Model, ModelOptions, Scheme};
+use pdnsm::coupling::{Method, Model, ModelOptions};
 use pdnsm::fe::master::LoadKind;
 use pdnsm::Error;
 
@@ -253,8 +253,7 @@ fn a_tip_force_shared_by_pd_particles_is_elastically_transparent() {
         m
     };
     let mut qs = build(ModelOptions {
-        scheme: Scheme::Quasistatic,
-        ..options_with(Method::Nsm, true)
+        ..qs_options(Method::Nsm, true)
     });
     qs.advance(1, pdnsm::coupling::StopAt::MaxSteps).unwrap();
     let u_static = qs.loaded_displacement();

@@ -7,7 +7,7 @@
 use std::sync::{Arc, Barrier, Mutex};
 
 use pdnsm::coupling::model::ModelState;
-use pdnsm::coupling::{AdrMode, Collective, Method, Model, ModelOptions, Solver, StopAt};
+use pdnsm::coupling::{AdrMode, Analysis, Collective, Method, Model, ModelOptions, Solver, StopAt};
 use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
@@ -70,9 +70,8 @@ fn model(solver: Solver) -> Model {
     pd.horizon = 0.03;
     pd.failure = pdnsm::pd::Failure::CriticalStretch(2e-5);
     let options = ModelOptions {
-        method: Method::Nsm,
+        analysis: Analysis::explicit(Method::Nsm, solver),
         pd: Some(pd),
-        solver,
         adr: AdrMode::Fixed(1),
         threads: 1,
         ..ModelOptions::default()

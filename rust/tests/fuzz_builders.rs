@@ -9,7 +9,7 @@
 //! `tests/fuzz_corpus/`.
 
 use pdnsm::coupling::model::{pd_memory_estimate, ModelState};
-use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver, StopAt};
+use pdnsm::coupling::{AdrMode, Analysis, Method, Model, ModelOptions, Scheme, Solver, StopAt};
 use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
@@ -200,12 +200,14 @@ proptest! {
             failure: Failure::CriticalStretch(s0),
             ..PdParams::paper()
         };
+        // fe in the quasi-static scheme cannot be built (Analysis::new's refusal)
+        let Ok(analysis) = Analysis::new(method, scheme, solver) else {
+            return Ok(());
+        };
         let options = ModelOptions {
-            method,
+            analysis,
             pd: Some(pd),
-            solver,
             break_fraction,
-            scheme,
             level_steps,
             adr,
             precracks: cracks,
@@ -255,7 +257,7 @@ fn small_model() -> Model {
         ..PdParams::paper()
     };
     let options = ModelOptions {
-        method: Method::Nsm,
+        analysis: Analysis::explicit(Method::Nsm, Analysis::default_solver()),
         pd: Some(pd),
         threads: 1,
         ..ModelOptions::default()
@@ -331,7 +333,7 @@ fn memory_estimate_refusal_names_the_estimate() {
         ..PdParams::paper()
     };
     let options = ModelOptions {
-        method: Method::FullPd,
+        analysis: Analysis::explicit(Method::FullPd, Solver::Adr),
         pd: Some(pd),
         threads: 1,
         ..ModelOptions::default()
@@ -384,7 +386,7 @@ fn regressions() {
         master.fix(0, 1);
         master.fix(3, 0);
         let options = ModelOptions {
-            method: Method::FullPd,
+            analysis: Analysis::explicit(Method::FullPd, Solver::Adr),
             pd: Some(PdParams::paper()),
             threads: 1,
             ..ModelOptions::default()
@@ -411,7 +413,7 @@ fn body_without_bonds_is_refused_by_the_model() {
     };
     for method in [Method::Nsm, Method::PdFem, Method::FullPd] {
         let options = ModelOptions {
-            method,
+            analysis: Analysis::explicit(method, Analysis::default_solver()),
             pd: Some(pd.clone()),
             threads: 1,
             ..ModelOptions::default()

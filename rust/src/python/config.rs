@@ -10,7 +10,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::errors::{to_pyerr, DeckError};
-use crate::coupling::{AdrMode, Method, ModelOptions, Observation, Scheme, Solver, StopAt};
+use crate::coupling::{
+    AdrMode, Analysis, Method, ModelOptions, Observation, Scheme, Solver, StopAt,
+};
 use crate::deck_keys::{
     choices_text, default_bool, default_f64, default_str, default_usize, MAX_ADR_ITERATIONS,
     MAX_THREADS,
@@ -468,12 +470,12 @@ impl ModelConfig {
                 "peridynamics: {adr_n} ADR iterations per step is above the limit of {MAX_ADR_ITERATIONS}"
             )));
         }
+        let analysis = Analysis::new(method, choice(config, "scheme")?, choice(config, "solver")?)
+            .map_err(to_pyerr)?;
         let options = ModelOptions {
-            method,
+            analysis,
             pd,
-            solver: choice(config, "solver")?,
             break_fraction: f64_or_default(config, "peridynamics.break_fraction")?,
-            scheme: choice(config, "scheme")?,
             level_steps: opt::<u64>(config, "record_every")?
                 .unwrap_or_else(|| default_usize("analysis.record_every") as u64),
             adr,

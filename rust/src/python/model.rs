@@ -402,10 +402,11 @@ impl PyModel {
     fn critical_time_step(&self) -> f64 {
         self.inner.critical_time_step()
     }
-    /// The substructure solver in use ("equilibrium" or "adr"; full PD's explicit scheme is ADR).
+    /// The substructure solver in use ("equilibrium" or "adr"; full PD's explicit scheme is
+    /// ADR; None for the fe method).
     #[getter]
-    fn solver(&self) -> &'static str {
-        self.inner.solver().name()
+    fn solver(&self) -> Option<&'static str> {
+        self.inner.solver().map(|s| s.name())
     }
     /// The scheme ("explicit" or "quasistatic").
     #[getter]

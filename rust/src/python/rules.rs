@@ -4,13 +4,21 @@
 use pyo3::prelude::*;
 
 use super::errors::to_pyerr;
-use crate::coupling::{control_refusal, effective_solver, scheme_refusal, Method, Scheme, Solver};
+use crate::coupling::{control_refusal, scheme_refusal, Analysis, Method, Scheme, Solver};
 
 fn parsed(method: &str, scheme: &str) -> PyResult<(Method, Scheme)> {
     Ok((
         Method::parse(method).map_err(to_pyerr)?,
         Scheme::parse(scheme).map_err(to_pyerr)?,
     ))
+}
+
+/// The analysis of the deck's names, or None where the scheme cannot run the method (fe in the
+/// quasi-static scheme, which `scheme_refusal_of` reports).
+fn analysis(method: &str, scheme: &str, solver: &str) -> PyResult<Option<Analysis>> {
+    let (m, s) = parsed(method, scheme)?;
+    let asked = Solver::parse(solver).map_err(to_pyerr)?;
+    Ok(Analysis::new(m, s, asked).ok())
 }
 
 /// The substructure solver that runs for `method` in `scheme` when `peridynamics.solver` is
@@ -21,9 +29,9 @@ pub fn effective_solver_of(
     scheme: &str,
     solver: &str,
 ) -> PyResult<Option<&'static str>> {
-    let (m, s) = parsed(method, scheme)?;
-    let asked = Solver::parse(solver).map_err(to_pyerr)?;
-    Ok(effective_solver(m, s, asked).map(|v| v.name()))
+    Ok(analysis(method, scheme, solver)?
+        .and_then(|a| a.solver())
+        .map(|v| v.name()))
 }
 
 /// Why `scheme` cannot run `method` (None if it can).
@@ -43,12 +51,11 @@ pub fn control_refusal_of(
     damping: Option<f64>,
     solver: &str,
 ) -> PyResult<Option<&'static str>> {
-    let (m, s) = parsed(method, scheme)?;
-    let asked = Solver::parse(solver).map_err(to_pyerr)?;
-    Ok(control_refusal(
-        m,
-        s,
-        damping,
-        effective_solver(m, s, asked),
-    ))
+    Ok(match analysis(method, scheme, solver)? {
+        Some(a) => a.control_refusal(damping),
+        None => {
+            let (m, s) = parsed(method, scheme)?;
+            control_refusal(m, s, damping, None)
+        }
+    })
 }

@@ -3,7 +3,7 @@
 
 #![allow(dead_code)] // each test crate uses a part
 
-use pdnsm::coupling::{AdrMode, Method, ModelOptions, Solver};
+use pdnsm::coupling::{AdrMode, Analysis, Method, ModelOptions, Solver};
 use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
@@ -78,7 +78,7 @@ pub fn middle_block() -> Vec<usize> {
 /// collar.
 pub fn options(method: Method, elastic: bool) -> ModelOptions {
     ModelOptions {
-        solver: Solver::Adr,
+        analysis: Analysis::explicit(method, Solver::Adr),
         ..options_with(method, elastic)
     }
 }
@@ -90,9 +90,17 @@ pub fn options_with(method: Method, elastic: bool) -> ModelOptions {
         pd.failure = Failure::CriticalStretch(1.0);
     }
     ModelOptions {
-        method,
+        analysis: Analysis::explicit(method, Analysis::default_solver()),
         pd: Some(pd),
         adr: AdrMode::Fixed(1),
         ..ModelOptions::default()
+    }
+}
+
+/// [`options_with`] in the quasi-static scheme (docs/physics.md §5.8).
+pub fn qs_options(method: Method, elastic: bool) -> ModelOptions {
+    ModelOptions {
+        analysis: Analysis::quasistatic(method).expect("a PD method"),
+        ..options_with(method, elastic)
     }
 }

@@ -143,7 +143,7 @@ impl Model {
         let mut subs: Vec<Substructure> = Vec::with_capacity(s.substructures.len());
         let mut replaced = vec![false; n_el];
         let current: Vec<Vec<usize>> = self.subs.iter().map(|x| x.elements().to_vec()).collect();
-        match self.options.method {
+        match self.options.analysis.method() {
             Method::Fe if !s.substructures.is_empty() => {
                 return Err(Error::InvalidInput(
                     "checkpoint: the state has PD substructures but the method is fe".into(),
@@ -155,7 +155,7 @@ impl Model {
                 {
                     return Err(Error::InvalidInput(format!(
                         "checkpoint: method {} has fixed PD regions, and the state's differ",
-                        self.options.method.name()
+                        self.options.analysis.method().name()
                     )));
                 }
             }
@@ -191,7 +191,7 @@ impl Model {
                 let mut sub = match current.iter().position(|c| *c == st.elements) {
                     Some(i) if reuse[i].is_some() => reuse[i].take().expect("checked"),
                     _ => {
-                        if self.options.method != Method::Nsm {
+                        if self.options.analysis.method() != Method::Nsm {
                             return Err(Error::InvalidInput(format!(
                                 "checkpoint: substructure {k} does not match the model"
                             )));
@@ -223,11 +223,12 @@ impl Model {
                 sub.body_mut().restore_state(&st.body)?;
                 sub.drop_region();
                 self.equip(&mut sub, Some(&st.equilibrium_log))?;
-                let fullpd_qs = self.options.method == Method::FullPd && self.is_quasistatic();
+                let fullpd_qs =
+                    self.options.analysis.method() == Method::FullPd && self.is_quasistatic();
                 if sub.region().is_none() && !fullpd_qs && !st.equilibrium_log.is_empty() {
                     return Err(Error::InvalidInput(format!(
                         "checkpoint: substructure {k} has an equilibrium log but the model's solver is {}",
-                        self.options.solver.name()
+                        self.options.analysis.solver().map_or("none", |s| s.name())
                     )));
                 }
                 for &e in sub.elements() {
@@ -246,14 +247,14 @@ impl Model {
             return Err(e);
         }
         self.subs = subs;
-        if self.options.method == Method::FullPd {
+        if self.options.analysis.method() == Method::FullPd {
             let log = s
                 .substructures
                 .first()
                 .map(|x| x.equilibrium_log.as_slice());
             self.equip_fullpd(log)?;
         }
-        if self.options.method == Method::Nsm {
+        if self.options.analysis.method() == Method::Nsm {
             self.replaced = replaced;
         }
         self.route_forces_to_particles()?;

@@ -64,19 +64,16 @@ impl Model {
     /// (PD-FEM's removed elements need the equilibrium solver) and one process.
     pub(super) fn check_feedback(&self) -> Result<()> {
         // PD-FEM's removed elements without an equilibrium region (ADR) have no static compliance.
-        let solver = if self.options.method == Method::PdFem
+        let solver = if self.options.analysis.method() == Method::PdFem
             && self.subs.iter().any(|s| s.region().is_none())
         {
             Solver::Adr
         } else {
             Solver::Equilibrium
         };
-        let refusal = super::options::control_refusal(
-            self.options.method,
-            self.options.scheme,
-            Some(self.alpha),
-            Some(solver),
-        );
+        let a = self.options.analysis;
+        let refusal =
+            super::options::control_refusal(a.method(), a.scheme(), Some(self.alpha), Some(solver));
         if let Some(why) = refusal {
             return Err(Error::Unsupported(format!("load.control: {why}")));
         }

@@ -295,7 +295,7 @@ impl Model {
     /// model it built from the same deck). The quasi-static scheme and full PD stay replicated:
     /// every rank computes everything (their steps are whole-model solves).
     pub fn distribute(&mut self, comm: Arc<dyn Collective>) {
-        if self.is_quasistatic() || self.options.method == super::Method::FullPd {
+        if self.is_quasistatic() || self.options.analysis.method() == super::Method::FullPd {
             return;
         }
         self.dist = Distribution::single();

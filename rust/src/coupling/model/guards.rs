@@ -124,7 +124,7 @@ impl Model {
     /// Energy guard: kinetic energy above [`ENERGY_GUARD_FACTOR`] × the external work means the
     /// integration creates energy (time step, ADR mass, loads); also catches non-finite values.
     pub(super) fn check_energy(&self, n: u64) -> Result<()> {
-        if self.options.method == Method::FullPd {
+        if self.options.analysis.method() == Method::FullPd {
             return Ok(());
         }
         let t = self.master.kinetic_energy();

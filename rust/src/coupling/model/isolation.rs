@@ -128,9 +128,9 @@ impl Model {
     /// bonds or, on restart, replaying `log`. Under ADR and in the verification mode nothing
     /// changes.
     pub(super) fn equip(&self, sub: &mut Substructure, log: Option<&[[usize; 2]]>) -> Result<()> {
-        let coupled = matches!(self.options.method, Method::Nsm | Method::PdFem);
+        let coupled = matches!(self.options.analysis.method(), Method::Nsm | Method::PdFem);
         if !coupled
-            || self.options.solver != Solver::Equilibrium
+            || self.options.analysis.solver() != Some(Solver::Equilibrium)
             || self.options.linear_substructures
         {
             return Ok(());
@@ -224,7 +224,7 @@ impl Model {
     /// that no linear element outside `elements` carries, as (node, deck load, the load's
     /// force on the node per unit magnitude).
     pub(super) fn loaded_nodes(&self, elements: &[usize]) -> Vec<(usize, usize, [f64; 2])> {
-        if !matches!(self.options.method, Method::Nsm | Method::PdFem) {
+        if !matches!(self.options.analysis.method(), Method::Nsm | Method::PdFem) {
             // Full PD spreads every load itself (`build_fullpd`).
             return Vec::new();
         }
@@ -257,7 +257,7 @@ impl Model {
         let mut on = vec![false; linear.len()];
         // The verification mode's substructures answer with the replaced elements' own linear
         // response: the master keeps its loads there.
-        if matches!(self.options.method, Method::Nsm | Method::PdFem)
+        if matches!(self.options.analysis.method(), Method::Nsm | Method::PdFem)
             && !self.options.linear_substructures
         {
             for l in self.master.loads().iter() {
@@ -299,7 +299,7 @@ impl Model {
     /// master has no DOF there). With `fullpd` every load and support acts on particles
     /// (`build_fullpd`).
     pub(super) fn check_loads_outside_regions(&self) -> Result<()> {
-        if matches!(self.options.method, Method::Fe | Method::FullPd) {
+        if matches!(self.options.analysis.method(), Method::Fe | Method::FullPd) {
             return Ok(());
         }
         let mesh = self.master.mesh();
@@ -311,7 +311,7 @@ impl Model {
             let Some(&n) = l.nodes.iter().find(|&&n| !has_linear[n]) else {
                 continue;
             };
-            if l.plate && self.options.method == Method::PdFem {
+            if l.plate && self.options.analysis.method() == Method::PdFem {
                 return Err(Error::Unsupported(format!(
                     "load[{k}].plate: the plate on master node {n} at {:?} lies inside a PD \
                      region of method pdfem, whose master has no DOF there to carry the \
@@ -345,10 +345,10 @@ impl Model {
     /// once no linear element carries it (docs/physics.md §5.11), and never back: a force is
     /// shared by them, a support or a prescribed displacement holds them.
     pub fn isolate(&mut self, elements: &[usize]) -> Result<usize> {
-        if self.options.method != Method::Nsm {
+        if self.options.analysis.method() != Method::Nsm {
             return Err(Error::Unsupported(format!(
                 "substructures can be created at run time only with method nsm (this model is {})",
-                self.options.method.name()
+                self.options.analysis.method().name()
             )));
         }
         let n_el = self.master.mesh().n_elements();

@@ -55,7 +55,8 @@ pub use limits::{
 };
 pub use observe::Observation;
 pub use options::{
-    control_refusal, effective_solver, scheme_refusal, Method, ModelOptions, Scheme, Solver, StopAt,
+    control_refusal, scheme_refusal, Analysis, Method, ModelOptions, Scheme, Solver, Stepping,
+    StopAt,
 };
 
 use events::linear_compliance;
@@ -116,12 +117,12 @@ impl Model {
             .collect();
         let sides = BoundarySides::of(mesh);
         let bb = mesh.bounding_box();
-        let layout = match (options.method, &options.pd) {
+        let layout = match (options.analysis.method(), &options.pd) {
             (Method::Fe, _) => None,
             (_, None) => {
                 return Err(Error::InvalidInput(format!(
                     "method {} needs [peridynamics] parameters",
-                    options.method.name()
+                    options.analysis.method().name()
                 )))
             }
             (_, Some(p)) => {
@@ -139,7 +140,9 @@ impl Model {
         let dt_critical_fe = master.critical_time_step();
         // The first frequency of the whole master, before PD-FEM removes its PD elements: the
         // explicit observation feedback's gain (docs/physics.md §5.10).
-        let omega1 = if master.is_observation_controlled() && options.scheme == Scheme::Explicit {
+        let omega1 = if master.is_observation_controlled()
+            && options.analysis.scheme() == Scheme::Explicit
+        {
             master.first_frequency()
         } else {
             0.0
@@ -182,7 +185,7 @@ impl Model {
             dist: distributed::Distribution::single(),
             feedback: None,
         };
-        match model.options.method {
+        match model.options.analysis.method() {
             Method::Fe => {
                 if substructures.iter().any(|s| !s.is_empty()) {
                     // The fe method ignores PD regions: it is the linear reference.
@@ -193,7 +196,7 @@ impl Model {
                 for g in groups {
                     model.add_substructure(g)?;
                 }
-                if model.options.method == Method::PdFem {
+                if model.options.analysis.method() == Method::PdFem {
                     let removed: Vec<usize> = (0..n_el).filter(|&e| model.replaced[e]).collect();
                     model.master.remove_elements(&removed);
                 }
@@ -222,29 +225,24 @@ impl Model {
     }
     /// The method.
     pub fn method(&self) -> Method {
-        self.options.method
+        self.options.analysis.method()
     }
     /// The substructure solver in use: equilibrium regions for NSM and PD-FEM with
     /// `solver = "equilibrium"`; ADR otherwise (full PD's explicit scheme is ADR whatever the
-    /// option says, docs/physics.md §5.7).
-    pub fn solver(&self) -> Solver {
+    /// option says, docs/physics.md §5.7); None for the fe method.
+    pub fn solver(&self) -> Option<Solver> {
         if self.subs.iter().any(|s| s.region().is_some()) {
-            return Solver::Equilibrium;
+            return Some(Solver::Equilibrium);
         }
         if !self.subs.is_empty() && !self.is_quasistatic() {
             // substructures without an equilibrium region (ADR, or the verification mode)
-            return Solver::Adr;
+            return Some(Solver::Adr);
         }
-        options::effective_solver(
-            self.options.method,
-            self.options.scheme,
-            self.options.solver,
-        )
-        .unwrap_or(self.options.solver)
+        self.options.analysis.solver()
     }
     /// The scheme in use.
     pub fn scheme(&self) -> super::Scheme {
-        self.options.scheme
+        self.options.analysis.scheme()
     }
     /// Residuals of every substructure's free-particle equations at its current displacements,
     /// the largest over the substructures: (linearised, full nonlinear), each relative to its

@@ -79,8 +79,8 @@ impl Model {
                 "the first load is controlled by an observation, but none is given".into(),
             ));
         };
-        let refusal =
-            super::options::control_refusal(self.options.method, self.options.scheme, None, None);
+        let a = self.options.analysis;
+        let refusal = super::options::control_refusal(a.method(), a.scheme(), None, None);
         if let Some(why) = refusal {
             return Err(Error::Unsupported(format!("load.control: {why}")));
         }

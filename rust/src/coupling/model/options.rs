@@ -130,23 +130,127 @@ impl Method {
     }
 }
 
-/// The substructure solver that runs for `method` in `scheme` when the deck asks for `solver`
-/// (docs/physics.md §5.7, §5.8): the quasi-static scheme is always at equilibrium, full PD's
-/// explicit scheme always ADR (it has no master to condense to), NSM and PD-FEM's explicit
-/// scheme what was asked; None without PD. The one owner of the rule: the deck reads it
-/// (`_core.effective_solver`, a warning when it overrides the key) and so does
-/// [`Model::solver`](super::Model::solver).
-pub fn effective_solver(method: Method, scheme: Scheme, solver: Solver) -> Option<Solver> {
-    match (method, scheme) {
-        (Method::Fe, _) => None,
-        (_, Scheme::Quasistatic) => Some(Solver::Equilibrium),
-        (Method::FullPd, Scheme::Explicit) => Some(Solver::Adr),
-        _ => Some(solver),
+/// How NSM and PD-FEM advance: explicitly, each substructure answering a master step with the
+/// solver asked for, or quasi-static, every substructure at equilibrium (docs/physics.md §5.7,
+/// §5.8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stepping {
+    /// The explicit scheme with the substructures' solver.
+    Explicit(Solver),
+    /// The quasi-static scheme: at equilibrium (the only solver that has a static state).
+    Quasistatic,
+}
+
+/// The method with its scheme and the solver its PD runs: one variant per method, carrying what
+/// that method can be asked for (docs/physics.md §5.7, §5.8). The one owner of which
+/// combinations exist: the fe master alone has no quasi-static scheme (it is linear, its static
+/// solution needs no scheme), full PD's explicit scheme is ADR (it has no master to condense
+/// to), and the quasi-static scheme is always at equilibrium; what the deck asks beyond that
+/// is overridden ([`Analysis::new`], which the deck reads through `_core.effective_solver_of`
+/// to warn) or refused ([`Analysis::new`]'s error, `_core.scheme_refusal_of`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Analysis {
+    /// The linear master alone, explicit.
+    Fe,
+    /// PD-NSM: elastic master + force corrector F~ = K_s D_s − R_s.
+    Nsm(Stepping),
+    /// Conventional PD-FE coupling: the PD region removed from the FE model, no K_s term (§6).
+    PdFem(Stepping),
+    /// One PD body over the whole domain: explicit (ADR) or quasi-static (at equilibrium).
+    FullPd(Scheme),
+}
+
+impl Analysis {
+    /// The analysis a deck's `analysis.method`, `analysis.scheme` and `peridynamics.solver`
+    /// ask for: the solver is overridden where the method and scheme allow only one (see
+    /// [`Analysis`]); `Err(InvalidInput)` naming `analysis.scheme` for fe in the quasi-static
+    /// scheme ([`scheme_refusal`]).
+    pub fn new(method: Method, scheme: Scheme, solver: Solver) -> Result<Analysis> {
+        if let Some(why) = scheme_refusal(method, scheme) {
+            return Err(Error::InvalidInput(format!("analysis.scheme = {why}")));
+        }
+        let stepping = match scheme {
+            Scheme::Explicit => Stepping::Explicit(solver),
+            Scheme::Quasistatic => Stepping::Quasistatic,
+        };
+        Ok(match method {
+            Method::Fe => Analysis::Fe,
+            Method::Nsm => Analysis::Nsm(stepping),
+            Method::PdFem => Analysis::PdFem(stepping),
+            Method::FullPd => Analysis::FullPd(scheme),
+        })
+    }
+
+    /// The default solver of the deck-key table (`peridynamics.solver`).
+    pub fn default_solver() -> Solver {
+        Solver::parse(deck_keys::default_str("peridynamics.solver"))
+            .expect("the table's default solver parses")
+    }
+
+    /// NSM or PD-FEM in the explicit scheme with `solver`, full PD or fe in the explicit scheme
+    /// (a shorthand of [`Analysis::new`], which cannot fail in the explicit scheme).
+    pub fn explicit(method: Method, solver: Solver) -> Analysis {
+        Analysis::new(method, Scheme::Explicit, solver)
+            .expect("every method has the explicit scheme")
+    }
+
+    /// `method` in the quasi-static scheme; `Err(InvalidInput)` for fe ([`scheme_refusal`]).
+    pub fn quasistatic(method: Method) -> Result<Analysis> {
+        // the solver is overridden (equilibrium) in the quasi-static scheme
+        Analysis::new(method, Scheme::Quasistatic, Solver::Equilibrium)
+    }
+
+    /// The method.
+    pub fn method(&self) -> Method {
+        match self {
+            Analysis::Fe => Method::Fe,
+            Analysis::Nsm(_) => Method::Nsm,
+            Analysis::PdFem(_) => Method::PdFem,
+            Analysis::FullPd(_) => Method::FullPd,
+        }
+    }
+
+    /// The scheme.
+    pub fn scheme(&self) -> Scheme {
+        match self {
+            Analysis::Fe => Scheme::Explicit,
+            Analysis::Nsm(s) | Analysis::PdFem(s) => match s {
+                Stepping::Explicit(_) => Scheme::Explicit,
+                Stepping::Quasistatic => Scheme::Quasistatic,
+            },
+            Analysis::FullPd(s) => *s,
+        }
+    }
+
+    /// The substructure solver that runs (docs/physics.md §5.7, §5.8): what was asked for NSM
+    /// and PD-FEM in the explicit scheme, equilibrium in the quasi-static scheme, ADR for full
+    /// PD's explicit scheme; None without PD.
+    pub fn solver(&self) -> Option<Solver> {
+        match self {
+            Analysis::Fe => None,
+            Analysis::Nsm(Stepping::Explicit(s)) | Analysis::PdFem(Stepping::Explicit(s)) => {
+                Some(*s)
+            }
+            Analysis::FullPd(Scheme::Explicit) => Some(Solver::Adr),
+            _ => Some(Solver::Equilibrium),
+        }
+    }
+
+    /// Whether this is the quasi-static scheme.
+    pub fn is_quasistatic(&self) -> bool {
+        self.scheme() == Scheme::Quasistatic
+    }
+
+    /// Why the first load cannot be controlled by an observation in this analysis with
+    /// `damping` (None: not yet known), or None ([`control_refusal`]).
+    pub fn control_refusal(&self, damping: Option<f64>) -> Option<&'static str> {
+        control_refusal(self.method(), self.scheme(), damping, self.solver())
     }
 }
 
-/// Why `scheme` cannot run `method`, or None: the quasi-static scheme needs a PD method. The one
-/// owner of the rule (the deck's `analysis.scheme` check reads it, `_core.scheme_refusal`).
+/// Why `scheme` cannot run `method`, or None: the quasi-static scheme needs a PD method. The
+/// rule [`Analysis::new`] applies (the deck's `analysis.scheme` check reads it,
+/// `_core.scheme_refusal_of`).
 pub fn scheme_refusal(method: Method, scheme: Scheme) -> Option<&'static str> {
     (scheme == Scheme::Quasistatic && method == Method::Fe).then_some(
         "\"quasistatic\" needs a PD method (nsm, pdfem or fullpd): the fe master alone is \
@@ -156,11 +260,12 @@ pub fn scheme_refusal(method: Method, scheme: Scheme) -> Option<&'static str> {
 
 /// Why the first load cannot be controlled by an observation with `method` in `scheme`, or None
 /// (docs/physics.md §5.10): fe only in the explicit scheme, full PD only in the quasi-static
-/// scheme (its explicit step has no master to feed back on), and the explicit feedback needs damping > 0 (`damping`, when known:
-/// an integral law on an undamped structure has no stable gain) and, with PD-FEM, the
-/// equilibrium solver (its gain needs the PD region's static compliance; `solver` the one that
-/// runs). The one owner of the rules: the deck's `load[0].control` check reads them
-/// (`_core.control_refusal`), and so does the model when it is built.
+/// scheme (its explicit step has no master to feed back on), and the explicit feedback needs
+/// damping > 0 (`damping`, when known: an integral law on an undamped structure has no stable
+/// gain) and, with PD-FEM, the equilibrium solver (its gain needs the PD region's static
+/// compliance; `solver` the one that runs). The one owner of the rules: the deck's
+/// `load[0].control` check reads them (`_core.control_refusal_of`), and so does the model when
+/// it is built ([`Analysis::control_refusal`]).
 pub fn control_refusal(
     method: Method,
     scheme: Scheme,
@@ -201,14 +306,10 @@ pub fn control_refusal(
 /// Options of a coupled model.
 #[derive(Debug, Clone)]
 pub struct ModelOptions {
-    /// Method.
-    pub method: Method,
+    /// The method, its scheme and its substructures' solver.
+    pub analysis: Analysis,
     /// PD parameters (required unless `Fe`).
     pub pd: Option<PdParams>,
-    /// The substructure solver.
-    pub solver: Solver,
-    /// Explicit or quasi-static.
-    pub scheme: Scheme,
     /// Quasi-static scheme: master steps per load level (the deck's `record_every`).
     pub level_steps: u64,
     /// Equilibrium solver: per re-solve only bonds within this fraction of the largest s/s0 break.
@@ -246,12 +347,9 @@ pub struct ModelOptions {
 impl Default for ModelOptions {
     fn default() -> Self {
         ModelOptions {
-            method: Method::Fe,
+            analysis: Analysis::Fe,
             pd: None,
-            solver: Solver::parse(deck_keys::default_str("peridynamics.solver"))
-                .expect("the table's default solver parses"),
             break_fraction: deck_keys::default_f64("peridynamics.break_fraction"),
-            scheme: Scheme::Explicit,
             level_steps: deck_keys::default_usize("analysis.record_every") as u64,
             adr: AdrMode::Fixed(deck_keys::default_usize("peridynamics.adr_iterations")),
             precracks: Vec::new(),
@@ -292,9 +390,6 @@ impl ModelOptions {
             "break_fraction",
             self.break_fraction,
         )?;
-        if let Some(why) = scheme_refusal(self.method, self.scheme) {
-            return Err(Error::InvalidInput(format!("analysis.scheme = {why}")));
-        }
         if self.level_steps == 0 {
             return Err(Error::InvalidInput(
                 "the quasi-static scheme needs at least one master step per level (record_every)"
@@ -344,17 +439,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_effective_solver_is_equilibrium_when_quasistatic_and_adr_for_explicit_full_pd() {
+    fn the_analysis_runs_equilibrium_when_quasistatic_adr_for_explicit_full_pd_and_refuses_quasistatic_fe(
+    ) {
         use Method::*;
         use Scheme::*;
         use Solver::*;
+        let solver = |m, sc, s| Analysis::new(m, sc, s).map(|a| a.solver());
         for s in [Equilibrium, Adr] {
-            assert_eq!(effective_solver(Fe, Explicit, s), None);
-            assert_eq!(effective_solver(Nsm, Quasistatic, s), Some(Equilibrium));
-            assert_eq!(effective_solver(FullPd, Quasistatic, s), Some(Equilibrium));
-            assert_eq!(effective_solver(FullPd, Explicit, s), Some(Adr));
-            assert_eq!(effective_solver(Nsm, Explicit, s), Some(s));
-            assert_eq!(effective_solver(PdFem, Explicit, s), Some(s));
+            assert_eq!(solver(Fe, Explicit, s).unwrap(), None);
+            assert_eq!(solver(Nsm, Quasistatic, s).unwrap(), Some(Equilibrium));
+            assert_eq!(solver(FullPd, Quasistatic, s).unwrap(), Some(Equilibrium));
+            assert_eq!(solver(FullPd, Explicit, s).unwrap(), Some(Adr));
+            assert_eq!(solver(Nsm, Explicit, s).unwrap(), Some(s));
+            assert_eq!(solver(PdFem, Explicit, s).unwrap(), Some(s));
+            // the deck's names come back from the analysis they build
+            for m in [Fe, Nsm, PdFem, FullPd] {
+                for sc in [Explicit, Quasistatic] {
+                    if let Ok(a) = Analysis::new(m, sc, s) {
+                        assert_eq!((a.method(), a.scheme()), (m, sc));
+                    }
+                }
+            }
+        }
+        match Analysis::new(Fe, Quasistatic, Equilibrium) {
+            Err(Error::InvalidInput(m)) => assert!(m.starts_with("analysis.scheme = ")),
+            r => panic!("fe in the quasi-static scheme must be refused, got {r:?}"),
         }
         assert!(scheme_refusal(Fe, Quasistatic).is_some());
         assert!(

@@ -29,7 +29,7 @@ impl Model {
             } else {
                 self.add_collar_stiffness(s, x, y);
             }
-            if self.options.method == Method::Nsm {
+            if self.options.analysis.method() == Method::Nsm {
                 for &e in s.elements() {
                     let ke = self.master.element_stiffness(e);
                     let dofs = self.master.dofs_of(e);
@@ -63,7 +63,7 @@ impl Model {
     /// Recompute the coupled critical step and the step in use (at creation and growth).
     pub(super) fn update_time_step(&mut self) -> Result<()> {
         self.balance_parallelism();
-        self.dt_critical = match self.options.method {
+        self.dt_critical = match self.options.analysis.method() {
             Method::Fe | Method::FullPd => self.dt_critical_fe,
             Method::Nsm | Method::PdFem => {
                 let extra = |x: &[f64], y: &mut [f64]| self.add_coupling_stiffness(x, y);
@@ -83,11 +83,11 @@ impl Model {
             Some(dt) if !(dt > 0.0 && dt.is_finite()) => Err(Error::InvalidInput(format!(
                 "time_step must be a positive number, got {dt}"
             ))),
-            Some(dt) if dt > self.dt_critical && self.options.method != Method::FullPd => {
+            Some(dt) if dt > self.dt_critical && self.options.analysis.method() != Method::FullPd => {
                 Err(Error::TimeStep {
                     given: dt,
                     critical: self.dt_critical,
-                    what: match self.options.method {
+                    what: match self.options.analysis.method() {
                         Method::Fe => "the master model".into(),
                         _ => "the coupled model: the PD collar stiffens the auxiliary nodes, docs/physics.md §5.6".into(),
                     },

@@ -51,7 +51,7 @@ impl Model {
         self.feedback_step(n)?;
         self.master.external_force(n, &mut self.fext);
         self.set_particle_loads(n)?;
-        let newly = if self.options.method == Method::FullPd {
+        let newly = if self.options.analysis.method() == Method::FullPd {
             self.step_fullpd(n)?
         } else {
             self.step_master(n)?
@@ -98,7 +98,7 @@ impl Model {
     /// K_s D_s for NSM, without for PD-FEM). In the verification mode (`linear_substructures`) it
     /// answers with its own linear response instead.
     fn substructure_phase(&mut self) {
-        let with_ks = self.options.method == Method::Nsm;
+        let with_ks = self.options.analysis.method() == Method::Nsm;
         let adr: AdrMode = self.options.adr;
         let bf = self.options.break_fraction;
         let linear = self.options.linear_substructures;

@@ -188,7 +188,7 @@ impl Model {
         &mut self,
         log: Option<&[[usize; 2]]>,
     ) -> Result<()> {
-        if !self.is_quasistatic() || self.options.method != Method::FullPd {
+        if !self.is_quasistatic() || self.options.analysis.method() != Method::FullPd {
             return Ok(());
         }
         let m = self.master.n_loads();

@@ -79,7 +79,7 @@ fn came_apart(sub: &crate::coupling::Substructure, crack_damage: f64) -> LevelEn
 impl Model {
     /// Whether the model runs the quasi-static scheme.
     pub fn is_quasistatic(&self) -> bool {
-        self.options.scheme == super::Scheme::Quasistatic
+        self.options.analysis.is_quasistatic()
     }
 
     /// Advance by `n` master steps in load levels (module docs); stop at `stop`. Returns the
@@ -151,7 +151,7 @@ impl Model {
         let n = to - 1;
         self.master.external_force(n, &mut self.fext);
         self.set_particle_loads(n)?;
-        let mut level = if self.options.method == Method::FullPd {
+        let mut level = if self.options.analysis.method() == Method::FullPd {
             self.fullpd_level(n)?
         } else {
             self.master_level(n, before)
