@@ -143,6 +143,18 @@ def test_quasistatic_fe_and_bad_solver_keys_are_refused_naming_the_key(tmp_path:
         p = cli("validate", deck)
         assert p.returncode == 2, (key, p.stdout, p.stderr)
         assert key in p.stderr and "Traceback" not in p.stderr, (key, p.stderr)
+    # the bond factor's refusal is the core's one text (options.rs bond_factor_refusal): in the
+    # quasi-static scheme it names the scheme, which overrides any solver; without the energy
+    # correction the factor is unused and accepted
+    deck.write_text(deck_text(extra_pd='bond_factor = "paper"', extra_analysis='scheme = "quasistatic"', tail=COLUMN1))
+    p = cli("validate", deck)
+    assert p.returncode == 2 and "quasi-static scheme cannot use it" in p.stderr, p.stderr
+    assert 'solver = "adr"' not in p.stderr, p.stderr
+    deck.write_text(deck_text(extra_pd='bond_factor = "paper"\nsolver = "adr"', tail=COLUMN1))
+    assert cli("validate", deck).returncode == 0
+    deck.write_text(deck_text(extra_pd='bond_factor = "paper"\nsurface_correction = "none"', tail=COLUMN1))
+    p = cli("validate", deck)
+    assert p.returncode == 0, p.stderr
     # an adr_* key under the equilibrium solver is a warning, not an error
     deck.write_text(deck_text(extra_pd="adr_iterations = 3", tail=COLUMN1))
     p = cli("validate", deck)

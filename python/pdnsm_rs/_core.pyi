@@ -139,6 +139,12 @@ def effective_solver_of(method: str, scheme: str, solver: str) -> Optional[str]:
     for ``fe``."""
 def scheme_refusal_of(method: str, scheme: str) -> Optional[str]:
     """Why ``scheme`` cannot run ``method`` (the quasi-static scheme needs a PD method), or None."""
+def bond_factor_refusal_of(method: str, scheme: str, solver: str, bond_factor: str) -> Optional[str]:
+    """Why ``peridynamics.bond_factor`` cannot be ``bond_factor`` for ``method`` in ``scheme`` with
+    ``solver`` as asked (the paper-literal factor has no symmetric linearisation, so no solver at
+    equilibrium can use it), or None."""
+    ...
+
 def control_refusal_of(method: str, scheme: str, damping: Optional[float], solver: str) -> Optional[str]:
     """Why the first load cannot be controlled by an observation with ``method`` in ``scheme``
     (``damping`` None for the default; ``solver`` as asked), or None."""

@@ -384,15 +384,12 @@ def _check_pd(chk: Checks, pd: Peridynamics) -> None:
             )
     scheme = "quasistatic" if quasistatic else "explicit"
     if (
-        pd.bond_factor == "paper"
-        and method is not None
-        and _core.effective_solver_of(method, scheme, pd.solver) == "equilibrium"
+        method is not None
+        and pd.bond_factor is not None
+        and pd.surface_correction != "none"  # the factor is the energy correction's
+        and (why := _core.bond_factor_refusal_of(method, scheme, pd.solver, pd.bond_factor))
     ):
-        chk.add(
-            "peridynamics.bond_factor",
-            '"paper" has no symmetric linearisation, so the equilibrium solver cannot use it: '
-            'use bond_factor = "mo14", or solver = "adr"',
-        )
+        chk.add("peridynamics.bond_factor", why)
     if d.get("adr_tolerance") is not None and pd.adr_max_iterations < pd.adr_iterations:
         chk.add(
             "peridynamics.adr_max_iterations",

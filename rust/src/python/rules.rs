@@ -4,7 +4,9 @@
 use pyo3::prelude::*;
 
 use super::errors::to_pyerr;
+use crate::coupling::model::bond_factor_refusal;
 use crate::coupling::{control_refusal, scheme_refusal, Analysis, Method, Scheme, Solver};
+use crate::pd::BondFactor;
 
 fn parsed(method: &str, scheme: &str) -> PyResult<(Method, Scheme)> {
     Ok((
@@ -39,6 +41,19 @@ pub fn effective_solver_of(
 pub fn scheme_refusal_of(method: &str, scheme: &str) -> PyResult<Option<&'static str>> {
     let (m, s) = parsed(method, scheme)?;
     Ok(scheme_refusal(m, s))
+}
+
+/// Why `peridynamics.bond_factor` cannot be `bond_factor` for `method` in `scheme` with the
+/// solver asked for (None if it can; the text follows the key's name).
+#[pyfunction]
+pub fn bond_factor_refusal_of(
+    method: &str,
+    scheme: &str,
+    solver: &str,
+    bond_factor: &str,
+) -> PyResult<Option<&'static str>> {
+    let factor = <BondFactor as super::config::DeckChoice>::from_deck(bond_factor)?;
+    Ok(analysis(method, scheme, solver)?.and_then(|a| bond_factor_refusal(a, factor)))
 }
 
 /// Why the first load cannot be controlled by an observation with `method` in `scheme`, with

@@ -136,11 +136,9 @@ impl Model {
             return Ok(());
         }
         sub.make_equilibrium(log).map_err(|e| match e {
-            Error::NoSymmetricLinearisation(_) => Error::NoSymmetricLinearisation(
-                "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
-                 equilibrium solver cannot use it: use bond_factor = \"mo14\" or solver = \"adr\""
-                    .into(),
-            ),
+            Error::NoSymmetricLinearisation(_) => {
+                super::options::bond_factor_error(self.options.analysis)
+            }
             e => e,
         })
     }

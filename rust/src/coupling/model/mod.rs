@@ -55,8 +55,8 @@ pub use limits::{
 };
 pub use observe::Observation;
 pub use options::{
-    control_refusal, scheme_refusal, Analysis, Method, ModelOptions, Scheme, Solver, Stepping,
-    StopAt,
+    bond_factor_error, bond_factor_refusal, control_refusal, scheme_refusal, Analysis, Method,
+    ModelOptions, Scheme, Solver, Stepping, StopAt,
 };
 
 use events::linear_compliance;

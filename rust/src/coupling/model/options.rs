@@ -3,7 +3,7 @@
 
 use crate::coupling::substructure::AdrMode;
 use crate::deck_keys;
-use crate::pd::{PdParams, Precrack};
+use crate::pd::{BondFactor, PdParams, Precrack, SurfaceCorrection};
 use crate::{Error, Result};
 
 /// The analysis method (deck `analysis.method`, docs/design.md §2).
@@ -248,6 +248,34 @@ impl Analysis {
     }
 }
 
+/// Why the surface correction's bond factor `combination` cannot run in `analysis`, or None
+/// (docs/physics.md §2.2, §5.7): the paper-literal factor (`peridynamics.bond_factor =
+/// "paper"`) gives a bond two different factors, one per end, so the bond forces have no
+/// symmetric linearisation and no solver at equilibrium can use it; ADR can. The text follows
+/// the key's name. The one owner of the rule: [`ModelOptions::validate`], the deck
+/// (`_core.bond_factor_refusal_of`) and the errors of a region that meets the factor
+/// ([`bond_factor_error`]) all read it.
+pub fn bond_factor_refusal(analysis: Analysis, combination: BondFactor) -> Option<&'static str> {
+    if combination != BondFactor::PaperLiteral || analysis.solver() != Some(Solver::Equilibrium) {
+        return None;
+    }
+    Some(if analysis.is_quasistatic() {
+        "\"paper\" has no symmetric linearisation, so the quasi-static scheme cannot use it: use \
+         bond_factor = \"mo14\""
+    } else {
+        "\"paper\" has no symmetric linearisation, so the equilibrium solver cannot use it: use \
+         bond_factor = \"mo14\", or solver = \"adr\""
+    })
+}
+
+/// The error of [`bond_factor_refusal`] in `analysis`, naming the deck key, for the
+/// [`Error::NoSymmetricLinearisation`] of a region built with the paper-literal factor.
+pub fn bond_factor_error(analysis: Analysis) -> Error {
+    let why = bond_factor_refusal(analysis, BondFactor::PaperLiteral)
+        .unwrap_or("\"paper\" has no symmetric linearisation");
+    Error::NoSymmetricLinearisation(format!("peridynamics.bond_factor = {why}"))
+}
+
 /// Why `scheme` cannot run `method`, or None: the quasi-static scheme needs a PD method. The
 /// rule [`Analysis::new`] applies (the deck's `analysis.scheme` check reads it,
 /// `_core.scheme_refusal_of`).
@@ -390,6 +418,13 @@ impl ModelOptions {
             "break_fraction",
             self.break_fraction,
         )?;
+        if let Some(SurfaceCorrection::Energy { combination, .. }) =
+            self.pd.as_ref().map(|p| p.surface_correction)
+        {
+            if bond_factor_refusal(self.analysis, combination).is_some() {
+                return Err(bond_factor_error(self.analysis));
+            }
+        }
         if self.level_steps == 0 {
             return Err(Error::InvalidInput(
                 "the quasi-static scheme needs at least one master step per level (record_every)"
@@ -482,6 +517,44 @@ mod tests {
             .unwrap()
             .contains("pdfem"));
         assert!(control_refusal(PdFem, Explicit, None, Some(Equilibrium)).is_none());
+    }
+
+    #[test]
+    fn the_paper_bond_factor_is_refused_wherever_a_solver_at_equilibrium_runs() {
+        use Method::*;
+        use Solver::*;
+        let paper = BondFactor::PaperLiteral;
+        let eq = Analysis::explicit(Nsm, Equilibrium);
+        assert!(bond_factor_refusal(eq, paper)
+            .unwrap()
+            .contains("solver = \"adr\""));
+        let qs = Analysis::quasistatic(PdFem).unwrap();
+        assert!(bond_factor_refusal(qs, paper)
+            .unwrap()
+            .contains("quasi-static scheme"));
+        for ok in [
+            Analysis::explicit(Nsm, Adr),
+            Analysis::explicit(FullPd, Equilibrium),
+        ] {
+            assert_eq!(bond_factor_refusal(ok, paper), None, "{ok:?}");
+        }
+        assert_eq!(bond_factor_refusal(eq, BondFactor::Mo14), None);
+        let mut pd = PdParams::paper();
+        pd.surface_correction = SurfaceCorrection::Energy {
+            reference: crate::pd::SurfaceReference::BulkPd,
+            combination: paper,
+        };
+        let o = ModelOptions {
+            analysis: eq,
+            pd: Some(pd),
+            ..ModelOptions::default()
+        };
+        match o.validate() {
+            Err(Error::NoSymmetricLinearisation(m)) => {
+                assert!(m.starts_with("peridynamics.bond_factor = \"paper\""), "{m}")
+            }
+            r => panic!("expected the bond factor's refusal, got {r:?}"),
+        }
     }
 
     fn refused(o: ModelOptions) -> String {

@@ -216,11 +216,9 @@ impl Model {
         };
         let region = CondensedRegion::new(sub.body_mut(), columns, log.unwrap_or(&[])).map_err(
             |e| match e {
-                Error::NoSymmetricLinearisation(_) => Error::NoSymmetricLinearisation(
-                    "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
-                     quasi-static scheme cannot use it: use bond_factor = \"mo14\""
-                        .into(),
-                ),
+                Error::NoSymmetricLinearisation(_) => {
+                    crate::coupling::model::options::bond_factor_error(self.options.analysis)
+                }
                 e => e,
             },
         )?;
