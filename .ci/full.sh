@@ -13,7 +13,7 @@ echo "== cargo test: the full tier (--ignored, measurements skipped)"
 cargo test --workspace --profile ci -- --ignored --skip measure_
 echo "== pytest: the full tier (-m full)"
 set +e
-"$VENV/bin/python" -m pytest -q -p no:cacheprovider -m full --durations=25 "$@"
+"$VENV/bin/python" -m pytest -q -p no:cacheprovider -n 2 --dist loadfile -m full --durations=25 "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then echo "pytest: no tests collected"; rc=0; fi
