@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+DYNAMIC_PEAK_RATIO: float
 
 class PdnsmError(Exception): ...
 class DeckError(PdnsmError): ...
@@ -65,6 +66,8 @@ class Model:
         substructures (list of dicts: elements, u, v, f, f_prev, started, damping, broken, precut)."""
     def restore(self, state: dict[str, Any]) -> None:
         """Restore a ``state()`` into a model built from the same deck (DeckError if it does not fit)."""
+    @property
+    def peak_kinetic_energy_ratio(self) -> Optional[float]: ...
     @property
     def kinetic_energy(self) -> float: ...
     @property

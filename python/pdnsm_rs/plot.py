@@ -98,9 +98,12 @@ def plot_load_displacement(
     else:
         ax.text(0.5, 0.5, "no records", transform=ax.transAxes, ha="center", va="center")
     controlled = summary.get("control") == "displacement"
+    peak = summary.get("peak") or {}
+    # a dynamic peak (docs/physics.md §5.12) is marked as such: it is not the structure's
+    peak_label = "dynamic peak (not at equilibrium)" if peak.get("dynamic") else "peak"
     marks = [
         ("elastic_limit_load", "elastic limit", "tab:blue", "o"),
-        ("ultimate_load", "peak" if controlled else "ultimate (through crack)", "tab:red", "s"),
+        ("ultimate_load", peak_label if controlled else "ultimate (through crack)", "tab:red", "s"),
         ("collapse_load", "collapse", "tab:purple", "^"),
     ]
     for key, label, color, marker in marks:

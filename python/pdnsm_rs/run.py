@@ -64,7 +64,7 @@ from pdnsm_rs.output import ResultWriter, write_summary
 from pdnsm_rs.policy import MasterState, policy_from_deck
 from pdnsm_rs.progress import progress_bar, show_steps
 from pdnsm_rs.signals import RunInterrupted, SignalGuard
-from pdnsm_rs.summary import run_summary
+from pdnsm_rs.summary import dynamic_peak_warning, run_summary
 
 __all__ = ["Result", "RunInterrupted", "RunLoop", "check_output_dir", "run"]
 
@@ -545,6 +545,8 @@ class RunLoop:
             return s
 
         summary = summary_now()
+        if (why := dynamic_peak_warning(summary)) is not None:
+            print(f"pdnsm: warning: {why}", file=sys.stderr)
         if unstable:
             final_state = None  # the writer falls back to the last record
         else:

@@ -18,7 +18,7 @@ from typing import Any, Optional
 from pdnsm_rs import _core
 from pdnsm_rs.errors import InstabilityError
 
-__all__ = ["Failure", "brief", "event_load", "format_quantity", "instability_step", "peak_summary", "run_summary"]
+__all__ = ["Failure", "brief", "dynamic_peak_warning", "event_load", "format_quantity", "instability_step", "peak_summary", "run_summary"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,10 @@ def peak_summary(model, peak: Any, history: dict[str, Any], names: list[str]) ->
         "record_step": None,
         "observations": {},
     }
+    # how dynamic the state was at the peak's step (explicit scheme; docs/physics.md §5.12)
+    ratio = model.peak_kinetic_energy_ratio
+    out["kinetic_energy_ratio"] = ratio
+    out["dynamic"] = None if ratio is None else bool(ratio > _core.DYNAMIC_PEAK_RATIO)
     steps = history.get("step")
     if steps is not None and len(steps):
         k = int(abs(steps.astype("int64") - (step + 1)).argmin())
@@ -187,6 +191,21 @@ def format_quantity(key: str, value: Any) -> str:
     unit = next((u for end, u in _UNITS if key.endswith(end)), "")
     text = f"{value:.6g}" if isinstance(value, float) else str(value)
     return f"{text} {unit}" if unit else text
+
+
+def dynamic_peak_warning(summary: dict[str, Any]) -> Optional[str]:
+    """The warning of a run whose peak is dynamic (docs/physics.md §5.12): the master's kinetic
+    energy at the peak's step above ``_core.DYNAMIC_PEAK_RATIO`` of the loads' work, so that the
+    peak is the spike of a running crack, not the structure's; None otherwise."""
+    peak = summary.get("peak")
+    if not peak or not peak.get("dynamic"):
+        return None
+    return (
+        f"the peak ({format_quantity('peak_load', peak['load'])} at step {peak['step']}) is dynamic: the "
+        f"master's kinetic energy there is {peak['kinetic_energy_ratio']:.1%} of the loads' work "
+        f"(above {_core.DYNAMIC_PEAK_RATIO:.0%}), so it is not the structure's peak; "
+        'analysis.scheme = "quasistatic" gives the equilibrium one'
+    )
 
 
 def brief(summary: dict[str, Any], keys: tuple[str, ...]) -> str:

@@ -31,6 +31,10 @@ mod state;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add(
+        "DYNAMIC_PEAK_RATIO",
+        crate::coupling::model::DYNAMIC_PEAK_RATIO,
+    )?;
     errors::register(m)?;
     m.add_class::<model::PyModel>()?;
     m.add_function(wrap_pyfunction!(bench::bond_throughput, m)?)?;

@@ -365,6 +365,13 @@ impl PyModel {
         py.detach(|| model.restore(&s)).map_err(to_pyerr)
     }
 
+    /// The master's kinetic energy over the loads' work at the peak's step (explicit scheme under
+    /// displacement or observation control; None otherwise), docs/physics.md §5.12.
+    #[getter]
+    fn peak_kinetic_energy_ratio(&self) -> Option<f64> {
+        self.inner.peak_kinetic_energy_ratio()
+    }
+
     /// Kinetic energy of the master (J).
     #[getter]
     fn kinetic_energy(&self) -> f64 {

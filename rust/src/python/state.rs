@@ -44,6 +44,10 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
     d.set_item("crack_check_pending", s.crack_check_pending)?;
     d.set_item("events", events_dict(py, &s.events)?)?;
     d.set_item("level_start", level_start_list(s.events.level_start))?;
+    d.set_item(
+        "peak_kinetic_energy_ratio",
+        s.events.peak_kinetic_energy_ratio,
+    )?;
     d.set_item("reactions", s.reactions.clone())?;
     d.set_item("controlled_force", s.controlled_force)?;
     d.set_item("control_compliance", s.control_compliance)?;
@@ -94,6 +98,13 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
         if let Some(v) = evd.get_item(name)? {
             *slot = event_from(&v, name)?;
         }
+    }
+    // Absent in checkpoints written before it was kept (a run's restart then reports no ratio
+    // until its peak moves again), and None where it has no value.
+    if let Some(v) = state.get_item("peak_kinetic_energy_ratio")? {
+        events.peak_kinetic_energy_ratio = v
+            .extract::<Option<f64>>()
+            .map_err(|e| state_err("peak_kinetic_energy_ratio", e))?;
     }
     // Absent in checkpoints of the versions without a level solved again: nothing to restore.
     if let Some(v) = state.get_item("level_start")? {

@@ -31,7 +31,21 @@ impl Model {
             .is_none_or(|p| ev.load.abs() > p.load.abs())
         {
             self.events.peak = Some(ev);
+            self.events.peak_kinetic_energy_ratio = self.kinetic_energy_ratio();
         }
+    }
+
+    /// How dynamic the present state is (docs/physics.md §5.12): the master's kinetic energy
+    /// (its physical masses; the loader's prescribed DOFs left out) over the work of the loads
+    /// so far. PD at equilibrium has no mass and ADR's masses are fictitious, so neither counts;
+    /// None in the quasi-static scheme (a static state), for full PD (whose only masses are
+    /// ADR's) and before the loads have done work.
+    fn kinetic_energy_ratio(&self) -> Option<f64> {
+        if self.is_quasistatic() || self.options.analysis.method() == super::Method::FullPd {
+            return None;
+        }
+        let w = self.external_work;
+        (w > 0.0).then(|| self.master.kinetic_energy() / w)
     }
 
     /// Record the events of master step `n`, in which `newly` bonds broke (docs/design.md §4.3);

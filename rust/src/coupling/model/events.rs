@@ -32,6 +32,11 @@ pub struct Events {
     pub collapse: Option<Event>,
     /// Displacement control: the largest reaction so far (the peak load).
     pub peak: Option<Event>,
+    /// The explicit scheme under displacement or observation control: how dynamic the state was
+    /// at the peak's step, the master's kinetic energy over the work of the loads so far
+    /// (docs/physics.md §5.12; [`Model::peak_kinetic_energy_ratio`](super::Model::peak_kinetic_energy_ratio)).
+    /// None in the quasi-static scheme (a static state) and for full PD (no physical mass).
+    pub peak_kinetic_energy_ratio: Option<f64>,
     /// Displacement control: the first step after the peak, once bonds broke, whose reaction is
     /// below `stop_fraction` × the peak (docs/physics.md §5.9).
     pub load_drop: Option<Event>,

@@ -14,6 +14,12 @@ pub const ENERGY_CHECK_EVERY: u64 = 16;
 /// steps of growth are allowed, not whether it is caught.
 pub const ENERGY_GUARD_FACTOR: f64 = 10.0;
 
+/// A peak of the explicit scheme is dynamic, not the structure's, when the master's kinetic
+/// energy at its step exceeds this fraction of the work of the loads so far
+/// ([`Model::peak_kinetic_energy_ratio`](super::Model::peak_kinetic_energy_ratio), docs/physics.md
+/// §5.12): the run warns and names the quasi-static scheme.
+pub const DYNAMIC_PEAK_RATIO: f64 = 1e-2;
+
 /// Default cap on the estimated memory of the PD bodies of one model (bytes, 4 GiB); override
 /// with the environment variable `PDNSM_MEMORY_LIMIT` (bytes, e.g. `16e9`).
 pub const DEFAULT_MEMORY_LIMIT: u64 = 4 << 30;

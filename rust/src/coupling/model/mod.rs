@@ -51,7 +51,8 @@ pub use control::{feedback_rate, feedback_update, COMPLIANCE_EVERY, GAIN_MARGIN}
 pub use distributed::{assign_owners, Collective, ExchangeStats};
 pub use events::{Event, Events, LevelStart};
 pub use limits::{
-    pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
+    pd_memory_estimate, DEFAULT_MEMORY_LIMIT, DYNAMIC_PEAK_RATIO, ENERGY_CHECK_EVERY,
+    ENERGY_GUARD_FACTOR,
 };
 pub use observe::Observation;
 pub use options::{
@@ -400,5 +401,12 @@ impl Model {
     /// Kinetic energy of the master (J).
     pub fn kinetic_energy(&self) -> f64 {
         self.master.kinetic_energy()
+    }
+    /// The master's kinetic energy over the work of the loads at the peak's step, in the
+    /// explicit scheme under displacement or observation control (docs/physics.md §5.12): above
+    /// [`DYNAMIC_PEAK_RATIO`] the peak is a dynamic one, not the structure's. None in the
+    /// quasi-static scheme, for full PD and without a peak.
+    pub fn peak_kinetic_energy_ratio(&self) -> Option<f64> {
+        self.events.peak_kinetic_energy_ratio
     }
 }
