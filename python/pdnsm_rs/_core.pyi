@@ -142,6 +142,19 @@ def scheme_refusal_of(method: str, scheme: str) -> Optional[str]:
 def control_refusal_of(method: str, scheme: str, damping: Optional[float], solver: str) -> Optional[str]:
     """Why the first load cannot be controlled by an observation with ``method`` in ``scheme``
     (``damping`` None for the default; ``solver`` as asked), or None."""
+def bond_law_refusals(
+    bond_law: str,
+    critical_stretch: bool,
+    fracture_energy: bool,
+    tensile_strength: bool,
+    tensile_strength_of: bool,
+    required_by: Optional[str],
+) -> list[tuple[str, str]]:
+    """Why the failure keys given (each flag: the key is in the deck) do not make the bond law
+    ``bond_law``, each as ``(deck key, message)``; empty if they do. Brittle bonds take exactly
+    one of ``critical_stretch`` and ``fracture_energy`` (required only when ``required_by``, the
+    method, has PD); the softening laws take ``tensile_strength`` and ``fracture_energy``, never
+    ``critical_stretch`` (the core's ``BondLaw`` has no place for one)."""
 def kernel_integrals(kernel: str) -> tuple[float, float]:
     """(I2, I3) of a kernel, as the core uses them."""
 def critical_stretch(

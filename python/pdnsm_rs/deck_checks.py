@@ -339,49 +339,29 @@ def _check_pd(chk: Checks, pd: Peridynamics) -> None:
             "(a particle would have no neighbours; the paper uses 3 x spacing)",
         )
     failed = set(failed_keys(raw, "peridynamics"))
-    has_s0 = d.get("critical_stretch") is not None or "critical_stretch" in failed
-    has_g0 = d.get("fracture_energy") is not None or "fracture_energy" in failed
-    has_ft = d.get("tensile_strength") is not None or "tensile_strength" in failed
-    if pd.bond_law in SOFTENING_LAWS:
-        law = f'bond_law = "{pd.bond_law}"'
-        if has_s0:
-            chk.add(
-                "peridynamics.critical_stretch",
-                f"not with {law}, which takes tensile_strength (the elastic limit s0) "
-                "and fracture_energy (the final stretch s1)",
-            )
-        if not has_ft or not has_g0:
-            chk.add(
-                "peridynamics.tensile_strength" if not has_ft else "peridynamics.fracture_energy",
-                f"{law} needs both tensile_strength and fracture_energy",
-            )
-        elif d.get("tensile_strength") is not None and d.get("fracture_energy") is not None:
-            mat = view.get("material")
-            if mat is not None and abs(mat.poissons_ratio - 1.0 / 3.0) <= 1e-6:
-                try:
-                    pd.softening_stretches(mat)
-                except DeckError as e:
-                    chk.add("peridynamics.fracture_energy", str(e).removeprefix("peridynamics: "))
-    else:
-        section = raw.get("peridynamics")
-        given = set(section) if isinstance(section, dict) else set()
-        for key in ("tensile_strength", "tensile_strength_of"):
-            if key in given:
-                chk.add(
-                    f"peridynamics.{key}",
-                    "only for the softening bond laws (bilinear, trilinear); brittle bonds break "
-                    "at critical_stretch, or at the s0 of fracture_energy",
-                )
-        if has_s0 and has_g0:
-            chk.add(
-                "peridynamics.fracture_energy",
-                "give exactly one of critical_stretch or fracture_energy, not both",
-            )
-        elif is_pd and not has_s0 and not has_g0:
-            chk.add(
-                "peridynamics.critical_stretch",
-                f"required for method {method}: critical_stretch or fracture_energy",
-            )
+    section = raw.get("peridynamics")
+
+    def has(key: str) -> bool:
+        return d.get(key) is not None or key in failed
+
+    # which failure keys each bond law takes is the core's rule, with the words of its refusals
+    # (a softening law has no critical stretch: the core's type has no place for one)
+    for key, why in _core.bond_law_refusals(
+        pd.bond_law,
+        critical_stretch=has("critical_stretch"),
+        fracture_energy=has("fracture_energy"),
+        tensile_strength=has("tensile_strength"),
+        tensile_strength_of=isinstance(section, dict) and "tensile_strength_of" in section,
+        required_by=method if is_pd else None,
+    ):
+        chk.add(key, why)
+    if pd.bond_law in SOFTENING_LAWS and None not in (d.get("tensile_strength"), d.get("fracture_energy")):
+        mat = view.get("material")
+        if mat is not None and abs(mat.poissons_ratio - 1.0 / 3.0) <= 1e-6:
+            try:
+                pd.softening_stretches(mat)
+            except DeckError as e:
+                chk.add("peridynamics.fracture_energy", str(e).removeprefix("peridynamics: "))
     scheme = "quasistatic" if quasistatic else "explicit"
     if (
         pd.bond_factor == "paper"

@@ -7,14 +7,14 @@
 //! µs per call printed (the minimum is the least disturbed by other processes).
 
 use criterion::{criterion_group, BenchmarkId, Criterion, Throughput};
-use pdnsm::pd::{Failure, Kernel, ParticleSet, PdBody, PdParams, Role, SurfaceCorrection};
+use pdnsm::pd::{BondLaw, Failure, Kernel, ParticleSet, PdBody, PdParams, Role, SurfaceCorrection};
 
 fn bench_params() -> PdParams {
     PdParams {
         spacing: 1e-3,
         horizon: 3e-3,
         kernel: Kernel::Constant,
-        failure: Failure::CriticalStretch(1e100),
+        bond_law: BondLaw::Brittle(Failure::CriticalStretch(1e100)),
         surface_correction: SurfaceCorrection::None,
         ..PdParams::paper()
     }

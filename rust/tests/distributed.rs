@@ -68,7 +68,7 @@ fn model(solver: Solver) -> Model {
     let mut pd = PdParams::paper();
     pd.spacing = 0.01;
     pd.horizon = 0.03;
-    pd.failure = pdnsm::pd::Failure::CriticalStretch(2e-5);
+    pd.bond_law = pdnsm::pd::BondLaw::Brittle(pdnsm::pd::Failure::CriticalStretch(2e-5));
     let options = ModelOptions {
         method: Method::Nsm,
         pd: Some(pd),

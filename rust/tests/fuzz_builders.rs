@@ -13,7 +13,7 @@ use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver, Stop
 use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
-use pdnsm::pd::{Failure, Host, Kernel, ParticleSet, PdBody, PdParams, Precrack, Role};
+use pdnsm::pd::{BondLaw, Failure, Host, Kernel, ParticleSet, PdBody, PdParams, Precrack, Role};
 use proptest::prelude::*;
 
 fn cases() -> u32 {
@@ -197,7 +197,7 @@ proptest! {
         let pd = PdParams {
             spacing,
             horizon: spacing * ratio,
-            failure: Failure::CriticalStretch(s0),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(s0)),
             ..PdParams::paper()
         };
         let options = ModelOptions {

@@ -2,8 +2,8 @@
 //! closed forms, or a brute-force count).
 
 use pdnsm::pd::{
-    BondFactor, Failure, Host, Kernel, NotchMode, ParticleSet, PdBody, PdParams, Precrack, Role,
-    SurfaceCorrection, SurfaceReference,
+    BondFactor, BondLaw, Failure, Host, Kernel, NotchMode, ParticleSet, PdBody, PdParams, Precrack,
+    Role, SurfaceCorrection, SurfaceReference,
 };
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -84,7 +84,7 @@ fn critical_stretch_from_fracture_energy() {
     ] {
         let p = PdParams {
             kernel,
-            failure: Failure::FractureEnergy(100.0),
+            bond_law: BondLaw::Brittle(Failure::FractureEnergy(100.0)),
             ..PdParams::paper()
         };
         let s0 = p.critical_stretch();
@@ -93,7 +93,7 @@ fn critical_stretch_from_fracture_energy() {
     }
     // The paper's s0 = 8e-5 implies G0 = 0.441 N/m with the Huang kernel.
     let p = PdParams {
-        failure: Failure::FractureEnergy(0.441),
+        bond_law: BondLaw::Brittle(Failure::FractureEnergy(0.441)),
         ..PdParams::paper()
     };
     assert!(rel(p.critical_stretch(), 8e-5) < 2e-3);
@@ -121,7 +121,7 @@ fn validate_refuses_bad_parameters() {
     .validate()
     .is_err());
     assert!(PdParams {
-        failure: Failure::CriticalStretch(f64::NAN),
+        bond_law: BondLaw::Brittle(Failure::CriticalStretch(f64::NAN)),
         ..PdParams::paper()
     }
     .validate()
@@ -532,7 +532,7 @@ fn adr_converges_to_uniform_strain_on_50x100_block() {
     // The collars start displaced against a body at rest: the first stretches exceed s0 = 8e-5,
     // so this convergence test uses unbreakable bonds.
     let params = PdParams {
-        failure: Failure::CriticalStretch(1.0),
+        bond_law: BondLaw::Brittle(Failure::CriticalStretch(1.0)),
         ..PdParams::paper()
     };
     let mut body = PdBody::new(set, &params, &[]).unwrap();
@@ -658,7 +658,7 @@ fn bond_force_matches_direct_formula_over_stretch_range() {
     let p = PdParams {
         kernel: Kernel::Constant,
         surface_correction: SurfaceCorrection::None,
-        failure: Failure::CriticalStretch(10.0),
+        bond_law: BondLaw::Brittle(Failure::CriticalStretch(10.0)),
         ..PdParams::paper()
     };
     let mut set = ParticleSet::grid_block(3, 2, 0.002, [0.0; 2]);

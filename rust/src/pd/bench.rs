@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use super::{Failure, Kernel, ParticleSet, PdBody, PdParams, SurfaceCorrection};
+use super::{BondLaw, Failure, Kernel, ParticleSet, PdBody, PdParams, SurfaceCorrection};
 use crate::{Error, Result};
 
 /// Result of [`bond_throughput`].
@@ -41,7 +41,7 @@ pub fn bond_throughput(nx: usize, ny: usize, steps: usize) -> Result<BenchReport
         spacing: dx,
         horizon: 3.0 * dx,
         kernel: Kernel::Constant,
-        failure: Failure::CriticalStretch(1e100),
+        bond_law: BondLaw::Brittle(Failure::CriticalStretch(1e100)),
         surface_correction: SurfaceCorrection::None,
         ..PdParams::paper()
     };

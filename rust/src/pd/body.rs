@@ -47,7 +47,7 @@ pub struct PdBody {
     /// Critical stretch s0 (the elastic limit of softening bonds).
     pub(super) s0: f64,
     /// Softening bonds (docs/physics.md §1.7): [s0, s1]; `None` for brittle ones.
-    pub(super) soft: Option<super::params::Softening>,
+    pub(super) soft: Option<super::bond_law::Softening>,
     /// Particle volume dx² t (m³).
     pub(super) vol: f64,
     // --- particles (particle order)

@@ -107,7 +107,7 @@ impl PdBody {
 mod tests {
     use super::super::test_util::{body, check_forces};
     use super::*;
-    use crate::pd::params::{Failure, PdParams};
+    use crate::pd::{BondLaw, Failure, PdParams};
 
     /// Damage by the first design's O(bonds) sum over all bonds.
     fn brute_damage(b: &PdBody) -> Vec<f64> {
@@ -137,7 +137,7 @@ mod tests {
     #[test]
     fn incremental_damage_matches_full_recount() {
         let params = PdParams {
-            failure: Failure::CriticalStretch(5e-5),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(5e-5)),
             ..PdParams::paper()
         };
         let mut b = body(40, 37, 3, &params);

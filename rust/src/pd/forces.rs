@@ -243,10 +243,10 @@ impl PdBody {
 mod tests {
     use super::super::test_util::{body, check_forces};
     use super::*;
-    use crate::pd::params::{
+    use crate::pd::particles::ParticleSet;
+    use crate::pd::{
         BondFactor, BondLaw, Failure, Kernel, PdParams, Role, SurfaceCorrection, SurfaceReference,
     };
-    use crate::pd::particles::ParticleSet;
 
     #[test]
     fn stream_kernel_matches_direct_pair_sum_on_odd_shapes() {
@@ -257,7 +257,7 @@ mod tests {
         let wide = PdParams {
             horizon: 5.5 * p.spacing,
             kernel: Kernel::Constant,
-            failure: Failure::CriticalStretch(1e-3),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(1e-3)),
             ..p.clone()
         };
         let deep = PdParams {
@@ -294,9 +294,9 @@ mod tests {
     fn bilinear() -> PdParams {
         PdParams {
             youngs_modulus: 30e9,
-            failure: Failure::FractureEnergy(100.0),
             bond_law: BondLaw::Bilinear {
                 tensile_strength: 3e6,
+                fracture_energy: 100.0,
             },
             surface_correction: SurfaceCorrection::None,
             ..PdParams::paper()
@@ -390,6 +390,7 @@ mod tests {
         let p = PdParams {
             bond_law: BondLaw::Trilinear {
                 tensile_strength: 3e6,
+                fracture_energy: 100.0,
             },
             ..bilinear()
         };
@@ -508,12 +509,13 @@ mod tests {
         // quadrature of the integral of §1.4, docs/physics.md §1.7), at δ = 5 dx 0.989.
         let p = bilinear();
         let brittle = PdParams {
-            bond_law: BondLaw::Brittle,
+            bond_law: BondLaw::Brittle(Failure::FractureEnergy(100.0)),
             ..p.clone()
         };
         let trilinear = PdParams {
             bond_law: BondLaw::Trilinear {
                 tensile_strength: 3e6,
+                fracture_energy: 100.0,
             },
             ..p.clone()
         };
@@ -557,14 +559,13 @@ mod tests {
     /// long after the first ones reached s0. The homogeneous response is nearly flat from 3 s0
     /// (1.33 f_t) to its peak at 9.9 s0; the bar localises on that plateau, at 3.7 s0, and then softens.
     /// The beam's concrete (docs/validation.md §9: E = 33.8 GPa, f_t = 3.5 MPa, G_F = 125.2 N/m,
-    /// dx = 1.25 mm, δ = 3 dx) with the bond law and strength meaning given.
+    /// dx = 1.25 mm, δ = 3 dx) with the bond law (of G_F = 125.2 N/m) and strength meaning given.
     fn beam_concrete(bond_law: BondLaw, of: crate::pd::StrengthOf) -> PdParams {
         PdParams {
             youngs_modulus: 33.8e9,
             spacing: 0.00125,
             horizon: 0.00375,
             thickness: 0.05,
-            failure: Failure::FractureEnergy(125.2),
             bond_law,
             tensile_strength_of: of,
             ..PdParams::paper()
@@ -628,6 +629,7 @@ mod tests {
         let p = beam_concrete(
             BondLaw::Bilinear {
                 tensile_strength: 3.5e6,
+                fracture_energy: 125.2,
             },
             crate::pd::StrengthOf::Bond,
         );
@@ -658,9 +660,11 @@ mod tests {
         for law in [
             BondLaw::Bilinear {
                 tensile_strength: 3.5e6,
+                fracture_energy: 125.2,
             },
             BondLaw::Trilinear {
                 tensile_strength: 3.5e6,
+                fracture_energy: 125.2,
             },
         ] {
             let bond = beam_concrete(law, crate::pd::StrengthOf::Bond);
@@ -691,14 +695,14 @@ mod tests {
     #[test]
     fn simd_levels_and_threads_give_the_same_bits() {
         let brittle = PdParams {
-            failure: Failure::CriticalStretch(6e-5),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(6e-5)),
             ..PdParams::paper()
         };
         // Softening bonds too (s0 = 6e-5 of E = 22 GPa, s1 ≈ 2.6 s0): softened and broken bonds.
         let soft = PdParams {
-            failure: Failure::FractureEnergy(0.6),
             bond_law: BondLaw::Bilinear {
                 tensile_strength: 6e-5 * 22e9,
+                fracture_energy: 0.6,
             },
             ..PdParams::paper()
         };

@@ -139,8 +139,8 @@ mod tests {
     use super::*;
     use crate::pd::equilibrium::{linear_held_reactions, EquilibriumSolver};
     use crate::pd::equilibrium::{Columns, CondensedRegion};
-    use crate::pd::params::{Failure, PdParams};
     use crate::pd::particles::ParticleSet;
+    use crate::pd::{BondLaw, Failure, PdParams};
 
     /// A 30 × 12 strip, its 3 left columns fixed; the particles of its right column (free).
     fn strip(params: &PdParams) -> (PdBody, Vec<usize>) {
@@ -156,7 +156,7 @@ mod tests {
 
     fn unbreakable() -> PdParams {
         PdParams {
-            failure: Failure::CriticalStretch(1.0),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(1.0)),
             ..PdParams::paper()
         }
     }
@@ -272,7 +272,7 @@ mod tests {
         // G λ written into the body equals the direct solve with the held values set; after
         // bonds break by rank-1 updates, it equals a region factorised afresh.
         let params = PdParams {
-            failure: Failure::CriticalStretch(2e-4),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(2e-4)),
             ..PdParams::paper()
         };
         let (mut body, right) = strip(&params);

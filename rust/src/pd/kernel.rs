@@ -78,7 +78,7 @@ pub(crate) struct Ctx<'a> {
     pub breakable_all: bool,
     /// Softening law (docs/physics.md §1.7); `None` for brittle bonds (then `qcrit` is the
     /// break threshold).
-    pub soft: Option<super::params::Softening>,
+    pub soft: Option<super::bond_law::Softening>,
 }
 
 /// Bond status codes.

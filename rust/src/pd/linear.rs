@@ -108,7 +108,7 @@ impl PdBody {
     /// and breaks at s ≥ s1. Returns (bonds raised, bonds broken, the largest raise over s1 − s0).
     /// Nothing for a brittle body.
     pub fn update_softening(&mut self) -> (usize, usize, f64) {
-        let Some(super::params::Softening { s0, s1, .. }) = self.soft else {
+        let Some(super::bond_law::Softening { s0, s1, .. }) = self.soft else {
             return (0, 0, 0.0);
         };
         let all = self.params.boundary_bonds_breakable;
@@ -195,14 +195,14 @@ impl PdBody {
 #[cfg(test)]
 mod tests {
     use super::super::test_util::body;
-    use crate::pd::params::{Failure, PdParams};
+    use crate::pd::{BondLaw, Failure, PdParams};
 
     #[test]
     fn linear_bonds_reproduce_the_bond_pass_at_small_strain() {
         // The linearised pair forces of `linear_bonds` against the kernel's nonlinear ones at
         // strains of ~1e-4 (the linearisation error is O(strain)), with a few bonds broken.
         let params = PdParams {
-            failure: Failure::CriticalStretch(7e-5),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(7e-5)),
             ..PdParams::paper()
         };
         let mut b = body(30, 24, 3, &params);

@@ -1,10 +1,12 @@
 //! Bond-based peridynamic (PD) substructure engine (docs/physics.md §1–3, §5.3).
 //!
 //! - [`params`]: material, kernels (constant, conical, Huang), micromodulus in the areal
-//!   convention (Option A of §1.3), volume and surface corrections, failure (§1.4).
+//!   convention (Option A of §1.3), volume and surface corrections, the stretches of the bond law
+//!   (§1.4, §1.7); [`bond_law`]: the bond law with its failure parameters and the deck keys each
+//!   law takes.
 //! - [`particles`]: cell-centred particles over master elements plus the embedded/fixed collar.
 //! - `stencil`: the half stencil of bond offsets; `adr_state`: what the relaxation keeps of a
-//!   body between steps. Both are leaves, as are `params`, `geometry` and `kernel`: nothing
+//!   body between steps. Both are leaves, as are `bond_law`, `params`, `geometry` and `kernel`: nothing
 //!   they use uses them back (`tests/test_rust_imports.py`).
 //! - [`body`]: [`PdBody`]: the struct, its lattice and construction, accessors and inputs.
 //!   Its jobs, one file each (docs/physics.md numbering):
@@ -31,6 +33,7 @@ mod adr;
 mod adr_state;
 pub mod bench;
 pub mod body;
+pub mod bond_law;
 mod bonds;
 mod corrections;
 mod damage;
@@ -49,6 +52,7 @@ mod test_util;
 
 pub use adr::AdrStats;
 pub use body::PdBody;
+pub use bond_law::{BondLaw, BondLawKind, Failure, FailureKeys, KeyRefusal, Softening, StrengthOf};
 pub use equilibrium::{
     Columns, CondensedRegion, CondensedStats, EquilibriumSolver, Residuals, Superelement,
 };
@@ -56,8 +60,8 @@ pub use geometry::{Precrack, Quad};
 pub use held::{HOLD_X, HOLD_Y};
 pub use linear::LinearBonds;
 pub use params::{
-    BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Role, Softening, StrengthOf,
-    SurfaceCorrection, SurfaceReference, VolumeCorrection,
+    BondFactor, Kernel, NotchMode, PdParams, Role, SurfaceCorrection, SurfaceReference,
+    VolumeCorrection,
 };
 pub use particles::{Host, ParticleSet};
 pub use state::PdState;

@@ -1,5 +1,7 @@
-//! PD material and model parameters: kernels, micromodulus, failure (docs/physics.md §1.2–1.4, §2).
+//! PD material and model parameters: kernels, micromodulus, the bond law's stretches
+//! (docs/physics.md §1.2–1.4, §1.7, §2); the bond law itself is [`super::bond_law`].
 
+use super::bond_law::{BondLaw, Failure, Softening, StrengthOf, PETERSSON_END, PETERSSON_KNEE};
 use crate::{Error, Result};
 
 /// Role of a PD particle in a substructure (docs/physics.md §5.3).
@@ -101,101 +103,6 @@ pub enum SurfaceCorrection {
     },
 }
 
-/// Bond failure criterion (docs/physics.md §1.1, §1.4).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Failure {
-    /// Critical stretch s0 given directly (the paper: 8e-5).
-    CriticalStretch(f64),
-    /// Fracture energy G0 (N/m): s0 = sqrt(G0 / (c0 δ⁴ I3)) with the areal c0 (§1.4).
-    FractureEnergy(f64),
-}
-
-/// The force–stretch law of a bond (docs/physics.md §1.7).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum BondLaw {
-    /// Linear up to s0, then broken at once (paper Eq. 3; the default).
-    Brittle,
-    /// Linear up to s0 = f_t/E, then linear softening to zero force at s1 (from the fracture
-    /// energy, §1.7); irreversible damage per bond, unloading along the secant to the origin.
-    Bilinear {
-        /// Tensile strength f_t (Pa): the elastic limit stretch s0 = f_t/E (or the material's
-        /// strength, [`StrengthOf::Material`]).
-        tensile_strength: f64,
-    },
-    /// Linear up to s0, then two straight softening branches in the proportions of Petersson's
-    /// concrete curve (a knee at a third of the peak force, §1.7), zero force at s1; the same
-    /// energy as the bilinear law of the same f_t and G_F, irreversible damage, secant unloading.
-    Trilinear {
-        /// Tensile strength f_t (Pa), as for [`BondLaw::Bilinear`].
-        tensile_strength: f64,
-    },
-}
-
-/// What the `tensile_strength` f_t of a softening law is the strength of (docs/physics.md §1.7,
-/// docs/decisions.md "Softening bonds").
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StrengthOf {
-    /// Of a bond: its elastic limit is s0 = f_t/E (the default).
-    Bond,
-    /// Of the material: s0 = f_t/(κ E), κ the peak of the homogeneous uniaxial response of a bulk
-    /// particle's bond family per E s0, so that the PD material carries f_t in uniaxial tension.
-    Material,
-}
-
-/// Petersson's bilinear concrete softening (σ against crack opening w: ft at w = 0, ft/3 at
-/// w = 0.8 G_F/ft, 0 at w = 3.6 G_F/ft) in units of the opening 2 G_F/ft where linear softening
-/// of the same G_F ends: the knee at 0.4 of it, with a third of the force, the end at 1.8 of it
-/// (docs/physics.md §1.7; [`BondLaw::Trilinear`]).
-pub const PETERSSON_KNEE: [f64; 2] = [0.4, 1.0 / 3.0];
-/// The end of Petersson's softening in units of linear softening's (see [`PETERSSON_KNEE`]).
-pub const PETERSSON_END: f64 = 1.8;
-
-/// The envelope of a softening bond law (docs/physics.md §1.7), force per c against stretch: c s
-/// up to the elastic limit `s0`, then falling to zero at the final stretch `s1`, straight
-/// (`bond_law = "bilinear"`) or through a `knee` (stretch, force per c) between two straight
-/// branches (`"trilinear"`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Softening {
-    /// Elastic limit stretch s0.
-    pub s0: f64,
-    /// Final stretch s1: no force, the bond is broken.
-    pub s1: f64,
-    /// The knee (s_k, f_k/c) of a two-branch softening, s0 < s_k < s1, 0 < f_k < s0.
-    pub knee: Option<[f64; 2]>,
-}
-
-impl Softening {
-    /// Secant factor 1 − d of a softening bond whose largest stretch is `sm` (docs/physics.md §1.7):
-    /// 1 up to s0, 0 from s1, between them the envelope's force per c at `sm` over `sm` (linear
-    /// softening: s0 (s1 − sm) / (sm (s1 − s0))), so that the force c (1 − d) s lies on the envelope
-    /// at s = sm and unloads along the secant to the origin.
-    #[inline]
-    pub fn secant_factor(self, sm: f64) -> f64 {
-        let Softening { s0, s1, knee } = self;
-        if sm <= s0 {
-            1.0
-        } else if sm >= s1 {
-            0.0
-        } else {
-            match knee {
-                None => s0 * (s1 - sm) / (sm * (s1 - s0)),
-                Some([sk, fk]) if sm <= sk => (s0 + (fk - s0) * (sm - s0) / (sk - s0)) / sm,
-                Some([sk, fk]) => fk * (s1 - sm) / (sm * (s1 - sk)),
-            }
-        }
-    }
-
-    /// The work to break a bond per c |ξ|: the area under the envelope from 0 to s1 (½ s0 s1 for
-    /// linear softening; the same for the trilinear law of the same G_F, §1.7).
-    pub fn work(&self) -> f64 {
-        let (s0, s1) = (self.s0, self.s1);
-        match self.knee {
-            Some([sk, fk]) => 0.5 * s0 * s0 + 0.5 * (s0 + fk) * (sk - s0) + 0.5 * fk * (s1 - sk),
-            None => 0.5 * s0 * s1,
-        }
-    }
-}
-
 /// Pre-crack treatment (docs/physics.md §8.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NotchMode {
@@ -222,9 +129,8 @@ pub struct PdParams {
     pub kernel: Kernel,
     /// Areal micromodulus c0 (N/m^5); `None` = from E, ν, δ (§1.2–1.3).
     pub micromodulus: Option<f64>,
-    /// Failure criterion (the brittle s0, or the fracture energy of either law).
-    pub failure: Failure,
-    /// Bond law (brittle, or bilinear or trilinear softening, §1.7).
+    /// Bond law with its failure parameters (brittle with s0 or G0, or bilinear or trilinear
+    /// softening with f_t and G_F, §1.4, §1.7).
     pub bond_law: BondLaw,
     /// What a softening law's `tensile_strength` is the strength of (§1.7; default the bond's).
     pub tensile_strength_of: StrengthOf,
@@ -255,8 +161,7 @@ impl PdParams {
             horizon: 0.006,
             kernel: Kernel::Huang,
             micromodulus: None,
-            failure: Failure::CriticalStretch(8e-5),
-            bond_law: BondLaw::Brittle,
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(8e-5)),
             tensile_strength_of: StrengthOf::Bond,
             volume_correction: VolumeCorrection::Mo14Linear,
             surface_correction: SurfaceCorrection::Energy {
@@ -301,19 +206,16 @@ impl PdParams {
         if let Some(c) = self.micromodulus {
             pos(c, "micromodulus")?;
         }
-        match self.failure {
-            Failure::CriticalStretch(s) => pos(s, "critical_stretch")?,
-            Failure::FractureEnergy(g) => pos(g, "fracture_energy")?,
+        if let BondLaw::Brittle(Failure::CriticalStretch(s)) = self.bond_law {
+            pos(s, "critical_stretch")?;
         }
+        if let Some(g) = self.fracture_energy_value() {
+            pos(g, "fracture_energy")?;
+        }
+        // A softening law has no critical stretch: its type has no place for one.
         if let Some(tensile_strength) = self.tensile_strength() {
             let name = self.bond_law_name();
             pos(tensile_strength, "tensile_strength")?;
-            if let Failure::CriticalStretch(_) = self.failure {
-                return Err(Error::InvalidInput(format!(
-                    "peridynamics: bond_law = \"{name}\" takes tensile_strength and \
-                     fracture_energy, not critical_stretch"
-                )));
-            }
             let s0 = self.critical_stretch();
             let s1 = self.final_stretch();
             if s1.partial_cmp(&s0) != Some(std::cmp::Ordering::Greater) {
@@ -371,35 +273,33 @@ impl PdParams {
     /// G0 = c0 s0² δ⁴ I3, §1.4; softening: the elastic limit f_t/E, or f_t/(κ E) when f_t is the
     /// material's strength, §1.7).
     pub fn critical_stretch(&self) -> f64 {
-        match (self.tensile_strength(), self.failure) {
-            (Some(ft), _) => match self.tensile_strength_of {
+        match self.bond_law {
+            BondLaw::Brittle(Failure::CriticalStretch(s)) => s,
+            BondLaw::Brittle(Failure::FractureEnergy(g0)) => self.brittle_stretch(g0),
+            BondLaw::Bilinear {
+                tensile_strength: ft,
+                ..
+            }
+            | BondLaw::Trilinear {
+                tensile_strength: ft,
+                ..
+            } => match self.tensile_strength_of {
                 StrengthOf::Bond => ft / self.youngs_modulus,
                 StrengthOf::Material => {
                     ft / (self.material_strength_factor() * self.youngs_modulus)
                 }
             },
-            (None, Failure::CriticalStretch(s)) => s,
-            (None, Failure::FractureEnergy(g0)) => self.brittle_stretch(g0),
         }
     }
 
     /// The tensile strength f_t of a softening law; None for brittle bonds.
     pub fn tensile_strength(&self) -> Option<f64> {
-        match self.bond_law {
-            BondLaw::Brittle => None,
-            BondLaw::Bilinear { tensile_strength } | BondLaw::Trilinear { tensile_strength } => {
-                Some(tensile_strength)
-            }
-        }
+        self.bond_law.tensile_strength()
     }
 
     /// The deck name of the bond law (messages).
     pub fn bond_law_name(&self) -> &'static str {
-        match self.bond_law {
-            BondLaw::Brittle => "brittle",
-            BondLaw::Bilinear { .. } => "bilinear",
-            BondLaw::Trilinear { .. } => "trilinear",
-        }
+        self.bond_law.kind().name()
     }
 
     /// The softening envelope of elastic limit `s0` and fracture energy `g` (§1.7): the linear
@@ -425,8 +325,7 @@ impl PdParams {
         }
     }
 
-    /// The softening law of the bonds (§1.7); None for brittle bonds (or without a fracture
-    /// energy, which `validate` refuses).
+    /// The softening law of the bonds (§1.7); None for brittle bonds.
     pub fn softening_law(&self) -> Option<Softening> {
         let g = self.fracture_energy_value()?;
         self.tensile_strength()?;
@@ -569,12 +468,9 @@ impl PdParams {
         self.energy_scale() * s0 * s0
     }
 
-    /// The `fracture_energy` given, if any.
+    /// The `fracture_energy` given, if any (a softening law's G_F, or a brittle law's G0).
     pub fn fracture_energy_value(&self) -> Option<f64> {
-        match self.failure {
-            Failure::FractureEnergy(g) => Some(g),
-            Failure::CriticalStretch(_) => None,
-        }
+        self.bond_law.fracture_energy()
     }
 
     /// Final stretch s1 at which a bond carries no force and is broken: the softening laws' end

@@ -18,7 +18,7 @@ use crate::deck_keys::{
 use crate::fe::master::{Control, LoadKind, NodalLoad};
 use crate::fe::q4::PlaneStress;
 use crate::pd::{
-    BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Precrack, StrengthOf,
+    BondFactor, BondLaw, BondLawKind, Kernel, NotchMode, PdParams, Precrack, StrengthOf,
     SurfaceCorrection, SurfaceReference, VolumeCorrection,
 };
 
@@ -89,23 +89,10 @@ impl DeckChoice for Kernel {
     }
 }
 
-/// The name of a bond law (its strength is a key of its own).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum BondLawKind {
-    Brittle,
-    Bilinear,
-    Trilinear,
-}
-
 impl DeckChoice for BondLawKind {
     const PATH: &'static str = "peridynamics.bond_law";
     fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "brittle" => Some(BondLawKind::Brittle),
-            "bilinear" => Some(BondLawKind::Bilinear),
-            "trilinear" => Some(BondLawKind::Trilinear),
-            _ => None,
-        }
+        BondLawKind::ALL.into_iter().find(|k| k.name() == name)
     }
 }
 
@@ -240,62 +227,29 @@ fn bool_or_default(d: &Bound<'_, PyDict>, path: &str) -> PyResult<bool> {
     Ok(opt(d, leaf(path))?.unwrap_or_else(|| default_bool(path)))
 }
 
-/// The failure criterion and bond law (docs/physics.md §1.4, §1.7): brittle bonds take exactly
-/// one of s0 and G0; bilinear ones `tensile_strength` and `fracture_energy`.
-fn failure(d: &Bound<'_, PyDict>) -> PyResult<(Failure, BondLaw)> {
-    let (s0, g0, ft) = (
-        opt::<f64>(d, "critical_stretch")?,
-        opt::<f64>(d, "fracture_energy")?,
-        opt::<f64>(d, "tensile_strength")?,
-    );
-    match choice::<BondLawKind>(d, "bond_law")? {
-        BondLawKind::Brittle => {
-            if ft.is_some() {
-                return Err(DeckError::new_err(
-                    "peridynamics.tensile_strength: only for the softening bond laws (brittle \
-                     bonds break at critical_stretch, or at the s0 of fracture_energy)",
-                ));
-            }
-            match (s0, g0) {
-                (Some(s), None) => Ok((Failure::CriticalStretch(s), BondLaw::Brittle)),
-                (None, Some(g)) => Ok((Failure::FractureEnergy(g), BondLaw::Brittle)),
-                _ => Err(DeckError::new_err(
-                    "peridynamics: give exactly one of critical_stretch and fracture_energy",
-                )),
-            }
-        }
-        kind => {
-            let name = if kind == BondLawKind::Bilinear {
-                "bilinear"
-            } else {
-                "trilinear"
-            };
-            match (s0, g0, ft) {
-                (None, Some(g), Some(tensile_strength)) => Ok((
-                    Failure::FractureEnergy(g),
-                    if kind == BondLawKind::Bilinear {
-                        BondLaw::Bilinear { tensile_strength }
-                    } else {
-                        BondLaw::Trilinear { tensile_strength }
-                    },
-                )),
-                (Some(_), ..) => Err(DeckError::new_err(format!(
-                    "peridynamics.critical_stretch: not with bond_law = \"{name}\", which takes \
-                     tensile_strength (s0) and fracture_energy (s1)"
-                ))),
-                _ => Err(DeckError::new_err(format!(
-                    "peridynamics: bond_law = \"{name}\" needs both tensile_strength and \
-                     fracture_energy"
-                ))),
-            }
-        }
-    }
+/// The bond law with its failure parameters (docs/physics.md §1.4, §1.7) for `method`: the keys
+/// each law takes, and the refusal naming the key, are [`BondLaw::from_keys`]'s (a softening law
+/// has no critical stretch).
+fn bond_law(d: &Bound<'_, PyDict>, method: &str) -> PyResult<BondLaw> {
+    BondLaw::from_keys(
+        choice(d, "bond_law")?,
+        opt(d, "critical_stretch")?,
+        opt(d, "fracture_energy")?,
+        opt(d, "tensile_strength")?,
+        method,
+    )
+    .map_err(|(key, why)| DeckError::new_err(format!("{key}: {why}")))
 }
 
-/// The `pd` dict of the configuration as [`PdParams`] (E, ν and t from the material).
-pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<PdParams> {
+/// The `pd` dict of the configuration as [`PdParams`] (E, ν and t from the material) for the
+/// PD method `method`.
+pub(crate) fn pd_params(
+    d: &Bound<'_, PyDict>,
+    mat: &PlaneStress,
+    method: Method,
+) -> PyResult<PdParams> {
     let kernel: Kernel = choice(d, "kernel")?;
-    let (failure, bond_law) = failure(d)?;
+    let bond_law = bond_law(d, method.name())?;
     let volume_correction: VolumeCorrection = choice(d, "volume_correction")?;
     let reference: SurfaceReference = choice(d, "surface_reference")?;
     let combination: BondFactor = choice(d, "bond_factor")?;
@@ -315,7 +269,6 @@ pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<Pd
         horizon: req(d, "horizon")?,
         kernel,
         micromodulus: opt(d, "micromodulus")?,
-        failure,
         bond_law,
         tensile_strength_of: choice(d, "tensile_strength_of")?,
         volume_correction,
@@ -437,7 +390,7 @@ impl ModelConfig {
         let supports: Vec<(usize, usize)> = opt(config, "supports")?.unwrap_or_default();
         let loads: Vec<Bound<'_, PyDict>> = opt(config, "loads")?.unwrap_or_default();
         let pd = match opt::<Bound<'_, PyDict>>(config, "pd")? {
-            Some(d) if method != Method::Fe => Some(pd_params(&d, &material)?),
+            Some(d) if method != Method::Fe => Some(pd_params(&d, &material, method)?),
             _ => None,
         };
         let precracks: Vec<(f64, f64, f64, f64, f64)> =

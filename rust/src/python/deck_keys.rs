@@ -107,7 +107,7 @@ pub fn critical_stretch(
         horizon,
         kernel: Kernel::from_deck(kernel)?,
         micromodulus,
-        failure,
+        bond_law: BondLaw::Brittle(failure),
         ..PdParams::paper()
     };
     Ok(p.critical_stretch())
@@ -132,8 +132,14 @@ pub fn softening_stretches(
     spacing: Option<f64>,
 ) -> PyResult<(f64, f64)> {
     let bond_law = match bond_law {
-        "bilinear" => BondLaw::Bilinear { tensile_strength },
-        "trilinear" => BondLaw::Trilinear { tensile_strength },
+        "bilinear" => BondLaw::Bilinear {
+            tensile_strength,
+            fracture_energy,
+        },
+        "trilinear" => BondLaw::Trilinear {
+            tensile_strength,
+            fracture_energy,
+        },
         other => {
             return Err(super::errors::DeckError::new_err(format!(
                 "peridynamics.bond_law: {other:?} has no tensile strength (bilinear, trilinear)"
@@ -156,7 +162,6 @@ pub fn softening_stretches(
         spacing: spacing.unwrap_or(horizon / 3.0),
         kernel: Kernel::from_deck(kernel)?,
         micromodulus,
-        failure: Failure::FractureEnergy(fracture_energy),
         bond_law,
         tensile_strength_of,
         ..PdParams::paper()

@@ -9,7 +9,8 @@
 //! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`,
 //!   `_core.softening_stretches()`.
 //! - `rules.rs`: `_core.effective_solver_of()`, `_core.scheme_refusal_of()`,
-//!   `_core.control_refusal_of()` (which method, scheme and solver go together).
+//!   `_core.control_refusal_of()` (which method, scheme and solver go together),
+//!   `_core.bond_law_refusals()` (which failure keys each bond law takes).
 //! - `bench.rs`: `_core.bond_throughput()`, `_core.team_stats()`.
 //! - `errors.rs`: the exception types.
 //! - `mpi.rs`: `_core.mpi_*` (MPI set-up and the collectives the run loop needs; feature `mpi`).
@@ -38,6 +39,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rules::effective_solver_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::scheme_refusal_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::control_refusal_of, m)?)?;
+    m.add_function(wrap_pyfunction!(rules::bond_law_refusals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::softening_stretches, m)?)?;

@@ -1,10 +1,13 @@
-//! The core's rules of which method, scheme and solver go together, for the deck's validation
-//! (`pdnsm_rs.deck`): one owner of each rule, [`crate::coupling::model`]'s options.
+//! The core's rules of which method, scheme and solver go together, and of which failure keys
+//! each bond law takes, for the deck's validation (`pdnsm_rs.deck`): one owner of each rule,
+//! [`crate::coupling::model`]'s options and [`crate::pd::BondLaw`].
 
 use pyo3::prelude::*;
 
+use super::config::DeckChoice;
 use super::errors::to_pyerr;
 use crate::coupling::{control_refusal, effective_solver, scheme_refusal, Method, Scheme, Solver};
+use crate::pd::{BondLaw, BondLawKind, FailureKeys};
 
 fn parsed(method: &str, scheme: &str) -> PyResult<(Method, Scheme)> {
     Ok((
@@ -50,5 +53,31 @@ pub fn control_refusal_of(
         s,
         damping,
         effective_solver(m, s, asked),
+    ))
+}
+
+/// Why the failure keys given do not make the bond law `bond_law` (each a deck key and its
+/// message; empty if they do): the refusals of [`BondLaw::key_refusals`], brittle bonds' s0 or G0
+/// required only with `required_by` (the method, when it has PD).
+#[pyfunction]
+#[pyo3(signature = (bond_law, critical_stretch, fracture_energy, tensile_strength, tensile_strength_of, required_by))]
+pub fn bond_law_refusals(
+    bond_law: &str,
+    critical_stretch: bool,
+    fracture_energy: bool,
+    tensile_strength: bool,
+    tensile_strength_of: bool,
+    required_by: Option<&str>,
+) -> PyResult<Vec<(&'static str, String)>> {
+    let given = FailureKeys {
+        critical_stretch,
+        fracture_energy,
+        tensile_strength,
+        tensile_strength_of,
+    };
+    Ok(BondLaw::key_refusals(
+        BondLawKind::from_deck(bond_law)?,
+        given,
+        required_by,
     ))
 }

@@ -7,7 +7,7 @@ use pdnsm::coupling::{AdrMode, Method, ModelOptions, Solver};
 use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
-use pdnsm::pd::{Failure, PdParams};
+use pdnsm::pd::{BondLaw, Failure, PdParams};
 
 pub fn case1_master(load: LoadKind) -> Master {
     case1_master_with(load, Control::Force)
@@ -87,7 +87,7 @@ pub fn options(method: Method, elastic: bool) -> ModelOptions {
 pub fn options_with(method: Method, elastic: bool) -> ModelOptions {
     let mut pd = PdParams::paper();
     if elastic {
-        pd.failure = Failure::CriticalStretch(1.0);
+        pd.bond_law = BondLaw::Brittle(Failure::CriticalStretch(1.0));
     }
     ModelOptions {
         method,

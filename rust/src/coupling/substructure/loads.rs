@@ -127,7 +127,7 @@ mod tests {
     use crate::fe::master::Master;
     use crate::fe::mesh::Mesh;
     use crate::fe::q4::PlaneStress;
-    use crate::pd::{Failure, PdParams};
+    use crate::pd::{BondLaw, Failure, PdParams};
 
     /// A force shared by the particles of a region (docs/physics.md §5.11), at the same master
     /// displacements: the paper's ADR (the force on the body, relaxed to 1e-10, the corrector
@@ -154,7 +154,7 @@ mod tests {
             params: PdParams {
                 spacing: 0.005,
                 horizon: 0.015,
-                failure: Failure::CriticalStretch(1.0),
+                bond_law: BondLaw::Brittle(Failure::CriticalStretch(1.0)),
                 ..PdParams::paper()
             },
             origin: [0.0; 2],

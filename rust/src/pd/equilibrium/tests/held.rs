@@ -8,8 +8,8 @@ mod region {
     use super::*;
     use crate::pd::equilibrium::CondensedRegion;
     use crate::pd::equilibrium::{linear_held_reactions, Columns, EquilibriumSolver};
-    use crate::pd::params::{Failure, PdParams};
     use crate::pd::test_util::{collared, corner_basis, embedded_nodal_forces, prescribe_basis};
+    use crate::pd::{BondLaw, Failure, PdParams};
 
     #[test]
     fn a_region_with_held_particles_on_a_column_is_the_direct_solve_and_its_reactions() {
@@ -19,7 +19,7 @@ mod region {
         // values; −S D is the bond force on the columns (Nᵀ f on the embedded particles, the
         // held particles' bond forces on slot 4); S is symmetric.
         let params = PdParams {
-            failure: Failure::CriticalStretch(1.0),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(1.0)),
             ..PdParams::paper()
         };
         let mut body = collared(14, 10, 3, &params);
@@ -126,8 +126,8 @@ mod softening {
     use super::*;
     use crate::pd::equilibrium::EquilibriumSolver;
     use crate::pd::equilibrium::{Columns, CondensedRegion, SECANT_MAX_ROUNDS, SECANT_TOL};
-    use crate::pd::params::{BondLaw, Failure, PdParams};
     use crate::pd::particles::ParticleSet;
+    use crate::pd::{BondLaw, PdParams};
 
     #[test]
     fn a_softening_region_with_a_held_column_is_the_bodys_secant_solve() {
@@ -137,9 +137,9 @@ mod softening {
         // of the body's own secant solve with the same held displacement (docs/physics.md
         // §1.7, §5.11).
         let params = PdParams {
-            failure: Failure::FractureEnergy(2.0),
             bond_law: BondLaw::Bilinear {
                 tensile_strength: 2.2e6,
+                fracture_energy: 2.0,
             },
             ..PdParams::paper()
         };

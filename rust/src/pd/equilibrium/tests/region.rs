@@ -4,14 +4,14 @@
 use crate::pd::body::PdBody;
 use crate::pd::equilibrium::*;
 use crate::pd::params::Role;
-use crate::pd::params::{Failure, PdParams};
 use crate::pd::test_util::{collared, corner_basis, embedded_nodal_forces, prescribe_basis};
+use crate::pd::{BondLaw, Failure, PdParams};
 
 /// A collared block with breakable bonds (s0 = 1e-4) and the bilinear basis of its bounding
 /// box's four corners (8 columns).
 fn region(nx: usize, ny: usize) -> (PdBody, Vec<(usize, usize, f64)>) {
     let params = PdParams {
-        failure: Failure::CriticalStretch(1e-4),
+        bond_law: BondLaw::Brittle(Failure::CriticalStretch(1e-4)),
         ..PdParams::paper()
     };
     let body = collared(nx, ny, 3, &params);
@@ -54,9 +54,9 @@ fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
 #[test]
 fn secant_equilibrium_matches_the_bodys_own_secant_solve() {
     let params = PdParams {
-        failure: Failure::FractureEnergy(2.0),
-        bond_law: crate::pd::params::BondLaw::Bilinear {
+        bond_law: BondLaw::Bilinear {
             tensile_strength: 2.2e6,
+            fracture_energy: 2.0,
         },
         ..PdParams::paper()
     };
@@ -106,9 +106,9 @@ fn secant_equilibrium_matches_the_bodys_own_secant_solve() {
 #[test]
 fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
     let params = PdParams {
-        failure: Failure::FractureEnergy(2.0),
-        bond_law: crate::pd::params::BondLaw::Bilinear {
+        bond_law: BondLaw::Bilinear {
             tensile_strength: 2.2e6,
+            fracture_energy: 2.0,
         },
         ..PdParams::paper()
     };

@@ -8,14 +8,14 @@ use faer::Side;
 use crate::pd::body::PdBody;
 use crate::pd::equilibrium::*;
 use crate::pd::params::Role;
-use crate::pd::params::{Failure, PdParams, SurfaceCorrection};
 use crate::pd::particles::ParticleSet;
 use crate::pd::test_util::collared;
+use crate::pd::{BondLaw, Failure, PdParams, SurfaceCorrection};
 
 /// Unbreakable bonds (the tests impose fields far above the paper's s0).
 fn unbreakable() -> PdParams {
     PdParams {
-        failure: Failure::CriticalStretch(1.0),
+        bond_law: BondLaw::Brittle(Failure::CriticalStretch(1.0)),
         ..PdParams::paper()
     }
 }
@@ -146,13 +146,13 @@ fn secant_equilibrium_agrees_with_adr_on_a_softening_notched_strip() {
     // one pulled in x in four increments, bilinear bonds: the bonds ahead of the notch tip
     // soften. ADR relaxes the nonlinear bond pass at each increment, the secant iteration the
     // linearised one: displacements and largest stretches agree to the linearisation's size.
-    use crate::pd::params::{BondLaw, Failure};
+    use crate::pd::BondLaw;
     use crate::pd::Precrack;
     let params = PdParams {
         youngs_modulus: 30e9,
-        failure: Failure::FractureEnergy(100.0),
         bond_law: BondLaw::Bilinear {
             tensile_strength: 3e6,
+            fracture_energy: 100.0,
         },
         ..PdParams::paper()
     };
