@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+DYNAMIC_PEAK_RATIO: float
 
 class PdnsmError(Exception): ...
 class DeckError(PdnsmError): ...
@@ -68,6 +69,8 @@ class Model:
     def restore(self, state: dict[str, Any]) -> None:
         """Restore a ``state()`` into a model built from the same deck (DeckError if it does not fit)."""
     @property
+    def peak_kinetic_energy_ratio(self) -> Optional[float]: ...
+    @property
     def kinetic_energy(self) -> float: ...
     @property
     def external_work(self) -> float: ...
@@ -88,7 +91,7 @@ class Model:
     @property
     def critical_time_step_fe(self) -> float: ...
     @property
-    def solver(self) -> str: ...
+    def solver(self) -> Optional[str]: ...
     @property
     def scheme(self) -> str: ...
     def substructure_residuals(self) -> Optional[tuple[float, float]]: ...
@@ -141,9 +144,28 @@ def effective_solver_of(method: str, scheme: str, solver: str) -> Optional[str]:
     for ``fe``."""
 def scheme_refusal_of(method: str, scheme: str) -> Optional[str]:
     """Why ``scheme`` cannot run ``method`` (the quasi-static scheme needs a PD method), or None."""
+def bond_factor_refusal_of(method: str, scheme: str, solver: str, bond_factor: str) -> Optional[str]:
+    """Why ``peridynamics.bond_factor`` cannot be ``bond_factor`` for ``method`` in ``scheme`` with
+    ``solver`` as asked (the paper-literal factor has no symmetric linearisation, so no solver at
+    equilibrium can use it), or None."""
+    ...
+
 def control_refusal_of(method: str, scheme: str, damping: Optional[float], solver: str) -> Optional[str]:
     """Why the first load cannot be controlled by an observation with ``method`` in ``scheme``
     (``damping`` None for the default; ``solver`` as asked), or None."""
+def bond_law_refusals(
+    bond_law: str,
+    critical_stretch: bool,
+    fracture_energy: bool,
+    tensile_strength: bool,
+    tensile_strength_of: bool,
+    required_by: Optional[str],
+) -> list[tuple[str, str]]:
+    """Why the failure keys given (each flag: the key is in the deck) do not make the bond law
+    ``bond_law``, each as ``(deck key, message)``; empty if they do. Brittle bonds take exactly
+    one of ``critical_stretch`` and ``fracture_energy`` (required only when ``required_by``, the
+    method, has PD); the softening laws take ``tensile_strength`` and ``fracture_energy``, never
+    ``critical_stretch`` (the core's ``BondLaw`` has no place for one)."""
 def kernel_integrals(kernel: str) -> tuple[float, float]:
     """(I2, I3) of a kernel, as the core uses them."""
 def critical_stretch(

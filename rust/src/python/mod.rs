@@ -9,7 +9,9 @@
 //! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`,
 //!   `_core.softening_stretches()`.
 //! - `rules.rs`: `_core.effective_solver_of()`, `_core.scheme_refusal_of()`,
-//!   `_core.control_refusal_of()` (which method, scheme and solver go together).
+//!   `_core.control_refusal_of()`, `_core.bond_factor_refusal_of()` (which method, scheme, solver
+//!   and bond factor go together), `_core.bond_law_refusals()` (which failure keys each bond law
+//!   takes).
 //! - `bench.rs`: `_core.bond_throughput()`, `_core.team_stats()`.
 //! - `errors.rs`: the exception types.
 //! - `mpi.rs`: `_core.mpi_*` (MPI set-up and the collectives the run loop needs; feature `mpi`).
@@ -30,14 +32,20 @@ mod state;
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add(
+        "DYNAMIC_PEAK_RATIO",
+        crate::coupling::model::DYNAMIC_PEAK_RATIO,
+    )?;
     errors::register(m)?;
     m.add_class::<model::PyModel>()?;
     m.add_function(wrap_pyfunction!(bench::bond_throughput, m)?)?;
     m.add_function(wrap_pyfunction!(bench::team_stats, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::deck_keys, m)?)?;
     m.add_function(wrap_pyfunction!(rules::effective_solver_of, m)?)?;
+    m.add_function(wrap_pyfunction!(rules::bond_factor_refusal_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::scheme_refusal_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::control_refusal_of, m)?)?;
+    m.add_function(wrap_pyfunction!(rules::bond_law_refusals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::critical_stretch, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::softening_stretches, m)?)?;

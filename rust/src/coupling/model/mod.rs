@@ -53,10 +53,12 @@ pub use control::{feedback_rate, feedback_update, COMPLIANCE_EVERY, GAIN_MARGIN}
 pub use distributed::{assign_owners, Collective, ExchangeStats};
 pub use events::{Event, Events, LevelStart};
 pub use limits::{
-    pd_memory_estimate, DEFAULT_MEMORY_LIMIT, ENERGY_CHECK_EVERY, ENERGY_GUARD_FACTOR,
+    pd_memory_estimate, DEFAULT_MEMORY_LIMIT, DYNAMIC_PEAK_RATIO, ENERGY_CHECK_EVERY,
+    ENERGY_GUARD_FACTOR,
 };
 pub use options::{
-    control_refusal, effective_solver, scheme_refusal, Method, ModelOptions, Scheme, Solver, StopAt,
+    bond_factor_error, bond_factor_refusal, control_refusal, scheme_refusal, Analysis, Method,
+    ModelOptions, Scheme, Solver, Stepping, StopAt,
 };
 
 use events::linear_compliance;
@@ -117,12 +119,12 @@ impl Model {
             .collect();
         let sides = BoundarySides::of(mesh);
         let bb = mesh.bounding_box();
-        let layout = match (options.method, &options.pd) {
+        let layout = match (options.analysis.method(), &options.pd) {
             (Method::Fe, _) => None,
             (_, None) => {
                 return Err(Error::InvalidInput(format!(
                     "method {} needs [peridynamics] parameters",
-                    options.method.name()
+                    options.analysis.method().name()
                 )))
             }
             (_, Some(p)) => {
@@ -140,7 +142,9 @@ impl Model {
         let dt_critical_fe = master.critical_time_step();
         // The first frequency of the whole master, before PD-FEM removes its PD elements: the
         // explicit observation feedback's gain (docs/physics.md §5.10).
-        let omega1 = if master.is_observation_controlled() && options.scheme == Scheme::Explicit {
+        let omega1 = if master.is_observation_controlled()
+            && options.analysis.scheme() == Scheme::Explicit
+        {
             master.first_frequency()
         } else {
             0.0
@@ -183,7 +187,7 @@ impl Model {
             dist: distributed::Distribution::single(),
             feedback: None,
         };
-        match model.options.method {
+        match model.options.analysis.method() {
             Method::Fe => {
                 if substructures.iter().any(|s| !s.is_empty()) {
                     // The fe method ignores PD regions: it is the linear reference.
@@ -194,7 +198,7 @@ impl Model {
                 for g in groups {
                     model.add_substructure(g)?;
                 }
-                if model.options.method == Method::PdFem {
+                if model.options.analysis.method() == Method::PdFem {
                     let removed: Vec<usize> = (0..n_el).filter(|&e| model.replaced[e]).collect();
                     model.master.remove_elements(&removed);
                 }
@@ -223,29 +227,24 @@ impl Model {
     }
     /// The method.
     pub fn method(&self) -> Method {
-        self.options.method
+        self.options.analysis.method()
     }
     /// The substructure solver in use: equilibrium regions for NSM and PD-FEM with
     /// `solver = "equilibrium"`; ADR otherwise (full PD's explicit scheme is ADR whatever the
-    /// option says, docs/physics.md §5.7).
-    pub fn solver(&self) -> Solver {
+    /// option says, docs/physics.md §5.7); None for the fe method.
+    pub fn solver(&self) -> Option<Solver> {
         if self.subs.iter().any(|s| s.region().is_some()) {
-            return Solver::Equilibrium;
+            return Some(Solver::Equilibrium);
         }
         if !self.subs.is_empty() && !self.is_quasistatic() {
             // substructures without an equilibrium region (ADR, or the verification mode)
-            return Solver::Adr;
+            return Some(Solver::Adr);
         }
-        options::effective_solver(
-            self.options.method,
-            self.options.scheme,
-            self.options.solver,
-        )
-        .unwrap_or(self.options.solver)
+        self.options.analysis.solver()
     }
     /// The scheme in use.
     pub fn scheme(&self) -> super::Scheme {
-        self.options.scheme
+        self.options.analysis.scheme()
     }
     /// Residuals of every substructure's free-particle equations at its current displacements,
     /// the largest over the substructures: (linearised, full nonlinear), each relative to its
@@ -403,5 +402,12 @@ impl Model {
     /// Kinetic energy of the master (J).
     pub fn kinetic_energy(&self) -> f64 {
         self.master.kinetic_energy()
+    }
+    /// The master's kinetic energy over the work of the loads at the peak's step, in the
+    /// explicit scheme under displacement or observation control (docs/physics.md §5.12): above
+    /// [`DYNAMIC_PEAK_RATIO`] the peak is a dynamic one, not the structure's. None in the
+    /// quasi-static scheme, for full PD and without a peak.
+    pub fn peak_kinetic_energy_ratio(&self) -> Option<f64> {
+        self.events.peak_kinetic_energy_ratio
     }
 }

@@ -75,8 +75,8 @@ impl Model {
         let Some(&obs) = self.master.observation() else {
             return Ok(());
         };
-        let refusal =
-            super::options::control_refusal(self.options.method, self.options.scheme, None, None);
+        let a = self.options.analysis;
+        let refusal = super::options::control_refusal(a.method(), a.scheme(), None, None);
         if let Some(why) = refusal {
             return Err(Error::Unsupported(format!("load.control: {why}")));
         }
