@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+DYNAMIC_PEAK_RATIO: float
 
 class PdnsmError(Exception): ...
 class DeckError(PdnsmError): ...
@@ -24,8 +25,10 @@ class Model:
         elements: npt.NDArray[np.int64],
         config: dict[str, Any],
     ) -> None:
-        """``config`` as built by ``pdnsm_rs.build.model_config``; test-only key
-        ``unsafe_time_step = True`` imposes ``time_step`` without the stability check."""
+        """``config`` as built by ``pdnsm_rs.build.model_config`` (the first of its ``loads``
+        alone may have a ``control``: the observation ``{from, to | direction}`` that controls
+        it); test-only key ``unsafe_time_step = True`` imposes ``time_step`` without the
+        stability check."""
     def advance(self, n: int, stop_at: str = "max_steps", chunk: int = 500) -> int: ...
     def isolate(self, elements: list[int]) -> int: ...
     def resolve_level(self) -> int: ...
@@ -71,6 +74,8 @@ class Model:
     def restore(self, state: dict[str, Any]) -> None:
         """Restore a ``state()`` into a model built from the same deck (DeckError if it does not fit)."""
     @property
+    def peak_kinetic_energy_ratio(self) -> Optional[float]: ...
+    @property
     def kinetic_energy(self) -> float: ...
     @property
     def external_work(self) -> float: ...
@@ -91,7 +96,7 @@ class Model:
     @property
     def critical_time_step_fe(self) -> float: ...
     @property
-    def solver(self) -> str: ...
+    def solver(self) -> Optional[str]: ...
     @property
     def scheme(self) -> str: ...
     def substructure_residuals(self) -> Optional[tuple[float, float]]: ...
@@ -144,9 +149,28 @@ def effective_solver_of(method: str, scheme: str, solver: str) -> Optional[str]:
     for ``fe``."""
 def scheme_refusal_of(method: str, scheme: str) -> Optional[str]:
     """Why ``scheme`` cannot run ``method`` (the quasi-static scheme needs a PD method), or None."""
+def bond_factor_refusal_of(method: str, scheme: str, solver: str, bond_factor: str) -> Optional[str]:
+    """Why ``peridynamics.bond_factor`` cannot be ``bond_factor`` for ``method`` in ``scheme`` with
+    ``solver`` as asked (the paper-literal factor has no symmetric linearisation, so no solver at
+    equilibrium can use it), or None."""
+    ...
+
 def control_refusal_of(method: str, scheme: str, damping: Optional[float], solver: str) -> Optional[str]:
     """Why the first load cannot be controlled by an observation with ``method`` in ``scheme``
     (``damping`` None for the default; ``solver`` as asked), or None."""
+def bond_law_refusals(
+    bond_law: str,
+    critical_stretch: bool,
+    fracture_energy: bool,
+    tensile_strength: bool,
+    tensile_strength_of: bool,
+    required_by: Optional[str],
+) -> list[tuple[str, str]]:
+    """Why the failure keys given (each flag: the key is in the deck) do not make the bond law
+    ``bond_law``, each as ``(deck key, message)``; empty if they do. Brittle bonds take exactly
+    one of ``critical_stretch`` and ``fracture_energy`` (required only when ``required_by``, the
+    method, has PD); the softening laws take ``tensile_strength`` and ``fracture_energy``, never
+    ``critical_stretch`` (the core's ``BondLaw`` has no place for one)."""
 def kernel_integrals(kernel: str) -> tuple[float, float]:
     """(I2, I3) of a kernel, as the core uses them."""
 def critical_stretch(

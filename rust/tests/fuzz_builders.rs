@@ -9,11 +9,12 @@
 //! `tests/fuzz_corpus/`.
 
 use pdnsm::coupling::model::{pd_memory_estimate, ModelState};
-use pdnsm::coupling::{AdrMode, Method, Model, ModelOptions, Scheme, Solver, StopAt};
-use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
+use pdnsm::coupling::{AdrMode, Analysis, Method, Model, ModelOptions, Scheme, Solver, StopAt};
+use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
-use pdnsm::pd::{Failure, Host, Kernel, ParticleSet, PdBody, PdParams, Precrack, Role};
+use pdnsm::fe::Observation;
+use pdnsm::pd::{BondLaw, Failure, Host, Kernel, ParticleSet, PdBody, PdParams, Precrack, Role};
 use proptest::prelude::*;
 
 fn cases() -> u32 {
@@ -182,7 +183,11 @@ proptest! {
         scheme in prop_oneof![3 => Just(Scheme::Explicit), 1 => Just(Scheme::Quasistatic)],
         level_steps in prop_oneof![Just(1u64), Just(2u64), 0u64..4],
         break_fraction in prop_oneof![Just(0.05), hostile_f64()],
-        control in prop_oneof![Just(Control::Force), Just(Control::Displacement), Just(Control::Observation)],
+        control in prop_oneof![
+            Just(LeadControl::Force),
+            Just(LeadControl::Displacement),
+            Just(LeadControl::Observation(Observation::Deflection { at: [0.2, 0.05], direction: [0.0, -1.0] })),
+        ],
         stop_fraction in prop_oneof![Just(0.1), hostile_f64()],
     ) {
         let mesh = Mesh::grid(&[0.0, 0.05, 0.1, 0.15, 0.2], &[0.0, 0.05, 0.1]).unwrap();
@@ -191,21 +196,23 @@ proptest! {
             master.fix(5 * j, 0);
             master.fix(5 * j, 1);
         }
-        if master.add_load(NodalLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load, control, plate: false }).is_err() {
+        if master.add_lead_load(LeadLoad { nodes: vec![9], direction: [0.0, -1.0], kind: load, control, plate: false }).is_err() {
             return Ok(());
         }
         let pd = PdParams {
             spacing,
             horizon: spacing * ratio,
-            failure: Failure::CriticalStretch(s0),
+            bond_law: BondLaw::Brittle(Failure::CriticalStretch(s0)),
             ..PdParams::paper()
         };
+        // fe in the quasi-static scheme cannot be built (Analysis::new's refusal)
+        let Ok(analysis) = Analysis::new(method, scheme, solver) else {
+            return Ok(());
+        };
         let options = ModelOptions {
-            method,
+            analysis,
             pd: Some(pd),
-            solver,
             break_fraction,
-            scheme,
             level_steps,
             level_tolerance: None,
             adr,
@@ -215,7 +222,6 @@ proptest! {
             crack_damage,
             collapse_factor,
             stop_fraction,
-            observation: None,
             threads: 1,
             linear_substructures: false,
             pause_at_collar: false,
@@ -256,7 +262,7 @@ fn small_model() -> Model {
         ..PdParams::paper()
     };
     let options = ModelOptions {
-        method: Method::Nsm,
+        analysis: Analysis::explicit(Method::Nsm, Analysis::default_solver()),
         pd: Some(pd),
         threads: 1,
         ..ModelOptions::default()
@@ -332,7 +338,7 @@ fn memory_estimate_refusal_names_the_estimate() {
         ..PdParams::paper()
     };
     let options = ModelOptions {
-        method: Method::FullPd,
+        analysis: Analysis::explicit(Method::FullPd, Solver::Adr),
         pd: Some(pd),
         threads: 1,
         ..ModelOptions::default()
@@ -385,7 +391,7 @@ fn regressions() {
         master.fix(0, 1);
         master.fix(3, 0);
         let options = ModelOptions {
-            method: Method::FullPd,
+            analysis: Analysis::explicit(Method::FullPd, Solver::Adr),
             pd: Some(PdParams::paper()),
             threads: 1,
             ..ModelOptions::default()
@@ -412,7 +418,7 @@ fn body_without_bonds_is_refused_by_the_model() {
     };
     for method in [Method::Nsm, Method::PdFem, Method::FullPd] {
         let options = ModelOptions {
-            method,
+            analysis: Analysis::explicit(method, Analysis::default_solver()),
             pd: Some(pd.clone()),
             threads: 1,
             ..ModelOptions::default()

@@ -10,15 +10,17 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use super::errors::{to_pyerr, DeckError};
-use crate::coupling::{AdrMode, Method, ModelOptions, Observation, Scheme, Solver, StopAt};
+use crate::coupling::{
+    AdrMode, Analysis, Method, ModelOptions, Observation, Scheme, Solver, StopAt,
+};
 use crate::deck_keys::{
     choices_text, default_bool, default_f64, default_str, default_usize, MAX_ADR_ITERATIONS,
     MAX_THREADS,
 };
-use crate::fe::master::{Control, LoadKind, NodalLoad};
+use crate::fe::master::{Control, LeadControl, LeadLoad, LoadKind, NodalLoad};
 use crate::fe::q4::PlaneStress;
 use crate::pd::{
-    BondFactor, BondLaw, Failure, Kernel, NotchMode, PdParams, Precrack, StrengthOf,
+    BondFactor, BondLaw, BondLawKind, Kernel, NotchMode, PdParams, Precrack, StrengthOf,
     SurfaceCorrection, SurfaceReference, VolumeCorrection,
 };
 
@@ -89,23 +91,10 @@ impl DeckChoice for Kernel {
     }
 }
 
-/// The name of a bond law (its strength is a key of its own).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum BondLawKind {
-    Brittle,
-    Bilinear,
-    Trilinear,
-}
-
 impl DeckChoice for BondLawKind {
     const PATH: &'static str = "peridynamics.bond_law";
     fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "brittle" => Some(BondLawKind::Brittle),
-            "bilinear" => Some(BondLawKind::Bilinear),
-            "trilinear" => Some(BondLawKind::Trilinear),
-            _ => None,
-        }
+        BondLawKind::ALL.into_iter().find(|k| k.name() == name)
     }
 }
 
@@ -240,62 +229,29 @@ fn bool_or_default(d: &Bound<'_, PyDict>, path: &str) -> PyResult<bool> {
     Ok(opt(d, leaf(path))?.unwrap_or_else(|| default_bool(path)))
 }
 
-/// The failure criterion and bond law (docs/physics.md §1.4, §1.7): brittle bonds take exactly
-/// one of s0 and G0; bilinear ones `tensile_strength` and `fracture_energy`.
-fn failure(d: &Bound<'_, PyDict>) -> PyResult<(Failure, BondLaw)> {
-    let (s0, g0, ft) = (
-        opt::<f64>(d, "critical_stretch")?,
-        opt::<f64>(d, "fracture_energy")?,
-        opt::<f64>(d, "tensile_strength")?,
-    );
-    match choice::<BondLawKind>(d, "bond_law")? {
-        BondLawKind::Brittle => {
-            if ft.is_some() {
-                return Err(DeckError::new_err(
-                    "peridynamics.tensile_strength: only for the softening bond laws (brittle \
-                     bonds break at critical_stretch, or at the s0 of fracture_energy)",
-                ));
-            }
-            match (s0, g0) {
-                (Some(s), None) => Ok((Failure::CriticalStretch(s), BondLaw::Brittle)),
-                (None, Some(g)) => Ok((Failure::FractureEnergy(g), BondLaw::Brittle)),
-                _ => Err(DeckError::new_err(
-                    "peridynamics: give exactly one of critical_stretch and fracture_energy",
-                )),
-            }
-        }
-        kind => {
-            let name = if kind == BondLawKind::Bilinear {
-                "bilinear"
-            } else {
-                "trilinear"
-            };
-            match (s0, g0, ft) {
-                (None, Some(g), Some(tensile_strength)) => Ok((
-                    Failure::FractureEnergy(g),
-                    if kind == BondLawKind::Bilinear {
-                        BondLaw::Bilinear { tensile_strength }
-                    } else {
-                        BondLaw::Trilinear { tensile_strength }
-                    },
-                )),
-                (Some(_), ..) => Err(DeckError::new_err(format!(
-                    "peridynamics.critical_stretch: not with bond_law = \"{name}\", which takes \
-                     tensile_strength (s0) and fracture_energy (s1)"
-                ))),
-                _ => Err(DeckError::new_err(format!(
-                    "peridynamics: bond_law = \"{name}\" needs both tensile_strength and \
-                     fracture_energy"
-                ))),
-            }
-        }
-    }
+/// The bond law with its failure parameters (docs/physics.md §1.4, §1.7) for `method`: the keys
+/// each law takes, and the refusal naming the key, are [`BondLaw::from_keys`]'s (a softening law
+/// has no critical stretch).
+fn bond_law(d: &Bound<'_, PyDict>, method: &str) -> PyResult<BondLaw> {
+    BondLaw::from_keys(
+        choice(d, "bond_law")?,
+        opt(d, "critical_stretch")?,
+        opt(d, "fracture_energy")?,
+        opt(d, "tensile_strength")?,
+        method,
+    )
+    .map_err(|(key, why)| DeckError::new_err(format!("{key}: {why}")))
 }
 
-/// The `pd` dict of the configuration as [`PdParams`] (E, ν and t from the material).
-pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<PdParams> {
+/// The `pd` dict of the configuration as [`PdParams`] (E, ν and t from the material) for the
+/// PD method `method`.
+pub(crate) fn pd_params(
+    d: &Bound<'_, PyDict>,
+    mat: &PlaneStress,
+    method: Method,
+) -> PyResult<PdParams> {
     let kernel: Kernel = choice(d, "kernel")?;
-    let (failure, bond_law) = failure(d)?;
+    let bond_law = bond_law(d, method.name())?;
     let volume_correction: VolumeCorrection = choice(d, "volume_correction")?;
     let reference: SurfaceReference = choice(d, "surface_reference")?;
     let combination: BondFactor = choice(d, "bond_factor")?;
@@ -315,7 +271,6 @@ pub(crate) fn pd_params(d: &Bound<'_, PyDict>, mat: &PlaneStress) -> PyResult<Pd
         horizon: req(d, "horizon")?,
         kernel,
         micromodulus: opt(d, "micromodulus")?,
-        failure,
         bond_law,
         tensile_strength_of: choice(d, "tensile_strength_of")?,
         volume_correction,
@@ -337,10 +292,10 @@ fn adr_mode(config: &Bound<'_, PyDict>) -> PyResult<AdrMode> {
     })
 }
 
-/// The observation that controls the first load, `observation = {from, to | direction}`
+/// The observation that controls the first load, its `control = {from, to | direction}`
 /// (docs/physics.md §5.10); None when absent.
-fn observation(config: &Bound<'_, PyDict>) -> PyResult<Option<Observation>> {
-    let Some(o) = opt::<Bound<'_, PyDict>>(config, "observation")? else {
+fn observation(load: &Bound<'_, PyDict>) -> PyResult<Option<Observation>> {
+    let Some(o) = opt::<Bound<'_, PyDict>>(load, "control")? else {
         return Ok(None);
     };
     let from: (f64, f64) = req(&o, "from")?;
@@ -357,18 +312,49 @@ fn observation(config: &Bound<'_, PyDict>) -> PyResult<Option<Observation>> {
         },
         _ => {
             return Err(DeckError::new_err(
-                "observation: give exactly one of to and direction",
+                "load.control: the observation gives exactly one of to and direction",
             ))
         }
     }))
 }
 
-/// One entry of `loads`: nodes, unit direction, and exactly one of increment and value (a
-/// force) or of displacement_increment and displacement (a prescribed displacement).
-fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
+/// The first entry of `loads`, the lead load: [`nodal_load`] and, with `control` (the
+/// observation that controls it, docs/physics.md §5.10), a ramp of the observation in m, given as
+/// displacement_increment or displacement.
+fn lead_load(l: &Bound<'_, PyDict>) -> PyResult<LeadLoad> {
+    let load = nodal_load(l, 0)?;
+    let control = match (observation(l)?, load.control) {
+        (None, c) => LeadControl::from(c),
+        (Some(obs), Control::Displacement) => LeadControl::Observation(obs),
+        (Some(_), Control::Force) => {
+            return Err(DeckError::new_err(
+                "load.control: the ramp of the observation is displacement_increment or \
+                 displacement (m), not a force",
+            ))
+        }
+    };
+    Ok(LeadLoad {
+        nodes: load.nodes,
+        direction: load.direction,
+        kind: load.kind,
+        control,
+        plate: load.plate,
+    })
+}
+
+/// Entry `k` of `loads`: nodes, unit direction, and exactly one of increment and value (a
+/// force) or of displacement_increment and displacement (a prescribed displacement). A
+/// `control` is the first entry's alone ([`lead_load`]): the core has no other load that an
+/// observation can control.
+fn nodal_load(l: &Bound<'_, PyDict>, k: usize) -> PyResult<NodalLoad> {
+    if k > 0 && opt::<Bound<'_, PyAny>>(l, "control")?.is_some() {
+        return Err(DeckError::new_err(format!(
+            "model configuration: loads[{k}].control: only the first load can be controlled by \
+             an observation"
+        )));
+    }
     let nodes: Vec<usize> = req(l, "nodes")?;
     let direction: (f64, f64) = req(l, "direction")?;
-    let controlled = opt::<String>(l, "control")?.is_some();
     let plate = opt::<bool>(l, "plate")?.unwrap_or(false);
     let given = [
         opt::<f64>(l, "increment")?,
@@ -384,17 +370,6 @@ fn nodal_load(l: &Bound<'_, PyDict>) -> PyResult<NodalLoad> {
         _ => return Err(DeckError::new_err(
             "load: give exactly one of increment, value, displacement_increment and displacement",
         )),
-    };
-    let control = match (controlled, control) {
-        (false, c) => c,
-        (true, Control::Displacement) => Control::Observation,
-        (true, Control::Force) => {
-            return Err(DeckError::new_err(
-                "load.control: the ramp of the observation is displacement_increment or \
-                 displacement (m), not a force",
-            ))
-        }
-        (true, Control::Observation) => Control::Observation,
     };
     Ok(NodalLoad {
         nodes,
@@ -413,7 +388,9 @@ pub(crate) struct ModelConfig {
     pub density: f64,
     /// Supported (node, direction) pairs.
     pub supports: Vec<(usize, usize)>,
-    /// Nodal loads.
+    /// The lead load (the first), if any.
+    pub lead: Option<LeadLoad>,
+    /// The other nodal loads, in deck order.
     pub loads: Vec<NodalLoad>,
     /// The model's options.
     pub options: ModelOptions,
@@ -437,7 +414,7 @@ impl ModelConfig {
         let supports: Vec<(usize, usize)> = opt(config, "supports")?.unwrap_or_default();
         let loads: Vec<Bound<'_, PyDict>> = opt(config, "loads")?.unwrap_or_default();
         let pd = match opt::<Bound<'_, PyDict>>(config, "pd")? {
-            Some(d) if method != Method::Fe => Some(pd_params(&d, &material)?),
+            Some(d) if method != Method::Fe => Some(pd_params(&d, &material, method)?),
             _ => None,
         };
         let precracks: Vec<(f64, f64, f64, f64, f64)> =
@@ -468,12 +445,12 @@ impl ModelConfig {
                 "peridynamics: {adr_n} ADR iterations per step is above the limit of {MAX_ADR_ITERATIONS}"
             )));
         }
+        let analysis = Analysis::new(method, choice(config, "scheme")?, choice(config, "solver")?)
+            .map_err(to_pyerr)?;
         let options = ModelOptions {
-            method,
+            analysis,
             pd,
-            solver: choice(config, "solver")?,
             break_fraction: f64_or_default(config, "peridynamics.break_fraction")?,
-            scheme: choice(config, "scheme")?,
             level_steps: opt::<u64>(config, "record_every")?
                 .unwrap_or_else(|| default_usize("analysis.record_every") as u64),
             // Self-sized levels: the deck's `analysis.levels` resolved by pdnsm_rs.build.
@@ -492,19 +469,20 @@ impl ModelConfig {
             crack_damage: f64_or_default(config, "analysis.crack_damage")?,
             collapse_factor: f64_or_default(config, "analysis.collapse_factor")?,
             stop_fraction: f64_or_default(config, "analysis.stop_fraction")?,
-            observation: observation(config)?,
             threads,
             linear_substructures: false,
             pause_at_collar: opt::<bool>(config, "pause_at_collar")?.unwrap_or(false),
         };
+        let lead = loads.first().map(lead_load).transpose()?;
         let mut load_list = Vec::new();
-        for l in &loads {
-            load_list.push(nodal_load(l)?);
+        for (k, l) in loads.iter().enumerate().skip(1) {
+            load_list.push(nodal_load(l, k)?);
         }
         Ok(ModelConfig {
             material,
             density,
             supports,
+            lead,
             loads: load_list,
             options,
             substructures,

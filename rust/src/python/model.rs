@@ -48,6 +48,7 @@ impl PyModel {
             material,
             density,
             supports,
+            lead,
             loads,
             options,
             substructures,
@@ -59,6 +60,9 @@ impl PyModel {
                 let mut master = Master::new(mesh, material, density)?;
                 for (node, dir) in supports {
                     master.try_fix(node, dir)?;
+                }
+                if let Some(l) = lead {
+                    master.add_lead_load(l)?;
                 }
                 for l in loads {
                     master.add_load(l)?;
@@ -386,6 +390,13 @@ impl PyModel {
         py.detach(|| model.restore(&s)).map_err(to_pyerr)
     }
 
+    /// The master's kinetic energy over the loads' work at the peak's step (explicit scheme under
+    /// displacement or observation control; None otherwise), docs/physics.md §5.12.
+    #[getter]
+    fn peak_kinetic_energy_ratio(&self) -> Option<f64> {
+        self.inner.peak_kinetic_energy_ratio()
+    }
+
     /// Kinetic energy of the master (J).
     #[getter]
     fn kinetic_energy(&self) -> f64 {
@@ -423,10 +434,11 @@ impl PyModel {
     fn critical_time_step(&self) -> f64 {
         self.inner.critical_time_step()
     }
-    /// The substructure solver in use ("equilibrium" or "adr"; full PD's explicit scheme is ADR).
+    /// The substructure solver in use ("equilibrium" or "adr"; full PD's explicit scheme is
+    /// ADR; None for the fe method).
     #[getter]
-    fn solver(&self) -> &'static str {
-        self.inner.solver().name()
+    fn solver(&self) -> Option<&'static str> {
+        self.inner.solver().map(|s| s.name())
     }
     /// The scheme ("explicit" or "quasistatic").
     #[getter]

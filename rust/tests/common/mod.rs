@@ -3,28 +3,29 @@
 
 #![allow(dead_code)] // each test crate uses a part
 
-use pdnsm::coupling::{AdrMode, Method, ModelOptions, Solver};
-use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
+use pdnsm::coupling::{AdrMode, Analysis, Method, ModelOptions, Solver};
+use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master};
 use pdnsm::fe::mesh::Mesh;
 use pdnsm::fe::q4::PlaneStress;
-use pdnsm::pd::{Failure, PdParams};
+use pdnsm::pd::{BondLaw, Failure, PdParams};
 
 pub fn case1_master(load: LoadKind) -> Master {
     case1_master_with(load, Control::Force)
 }
 
-/// Case I's master with its tip load under force or displacement control.
-pub fn case1_master_with(load: LoadKind, control: Control) -> Master {
+/// Case I's master with its tip load, the lead, under force or displacement control or
+/// controlled by an observation.
+pub fn case1_master_with(load: LoadKind, control: impl Into<LeadControl>) -> Master {
     let mut m = case1_clamped();
     let nx = 20;
     let tip = 2 * nx + nx - 1; // (1.0, 0.1)
     assert!((m.mesh().nodes()[tip][0] - 1.0).abs() < 1e-12);
     assert!((m.mesh().nodes()[tip][1] - 0.1).abs() < 1e-12);
-    m.add_load(NodalLoad {
+    m.add_lead_load(LeadLoad {
         nodes: vec![tip],
         direction: [0.0, -1.0],
         kind: load,
-        control,
+        control: control.into(),
         plate: false,
     })
     .unwrap();
@@ -78,7 +79,7 @@ pub fn middle_block() -> Vec<usize> {
 /// collar.
 pub fn options(method: Method, elastic: bool) -> ModelOptions {
     ModelOptions {
-        solver: Solver::Adr,
+        analysis: Analysis::explicit(method, Solver::Adr),
         ..options_with(method, elastic)
     }
 }
@@ -87,12 +88,20 @@ pub fn options(method: Method, elastic: bool) -> ModelOptions {
 pub fn options_with(method: Method, elastic: bool) -> ModelOptions {
     let mut pd = PdParams::paper();
     if elastic {
-        pd.failure = Failure::CriticalStretch(1.0);
+        pd.bond_law = BondLaw::Brittle(Failure::CriticalStretch(1.0));
     }
     ModelOptions {
-        method,
+        analysis: Analysis::explicit(method, Analysis::default_solver()),
         pd: Some(pd),
         adr: AdrMode::Fixed(1),
         ..ModelOptions::default()
+    }
+}
+
+/// [`options_with`] in the quasi-static scheme (docs/physics.md §5.8).
+pub fn qs_options(method: Method, elastic: bool) -> ModelOptions {
+    ModelOptions {
+        analysis: Analysis::quasistatic(method).expect("a PD method"),
+        ..options_with(method, elastic)
     }
 }

@@ -52,10 +52,11 @@ impl Model {
     /// control, the first load (its force, or its plate's displacement).
     pub(super) fn fullpd_unknowns(&self) -> Vec<usize> {
         let loads = self.master.loads();
+        let controlled = self.master.is_observation_controlled();
         (0..loads.len())
             .filter(|&k| {
                 let l = &loads[k];
-                (l.plate && !l.is_displacement()) || (k == 0 && l.is_observation())
+                (l.plate && !l.is_displacement()) || (k == 0 && controlled)
             })
             .collect()
     }
@@ -81,13 +82,9 @@ impl Model {
         let mut c = Vec::with_capacity(unknowns.len());
         for &k in unknowns {
             let l = &self.master.loads()[k];
-            if l.is_observation() {
-                let obs = self.options.observation.ok_or_else(|| {
-                    Error::InvalidInput(
-                        "an observation-controlled load without its observation".into(),
-                    )
-                })?;
-                c.push(self.observe(&obs)? - l.magnitude(n));
+            let observation = self.master.observation().filter(|_| k == 0);
+            if let Some(obs) = observation {
+                c.push(self.observe(obs)? - l.magnitude(n));
             } else {
                 let h = loads
                     .held_loads
@@ -188,7 +185,7 @@ impl Model {
         &mut self,
         log: Option<&[[usize; 2]]>,
     ) -> Result<()> {
-        if !self.is_quasistatic() || self.options.method != Method::FullPd {
+        if !self.is_quasistatic() || self.options.analysis.method() != Method::FullPd {
             return Ok(());
         }
         let m = self.master.n_loads();
@@ -216,11 +213,9 @@ impl Model {
         };
         let region = CondensedRegion::new(sub.body_mut(), columns, log.unwrap_or(&[])).map_err(
             |e| match e {
-                Error::NoSymmetricLinearisation(_) => Error::NoSymmetricLinearisation(
-                    "peridynamics.bond_factor = \"paper\" has no symmetric linearisation, so the \
-                     quasi-static scheme cannot use it: use bond_factor = \"mo14\""
-                        .into(),
-                ),
+                Error::NoSymmetricLinearisation(_) => {
+                    crate::coupling::model::options::bond_factor_error(self.options.analysis)
+                }
                 e => e,
             },
         )?;
