@@ -125,6 +125,51 @@ def test_default_snapshots_are_nearest_to_paper_loads() -> None:
     assert plot.choose_snapshots(loads, np.zeros(7, bool), summary) == []
 
 
+def test_events_are_marked_where_they_happened_and_frames_are_in_time_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A softening run under displacement control (docs/physics.md §1.7, §5.9): the load peaks at
+    the third record, and its elastic limit (a particle at damage 0.35) happens on the falling
+    branch, at the fifth. The marker sits at that record's displacement, not where the rising
+    branch first carries the same load, and the damage frames run in time, not in load."""
+    loads = [1000.0, 2000.0, 3000.0, 2500.0, 1500.0, 1000.0]  # records at steps 500, 1000, ... 3000
+    events = {
+        "first_failure": {"step": 1999, "load": 2500.0},
+        "elastic_limit": {"step": 2499, "load": 1500.0},
+    }
+    summary = {
+        "title": "softening",
+        "control": "displacement",
+        "elastic_limit_load": 1500.0,
+        "first_failure_load": 2500.0,
+        "ultimate_load": 3000.0,
+        "peak": {"load": 3000.0, "step": 1499},
+        "events": events,
+    }
+    write_run(tmp_path, loads, summary=summary)
+    captured = _capture_figures(monkeypatch)
+    plot.plot_results(tmp_path)
+    curve, damage = captured
+    ax = curve.axes[0]
+    disp_mm = ax.get_lines()[0].get_xdata()
+    marker = {
+        line.get_marker(): float(line.get_xdata()[0])
+        for line in ax.get_lines()[1:]
+        if line.get_marker() not in (None, "None", "")
+    }
+    assert marker["o"] == pytest.approx(disp_mm[4])  # the elastic limit: the record of step 2500
+    assert marker["v"] == pytest.approx(disp_mm[3])  # first bond broken: step 2000
+    assert marker["s"] == pytest.approx(disp_mm[2])  # the peak: step 1500
+    # the old rule (where the curve first reaches 1.5 kN) is on the rising branch, elsewhere
+    assert abs(marker["o"] - disp_mm[0]) > 1e-9 and marker["o"] != pytest.approx(disp_mm[1])
+    panels = [a for a in damage.axes if a.get_visible() and a.get_title()]
+    frame_steps = [int(a.get_title().split("step ")[1].split(")")[0]) for a in panels]
+    assert frame_steps == sorted(frame_steps) and frame_steps[0] == 1500 and frame_steps[-1] == 3000
+    monkeypatch.undo()
+    for f in (curve, damage):
+        plt.close(f)
+
+
 def _capture_figures(monkeypatch: pytest.MonkeyPatch) -> list:
     """Make plot.py's ``plt.close`` keep its figures (in the returned list) for inspection."""
     figs: list = []

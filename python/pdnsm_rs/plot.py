@@ -1,11 +1,12 @@
 """The two figures of a results directory (docs/design.md §4.3), redrawn from its files alone.
 
 - ``load_displacement.png``: applied load (kN) against the mean displacement of the loaded nodes
-  along the load direction (mm), with the paper's "ultimate elastic load" (``elastic_limit_load``),
-  "ultimate plastic load" (``ultimate_load``) and, if any, the ``collapse_load`` of ``summary.json``
-  marked.
+  along the load direction (mm), with the first bond broken (``first_failure_load``), the paper's
+  "ultimate elastic load" (``elastic_limit_load``), "ultimate plastic load" (``ultimate_load``, the
+  peak under displacement control, labelled dynamic when it is, docs/physics.md §5.12) and, if
+  any, the ``collapse_load`` of ``summary.json`` marked, each at the step where it happened.
 - ``damage.png``: a grid of PD damage snapshots like the paper's Figs. 7-14 (docs/physics.md §8.4 lists the
-  paper's loads), one panel per chosen load, particles drawn as squares of the particle spacing
+  paper's loads), one panel per chosen record in time order, particles drawn as squares of the particle spacing
   coloured by damage (docs/physics.md §1.5, 0..1, one shared colour bar), the FE master mesh drawn lightly.
 
 Inputs: ``history.csv`` (required), ``summary.json`` and ``snapshots.npz`` (optional: an interrupted
@@ -66,6 +67,33 @@ def _displacement_at(load: np.ndarray, disp: np.ndarray, target: float) -> float
     return float(d[i - 1] + t * (d[i] - d[i - 1]))
 
 
+def _event_steps(summary: dict[str, Any]) -> dict[str, int]:
+    """The master step after which each marked load happened, by its summary key: an event is
+    marked where it happened on the curve, not where the curve first reaches its load (after a
+    peak, the elastic limit of a softening run lies on the falling branch). Under displacement
+    or observation control the ``ultimate_load`` is the peak's."""
+    events = summary.get("events") or {}
+    controlled = summary.get("control") not in (None, "force")
+    of = {
+        "first_failure_load": events.get("first_failure"),
+        "elastic_limit_load": events.get("elastic_limit"),
+        "ultimate_load": (summary.get("peak") if controlled else events.get("through_crack")),
+        "collapse_load": events.get("collapse"),
+    }
+    return {k: int(v["step"]) for k, v in of.items() if isinstance(v, dict) and v.get("step") is not None}
+
+
+def _value_at_step(steps: np.ndarray, values: np.ndarray, step: int) -> float | None:
+    """``values`` where the run stood right after master step ``step`` (the record of step + 1,
+    linear between records), ``None`` without finite records."""
+    ok = np.isfinite(steps) & np.isfinite(values)
+    s, v = steps[ok], values[ok]
+    if s.size == 0:
+        return None
+    order = np.argsort(s, kind="stable")
+    return float(np.interp(step + 1, s[order], v[order]))
+
+
 # --------------------------------------------------------------------------------------------------
 # load-displacement curve
 # --------------------------------------------------------------------------------------------------
@@ -102,16 +130,22 @@ def plot_load_displacement(
     # a dynamic peak (docs/physics.md §5.12) is marked as such: it is not the structure's
     peak_label = "dynamic peak (not at equilibrium)" if peak.get("dynamic") else "peak"
     marks = [
+        ("first_failure_load", "first bond broken", "tab:orange", "v"),
         ("elastic_limit_load", "elastic limit", "tab:blue", "o"),
         ("ultimate_load", peak_label if controlled else "ultimate (through crack)", "tab:red", "s"),
         ("collapse_load", "collapse", "tab:purple", "^"),
     ]
+    at_step = _event_steps(summary)
+    steps = np.asarray(history.get("step", np.zeros(0)), dtype=np.float64)
     for key, label, color, marker in marks:
         value = _finite(summary.get(key))
         if value is None:
             continue
         ax.axhline(value / 1e3, color=color, ls="--", lw=1.0, label=f"{label}: {value / 1e3:.4g} kN")
-        d = _displacement_at(load, disp, value)
+        if key in at_step and steps.size == disp.size:
+            d = _value_at_step(steps, disp, at_step[key])
+        else:  # a summary without its events' steps: where the curve first reaches the load
+            d = _displacement_at(load, disp, value)
         if d is not None:
             ax.plot([d * 1e3], [value / 1e3], marker=marker, color=color, ms=8, mfc="none", mew=1.8)
     if x == "displacement":
@@ -141,19 +175,34 @@ def choose_snapshots(
     has_particles: np.ndarray,
     summary: dict[str, Any] | None,
     snapshot_loads: Sequence[float] | None = None,
+    steps: np.ndarray | None = None,
 ) -> list[int]:
-    """Record indices to draw: the records nearest to the target loads (N), duplicates dropped, in
-    order of load. Default targets (the paper's Figs. 7-14): the elastic limit, two loads evenly
-    between, and the ultimate load (or the last record's load when there is none). Only records that
-    have PD particles are candidates."""
+    """Record indices to draw, in time order, duplicates dropped: the records nearest to the target
+    loads (N). Default targets (the paper's Figs. 7-14): the elastic limit, two loads evenly
+    between, and the ultimate load (or the last record's load when there is none). Under
+    displacement or observation control (the load rises, peaks and falls) the default targets are
+    master steps instead, given the records' ``steps``: from the first of the first failure, the
+    elastic limit and the peak to the last record, evenly. Only records that have PD particles are
+    candidates."""
     loads = np.asarray(loads, dtype=np.float64)
     cand = np.nonzero(np.asarray(has_particles, dtype=bool) & np.isfinite(loads))[0]
     if cand.size == 0:
         return []
+    summary = summary or {}
+    if snapshot_loads is None and steps is not None and summary.get("control") not in (None, "force"):
+        s = np.asarray(steps, dtype=np.float64)
+        first = min(_event_steps(summary).values(), default=None)
+        lo = float(s[cand[0]]) if first is None else float(first + 1)
+        hi = float(s[cand[-1]])
+        picks = []
+        for t in np.linspace(min(lo, hi), hi, 4):
+            k = int(cand[np.argmin(np.abs(s[cand] - t))])
+            if k not in picks:
+                picks.append(k)
+        return sorted(picks)
     if snapshot_loads is not None:
         targets = [float(t) for t in snapshot_loads if math.isfinite(float(t))]
     else:
-        summary = summary or {}
         last = float(loads[cand[-1]])
         lo = _finite(summary.get("elastic_limit_load"))
         hi = _finite(summary.get("ultimate_load"))
@@ -168,7 +217,7 @@ def choose_snapshots(
         k = int(cand[np.argmin(np.abs(loads[cand] - t))])
         if k not in picks:
             picks.append(k)
-    return sorted(picks, key=lambda k: (loads[k], k))
+    return sorted(picks)
 
 
 def _spacing(x: np.ndarray) -> float:
@@ -357,7 +406,7 @@ def plot_results(
     written = [plot_load_displacement(history, summary, out / f"load_{c}.png", title, x=c) for c in axes]
     if snaps is not None:
         has = np.array([x.shape[0] > 0 for x in snaps["x"]], dtype=bool)
-        picks = choose_snapshots(snaps["load"], has, summary, snapshot_loads)
+        picks = choose_snapshots(snaps["load"], has, summary, snapshot_loads, snaps.get("step"))
         if picks:
             written.append(plot_damage(snaps, picks, out / "damage.png", title))
     return written
