@@ -584,3 +584,24 @@ def test_keys_that_a_rule_overrides_are_warnings(tmp_path: Path, examples_dir: P
     plain = tmp_path / "plain.toml"
     plain.write_text((examples_dir / "case1.toml").read_text().replace('method = "nsm"', f'method = "{method}"\nscheme = "{scheme}"', 1))
     assert not [w for w in load_deck(plain).warnings() if f": {key}:" in w]
+
+
+def test_crack_checks_come_after_every_quasistatic_level_unless_the_deck_says(tmp_path: Path, examples_dir: Path):
+    """``crack_detection.every`` left out: a check after every level of the quasi-static scheme
+    (``record_every`` steps with fixed levels), the table's 100 steps in the explicit scheme; a
+    stated value is kept (issue 25 §3)."""
+    from pdnsm_rs.deck import load_deck
+
+    text = (examples_dir / "mixed_mode_beam.toml").read_text() + "\n[crack_detection]\nenabled = true\n"
+    fixed = text.replace("record_every = 1 ", "record_every = 4 ")
+    assert fixed != text
+    cases = [
+        (text, 1),
+        (fixed, 4),
+        (text.replace('scheme = "quasistatic"', 'scheme = "explicit"'), 100),
+        (text + "every = 7\n", 7),
+    ]
+    for k, (t, every) in enumerate(cases):
+        p = tmp_path / f"d{k}.toml"
+        p.write_text(t)
+        assert load_deck(p).crack_check_every == every, k

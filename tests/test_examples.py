@@ -217,6 +217,50 @@ def test_mixed_mode_beam_adaptive_at_equilibrium_follows_the_predefined_region(t
         assert abs(xa.mean() - xb.mean()) <= 0.0075, (y0, xa.mean(), xb.mean())
 
 
+def _adaptive_from_defaults(text: str) -> str:
+    """The beam's deck with its predefined region replaced by ``[crack_detection] enabled = true``
+    and nothing else (issue 25 §3): the notch's elements are PD from the start, the criterion is
+    checked at every level."""
+    box = "[[substructure]]                # the notch and the path to the load point: 11 x 7 elements, 68.75 x 70 mm\nbox = [0.06, 0.0, 0.13, 0.07]\n"
+    assert box in text
+    return text.replace(box, "") + "\n[crack_detection]\nenabled = true\n"
+
+
+def _crack(out: Path) -> np.ndarray:
+    """Positions of the particles at damage >= 0.35 in a run's final state."""
+    z = np.load(out / "final_state.npz")
+    return np.asarray(z["pd_x"])[np.asarray(z["pd_damage"]) >= 0.35]
+
+
+def _within(a: np.ndarray, b: np.ndarray, h: float) -> float:
+    """The fraction of the points of ``a`` within ``h`` of a point of ``b``."""
+    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=-1)).min(axis=1)
+    return float((d <= h).mean())
+
+
+@pytest.mark.parametrize("spacing", [pytest.param(0.0025, id="2.5mm"), pytest.param(0.00125, id="1.25mm", marks=pytest.mark.full)])
+def test_mixed_mode_beam_adaptive_from_its_defaults_follows_the_given_region(tmp_path: Path, spacing: float):
+    """examples/mixed_mode_beam.toml (brittle bonds, quasi-static to the load drop) with its region
+    replaced by ``enabled = true`` alone, against the deck as shipped (the reference, docs/validation.md
+    §9.3): the peak within 2 % and the crack within a horizon, with fewer PD particles. Before the
+    notch's elements were PD from the start the notch lay in no region, the master never saw it and
+    the crack formed at mid-span: 41.19 kN against 20.05 kN at 1.25 mm."""
+    text = (EXAMPLES / "mixed_mode_beam.toml").read_text().replace("plots = true", "plots = false")
+    if spacing != 0.00125:
+        text = text.replace("spacing = 0.00125 ", "spacing = 0.0025 ").replace("horizon = 0.00375 ", "horizon = 0.0075 ")
+        assert "spacing = 0.0025 " in text
+    (tmp_path / "given.toml").write_text(text)
+    (tmp_path / "adaptive.toml").write_text(_adaptive_from_defaults(text))
+    given = run_cli(tmp_path / "given.toml", tmp_path / "given")
+    adaptive = run_cli(tmp_path / "adaptive.toml", tmp_path / "adaptive")
+    assert adaptive["peak_load"] == pytest.approx(given["peak_load"], rel=0.02)
+    assert adaptive["pd_nodes"] < given["pd_nodes"]
+    a, g = _crack(tmp_path / "adaptive"), _crack(tmp_path / "given")
+    assert len(a) > 20 and len(g) > 20
+    horizon = 3 * spacing
+    assert _within(a, g, horizon) >= 0.9 and _within(g, a, horizon) >= 0.9
+
+
 @pytest.mark.full
 def test_mixed_mode_beam_with_concretes_law_peaks_within_the_goal_of_the_tests_band(tmp_path: Path):
     """examples/mixed_mode_beam.toml with its commented concrete lines (bond_law = "trilinear",

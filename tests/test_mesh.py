@@ -14,6 +14,7 @@ from meshfiles import ELEMENT_TAG0, NODE_TAG0, TIP, X, Y, inp, msh22, msh41, qua
 from pdnsm_rs.mesh import (
     box_tolerance,
     element_centroids,
+    elements_crossed,
     elements_in_box,
     grid_mesh,
     mesh_from,
@@ -266,3 +267,26 @@ def test_repeated_quads_refused_by_tag(tmp_path: Path):
     with pytest.raises(MeshError, match=f"Gmsh elements 62, 65 repeat the corners of Gmsh elements {ELEMENT_TAG0 + 2}, "
                        f"{ELEMENT_TAG0 + 5} "):
         read_mesh(msh22(tmp_path / "twice.msh", extra=extra))
+
+
+def test_elements_crossed_by_a_segment_include_both_sides_of_an_edge():
+    """A pre-crack's elements (issue 25 §3): a vertical slit along an element edge cuts the bonds
+    between both columns, so both are crossed; a slit inside one column crosses that column only;
+    ``reach`` adds the elements within it; a slit ending inside an element crosses it."""
+    nodes, elements = grid_mesh([0.0, 1.0, 2.0, 3.0], [0.0, 1.0, 2.0])  # 3 x 2 unit squares
+    cents = nodes[elements].mean(axis=1)
+
+    def crossed(a, b, reach=1e-9):
+        return sorted(tuple(np.round(cents[e], 3)) for e in elements_crossed(nodes, elements, a, b, reach))
+
+    # along the edge x = 1 in the lower row (it ends at y = 0.5): both columns beside it
+    assert crossed([1.0, 0.0], [1.0, 0.5]) == [(0.5, 0.5), (1.5, 0.5)]
+    # inside the middle column, through both rows
+    assert crossed([1.5, 0.0], [1.5, 2.0]) == [(1.5, 0.5), (1.5, 1.5)]
+    # a short slit wholly inside one element: its ends are inside
+    assert crossed([2.4, 1.2], [2.6, 1.4]) == [(2.5, 1.5)]
+    # a diagonal from corner to corner touches the elements at the shared corner too
+    assert (0.5, 0.5) in crossed([0.0, 0.0], [1.0, 1.0]) and (1.5, 1.5) in crossed([0.0, 0.0], [1.0, 1.0])
+    # reach: the neighbours' edges at 0.5 from the slit are within 0.55, the upper row (0.7) is not
+    assert crossed([1.5, 0.2], [1.5, 0.3], reach=0.55) == [(0.5, 0.5), (1.5, 0.5), (2.5, 0.5)]
+    assert crossed([1.5, 0.2], [1.5, 0.3], reach=0.45) == [(1.5, 0.5)]

@@ -16,7 +16,7 @@ import numpy as np
 
 from pdnsm_rs import _core
 from pdnsm_rs.errors import DeckError, InstabilityError, MeshError, PdnsmError, TimeStepError, UnsupportedError
-from pdnsm_rs.mesh import box_tolerance, elements_in_box
+from pdnsm_rs.mesh import box_tolerance, elements_crossed, elements_in_box
 
 
 def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
@@ -105,6 +105,17 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
         cfg["substructures"] = [
             [int(e) for e in elements_in_box(nodes, elements, s.box, tol)] for s in deck.substructure
         ]
+        if cd.enabled and a.method == "nsm":
+            # only PD can hold a notch: with crack detection on, the elements a pre-crack crosses,
+            # and those within two horizons of it, are PD from the start (docs/physics.md §4.2):
+            # the master would never see the notch, and a tip's bonds (δ) and the embedded collar
+            # beyond them (δ more) must lie in PD for the tip to crack as it does in a region
+            # given up front
+            reach = 2.0 * pd.horizon + tol
+            cfg["substructures"] += [
+                [int(e) for e in elements_crossed(nodes, elements, c.from_, c.to, 0.5 * c.width + reach)]
+                for c in deck.precrack
+            ]
         cfg["precracks"] = [
             (float(c.from_[0]), float(c.from_[1]), float(c.to[0]), float(c.to[1]), float(c.width))
             for c in deck.precrack

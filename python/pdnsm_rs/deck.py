@@ -154,6 +154,18 @@ class Deck(BaseModel):
         return not (isinstance(raw, dict) and "record_every" in raw)
 
     @property
+    def crack_check_every(self) -> int:
+        """Master steps between the crack-detection policy's checks: ``crack_detection.every``
+        when the deck states it; else every level in the quasi-static scheme (``record_every``
+        steps with fixed levels, 1 with self-sized ones: a level is where the load moves on, the
+        check after each is what lets the region grow with the crack, and it costs one strain
+        evaluation of the master), the table's default (100) in the explicit scheme."""
+        raw = self._raw.get("crack_detection")
+        if (isinstance(raw, dict) and "every" in raw) or self.analysis.scheme != "quasistatic":
+            return int(self.crack_detection.every)
+        return 1 if self.self_sized_levels else int(self.analysis.record_every)
+
+    @property
     def load_rate(self) -> float:
         """|Magnitude per step| of the first load's ramp (N, or m for a displacement or an
         observation); 0 for a constant load or none."""
@@ -348,7 +360,7 @@ class Deck(BaseModel):
                 cd = self.crack_detection
                 parts.append(
                     f"crack detection on (max principal strain >= {cd.threshold:g} s0, every "
-                    f"{cd.every} steps, growth {'on' if cd.growth else 'off'})"
+                    f"{self.crack_check_every} steps, growth {'on' if cd.growth else 'off'})"
                 )
         a = self.analysis
         dt = f"{a.time_step:g} s" if a.time_step else "0.9 x critical"

@@ -34,6 +34,7 @@ from pdnsm_rs.mesh import (
     MeshFile,
     bounding_box,
     box_tolerance,
+    elements_crossed,
     elements_in_box,
     grid_mesh,
     read_mesh,
@@ -454,7 +455,7 @@ def _check_crack(chk: Checks, i: int, c: Precrack) -> None:
         and not detect
         and elements is not None
         and selected
-        and not _segment_hits_elements(a, b, nodes, elements[sorted(selected)], tol)
+        and not len(elements_crossed(nodes, elements[sorted(selected)], a, b, tol))
     ):
         chk.add(f"precrack[{i}]", "does not cross any substructure element: it would have no effect")
 
@@ -473,19 +474,3 @@ def point_in_mesh(nodes: np.ndarray, elements: np.ndarray, p: Any, tol: float) -
     cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
     length = np.hypot(edge[..., 0], edge[..., 1])
     return bool(np.any(np.all(cross >= -tol * length, axis=1)))
-
-
-def _segment_hits_elements(
-    a: np.ndarray, b: np.ndarray, nodes: np.ndarray, elements: np.ndarray, tol: float
-) -> bool:
-    """True if the segment a-b passes through any of the (convex) elements (sampled, with tol)."""
-    if elements.size == 0:
-        return False
-    pts = a + np.linspace(0.0, 1.0, 201)[:, None] * (b - a)  # (P, 2)
-    quad = nodes[elements]  # (E, 4, 2)
-    e = np.roll(quad, -1, axis=1) - quad  # (E, 4, 2)
-    r = pts[:, None, None, :] - quad[None]  # (P, E, 4, 2)
-    cross = e[None, ..., 0] * r[..., 1] - e[None, ..., 1] * r[..., 0]
-    elen = np.linalg.norm(e, axis=-1)[None]
-    inside = np.all(cross >= -tol * elen, axis=-1)  # (P, E)
-    return bool(np.any(inside))

@@ -483,3 +483,55 @@ def elements_in_box(
 ) -> np.ndarray:
     """Ids (int64, ascending) of elements whose centroid lies in the box (inclusive, with tol)."""
     return nodes_in_box(element_centroids(nodes, elements), box, tol)
+
+
+def _segment_distances(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances between the segments p-q (arrays (N, 2)) and the one segment a-b: zero where they
+    cross, else the least of the four point-to-segment distances."""
+
+    def point_segment(x: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
+        d = s1 - s0
+        dd = np.einsum("...i,...i->...", d, d)
+        t = np.clip(np.einsum("...i,...i->...", x - s0, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        return np.linalg.norm(x - (s0 + t[..., None] * d), axis=-1)
+
+    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    r, s = q - p, b - a
+    den = cross(r, np.broadcast_to(s, r.shape))
+    ok = np.abs(den) > 0
+    safe = np.where(ok, den, 1.0)
+    t = cross(a - p, np.broadcast_to(s, r.shape)) / safe
+    u = cross(a - p, r) / safe
+    crossing = ok & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+    dist = np.minimum.reduce(
+        [
+            point_segment(p, a, b),
+            point_segment(q, a, b),
+            point_segment(np.broadcast_to(a, p.shape), p, q),
+            point_segment(np.broadcast_to(b, p.shape), p, q),
+        ]
+    )
+    return np.where(crossing, 0.0, dist)
+
+
+def elements_crossed(
+    nodes: np.ndarray, elements: np.ndarray, a: Sequence[float], b: Sequence[float], reach: float
+) -> np.ndarray:
+    """Ids (int64, ascending) of the elements that the segment a-b crosses or comes within ``reach``
+    of (a pre-crack: its half width plus the box tolerance), an element that the segment only
+    touches along an edge included: the bonds a slit on an element edge cuts join both sides.
+    An element holds the segment when an end lies inside it or the segment meets an edge."""
+    a_, b_ = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    corners = nodes[elements]  # (E, 4, 2), counter-clockwise
+    nxt = np.roll(corners, -1, axis=1)
+    edge = _segment_distances(corners.reshape(-1, 2), nxt.reshape(-1, 2), a_, b_).reshape(-1, 4)
+    near = edge.min(axis=1) <= reach
+
+    def inside(x: np.ndarray) -> np.ndarray:
+        e = nxt - corners
+        w = x[None, None, :] - corners
+        return np.all(e[..., 0] * w[..., 1] - e[..., 1] * w[..., 0] >= 0, axis=1)
+
+    return np.flatnonzero(near | inside(a_) | inside(b_)).astype(np.int64)

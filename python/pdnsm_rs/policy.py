@@ -206,5 +206,5 @@ def policy_from_deck(deck: "Deck") -> Optional[CrackPolicy]:
     if not cd.enabled or deck.analysis.method != "nsm":
         return None
     return MaxPrincipalStrain(
-        threshold=cd.threshold, every=cd.every, growth=cd.growth, buffer=cd.buffer, along_support=cd.along_support
+        threshold=cd.threshold, every=deck.crack_check_every, growth=cd.growth, buffer=cd.buffer, along_support=cd.along_support
     )
