@@ -252,7 +252,7 @@ impl Analysis {
 /// (docs/physics.md §2.2, §5.7): the paper-literal factor (`peridynamics.bond_factor =
 /// "paper"`) gives a bond two different factors, one per end, so the bond forces have no
 /// symmetric linearisation and no solver at equilibrium can use it; ADR can. The text follows
-/// the key's name. The one owner of the rule: [`ModelOptions::validate`], the deck
+/// the key's name. The one owner of the rule: `ModelOptions::validate`, the deck
 /// (`_core.bond_factor_refusal_of`) and the errors of a region that meets the factor
 /// ([`bond_factor_error`]) all read it.
 pub fn bond_factor_refusal(analysis: Analysis, combination: BondFactor) -> Option<&'static str> {
