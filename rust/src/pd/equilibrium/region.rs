@@ -92,20 +92,65 @@ pub(super) struct Update {
 /// elongation vectors (−n on i, +n on j), Δ their stiffness changes k_now − k_factor. With
 /// W = K0_ff⁻¹ C_f, H = C_fᵀ W, L0 = C_fᵀ G0 + C_eᵀ N (the elongations per unit D at G0) and
 /// X = (I + Δ H)⁻¹ Δ L0 (block Woodbury), G = G0 − W X and S = S0 + L0ᵀ X exactly.
-#[derive(Debug, Clone, Default)]
+///
+/// A secant only falls (Δ ≤ 0), so with Δ = −D² the capacitance has the symmetric form
+/// M = I − D H D, positive definite while K is (docs/physics.md §1.7): M = L Lᵀ (a dense
+/// Cholesky, half the work of an LU), Z = L⁻¹ D L0, so that S = S0 − Zᵀ Z and
+/// X = −D L⁻ᵀ Z, which is only ever applied to a vector ([`SecantTerms::x_times`]).
+#[derive(Debug, Clone)]
 pub(super) struct SecantTerms {
     /// Per spring of the factor: its term, if it has one.
     pub(super) col: Vec<Option<usize>>,
-    /// Per term: Δ, the elongation vector's free entries, W's column, L0's row, X's row.
+    /// Per term: Δ, the elongation vector's free entries, W's column, L0's row.
     pub(super) delta: Vec<f64>,
     pub(super) cf: Vec<Vec<(usize, f64)>>,
     pub(super) w: Vec<Vec<f64>>,
     pub(super) l0: Vec<Vec<f64>>,
-    pub(super) x: Vec<Vec<f64>>,
     /// H = C_fᵀ W, row per term.
     pub(super) h: Vec<Vec<f64>>,
+    /// The terms of the current G and S (the first `scale.len()`): D = √(−Δ), L and Z.
+    pub(super) scale: Vec<f64>,
+    pub(super) chol: Mat<f64>,
+    pub(super) z: Mat<f64>,
     /// G0 and S0 are `g` and `s` at the factorisation; S0 kept here (`s` holds S).
     pub(super) s0: Vec<f64>,
+}
+
+impl SecantTerms {
+    /// No terms yet on a factor whose S is `s0`, with one slot per spring of the factor.
+    pub(super) fn new(n_springs: usize, s0: Vec<f64>) -> SecantTerms {
+        SecantTerms {
+            col: vec![None; n_springs],
+            delta: Vec::new(),
+            cf: Vec::new(),
+            w: Vec::new(),
+            l0: Vec::new(),
+            h: Vec::new(),
+            scale: Vec::new(),
+            chol: Mat::zeros(0, 0),
+            z: Mat::zeros(0, 0),
+            s0,
+        }
+    }
+
+    /// X d for boundary displacements `d` (one entry per term of the current G and S):
+    /// −D L⁻ᵀ (Z d).
+    pub(super) fn x_times(&self, d: &[f64]) -> Vec<f64> {
+        let m = self.scale.len();
+        if m == 0 {
+            return Vec::new();
+        }
+        let mut y = Mat::<f64>::zeros(m, 1);
+        for a in 0..m {
+            y[(a, 0)] = (0..self.z.ncols()).map(|c| self.z[(a, c)] * d[c]).sum();
+        }
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            self.chol.transpose(),
+            y.as_mut(),
+            faer::Par::Seq,
+        );
+        (0..m).map(|a| -self.scale[a] * y[(a, 0)]).collect()
+    }
 }
 
 /// A PD region at equilibrium with boundary columns D (module docs).
@@ -392,8 +437,7 @@ impl CondensedRegion {
         let nc = self.n_cols;
         let mut u: Vec<f64> = self.g.chunks(nc.max(1)).map(|r| dot(r, d)).collect();
         if let Some(t) = &self.terms {
-            for (w, x) in t.w.iter().zip(&t.x) {
-                let y = dot(x, d);
+            for (w, &y) in t.w.iter().zip(&t.x_times(d)) {
                 if y != 0.0 {
                     for (v, &wr) in u.iter_mut().zip(w) {
                         *v -= wr * y;
@@ -479,11 +523,13 @@ impl CondensedRegion {
             + self.terms.as_ref().map_or(0, |t| {
                 t.w.iter()
                     .chain(&t.l0)
-                    .chain(&t.x)
                     .chain(&t.h)
                     .map(Vec::len)
                     .sum::<usize>()
                     + t.s0.len()
+                    + t.scale.len()
+                    + t.chol.nrows() * t.chol.ncols()
+                    + t.z.nrows() * t.z.ncols()
             }))
     }
 

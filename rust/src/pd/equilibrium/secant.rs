@@ -3,8 +3,7 @@
 
 use std::time::Instant;
 
-use faer::linalg::solvers::Solve;
-use faer::Mat;
+use faer::{Mat, Par, Side};
 
 use super::region::{CondensedRegion, SecantTerms};
 use crate::pd::body::PdBody;
@@ -101,11 +100,10 @@ impl CondensedRegion {
         let lb = body.linear_bonds()?;
         let springs = self.solver.springs();
         let nc = self.n_cols;
-        let mut t = self.terms.take().unwrap_or_else(|| SecantTerms {
-            col: vec![None; springs.len()],
-            s0: self.s.clone(),
-            ..SecantTerms::default()
-        });
+        let mut t = self
+            .terms
+            .take()
+            .unwrap_or_else(|| SecantTerms::new(springs.len(), self.s.clone()));
         // Δ of every spring against the factor's, in the order the factor read them.
         let mut fresh: Vec<(usize, f64)> = Vec::new();
         let mut idx = 0;
@@ -161,39 +159,54 @@ impl CondensedRegion {
                 t.h[a].push(v);
             }
         }
-        // X = (I + Δ H)⁻¹ Δ L0 and S = S0 + L0ᵀ X.
-        let mut cap = Mat::<f64>::zeros(m, m);
-        let mut dl = Mat::<f64>::zeros(m, nc);
-        for a in 0..m {
-            for b in 0..m {
-                cap[(a, b)] = t.delta[a] * t.h[a][b];
-            }
-            cap[(a, a)] += 1.0;
-            for c in 0..nc {
-                dl[(a, c)] = t.delta[a] * t.l0[a][c];
-            }
-        }
-        let x = cap.partial_piv_lu().solve(&dl);
-        let x: Vec<Vec<f64>> = (0..m)
-            .map(|a| (0..nc).map(|c| x[(a, c)]).collect())
-            .collect();
-        if x.iter().flatten().any(|v| !v.is_finite()) {
-            // Keep the old X with the old W rows (free_solution of the refactor reads them).
-            t.w.truncate(t.x.len());
-            self.terms = (!t.x.is_empty()).then_some(t);
+        // X = (I + Δ H)⁻¹ Δ L0 and S = S0 + L0ᵀ X in the symmetric form (`SecantTerms`):
+        // M = I − D H D = L Lᵀ, Z = L⁻¹ D L0, S = S0 − Zᵀ Z.
+        let keep_old = |t: &mut SecantTerms| {
+            // Keep the old terms with their W rows (free_solution of the refactor reads them).
+            t.w.truncate(t.scale.len());
+        };
+        if t.delta.iter().any(|&dk| dk.is_nan() || dk > 0.0) {
+            keep_old(&mut t);
+            self.terms = (!t.scale.is_empty()).then_some(t);
             return Ok(false);
         }
-        t.x = x;
-        self.s.copy_from_slice(&t.s0);
-        for (l, xr) in t.l0.iter().zip(&t.x) {
-            for (a, &la) in l.iter().enumerate() {
-                if la != 0.0 {
-                    for (sv, &xv) in self.s[a * nc..(a + 1) * nc].iter_mut().zip(xr) {
-                        *sv += la * xv;
-                    }
-                }
+        let scale: Vec<f64> = t.delta.iter().map(|&dk| (-dk).sqrt()).collect();
+        let mut cap = Mat::<f64>::zeros(m, m);
+        for a in 0..m {
+            for b in 0..=a {
+                cap[(a, b)] = -scale[a] * t.h[a][b] * scale[b];
+            }
+            cap[(a, a)] += 1.0;
+        }
+        let Ok(llt) = cap.llt(Side::Lower) else {
+            keep_old(&mut t);
+            self.terms = (!t.scale.is_empty()).then_some(t);
+            return Ok(false);
+        };
+        let chol = llt.L().to_owned();
+        let mut z = Mat::<f64>::zeros(m, nc);
+        for a in 0..m {
+            for c in 0..nc {
+                z[(a, c)] = scale[a] * t.l0[a][c];
             }
         }
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+            chol.as_ref(),
+            z.as_mut(),
+            Par::Seq,
+        );
+        let ztz = z.transpose() * &z;
+        if (0..nc).any(|a| (0..nc).any(|b| !ztz[(a, b)].is_finite())) {
+            keep_old(&mut t);
+            self.terms = (!t.scale.is_empty()).then_some(t);
+            return Ok(false);
+        }
+        for a in 0..nc {
+            for b in 0..nc {
+                self.s[a * nc + b] = t.s0[a * nc + b] - ztz[(a, b)];
+            }
+        }
+        (t.scale, t.chol, t.z) = (scale, chol, z);
         self.stats.updates += fresh.len();
         self.stats.update_seconds += t0.elapsed().as_secs_f64();
         self.terms = Some(t);
