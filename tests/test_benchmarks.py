@@ -160,8 +160,9 @@ def test_observation_control_smoke() -> None:
 def test_softening_levels_smoke():
     """benchmarks/softening_levels.py (docs/performance.md §13) to the first softening levels of
     the bilinear beam: the elastic levels' loads are proportional to their displacement (the deck's
-    ramp), and the first levels past s0 take secant rounds with one factorisation each and carry
-    less than the linear load."""
+    ramp), and the first levels past s0 take secant rounds, at most one factorisation each and
+    fewer than one a level in all (the secant terms carry over from one level to the next:
+    docs/decisions.md "Softening bonds"), and carry less than the linear load."""
     d = run_script("softening_levels.py", "--levels", "22", "--every", "22")
     rows = d["rows"]
     assert d["levels"] == 22 and [r["level"] for r in rows] == list(range(1, 23))
@@ -171,7 +172,8 @@ def test_softening_levels_smoke():
         assert r["load_N"] == pytest.approx(slope * (r["level"] - 1), rel=1e-9)
     soft = [r for r in rows if r["rounds"] > 0]
     assert soft, "level 22 must soften bonds"
-    assert all(r["factorisations"] == 1 for r in soft)
+    assert all(r["factorisations"] <= 1 for r in soft)
+    assert sum(r["factorisations"] for r in soft) < len(soft), [r["factorisations"] for r in soft]
     assert all(r["load_N"] < slope * (r["level"] - 1) for r in soft)
 
 

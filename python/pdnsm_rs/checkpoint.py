@@ -30,6 +30,10 @@ The layout of the ``.npz`` (all arrays; ``meta`` is a 0-d JSON string)::
     sub.<k>.broken        (B_k, 2) int64     sub.<k>.precut (P_k, 2) int64
     sub.<k>.eq_log        (L_k, 2) int64     bonds broken since the equilibrium region's last
                                              factorisation, in order (empty under ADR)
+    sub.<k>.eq_secant     (T_k, 2) int64     softening bonds with a secant term since that
+    sub.<k>.eq_secant_k   (T_k,) float64     factorisation (in term order), their stiffness in
+    sub.<k>.eq_secant_batches (·,) int64     the factor, the batches of their W columns (absent:
+                                             none; docs/decisions.md "Softening bonds")
     sub.<k>.softened      (S_k, 2) int64     softening bonds stretched past s0 (bilinear law;
     sub.<k>.max_stretch   (S_k,) float64     empty for brittle bonds) and their largest stretch
     hist.<column>         (R,) history.csv columns (int64 counts, float64 otherwise)
@@ -152,6 +156,10 @@ def save_checkpoint(
         for key in ("broken", "precut", "eq_log", "softened"):
             arrays[f"sub.{k}.{key}"] = np.asarray(s[key], dtype=np.int64).reshape(-1, 2)
         arrays[f"sub.{k}.max_stretch"] = np.asarray(s["max_stretch"], dtype=np.float64)
+        if "eq_secant" in s:  # a softening region's secant terms (only when it has some)
+            arrays[f"sub.{k}.eq_secant"] = np.asarray(s["eq_secant"], dtype=np.int64).reshape(-1, 2)
+            arrays[f"sub.{k}.eq_secant_k"] = np.asarray(s["eq_secant_k"], dtype=np.float64)
+            arrays[f"sub.{k}.eq_secant_batches"] = np.asarray(s["eq_secant_batches"], dtype=np.int64)
         sub_meta.append({"started": bool(s["started"]), "damping": float(s["damping"])})
     ms["events"] = {k: (None if v is None else [int(v[0]), float(v[1])]) for k, v in ms["events"].items()}
     ms["substructures"] = sub_meta
@@ -219,7 +227,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             for key in ("elements", "u", "v", "f", "f_prev", "broken", "precut"):
                 s[key] = np.ascontiguousarray(data[f"sub.{k}.{key}"])
             # absent in checkpoints of ADR-only and brittle-only versions
-            for key in ("eq_log", "softened", "max_stretch"):
+            for key in ("eq_log", "softened", "max_stretch", "eq_secant", "eq_secant_k", "eq_secant_batches"):
                 if f"sub.{k}.{key}" in data:
                     s[key] = np.ascontiguousarray(data[f"sub.{k}.{key}"])
             subs.append(s)

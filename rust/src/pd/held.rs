@@ -288,7 +288,7 @@ mod tests {
                 loads: zero.clone(),
                 ..Columns::default()
             },
-            &[],
+            &crate::pd::RegionLog::default(),
         )
         .unwrap();
         let g = 2.4e-4 * 27.0 * params.spacing;
@@ -327,7 +327,7 @@ mod tests {
                 loads: zero,
                 ..Columns::default()
             },
-            &[],
+            &crate::pd::RegionLog::default(),
         )
         .unwrap();
         fresh.write(&mut fresh_body, &[g]);

@@ -54,7 +54,7 @@ pub use adr::AdrStats;
 pub use body::PdBody;
 pub use bond_law::{BondLaw, BondLawKind, Failure, FailureKeys, KeyRefusal, Softening, StrengthOf};
 pub use equilibrium::{
-    Columns, CondensedRegion, CondensedStats, EquilibriumSolver, Residuals, Superelement,
+    Columns, CondensedRegion, CondensedStats, EquilibriumSolver, RegionLog, Residuals, Superelement,
 };
 pub use geometry::{Precrack, Quad};
 pub use held::{HOLD_X, HOLD_Y};

@@ -9,7 +9,7 @@ use super::arrays::{pairs_array, vec2_array};
 use super::errors::DeckError;
 use crate::coupling::model::{ModelState, SubstructureState};
 use crate::coupling::{Event, Events, LevelStart};
-use crate::pd::PdState;
+use crate::pd::{PdState, RegionLog};
 
 /// Events as a dict: name -> (step, load) or None.
 pub(crate) fn events_dict<'py>(py: Python<'py>, e: &Events) -> PyResult<Bound<'py, PyDict>> {
@@ -73,7 +73,16 @@ pub(crate) fn state_dict<'py>(py: Python<'py>, s: ModelState) -> PyResult<Bound<
             PyArray1::from_vec(py, sub.body.max_stretch.clone()),
         )?;
         sd.set_item("precut", pairs_array(py, &sub.precut)?)?;
-        sd.set_item("eq_log", pairs_array(py, &sub.equilibrium_log)?)?;
+        let log = &sub.equilibrium_log;
+        sd.set_item("eq_log", pairs_array(py, &log.broken)?)?;
+        // A softening region's secant terms (docs/decisions.md "Softening bonds"): only when it
+        // has some, so that a brittle run's checkpoint keeps its keys.
+        if !log.secant.is_empty() {
+            sd.set_item("eq_secant", pairs_array(py, &log.secant)?)?;
+            sd.set_item("eq_secant_k", PyArray1::from_vec(py, log.secant_k.clone()))?;
+            let batches: Vec<i64> = log.secant_batches.iter().map(|&b| b as i64).collect();
+            sd.set_item("eq_secant_batches", PyArray1::from_vec(py, batches))?;
+        }
         subs.append(sd)?;
     }
     d.set_item("substructures", subs)?;
@@ -148,10 +157,29 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
             },
             precut: get_pairs(&sd, "precut")?,
             // Absent in checkpoints of the ADR-only versions: nothing to replay.
-            equilibrium_log: if sd.contains("eq_log")? {
-                get_pairs(&sd, "eq_log")?
-            } else {
-                Vec::new()
+            equilibrium_log: RegionLog {
+                broken: if sd.contains("eq_log")? {
+                    get_pairs(&sd, "eq_log")?
+                } else {
+                    Vec::new()
+                },
+                // Absent in checkpoints before the secant terms were kept across levels (their
+                // regions were refactorised at every accepted state): nothing to replay.
+                secant: if sd.contains("eq_secant")? {
+                    get_pairs(&sd, "eq_secant")?
+                } else {
+                    Vec::new()
+                },
+                secant_k: if sd.contains("eq_secant_k")? {
+                    get_vec1(&sd, "eq_secant_k")?
+                } else {
+                    Vec::new()
+                },
+                secant_batches: if sd.contains("eq_secant_batches")? {
+                    get_indices(&sd, "eq_secant_batches")?
+                } else {
+                    Vec::new()
+                },
             },
         });
     }

@@ -4,7 +4,7 @@
 
 use super::{Events, Method, Model};
 use crate::coupling::substructure::Substructure;
-use crate::pd::PdState;
+use crate::pd::{PdState, RegionLog};
 use crate::{Error, Result};
 
 /// State of one substructure in a [`ModelState`].
@@ -19,7 +19,7 @@ pub struct SubstructureState {
     /// Equilibrium solver: the bonds broken since the region's last factorisation, in order
     /// (replayed on restore so that the region is bit for bit the run's, docs/physics.md §5.7);
     /// empty under ADR.
-    pub equilibrium_log: Vec<[usize; 2]>,
+    pub equilibrium_log: RegionLog,
 }
 
 /// The complete mutable state of a coupled model: with the deck that built the model, enough to
@@ -85,8 +85,10 @@ impl Model {
                     body: s.body().state_vectors(),
                     precut: s.body().precut_pairs(),
                     equilibrium_log: match self.dist.stale_log(s.elements()) {
-                        Some(log) => log.to_vec(),
-                        None => s.region().map_or_else(Vec::new, |r| r.update_log()),
+                        Some(log) => log.clone(),
+                        None => s
+                            .region()
+                            .map_or_else(RegionLog::default, |r| r.update_log()),
                     },
                 })
                 .collect(),
@@ -276,10 +278,7 @@ impl Model {
         }
         self.subs = subs;
         if self.options.analysis.method() == Method::FullPd {
-            let log = s
-                .substructures
-                .first()
-                .map(|x| x.equilibrium_log.as_slice());
+            let log = s.substructures.first().map(|x| &x.equilibrium_log);
             self.equip_fullpd(log)?;
         }
         if self.options.analysis.method() == Method::Nsm {

@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use super::Model;
 use crate::coupling::substructure::Substructure;
-use crate::pd::PdState;
+use crate::pd::{PdState, RegionLog};
 use crate::{Error, Result};
 
 /// The collective operations the distributed model needs (implemented over MPI by `crate::mpi`).
@@ -68,7 +68,7 @@ pub(super) struct Distribution {
     keys: Vec<Vec<usize>>,
     /// Equilibrium substructures this rank does not own: their element list and the update log
     /// gathered from the owner (the checkpoint's `equilibrium_log`; the region is stale).
-    stale: Vec<(Vec<usize>, Vec<[usize; 2]>)>,
+    stale: Vec<(Vec<usize>, RegionLog)>,
     /// Per substructure, the first non-finite particle its owner found in the last guarded step.
     nonfinite: Vec<Option<usize>>,
     stats: ExchangeStats,
@@ -102,11 +102,11 @@ impl Distribution {
     }
 
     /// The update log gathered for the stale substructure over `elements`, if it is one.
-    pub(super) fn stale_log(&self, elements: &[usize]) -> Option<&[[usize; 2]]> {
+    pub(super) fn stale_log(&self, elements: &[usize]) -> Option<&RegionLog> {
         self.stale
             .iter()
             .find(|(e, _)| e.as_slice() == elements)
-            .map(|(_, l)| l.as_slice())
+            .map(|(_, l)| l)
     }
 
     /// After a restore every rank holds every substructure whole: nothing is stale, and the
@@ -172,6 +172,18 @@ impl Out {
         for p in v {
             self.u64(p[0] as u64);
             self.u64(p[1] as u64);
+        }
+    }
+    /// A region's restart log ([`RegionLog`]): its breaks, then its secant terms.
+    fn region_log(&mut self, log: &RegionLog) {
+        self.pairs(&log.broken);
+        self.pairs(&log.secant);
+        for &k in &log.secant_k {
+            self.f64(k);
+        }
+        self.u64(log.secant_batches.len() as u64);
+        for &b in &log.secant_batches {
+            self.u64(b as u64);
         }
     }
     fn str(&mut self, s: &str) {
@@ -248,6 +260,19 @@ impl In<'_> {
         (0..n)
             .map(|_| [self.u64() as usize, self.u64() as usize])
             .collect()
+    }
+    fn region_log(&mut self) -> RegionLog {
+        let broken = self.pairs();
+        let secant = self.pairs();
+        let secant_k = (0..secant.len()).map(|_| self.f64()).collect();
+        let n = self.u64() as usize;
+        let secant_batches = (0..n).map(|_| self.u64() as usize).collect();
+        RegionLog {
+            broken,
+            secant,
+            secant_k,
+            secant_batches,
+        }
     }
     fn str(&mut self) -> String {
         let n = self.u64() as usize;
@@ -531,7 +556,7 @@ impl Model {
             match s.region() {
                 Some(r) => {
                     out.u64(1);
-                    out.pairs(&r.update_log());
+                    out.region_log(&r.update_log());
                 }
                 None => out.u64(0),
             }
@@ -561,7 +586,7 @@ impl Model {
                         (0..n).map(|_| inp.f64()).collect()
                     },
                 };
-                let log = (inp.u64() == 1).then(|| inp.pairs());
+                let log = (inp.u64() == 1).then(|| inp.region_log());
                 let s = &mut self.subs[k];
                 s.body_mut().restore_state(&st)?;
                 if let Some(log) = log {

@@ -11,7 +11,7 @@ use super::{Method, Model, Solver};
 use crate::coupling::substructure::Substructure;
 use crate::fe::mesh::Mesh;
 use crate::fe::q4;
-use crate::pd::PdParams;
+use crate::pd::{PdParams, RegionLog};
 use crate::pd::{HOLD_X, HOLD_Y};
 use crate::{Error, Result};
 
@@ -127,7 +127,7 @@ impl Model {
     /// quasi-static scheme (NSM and PD-FEM) its body is factorised and condensed (docs/physics.md §5.7), from its current
     /// bonds or, on restart, replaying `log`. Under ADR and in the verification mode nothing
     /// changes.
-    pub(super) fn equip(&self, sub: &mut Substructure, log: Option<&[[usize; 2]]>) -> Result<()> {
+    pub(super) fn equip(&self, sub: &mut Substructure, log: Option<&RegionLog>) -> Result<()> {
         let coupled = matches!(self.options.analysis.method(), Method::Nsm | Method::PdFem);
         if !coupled
             || self.options.analysis.solver() != Some(Solver::Equilibrium)

@@ -4,14 +4,14 @@
 
 use super::solver::SubSolver;
 use super::Substructure;
-use crate::pd::{Columns, CondensedRegion, PdBody};
+use crate::pd::{Columns, CondensedRegion, PdBody, RegionLog};
 use crate::Result;
 
 impl Substructure {
     /// Switch this substructure to the equilibrium solver: factorise and condense its body on
     /// its master nodes (docs/physics.md §5.7). With `log` (a restart), the factor is the one the
     /// run had before the logged bonds broke, and they are replayed ([`CondensedRegion::new`]).
-    pub(crate) fn make_equilibrium(&mut self, log: Option<&[[usize; 2]]>) -> Result<()> {
+    pub(crate) fn make_equilibrium(&mut self, log: Option<&RegionLog>) -> Result<()> {
         let emb = &self.embedding;
         let mut basis = Vec::with_capacity(emb.node.len());
         for r in 0..emb.rows() {
@@ -34,7 +34,7 @@ impl Substructure {
                 held,
                 loads,
             },
-            log.unwrap_or(&[]),
+            log.unwrap_or(&RegionLog::default()),
         )?;
         // A fresh region's body holds its starting field (e.g. the master's, adaptive NSM), not
         // the equilibrium: the next sync writes it. A restored body holds the run's solution.

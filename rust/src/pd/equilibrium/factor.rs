@@ -77,14 +77,38 @@ impl EquilibriumSolver {
     /// K_ff. Refused for the paper-literal bond factor (no symmetric linearisation) and for a body
     /// without a free particle that has a bond; an error if K_ff is not positive definite.
     pub fn new(body: &PdBody) -> Result<EquilibriumSolver> {
-        Self::with_revived(body, &[])
+        Self::with_revived(body, &[], &[])
     }
 
     /// [`EquilibriumSolver::new`] with the bonds `revived` (broken in the body) counted as
     /// intact with their given springs: the solver as it was before they broke, the start of a
     /// replay of rank-1 updates on restart (`rank_one`).
-    pub(super) fn with_revived(body: &PdBody, revived: &[Spring]) -> Result<EquilibriumSolver> {
-        let part = read_partition(body, revived)?;
+    ///
+    /// `factor_k`: bonds whose spring takes the given stiffness instead of the body's (the
+    /// secant stiffness each had in the factor of a softening region's restart log, so that the
+    /// factor is the one the run's secant terms were made on).
+    pub(super) fn with_revived(
+        body: &PdBody,
+        revived: &[Spring],
+        factor_k: &[([usize; 2], f64)],
+    ) -> Result<EquilibriumSolver> {
+        let mut part = read_partition(body, revived)?;
+        if !factor_k.is_empty() {
+            let at: std::collections::HashMap<(usize, usize), usize> = part
+                .springs
+                .iter()
+                .enumerate()
+                .map(|(n, s)| ((s.i, s.j), n))
+                .collect();
+            for &([i, j], k) in factor_k {
+                let Some(&n) = at.get(&(i, j)) else {
+                    return Err(Error::InvalidInput(format!(
+                        "equilibrium restart log: ({i}, {j}) is not an intact bond of the body"
+                    )));
+                };
+                part.springs[n].k = k;
+            }
+        }
         let pattern = free_pairs(&part.class, &part.pairs);
         let (symbolic, symbolic_seconds) = Self::analyse(part.free.len(), &pattern)?;
         let mut me = EquilibriumSolver {

@@ -68,7 +68,7 @@ pub use direct::SecantStats;
 pub use factor::{EquilibriumSolver, FactorStats, WeakSpring, WEAK_SPRING};
 pub use partition::DofClass;
 pub use rank_one::REFACTOR_AFTER;
-pub use region::{Columns, CondensedRegion, CondensedStats};
+pub use region::{Columns, CondensedRegion, CondensedStats, RegionLog};
 pub use residuals::{linear_held_reactions, residuals, Residuals};
 pub use secant::{SECANT_MAX_ROUNDS, SECANT_RANK_MAX, SECANT_TOL};
 pub use superelement::Superelement;

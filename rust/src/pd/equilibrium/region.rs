@@ -101,7 +101,9 @@ pub(super) struct Update {
 pub(super) struct SecantTerms {
     /// Per spring of the factor: its term, if it has one.
     pub(super) col: Vec<Option<usize>>,
-    /// Per term: Δ, the elongation vector's free entries, W's column, L0's row.
+    /// Per term: the spring's index in the factor, Δ, the elongation vector's free entries, W's
+    /// column, L0's row.
+    pub(super) idx: Vec<usize>,
     pub(super) delta: Vec<f64>,
     pub(super) cf: Vec<Vec<(usize, f64)>>,
     pub(super) w: Vec<Vec<f64>>,
@@ -112,6 +114,9 @@ pub(super) struct SecantTerms {
     pub(super) scale: Vec<f64>,
     pub(super) chol: Mat<f64>,
     pub(super) z: Mat<f64>,
+    /// The sizes of the batches of terms whose W columns were solved together, in order (the
+    /// restart log replays them so, [`RegionLog::secant_batches`]).
+    pub(super) batches: Vec<usize>,
     /// G0 and S0 are `g` and `s` at the factorisation; S0 kept here (`s` holds S).
     pub(super) s0: Vec<f64>,
 }
@@ -121,6 +126,7 @@ impl SecantTerms {
     pub(super) fn new(n_springs: usize, s0: Vec<f64>) -> SecantTerms {
         SecantTerms {
             col: vec![None; n_springs],
+            idx: Vec::new(),
             delta: Vec::new(),
             cf: Vec::new(),
             w: Vec::new(),
@@ -129,6 +135,7 @@ impl SecantTerms {
             scale: Vec::new(),
             chol: Mat::zeros(0, 0),
             z: Mat::zeros(0, 0),
+            batches: Vec::new(),
             s0,
         }
     }
@@ -211,6 +218,38 @@ pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// The restart log of a region ([`CondensedRegion::update_log`], module docs "Restart"): what
+/// a fresh factorisation of the restored body replays to reach the region's bits. At most one
+/// part is non-empty: a brittle region logs its breaks, a softening one its secant terms (a break
+/// of a softening bond refactorises).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RegionLog {
+    /// The bonds broken since the last factorisation, in order (their rank-1 updates).
+    pub broken: Vec<[usize; 2]>,
+    /// Softening bonds: the bonds with a secant term since the last factorisation, in term
+    /// order (docs/decisions.md "Softening bonds").
+    pub secant: Vec<[usize; 2]>,
+    /// The stiffness each of them had in the factor (N/m, bit for bit).
+    pub secant_k: Vec<f64>,
+    /// The sizes of the batches in which their W columns were solved, in order.
+    pub secant_batches: Vec<usize>,
+}
+
+impl RegionLog {
+    /// A log of breaks only (brittle bonds).
+    pub fn of_breaks(broken: &[[usize; 2]]) -> RegionLog {
+        RegionLog {
+            broken: broken.to_vec(),
+            ..RegionLog::default()
+        }
+    }
+
+    /// Nothing to replay.
+    pub fn is_empty(&self) -> bool {
+        self.broken.is_empty() && self.secant.is_empty()
+    }
+}
+
 /// The boundary columns of a region (module docs): the embedding's, 2 per master node (x, y),
 /// then the load columns.
 #[derive(Debug, Clone, Default)]
@@ -241,7 +280,7 @@ impl CondensedRegion {
     /// springs recomputed by the body as a restart revives them), then those bonds are broken
     /// again by the same rank-1 updates in the same order, so that G, S and A are bit for bit
     /// those of the run that wrote the log.
-    pub fn new(body: &mut PdBody, columns: Columns, log: &[[usize; 2]]) -> Result<Self> {
+    pub fn new(body: &mut PdBody, columns: Columns, log: &RegionLog) -> Result<Self> {
         let Columns {
             n_nodes,
             basis,
@@ -253,8 +292,16 @@ impl CondensedRegion {
                 "equilibrium region: a load column does not have one force per particle".into(),
             ));
         }
-        let revived = Self::revived(body, log)?;
-        let solver = EquilibriumSolver::with_revived(body, &revived)?;
+        if !log.broken.is_empty() && !log.secant.is_empty() {
+            return Err(Error::InvalidInput(
+                "equilibrium restart log: both breaks and secant terms since the last \
+                 factorisation (a softening region refactorises at a break)"
+                    .into(),
+            ));
+        }
+        let revived = Self::revived(body, &log.broken)?;
+        let factor_k = Self::factor_stiffnesses(log)?;
+        let solver = EquilibriumSolver::with_revived(body, &revived, &factor_k)?;
         let p = body.params();
         let nc = 2 * n_nodes + loads.len();
         let mut me = CondensedRegion {
@@ -285,6 +332,7 @@ impl CondensedRegion {
         };
         me.condense(body.roles())?;
         me.replay(body, &revived)?;
+        me.replay_secant(body, log)?;
         Ok(me)
     }
 
@@ -492,10 +540,24 @@ impl CondensedRegion {
         self.solver.residuals(body)
     }
 
-    /// The bonds broken since the last factorisation, in order, as particle pairs: the restart
-    /// log that [`CondensedRegion::new`] replays.
-    pub fn update_log(&self) -> Vec<[usize; 2]> {
-        self.log.iter().map(|s| [s.i, s.j]).collect()
+    /// The restart log that [`CondensedRegion::new`] replays: the bonds broken since the last
+    /// factorisation, in order, as particle pairs, or the secant terms since then.
+    pub fn update_log(&self) -> RegionLog {
+        let mut log =
+            RegionLog::of_breaks(&self.log.iter().map(|s| [s.i, s.j]).collect::<Vec<_>>());
+        if let Some(t) = &self.terms {
+            let springs = self.solver.springs();
+            // Only the terms of the current G and S (a failed update leaves more, about to be
+            // refactorised away).
+            let m = t.scale.len();
+            log.secant = t.idx[..m]
+                .iter()
+                .map(|&i| [springs[i].i, springs[i].j])
+                .collect();
+            log.secant_k = t.idx[..m].iter().map(|&i| springs[i].k).collect();
+            log.secant_batches = t.batches.clone();
+        }
+        log
     }
 
     /// Counters and timings so far.

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use faer::{Mat, Par, Side};
 
-use super::region::{CondensedRegion, SecantTerms};
+use super::region::{CondensedRegion, RegionLog, SecantTerms};
 use crate::pd::body::PdBody;
 use crate::{Error, Result};
 
@@ -64,38 +64,128 @@ impl CondensedRegion {
             }
         }
         let (raised, broken, largest) = body.update_softening();
-        let converged = raised + broken == 0 || largest <= SECANT_TOL;
         if raised + broken > 0 {
             self.stats.rounds += 1;
             self.stats.breaks += broken;
         }
-        if converged {
-            // The accepted state: G and S from a fresh factor of the body's secants (a function
-            // of the body's state, as a restart rebuilds it), if they were not already.
-            if raised + broken > 0 || self.terms.is_some() {
-                self.refactor(body)?;
-            }
-        } else if broken > 0 || !self.secant_updates || !self.secant_terms(body)? {
+        // G and S brought to the body's new secants, the accepted state of a converged round
+        // included: its terms stay for the next solve (a restart replays them from the log,
+        // `RegionLog`), so a level costs no factorisation unless a bond broke or the terms
+        // outgrew their cap.
+        if broken > 0 || (raised > 0 && (!self.secant_updates || !self.secant_terms(body)?)) {
             self.refactor(body)?;
         }
         Ok((raised, broken, largest))
     }
 
     /// End a softening solve that stopped before it converged (a level that ends at the
-    /// through-crack): G and S from a fresh factor of the body's secants if they carry secant
-    /// terms, so that the state is a function of the body's, as a restart rebuilds it (the
-    /// converged rounds of [`CondensedRegion::soften`] do this already).
-    pub fn settle(&mut self, body: &mut PdBody) -> Result<()> {
-        if self.terms.is_some() {
-            self.refactor(body)?;
+    /// through-crack). Every round of [`CondensedRegion::soften`] leaves G and S at the body's
+    /// secants (by terms or a fresh factor), and a restart replays the terms from the log, so
+    /// there is nothing left to do: kept as the scheme's named step.
+    pub fn settle(&mut self, _body: &mut PdBody) -> Result<()> {
+        Ok(())
+    }
+
+    /// The factor's stiffness of every bond of a restart log's secant terms, checked
+    /// ([`RegionLog`]).
+    pub(super) fn factor_stiffnesses(log: &RegionLog) -> Result<Vec<([usize; 2], f64)>> {
+        let n: usize = log.secant_batches.iter().sum();
+        if log.secant_k.len() != log.secant.len() || n != log.secant.len() {
+            return Err(Error::InvalidInput(format!(
+                "equilibrium restart log: {} secant bonds, {} stiffnesses and batches of {n}",
+                log.secant.len(),
+                log.secant_k.len()
+            )));
+        }
+        if let Some(k) = log.secant_k.iter().find(|k| !(k.is_finite() && **k >= 0.0)) {
+            return Err(Error::InvalidInput(format!(
+                "equilibrium restart log: a secant bond's factor stiffness {k} is not a number >= 0"
+            )));
+        }
+        Ok(log
+            .secant
+            .iter()
+            .copied()
+            .zip(log.secant_k.iter().copied())
+            .collect())
+    }
+
+    /// Replay a restart log's secant terms on the fresh factor of [`CondensedRegion::new`]
+    /// (module docs of `region`, "Restart"): their W columns in the run's batches, then G and S
+    /// at the restored body's secants, bit for bit those of the run that wrote the log.
+    pub(super) fn replay_secant(&mut self, body: &PdBody, log: &RegionLog) -> Result<()> {
+        if log.secant.is_empty() {
+            return Ok(());
+        }
+        let at: std::collections::HashMap<(usize, usize), usize> = self
+            .solver
+            .springs()
+            .iter()
+            .enumerate()
+            .map(|(n, s)| ((s.i, s.j), n))
+            .collect();
+        let mut t = SecantTerms::new(self.solver.springs().len(), self.s.clone());
+        let mut next = 0;
+        for &b in &log.secant_batches {
+            let mut batch = Vec::with_capacity(b);
+            for &[i, j] in &log.secant[next..next + b] {
+                let Some(&idx) = at.get(&(i, j)) else {
+                    return Err(Error::InvalidInput(format!(
+                        "equilibrium restart log: ({i}, {j}) is not an intact bond of the region"
+                    )));
+                };
+                batch.push(idx);
+            }
+            next += b;
+            self.add_terms(&mut t, &batch);
+            t.batches.push(b);
+        }
+        self.terms = Some(t);
+        if !self.secant_terms_at(body, false)? {
+            return Err(Error::InvalidInput(
+                "equilibrium restart log: the secant terms do not fit the restored body".into(),
+            ));
         }
         Ok(())
+    }
+
+    /// New terms for the factor's springs `batch` (indices, in order): their elongation
+    /// vectors, W = K0_ff⁻¹ C_f in one multi-column solve, L0's rows (Δ is set by the caller).
+    fn add_terms(&self, t: &mut SecantTerms, batch: &[usize]) {
+        if batch.is_empty() {
+            return;
+        }
+        let springs = self.solver.springs();
+        let nf = self.g.len() / self.n_cols.max(1);
+        let m0 = t.idx.len();
+        let mut rhs = Mat::<f64>::zeros(nf, batch.len());
+        for (k, &idx) in batch.iter().enumerate() {
+            let (cf, ell) = self.bond_seam(&springs[idx]);
+            for &(r, f) in &cf {
+                rhs[(r, k)] += f;
+            }
+            t.col[idx] = Some(m0 + k);
+            t.idx.push(idx);
+            t.delta.push(0.0);
+            t.cf.push(cf);
+            t.l0.push(ell);
+        }
+        self.solver.solve_columns(&mut rhs);
+        for k in 0..batch.len() {
+            t.w.push(rhs.col_as_slice(k).to_vec());
+        }
     }
 
     /// Bring G and S to the body's secant stiffnesses by secant terms (`SecantTerms`) instead of a fresh
     /// factorisation (no bond broke since the factorisation). False when that is not possible
     /// (the bonds differ from the factor's, or more than [`SECANT_RANK_MAX`] terms): refactor.
     pub(super) fn secant_terms(&mut self, body: &PdBody) -> Result<bool> {
+        self.secant_terms_at(body, true)
+    }
+
+    /// [`CondensedRegion::secant_terms`]; with `allow_fresh` false (a restart's replay) a bond
+    /// whose secant differs from the factor's without a term is refused (false).
+    fn secant_terms_at(&mut self, body: &PdBody, allow_fresh: bool) -> Result<bool> {
         let t0 = Instant::now();
         let lb = body.linear_bonds()?;
         let springs = self.solver.springs();
@@ -127,29 +217,19 @@ impl CondensedRegion {
             }
             idx += 1;
         }
-        if idx != springs.len() || t.delta.len() + fresh.len() > SECANT_RANK_MAX {
+        if idx != springs.len()
+            || t.delta.len() + fresh.len() > SECANT_RANK_MAX
+            || (!allow_fresh && !fresh.is_empty())
+        {
             self.terms = Some(t);
             return Ok(false);
         }
         // The new terms: c_f, W = K0_ff⁻¹ c_f (one multi-column solve), L0, H.
-        let nf = self.g.len() / nc.max(1);
         let m0 = t.delta.len();
-        let mut rhs = Mat::<f64>::zeros(nf, fresh.len());
-        for (k, &(idx, dk)) in fresh.iter().enumerate() {
-            let (cf, ell) = self.bond_seam(&springs[idx]);
-            for &(r, f) in &cf {
-                rhs[(r, k)] += f;
-            }
-            t.col[idx] = Some(m0 + k);
-            t.delta.push(dk);
-            t.cf.push(cf);
-            t.l0.push(ell);
-        }
-        if !fresh.is_empty() {
-            self.solver.solve_columns(&mut rhs);
-            for k in 0..fresh.len() {
-                t.w.push(rhs.col_as_slice(k).to_vec());
-            }
+        let batch: Vec<usize> = fresh.iter().map(|&(idx, _)| idx).collect();
+        self.add_terms(&mut t, &batch);
+        for (k, &(_, dk)) in fresh.iter().enumerate() {
+            t.delta[m0 + k] = dk;
         }
         let m = t.delta.len();
         t.h.resize_with(m, Vec::new);
@@ -207,6 +287,9 @@ impl CondensedRegion {
             }
         }
         (t.scale, t.chol, t.z) = (scale, chol, z);
+        if !fresh.is_empty() {
+            t.batches.push(fresh.len());
+        }
         self.stats.updates += fresh.len();
         self.stats.update_seconds += t0.elapsed().as_secs_f64();
         self.terms = Some(t);

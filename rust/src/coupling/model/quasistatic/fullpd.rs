@@ -7,7 +7,7 @@ use faer::Mat;
 use super::level::{FullPdLevel, Level};
 use crate::coupling::model::{Method, Model};
 use crate::pd::equilibrium::Columns;
-use crate::pd::CondensedRegion;
+use crate::pd::{CondensedRegion, RegionLog};
 use crate::{Error, Result};
 
 /// x of the small dense system a x = b (full PD's unknown column magnitudes: a plate's
@@ -183,7 +183,7 @@ impl Model {
     /// on restart.
     pub(in crate::coupling::model) fn equip_fullpd(
         &mut self,
-        log: Option<&[[usize; 2]]>,
+        log: Option<&RegionLog>,
     ) -> Result<()> {
         if !self.is_quasistatic() || self.options.analysis.method() != Method::FullPd {
             return Ok(());
@@ -211,14 +211,17 @@ impl Model {
             loads: columns,
             ..Columns::default()
         };
-        let region = CondensedRegion::new(sub.body_mut(), columns, log.unwrap_or(&[])).map_err(
-            |e| match e {
-                Error::NoSymmetricLinearisation(_) => {
-                    crate::coupling::model::options::bond_factor_error(self.options.analysis)
-                }
-                e => e,
-            },
-        )?;
+        let region = CondensedRegion::new(
+            sub.body_mut(),
+            columns,
+            log.unwrap_or(&RegionLog::default()),
+        )
+        .map_err(|e| match e {
+            Error::NoSymmetricLinearisation(_) => {
+                crate::coupling::model::options::bond_factor_error(self.options.analysis)
+            }
+            e => e,
+        })?;
         sub.set_region(region);
         Ok(())
     }

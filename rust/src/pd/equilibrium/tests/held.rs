@@ -52,7 +52,7 @@ mod region {
                 held: cols,
                 ..Columns::default()
             },
-            &[],
+            &crate::pd::RegionLog::default(),
         )
         .unwrap();
         let h = 0.02;
@@ -164,7 +164,7 @@ mod softening {
                 loads: zero,
                 ..Columns::default()
             },
-            &[],
+            &crate::pd::RegionLog::default(),
         )
         .unwrap();
         // 1.6 × the elastic limit over the free length: the bonds soften, none breaks at s1.

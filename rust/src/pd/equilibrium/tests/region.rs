@@ -71,7 +71,7 @@ fn secant_equilibrium_matches_the_bodys_own_secant_solve() {
             basis: basis.clone(),
             ..Columns::default()
         },
-        &[],
+        &RegionLog::default(),
     )
     .unwrap();
     reg.equilibrate(&mut a, &d, 0.05).unwrap();
@@ -123,7 +123,7 @@ fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
                 basis: basis.clone(),
                 ..Columns::default()
             },
-            &[],
+            &RegionLog::default(),
         )
         .unwrap();
         reg.set_secant_updates(updates);
@@ -162,6 +162,69 @@ fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
         a.3.factorisations,
         b.3.factorisations
     );
+}
+
+/// A softening region keeps its secant terms from one solve to the next (no factorisation per
+/// accepted state), and a restart replays them from the log (`RegionLog`): the restored
+/// region's G, S and solution are the run's to the bit, and the next solves stay so.
+#[test]
+fn restore_replays_the_secant_terms_bit_for_bit() {
+    let params = PdParams {
+        bond_law: BondLaw::Bilinear {
+            tensile_strength: 2.2e6,
+            fracture_energy: 2.0,
+        },
+        ..PdParams::paper()
+    };
+    let (_, basis) = region(14, 10);
+    let columns = || Columns {
+        n_nodes: 4,
+        basis: basis.clone(),
+        ..Columns::default()
+    };
+    let mut body = collared(14, 10, 3, &params);
+    let mut reg = CondensedRegion::new(&mut body, columns(), &RegionLog::default()).unwrap();
+    let mut level = 0;
+    let mut log = RegionLog::default();
+    while level < 12 {
+        level += 1;
+        let d = boundary(0.5 + 0.25 * level as f64, 0.02);
+        reg.equilibrate(&mut body, &d, 0.05).unwrap();
+        log = reg.update_log();
+        if log.secant_batches.len() >= 2 {
+            break;
+        }
+    }
+    assert!(
+        log.secant_batches.len() >= 2 && log.broken.is_empty(),
+        "the test must keep secant terms over solves: {log:?}"
+    );
+    let fresh_factorisations = reg.stats().factorisations;
+    assert!(
+        fresh_factorisations < level + 1,
+        "accepted states are not refactorised: {fresh_factorisations} factorisations in {level} solves"
+    );
+    let mut restored = collared(14, 10, 3, &params);
+    restored.restore_state(&body.state_vectors()).unwrap();
+    let mut back = CondensedRegion::new(&mut restored, columns(), &log).unwrap();
+    assert!(back.g == reg.g && back.s == reg.s, "G and S bit for bit");
+    assert_eq!(back.update_log(), log);
+    for step in 1..=3 {
+        let d = boundary(0.5 + 0.25 * (level + step) as f64, 0.02);
+        reg.equilibrate(&mut body, &d, 0.05).unwrap();
+        back.equilibrate(&mut restored, &d, 0.05).unwrap();
+        reg.write(&mut body, &d);
+        back.write(&mut restored, &d);
+        assert!(back.s == reg.s, "S after {step} more solves");
+        assert!(
+            restored.displacements() == body.displacements(),
+            "displacements after {step} more solves"
+        );
+    }
+    // A log whose stiffnesses do not fit the factor is refused.
+    let mut bad = log.clone();
+    bad.secant_batches.push(1);
+    assert!(CondensedRegion::new(&mut restored, columns(), &bad).is_err());
 }
 
 /// The free particles within `r` of the block's centre, and a load column pushing them
@@ -204,7 +267,7 @@ fn a_region_with_a_load_column_is_the_direct_solve_and_its_nodal_forces() {
                 loads: vec![f.clone()],
                 ..Columns::default()
             },
-            &[],
+            &RegionLog::default(),
         )
         .unwrap()
     };
@@ -269,7 +332,7 @@ fn rank_one_updates_match_a_fresh_factorisation() {
             basis: basis.clone(),
             ..Columns::default()
         },
-        &[],
+        &RegionLog::default(),
     )
     .unwrap();
     // Break a dozen watched bonds spread over the list, a free–embedded one among them.
@@ -290,7 +353,7 @@ fn rank_one_updates_match_a_fresh_factorisation() {
             basis,
             ..Columns::default()
         },
-        &[],
+        &RegionLog::default(),
     )
     .unwrap();
     assert_same_condensation(&reg, &fresh);
@@ -341,7 +404,7 @@ fn watch_breaks_exactly_what_evaluating_every_bond_breaks() {
                 basis: basis.clone(),
                 ..Columns::default()
             },
-            &[],
+            &RegionLog::default(),
         )
         .unwrap();
         reg.set_watch(watch);
@@ -386,7 +449,7 @@ fn restore_replays_the_log_bit_for_bit() {
             basis: basis.clone(),
             ..Columns::default()
         },
-        &[],
+        &RegionLog::default(),
     )
     .unwrap();
     let mut t = 0.0;
@@ -422,7 +485,7 @@ fn restore_replays_the_log_bit_for_bit() {
             basis: reg.basis.clone(),
             ..Columns::default()
         },
-        &[[w.i, w.j]]
+        &RegionLog::of_breaks(&[[w.i, w.j]])
     )
     .is_err());
 }
