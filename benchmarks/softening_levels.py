@@ -4,6 +4,11 @@ bonds"): the mixed-mode beam with bilinear bonds (examples/mixed_mode_beam.toml 
 its load, and the region's secant rounds, factorisations and secant terms.
 
     python benchmarks/softening_levels.py --levels 120 [--every 10] [--stop-drop 0.1]
+    python benchmarks/softening_levels.py --concrete --levels 24    # docs/performance.md §17
+
+``--concrete``: the example's concrete lines instead (trilinear bonds, the material's strength)
+on self-sized levels (``analysis.levels``, 1e-9 m per step, ``level_tolerance`` as the deck's
+default), one ``Model.advance_level`` per row.
 
 ``--stop-drop f`` stops once the load fell below (1 - f) x the peak so far (past the peak); a level
 whose secant iteration fails ends the run with its message in the report.
@@ -34,12 +39,24 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=10, help="print a progress line every this many levels")
     ap.add_argument("--tensile-strength", type=float, default=3.5e6, help="peridynamics.tensile_strength (Pa)")
     ap.add_argument("--stop-drop", type=float, help="stop when the load fell below (1 - this) x the peak")
+    ap.add_argument("--concrete", action="store_true",
+                    help="trilinear bonds with the material's strength on self-sized levels (performance §17)")
     args = ap.parse_args()
-    d = apply(
-        deck_dict("mixed_mode_beam"),
-        {"peridynamics": {"bond_law": "bilinear", "tensile_strength": args.tensile_strength}},
-    )
-    deck = make_deck(d, "mixed_mode_beam_bilinear")
+    if args.concrete:
+        d = deck_dict("mixed_mode_beam")
+        d = apply(d, {
+            "peridynamics": {"bond_law": "trilinear", "tensile_strength": args.tensile_strength,
+                             "tensile_strength_of": "material"},
+            "analysis": {"levels": "self-sized", "max_steps": 180000},
+        })
+        d["load"][0]["displacement_increment"] = 1e-9
+        deck = make_deck(d, "mixed_mode_beam_concrete_self_sized")
+    else:
+        d = apply(
+            deck_dict("mixed_mode_beam"),
+            {"peridynamics": {"bond_law": "bilinear", "tensile_strength": args.tensile_strength}},
+        )
+        deck = make_deck(d, "mixed_mode_beam_bilinear")
     model = build_model(deck, 1)
     observer = Observer(deck.observe)
 
@@ -55,7 +72,10 @@ def main() -> None:
     for level in range(1, args.levels + 1):
         t0 = time.perf_counter()
         try:
-            model.advance(1, "max_steps")
+            if args.concrete:
+                model.advance_level(180000)
+            else:
+                model.advance(1, "max_steps")
         except Exception as e:  # a level whose secant iteration did not converge: keep the reason
             failed = {"level": level, "error": str(e)}
             progress(failed)
@@ -76,6 +96,7 @@ def main() -> None:
     emit(
         {
             "benchmark": "softening_levels",
+            "concrete_self_sized": args.concrete,
             "machine": machine(),
             "tensile_strength": args.tensile_strength,
             "levels": len(rows),

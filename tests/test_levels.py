@@ -23,7 +23,7 @@ from quasistatic_case1 import small_deck  # noqa: E402
 from validate_paper import EXAMPLES, apply, dump_toml  # noqa: E402
 
 
-def deck(softening: bool = False, **analysis):
+def deck(softening: bool = False, output: dict | None = None, **analysis):
     d = small_deck()
     if softening:
         pd = d["peridynamics"]
@@ -31,7 +31,7 @@ def deck(softening: bool = False, **analysis):
         pd.update({"bond_law": "bilinear", "tensile_strength": 1.76e6, "fracture_energy": 60.0})
     a = {"method": "nsm", "scheme": "quasistatic", "max_steps": 100_000, "stop_at": "through_crack",
          "collapse_factor": 1000.0, "record_every": None, **analysis}
-    d = apply(d, {"analysis": a, "output": {"vtk": False, "plots": False}})
+    d = apply(d, {"analysis": a, "output": {"vtk": False, "plots": False, **(output or {})}})
     d["analysis"] = {k: v for k, v in d["analysis"].items() if v is not None}
     return parse_deck(dump_toml(d), source="levels.toml", base_dir=EXAMPLES)
 
@@ -86,6 +86,9 @@ def test_a_softening_run_restarts_bit_for_bit_with_the_controllers_state():
     first = levels(a, 40_000, "max_steps", most=6)
     st = a.state()
     assert "level_size" in st
+    # the regions keep their secant terms from level to level, and the state carries them for the
+    # restart to replay (docs/decisions.md "Softening bonds")
+    assert any(len(sub.get("eq_secant", [])) > 0 for sub in st["substructures"]), "no secant terms kept"
     more = levels(a, 40_000, "max_steps", most=4)
     assert len(first) == 6 and len(more) == 4
     b = pdnsm_rs.build_model(d)
@@ -112,3 +115,25 @@ def test_level_keys_warn_where_no_level_sizes_itself():
     w = deck(record_every=500, level_tolerance=0.01).warnings()
     assert any("analysis.level_tolerance: applies only to self-sized levels" in x for x in w), w
     assert not [x for x in deck(level_tolerance=0.01).warnings() if "analysis." in x]
+
+
+def test_a_softening_checkpoint_carries_the_secant_terms_and_resumes_bit_for_bit(tmp_path: Path):
+    """The regions keep their secant terms from level to level (docs/decisions.md "Softening
+    bonds"): the checkpoint file holds them (sub.<k>.eq_secant, eq_secant_k, eq_secant_batches)
+    and a run resumed from it is the run in one go, file for file."""
+    import importlib
+
+    from pdnsm_rs.checkpoint import load_checkpoint
+    from test_checkpoint import same_results
+
+    run_mod = importlib.import_module("pdnsm_rs.run")
+    d = deck(softening=True, output={"checkpoint_every": 1}, stop_at="max_steps", max_steps=40_000)
+    cut = levels(pdnsm_rs.build_model(d), 40_000, "max_steps", most=6)[-1][0]
+    one, two = tmp_path / "one", tmp_path / "two"
+    run_mod.run(d, out=one, progress=False, threads=1)
+    run_mod.run(d, out=two, progress=False, threads=2, max_steps=cut)
+    sub = load_checkpoint(two).model["substructures"][0]
+    assert len(sub["eq_secant"]) > 0 and len(sub["eq_secant_k"]) == len(sub["eq_secant"])
+    assert sum(sub["eq_secant_batches"]) == len(sub["eq_secant"])
+    run_mod.run(d, progress=False, threads=2, resume=two)
+    same_results(one, two)

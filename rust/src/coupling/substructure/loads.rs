@@ -49,7 +49,7 @@ impl Substructure {
 
     /// The displacement of particle `p` at the master displacements `d` without writing the
     /// body (the explicit observation feedback, docs/physics.md §5.10): with a region the
-    /// equilibrium solution G D_b, bit for bit what [`Substructure::sync`] writes; else (ADR, a
+    /// equilibrium solution G D_b (with its secant terms), bit for bit what [`Substructure::sync`] writes; else (ADR, a
     /// detached particle) the body's own.
     pub(crate) fn particle_displacement(&self, p: usize, d: &[f64]) -> [f64; 2] {
         self.particle_displacement_with(p, d, &self.load_magnitudes)
@@ -58,20 +58,22 @@ impl Substructure {
     /// [`Substructure::particle_displacement`] with the particle loads at the magnitudes `lam`
     /// (one per load of [`Substructure::particle_loads`]) instead of the current ones.
     pub(crate) fn particle_displacement_with(&self, p: usize, d: &[f64], lam: &[f64]) -> [f64; 2] {
-        let Some((gx, gy)) = self.solver.region().and_then(|r| r.g_rows(p)) else {
+        let Some(region) = self.solver.region() else {
             return self.body.displacement(p);
         };
         let nb = 2 * self.nodes.len();
-        let col = |k: usize| {
-            if k < nb {
-                d[2 * self.nodes[k / 2] + k % 2]
-            } else {
-                lam[k - nb]
-            }
-        };
-        let ux = gx.iter().enumerate().map(|(k, g)| g * col(k)).sum();
-        let uy = gy.iter().enumerate().map(|(k, g)| g * col(k)).sum();
-        [ux, uy]
+        let cols: Vec<f64> = (0..region.n_cols())
+            .map(|k| {
+                if k < nb {
+                    d[2 * self.nodes[k / 2] + k % 2]
+                } else {
+                    lam[k - nb]
+                }
+            })
+            .collect();
+        region
+            .free_displacement(p, &cols)
+            .unwrap_or_else(|| self.body.displacement(p))
     }
 
     /// Set the magnitudes of the particle loads for the next exchange from every deck load's

@@ -37,7 +37,9 @@
 //! **Restart.** A fresh factor differs in its last bits from one updated rank by rank, so the
 //! region's state for a checkpoint is the ordered list of the bonds broken since its last
 //! factorisation ([`CondensedRegion::update_log`]); [`CondensedRegion::new`] with that log
-//! factorises the body as it was then and replays them, bit for bit.
+//! factorises the body as it was then and replays them, bit for bit. A softening region logs
+//! its secant terms instead ([`RegionLog`]: the bonds, their stiffness in the factor and the
+//! batches of their W columns), which the restored body's fresh factor replays the same way.
 
 use std::time::Instant;
 
@@ -520,18 +522,28 @@ impl CondensedRegion {
         self.solver.write_free(body, &u);
     }
 
-    /// The rows of G of particle `p` (its x and y), so that u_p = (row_x·D, row_y·D) as
-    /// [`CondensedRegion::write`] computes them; None unless `p` is a free particle of the
-    /// system (embedded, fixed, detached).
-    pub fn g_rows(&self, p: usize) -> Option<(&[f64], &[f64])> {
+    /// The displacement of particle `p` at the columns `d` (one entry per column), bit for bit
+    /// what [`CondensedRegion::write`] writes: its rows of G0 times `d`, less the secant terms'
+    /// W X d (`SecantTerms`); None unless `p` is a free particle of the system (embedded,
+    /// fixed, detached).
+    pub fn free_displacement(&self, p: usize, d: &[f64]) -> Option<[f64; 2]> {
         let nc = self.n_cols;
-        match self.solver.classes().get(p) {
-            Some(DofClass::Free(r)) => Some((
-                &self.g[2 * r * nc..(2 * r + 1) * nc],
-                &self.g[(2 * r + 1) * nc..(2 * r + 2) * nc],
-            )),
-            _ => None,
+        let Some(DofClass::Free(r)) = self.solver.classes().get(p) else {
+            return None;
+        };
+        let mut u = [
+            dot(&self.g[2 * r * nc..(2 * r + 1) * nc], d),
+            dot(&self.g[(2 * r + 1) * nc..(2 * r + 2) * nc], d),
+        ];
+        if let Some(t) = &self.terms {
+            for (w, &y) in t.w.iter().zip(&t.x_times(d)) {
+                if y != 0.0 {
+                    u[0] -= w[2 * r] * y;
+                    u[1] -= w[2 * r + 1] * y;
+                }
+            }
         }
+        Some(u)
     }
 
     /// Residuals of the free particles' equations at the body's displacements

@@ -47,11 +47,11 @@ impl CondensedRegion {
     /// One secant round at boundary displacements `d`: the body written at the region's
     /// solution, every bond's largest stretch raised where it grew (bonds at s1 break), and
     /// when any did, G and S brought to the new secant stiffnesses by the secant terms (`SecantTerms`) on the last
-    /// factor (docs/decisions.md "Softening bonds"). A fresh factorisation and condensation
-    /// instead when a bond broke, past [`SECANT_RANK_MAX`] terms, and at the round that
-    /// converges (no rise above [`SECANT_TOL`] × (s1 − s0)), so that the accepted state's G and S
-    /// are those of the body's state: a restart refactorises the restored body to the same
-    /// bits. Returns (bonds raised, bonds broken, the largest rise relative to s1 − s0).
+    /// factor (docs/decisions.md "Softening bonds"), the round that converges (no rise above
+    /// [`SECANT_TOL`] × (s1 − s0)) included: the terms stay for the next solve, and a restart
+    /// replays them from the log (`RegionLog`) to the same bits. A fresh factorisation and
+    /// condensation instead when a bond broke or past [`SECANT_RANK_MAX`] terms. Returns
+    /// (bonds raised, bonds broken, the largest rise relative to s1 − s0).
     pub fn soften(&mut self, body: &mut PdBody, d: &[f64]) -> Result<(usize, usize, f64)> {
         self.d_now.copy_from_slice(d);
         self.write(body, d);
