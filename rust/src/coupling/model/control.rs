@@ -15,8 +15,9 @@
 //!   frequency: a quarter of the Routh–Hurwitz bound k_i < α of one mode (docs/physics.md §5.10).
 //!
 //! The observation is read every step through [`Probe`]s found once per set of substructures:
-//! the master's field, or the nearest free particle (from G D_b under the equilibrium solver, from
-//! the body under ADR): no allocation in the step.
+//! the master's field, or the nearest free particle (from G D_b with its secant terms under the
+//! equilibrium solver, `CondensedRegion::free_displacement`, from the body under ADR): one vector
+//! of the region's columns per particle probe in the step, nothing else allocated.
 
 // `!(x > 0.0)` is used on purpose so that NaN fails the check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -231,8 +232,7 @@ impl Model {
         Ok(())
     }
 
-    /// The feedback's observation at the current master displacements (module docs; no
-    /// allocation).
+    /// The feedback's observation at the current master displacements (module docs).
     fn feedback_observation(&self, fb: &Feedback) -> f64 {
         let d = self.master.d();
         let read = |p: &Option<Probe>| -> [f64; 2] {
