@@ -144,42 +144,18 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
                 damping: get_f64(&sd, "damping")?,
                 broken: get_pairs(&sd, "broken")?,
                 // Absent in checkpoints of the brittle-only versions: no softened bond.
-                softened: if sd.contains("softened")? {
-                    get_pairs(&sd, "softened")?
-                } else {
-                    Vec::new()
-                },
-                max_stretch: if sd.contains("max_stretch")? {
-                    get_vec1(&sd, "max_stretch")?
-                } else {
-                    Vec::new()
-                },
+                softened: get_or_empty(&sd, "softened", get_pairs)?,
+                max_stretch: get_or_empty(&sd, "max_stretch", get_vec1)?,
             },
             precut: get_pairs(&sd, "precut")?,
-            // Absent in checkpoints of the ADR-only versions: nothing to replay.
+            // Absent in checkpoints of the ADR-only versions (eq_log) and of those before the
+            // secant terms were kept across levels (eq_secant*: their regions were refactorised
+            // at every accepted state): nothing to replay.
             equilibrium_log: RegionLog {
-                broken: if sd.contains("eq_log")? {
-                    get_pairs(&sd, "eq_log")?
-                } else {
-                    Vec::new()
-                },
-                // Absent in checkpoints before the secant terms were kept across levels (their
-                // regions were refactorised at every accepted state): nothing to replay.
-                secant: if sd.contains("eq_secant")? {
-                    get_pairs(&sd, "eq_secant")?
-                } else {
-                    Vec::new()
-                },
-                secant_k: if sd.contains("eq_secant_k")? {
-                    get_vec1(&sd, "eq_secant_k")?
-                } else {
-                    Vec::new()
-                },
-                secant_batches: if sd.contains("eq_secant_batches")? {
-                    get_indices(&sd, "eq_secant_batches")?
-                } else {
-                    Vec::new()
-                },
+                broken: get_or_empty(&sd, "eq_log", get_pairs)?,
+                secant: get_or_empty(&sd, "eq_secant", get_pairs)?,
+                secant_k: get_or_empty(&sd, "eq_secant_k", get_vec1)?,
+                secant_batches: get_or_empty(&sd, "eq_secant_batches", get_indices)?,
             },
         });
     }
@@ -313,6 +289,19 @@ fn get_pairs(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<[usize; 2]>> {
         out.push([r[0] as usize, r[1] as usize]);
     }
     Ok(out)
+}
+
+/// `read(d, key)` if `d` has `key`, else an empty vector (a key that older checkpoints lack).
+fn get_or_empty<T>(
+    d: &Bound<'_, PyDict>,
+    key: &str,
+    read: fn(&Bound<'_, PyDict>, &str) -> PyResult<Vec<T>>,
+) -> PyResult<Vec<T>> {
+    if d.contains(key)? {
+        read(d, key)
+    } else {
+        Ok(Vec::new())
+    }
 }
 
 fn get_indices(d: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<usize>> {

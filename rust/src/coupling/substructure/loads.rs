@@ -2,6 +2,7 @@
 //! master step, the work-conjugate displacement of each and its work.
 
 use super::{ParticleLoad, Substructure};
+use crate::pd::CondensedRegion;
 use crate::Result;
 
 impl Substructure {
@@ -11,10 +12,19 @@ impl Substructure {
         let Some(l) = self.loads.get(k) else {
             return 0.0;
         };
+        // The region's columns and its secant response once for all the load's particles.
+        let at = self.solver.region().map(|r| {
+            let cols = self.region_columns(r, d, &self.load_magnitudes);
+            let xd = r.secant_response(&cols);
+            (r, cols, xd)
+        });
         let mut u = 0.0;
         for (p, f) in l.force.iter().enumerate() {
             if f[0] != 0.0 || f[1] != 0.0 {
-                let up = self.particle_displacement(p, d);
+                let up = at
+                    .as_ref()
+                    .and_then(|(r, cols, xd)| r.free_displacement(p, cols, xd))
+                    .unwrap_or_else(|| self.body.displacement(p));
                 u += f[0] * up[0] + f[1] * up[1];
             }
         }
@@ -49,8 +59,8 @@ impl Substructure {
 
     /// The displacement of particle `p` at the master displacements `d` without writing the
     /// body (the explicit observation feedback, docs/physics.md §5.10): with a region the
-    /// equilibrium solution G D_b (with its secant terms), bit for bit what [`Substructure::sync`] writes; else (ADR, a
-    /// detached particle) the body's own.
+    /// equilibrium solution G D_b with its secant terms, bit for bit what [`Substructure::sync`]
+    /// writes; else (ADR, a detached particle) the body's own.
     pub(crate) fn particle_displacement(&self, p: usize, d: &[f64]) -> [f64; 2] {
         self.particle_displacement_with(p, d, &self.load_magnitudes)
     }
@@ -61,8 +71,17 @@ impl Substructure {
         let Some(region) = self.solver.region() else {
             return self.body.displacement(p);
         };
+        let cols = self.region_columns(region, d, lam);
+        region
+            .free_displacement(p, &cols, &region.secant_response(&cols))
+            .unwrap_or_else(|| self.body.displacement(p))
+    }
+
+    /// The region's column values at the master displacements `d` and the particle loads'
+    /// magnitudes `lam`: its nodes' DOFs, then the load columns.
+    fn region_columns(&self, region: &CondensedRegion, d: &[f64], lam: &[f64]) -> Vec<f64> {
         let nb = 2 * self.nodes.len();
-        let cols: Vec<f64> = (0..region.n_cols())
+        (0..region.n_cols())
             .map(|k| {
                 if k < nb {
                     d[2 * self.nodes[k / 2] + k % 2]
@@ -70,10 +89,7 @@ impl Substructure {
                     lam[k - nb]
                 }
             })
-            .collect();
-        region
-            .free_displacement(p, &cols)
-            .unwrap_or_else(|| self.body.displacement(p))
+            .collect()
     }
 
     /// Set the magnitudes of the particle loads for the next exchange from every deck load's

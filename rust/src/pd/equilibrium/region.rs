@@ -522,11 +522,18 @@ impl CondensedRegion {
         self.solver.write_free(body, &u);
     }
 
+    /// X d of the secant terms at the columns `d` (`SecantTerms`; empty without terms): what
+    /// [`CondensedRegion::free_displacement`] reads, computed once for all the particles read at
+    /// one `d` (an m × m triangular solve).
+    pub fn secant_response(&self, d: &[f64]) -> Vec<f64> {
+        self.terms.as_ref().map_or_else(Vec::new, |t| t.x_times(d))
+    }
+
     /// The displacement of particle `p` at the columns `d` (one entry per column), bit for bit
     /// what [`CondensedRegion::write`] writes: its rows of G0 times `d`, less the secant terms'
-    /// W X d (`SecantTerms`); None unless `p` is a free particle of the system (embedded,
-    /// fixed, detached).
-    pub fn free_displacement(&self, p: usize, d: &[f64]) -> Option<[f64; 2]> {
+    /// W X d with `xd` = [`CondensedRegion::secant_response`] at `d`; None unless `p` is a free
+    /// particle of the system (embedded, fixed, detached).
+    pub fn free_displacement(&self, p: usize, d: &[f64], xd: &[f64]) -> Option<[f64; 2]> {
         let nc = self.n_cols;
         let Some(DofClass::Free(r)) = self.solver.classes().get(p) else {
             return None;
@@ -536,7 +543,7 @@ impl CondensedRegion {
             dot(&self.g[(2 * r + 1) * nc..(2 * r + 2) * nc], d),
         ];
         if let Some(t) = &self.terms {
-            for (w, &y) in t.w.iter().zip(&t.x_times(d)) {
+            for (w, &y) in t.w.iter().zip(xd) {
                 if y != 0.0 {
                     u[0] -= w[2 * r] * y;
                     u[1] -= w[2 * r + 1] * y;

@@ -53,13 +53,7 @@ fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
 /// displacements (docs/physics.md §1.7): another method of the project.
 #[test]
 fn secant_equilibrium_matches_the_bodys_own_secant_solve() {
-    let params = PdParams {
-        bond_law: BondLaw::Bilinear {
-            tensile_strength: 2.2e6,
-            fracture_energy: 2.0,
-        },
-        ..PdParams::paper()
-    };
+    let params = softening_params();
     let mk = || collared(14, 10, 3, &params);
     let (_, basis) = region(14, 10);
     let d = boundary(1.5, 0.02);
@@ -103,15 +97,21 @@ fn secant_equilibrium_matches_the_bodys_own_secant_solve() {
 /// the equilibrium of a fresh factorisation every round, level after level (the same state of
 /// every bond, displacements within the tolerance of
 /// `secant_equilibrium_matches_the_bodys_own_secant_solve`), with fewer factorisations.
-#[test]
-fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
-    let params = PdParams {
+/// Bilinear softening bonds that soften within a few levels of [`boundary`] on the 14 × 10
+/// region.
+fn softening_params() -> PdParams {
+    PdParams {
         bond_law: BondLaw::Bilinear {
             tensile_strength: 2.2e6,
             fracture_energy: 2.0,
         },
         ..PdParams::paper()
-    };
+    }
+}
+
+#[test]
+fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
+    let params = softening_params();
     let (_, basis) = region(14, 10);
     let mut runs = Vec::new();
     for updates in [true, false] {
@@ -169,13 +169,7 @@ fn secant_terms_reach_the_equilibrium_of_fresh_factorisations() {
 /// region's G, S and solution are the run's to the bit, and the next solves stay so.
 #[test]
 fn restore_replays_the_secant_terms_bit_for_bit() {
-    let params = PdParams {
-        bond_law: BondLaw::Bilinear {
-            tensile_strength: 2.2e6,
-            fracture_energy: 2.0,
-        },
-        ..PdParams::paper()
-    };
+    let params = softening_params();
     let (_, basis) = region(14, 10);
     let columns = || Columns {
         n_nodes: 4,
