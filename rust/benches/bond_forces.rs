@@ -1,12 +1,17 @@
-//! Criterion benchmarks of the PD hot path (issue 3 item 7): the bond pass on square grids
-//! (docs/design.md §4.1: δ = 3dx, constant kernel, all bonds intact) and one full ADR iteration on the
-//! paper's substructure size (56 × 100 particles). Run with RAYON_NUM_THREADS=1 and 2.
+//! Benchmarks of the PD hot path (issue 3 item 7): the bond pass on square grids (docs/design.md
+//! §4.1: δ = 3dx, constant kernel, all bonds intact) and one full ADR iteration on the paper's
+//! substructure size (56 × 100 particles), each on a team of 1 and of 2 threads. A plain harness
+//! (`harness = false`, std only: docs/decisions.md "Benchmarks without criterion"): every case
+//! runs in samples of a fixed number of calls after a warm-up, and its min and median µs per call
+//! are printed with the bonds per second of the median.
 //!
-//! `PDNSM_QUICK=1 cargo bench --bench bond_forces` instead runs a quick interleaved A/B probe on
-//! a shared machine: 1- and 2-thread pools side by side, batches alternated, min and median
-//! µs per call printed (the minimum is the least disturbed by other processes).
+//! `cargo bench --bench bond_forces` runs every case; `PDNSM_QUICK=1 cargo bench --bench
+//! bond_forces` instead runs a quick interleaved A/B probe on a shared machine: 1- and 2-thread
+//! pools side by side, batches alternated, min and median µs per call printed (the minimum is the
+//! least disturbed by other processes).
 
-use criterion::{criterion_group, BenchmarkId, Criterion, Throughput};
+use std::time::Instant;
+
 use pdnsm::pd::{BondLaw, Failure, Kernel, ParticleSet, PdBody, PdParams, Role, SurfaceCorrection};
 
 fn bench_params() -> PdParams {
@@ -20,27 +25,16 @@ fn bench_params() -> PdParams {
     }
 }
 
-fn bond_pass(c: &mut Criterion) {
-    let mut g = c.benchmark_group("bond_pass");
-    for n in [100usize, 300, 1000] {
-        let mut body = PdBody::new(
-            ParticleSet::grid_block(n, n, 1e-3, [0.0; 2]),
-            &bench_params(),
-            &[],
-        )
-        .unwrap();
-        body.initialize_free(&|x| [1e-6 * (x[0] * 37.0).sin(), 1e-6 * (x[1] * 23.0).cos()]);
-        g.throughput(Throughput::Elements(body.n_bonds() as u64));
-        if n == 1000 {
-            g.sample_size(10);
-        }
-        g.bench_with_input(
-            BenchmarkId::from_parameter(format!("{n}x{n}")),
-            &n,
-            |b, _| b.iter(|| body.compute_forces()),
-        );
-    }
-    g.finish();
+/// A square grid of n × n particles with a small smooth displacement (every bond intact).
+fn grid_body(n: usize) -> PdBody {
+    let mut body = PdBody::new(
+        ParticleSet::grid_block(n, n, 1e-3, [0.0; 2]),
+        &bench_params(),
+        &[],
+    )
+    .unwrap();
+    body.initialize_free(&|x| [1e-6 * (x[0] * 37.0).sin(), 1e-6 * (x[1] * 23.0).cos()]);
+    body
 }
 
 /// The paper's substructure: 50 × 100 free particles plus 3 embedded columns on each side.
@@ -61,48 +55,81 @@ fn paper_body() -> PdBody {
     body
 }
 
-fn adr_iteration(c: &mut Criterion) {
-    // The paper's substructure: 50 × 100 free particles plus 3 embedded columns on each side.
-    let mut set = ParticleSet::grid_block(56, 100, 0.002, [-0.006, 0.0]);
-    for k in 0..set.x.len() {
-        if set.key[k][0] < 3 || set.key[k][0] >= 53 {
-            set.role[k] = Role::Embedded;
-        }
-    }
-    let mut body = PdBody::new(set, &PdParams::paper(), &[]).unwrap();
-    for p in 0..body.n_particles() {
-        if body.roles()[p] == Role::Embedded {
-            let x = body.positions()[p];
-            body.set_prescribed(p, [1e-6 * x[0], 0.0]);
-        }
-    }
-    let mut g = c.benchmark_group("adr_iteration");
-    g.throughput(Throughput::Elements(body.n_bonds() as u64));
-    g.bench_function("56x100_paper", |b| b.iter(|| body.iterate(1)));
-    g.finish();
+/// (min, median) of `v` (sorted in place).
+fn min_median(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[0], v[v.len() / 2])
 }
 
-criterion_group!(benches, bond_pass, adr_iteration);
+/// Time `call` on a team of `threads`: one warm-up sample, then `samples` samples of `calls`
+/// calls each; prints the case's min and median µs per call and the bonds per second of the
+/// median.
+fn measure<R>(
+    name: &str,
+    threads: usize,
+    bonds: usize,
+    samples: usize,
+    calls: usize,
+    mut call: impl FnMut() -> R,
+) {
+    let team = pdnsm::par::Team::new(threads).unwrap();
+    let mut us = Vec::with_capacity(samples);
+    team.install(|| {
+        for s in 0..=samples {
+            let t = Instant::now();
+            for _ in 0..calls {
+                std::hint::black_box(call());
+            }
+            if s > 0 {
+                us.push(t.elapsed().as_secs_f64() / calls as f64 * 1e6);
+            }
+        }
+    });
+    let (min, med) = min_median(&mut us);
+    println!(
+        "{name:<28} threads {threads}: min {min:>10.1} us  median {med:>10.1} us  {:>7.1} M bonds/s",
+        bonds as f64 / med
+    );
+}
+
+fn benches() {
+    for n in [100usize, 300, 1000] {
+        let mut body = grid_body(n);
+        let bonds = body.n_bonds();
+        let (samples, calls) = if n == 1000 { (10, 1) } else { (20, 2000 / n) };
+        for threads in [1, 2] {
+            measure(
+                &format!("bond_pass/{n}x{n}"),
+                threads,
+                bonds,
+                samples,
+                calls,
+                || body.compute_forces(),
+            );
+        }
+    }
+    let mut body = paper_body();
+    let bonds = body.n_bonds();
+    for threads in [1, 2] {
+        measure(
+            "adr_iteration/56x100_paper",
+            threads,
+            bonds,
+            20,
+            100,
+            || body.iterate(1),
+        );
+    }
+}
 
 /// Interleaved min/median probe (see the module doc).
 fn quick() {
-    use std::time::Instant;
     let pools: Vec<_> = [1usize, 2]
         .iter()
         .map(|&t| pdnsm::par::Team::new(t).unwrap())
         .collect();
     let mut paper: Vec<PdBody> = pools.iter().map(|_| paper_body()).collect();
-    let big = || {
-        let mut b = PdBody::new(
-            ParticleSet::grid_block(300, 300, 1e-3, [0.0; 2]),
-            &bench_params(),
-            &[],
-        )
-        .unwrap();
-        b.initialize_free(&|x| [1e-6 * (x[0] * 37.0).sin(), 1e-6 * (x[1] * 23.0).cos()]);
-        b
-    };
-    let mut bigs: Vec<PdBody> = pools.iter().map(|_| big()).collect();
+    let mut bigs: Vec<PdBody> = pools.iter().map(|_| grid_body(300)).collect();
     let reps: usize = std::env::var("PDNSM_QUICK_REPS")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -134,10 +161,7 @@ fn quick() {
             });
         }
     }
-    let stats = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        (v[0], v[v.len() / 2])
-    };
+    let stats = |v: &mut Vec<f64>| min_median(v);
     for i in 0..pools.len() {
         let (pmin, pmed) = stats(&mut t_paper[i]);
         let (cmin, _) = stats(&mut c_paper[i]);
@@ -158,5 +182,4 @@ fn main() {
         return;
     }
     benches();
-    Criterion::default().configure_from_args().final_summary();
 }

@@ -4,7 +4,8 @@
 //! the same everywhere: `Ok` or `Err` with a message, never a panic (proptest counts a panic as a
 //! failure), in bounded time and memory (sizes are drawn small, huge requests must be refused).
 //!
-//! The number of cases per property is `PROPTEST_CASES` (default 1024 here; CI runs the default, under a minute in release).
+//! The number of cases per property is `PROPTEST_CASES` (default 1024 here): the README's test
+//! command (.ci/test.sh) runs 256, the full tier (.ci/full.sh) 1024.
 //! Failing inputs found while writing these are pinned in `regressions()` below and in
 //! `tests/fuzz_corpus/`.
 
