@@ -58,7 +58,7 @@ THREADS = (1, 2)
 #: summary.json keys that describe how a run was executed (kept here as well as in
 #: pdnsm_rs.run so that this file can hash results of any version of the package).
 EXECUTION_KEYS = ("wall_time_s", "threads", "resumed_from", "ranks")
-#: summary.json keys added after the hashes were made (issues 13 and 14).
+#: summary.json keys added after the hashes were made (issues 13, 14 and 25).
 ADDED_KEYS = (
     "solver",
     "scheme",
@@ -71,10 +71,14 @@ ADDED_KEYS = (
     "peak_displacement",
     "peak",
     "load_drop_load",
+    "first_softening_load",
 )
 #: summary.json events added after the hashes were made (issue 14: displacement control); they are
 #: null under force control, the only control of the hashed decks.
 ADDED_EVENTS = ("peak", "load_drop")
+#: summary.json events added after the variants' hashes were made (issue 25 §4): not in any
+#: hash, null or not (the concrete variant softens); tests/test_summary.py checks the event.
+NEWER_EVENTS = ("first_softening",)
 
 
 #: [output] lines of the example decks that :func:`adr_deck` switches off: the VTU files and the
@@ -107,6 +111,9 @@ def summary_hash(path: Path) -> str:
     for k in ADDED_EVENTS:
         if isinstance(s.get("events"), dict) and s["events"].get(k, 0) is None:
             s["events"].pop(k)
+    for k in NEWER_EVENTS:
+        if isinstance(s.get("events"), dict):
+            s["events"].pop(k, None)
     if isinstance(s.get("deck"), str):  # the deck's path as given: only its name is a result
         s["deck"] = Path(s["deck"]).name
     return hashlib.sha256(json.dumps(s, sort_keys=True).encode()).hexdigest()

@@ -131,9 +131,11 @@ def test_events_are_marked_where_they_happened_and_frames_are_in_time_order(
     """A softening run under displacement control (docs/physics.md §1.7, §5.9): the load peaks at
     the third record, and its elastic limit (a particle at damage 0.35) happens on the falling
     branch, at the fifth. The marker sits at that record's displacement, not where the rising
-    branch first carries the same load, and the damage frames run in time, not in load."""
+    branch first carries the same load, and the damage frames run in time, not in load. The first
+    bond softening is marked too (issue 25 §4)."""
     loads = [1000.0, 2000.0, 3000.0, 2500.0, 1500.0, 1000.0]  # records at steps 500, 1000, ... 3000
     events = {
+        "first_softening": {"step": 499, "load": 1000.0},
         "first_failure": {"step": 1999, "load": 2500.0},
         "elastic_limit": {"step": 2499, "load": 1500.0},
     }
@@ -141,6 +143,7 @@ def test_events_are_marked_where_they_happened_and_frames_are_in_time_order(
         "title": "softening",
         "control": "displacement",
         "elastic_limit_load": 1500.0,
+        "first_softening_load": 1000.0,
         "first_failure_load": 2500.0,
         "ultimate_load": 3000.0,
         "peak": {"load": 3000.0, "step": 1499},
@@ -159,6 +162,7 @@ def test_events_are_marked_where_they_happened_and_frames_are_in_time_order(
     }
     assert marker["o"] == pytest.approx(disp_mm[4])  # the elastic limit: the record of step 2500
     assert marker["v"] == pytest.approx(disp_mm[3])  # first bond broken: step 2000
+    assert marker["D"] == pytest.approx(disp_mm[0])  # first bond softening: step 500
     assert marker["s"] == pytest.approx(disp_mm[2])  # the peak: step 1500
     # the old rule (where the curve first reaches 1.5 kN) is on the rising branch, elsewhere
     assert abs(marker["o"] - disp_mm[0]) > 1e-9 and marker["o"] != pytest.approx(disp_mm[1])

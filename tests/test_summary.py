@@ -1,4 +1,5 @@
-"""summary.py: the peak of an explicit run and how dynamic it is (docs/physics.md §5.12).
+"""summary.py: the peak of an explicit run and how dynamic it is (docs/physics.md §5.12), and the
+first bond softening of a softening run (docs/physics.md §1.7).
 
 The reference of every explicit load is the equilibrium solution: case I under displacement
 control peaks at 1536.45 N in the quasi-static scheme (docs/validation.md), the mixed-mode beam
@@ -80,3 +81,55 @@ def test_the_slow_explicit_peak_of_the_mixed_mode_beam_is_not_dynamic(examples_d
     assert peak["load"] == pytest.approx(BEAM_EQUILIBRIUM_PEAK, rel=0.01)
     assert peak["kinetic_energy_ratio"] < _core.DYNAMIC_PEAK_RATIO / 5
     assert peak["dynamic"] is False and "is dynamic" not in err
+
+
+def run_deck(deck: dict, out: Path) -> dict:
+    """``pdnsm run`` of deck dict ``deck`` into ``out``: its summary."""
+    out.mkdir(parents=True)
+    path = out / "deck.toml"
+    path.write_text(tomli_w.dumps(deck))
+    p = subprocess.run(
+        [sys.executable, "-m", "pdnsm_rs", "run", str(path), "--out", str(out / "out"), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert p.returncode == 0, p.stderr
+    return json.loads((out / "out" / "summary.json").read_text())
+
+
+@pytest.mark.parametrize(
+    "scheme, changes",
+    [
+        # ADR, 3 N per step: the first bond reaches s0 at step ~1200
+        ("explicit", {"peridynamics": {"solver": "adr"}, "load": 3.0, "analysis": {"max_steps": 1300}}),
+        # the equilibrium solver's levels of 15 N (500 steps of 0.03 N): at level ~95
+        ("quasistatic", {"analysis": {"scheme": "quasistatic", "max_steps": 48500}}),
+    ],
+)
+def test_the_first_bond_softening_is_where_a_brittle_bond_of_strength_s0_breaks(
+    examples_dir: Path, tmp_path: Path, scheme: str, changes: dict
+):
+    """Case I with the bilinear law (f_t = 1.76 MPa: s0 = f_t/E = 8e-5, the deck's critical
+    stretch) and as shipped (brittle at 8e-5): up to the first bond past s0 the two runs are the
+    same elastic run, so the softening run's first bond softening is the brittle run's first
+    failure, at the same step and load, in both schemes; the softening run breaks no bond there
+    (s1 is far away) and the brittle run has no softening event."""
+    base = tomllib.loads((examples_dir / "case1.toml").read_text())
+    changes = dict(changes)
+    increment = changes.pop("load", None)
+    base = merge(base, changes)
+    base = merge(base, {"output": {"vtk": False, "plots": False}})
+    if increment is not None:
+        base["load"][0]["increment"] = increment
+    soft = merge(base, {"peridynamics": {"bond_law": "bilinear", "tensile_strength": 1.76e6, "fracture_energy": 2.0}})
+    del soft["peridynamics"]["critical_stretch"]
+    b = run_deck(base, tmp_path / "brittle")
+    s = run_deck(soft, tmp_path / "softening")
+    assert b["scheme"] == s["scheme"] == scheme
+    failure = b["events"]["first_failure"]
+    assert failure is not None, "the brittle run must break a bond"
+    assert s["events"]["first_softening"] == failure
+    assert s["first_softening_load"] == b["first_failure_load"]
+    assert s["events"]["first_failure"] is None or s["events"]["first_failure"]["step"] > failure["step"]
+    assert b["events"]["first_softening"] is None and b["first_softening_load"] is None

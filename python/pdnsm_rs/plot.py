@@ -1,7 +1,8 @@
 """The two figures of a results directory (docs/design.md §4.3), redrawn from its files alone.
 
 - ``load_displacement.png``: applied load (kN) against the mean displacement of the loaded nodes
-  along the load direction (mm), with the first bond broken (``first_failure_load``), the paper's
+  along the load direction (mm), with a softening run's first bond softening
+  (``first_softening_load``), the first bond broken (``first_failure_load``), the paper's
   "ultimate elastic load" (``elastic_limit_load``), "ultimate plastic load" (``ultimate_load``, the
   peak under displacement control, labelled dynamic when it is, docs/physics.md §5.12) and, if
   any, the ``collapse_load`` of ``summary.json`` marked, each at the step where it happened.
@@ -75,6 +76,7 @@ def _event_steps(summary: dict[str, Any]) -> dict[str, int]:
     events = summary.get("events") or {}
     controlled = summary.get("control") not in (None, "force")
     of = {
+        "first_softening_load": events.get("first_softening"),
         "first_failure_load": events.get("first_failure"),
         "elastic_limit_load": events.get("elastic_limit"),
         "ultimate_load": (summary.get("peak") if controlled else events.get("through_crack")),
@@ -130,6 +132,7 @@ def plot_load_displacement(
     # a dynamic peak (docs/physics.md §5.12) is marked as such: it is not the structure's
     peak_label = "dynamic peak (not at equilibrium)" if peak.get("dynamic") else "peak"
     marks = [
+        ("first_softening_load", "first bond softening", "tab:green", "D"),
         ("first_failure_load", "first bond broken", "tab:orange", "v"),
         ("elastic_limit_load", "elastic limit", "tab:blue", "o"),
         ("ultimate_load", peak_label if controlled else "ultimate (through crack)", "tab:red", "s"),
@@ -191,7 +194,9 @@ def choose_snapshots(
     summary = summary or {}
     if snapshot_loads is None and steps is not None and summary.get("control") not in (None, "force"):
         s = np.asarray(steps, dtype=np.float64)
-        first = min(_event_steps(summary).values(), default=None)
+        # damage frames: from the first bond broken on (a softening bond is not yet damage)
+        ev = _event_steps(summary)
+        first = min((v for k, v in ev.items() if k != "first_softening_load"), default=None)
         lo = float(s[cand[0]]) if first is None else float(first + 1)
         hi = float(s[cand[-1]])
         picks = []

@@ -137,6 +137,7 @@ def run_summary(
         "wall_time_s": wall,
         "threads": threads,
         "version": _core.__version__,
+        "first_softening_load": event_load(ev.get("first_softening")),
         "first_failure_load": event_load(ev["first_failure"]),
         "elastic_limit_load": event_load(ev["elastic_limit"]),
         "control": control,

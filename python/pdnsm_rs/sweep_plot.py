@@ -38,7 +38,14 @@ def plot_sweep(out_dir: str | os.PathLike[str], keys: list[str], rows: list[dict
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault(tuple(format_value(r.get(k)) for k in others), []).append(r)
-    markers = {"first_failure_load": "v", "elastic_limit_load": "o", "ultimate_load": "s", "collapse_load": "x", "final_load": "^"}
+    markers = {
+        "first_softening_load": "D",
+        "first_failure_load": "v",
+        "elastic_limit_load": "o",
+        "ultimate_load": "s",
+        "collapse_load": "x",
+        "final_load": "^",
+    }
     for gi, (g, rs) in enumerate(groups.items()):
         tag = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in zip(others, g))
         for li, lk in enumerate(LOAD_KEYS):

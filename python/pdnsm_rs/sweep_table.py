@@ -18,7 +18,14 @@ from pdnsm_rs.summary import brief
 __all__ = ["CSV_COLUMNS", "LOAD_KEYS", "STATUSES", "csv_text", "echo_line", "read_sweep", "row_from_dir", "table"]
 
 #: The summary.json loads of a run that the CSV and the figure show (docs/design.md §4.3).
-LOAD_KEYS = ("first_failure_load", "elastic_limit_load", "ultimate_load", "collapse_load", "final_load")
+LOAD_KEYS = (
+    "first_softening_load",
+    "first_failure_load",
+    "elastic_limit_load",
+    "ultimate_load",
+    "collapse_load",
+    "final_load",
+)
 #: The CSV's columns after the run name and the varied keys (one column per key, in order given).
 CSV_COLUMNS = (
     "status",

@@ -125,6 +125,17 @@ impl PdBody {
         }
     }
 
+    /// Whether any bond of a softening body has passed its elastic limit s0 (docs/physics.md
+    /// §1.7): a bond's largest stretch is booked only past s0, and a bond that jumps from below
+    /// s0 to s1 in one solve breaks (the model's first failure), so this is "some bond's
+    /// largest stretch is set". False for a brittle body. A scan of the bonds: the model asks
+    /// it until the first bond softens ([`Events::first_softening`](crate::coupling::Events)).
+    pub fn any_bond_softened(&self) -> bool {
+        self.smax
+            .as_ref()
+            .is_some_and(|v| v.iter().any(|&s| s > 0.0))
+    }
+
     /// Particle index pairs and largest stretches of the softened intact bonds (§1.7).
     pub(super) fn softened_bonds(&self) -> Vec<([usize; 2], f64)> {
         let mut out = Vec::new();

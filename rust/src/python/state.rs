@@ -15,6 +15,7 @@ use crate::pd::{PdState, RegionLog};
 pub(crate) fn events_dict<'py>(py: Python<'py>, e: &Events) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for (k, v) in [
+        ("first_softening", e.first_softening),
         ("first_failure", e.first_failure),
         ("elastic_limit", e.elastic_limit),
         ("through_crack", e.through_crack),
@@ -103,10 +104,13 @@ pub(crate) fn state_from_dict(state: &Bound<'_, PyDict>) -> PyResult<ModelState>
     ] {
         *slot = event_from(&get(&evd, name)?, name)?;
     }
-    // Absent in checkpoints of the force-control-only versions.
+    // Absent in checkpoints of the force-control-only versions (peak, load drop) and in those
+    // written before softening runs had the event (first_softening: a resumed softening run
+    // then books it at its first level or step, docs/decisions.md).
     for (name, slot) in [
         ("peak", &mut events.peak),
         ("load_drop", &mut events.load_drop),
+        ("first_softening", &mut events.first_softening),
     ] {
         if let Some(v) = evd.get_item(name)? {
             *slot = event_from(&v, name)?;

@@ -71,6 +71,12 @@ impl Model {
             step: n,
             load: event_load.unwrap_or(load),
         };
+        if self.events.first_softening.is_none()
+            && self.subs.iter().any(|s| s.body().params().softening())
+            && (newly > 0 || self.any_substructure(|s| s.body().any_bond_softened()))
+        {
+            self.events.first_softening = Some(ev);
+        }
         if newly > 0 {
             if self.events.first_failure.is_none() {
                 self.events.first_failure = Some(ev);

@@ -1,5 +1,5 @@
-//! The run's events (docs/design.md §4.3): first bond failure, elastic limit, through-crack and
-//! collapse, detected after every master step, and the stop test of [`Model::advance`].
+//! The run's events (docs/design.md §4.3): first bond softening (softening laws), first bond
+//! failure, elastic limit, through-crack and collapse, detected after every master step, and the stop test of [`Model::advance`].
 //!
 //! The elastic limit and the through-crack are the paper's ultimate elastic and ultimate plastic
 //! loads (docs/physics.md §8.4); collapse is a run-away displacement against the linear
@@ -24,6 +24,9 @@ pub struct Event {
 pub struct Events {
     /// First bond failure beyond the pre-cracks.
     pub first_failure: Option<Event>,
+    /// Softening bond laws: the first bond past its elastic limit s0 (docs/physics.md §1.7), the
+    /// onset of the process zone. None for brittle bonds.
+    pub first_softening: Option<Event>,
     /// First particle with run damage ≥ crack_damage (the paper's ultimate elastic load).
     pub elastic_limit: Option<Event>,
     /// First through-the-section crack (the paper's ultimate plastic load).
