@@ -10,8 +10,10 @@ use crate::pd::body::PdBody;
 use crate::{Error, Result};
 
 /// Secant iteration of softening bonds (docs/physics.md §1.7): converged when no bond's largest
-/// stretch rises by more than this × (s1 − s0).
-pub const SECANT_TOL: f64 = 1e-6;
+/// stretch rises by more than this × (s1 − s0). 1e-5 (docs/decisions.md "The secant
+/// tolerance"): against 1e-6, the mixed-mode beam's concrete peak moves by +0.06 % (2.5 mm) and
+/// +0.08 % (1.25 mm) in 40-45 % fewer rounds.
+pub const SECANT_TOL: f64 = 1e-5;
 /// Secant iteration: at most this many rounds per solve.
 pub const SECANT_MAX_ROUNDS: usize = 200;
 /// Secant rounds between factorisations (docs/decisions.md "Softening bonds"): the bonds whose
