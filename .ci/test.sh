@@ -31,7 +31,7 @@ echo "== cargo clippy and cargo doc (in the background, log $lint_log)"
 ( lint ) >"$lint_log" 2>&1 &
 lint_pid=$!
 set +e
-# the fuzz properties with 256 cases each here; the full tier runs them with 1024 (.ci/full.sh)
+# the fuzz properties with 256 cases each here; the full tier draws 768 more (.ci/full.sh)
 export PROPTEST_CASES=${PROPTEST_CASES:-256}
 echo "== cargo test (PROPTEST_CASES=$PROPTEST_CASES)"
 cargo test --workspace --profile ci

@@ -5,7 +5,9 @@
 //! failure), in bounded time and memory (sizes are drawn small, huge requests must be refused).
 //!
 //! The number of cases per property is `PROPTEST_CASES` (default 1024 here): the README's test
-//! command (.ci/test.sh) runs 256, the full tier (.ci/full.sh) 1024.
+//! command (.ci/test.sh) runs 256, the full tier (.ci/full.sh) 768 more (proptest draws fresh
+//! cases every run). The time of a run varies with the cases drawn: 21-169 s for 1024 on the
+//! CI machine kind.
 //! Failing inputs found while writing these are pinned in `regressions()` below and in
 //! `tests/fuzz_corpus/`.
 
