@@ -1,5 +1,6 @@
 //! The run's events (docs/design.md §4.3): first bond softening (softening laws), first bond
-//! failure, elastic limit, through-crack and collapse, detected after every master step, and the stop test of [`Model::advance`].
+//! failure, elastic limit, through-crack and collapse, detected after every master step, and the
+//! stop test of [`Model::advance`].
 //!
 //! The elastic limit and the through-crack are the paper's ultimate elastic and ultimate plastic
 //! loads (docs/physics.md §8.4); collapse is a run-away displacement against the linear
