@@ -25,12 +25,13 @@ CASE1_EQUILIBRIUM_PEAK = 1536.45  # N, examples/case1_displacement.toml as shipp
 BEAM_EQUILIBRIUM_PEAK = 20.05e3  # N, examples/mixed_mode_beam.toml as shipped (quasi-static)
 
 
-def run(examples_dir: Path, tmp_path: Path, example: str, changes: dict) -> tuple[dict, str]:
-    deck = merge(tomllib.loads((examples_dir / f"{example}.toml").read_text()), changes)
-    deck = merge(deck, {"output": {"vtk": False}})
-    path = tmp_path / f"{example}.toml"
+def run_deck(deck: dict, where: Path, name: str = "deck") -> tuple[dict, str]:
+    """``pdnsm run`` of deck dict ``deck`` (written to ``where/<name>.toml``) into ``where/out``:
+    its summary and stderr."""
+    where.mkdir(parents=True, exist_ok=True)
+    path = where / f"{name}.toml"
     path.write_text(tomli_w.dumps(deck))
-    out = tmp_path / "out"
+    out = where / "out"
     p = subprocess.run(
         [sys.executable, "-m", "pdnsm_rs", "run", str(path), "--out", str(out), "--quiet"],
         capture_output=True,
@@ -39,6 +40,12 @@ def run(examples_dir: Path, tmp_path: Path, example: str, changes: dict) -> tupl
     )
     assert p.returncode == 0, p.stderr
     return json.loads((out / "summary.json").read_text()), p.stderr
+
+
+def run(examples_dir: Path, tmp_path: Path, example: str, changes: dict) -> tuple[dict, str]:
+    """``examples/<example>.toml`` with ``changes`` merged in, without VTU files, run in ``tmp_path``."""
+    deck = merge(tomllib.loads((examples_dir / f"{example}.toml").read_text()), changes)
+    return run_deck(merge(deck, {"output": {"vtk": False}}), tmp_path, example)
 
 
 def test_the_explicit_peak_of_case1_under_displacement_control_is_dynamic_and_says_so(
@@ -83,49 +90,31 @@ def test_the_slow_explicit_peak_of_the_mixed_mode_beam_is_not_dynamic(examples_d
     assert peak["dynamic"] is False and "is dynamic" not in err
 
 
-def run_deck(deck: dict, out: Path) -> dict:
-    """``pdnsm run`` of deck dict ``deck`` into ``out``: its summary."""
-    out.mkdir(parents=True)
-    path = out / "deck.toml"
-    path.write_text(tomli_w.dumps(deck))
-    p = subprocess.run(
-        [sys.executable, "-m", "pdnsm_rs", "run", str(path), "--out", str(out / "out"), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=1800,
-    )
-    assert p.returncode == 0, p.stderr
-    return json.loads((out / "out" / "summary.json").read_text())
-
-
 @pytest.mark.parametrize(
-    "scheme, changes",
+    "scheme, changes, increment",
     [
         # ADR, 3 N per step: the first bond reaches s0 at step ~1200
-        ("explicit", {"peridynamics": {"solver": "adr"}, "load": 3.0, "analysis": {"max_steps": 1300}}),
-        # the equilibrium solver's levels of 15 N (500 steps of 0.03 N): at level ~95
-        ("quasistatic", {"analysis": {"scheme": "quasistatic", "max_steps": 48500}}),
+        ("explicit", {"peridynamics": {"solver": "adr"}, "analysis": {"max_steps": 1300}}, 3.0),
+        # the equilibrium solver's levels of 15 N (500 steps of the shipped 0.03 N): at level ~95
+        ("quasistatic", {"analysis": {"scheme": "quasistatic", "max_steps": 48500}}, None),
     ],
 )
 def test_the_first_bond_softening_is_where_a_brittle_bond_of_strength_s0_breaks(
-    examples_dir: Path, tmp_path: Path, scheme: str, changes: dict
+    examples_dir: Path, tmp_path: Path, scheme: str, changes: dict, increment: float | None
 ):
     """Case I with the bilinear law (f_t = 1.76 MPa: s0 = f_t/E = 8e-5, the deck's critical
     stretch) and as shipped (brittle at 8e-5): up to the first bond past s0 the two runs are the
     same elastic run, so the softening run's first bond softening is the brittle run's first
     failure, at the same step and load, in both schemes; the softening run breaks no bond there
     (s1 is far away) and the brittle run has no softening event."""
-    base = tomllib.loads((examples_dir / "case1.toml").read_text())
-    changes = dict(changes)
-    increment = changes.pop("load", None)
-    base = merge(base, changes)
+    base = merge(tomllib.loads((examples_dir / "case1.toml").read_text()), changes)
     base = merge(base, {"output": {"vtk": False, "plots": False}})
     if increment is not None:
         base["load"][0]["increment"] = increment
     soft = merge(base, {"peridynamics": {"bond_law": "bilinear", "tensile_strength": 1.76e6, "fracture_energy": 2.0}})
     del soft["peridynamics"]["critical_stretch"]
-    b = run_deck(base, tmp_path / "brittle")
-    s = run_deck(soft, tmp_path / "softening")
+    b, _ = run_deck(base, tmp_path / "brittle")
+    s, _ = run_deck(soft, tmp_path / "softening")
     assert b["scheme"] == s["scheme"] == scheme
     failure = b["events"]["first_failure"]
     assert failure is not None, "the brittle run must break a bond"
