@@ -11,6 +11,8 @@ imports its helpers from here (``sys.path`` gets this folder first, as running a
 - timing: :func:`run_child` (wall, CPU and peak RSS of a child), :func:`run_cli` (``pdnsm run`` in a
   child, with its summary), :func:`interleaved` (repeats taken round-robin so that machine noise
   hits every configuration alike), :func:`stats` (median, min, max, spread);
+- crack paths: :func:`near_fraction` (the share of one run's cracked particles within a radius
+  of another's);
 - :func:`emit`: the report on stdout, :func:`progress`: one line of it on stderr as it comes.
 """
 
@@ -262,6 +264,23 @@ def stats(values: list[float]) -> dict[str, float]:
         "spread": (max(values) - min(values)) / med if med else 0.0,
         "n": len(values),
     }
+
+
+# --------------------------------------------------------------------------------------------
+# crack paths
+
+
+def near_fraction(a: list, b: list, radius: float) -> Optional[float]:
+    """Fraction of the points of ``a`` within ``radius`` of a point of ``b`` (None if ``a`` is empty)."""
+    if not a:
+        return None
+    if not b:
+        return 0.0
+    import numpy as np
+
+    pa, pb = np.asarray(a), np.asarray(b)
+    d = np.min(np.hypot(pa[:, None, 0] - pb[None, :, 0], pa[:, None, 1] - pb[None, :, 1]), axis=1)
+    return float(np.mean(d <= radius * (1 + 1e-9)))
 
 
 # --------------------------------------------------------------------------------------------

@@ -64,7 +64,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import CLI, apply, deck_dict, dump_toml, emit, machine, progress, run_child  # noqa: E402
+from _common import CLI, apply, deck_dict, dump_toml, emit, machine, near_fraction, progress, run_child  # noqa: E402
 
 from pdnsm_rs.output import read_history, read_snapshots  # noqa: E402
 from pdnsm_rs.deck_schema import DECK_KEYS  # noqa: E402
@@ -324,17 +324,6 @@ def cracked(snaps: dict, k: int, threshold: float = 0.35) -> list[list[float]]:
     """Positions of the particles of record ``k`` with damage >= ``threshold``."""
     x, dmg = np.asarray(snaps["x"][k], np.float64), np.asarray(snaps["damage"][k], np.float64)
     return x[dmg >= threshold].tolist()
-
-
-def near_fraction(a: list, b: list, radius: float) -> Optional[float]:
-    """Fraction of the points of ``a`` within ``radius`` of a point of ``b`` (None if ``a`` is empty)."""
-    if not a:
-        return None
-    if not b:
-        return 0.0
-    pa, pb = np.asarray(a), np.asarray(b)
-    d = np.min(np.hypot(pa[:, None, 0] - pb[None, :, 0], pa[:, None, 1] - pb[None, :, 1]), axis=1)
-    return float(np.mean(d <= radius * (1 + 1e-9)))
 
 
 def figure(rows: list[dict], path: Path, axis: str = "cmod") -> None:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from pdnsm_rs.checkpoint import CHECKPOINT_NAME, deck_hash, load_checkpoint
-from pdnsm_rs.deck import parse_deck
+from pdnsm_rs.deck import load_deck, parse_deck
 from pdnsm_rs.errors import DeckError
 from pdnsm_rs.output import read_history
 
@@ -219,6 +219,34 @@ def test_deck_hash_ignores_only_where_and_how_many_threads():
     assert deck_hash(moved) == deck_hash(base)
     other = parse_deck(case1_text(increment=3.5))
     assert deck_hash(other) != deck_hash(base)
+
+
+#: The examples' deck hashes as checkpoints written before the newer keys (analysis.levels,
+#: level_tolerance, record_interval; crack_detection.strength_fraction and the criterion's
+#: derived default) carry them: a key added at its default must not refuse an old checkpoint.
+OLD_EXAMPLE_HASHES = {
+    "case1.toml": "75de60a18edb256542a29588a141171271f39ab4f1f0036f76cb0f6443f67a11",
+    "case1_adaptive.toml": "46fbac410bb3d1acc1f9b9ba4064bcedc958b5f4ee04700e86632c2f17477e73",
+    "case1_displacement.toml": "4692d894262531f63b54913bbf8f9511342e56fbc314316b09358d72c8a579f6",
+    "case2.toml": "ed16b6e0afc854deeb83ed3dbb4c0d9cdab43d0c8de44e0b23a9aaeaee2b0e33",
+    "case3.toml": "b0cf4688c5d8aecb422e8619b658b0d57bc34b3dd54d1fc4968037c7bb1fdbff",
+    "mixed_mode_beam.toml": "995f6586f9ab2d3e0cfad4c09994b04d0d677ba7253cd3961e73b408ae798d95",
+}
+
+
+def test_newer_keys_at_their_defaults_keep_old_checkpoints(examples_dir: Path):
+    for name, old in OLD_EXAMPLE_HASHES.items():
+        assert deck_hash(load_deck(examples_dir / name)) == old, name
+    # the criterion counts as it acts: an adaptive deck of softening bonds now uses the stress
+    # criterion, so its hash moves (its old checkpoints, made with the strain criterion, are refused)
+    text = (examples_dir / "mixed_mode_beam.toml").read_text().replace("# bond_law =", "bond_law =")
+    text = text.replace("# tensile_strength", "tensile_strength")
+    off = parse_deck(text)
+    on = parse_deck(text + "\n[crack_detection]\nenabled = true\n")
+    strain = parse_deck(text + '\n[crack_detection]\nenabled = true\ncriterion = "max_principal_strain"\n')
+    stress = parse_deck(text + '\n[crack_detection]\nenabled = true\ncriterion = "max_principal_stress"\n')
+    assert deck_hash(on) == deck_hash(stress) != deck_hash(strain)
+    assert deck_hash(off) != deck_hash(on)
 
 
 @pytest.mark.parametrize(

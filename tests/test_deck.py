@@ -164,7 +164,8 @@ enabled = true
         5.0,
     )
     cd = d.crack_detection
-    assert (cd.criterion, cd.threshold, cd.every, cd.growth) == ("max_principal_strain", 0.4, 100, True)
+    assert (cd.criterion, cd.threshold, cd.strength_fraction, cd.every, cd.growth) == (None, 0.4, 0.9, 100, True)
+    assert d.crack_criterion == "max_principal_strain"  # brittle bonds
     a = d.analysis
     assert (a.method, a.time_step, a.damping, a.threads) == ("nsm", None, None, None)
     assert (a.record_every, a.collapse_factor, a.crack_damage, a.stop_at) == (500, 10.0, 0.35, "collapse")

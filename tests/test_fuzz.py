@@ -107,7 +107,7 @@ def _attempt(nodes: Any, elements: Any, cfg: Any, steps: int) -> str:
         return "refused"
     try:
         m.advance(steps)
-        m.pd_fields(), m.fe_u(), m.events(), m.element_strain(), m.growth_candidates()
+        m.pd_fields(), m.fe_u(), m.events(), m.element_strain(), m.element_stress(), m.growth_candidates()
         s = m.state()
         m.restore(s)
     except PdnsmError as e:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pdnsm_rs.deck import load_deck, parse_deck
-from pdnsm_rs.policy import CrackPolicy, MasterState, MaxPrincipalStrain, policy_from_deck
+from pdnsm_rs.policy import CrackPolicy, MasterState, MaxPrincipalStrain, MaxPrincipalStress, policy_from_deck
 
 S0 = 8e-5
 
@@ -86,6 +86,68 @@ def test_policy_from_deck(examples_dir: Path):
     assert isinstance(p, MaxPrincipalStrain)
     assert (p.threshold, p.every, p.growth) == (0.3, 7, False)
     assert policy_from_deck(parse_deck(text).with_method("fe")) is None
+
+
+FT = 3.5e6
+
+
+def stress_state(step, stress, replaced=None, growth=()):
+    st = state(step, np.zeros(len(stress)), replaced, growth)
+    st.element_stress = np.asarray(stress, float)
+    return st
+
+
+def test_stress_criterion_trips_at_fraction_of_strength():
+    p = MaxPrincipalStress(FT, fraction=0.8, every=1)
+    assert p.needs_stress and not MaxPrincipalStrain().needs_stress
+    stress = [0.79 * FT, 0.8 * FT, 0.81 * FT, 2 * FT, -5 * FT, np.nan]
+    assert p.select(stress_state(1, stress)) == [1, 2, 3]
+    # the strain measure plays no part: a hot strain with a cold stress does not trip
+    st = stress_state(1, [0.0])
+    st.element_strain = np.asarray([10 * S0])
+    assert MaxPrincipalStress(FT, 0.8, 1).select(st) == []
+    # replaced elements, the every rule and growth are the strain criterion's (one owner)
+    p = MaxPrincipalStress(FT, 0.8, every=100)
+    s = stress_state(50, [FT, FT, 0.0], replaced=[False, True, False], growth=[2])
+    assert p.select(s) == [2]  # not due: only the growth candidate
+    s.step = 120
+    assert p.select(s) == [0, 2]
+
+
+def test_stress_criterion_bad_arguments_and_missing_stress():
+    for args in ((0.0, 0.8), (FT, 0.0), (FT, float("nan")), (float("inf"), 0.8), (True, 0.8)):
+        with pytest.raises(ValueError):
+            MaxPrincipalStress(*args, every=1)
+    with pytest.raises(ValueError, match="element_stress"):
+        MaxPrincipalStress(FT, 0.8, 1).select(state(1, [0.0]))  # no stress read
+    with pytest.raises(ValueError, match="entries"):
+        MaxPrincipalStress(FT, 0.8, 1).select(stress_state(1, [0.0, 0.0], replaced=[False]))
+
+
+def test_policy_from_deck_chooses_the_criterion_by_bond_law(examples_dir: Path):
+    text = (examples_dir / "mixed_mode_beam.toml").read_text() + "\n[crack_detection]\nenabled = true\n"
+    brittle = parse_deck(text)
+    assert brittle.crack_criterion == "max_principal_strain"
+    assert isinstance(policy_from_deck(brittle), MaxPrincipalStrain)
+    concrete = text.replace("# bond_law =", "bond_law =").replace("# tensile_strength", "tensile_strength")
+    deck = parse_deck(concrete)
+    assert deck.crack_criterion == "max_principal_stress"
+    p = policy_from_deck(deck)
+    assert isinstance(p, MaxPrincipalStress)
+    assert (p.strength, p.fraction, p.every) == (3.5e6, 0.9, 1)
+    stated = parse_deck(concrete.replace("enabled = true", 'enabled = true\ncriterion = "max_principal_strain"'))
+    assert isinstance(policy_from_deck(stated), MaxPrincipalStrain)
+    # brittle bonds under the stress criterion: f_t = E s0
+    b = parse_deck(text.replace("enabled = true", 'enabled = true\ncriterion = "max_principal_stress"\nstrength_fraction = 0.5'))
+    pb = policy_from_deck(b)
+    assert isinstance(pb, MaxPrincipalStress) and pb.fraction == 0.5
+    assert pb.strength == pytest.approx(b.material.youngs_modulus * b.critical_stretch(), rel=1e-15)
+    # a key of the other criterion draws a warning naming it
+    assert not [w for w in deck.warnings() if "crack_detection" in w]
+    w = parse_deck(concrete.replace("enabled = true", "enabled = true\nthreshold = 0.3")).warnings()
+    assert [x for x in w if "crack_detection.threshold" in x and "max_principal_stress" in x]
+    w = parse_deck(text.replace("enabled = true", "enabled = true\nstrength_fraction = 0.9")).warnings()
+    assert [x for x in w if "crack_detection.strength_fraction" in x and "max_principal_strain" in x]
 
 
 def test_buffer_rings_add_node_neighbours_but_never_replaced_elements():

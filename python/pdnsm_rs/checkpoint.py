@@ -77,7 +77,10 @@ _FORMAT = "pdnsm-checkpoint"
 #: Deck keys that do not change the results (left out of the hash): where they go, how many threads.
 _HASH_EXCLUDE = {"output": {"directory"}, "analysis": {"threads"}}
 #: Deck keys in the hash only when the deck states them (keys newer than the hash).
-_HASH_IF_STATED = {"analysis": ("levels", "level_tolerance", "record_interval")}
+_HASH_IF_STATED = {
+    "analysis": ("levels", "level_tolerance", "record_interval"),
+    "crack_detection": ("strength_fraction",),
+}
 
 
 def deck_hash(deck) -> str:
@@ -94,6 +97,12 @@ def deck_hash(deck) -> str:
         for k in keys:
             if k not in stated:
                 data.get(section, {}).pop(k, None)
+    # The criterion counts as it acts: the stated one, or the one its default resolves to with
+    # crack detection on; off, it acts on nothing and counts as the old fixed default, so a deck
+    # whose resolved criterion is the old default keeps its hash, and an adaptive softening deck
+    # (now the stress criterion) refuses its old checkpoints.
+    cd = deck.crack_detection
+    data["crack_detection"]["criterion"] = deck.crack_criterion if cd.enabled else (cd.criterion or "max_principal_strain")
     h = hashlib.sha256()
     h.update(json.dumps(data, sort_keys=True, separators=(",", ":")).encode())
     mesh_file = getattr(deck.mesh, "file", None)

@@ -166,6 +166,27 @@ class Deck(BaseModel):
         return 1 if self.self_sized_levels else int(self.analysis.record_every)
 
     @property
+    def crack_criterion(self) -> str:
+        """The crack-detection criterion (docs/physics.md §5.4 step 5): ``crack_detection.criterion``
+        when the deck states it; else ``max_principal_stress`` with softening bonds (Rankine's
+        measure: a softening bond starts where the material reaches f_t, so the master must hand
+        an element over before its stress gets there) and ``max_principal_strain`` otherwise (the
+        criterion of the paper's brittle bonds, against s0)."""
+        cd = self.crack_detection
+        if cd.criterion is not None:
+            return cd.criterion
+        pd = self.peridynamics
+        return "max_principal_stress" if pd is not None and pd.bond_law in SOFTENING_LAWS else "max_principal_strain"
+
+    def crack_strength(self) -> float:
+        """f_t of the stress criterion (Pa): ``peridynamics.tensile_strength``, else E × s0 (the
+        stress of a uniaxial state whose bonds along it stretch to s0: brittle bonds)."""
+        pd = self.peridynamics
+        if pd is not None and pd.tensile_strength is not None:
+            return float(pd.tensile_strength)
+        return float(self.material.youngs_modulus) * float(self.critical_stretch() or 0.0)
+
+    @property
     def load_rate(self) -> float:
         """|Magnitude per step| of the first load's ramp (N, or m for a displacement or an
         observation); 0 for a constant load or none."""
@@ -225,6 +246,15 @@ class Deck(BaseModel):
                             f"{self._source}: analysis.{k}: applies only to self-sized levels; "
                             "these levels are fixed (record_every steps each)"
                         )
+        cd_raw = self._raw.get("crack_detection")
+        if isinstance(cd_raw, dict):
+            other = {"max_principal_stress": "threshold", "max_principal_strain": "strength_fraction"}
+            k = other[self.crack_criterion]
+            if k in cd_raw:
+                out.append(
+                    f"{self._source}: crack_detection.{k}: applies only to the other criterion; "
+                    f"this deck's is {self.crack_criterion}, which ignores it"
+                )
         if self.solver == "equilibrium" and self.method != "fullpd" and isinstance(pd_raw, dict):
             for k in ("adr_iterations", "adr_tolerance", "adr_max_iterations", "adr_mass_factor"):
                 if k in pd_raw:
@@ -358,8 +388,13 @@ class Deck(BaseModel):
                 parts.append(f"{len(self.precrack)} pre-crack(s)")
             if self.crack_detection.enabled:
                 cd = self.crack_detection
+                trips = (
+                    f"max principal stress >= {cd.strength_fraction:g} f_t = {cd.strength_fraction * self.crack_strength():.4g} Pa"
+                    if self.crack_criterion == "max_principal_stress"
+                    else f"max principal strain >= {cd.threshold:g} s0"
+                )
                 parts.append(
-                    f"crack detection on (max principal strain >= {cd.threshold:g} s0, every "
+                    f"crack detection on ({trips}, every "
                     f"{self.crack_check_every} steps, growth {'on' if cd.growth else 'off'})"
                 )
         a = self.analysis

@@ -288,8 +288,9 @@ class CrackDetection(_Section):
     """[crack_detection]: adaptive NSM (docs/physics.md §5.4 step 5)."""
 
     enabled: bool = field("crack_detection.enabled")
-    criterion: Criterion = field("crack_detection.criterion")
+    criterion: Optional[Criterion] = field("crack_detection.criterion")
     threshold: float = field("crack_detection.threshold")
+    strength_fraction: float = field("crack_detection.strength_fraction")
     every: int = field("crack_detection.every")
     growth: bool = field("crack_detection.growth")
     buffer: int = field("crack_detection.buffer")

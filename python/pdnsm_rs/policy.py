@@ -16,7 +16,7 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from pdnsm_rs.deck import Deck
 
-__all__ = ["MasterState", "CrackPolicy", "MaxPrincipalStrain", "policy_from_deck"]
+__all__ = ["MasterState", "CrackPolicy", "MaxPrincipalStrain", "MaxPrincipalStress", "policy_from_deck"]
 
 
 @dataclass
@@ -30,6 +30,8 @@ class MasterState:
     - ``growth_candidates``: element ids the core proposes because damage reached a substructure's
       collar (growth, docs/design.md §2).
     - ``critical_stretch``: s0 of the PD material.
+    - ``element_stress``: (E,) max principal stress per element (Pa), the max over its 4 Gauss
+      points (the stress criterion; None when the policy does not need it).
     """
 
     step: int
@@ -40,10 +42,14 @@ class MasterState:
     critical_stretch: float = 0.0
     element_nodes: Optional[np.ndarray] = None  # (E, 4) connectivity, for the buffer rings
     supported_nodes: Optional[np.ndarray] = None  # (N,) bool: nodes with a fixed DOF (along_support)
+    element_stress: Optional[np.ndarray] = None
 
     @classmethod
-    def of(cls, model: Any, critical_stretch: float, element_nodes: Any, supported_nodes: Any) -> MasterState:
-        """The state of a core ``Model`` now (its strains, replaced elements, growth proposals)."""
+    def of(
+        cls, model: Any, critical_stretch: float, element_nodes: Any, supported_nodes: Any, stress: bool = False
+    ) -> MasterState:
+        """The state of a core ``Model`` now (its strains, replaced elements, growth proposals;
+        with ``stress``, its principal stresses too)."""
         return cls(
             step=model.step,
             load=model.load,
@@ -53,6 +59,7 @@ class MasterState:
             critical_stretch=critical_stretch,
             element_nodes=element_nodes,
             supported_nodes=supported_nodes,
+            element_stress=model.element_stress() if stress else None,
         )
 
 
@@ -65,7 +72,82 @@ class CrackPolicy(Protocol):
         ...
 
 
-class MaxPrincipalStrain:
+class _ElementCriterion:
+    """What the two criteria share: when a check is due (``every``), the growth candidates, the
+    buffer rings and the elements along a support. A subclass says which elements trip
+    (:meth:`_tripped`) and what its policy needs of the master (:attr:`needs_stress`)."""
+
+    #: whether :meth:`MasterState.of` must read the master's principal stresses
+    needs_stress = False
+
+    def __init__(self, every: Optional[int], growth: Optional[bool], buffer: Optional[int],
+                 along_support: Optional[bool]) -> None:
+        # An argument left out takes the deck's default ([crack_detection] in the core's key table).
+        d = _defaults()
+        every = d["every"] if every is None else every
+        growth = d["growth"] if growth is None else growth
+        buffer = d["buffer"] if buffer is None else buffer
+        along_support = d["along_support"] if along_support is None else along_support
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        self.every = int(every)
+        self.growth = bool(growth)
+        if isinstance(buffer, bool) or not isinstance(buffer, (int, np.integer)) or buffer < 0:
+            raise ValueError(f"buffer must be an integer >= 0, got {buffer!r}")
+        self.buffer = int(buffer)
+        self.along_support = bool(along_support)
+        self._last_check: Optional[int] = None
+
+    def _common_repr(self) -> str:
+        return f"every={self.every}, growth={self.growth}, buffer={self.buffer}, along_support={self.along_support}"
+
+    def due(self, step: int) -> bool:
+        """True if the criterion is to be checked at ``step``."""
+        if self._last_check is None:
+            return step >= self.every
+        return step - self._last_check >= self.every
+
+    def _tripped(self, state: MasterState, n_elements: int) -> np.ndarray:
+        """(E,) bool: the elements whose measure reaches the criterion's limit."""
+        raise NotImplementedError
+
+    def select(self, state: MasterState) -> list[int]:
+        """Elements not yet replaced that trip the criterion, plus growth candidates."""
+        replaced = np.asarray(state.replaced, dtype=bool).reshape(-1)
+        chosen: set[int] = set()
+        if self.due(state.step):
+            self._last_check = int(state.step)
+            hit = self._tripped(state, replaced.size) & ~replaced
+            tripped = np.flatnonzero(hit)
+            chosen.update(tripped.tolist())
+            if self.buffer and tripped.size and state.element_nodes is not None:
+                chosen.update(_rings(np.asarray(state.element_nodes), tripped, self.buffer).tolist())
+            chosen.difference_update(np.flatnonzero(replaced).tolist())
+        if self.growth:
+            cand = np.asarray(state.growth_candidates, dtype=np.int64).reshape(-1)
+            if cand.size and (cand.min() < 0 or cand.max() >= replaced.size):
+                raise ValueError("growth candidate out of range of the element ids")
+            chosen.update(int(e) for e in cand if not replaced[e])
+        if self.along_support and chosen and state.element_nodes is not None and state.supported_nodes is not None:
+            seeds = np.asarray(sorted(chosen), dtype=np.int64)
+            extra = _along_support(
+                np.asarray(state.element_nodes), np.asarray(state.supported_nodes, dtype=bool), seeds
+            )
+            chosen.update(int(e) for e in extra if not replaced[e])
+        return sorted(chosen)
+
+
+def _measure(values: Optional[np.ndarray], name: str, n_elements: int) -> np.ndarray:
+    """A per-element measure of the master state as a float array of ``n_elements``."""
+    if values is None:
+        raise ValueError(f"the master state carries no {name}")
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    if v.size != n_elements:
+        raise ValueError(f"{name} has {v.size} entries but replaced has {n_elements}")
+    return v
+
+
+class MaxPrincipalStrain(_ElementCriterion):
     """Isolate unreplaced elements with max principal strain >= ``threshold`` x s0.
 
     docs/physics.md §5.4 step 5: on the paper's coarse mesh the FE strain at the root reaches s0 only at
@@ -91,69 +173,61 @@ class MaxPrincipalStrain:
         buffer: Optional[int] = None,
         along_support: Optional[bool] = None,
     ) -> None:
-        # An argument left out takes the deck's default ([crack_detection] in the core's key table).
-        d = _defaults()
-        threshold = d["threshold"] if threshold is None else threshold
-        every = d["every"] if every is None else every
-        growth = d["growth"] if growth is None else growth
-        buffer = d["buffer"] if buffer is None else buffer
-        along_support = d["along_support"] if along_support is None else along_support
+        threshold = _defaults()["threshold"] if threshold is None else threshold
         if not (isinstance(threshold, (int, float)) and np.isfinite(threshold) and threshold > 0):
             raise ValueError(f"threshold must be a positive number, got {threshold!r}")
-        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-            raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        super().__init__(every, growth, buffer, along_support)
         self.threshold = float(threshold)
-        self.every = int(every)
-        self.growth = bool(growth)
-        if isinstance(buffer, bool) or not isinstance(buffer, (int, np.integer)) or buffer < 0:
-            raise ValueError(f"buffer must be an integer >= 0, got {buffer!r}")
-        self.buffer = int(buffer)
-        self.along_support = bool(along_support)
-        self._last_check: Optional[int] = None
 
     def __repr__(self) -> str:
-        return (
-            f"MaxPrincipalStrain(threshold={self.threshold}, every={self.every}, growth={self.growth}, "
-            f"buffer={self.buffer}, along_support={self.along_support})"
-        )
+        return f"MaxPrincipalStrain(threshold={self.threshold}, {self._common_repr()})"
 
-    def due(self, step: int) -> bool:
-        """True if the strain criterion is to be checked at ``step``."""
-        if self._last_check is None:
-            return step >= self.every
-        return step - self._last_check >= self.every
+    def _tripped(self, state: MasterState, n_elements: int) -> np.ndarray:
+        strain = _measure(state.element_strain, "element_strain", n_elements)
+        s0 = float(state.critical_stretch)
+        if not (np.isfinite(s0) and s0 > 0):
+            raise ValueError(f"critical_stretch must be positive, got {s0!r}")
+        with np.errstate(invalid="ignore"):
+            return strain >= self.threshold * s0  # NaN never trips
 
-    def select(self, state: MasterState) -> list[int]:
-        """Elements not yet replaced whose strain trips the criterion, plus growth candidates."""
-        strain = np.asarray(state.element_strain, dtype=np.float64).reshape(-1)
-        replaced = np.asarray(state.replaced, dtype=bool).reshape(-1)
-        if strain.shape != replaced.shape:
-            raise ValueError(f"element_strain has {strain.size} entries but replaced has {replaced.size}")
-        chosen: set[int] = set()
-        if self.due(state.step):
-            self._last_check = int(state.step)
-            s0 = float(state.critical_stretch)
-            if not (np.isfinite(s0) and s0 > 0):
-                raise ValueError(f"critical_stretch must be positive, got {s0!r}")
-            with np.errstate(invalid="ignore"):
-                hit = (strain >= self.threshold * s0) & ~replaced  # NaN never trips
-            tripped = np.flatnonzero(hit)
-            chosen.update(tripped.tolist())
-            if self.buffer and tripped.size and state.element_nodes is not None:
-                chosen.update(_rings(np.asarray(state.element_nodes), tripped, self.buffer).tolist())
-            chosen.difference_update(np.flatnonzero(replaced).tolist())
-        if self.growth:
-            cand = np.asarray(state.growth_candidates, dtype=np.int64).reshape(-1)
-            if cand.size and (cand.min() < 0 or cand.max() >= replaced.size):
-                raise ValueError("growth candidate out of range of the element ids")
-            chosen.update(int(e) for e in cand if not replaced[e])
-        if self.along_support and chosen and state.element_nodes is not None and state.supported_nodes is not None:
-            seeds = np.asarray(sorted(chosen), dtype=np.int64)
-            extra = _along_support(
-                np.asarray(state.element_nodes), np.asarray(state.supported_nodes, dtype=bool), seeds
-            )
-            chosen.update(int(e) for e in extra if not replaced[e])
-        return sorted(chosen)
+
+class MaxPrincipalStress(_ElementCriterion):
+    """Isolate unreplaced elements with max principal stress >= ``fraction`` x f_t (Rankine's
+    criterion: the crack-detection criterion of softening materials, docs/physics.md §5.4 step 5).
+
+    ``strength`` is f_t (Pa): ``peridynamics.tensile_strength`` for softening bonds. A softening
+    bond starts to soften where the material reaches f_t, so an element must be PD before its
+    stress gets there: the master is linear and would carry the process zone elastically past
+    f_t. ``fraction`` < 1 is the margin for the coarse element's stress, an average over a field
+    that the PD region's crack tip raises locally (docs/validation.md §9.2 measures it).
+    """
+
+    needs_stress = True
+
+    def __init__(
+        self,
+        strength: float,
+        fraction: Optional[float] = None,
+        every: Optional[int] = None,
+        growth: Optional[bool] = None,
+        buffer: Optional[int] = None,
+        along_support: Optional[bool] = None,
+    ) -> None:
+        fraction = _defaults()["strength_fraction"] if fraction is None else fraction
+        for name, v in (("strength", strength), ("fraction", fraction)):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        super().__init__(every, growth, buffer, along_support)
+        self.strength = float(strength)
+        self.fraction = float(fraction)
+
+    def __repr__(self) -> str:
+        return f"MaxPrincipalStress(strength={self.strength:g}, fraction={self.fraction}, {self._common_repr()})"
+
+    def _tripped(self, state: MasterState, n_elements: int) -> np.ndarray:
+        stress = _measure(state.element_stress, "element_stress", n_elements)
+        with np.errstate(invalid="ignore"):
+            return stress >= self.fraction * self.strength  # NaN never trips
 
 
 def _rings(elements: np.ndarray, seeds: np.ndarray, rings: int) -> np.ndarray:
@@ -197,7 +271,7 @@ def _defaults() -> dict[str, Any]:
     from pdnsm_rs.deck_schema import CrackDetection
 
     c = CrackDetection()
-    return {k: getattr(c, k) for k in ("threshold", "every", "growth", "buffer", "along_support")}
+    return {k: getattr(c, k) for k in ("threshold", "strength_fraction", "every", "growth", "buffer", "along_support")}
 
 
 def policy_from_deck(deck: "Deck") -> Optional[CrackPolicy]:
@@ -205,6 +279,7 @@ def policy_from_deck(deck: "Deck") -> Optional[CrackPolicy]:
     cd = deck.crack_detection
     if not cd.enabled or deck.analysis.method != "nsm":
         return None
-    return MaxPrincipalStrain(
-        threshold=cd.threshold, every=deck.crack_check_every, growth=cd.growth, buffer=cd.buffer, along_support=cd.along_support
-    )
+    common = {"every": deck.crack_check_every, "growth": cd.growth, "buffer": cd.buffer, "along_support": cd.along_support}
+    if deck.crack_criterion == "max_principal_stress":
+        return MaxPrincipalStress(deck.crack_strength(), cd.strength_fraction, **common)
+    return MaxPrincipalStrain(cd.threshold, **common)

@@ -355,7 +355,10 @@ class RunLoop(Records):
         assert self.policy is not None
         isolated: list[int] = []
         while True:
-            state = MasterState.of(model, self.critical_stretch, self.fe_elements, self.supported_nodes)
+            state = MasterState.of(
+                model, self.critical_stretch, self.fe_elements, self.supported_nodes,
+                stress=getattr(self.policy, "needs_stress", False),
+            )
             chosen = self.policy.select(state)
             if not chosen or model.isolate([int(e) for e in chosen]) == 0:
                 return isolated

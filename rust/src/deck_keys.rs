@@ -553,11 +553,11 @@ pub static DECK_KEYS: &[DeckKey] = &[
         Bool(false),
         "adaptive NSM: isolate elements at run time",
     ),
-    choice(
+    choice_derived(
         "crack_detection.criterion",
-        "max_principal_strain",
-        &["max_principal_strain"],
-        "the strain measure of the criterion (docs/physics.md §4.2)",
+        "max_principal_stress with softening bonds, else max_principal_strain",
+        &["max_principal_strain", "max_principal_stress"],
+        "the master's measure that isolates an element: its max principal strain against s0, or its max principal stress against f_t (docs/physics.md §5.4 step 5)",
     ),
     num(
         "crack_detection.threshold",
@@ -565,7 +565,15 @@ pub static DECK_KEYS: &[DeckKey] = &[
         Float(0.4),
         gt(0.0),
         le(1.0),
-        "trips at strain ≥ threshold × s0",
+        "max_principal_strain: trips at strain ≥ threshold × s0",
+    ),
+    num(
+        "crack_detection.strength_fraction",
+        T::Float,
+        Float(0.9),
+        gt(0.0),
+        le(1.0),
+        "max_principal_stress: trips at stress ≥ strength_fraction × f_t",
     ),
     num(
         "crack_detection.every",

@@ -318,6 +318,15 @@ pub fn max_principal_strain(e: [f64; 3]) -> f64 {
     c + r
 }
 
+/// Maximum principal stress σ1 = (σxx+σyy)/2 + √(((σxx−σyy)/2)² + τxy²) of the stress D ε
+/// (§4.2): the Rankine measure of crack detection for softening materials (docs/physics.md §5.4
+/// step 5), which compares it with the tensile strength.
+#[inline]
+pub fn max_principal_stress(mat: &PlaneStress, strain: [f64; 3]) -> f64 {
+    let s = stress(mat, strain);
+    0.5 * (s[0] + s[1]) + (0.5 * (s[0] - s[1])).hypot(s[2])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -538,5 +547,27 @@ mod tests {
         let (c, s) = (th.cos(), th.sin());
         let v = max_principal_strain([e * c * c, e * s * s, 2.0 * e * s * c]);
         assert!((v - e).abs() < 1e-18);
+    }
+
+    #[test]
+    fn principal_stress() {
+        let mat = concrete();
+        let (e_mod, nu) = (mat.youngs_modulus, mat.poissons_ratio);
+        // uniaxial stress σ: ε = (σ/E, −ν σ/E, 0) gives σ1 = σ
+        let sig = 3.5e6;
+        let v = max_principal_stress(&mat, [sig / e_mod, -nu * sig / e_mod, 0.0]);
+        assert!((v - sig).abs() < 1e-9 * sig);
+        // the same stress along 30°: the strain tensor rotated, σ1 unchanged
+        let (th, ex, ey) = (30f64.to_radians(), sig / e_mod, -nu * sig / e_mod);
+        let (c, s) = (th.cos(), th.sin());
+        let rot = [
+            ex * c * c + ey * s * s,
+            ex * s * s + ey * c * c,
+            2.0 * (ex - ey) * s * c,
+        ];
+        assert!((max_principal_stress(&mat, rot) - sig).abs() < 1e-9 * sig);
+        // pure shear τ (γ = τ/G): σ1 = τ
+        let g = e_mod / (2.0 * (1.0 + nu));
+        assert!((max_principal_stress(&mat, [0.0, 0.0, 1e6 / g]) - 1e6).abs() < 1e-3);
     }
 }

@@ -154,6 +154,11 @@ impl PyModel {
         PyArray1::from_vec(py, self.inner.element_strain())
     }
 
+    /// Max principal stress per master element (Pa).
+    fn element_stress<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.element_stress())
+    }
+
     /// Events so far: name -> (step, load) or None.
     fn events<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         events_dict(py, self.inner.events())

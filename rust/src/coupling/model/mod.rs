@@ -404,6 +404,12 @@ impl Model {
         self.master.element_max_principal_strain()
     }
 
+    /// Max principal stress per master element (Pa; the stress criterion of crack detection,
+    /// docs/physics.md §5.4 step 5).
+    pub fn element_stress(&self) -> Vec<f64> {
+        self.master.element_max_principal_stress()
+    }
+
     /// Work of the external loads on the master so far (J).
     pub fn external_work(&self) -> f64 {
         self.external_work

@@ -29,6 +29,19 @@ impl Master {
             .collect()
     }
 
+    /// Max principal stress over the Gauss points, per element (crack detection of softening
+    /// materials, docs/physics.md §5.4 step 5).
+    pub fn element_max_principal_stress(&self) -> Vec<f64> {
+        (0..self.mesh.n_elements())
+            .map(|e| {
+                self.gauss_strains(e)
+                    .into_iter()
+                    .map(|g| q4::max_principal_stress(&self.material, g))
+                    .fold(f64::NEG_INFINITY, f64::max)
+            })
+            .collect()
+    }
+
     /// ½ Σ m v² with the stored half-step velocities Ḋ^{n−1/2} (J).
     ///
     /// Prescribed DOFs are left out: the loader moves them, and their kinetic energy is not
@@ -59,5 +72,46 @@ impl Master {
             }
         }
         w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::fe::master::Master;
+    use crate::fe::mesh::Mesh;
+    use crate::fe::q4::PlaneStress;
+
+    /// The linear field of a uniaxial stress σ along x (u = σ x/E, v = −ν σ y/E) on an irregular
+    /// grid: every element's principal stress is σ and its principal strain σ/E, exactly.
+    #[test]
+    fn uniaxial_stress_field_reads_sigma_in_every_element() {
+        let mat = PlaneStress {
+            youngs_modulus: 33.8e9,
+            poissons_ratio: 0.2,
+            thickness: 0.05,
+        };
+        let (x, y) = ([0.0, 0.01, 0.025, 0.03], [0.0, 0.02, 0.05]);
+        let mut m = Master::new(Mesh::grid(&x, &y).unwrap(), mat, 2400.0).unwrap();
+        let sig = 3.5e6;
+        let (ex, ey) = (
+            sig / mat.youngs_modulus,
+            -mat.poissons_ratio * sig / mat.youngs_modulus,
+        );
+        let d: Vec<f64> = m
+            .mesh()
+            .nodes()
+            .iter()
+            .flat_map(|p| [ex * p[0], ey * p[1]])
+            .collect();
+        let v = vec![0.0; d.len()];
+        m.set_state(&d, &v, 0).unwrap();
+        for (s1, e1) in m
+            .element_max_principal_stress()
+            .into_iter()
+            .zip(m.element_max_principal_strain())
+        {
+            assert!((s1 - sig).abs() <= 1e-9 * sig, "{s1}");
+            assert!((e1 - ex).abs() <= 1e-9 * ex, "{e1}");
+        }
     }
 }
