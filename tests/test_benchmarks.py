@@ -177,6 +177,22 @@ def test_softening_levels_smoke():
     assert all(r["load_N"] < slope * (r["level"] - 1) for r in soft)
 
 
+def test_adaptive_concrete_smoke():
+    """benchmarks/adaptive_concrete.py (docs/validation.md §9.2) at 5 mm: to 6 um at the load point
+    (elastic) adaptive NSM from its defaults holds only its start (the notch's elements and 2
+    horizons); to 30 um (5.2 kN, softening) the stress criterion has isolated more, still fewer
+    particles than the given region, and the load is the given region's within 2 % at both."""
+    start = run_script("adaptive_concrete.py", "--smoke")["rows"]
+    later = run_script("adaptive_concrete.py", "--smoke", "--max-steps", "30000")["rows"]
+    for rows, steps in ((start, 6000), (later, 30000)):
+        given, adaptive = rows
+        assert (given["variant"], adaptive["variant"]) == ("given", "adaptive@0.9")
+        assert given["peak_step"] == adaptive["peak_step"] == steps  # still rising
+        assert adaptive["peak_vs_given"] == pytest.approx(0.0, abs=0.02)
+        assert adaptive["cracked"] > 0 and adaptive["cracked_within_delta_of_given"] == 1.0
+    assert start[1]["pd_particles"] < later[1]["pd_particles"] < later[0]["pd_particles"]
+
+
 def test_mixed_mode_beam_explicit_variants_smoke():
     """benchmarks/mixed_mode_beam.py's explicit variants (docs/validation.md §9.4), 400 steps each
     (``--cost-steps``): each runs the explicit scheme with the solver its name says, and its load

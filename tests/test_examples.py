@@ -262,7 +262,7 @@ def test_mixed_mode_beam_adaptive_from_its_defaults_follows_the_given_region(tmp
 
 
 @pytest.mark.full
-def test_mixed_mode_beam_with_concretes_law_peaks_within_the_goal_of_the_tests_band(tmp_path: Path):
+def test_mixed_mode_beam_with_concretes_law_peaks_within_the_goal_and_adaptive_nsm_follows(tmp_path: Path):
     """examples/mixed_mode_beam.toml with its commented concrete lines (bond_law = "trilinear",
     tensile_strength_of = "material"; docs/physics.md §1.7) at 2.5 mm spacing, NSM, quasi-static,
     the first 150 levels of 3e-7 m (the peak comes at ~128): the peak load against the published tests' band,
@@ -281,3 +281,21 @@ def test_mixed_mode_beam_with_concretes_law_peaks_within_the_goal_of_the_tests_b
     band = (4890.0, 5410.0)
     assert band[0] <= s["peak_load"] <= 1.10 * band[1], s["peak_load"]
     assert s["final_load"] < 0.98 * s["peak_load"], (s["final_load"], s["peak_load"])
+    # adaptive NSM from its defaults on the same levels (issue 25 §3): the stress criterion
+    # (the default with softening bonds) takes the elements ahead of the crack, the peak within
+    # 2 % of the given region's, with fewer PD particles, and the crack (by its opening: a
+    # softening bond breaks only at s1) within a horizon of the given region's in >= 90 % of the
+    # rows where that one opens (docs/validation.md §9.2: +0.27 % here)
+    sys.path.insert(0, str(EXAMPLES.parent / "benchmarks"))
+    from adaptive_concrete import OPENING, opening_path, path_within
+
+    deck = reduced_text(_adaptive_from_defaults(text), tmp_path / "adaptive.toml", steps=150, record=1)
+    a = run_cli(deck, tmp_path / "adaptive")
+    assert a["peak_load"] == pytest.approx(s["peak_load"], rel=0.02)
+    assert a["pd_nodes"] < s["pd_nodes"], (a["pd_nodes"], s["pd_nodes"])
+    paths = []
+    for out in ("adaptive", "concrete"):
+        z = np.load(tmp_path / out / "final_state.npz")
+        paths.append(opening_path(z["pd_x"], z["pd_u"], 0.0025))
+    assert sum(e > OPENING for _, e in paths[1].values()) >= 10, paths[1]
+    assert path_within(paths[0], paths[1], 0.0075, OPENING) >= 0.9
