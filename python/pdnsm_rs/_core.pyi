@@ -150,6 +150,9 @@ def effective_solver_of(method: str, scheme: str, solver: str) -> Optional[str]:
     for ``fe``."""
 def scheme_refusal_of(method: str, scheme: str) -> Optional[str]:
     """Why ``scheme`` cannot run ``method`` (the quasi-static scheme needs a PD method), or None."""
+def plane_refusal_of(method: str, plane: str) -> Optional[str]:
+    """Why ``method`` cannot run in ``material.plane`` = ``plane`` (plane strain with the fe master
+    alone: bond-based PD is plane stress), or None."""
 def bond_factor_refusal_of(method: str, scheme: str, solver: str, bond_factor: str) -> Optional[str]:
     """Why ``peridynamics.bond_factor`` cannot be ``bond_factor`` for ``method`` in ``scheme`` with
     ``solver`` as asked (the paper-literal factor has no symmetric linearisation, so no solver at

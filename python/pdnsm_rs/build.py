@@ -56,6 +56,7 @@ def model_config(deck, threads: Optional[int] = None) -> tuple[np.ndarray, np.nd
             "youngs_modulus": m.youngs_modulus,
             "poissons_ratio": m.poissons_ratio,
             "thickness": m.thickness,
+            "plane": m.plane,
             "density": m.density,
         },
         "method": a.method,

@@ -78,6 +78,7 @@ _FORMAT = "pdnsm-checkpoint"
 _HASH_EXCLUDE = {"output": {"directory"}, "analysis": {"threads"}}
 #: Deck keys in the hash only when the deck states them (keys newer than the hash).
 _HASH_IF_STATED = {
+    "material": ("plane",),
     "analysis": ("levels", "level_tolerance", "record_interval"),
     "crack_detection": ("strength_fraction",),
 }

@@ -349,7 +349,7 @@ class Deck(BaseModel):
             f"master mesh {len(nodes)} nodes / {len(elements)} Q4 elements over "
             f"[{xmin:g}, {xmax:g}] x [{ymin:g}, {ymax:g}] m",
             f"E = {self.material.youngs_modulus:g} Pa, nu = {self.material.poissons_ratio:.6g}, "
-            f"rho = {self.material.density:g} kg/m^3, t = {self.material.thickness:g} m",
+            f"rho = {self.material.density:g} kg/m^3, t = {self.material.thickness:g} m, plane {self.material.plane}",
             f"{len(self.support)} support(s), {len(self.load)} load(s)",
         ]
         tol = box_tolerance(nodes)

@@ -125,8 +125,11 @@ def asked_solver(view: dict) -> str:
 
 
 def check_material(chk: Checks, mat: Material) -> None:
-    """[material]: nu = 1/3 for the PD methods."""
+    """[material]: plane stress and nu = 1/3 for the PD methods."""
     is_pd, method = chk.is_pd, chk.method
+    # the bond model's lattice is plane stress (the core's rule)
+    if method is not None and (why := _core.plane_refusal_of(method, mat.plane)):
+        chk.add("material.plane", why)
     # nu = 1/3 for the PD methods (docs/physics.md §1.2)
     if is_pd and abs(mat.poissons_ratio - 1.0 / 3.0) > 1e-6 / 3.0:
         chk.add(

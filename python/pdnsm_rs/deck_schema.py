@@ -96,6 +96,7 @@ Box = Annotated[list[float], Field(min_length=4, max_length=4), AfterValidator(_
 #: [x, y] in m.
 Point = Annotated[list[float], Field(min_length=2, max_length=2)]
 
+Plane = choices("material.plane")
 Method = choices("analysis.method")
 Levels = choices("analysis.levels")
 Kernel = choices("peridynamics.kernel")
@@ -123,6 +124,7 @@ class Material(_Section):
     poissons_ratio: float = field("material.poissons_ratio")
     density: float = field("material.density")
     thickness: float = field("material.thickness")
+    plane: Plane = field("material.plane")
 
 
 class Mesh(_Section):

@@ -239,7 +239,13 @@ pub static DECK_KEYS: &[DeckKey] = &[
         Required,
         gt(0.0),
         None,
-        "thickness t (m), plane stress",
+        "thickness t (m): of the slab in plane stress, of the slice modelled in plane strain",
+    ),
+    choice(
+        "material.plane",
+        "stress",
+        &["stress", "strain"],
+        "the 2-D idealisation: stress (σ_zz = 0, a thin slab) or strain (ε_zz = 0, a long body); strain with method fe only (docs/physics.md §4.2)",
     ),
     // [mesh]
     key(

@@ -10,7 +10,7 @@ use pdnsm::coupling::model::ModelState;
 use pdnsm::coupling::{AdrMode, Analysis, Collective, Method, Model, ModelOptions, Solver, StopAt};
 use pdnsm::fe::master::{Control, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
-use pdnsm::fe::q4::PlaneStress;
+use pdnsm::fe::q4::Elastic2d;
 use pdnsm::pd::PdParams;
 
 /// Ranks as threads: every rank's buffer, in rank order, after a barrier.
@@ -46,10 +46,11 @@ fn model(solver: Solver) -> Model {
     }
     let y = [0.0, 0.05, 0.1, 0.15, 0.2];
     let mesh = Mesh::grid(&x, &y).unwrap();
-    let mat = PlaneStress {
+    let mat = Elastic2d {
         youngs_modulus: 22e9,
         poissons_ratio: 1.0 / 3.0,
         thickness: 0.2,
+        plane: pdnsm::fe::q4::Plane::Stress,
     };
     let mut m = Master::new(mesh, mat, 2400.0).unwrap();
     let nx = x.len();

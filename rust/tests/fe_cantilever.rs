@@ -5,7 +5,7 @@
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
-use pdnsm::fe::q4::{self, PlaneStress};
+use pdnsm::fe::q4::{self, Elastic2d};
 use pdnsm::fe::Observation;
 use pdnsm::Error;
 
@@ -14,11 +14,12 @@ const NU: f64 = 1.0 / 3.0;
 const T: f64 = 0.2;
 const RHO: f64 = 2400.0;
 
-fn concrete() -> PlaneStress {
-    PlaneStress {
+fn concrete() -> Elastic2d {
+    Elastic2d {
         youngs_modulus: E,
         poissons_ratio: NU,
         thickness: T,
+        plane: pdnsm::fe::q4::Plane::Stress,
     }
 }
 

@@ -15,7 +15,7 @@ use pdnsm::coupling::model::{pd_memory_estimate, ModelState};
 use pdnsm::coupling::{AdrMode, Analysis, Method, Model, ModelOptions, Scheme, Solver, StopAt};
 use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master, NodalLoad};
 use pdnsm::fe::mesh::Mesh;
-use pdnsm::fe::q4::PlaneStress;
+use pdnsm::fe::q4::Elastic2d;
 use pdnsm::fe::Observation;
 use pdnsm::pd::{BondLaw, Failure, Host, Kernel, ParticleSet, PdBody, PdParams, Precrack, Role};
 use proptest::prelude::*;
@@ -73,11 +73,12 @@ fn precrack() -> impl Strategy<Value = Precrack> {
         })
 }
 
-fn material() -> PlaneStress {
-    PlaneStress {
+fn material() -> Elastic2d {
+    Elastic2d {
         youngs_modulus: 22e9,
         poissons_ratio: 1.0 / 3.0,
         thickness: 0.2,
+        plane: pdnsm::fe::q4::Plane::Stress,
     }
 }
 

@@ -9,8 +9,8 @@ pub mod substructure;
 
 pub use embedding::Embedding;
 pub use model::{
-    assign_owners, control_refusal, scheme_refusal, Analysis, Collective, Event, Events,
-    ExchangeStats, LevelStart, Method, Model, ModelOptions, Observation, Scheme, Solver, Stepping,
-    StopAt,
+    assign_owners, control_refusal, plane_refusal, scheme_refusal, Analysis, Collective, Event,
+    Events, ExchangeStats, LevelStart, Method, Model, ModelOptions, Observation, Scheme, Solver,
+    Stepping, StopAt,
 };
 pub use substructure::{AdrMode, PdLayout, Substructure};

@@ -27,4 +27,4 @@ pub mod solve;
 pub use master::{Control, LeadControl, LeadLoad, LoadKind, Master, NodalLoad};
 pub use mesh::Mesh;
 pub use observation::Observation;
-pub use q4::{PlaneStress, Quad};
+pub use q4::{Elastic2d, Plane, Quad};

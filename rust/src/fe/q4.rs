@@ -21,18 +21,31 @@ pub const GAUSS_POINTS: [[f64; 2]; 4] = [[-G, -G], [G, -G], [G, G], [-G, G]];
 /// Natural coordinates of the four nodes (§4.1).
 pub const NODE_XI: [[f64; 2]; 4] = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]];
 
-/// Linear-elastic isotropic plane-stress material of a slab of constant thickness.
+/// The 2-D idealisation of a slab (`material.plane`, docs/physics.md §4.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Plane {
+    /// A thin slab: σ_zz = 0 (the paper's).
+    #[default]
+    Stress,
+    /// A long body (walls, dams, long members): ε_zz = 0; `thickness` is the slice modelled.
+    Strain,
+}
+
+/// Linear-elastic isotropic material of a slab of constant thickness, in plane stress or
+/// plane strain.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlaneStress {
+pub struct Elastic2d {
     /// Young's modulus E (Pa).
     pub youngs_modulus: f64,
     /// Poisson's ratio ν (bond-based PD implies 1/3, the FE alone accepts (−1, ½)).
     pub poissons_ratio: f64,
     /// Thickness t (m).
     pub thickness: f64,
+    /// Plane stress or plane strain.
+    pub plane: Plane,
 }
 
-impl PlaneStress {
+impl Elastic2d {
     /// Checks that E > 0, −1 < ν < ½ and t > 0, all finite.
     pub fn validate(&self) -> Result<()> {
         let (e, nu, t) = (self.youngs_modulus, self.poissons_ratio, self.thickness);
@@ -54,16 +67,41 @@ impl PlaneStress {
         Ok(())
     }
 
-    /// Plane-stress elasticity matrix D = E/(1−ν²)·`[[1,ν,0],[ν,1,0],[0,0,(1−ν)/2]]` (§4.2),
-    /// acting on engineering strains (εxx, εyy, γxy).
+    /// Elasticity matrix D acting on engineering strains (εxx, εyy, γxy) (§4.2): in plane
+    /// stress E/(1−ν²)·`[[1,ν,0],[ν,1,0],[0,0,(1−ν)/2]]`; in plane strain
+    /// E/((1+ν)(1−2ν))·`[[1−ν,ν,0],[ν,1−ν,0],[0,0,(1−2ν)/2]]`, which is the plane-stress matrix
+    /// of E/(1−ν²) and ν/(1−ν) ([`Elastic2d::plane_stress_equivalent`]).
     pub fn d_matrix(&self) -> [[f64; 3]; 3] {
-        let nu = self.poissons_ratio;
-        let c = self.youngs_modulus / (1.0 - nu * nu);
+        let (e, nu) = match self.plane {
+            Plane::Stress => (self.youngs_modulus, self.poissons_ratio),
+            Plane::Strain => {
+                let eq = self.plane_stress_equivalent();
+                (eq.youngs_modulus, eq.poissons_ratio)
+            }
+        };
+        let c = e / (1.0 - nu * nu);
         [
             [c, c * nu, 0.0],
             [c * nu, c, 0.0],
             [0.0, 0.0, c * 0.5 * (1.0 - nu)],
         ]
+    }
+
+    /// The plane-stress material with the same D: itself in plane stress; E* = E/(1−ν²) and
+    /// ν* = ν/(1−ν) in plane strain (the classical equivalence, §4.2).
+    pub fn plane_stress_equivalent(&self) -> Elastic2d {
+        match self.plane {
+            Plane::Stress => *self,
+            Plane::Strain => {
+                let nu = self.poissons_ratio;
+                Elastic2d {
+                    youngs_modulus: self.youngs_modulus / (1.0 - nu * nu),
+                    poissons_ratio: nu / (1.0 - nu),
+                    plane: Plane::Stress,
+                    ..*self
+                }
+            }
+        }
     }
 }
 
@@ -224,7 +262,7 @@ fn b_matrix(g: &[[f64; 2]; 4]) -> [[f64; 8]; 3] {
 }
 
 /// Element stiffness K_e = Σ_gp Bᵀ D B det J t (w = 1), 2×2 Gauss (§4.2).
-pub fn stiffness(q: &Quad, mat: &PlaneStress) -> Result<[[f64; 8]; 8]> {
+pub fn stiffness(q: &Quad, mat: &Elastic2d) -> Result<[[f64; 8]; 8]> {
     mat.validate()?;
     let d = mat.d_matrix();
     let mut k = [[0.0; 8]; 8];
@@ -300,7 +338,7 @@ pub fn gauss_strains(q: &Quad, de: &[f64; 8]) -> Result<[[f64; 3]; 4]> {
 
 /// Stress σ = D ε = (σxx, σyy, τxy) (§4.2).
 #[inline]
-pub fn stress(mat: &PlaneStress, strain: [f64; 3]) -> [f64; 3] {
+pub fn stress(mat: &Elastic2d, strain: [f64; 3]) -> [f64; 3] {
     let d = mat.d_matrix();
     let mut s = [0.0; 3];
     for i in 0..3 {
@@ -322,7 +360,7 @@ pub fn max_principal_strain(e: [f64; 3]) -> f64 {
 /// (§4.2): the Rankine measure of crack detection for softening materials (docs/physics.md §5.4
 /// step 5), which compares it with the tensile strength.
 #[inline]
-pub fn max_principal_stress(mat: &PlaneStress, strain: [f64; 3]) -> f64 {
+pub fn max_principal_stress(mat: &Elastic2d, strain: [f64; 3]) -> f64 {
     let s = stress(mat, strain);
     0.5 * (s[0] + s[1]) + (0.5 * (s[0] - s[1])).hypot(s[2])
 }
@@ -332,11 +370,12 @@ mod tests {
     use super::*;
     use nalgebra::{DMatrix, SymmetricEigen};
 
-    fn concrete() -> PlaneStress {
-        PlaneStress {
+    fn concrete() -> Elastic2d {
+        Elastic2d {
             youngs_modulus: 22e9,
             poissons_ratio: 1.0 / 3.0,
             thickness: 0.2,
+            plane: Plane::Stress,
         }
     }
 
@@ -547,6 +586,36 @@ mod tests {
         let (c, s) = (th.cos(), th.sin());
         let v = max_principal_strain([e * c * c, e * s * s, 2.0 * e * s * c]);
         assert!((v - e).abs() < 1e-18);
+    }
+
+    /// Plane strain (ε_zz = 0): a stress σ along x alone has ε_xx = σ(1−ν²)/E and
+    /// ε_yy = −σν(1+ν)/E (Hooke's law with σ_zz = ν σ); D maps them back to (σ, 0, 0), and its
+    /// shear modulus is G = E/(2(1+ν)), the same as in plane stress.
+    #[test]
+    fn plane_strain_d_is_hookes_law_with_no_out_of_plane_strain() {
+        for nu in [0.0, 0.2, 0.3, 0.45] {
+            let mat = Elastic2d {
+                youngs_modulus: 30e9,
+                poissons_ratio: nu,
+                thickness: 1.0,
+                plane: Plane::Strain,
+            };
+            let (e, sig) = (mat.youngs_modulus, 2e6);
+            let eps = [sig * (1.0 - nu * nu) / e, -sig * nu * (1.0 + nu) / e, 0.0];
+            let s = stress(&mat, eps);
+            assert!((s[0] - sig).abs() < 1e-9 * sig, "{nu}: {s:?}");
+            assert!(s[1].abs() < 1e-9 * sig, "{nu}: {s:?}");
+            let g = e / (2.0 * (1.0 + nu));
+            assert!((mat.d_matrix()[2][2] - g).abs() < 1e-12 * g);
+            let ps = Elastic2d {
+                plane: Plane::Stress,
+                ..mat
+            };
+            assert!((ps.d_matrix()[2][2] - g).abs() < 1e-12 * g);
+            // the direct formula E(1−ν)/((1+ν)(1−2ν)) for D_11
+            let d11 = e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu));
+            assert!((mat.d_matrix()[0][0] - d11).abs() < 1e-12 * d11);
+        }
     }
 
     #[test]

@@ -18,7 +18,7 @@ use crate::deck_keys::{
     MAX_THREADS,
 };
 use crate::fe::master::{Control, LeadControl, LeadLoad, LoadKind, NodalLoad};
-use crate::fe::q4::PlaneStress;
+use crate::fe::q4::{Elastic2d, Plane};
 use crate::pd::{
     BondFactor, BondLaw, BondLawKind, Kernel, NotchMode, PdParams, Precrack, StrengthOf,
     SurfaceCorrection, SurfaceReference, VolumeCorrection,
@@ -179,6 +179,17 @@ impl DeckChoice for Solver {
     }
 }
 
+impl DeckChoice for Plane {
+    const PATH: &'static str = "material.plane";
+    fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "stress" => Some(Plane::Stress),
+            "strain" => Some(Plane::Strain),
+            _ => None,
+        }
+    }
+}
+
 impl DeckChoice for Scheme {
     const PATH: &'static str = "analysis.scheme";
     fn from_name(name: &str) -> Option<Self> {
@@ -247,9 +258,14 @@ fn bond_law(d: &Bound<'_, PyDict>, method: &str) -> PyResult<BondLaw> {
 /// PD method `method`.
 pub(crate) fn pd_params(
     d: &Bound<'_, PyDict>,
-    mat: &PlaneStress,
+    mat: &Elastic2d,
     method: Method,
 ) -> PyResult<PdParams> {
+    if let Some(why) = crate::coupling::plane_refusal(method, mat.plane) {
+        return Err(DeckError::new_err(format!(
+            "model configuration: material.plane: {why}"
+        )));
+    }
     let kernel: Kernel = choice(d, "kernel")?;
     let bond_law = bond_law(d, method.name())?;
     let volume_correction: VolumeCorrection = choice(d, "volume_correction")?;
@@ -383,7 +399,7 @@ fn nodal_load(l: &Bound<'_, PyDict>, k: usize) -> PyResult<NodalLoad> {
 /// Everything `_core.Model(nodes, elements, config)` needs besides the mesh arrays.
 pub(crate) struct ModelConfig {
     /// Plane-stress material of the master.
-    pub material: PlaneStress,
+    pub material: Elastic2d,
     /// Density of the master (kg/m³).
     pub density: f64,
     /// Supported (node, direction) pairs.
@@ -404,10 +420,11 @@ impl ModelConfig {
     /// Convert the configuration dict (DeckError naming the key on any problem).
     pub(crate) fn from_dict(config: &Bound<'_, PyDict>) -> PyResult<ModelConfig> {
         let mat_d: Bound<'_, PyDict> = req(config, "material")?;
-        let material = PlaneStress {
+        let material = Elastic2d {
             youngs_modulus: req(&mat_d, "youngs_modulus")?,
             poissons_ratio: req(&mat_d, "poissons_ratio")?,
             thickness: req(&mat_d, "thickness")?,
+            plane: choice(&mat_d, "plane")?,
         };
         let density: f64 = req(&mat_d, "density")?;
         let method = Method::parse(&req::<String>(config, "method")?).map_err(to_pyerr)?;

@@ -8,7 +8,7 @@
 //! - `arrays.rs`: numpy conversions.
 //! - `deck_keys.rs`: `_core.deck_keys()`, `_core.kernel_integrals()`, `_core.critical_stretch()`,
 //!   `_core.softening_stretches()`.
-//! - `rules.rs`: `_core.effective_solver_of()`, `_core.scheme_refusal_of()`,
+//! - `rules.rs`: `_core.effective_solver_of()`, `_core.scheme_refusal_of()`, `_core.plane_refusal_of()`,
 //!   `_core.control_refusal_of()`, `_core.bond_factor_refusal_of()` (which method, scheme, solver
 //!   and bond factor go together), `_core.bond_law_refusals()` (which failure keys each bond law
 //!   takes).
@@ -44,6 +44,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rules::effective_solver_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::bond_factor_refusal_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::scheme_refusal_of, m)?)?;
+    m.add_function(wrap_pyfunction!(rules::plane_refusal_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::control_refusal_of, m)?)?;
     m.add_function(wrap_pyfunction!(rules::bond_law_refusals, m)?)?;
     m.add_function(wrap_pyfunction!(deck_keys::kernel_integrals, m)?)?;

@@ -7,7 +7,10 @@ use pyo3::prelude::*;
 use super::config::DeckChoice;
 use super::errors::to_pyerr;
 use crate::coupling::model::bond_factor_refusal;
-use crate::coupling::{control_refusal, scheme_refusal, Analysis, Method, Scheme, Solver};
+use crate::coupling::{
+    control_refusal, plane_refusal, scheme_refusal, Analysis, Method, Scheme, Solver,
+};
+use crate::fe::Plane;
 use crate::pd::{BondFactor, BondLaw, BondLawKind, FailureKeys};
 
 fn parsed(method: &str, scheme: &str) -> PyResult<(Method, Scheme)> {
@@ -43,6 +46,13 @@ pub fn effective_solver_of(
 pub fn scheme_refusal_of(method: &str, scheme: &str) -> PyResult<Option<&'static str>> {
     let (m, s) = parsed(method, scheme)?;
     Ok(scheme_refusal(m, s))
+}
+
+/// Why `method` cannot run in `material.plane` = `plane` (None if it can).
+#[pyfunction]
+pub fn plane_refusal_of(method: &str, plane: &str) -> PyResult<Option<&'static str>> {
+    let m = Method::parse(method).map_err(to_pyerr)?;
+    Ok(plane_refusal(m, <Plane as DeckChoice>::from_deck(plane)?))
 }
 
 /// Why `peridynamics.bond_factor` cannot be `bond_factor` for `method` in `scheme` with the

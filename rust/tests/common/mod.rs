@@ -6,7 +6,7 @@
 use pdnsm::coupling::{AdrMode, Analysis, Method, ModelOptions, Solver};
 use pdnsm::fe::master::{Control, LeadControl, LeadLoad, LoadKind, Master};
 use pdnsm::fe::mesh::Mesh;
-use pdnsm::fe::q4::PlaneStress;
+use pdnsm::fe::q4::Elastic2d;
 use pdnsm::pd::{BondLaw, Failure, PdParams};
 
 pub fn case1_master(load: LoadKind) -> Master {
@@ -40,10 +40,11 @@ pub fn case1_clamped() -> Master {
     }
     let y = [0.0, 0.05, 0.1, 0.15, 0.2];
     let mesh = Mesh::grid(&x, &y).unwrap();
-    let mat = PlaneStress {
+    let mat = Elastic2d {
         youngs_modulus: 22e9,
         poissons_ratio: 1.0 / 3.0,
         thickness: 0.2,
+        plane: pdnsm::fe::q4::Plane::Stress,
     };
     let mut m = Master::new(mesh, mat, 2400.0).unwrap();
     let nx = x.len();

@@ -57,8 +57,8 @@ pub use limits::{
     ENERGY_GUARD_FACTOR,
 };
 pub use options::{
-    bond_factor_error, bond_factor_refusal, control_refusal, scheme_refusal, Analysis, Method,
-    ModelOptions, Scheme, Solver, Stepping, StopAt,
+    bond_factor_error, bond_factor_refusal, control_refusal, plane_refusal, scheme_refusal,
+    Analysis, Method, ModelOptions, Scheme, Solver, Stepping, StopAt,
 };
 
 use events::linear_compliance;

@@ -3,6 +3,7 @@
 
 use crate::coupling::substructure::AdrMode;
 use crate::deck_keys;
+use crate::fe::Plane;
 use crate::pd::{BondFactor, PdParams, Precrack, SurfaceCorrection};
 use crate::{Error, Result};
 
@@ -241,6 +242,17 @@ impl Analysis {
         self.scheme() == Scheme::Quasistatic
     }
 
+    /// Why `method` cannot run in `plane`, or None: bond-based PD here is plane stress with ν = 1/3
+    /// (docs/physics.md §1.2, §4.2), so plane strain runs with the fe master alone. The one owner of
+    /// the rule: the deck's `material.plane` check reads it (`_core.plane_refusal_of`), and so does
+    /// the binding when it builds a PD method's parameters.
+    pub fn plane_refusal(method: Method, plane: Plane) -> Option<&'static str> {
+        (plane == Plane::Strain && method != Method::Fe).then_some(
+            "\"strain\" needs method fe: bond-based PD here is plane stress (nu = 1/3); use \
+         plane = \"stress\" with a PD method",
+        )
+    }
+
     /// Why the first load cannot be controlled by an observation in this analysis with
     /// `damping` (None: not yet known), or None ([`control_refusal`]).
     pub fn control_refusal(&self, damping: Option<f64>) -> Option<&'static str> {
@@ -283,6 +295,17 @@ pub fn scheme_refusal(method: Method, scheme: Scheme) -> Option<&'static str> {
     (scheme == Scheme::Quasistatic && method == Method::Fe).then_some(
         "\"quasistatic\" needs a PD method (nsm, pdfem or fullpd): the fe master alone is \
          linear, its static solution needs no scheme",
+    )
+}
+
+/// Why `method` cannot run in `plane`, or None: bond-based PD here is plane stress with ν = 1/3
+/// (docs/physics.md §1.2, §4.2), so plane strain runs with the fe master alone. The one owner of
+/// the rule: the deck's `material.plane` check reads it (`_core.plane_refusal_of`), and so does
+/// the binding when it builds a PD method's parameters.
+pub fn plane_refusal(method: Method, plane: Plane) -> Option<&'static str> {
+    (plane == Plane::Strain && method != Method::Fe).then_some(
+        "\"strain\" needs method fe: bond-based PD here is plane stress (nu = 1/3); use \
+         plane = \"stress\" with a PD method",
     )
 }
 

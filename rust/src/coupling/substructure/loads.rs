@@ -144,7 +144,7 @@ mod tests {
     use crate::coupling::substructure::{AdrMode, PdLayout};
     use crate::fe::master::Master;
     use crate::fe::mesh::Mesh;
-    use crate::fe::q4::PlaneStress;
+    use crate::fe::q4::Elastic2d;
     use crate::pd::{BondLaw, Failure, PdParams};
 
     /// A force shared by the particles of a region (docs/physics.md §5.11), at the same master
@@ -156,10 +156,11 @@ mod tests {
     fn a_shared_force_gives_the_same_corrector_under_adr_and_at_equilibrium() {
         let x = [0.0, 0.05, 0.1];
         let mesh = Mesh::grid(&x, &x).unwrap();
-        let mat = PlaneStress {
+        let mat = Elastic2d {
             youngs_modulus: 22e9,
             poissons_ratio: 1.0 / 3.0,
             thickness: 0.2,
+            plane: crate::fe::q4::Plane::Stress,
         };
         let master = Master::new(mesh, mat, 2400.0).unwrap();
         let mesh = master.mesh();

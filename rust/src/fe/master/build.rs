@@ -5,14 +5,14 @@ use std::collections::HashMap;
 
 use super::Master;
 use crate::fe::mesh::Mesh;
-use crate::fe::q4::{self, PlaneStress};
+use crate::fe::q4::{self, Elastic2d};
 use crate::{Error, Result};
 
 impl Master {
     /// Builds K_e (§4.2) and the lumped mass (§4.3) of every element; D = Ḋ = 0, step 0.
     ///
     /// Nodes used by no element have zero mass and are treated as fixed.
-    pub fn new(mesh: Mesh, material: PlaneStress, density: f64) -> Result<Master> {
+    pub fn new(mesh: Mesh, material: Elastic2d, density: f64) -> Result<Master> {
         material.validate()?;
         if !(density.is_finite() && density > 0.0) {
             return Err(Error::InvalidInput(format!(
@@ -114,7 +114,7 @@ impl Master {
     }
 
     /// The material.
-    pub fn material(&self) -> &PlaneStress {
+    pub fn material(&self) -> &Elastic2d {
         &self.material
     }
 
@@ -225,11 +225,12 @@ fn shape_key(q: &q4::Quad) -> [i64; 7] {
 mod tests {
     use super::*;
 
-    fn mat() -> PlaneStress {
-        PlaneStress {
+    fn mat() -> Elastic2d {
+        Elastic2d {
             youngs_modulus: 22e9,
             poissons_ratio: 1.0 / 3.0,
             thickness: 0.2,
+            plane: crate::fe::q4::Plane::Stress,
         }
     }
 

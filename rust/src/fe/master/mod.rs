@@ -18,7 +18,7 @@
 
 use super::mesh::Mesh;
 use super::observation::Observation;
-use super::q4::PlaneStress;
+use super::q4::Elastic2d;
 
 mod build;
 mod integrator;
@@ -170,7 +170,7 @@ struct Prescribed {
 #[derive(Debug, Clone)]
 pub struct Master {
     mesh: Mesh,
-    material: PlaneStress,
+    material: Elastic2d,
     density: f64,
     /// Distinct element stiffness matrices: elements of identical shape (up to translation, to
     /// ~1e-12 of their size) share one, so a regular mesh's K fits in cache.

@@ -79,16 +79,17 @@ impl Master {
 mod tests {
     use crate::fe::master::Master;
     use crate::fe::mesh::Mesh;
-    use crate::fe::q4::PlaneStress;
+    use crate::fe::q4::Elastic2d;
 
     /// The linear field of a uniaxial stress σ along x (u = σ x/E, v = −ν σ y/E) on an irregular
     /// grid: every element's principal stress is σ and its principal strain σ/E, exactly.
     #[test]
     fn uniaxial_stress_field_reads_sigma_in_every_element() {
-        let mat = PlaneStress {
+        let mat = Elastic2d {
             youngs_modulus: 33.8e9,
             poissons_ratio: 0.2,
             thickness: 0.05,
+            plane: crate::fe::q4::Plane::Stress,
         };
         let (x, y) = ([0.0, 0.01, 0.025, 0.03], [0.0, 0.02, 0.05]);
         let mut m = Master::new(Mesh::grid(&x, &y).unwrap(), mat, 2400.0).unwrap();
