@@ -83,14 +83,10 @@ def _static_q4_tip(nu: float = 1.0 / 3.0, plane: str = "stress") -> float:
     return float(-np.mean(d[[2 * n + 1 for n in tip]]))
 
 
-def test_static_reference_is_the_issue_number():
-    assert abs(_static_q4_tip() / 1.1281e-4 - 1) < 1e-3
-
-
-def test_damped_explicit_cantilever_settles_to_the_static_q4_answer(tmp_path: Path):
-    xs = ", ".join(f"{0.05 * i:.2f}" for i in range(21))
+def _run(text: str, tmp_path: Path) -> tuple[Path, dict]:
+    """``pdnsm run`` of deck ``text`` in ``tmp_path``: its results directory and summary."""
     deck = tmp_path / "cantilever.toml"
-    deck.write_text(DECK.format(x=xs, steps=20000))
+    deck.write_text(text)
     out = tmp_path / "out"
     proc = subprocess.run(
         [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
@@ -99,7 +95,16 @@ def test_damped_explicit_cantilever_settles_to_the_static_q4_answer(tmp_path: Pa
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
-    summary = json.loads((out / "summary.json").read_text())
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_static_reference_is_the_issue_number():
+    assert abs(_static_q4_tip() / 1.1281e-4 - 1) < 1e-3
+
+
+def test_damped_explicit_cantilever_settles_to_the_static_q4_answer(tmp_path: Path):
+    xs = ", ".join(f"{0.05 * i:.2f}" for i in range(21))
+    out, summary = _run(DECK.format(x=xs, steps=20000), tmp_path)
     assert summary["method"] == "fe"
     assert summary["steps"] == 20000
     tip = summary["final_displacement"]
@@ -117,17 +122,7 @@ def test_plane_strain_cantilever_settles_to_the_static_plane_strain_answer(tmp_p
     xs = ", ".join(f"{0.05 * i:.2f}" for i in range(21))
     text = DECK.format(x=xs, steps=20000).replace("poissons_ratio = 0.3333333333333333", 'poissons_ratio = 0.2\nplane = "strain"')
     assert 'plane = "strain"' in text
-    deck = tmp_path / "cantilever.toml"
-    deck.write_text(text)
-    out = tmp_path / "out"
-    proc = subprocess.run(
-        [sys.executable, "-m", "pdnsm_rs", "run", str(deck), "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
-    tip = json.loads((out / "summary.json").read_text())["final_displacement"]
+    tip = _run(text, tmp_path)[1]["final_displacement"]
     strain, stress = _static_q4_tip(0.2, "strain"), _static_q4_tip(0.2, "stress")
     assert abs(tip / strain - 1) < 1e-3, (tip, strain)
     assert 0.9 < strain / stress < 0.99  # bending: (1 - nu^2) = 0.96, less shear's share
