@@ -587,7 +587,7 @@ pub static DECK_KEYS: &[DeckKey] = &[
         Int(100),
         ge(1.0),
         None,
-        "steps between strain checks",
+        "steps between checks of the criterion",
     ),
     key(
         "crack_detection.growth",
