@@ -125,7 +125,14 @@ def test_stress_criterion_bad_arguments_and_missing_stress():
 
 
 def test_policy_from_deck_chooses_the_criterion_by_bond_law(examples_dir: Path):
-    text = (examples_dir / "mixed_mode_beam.toml").read_text() + "\n[crack_detection]\nenabled = true\n"
+    on = "\n[crack_detection]\nenabled = true\n"
+    text = (examples_dir / "mixed_mode_beam.toml").read_text() + on
+
+    def more(t: str, keys: str) -> str:
+        """Deck ``t`` with ``keys`` added to its [crack_detection] section."""
+        assert t.endswith(on)
+        return t + keys + "\n"
+
     brittle = parse_deck(text)
     assert brittle.crack_criterion == "max_principal_strain"
     assert isinstance(policy_from_deck(brittle), MaxPrincipalStrain)
@@ -135,18 +142,18 @@ def test_policy_from_deck_chooses_the_criterion_by_bond_law(examples_dir: Path):
     p = policy_from_deck(deck)
     assert isinstance(p, MaxPrincipalStress)
     assert (p.strength, p.fraction, p.every) == (3.5e6, 0.9, 1)
-    stated = parse_deck(concrete.replace("enabled = true", 'enabled = true\ncriterion = "max_principal_strain"'))
+    stated = parse_deck(more(concrete, 'criterion = "max_principal_strain"'))
     assert isinstance(policy_from_deck(stated), MaxPrincipalStrain)
     # brittle bonds under the stress criterion: f_t = E s0
-    b = parse_deck(text.replace("enabled = true", 'enabled = true\ncriterion = "max_principal_stress"\nstrength_fraction = 0.5'))
+    b = parse_deck(more(text, 'criterion = "max_principal_stress"\nstrength_fraction = 0.5'))
     pb = policy_from_deck(b)
     assert isinstance(pb, MaxPrincipalStress) and pb.fraction == 0.5
     assert pb.strength == pytest.approx(b.material.youngs_modulus * b.critical_stretch(), rel=1e-15)
     # a key of the other criterion draws a warning naming it
     assert not [w for w in deck.warnings() if "crack_detection" in w]
-    w = parse_deck(concrete.replace("enabled = true", "enabled = true\nthreshold = 0.3")).warnings()
+    w = parse_deck(more(concrete, "threshold = 0.3")).warnings()
     assert [x for x in w if "crack_detection.threshold" in x and "max_principal_stress" in x]
-    w = parse_deck(text.replace("enabled = true", "enabled = true\nstrength_fraction = 0.9")).warnings()
+    w = parse_deck(more(text, "strength_fraction = 0.9")).warnings()
     assert [x for x in w if "crack_detection.strength_fraction" in x and "max_principal_strain" in x]
 
 
