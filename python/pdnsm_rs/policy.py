@@ -65,7 +65,10 @@ class MasterState:
 
 @runtime_checkable
 class CrackPolicy(Protocol):
-    """A crack-detection policy: the elements to isolate or grow into (ascending, never replaced)."""
+    """A crack-detection policy: the elements to isolate or grow into (ascending, never replaced).
+
+    A policy may set ``needs_stress = True`` to receive the master's principal stresses in
+    :attr:`MasterState.element_stress` (the run loop reads them only then; absent: False)."""
 
     def select(self, state: MasterState) -> list[int]:
         """Return the element ids to turn into PD now (empty list: nothing to do)."""

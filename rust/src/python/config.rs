@@ -398,7 +398,7 @@ fn nodal_load(l: &Bound<'_, PyDict>, k: usize) -> PyResult<NodalLoad> {
 
 /// Everything `_core.Model(nodes, elements, config)` needs besides the mesh arrays.
 pub(crate) struct ModelConfig {
-    /// Plane-stress material of the master.
+    /// Material of the master (plane stress or plane strain).
     pub material: Elastic2d,
     /// Density of the master (kg/m³).
     pub density: f64,
